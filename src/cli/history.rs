@@ -1,0 +1,37 @@
+use super::{CliError, CliResult};
+use clap::Subcommand;
+use histnav::core::history::{check, ActionRecord, ActionRecordInput};
+use std::io::Read;
+
+#[derive(Subcommand, Debug)]
+pub enum HistoryCmd {
+    /// Read a JSON array of actions (oldest first) on stdin; print the oscillation check.
+    ///
+    /// Items are "move_forward" | "turn_left" | "turn_right" or
+    /// {"action": ..., "collided": bool}. Output: {"oscillating", "fallback", "reason"}.
+    Check,
+}
+
+pub fn run(cmd: HistoryCmd) -> CliResult {
+    let HistoryCmd::Check = cmd;
+    let mut text = String::new();
+    std::io::stdin()
+        .read_to_string(&mut text)
+        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    let items: Vec<ActionRecordInput> = serde_json::from_str(&text).map_err(|e| {
+        CliError::usage(anyhow::anyhow!(
+            "stdin is not a JSON array of actions (\"move_forward\", \"turn_left\", \"turn_right\" or {{\"action\": ..., \"collided\": bool}}): {e}"
+        ))
+    })?;
+    let records: Vec<ActionRecord> = items.into_iter().map(Into::into).collect();
+    if records.iter().any(|r| r.action == histnav::Action::Stop) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "`stop` ends an episode and cannot appear in an action history"
+        )));
+    }
+    println!(
+        "{}",
+        serde_json::to_string(&check(&records)).map_err(CliError::failure)?
+    );
+    Ok(())
+}

@@ -1,0 +1,79 @@
+//! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
+
+mod history;
+mod parse;
+mod render_scene;
+mod run;
+
+use clap::{Parser, Subcommand};
+
+/// Zero-shot ObjectNav with a history-augmented VLM, as a deterministic record/replay
+/// research framework. The builtin simulator and the simulated VLM, detector and
+/// segmenter are simulations, named so everywhere.
+#[derive(Parser, Debug)]
+#[command(name = "histnav", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub cmd: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run an episode set with one or more policies; print the results table, write JSON.
+    Run(run::RunArgs),
+    /// Print an episode set (builtin:N@SEED or a JSON file) as JSON.
+    Episodes {
+        /// builtin:N@SEED or a path to an episode JSON file.
+        spec: String,
+    },
+    /// Draw a builtin house top-down (rooms, doorways, objects by category, a legend).
+    RenderScene(render_scene::RenderSceneArgs),
+    /// Parse one VLM reply from stdin and print one JSON line.
+    #[command(subcommand)]
+    Parse(parse::ParseCmd),
+    /// Action-history tools.
+    #[command(subcommand)]
+    History(history::HistoryCmd),
+}
+
+pub struct CliError {
+    pub code: u8,
+    pub error: anyhow::Error,
+}
+
+impl CliError {
+    /// Bad arguments or unreadable input: exit code 2.
+    pub fn usage(e: impl Into<anyhow::Error>) -> Self {
+        CliError {
+            code: 2,
+            error: e.into(),
+        }
+    }
+    /// Anything that went wrong while working: exit code 1.
+    pub fn failure(e: impl Into<anyhow::Error>) -> Self {
+        CliError {
+            code: 1,
+            error: e.into(),
+        }
+    }
+}
+
+pub type CliResult = Result<(), CliError>;
+
+pub fn dispatch(cli: Cli) -> CliResult {
+    match cli.cmd {
+        Command::Run(a) => run::run(a),
+        Command::Episodes { spec } => {
+            let set =
+                histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&set).map_err(CliError::failure)?
+            );
+            Ok(())
+        }
+        Command::RenderScene(a) => render_scene::run(a),
+        Command::Parse(c) => parse::run(c),
+        Command::History(c) => history::run(c),
+    }
+}

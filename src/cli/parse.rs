@@ -1,0 +1,28 @@
+use super::{CliError, CliResult};
+use clap::Subcommand;
+use histnav::oracle::vlm::parse::{parse_scores, parse_verify};
+use std::io::Read;
+
+#[derive(Subcommand, Debug)]
+pub enum ParseCmd {
+    /// An action-score reply → {"status","scores","warnings"}.
+    Scores,
+    /// A verification reply → {"answer": true|false|null}.
+    Verify,
+}
+
+pub fn run(cmd: ParseCmd) -> CliResult {
+    let mut bytes = Vec::new();
+    std::io::stdin()
+        .read_to_end(&mut bytes)
+        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    // Replies are text; invalid UTF-8 is read lossily rather than refused.
+    let text = String::from_utf8_lossy(&bytes);
+    let line = match cmd {
+        ParseCmd::Scores => serde_json::to_string(&parse_scores(&text)),
+        ParseCmd::Verify => serde_json::to_string(&parse_verify(&text)),
+    }
+    .map_err(CliError::failure)?;
+    println!("{line}");
+    Ok(())
+}

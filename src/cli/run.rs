@@ -1,0 +1,201 @@
+use super::{CliError, CliResult};
+use clap::Args;
+use histnav::core::agent::Policy;
+use histnav::eval::episodes::EpisodeSet;
+use histnav::eval::runner::{run_set, RunConfig, RunResults, VlmSpec};
+use histnav::eval::table::results_table;
+use histnav::oracle::env::CameraSpec;
+use histnav::oracle::vlm::prompt::Prompts;
+use histnav::sim::OdometryNoise;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The environment. Only `builtin` (the simulated procedural houses) exists here.
+    #[arg(long, default_value = "builtin")]
+    pub sim: String,
+    /// builtin:N@SEED (N generated episodes) or a path to an episode JSON file.
+    #[arg(long, default_value = "builtin:20@7")]
+    pub episodes: String,
+    /// full (the paper), no-history (the ablation), fbe (frontier baseline). Give several,
+    /// comma separated, to compare them side by side on the same episodes.
+    #[arg(long, default_value = "full", value_delimiter = ',')]
+    pub policy: Vec<Policy>,
+    /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
+    #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
+    pub resolution: (u32, u32),
+    /// The VLM. `sim` is the simulated VLM (not a real model).
+    #[arg(long, default_value = "sim")]
+    pub vlm: String,
+    /// Fraction of simulated-VLM replies that are malformed.
+    #[arg(long, default_value_t = 0.15)]
+    pub vlm_malformed_rate: f64,
+    /// Override the prompt templates with DIR/action_scores.txt and DIR/verify.txt.
+    #[arg(long)]
+    pub prompts: Option<PathBuf>,
+    /// Results JSON. With several policies, one file per policy: STEM.POLICY.json.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write one top-down PNG per episode into DIR.
+    #[arg(long)]
+    pub render: Option<PathBuf>,
+    /// Worker threads (episodes run in parallel; results do not depend on this).
+    #[arg(long, default_value_t = default_threads())]
+    pub threads: usize,
+    /// Run seed (simulated oracles, odometry noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Odometry noise: standard deviation per motion, metres (yaw: a tenth of it, radians).
+    #[arg(long, default_value_t = 0.0)]
+    pub odometry_noise: f64,
+    /// Agent map size in cells per side (5 cm cells).
+    #[arg(long, default_value_t = 1000)]
+    pub map_size: usize,
+    /// Step limit.
+    #[arg(long, default_value_t = 500)]
+    pub max_steps: u32,
+}
+
+fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not WxH (e.g. 640x480)"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: width is not a number"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: height is not a number"))?;
+    if !(16..=4096).contains(&w) || !(12..=4096).contains(&h) {
+        return Err(format!(
+            "`{s}`: width must be 16–4096 and height 12–4096 pixels"
+        ));
+    }
+    Ok((w, h))
+}
+
+pub fn run(a: RunArgs) -> CliResult {
+    if a.sim != "builtin" {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "unknown --sim `{}`: only `builtin` (the simulated houses) is available",
+            a.sim
+        )));
+    }
+    if a.vlm != "sim" {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "unknown --vlm `{}`: only `sim` (the simulated VLM) is available in this build",
+            a.vlm
+        )));
+    }
+    if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--vlm-malformed-rate must be within [0, 1]"
+        )));
+    }
+    if !(100..=4000).contains(&a.map_size) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--map-size must be 100–4000 cells"
+        )));
+    }
+    if a.max_steps == 0 || a.max_steps > 100_000 {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--max-steps must be 1–100000"
+        )));
+    }
+    if !(0.0..=1.0).contains(&a.odometry_noise) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--odometry-noise must be within [0, 1] metres"
+        )));
+    }
+    let set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
+    let prompts = Arc::new(match &a.prompts {
+        Some(dir) => Prompts::load(dir).map_err(CliError::usage)?,
+        None => Prompts::default(),
+    });
+    if let Some(dir) = &a.render {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            CliError::usage(anyhow::anyhow!(
+                "cannot create --render directory {}: {e}",
+                dir.display()
+            ))
+        })?;
+    }
+    let camera = CameraSpec::with_resolution(a.resolution.0, a.resolution.1);
+    let mut all: Vec<RunResults> = Vec::new();
+    for &policy in &a.policy {
+        let mut cfg = RunConfig::new(policy, camera, &prompts, a.seed);
+        cfg.agent.map.size = a.map_size;
+        cfg.max_steps = a.max_steps;
+        cfg.odometry_noise = OdometryNoise {
+            xy_m: a.odometry_noise,
+            yaw_rad: a.odometry_noise / 10.0,
+        };
+        let VlmSpec::Simulated(v) = &mut cfg.vlm;
+        v.malformed_rate = a.vlm_malformed_rate;
+        let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}",
+            )
+            .expect("a valid progress template")
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(policy.as_str());
+        let render = a.render.clone();
+        let specs = set.episodes.clone();
+        let on_done = |r: &histnav::eval::runner::EpisodeResult,
+                       art: histnav::eval::runner::Artifacts| {
+            if let Some(dir) = &render {
+                let spec = specs
+                    .iter()
+                    .find(|s| s.id == r.id)
+                    .expect("the result belongs to the set");
+                let png = dir.join(format!("{}.{}.png", r.id, r.policy));
+                histnav::viz::draw_episode(spec, r, &art)
+                    .save_png(&png)
+                    .map_err(|message| histnav::eval::runner::RunError::Render {
+                        id: r.id.clone(),
+                        message,
+                    })?;
+            }
+            bar.inc(1);
+            bar.set_message(if r.success {
+                "last: success"
+            } else {
+                "last: failure"
+            });
+            Ok(())
+        };
+        let res = run_set(&cfg, &prompts, &set, a.threads, &on_done).map_err(CliError::failure)?;
+        bar.finish_and_clear();
+        all.push(res);
+    }
+    let refs: Vec<&RunResults> = all.iter().collect();
+    print!("{}", results_table(&refs));
+    if let Some(out) = &a.out {
+        for r in &all {
+            let path = if all.len() == 1 {
+                out.clone()
+            } else {
+                let stem = out
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_else(|| "results".into());
+                out.with_file_name(format!("{stem}.{}.json", r.config.agent.policy))
+            };
+            let json = serde_json::to_string_pretty(r).map_err(CliError::failure)?;
+            std::fs::write(&path, json + "\n").map_err(|e| {
+                CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display()))
+            })?;
+            eprintln!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,759 @@
+//! The agent: phases initialization (360° turn) → exploration → goal navigation → stop.
+//!
+//! [`Agent::step`] is the whole per-step decision: fed one observation and the oracles'
+//! answers, it updates the maps, asks the VLM for direction scores (paper §II-B), projects
+//! them onto the value map, checks detections (§II-D), picks a frontier or a waypoint,
+//! asks the point navigator for an action, applies the history fallback (§II-C), and
+//! returns a [`StepRecord`] with the state hash. It performs no I/O of its own, reads no
+//! clock and no environment variable, and uses portable math: given the same observations
+//! and oracle answers it makes the same decisions, bit for bit, on any machine.
+//!
+//! Policies: `full` (the paper), `no-history` (history removed from the prompt, fallback
+//! and flip-flop commitment disabled: the paper's ablation), `fbe` (frontier-based
+//! exploration: nearest frontier, no VLM, detections approached without verification).
+
+use crate::core::action::Action;
+use crate::core::approach::{self, ApproachConfig};
+use crate::core::frontier::{FrontierConfig, Frontiers};
+use crate::core::grid::{ChangeLog, MapGeometry};
+use crate::core::history::{self, ActionHistory, FlipFlop};
+use crate::core::navigator::{
+    GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator,
+};
+use crate::core::obstacle_map::{ObstacleConfig, ObstacleMap};
+use crate::core::value_map::{ValueMap, ValueMapConfig};
+use crate::math::{cos, sin, Pose2, PI};
+use crate::oracle::detector::Detection;
+use crate::oracle::env::{CameraSpec, Observation};
+use crate::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus, Scores};
+use crate::oracle::vlm::prompt::Prompts;
+use crate::oracle::vlm::{SamplingParams, VlmRequest, VlmTask};
+use crate::oracle::{OracleError, Oracles};
+use crate::sim::category::Category;
+use serde::{Deserialize, Serialize};
+use sha2::Digest;
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Policy {
+    Full,
+    NoHistory,
+    Fbe,
+}
+
+impl Policy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Policy::Full => "full",
+            Policy::NoHistory => "no-history",
+            Policy::Fbe => "fbe",
+        }
+    }
+    pub fn uses_vlm(self) -> bool {
+        !matches!(self, Policy::Fbe)
+    }
+    pub fn uses_history(self) -> bool {
+        matches!(self, Policy::Full)
+    }
+}
+
+impl fmt::Display for Policy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Policy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "full" => Ok(Policy::Full),
+            "no-history" => Ok(Policy::NoHistory),
+            "fbe" => Ok(Policy::Fbe),
+            _ => Err(format!(
+                "unknown policy `{s}` (expected full, no-history or fbe)"
+            )),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentConfig {
+    pub policy: Policy,
+    pub map: MapGeometry,
+    pub obstacle: ObstacleConfig,
+    pub frontier: FrontierConfig,
+    pub value_map: ValueMapConfig,
+    pub navigator: NavigatorConfig,
+    pub approach: ApproachConfig,
+    /// N: actions in each prompt.
+    pub history_len: usize,
+    /// Turns of the initial 360° rotation (12 × 30°).
+    pub init_turns: u32,
+    /// Steps the agent keeps its target after a frontier flip-flop.
+    pub flip_flop_commit_steps: u32,
+    /// Frontier values within this of each other tie (→ the geodesic-nearer one).
+    pub value_tie: f32,
+    pub sampling: SamplingParams,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            policy: Policy::Full,
+            map: MapGeometry::default(),
+            obstacle: ObstacleConfig::default(),
+            frontier: FrontierConfig::default(),
+            value_map: ValueMapConfig::default(),
+            navigator: NavigatorConfig::default(),
+            approach: ApproachConfig::default(),
+            history_len: 10,
+            init_turns: 12,
+            flip_flop_commit_steps: 10,
+            value_tie: 0.02,
+            sampling: SamplingParams::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    Initialization,
+    Exploration,
+    GoalNavigation,
+    Done,
+}
+
+/// Why the fallback replaced the navigator's action.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FallbackEvent {
+    pub rule: String,
+    pub reason: String,
+    pub replaced: Action,
+}
+
+/// One VLM exchange, as the agent saw it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VlmExchange {
+    pub task: String,
+    pub reply: String,
+    pub status: Option<ParseStatus>,
+    pub scores: Option<Scores>,
+    pub answer: Option<bool>,
+}
+
+/// Everything decided in one step, plus the state hash after it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub step: u32,
+    pub phase: Phase,
+    pub action: Action,
+    pub collided: bool,
+    pub goal: Option<[f64; 2]>,
+    pub frontier: Option<u32>,
+    pub frontiers: u32,
+    pub vlm: Vec<VlmExchange>,
+    pub detection: Option<Detection>,
+    pub fallback: Option<FallbackEvent>,
+    /// sha256 chain link after this step (hex).
+    pub hash: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("step {step}: {source}")]
+    Oracle { step: u32, source: OracleError },
+    #[error("the agent was stepped after it stopped")]
+    Finished,
+}
+
+struct ApproachState {
+    points: Vec<(f64, f64)>,
+    centroid: (f64, f64),
+    waypoints: Vec<(f64, f64)>,
+    next: usize,
+    started: u32,
+}
+
+/// The canonical, hashed part of a step (keys in sorted order, DESIGN.md §2).
+#[derive(Serialize)]
+struct StepDigest<'a> {
+    action: Action,
+    collided: bool,
+    detection: &'a Option<Detection>,
+    fallback: &'a Option<FallbackEvent>,
+    frontier: Option<u32>,
+    frontiers: u32,
+    goal: Option<[f64; 2]>,
+    phase: Phase,
+    pose: [f64; 3],
+    step: u32,
+    vlm: &'a [VlmExchange],
+}
+
+pub struct Agent {
+    pub cfg: AgentConfig,
+    pub target: Category,
+    pub cam: CameraSpec,
+    prompts: Arc<Prompts>,
+    pub map: ObstacleMap,
+    pub frontiers: Frontiers,
+    pub values: ValueMap,
+    planner: Planner,
+    navigator: GeometricNavigator,
+    pub history: ActionHistory,
+    flip: FlipFlop,
+    commit_until: u32,
+    current: Option<u32>,
+    phase: Phase,
+    init_left: u32,
+    explore_from: usize,
+    pose: Pose2,
+    last: Option<(Action, Pose2)>,
+    rejected: Vec<(f64, f64)>,
+    exhausted: Vec<(f64, f64)>,
+    approach: Option<ApproachState>,
+    log: ChangeLog,
+    hash: [u8; 32],
+    step: u32,
+    /// The object points of the current approach, kept for pictures.
+    pub object_points: Vec<(f64, f64)>,
+}
+
+impl Agent {
+    pub fn new(
+        cfg: AgentConfig,
+        target: Category,
+        cam: CameraSpec,
+        prompts: Arc<Prompts>,
+    ) -> Agent {
+        let geo = cfg.map;
+        let mut hash = [0u8; 32];
+        // The chain starts from the configuration, so a config change shows in every link.
+        let mut h = sha2::Sha256::new();
+        h.update(rmp_serde::to_vec_named(&(&cfg, target, cam)).unwrap_or_default());
+        hash.copy_from_slice(&h.finalize());
+        Agent {
+            map: ObstacleMap::new(geo, cfg.obstacle),
+            frontiers: Frontiers::new(geo, cfg.frontier),
+            values: ValueMap::new(geo, cfg.value_map),
+            planner: Planner::new(geo.cells()),
+            navigator: GeometricNavigator { cfg: cfg.navigator },
+            init_left: cfg.init_turns,
+            cfg,
+            target,
+            cam,
+            prompts,
+            history: ActionHistory::default(),
+            flip: FlipFlop::default(),
+            commit_until: 0,
+            current: None,
+            phase: Phase::Initialization,
+            explore_from: 0,
+            pose: Pose2::default(),
+            last: None,
+            rejected: Vec::new(),
+            exhausted: Vec::new(),
+            approach: None,
+            log: ChangeLog::default(),
+            hash,
+            step: 0,
+            object_points: Vec::new(),
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn hash_hex(&self) -> String {
+        hex::encode(self.hash)
+    }
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// One decision. Oracle failures surface as errors; nothing is half-applied to the
+    /// hash chain.
+    pub fn step(
+        &mut self,
+        obs: &Observation,
+        oracles: &mut Oracles<'_>,
+    ) -> Result<StepRecord, AgentError> {
+        if self.phase == Phase::Done {
+            return Err(AgentError::Finished);
+        }
+        let step = self.step;
+        let oerr = |source: OracleError| AgentError::Oracle { step, source };
+        self.pose = obs.odometry;
+        let frame = &obs.frame;
+
+        // 1. What the last action did.
+        let mut collided = false;
+        if let Some((a, before)) = self.last {
+            if a == Action::MoveForward {
+                let moved = before.dist(&self.pose);
+                collided = moved < 0.2;
+                // Stuck, or sliding along something three forward moves running: whatever
+                // is just ahead blocks the way, even if depth did not show it.
+                let recent_slides = self
+                    .history
+                    .records
+                    .iter()
+                    .rev()
+                    .take(4)
+                    .filter(|r| r.action == Action::MoveForward && r.collided)
+                    .count();
+                if moved < 0.05 || (collided && recent_slides >= 2) {
+                    self.mark_blocked_ahead();
+                }
+            }
+            self.history.push(a, collided);
+        } else {
+            self.map.mark_free_disc(
+                self.pose.x,
+                self.pose.y,
+                self.cfg.obstacle.agent_radius,
+                &mut self.log,
+            );
+        }
+
+        // 2. Maps.
+        self.map.update(frame, &self.cam, &self.pose, &mut self.log);
+        let dirty = self
+            .map
+            .dirty
+            .unwrap_or_else(|| self.map.geo.rect_around(self.pose.x, self.pose.y, 1.0));
+        self.frontiers.update(&self.map, dirty);
+
+        // 3. VLM direction scores → value map.
+        let mut vlm_log = Vec::new();
+        let policy = self.cfg.policy;
+        if policy.uses_vlm() && matches!(self.phase, Phase::Initialization | Phase::Exploration) {
+            if let Some(vlm) = oracles.vlm.as_deref_mut() {
+                let with_history = policy.uses_history();
+                let n = self.cfg.history_len;
+                let prompt = self
+                    .prompts
+                    .render_action_scores(self.target, with_history.then_some((&self.history, n)));
+                let task = VlmTask::ActionScores {
+                    target: self.target,
+                    history: if with_history {
+                        self.history.last(n).iter().map(|r| r.action).collect()
+                    } else {
+                        Vec::new()
+                    },
+                };
+                let req = VlmRequest {
+                    model: vlm.model().to_string(),
+                    task,
+                    prompt,
+                    template_sha256: self.prompts.action_scores.sha256.clone(),
+                    image: Arc::clone(frame),
+                    params: self.cfg.sampling,
+                };
+                let reply = vlm.query(&req).map_err(|e| oerr(e.into()))?;
+                let parsed = parse_scores(&reply.text);
+                tracing::debug!(target: "histnav::agent", step, status = ?parsed.status, reply = %reply.text.replace('\n', " | "), "vlm action scores");
+                self.project_scores(&parsed.scores);
+                vlm_log.push(VlmExchange {
+                    task: "action_scores".into(),
+                    reply: reply.text,
+                    status: Some(parsed.status),
+                    scores: Some(parsed.scores),
+                    answer: None,
+                });
+            }
+        }
+
+        // 4. Detection → verification → segmentation → waypoints.
+        let mut detection = None;
+        if self.phase != Phase::GoalNavigation {
+            let dets = oracles.detector.detect(frame).map_err(oerr)?;
+            let best = dets
+                .iter()
+                .filter(|d| {
+                    d.category == self.target
+                        && d.confidence > self.cfg.approach.detection_threshold
+                })
+                .max_by(|a, b| {
+                    a.confidence
+                        .total_cmp(&b.confidence)
+                        .then(b.bbox[0].total_cmp(&a.bbox[0]))
+                })
+                .copied();
+            if let Some(det) = best {
+                let rough = approach::backproject(
+                    frame,
+                    &self.cam,
+                    &self.pose,
+                    &approach::box_mask(frame.width, frame.height, det.bbox),
+                    200,
+                );
+                let centroid = centroid(&rough);
+                let known_bad = centroid
+                    .is_none_or(|c| self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75));
+                if !known_bad {
+                    let centroid = centroid.expect("checked above");
+                    detection = Some(det);
+                    let verified = match (policy.uses_vlm(), oracles.vlm.as_deref_mut()) {
+                        (true, Some(vlm)) => {
+                            let prompt = self.prompts.verify.render(self.target, None);
+                            let req = VlmRequest {
+                                model: vlm.model().to_string(),
+                                task: VlmTask::Verify {
+                                    target: self.target,
+                                    bbox: det.bbox,
+                                },
+                                prompt,
+                                template_sha256: self.prompts.verify.sha256.clone(),
+                                image: Arc::clone(frame),
+                                params: self.cfg.sampling,
+                            };
+                            let reply = vlm.query(&req).map_err(|e| oerr(e.into()))?;
+                            let answer = parse_verify(&reply.text).answer;
+                            tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
+                            vlm_log.push(VlmExchange {
+                                task: "verify".into(),
+                                reply: reply.text,
+                                status: None,
+                                scores: None,
+                                answer,
+                            });
+                            answer == Some(true)
+                        }
+                        _ => true,
+                    };
+                    if verified {
+                        let mask = if policy.uses_vlm() {
+                            oracles.segmenter.segment(frame, det.bbox).map_err(oerr)?
+                        } else {
+                            approach::box_mask(frame.width, frame.height, det.bbox)
+                        };
+                        let mut points =
+                            approach::backproject(frame, &self.cam, &self.pose, &mask, 400);
+                        if points.is_empty() {
+                            points = rough;
+                        }
+                        let (wps, _) = approach::waypoints(
+                            &points,
+                            &self.map,
+                            &self.values,
+                            &self.cfg.approach,
+                        );
+                        self.object_points = points.clone();
+                        self.approach = Some(ApproachState {
+                            points,
+                            centroid,
+                            waypoints: wps,
+                            next: 0,
+                            started: step,
+                        });
+                        self.phase = Phase::GoalNavigation;
+                    } else {
+                        self.rejected.push(centroid);
+                    }
+                }
+            }
+        }
+
+        // 5. Plan from here, once, for everything below.
+        let start = self.map.geo.cell(self.pose.x, self.pose.y);
+        if let Some(s) = start {
+            self.planner
+                .plan(&self.map, s, self.cfg.navigator.margin_cells);
+        }
+
+        // 6. Act by phase.
+        let mut goal = None;
+        let mut frontier = None;
+        let mut fallback = None;
+        if self.phase == Phase::Initialization {
+            if self.init_left > 0 {
+                self.init_left -= 1;
+            } else {
+                self.enter_exploration();
+            }
+        }
+        let action = match self.phase {
+            Phase::Initialization => Action::TurnLeft,
+            Phase::GoalNavigation => match self.approach_action(&mut goal) {
+                Some(a) => a,
+                None => {
+                    self.enter_exploration();
+                    self.explore_action(step, &mut goal, &mut frontier, &mut fallback)
+                }
+            },
+            Phase::Exploration => {
+                self.explore_action(step, &mut goal, &mut frontier, &mut fallback)
+            }
+            Phase::Done => Action::Stop,
+        };
+        if action == Action::Stop {
+            self.phase = Phase::Done;
+        }
+
+        // 7. Record and hash.
+        let record_phase = self.phase;
+        let frontiers = self.frontiers.list.len() as u32;
+        let digest = StepDigest {
+            action,
+            collided,
+            detection: &detection,
+            fallback: &fallback,
+            frontier,
+            frontiers,
+            goal,
+            phase: record_phase,
+            pose: [self.pose.x, self.pose.y, self.pose.yaw],
+            step,
+            vlm: &vlm_log,
+        };
+        let mut h = sha2::Sha256::new();
+        h.update(self.hash);
+        h.update(rmp_serde::to_vec_named(&digest).unwrap_or_default());
+        h.update(&self.log.bytes);
+        self.hash.copy_from_slice(&h.finalize());
+        self.log.clear();
+        self.last = Some((action, self.pose));
+        self.step += 1;
+        tracing::trace!(target: "histnav::agent", step, ?action, phase = ?record_phase, "step");
+        Ok(StepRecord {
+            step,
+            phase: record_phase,
+            action,
+            collided,
+            goal,
+            frontier,
+            frontiers,
+            vlm: vlm_log,
+            detection,
+            fallback,
+            hash: self.hash_hex(),
+        })
+    }
+
+    fn enter_exploration(&mut self) {
+        self.phase = Phase::Exploration;
+        self.explore_from = self.history.records.len();
+        self.approach = None;
+    }
+
+    fn project_scores(&mut self, s: &Scores) {
+        let (x, y, yaw) = (self.pose.x, self.pose.y, self.pose.yaw);
+        let fov = crate::math::deg(self.cam.hfov_deg) as f32;
+        if let Some(v) = s.go_forward {
+            self.values
+                .project_cone(&self.map.cone, fov, v as f32, &mut self.log);
+        }
+        for (score, offset) in [
+            (s.go_backward, PI),
+            (s.turn_left, PI / 2.0),
+            (s.turn_right, -PI / 2.0),
+        ] {
+            if let Some(v) = score {
+                self.values
+                    .project_sector(x, y, yaw, offset, v as f32, &mut self.log);
+            }
+        }
+    }
+
+    /// A forward move that did not move: the cells just ahead are blocked.
+    fn mark_blocked_ahead(&mut self) {
+        let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
+        let ahead = self.cfg.obstacle.agent_radius + 0.07;
+        for k in -2..=2 {
+            let lat = k as f64 * 0.05;
+            let (x, y) = (
+                self.pose.x + c * ahead - s * lat,
+                self.pose.y + s * ahead + c * lat,
+            );
+            if let Some(idx) = self.map.geo.cell(x, y) {
+                self.map.add_obstacle(idx, &mut self.log);
+            }
+        }
+    }
+
+    fn ahead_is_free(&self) -> bool {
+        let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
+        [0.1, 0.2, 0.3].iter().all(|&d| {
+            self.map
+                .geo
+                .cell(self.pose.x + c * d, self.pose.y + s * d)
+                .is_some_and(|i| !self.map.is_obstacle(i))
+        })
+    }
+
+    /// The best reachable frontier for the policy; None when exploration is over.
+    fn choose_frontier(&self) -> Option<(u32, (f64, f64))> {
+        let cell_m = self.map.geo.cell_m;
+        let mut best: Option<(i64, f64, u32, (f64, f64))> = None;
+        for f in &self.frontiers.list {
+            if self
+                .exhausted
+                .iter()
+                .any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)
+            {
+                continue;
+            }
+            let Some(cost) = self.planner.cost_m(f.cell as usize, cell_m) else {
+                continue;
+            };
+            // Larger key is better: the quantised value for VLM policies, 0 for FBE.
+            let key = if self.cfg.policy.uses_vlm() {
+                let v = self.values.value_around(f.x, f.y);
+                crate::math::floor((v / self.cfg.value_tie.max(1e-6)) as f64) as i64
+            } else {
+                0
+            };
+            let better = match &best {
+                None => true,
+                Some((bk, bc, bcell, _)) => {
+                    key > *bk || (key == *bk && (cost < *bc || (cost == *bc && f.cell < *bcell)))
+                }
+            };
+            if better {
+                best = Some((key, cost, f.cell, (f.x, f.y)));
+            }
+        }
+        best.map(|(_, _, c, p)| (c, p))
+    }
+
+    fn explore_action(
+        &mut self,
+        step: u32,
+        goal: &mut Option<[f64; 2]>,
+        frontier: &mut Option<u32>,
+        fallback: &mut Option<FallbackEvent>,
+    ) -> Action {
+        for _attempt in 0..4 {
+            let mut choice = self.choose_frontier();
+            // Commitment after a flip-flop: keep the current target while it exists.
+            if step < self.commit_until {
+                if let Some(cur) = self.current {
+                    if let Some(f) = self.frontiers.list.iter().find(|f| f.cell == cur) {
+                        if self
+                            .planner
+                            .cost_m(f.cell as usize, self.map.geo.cell_m)
+                            .is_some()
+                        {
+                            choice = Some((f.cell, (f.x, f.y)));
+                        }
+                    }
+                }
+            }
+            let Some((cell, (gx, gy))) = choice else {
+                return Action::Stop;
+            };
+            let flip_flop = self.cfg.policy.uses_history() && self.flip.observe(cell);
+            if flip_flop {
+                self.commit_until = step + self.cfg.flip_flop_commit_steps;
+            }
+            self.current = Some(cell);
+            *goal = Some([gx, gy]);
+            *frontier = Some(cell);
+            let nav = self
+                .navigator
+                .step(&self.map, &mut self.planner, &self.pose, (gx, gy));
+            let action = match nav {
+                NavOutcome::Act { action } => action,
+                NavOutcome::Reached | NavOutcome::Unreachable => {
+                    // Standing on a frontier that does not go away: never pick it again.
+                    self.exhausted.push((gx, gy));
+                    continue;
+                }
+            };
+            if self.cfg.policy.uses_history() {
+                let check = history::check(
+                    &self.history.records[self.explore_from.min(self.history.records.len())..],
+                );
+                let (rule, reason) = if flip_flop {
+                    (
+                        Some("frontier_flip_flop"),
+                        "the exploration target alternated between two frontiers (A, B, A, B)"
+                            .to_string(),
+                    )
+                } else if check.oscillating {
+                    (Some("action_history"), check.reason.clone())
+                } else {
+                    (None, String::new())
+                };
+                if let Some(rule) = rule {
+                    if check.fallback == Some(Action::MoveForward)
+                        && action != Action::MoveForward
+                        && self.ahead_is_free()
+                    {
+                        *fallback = Some(FallbackEvent {
+                            rule: rule.into(),
+                            reason,
+                            replaced: action,
+                        });
+                        return Action::MoveForward;
+                    }
+                }
+            }
+            return action;
+        }
+        Action::TurnLeft
+    }
+
+    /// The approach action, or None to give up on this object.
+    fn approach_action(&mut self, goal: &mut Option<[f64; 2]>) -> Option<Action> {
+        let step = self.step;
+        let cfg = self.cfg.approach;
+        let (x, y) = (self.pose.x, self.pose.y);
+        let st = self.approach.as_mut()?;
+        let d = approach::distance_to(&st.points, x, y);
+        if d <= cfg.stop_m {
+            return Some(Action::Stop);
+        }
+        let give_up = |agent: &mut Agent| {
+            if let Some(st) = agent.approach.take() {
+                agent.rejected.push(st.centroid);
+            }
+            None
+        };
+        if step.saturating_sub(st.started) > cfg.max_steps {
+            return give_up(self);
+        }
+        loop {
+            let st = self.approach.as_mut()?;
+            let Some(&wp) = st.waypoints.get(st.next) else {
+                // Every waypoint visited: inside the success radius by our estimate → stop.
+                return if d <= 1.0 {
+                    Some(Action::Stop)
+                } else {
+                    give_up(self)
+                };
+            };
+            *goal = Some([wp.0, wp.1]);
+            match self
+                .navigator
+                .step(&self.map, &mut self.planner, &self.pose, wp)
+            {
+                NavOutcome::Act { action } => return Some(action),
+                NavOutcome::Reached | NavOutcome::Unreachable => {
+                    self.approach.as_mut()?.next += 1;
+                }
+            }
+        }
+    }
+}
+
+fn dist2(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0) * (a.0 - b.0) + (a.1 - b.1) * (a.1 - b.1)
+}
+
+fn centroid(p: &[(f64, f64)]) -> Option<(f64, f64)> {
+    if p.is_empty() {
+        return None;
+    }
+    let n = p.len() as f64;
+    Some((
+        p.iter().map(|q| q.0).sum::<f64>() / n,
+        p.iter().map(|q| q.1).sum::<f64>() / n,
+    ))
+}

@@ -1,0 +1,221 @@
+//! Frontiers: boundaries between explored navigable space and unexplored space (§II-A).
+//!
+//! A frontier cell is explored, navigable (not an obstacle, not within the agent radius of
+//! one) and has a 4-neighbour that is neither explored nor an obstacle. Frontier cells are
+//! maintained incrementally — only the cells of the step's dirty rectangle are re-examined
+//! — and kept in a sorted set, so grouping them into 8-connected components costs
+//! O(frontier cells), never O(map). Components smaller than `min_cells` are ignored. The
+//! waypoint of a frontier is its midpoint: the member cell nearest the component's
+//! centroid (ties → lower index), which lies on the frontier itself, like the arc-length
+//! midpoint VLFM uses on an open boundary.
+
+use crate::core::grid::{CellRect, MapGeometry};
+use crate::core::obstacle_map::ObstacleMap;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrontierConfig {
+    pub min_cells: usize,
+}
+
+impl Default for FrontierConfig {
+    fn default() -> Self {
+        FrontierConfig { min_cells: 6 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Frontier {
+    /// The midpoint cell: the frontier's identity and waypoint.
+    pub cell: u32,
+    pub x: f64,
+    pub y: f64,
+    pub size: u32,
+}
+
+pub struct Frontiers {
+    pub cfg: FrontierConfig,
+    flag: Vec<u8>,
+    cells: BTreeSet<u32>,
+    seen: Vec<u32>,
+    stamp: u32,
+    queue: Vec<u32>,
+    members: Vec<u32>,
+    pub list: Vec<Frontier>,
+}
+
+impl Frontiers {
+    pub fn new(geo: MapGeometry, cfg: FrontierConfig) -> Self {
+        Frontiers {
+            cfg,
+            flag: vec![0; geo.cells()],
+            cells: BTreeSet::new(),
+            seen: vec![0; geo.cells()],
+            stamp: 0,
+            queue: Vec::new(),
+            members: Vec::new(),
+            list: Vec::new(),
+        }
+    }
+
+    #[inline]
+    pub fn is_frontier(&self, idx: usize) -> bool {
+        self.flag[idx] != 0
+    }
+
+    pub fn frontier_cells(&self) -> impl Iterator<Item = u32> + '_ {
+        self.cells.iter().copied()
+    }
+
+    fn classify(map: &ObstacleMap, i: usize, j: usize) -> bool {
+        let n = map.geo.size;
+        let idx = j * n + i;
+        if !map.is_explored(idx)
+            || !map.is_navigable(idx)
+            || i == 0
+            || j == 0
+            || i + 1 >= n
+            || j + 1 >= n
+        {
+            return false;
+        }
+        [idx - 1, idx + 1, idx - n, idx + n]
+            .iter()
+            .any(|&k| !map.is_explored(k) && !map.is_obstacle(k))
+    }
+
+    /// Re-examines the cells in `rect` (the step's dirty area grown by one cell) and
+    /// recomputes the frontier list.
+    pub fn update(&mut self, map: &ObstacleMap, rect: CellRect) {
+        let rect = rect.grow(1, map.geo.size);
+        let n = map.geo.size;
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                let idx = j * n + i;
+                let f = Self::classify(map, i, j);
+                if f != (self.flag[idx] != 0) {
+                    self.flag[idx] = f as u8;
+                    if f {
+                        self.cells.insert(idx as u32);
+                    } else {
+                        self.cells.remove(&(idx as u32));
+                    }
+                }
+            }
+        }
+        self.group(map.geo);
+    }
+
+    fn group(&mut self, geo: MapGeometry) {
+        self.list.clear();
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.seen.iter_mut().for_each(|s| *s = 0);
+            self.stamp = 1;
+        }
+        let n = geo.size as i64;
+        let cells: Vec<u32> = self.cells.iter().copied().collect();
+        for &start in &cells {
+            if self.seen[start as usize] == self.stamp {
+                continue;
+            }
+            self.queue.clear();
+            self.members.clear();
+            self.queue.push(start);
+            self.seen[start as usize] = self.stamp;
+            while let Some(c) = self.queue.pop() {
+                self.members.push(c);
+                let (ci, cj) = (c as i64 % n, c as i64 / n);
+                for dj in -1..=1 {
+                    for di in -1..=1 {
+                        let (ni, nj) = (ci + di, cj + dj);
+                        if (di == 0 && dj == 0) || ni < 0 || nj < 0 || ni >= n || nj >= n {
+                            continue;
+                        }
+                        let k = (nj * n + ni) as usize;
+                        if self.flag[k] != 0 && self.seen[k] != self.stamp {
+                            self.seen[k] = self.stamp;
+                            self.queue.push(k as u32);
+                        }
+                    }
+                }
+            }
+            if self.members.len() < self.cfg.min_cells {
+                continue;
+            }
+            // Integer centroid arithmetic: exact and order-independent.
+            let (mut si, mut sj) = (0i64, 0i64);
+            for &m in &self.members {
+                si += m as i64 % n;
+                sj += m as i64 / n;
+            }
+            let k = self.members.len() as i64;
+            let best = *self
+                .members
+                .iter()
+                .min_by_key(|&&m| {
+                    let (mi, mj) = (m as i64 % n, m as i64 / n);
+                    let (di, dj) = (mi * k - si, mj * k - sj);
+                    (di * di + dj * dj, m)
+                })
+                .expect("component is not empty");
+            let (x, y) = geo.center(best as usize);
+            self.list.push(Frontier {
+                cell: best,
+                x,
+                y,
+                size: self.members.len() as u32,
+            });
+        }
+        self.list.sort_by_key(|f| f.cell);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::grid::ChangeLog;
+    use crate::core::obstacle_map::ObstacleConfig;
+
+    #[test]
+    fn an_explored_disc_has_one_ring_frontier() {
+        let geo = MapGeometry {
+            size: 100,
+            cell_m: 0.05,
+        };
+        let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+        let mut log = ChangeLog::default();
+        m.mark_free_disc(0.0, 0.0, 1.0, &mut log);
+        let mut f = Frontiers::new(geo, FrontierConfig::default());
+        f.update(&m, m.known.unwrap());
+        assert_eq!(f.list.len(), 1);
+        let fr = &f.list[0];
+        // The midpoint lies on the ring, about 1 m from the centre.
+        let r = (fr.x * fr.x + fr.y * fr.y).sqrt();
+        assert!((r - 1.0).abs() < 0.1, "midpoint at radius {r}");
+    }
+
+    #[test]
+    fn walls_close_frontiers() {
+        let geo = MapGeometry {
+            size: 100,
+            cell_m: 0.05,
+        };
+        let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+        let mut log = ChangeLog::default();
+        m.mark_free_disc(0.0, 0.0, 1.0, &mut log);
+        // A ring of obstacles just outside the explored disc closes everything.
+        for k in 0..720 {
+            let a = k as f64 * std::f64::consts::TAU / 720.0;
+            for r in [1.05, 1.1] {
+                if let Some(idx) = geo.cell(r * a.cos(), r * a.sin()) {
+                    m.add_obstacle(idx, &mut log);
+                }
+            }
+        }
+        let mut f = Frontiers::new(geo, FrontierConfig::default());
+        f.update(&m, m.known.unwrap());
+        assert!(f.list.is_empty(), "{:?}", f.list);
+    }
+}

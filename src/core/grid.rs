@@ -1,0 +1,131 @@
+//! Map geometry shared by every map layer: a square grid centred on the episode start.
+//!
+//! Cell (i, j) covers x ∈ [(i − N/2)·s, (i − N/2 + 1)·s), y likewise, in the odometry frame
+//! (x forward at the start, y left). Index = j·N + i. The default (1000 cells at 5 cm,
+//! 50 m × 50 m) is VLFM's map.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MapGeometry {
+    pub size: usize,
+    pub cell_m: f64,
+}
+
+impl Default for MapGeometry {
+    fn default() -> Self {
+        MapGeometry {
+            size: 1000,
+            cell_m: 0.05,
+        }
+    }
+}
+
+impl MapGeometry {
+    #[inline]
+    pub fn cells(&self) -> usize {
+        self.size * self.size
+    }
+    #[inline]
+    pub fn half(&self) -> f64 {
+        self.size as f64 / 2.0
+    }
+    /// Cell coordinates of a point, or None outside the map.
+    #[inline]
+    pub fn cell_ij(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let i = crate::math::floor(x / self.cell_m + self.half());
+        let j = crate::math::floor(y / self.cell_m + self.half());
+        if i < 0.0 || j < 0.0 || i >= self.size as f64 || j >= self.size as f64 {
+            None
+        } else {
+            Some((i as usize, j as usize))
+        }
+    }
+    #[inline]
+    pub fn cell(&self, x: f64, y: f64) -> Option<usize> {
+        self.cell_ij(x, y).map(|(i, j)| j * self.size + i)
+    }
+    #[inline]
+    pub fn center_ij(&self, i: usize, j: usize) -> (f64, f64) {
+        (
+            (i as f64 - self.half() + 0.5) * self.cell_m,
+            (j as f64 - self.half() + 0.5) * self.cell_m,
+        )
+    }
+    #[inline]
+    pub fn center(&self, idx: usize) -> (f64, f64) {
+        self.center_ij(idx % self.size, idx / self.size)
+    }
+    /// The cell rectangle covering a disc, clipped to the map.
+    pub fn rect_around(&self, x: f64, y: f64, r: f64) -> CellRect {
+        let s = self.size as i64;
+        let f = |v: f64| crate::math::floor(v / self.cell_m + self.half()) as i64;
+        CellRect {
+            i0: f(x - r).clamp(0, s - 1) as usize,
+            j0: f(y - r).clamp(0, s - 1) as usize,
+            i1: f(x + r).clamp(0, s - 1) as usize,
+            j1: f(y + r).clamp(0, s - 1) as usize,
+        }
+    }
+}
+
+/// An inclusive rectangle of cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CellRect {
+    pub i0: usize,
+    pub j0: usize,
+    pub i1: usize,
+    pub j1: usize,
+}
+
+impl CellRect {
+    pub fn union(&self, o: &CellRect) -> CellRect {
+        CellRect {
+            i0: self.i0.min(o.i0),
+            j0: self.j0.min(o.j0),
+            i1: self.i1.max(o.i1),
+            j1: self.j1.max(o.j1),
+        }
+    }
+    pub fn grow(&self, m: usize, size: usize) -> CellRect {
+        CellRect {
+            i0: self.i0.saturating_sub(m),
+            j0: self.j0.saturating_sub(m),
+            i1: (self.i1 + m).min(size - 1),
+            j1: (self.j1 + m).min(size - 1),
+        }
+    }
+    pub fn contains(&self, i: usize, j: usize) -> bool {
+        i >= self.i0 && i <= self.i1 && j >= self.j0 && j <= self.j1
+    }
+}
+
+/// Everything the maps changed during one step, in a canonical byte form, for the state
+/// hash (DESIGN.md §2). Hashing the change rather than the whole map keeps the hash chain
+/// O(cells touched) per step; by induction over the chain each link still commits to the
+/// complete map state, since every map starts empty.
+#[derive(Debug, Default, Clone)]
+pub struct ChangeLog {
+    pub bytes: Vec<u8>,
+}
+
+impl ChangeLog {
+    pub const OBSTACLE: u8 = 1;
+    pub const EXPLORED: u8 = 2;
+    pub const VALUE: u8 = 3;
+    #[inline]
+    pub fn cell(&mut self, tag: u8, idx: usize) {
+        self.bytes.push(tag);
+        self.bytes.extend_from_slice(&(idx as u32).to_le_bytes());
+    }
+    #[inline]
+    pub fn value(&mut self, idx: usize, v: f32, c: f32) {
+        self.bytes.push(Self::VALUE);
+        self.bytes.extend_from_slice(&(idx as u32).to_le_bytes());
+        self.bytes.extend_from_slice(&v.to_bits().to_le_bytes());
+        self.bytes.extend_from_slice(&c.to_bits().to_le_bytes());
+    }
+    pub fn clear(&mut self) {
+        self.bytes.clear();
+    }
+}

@@ -1,0 +1,15 @@
+//! The agent core, pure (DESIGN.md §1–2): no I/O, no clocks, no threads, no OS
+//! randomness, no hash-ordered containers, transcendental math through `libm` only.
+//! One paper concept per module.
+
+pub mod action;
+pub mod agent;
+pub mod approach;
+pub mod frontier;
+pub mod grid;
+pub mod history;
+pub mod navigator;
+pub mod obstacle_map;
+pub mod value_map;
+
+pub use agent::{Agent, AgentConfig, Phase, Policy, StepRecord};

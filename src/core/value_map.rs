@@ -1,0 +1,246 @@
+//! The semantic value map (paper §II-B, Eq. 1–3).
+//!
+//! Each VLM reply gives four direction scores. `go forward` is projected onto the cells of
+//! the current view cone (clipped by obstacles, from depth — see
+//! [`crate::core::obstacle_map`]); `go backward`, `turn left` and `turn right` onto
+//! sectors centred at heading +180°, +90° and −90°, of configurable radius and width. Each
+//! projected cell gets the confidence of Eq. (1),
+//! `c(d, θ) = exp(−λ d) · cos²(θ / (θ_fov/2) · π/2)`, with θ measured from the axis of the
+//! cone or sector and θ_fov its width, and is fused with what the cell held by Eq. (2)–(3).
+//! Fusion touches only the cells just projected — never the whole map.
+//!
+//! All arithmetic is f32 with `libm` transcendental functions, so values are bit-identical
+//! across machines.
+
+use crate::core::grid::{ChangeLog, MapGeometry};
+use crate::core::obstacle_map::ConeCell;
+use crate::math::{atan2, cos, sin};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ValueMapConfig {
+    /// λ of Eq. (1), per metre.
+    pub lambda: f32,
+    /// Radius of the backward / left / right sectors, metres.
+    pub sector_radius_m: f64,
+    /// Full angular width of those sectors, degrees (θ_fov of Eq. (1) for them).
+    pub sector_width_deg: f64,
+    /// Frontier value = mean value of observed cells within this radius of its midpoint.
+    pub frontier_radius_m: f64,
+}
+
+impl Default for ValueMapConfig {
+    fn default() -> Self {
+        ValueMapConfig {
+            lambda: 0.2,
+            sector_radius_m: 2.5,
+            sector_width_deg: 90.0,
+            frontier_radius_m: 0.5,
+        }
+    }
+}
+
+/// Eq. (1): confidence of a point at distance `d` (m) and angle `theta` (rad) from the
+/// axis of a view of full width `fov` (rad). Zero outside the view.
+#[inline]
+pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
+    let half = fov * 0.5;
+    if theta.abs() > half {
+        return 0.0;
+    }
+    let a = crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2);
+    crate::math::expf(-lambda * d) * a * a
+}
+
+/// Eq. (2)–(3): confidence-weighted fusion of a new observation into a cell.
+/// Returns the previous state unchanged when both confidences are zero.
+#[inline]
+pub fn fuse(v_prev: f32, c_prev: f32, v_curr: f32, c_curr: f32) -> (f32, f32) {
+    let s = c_curr + c_prev;
+    if s <= 0.0 {
+        return (v_prev, c_prev);
+    }
+    (
+        (c_curr * v_curr + c_prev * v_prev) / s,
+        (c_curr * c_curr + c_prev * c_prev) / s,
+    )
+}
+
+/// Which direction a score belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Direction {
+    Forward,
+    Backward,
+    Left,
+    Right,
+}
+
+pub struct ValueMap {
+    pub geo: MapGeometry,
+    pub cfg: ValueMapConfig,
+    value: Vec<f32>,
+    conf: Vec<f32>,
+}
+
+impl ValueMap {
+    pub fn new(geo: MapGeometry, cfg: ValueMapConfig) -> Self {
+        ValueMap {
+            geo,
+            cfg,
+            value: vec![0.0; geo.cells()],
+            conf: vec![0.0; geo.cells()],
+        }
+    }
+
+    #[inline]
+    pub fn value(&self, idx: usize) -> f32 {
+        self.value[idx]
+    }
+    #[inline]
+    pub fn conf(&self, idx: usize) -> f32 {
+        self.conf[idx]
+    }
+
+    #[inline]
+    fn fuse_cell(&mut self, idx: usize, v: f32, c: f32, log: &mut ChangeLog) {
+        if c <= 0.0 {
+            return;
+        }
+        let (nv, nc) = fuse(self.value[idx], self.conf[idx], v, c);
+        self.value[idx] = nv;
+        self.conf[idx] = nc;
+        log.value(idx, nv, nc);
+    }
+
+    /// Projects the forward score onto the view cone's cells.
+    pub fn project_cone(
+        &mut self,
+        cone: &[ConeCell],
+        hfov_rad: f32,
+        score: f32,
+        log: &mut ChangeLog,
+    ) {
+        let lambda = self.cfg.lambda;
+        for cell in cone {
+            let c = confidence(cell.dist, cell.angle, hfov_rad, lambda);
+            self.fuse_cell(cell.idx as usize, score, c, log);
+        }
+    }
+
+    /// Projects a score onto the sector centred at `yaw + offset` around (x, y).
+    pub fn project_sector(
+        &mut self,
+        x: f64,
+        y: f64,
+        yaw: f64,
+        offset: f64,
+        score: f32,
+        log: &mut ChangeLog,
+    ) {
+        let r = self.cfg.sector_radius_m;
+        let width = crate::math::deg(self.cfg.sector_width_deg);
+        let half = width / 2.0;
+        let cos_half = cos(half);
+        let axis = yaw + offset;
+        let (ax, ay) = (cos(axis), sin(axis));
+        let rect = self.geo.rect_around(x, y, r);
+        let lambda = self.cfg.lambda;
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                let (cx, cy) = self.geo.center_ij(i, j);
+                let (dx, dy) = (cx - x, cy - y);
+                let d2 = dx * dx + dy * dy;
+                if d2 > r * r || d2 < 1e-12 {
+                    continue;
+                }
+                let d = d2.sqrt();
+                let along = dx * ax + dy * ay;
+                // Cheap inside test first; the angle only for cells inside.
+                if along < d * cos_half {
+                    continue;
+                }
+                let across = -dx * ay + dy * ax;
+                let theta = atan2(across, along);
+                let c = confidence(d as f32, theta as f32, width as f32, lambda);
+                self.fuse_cell(j * self.geo.size + i, score, c, log);
+            }
+        }
+    }
+
+    /// Mean value of observed cells (confidence > 0) within the frontier radius of (x, y);
+    /// 0 when none was observed.
+    pub fn value_around(&self, x: f64, y: f64) -> f32 {
+        let r = self.cfg.frontier_radius_m;
+        let rect = self.geo.rect_around(x, y, r);
+        let (mut sum, mut n) = (0.0f64, 0u32);
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                let (cx, cy) = self.geo.center_ij(i, j);
+                if (cx - x) * (cx - x) + (cy - y) * (cy - y) > r * r {
+                    continue;
+                }
+                let idx = j * self.geo.size + i;
+                if self.conf[idx] > 0.0 {
+                    sum += self.value[idx] as f64;
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 {
+            0.0
+        } else {
+            (sum / n as f64) as f32
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eq1_known_values() {
+        let fov = 79f32.to_radians();
+        // On the axis at distance 0: full confidence.
+        assert_eq!(confidence(0.0, 0.0, fov, 0.2), 1.0);
+        // exp(−0.2·2) on the axis.
+        assert!((confidence(2.0, 0.0, fov, 0.2) - (-0.4f32).exp()).abs() < 1e-6);
+        // Half way to the edge: cos²(π/4) = 0.5.
+        assert!((confidence(0.0, fov / 4.0, fov, 0.2) - 0.5).abs() < 1e-6);
+        // At the edge and beyond: 0.
+        assert!(confidence(1.0, fov / 2.0, fov, 0.2) < 1e-6);
+        assert_eq!(confidence(1.0, fov, fov, 0.2), 0.0);
+    }
+
+    #[test]
+    fn eq2_eq3_fusion() {
+        // Equal confidences average the values; confidence stays.
+        let (v, c) = fuse(0.2, 0.5, 0.8, 0.5);
+        assert!((v - 0.5).abs() < 1e-6 && (c - 0.5).abs() < 1e-6);
+        // A more confident re-observation pulls the value toward it.
+        let (v, c) = fuse(0.2, 0.25, 0.8, 0.75);
+        assert!((v - 0.65).abs() < 1e-6, "{v}");
+        assert!((c - 0.625).abs() < 1e-6, "{c}");
+        // An empty cell takes the observation as it is.
+        assert_eq!(fuse(0.0, 0.0, 0.7, 0.3), (0.7, 0.3));
+        // Zero confidence changes nothing.
+        assert_eq!(fuse(0.4, 0.2, 0.9, 0.0), (0.4, 0.2));
+    }
+
+    #[test]
+    fn sectors_point_where_they_should() {
+        let geo = MapGeometry {
+            size: 200,
+            cell_m: 0.05,
+        };
+        let mut vm = ValueMap::new(geo, ValueMapConfig::default());
+        let mut log = ChangeLog::default();
+        vm.project_sector(0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.9, &mut log);
+        let left = geo.cell(0.0, 1.0).unwrap();
+        let right = geo.cell(0.0, -1.0).unwrap();
+        assert!((vm.value(left) - 0.9).abs() < 1e-6 && vm.conf(left) > 0.5);
+        assert_eq!(vm.conf(right), 0.0);
+        assert!(vm.value_around(0.0, 1.0) > 0.89);
+        assert_eq!(vm.value_around(0.0, -1.0), 0.0);
+    }
+}

@@ -1,0 +1,206 @@
+//! Episode sets: `builtin:N@SEED` (generated) or a JSON file.
+//!
+//! Generation is a pure function of (N, SEED): episode i draws its scene seed, target
+//! category (among those present in that house) and start pose (a random navigable cell
+//! from which the success region is reachable, at least 1.5 m geodesic away, random yaw)
+//! from a ChaCha8 stream seeded by SEED.
+
+use crate::math::{Pose2, TAU};
+use crate::sim::category::Category;
+use crate::sim::scene::Scene;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeSpec {
+    pub id: String,
+    pub scene_seed: u64,
+    pub target: Category,
+    pub start: Pose2,
+    /// Geodesic start → success-region distance (ℓ of SPL), metres.
+    #[serde(default)]
+    pub geodesic_distance: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSet {
+    /// How the set was made (`builtin:N@SEED` or the file it came from).
+    pub source: String,
+    pub episodes: Vec<EpisodeSpec>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error("bad episode set `{0}`: expected builtin:N@SEED (e.g. builtin:20@7) or a path to a .json file")]
+    BadSpec(String),
+    #[error("cannot read episode file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("episode file {path} does not parse: {message}")]
+    Parse { path: String, message: String },
+    #[error("episode file {path}: episode `{id}`: {message}")]
+    Invalid {
+        path: String,
+        id: String,
+        message: String,
+    },
+}
+
+impl EpisodeSet {
+    /// Parses `builtin:N@SEED` or reads a JSON file (a set object or a bare array).
+    pub fn from_arg(arg: &str) -> Result<EpisodeSet, EpisodeError> {
+        if let Some(rest) = arg.strip_prefix("builtin:") {
+            let (n, seed) = rest
+                .split_once('@')
+                .ok_or_else(|| EpisodeError::BadSpec(arg.into()))?;
+            let n: usize = n.parse().map_err(|_| EpisodeError::BadSpec(arg.into()))?;
+            let seed: u64 = seed
+                .parse()
+                .map_err(|_| EpisodeError::BadSpec(arg.into()))?;
+            if n == 0 || n > 100_000 {
+                return Err(EpisodeError::BadSpec(arg.into()));
+            }
+            return Ok(generate(n, seed));
+        }
+        if !arg.ends_with(".json") && !Path::new(arg).exists() {
+            return Err(EpisodeError::BadSpec(arg.into()));
+        }
+        read_file(Path::new(arg))
+    }
+}
+
+fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| EpisodeError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| EpisodeError::Parse {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+    #[derive(Deserialize)]
+    struct SetShape {
+        episodes: Vec<EpisodeSpec>,
+    }
+    let episodes: Vec<EpisodeSpec> = if value.is_array() {
+        serde_json::from_value(value)
+    } else {
+        serde_json::from_value::<SetShape>(value).map(|s| s.episodes)
+    }
+    .map_err(|e| EpisodeError::Parse {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
+    for e in &episodes {
+        if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite()) {
+            return Err(EpisodeError::Invalid {
+                path: p.clone(),
+                id: e.id.clone(),
+                message: "start pose is not finite".into(),
+            });
+        }
+        let scene = Scene::generate(e.scene_seed);
+        if scene.house.objects_of(e.target.class()).next().is_none() {
+            return Err(EpisodeError::Invalid {
+                path: p.clone(),
+                id: e.id.clone(),
+                message: format!("scene {} has no {}", e.scene_seed, e.target),
+            });
+        }
+        if !scene.disc_free(e.start.x, e.start.y) {
+            return Err(EpisodeError::Invalid {
+                path: p.clone(),
+                id: e.id.clone(),
+                message: "start pose is not on a navigable cell".into(),
+            });
+        }
+    }
+    Ok(EpisodeSet {
+        source: p,
+        episodes,
+    })
+}
+
+/// Generates `builtin:N@SEED`.
+pub fn generate(n: usize, seed: u64) -> EpisodeSet {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut episodes = Vec::with_capacity(n);
+    while episodes.len() < n {
+        let scene_seed: u64 = rng.random();
+        let scene = Scene::generate(scene_seed);
+        let present: Vec<Category> = Category::ALL
+            .into_iter()
+            .filter(|c| scene.house.objects_of(c.class()).next().is_some())
+            .collect();
+        if present.is_empty() {
+            continue;
+        }
+        let target = present[rng.random_range(0..present.len())];
+        let field = scene.goal_field(target);
+        let nav = &scene.nav;
+        let candidates: Vec<usize> = (0..nav.free.len())
+            .filter(|&i| nav.free[i] && field.dist[i].is_finite() && field.dist[i] >= 1.5)
+            .collect();
+        if candidates.is_empty() {
+            continue;
+        }
+        let c = candidates[rng.random_range(0..candidates.len())];
+        let (x, y) = nav.center(c);
+        let yaw = (rng.random::<f64>() * TAU * 1000.0).round() / 1000.0 - crate::math::PI;
+        let i = episodes.len();
+        episodes.push(EpisodeSpec {
+            id: format!("builtin-{seed}-{i:04}"),
+            scene_seed,
+            target,
+            start: Pose2::new(
+                (x * 1000.0).round() / 1000.0,
+                (y * 1000.0).round() / 1000.0,
+                yaw,
+            ),
+            geodesic_distance: (field.dist[c] * 1000.0).round() / 1000.0,
+        });
+    }
+    EpisodeSet {
+        source: format!("builtin:{n}@{seed}"),
+        episodes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generation_is_deterministic() {
+        let a = serde_json::to_string(&generate(5, 9)).unwrap();
+        let b = serde_json::to_string(&generate(5, 9)).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, serde_json::to_string(&generate(5, 10)).unwrap());
+        // A prefix of a larger set is the smaller set.
+        let big = generate(8, 9);
+        assert_eq!(big.episodes[..5], generate(5, 9).episodes[..]);
+    }
+
+    #[test]
+    fn bad_specs_are_errors() {
+        for bad in [
+            "builtin:x@y",
+            "builtin:5",
+            "builtin:0@1",
+            "builtin:-3@1",
+            "nonsense",
+        ] {
+            assert!(
+                matches!(EpisodeSet::from_arg(bad), Err(EpisodeError::BadSpec(_))),
+                "{bad}"
+            );
+        }
+    }
+}

@@ -1,0 +1,167 @@
+//! The environment boundary: what the agent observes and what it can do.
+//!
+//! An [`Env`] yields [`Observation`]s (an RGB-D frame with an optional semantic image, and
+//! odometry relative to the episode start) and executes [`Action`]s. Ground-truth episode
+//! measures (success, SPL's shortest path, distance to goal) come from the environment,
+//! never from the agent. The builtin simulator, a Habitat bridge and a trace replayer all
+//! implement this trait; the agent cannot tell them apart.
+
+use crate::core::action::Action;
+use crate::math::Pose2;
+use serde::{Deserialize, Serialize};
+use std::sync::{Arc, OnceLock};
+
+/// A pinhole RGB-D camera (Habitat HM3D defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraSpec {
+    pub width: u32,
+    pub height: u32,
+    pub hfov_deg: f64,
+    /// Camera height above the floor, metres.
+    pub height_m: f64,
+    pub min_depth: f64,
+    pub max_depth: f64,
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        CameraSpec {
+            width: 640,
+            height: 480,
+            hfov_deg: 79.0,
+            height_m: 0.88,
+            min_depth: 0.5,
+            max_depth: 5.0,
+        }
+    }
+}
+
+impl CameraSpec {
+    pub fn with_resolution(width: u32, height: u32) -> Self {
+        CameraSpec {
+            width,
+            height,
+            ..Default::default()
+        }
+    }
+    /// Focal length in pixels, fx = fy = W / (2 tan(HFOV/2)).
+    pub fn focal(&self) -> f64 {
+        self.width as f64 / (2.0 * crate::math::tan(crate::math::deg(self.hfov_deg) / 2.0))
+    }
+    pub fn cx(&self) -> f64 {
+        self.width as f64 / 2.0
+    }
+    pub fn cy(&self) -> f64 {
+        self.height as f64 / 2.0
+    }
+    pub fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+}
+
+/// One sensor frame. Depth is z-depth in metres, clipped to `[min_depth, max_depth]` as
+/// Habitat's depth sensor reports it (no return → `max_depth`); a value of 0 marks a hole
+/// (some real sensors and bridges report them; the builtin simulator never does).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Row-major RGB, 3 bytes per pixel.
+    pub rgb: Vec<u8>,
+    pub depth: Vec<f32>,
+    /// Per-pixel semantics ([`crate::sim::category::Semantic::encode`]); only simulated
+    /// oracles read it, the agent never does.
+    pub semantic: Option<Vec<u32>>,
+    #[serde(skip)]
+    rgb_sha: OnceLock<[u8; 32]>,
+}
+
+impl Frame {
+    pub fn new(
+        width: u32,
+        height: u32,
+        rgb: Vec<u8>,
+        depth: Vec<f32>,
+        semantic: Option<Vec<u32>>,
+    ) -> Self {
+        Frame {
+            width,
+            height,
+            rgb,
+            depth,
+            semantic,
+            rgb_sha: OnceLock::new(),
+        }
+    }
+    pub fn blank(width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        Frame::new(
+            width,
+            height,
+            vec![0; n * 3],
+            vec![0.0; n],
+            Some(vec![0; n]),
+        )
+    }
+    /// sha256 of the raw RGB pixels (not of any compressed encoding): the image part of
+    /// every request key. Computed once per frame.
+    pub fn rgb_sha256(&self) -> [u8; 32] {
+        *self.rgb_sha.get_or_init(|| {
+            use sha2::Digest;
+            let mut h = sha2::Sha256::new();
+            h.update(self.width.to_le_bytes());
+            h.update(self.height.to_le_bytes());
+            h.update(&self.rgb);
+            h.finalize().into()
+        })
+    }
+    pub fn rgb_sha256_hex(&self) -> String {
+        hex::encode(self.rgb_sha256())
+    }
+    /// Resets the cached pixel hash after the pixels were rewritten in place.
+    pub fn invalidate(&mut self) {
+        self.rgb_sha = OnceLock::new();
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Observation {
+    /// Steps executed so far in the episode (0 after reset).
+    pub step: u32,
+    pub frame: Arc<Frame>,
+    /// Pose relative to the episode start (x forward at the start, y left, yaw CCW).
+    pub odometry: Pose2,
+}
+
+/// Ground-truth measures of a finished (or running) episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMeasures {
+    pub success: bool,
+    pub called_stop: bool,
+    pub steps: u32,
+    pub path_length: f64,
+    /// ℓ: geodesic distance from the start to the success region.
+    pub geodesic_start: f64,
+    /// Geodesic distance from the current position to the success region.
+    pub distance_to_goal: f64,
+    /// Euclidean distance to the nearest target instance's footprint.
+    pub euclidean_to_goal: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("the episode is over (stop was called or the step limit reached)")]
+    EpisodeOver,
+    #[error("environment failure: {0}")]
+    Failed(String),
+}
+
+pub trait Env {
+    fn camera(&self) -> CameraSpec;
+    fn reset(&mut self) -> Result<Observation, EnvError>;
+    /// Executes one action. `Stop` ends the episode and returns the last observation.
+    fn step(&mut self, action: Action) -> Result<Observation, EnvError>;
+    fn measures(&self) -> EpisodeMeasures;
+    /// True world pose, for pictures and evaluation only; the agent never sees it.
+    fn true_pose(&self) -> Pose2;
+}

@@ -1,0 +1,149 @@
+//! Prompt templates: plain text in `prompts/`, embedded in the binary as defaults and
+//! overridable with `--prompts DIR`. A template's sha256 (of its exact bytes) is part of
+//! every request made with it, so editing a prompt changes every request key.
+//!
+//! Syntax: `{target}` is the target's prompt name (the paper's "couch" for `sofa`),
+//! `{history}` the last N actions, oldest first, comma separated. Lines between `{#history}`
+//! and `{/history}` are kept only when the policy uses history (the `no-history` ablation
+//! drops them). Nothing else is special.
+
+use crate::core::history::ActionHistory;
+use crate::math::sha256_hex;
+use crate::sim::category::Category;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const ACTION_SCORES_DEFAULT: &str = include_str!("../../../prompts/action_scores.txt");
+pub const VERIFY_DEFAULT: &str = include_str!("../../../prompts/verify.txt");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Template {
+    pub name: String,
+    pub text: String,
+    pub sha256: String,
+}
+
+impl Template {
+    pub fn new(name: &str, text: &str) -> Self {
+        Template {
+            name: name.into(),
+            text: text.into(),
+            sha256: sha256_hex(text.as_bytes()),
+        }
+    }
+
+    /// Renders the template. `history = None` drops the `{#history}` block.
+    pub fn render(&self, target: Category, history: Option<&str>) -> String {
+        let mut out = String::with_capacity(self.text.len() + 64);
+        let mut in_block = false;
+        for line in self.text.split_inclusive('\n') {
+            let t = line.trim();
+            if t == "{#history}" {
+                in_block = true;
+                continue;
+            }
+            if t == "{/history}" {
+                in_block = false;
+                continue;
+            }
+            if in_block && history.is_none() {
+                continue;
+            }
+            out.push_str(line);
+        }
+        out.replace("{target}", target.prompt_name())
+            .replace("{history}", history.unwrap_or(""))
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Prompts {
+    pub action_scores: Template,
+    pub verify: Template,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PromptError {
+    #[error("cannot read prompt template {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("prompt directory {0} holds neither action_scores.txt nor verify.txt")]
+    Empty(String),
+}
+
+impl Default for Prompts {
+    fn default() -> Self {
+        Prompts {
+            action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT),
+            verify: Template::new("verify", VERIFY_DEFAULT),
+        }
+    }
+}
+
+impl Prompts {
+    /// Loads `action_scores.txt` and `verify.txt` from `dir`; a missing file keeps the
+    /// embedded default.
+    pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
+        let mut p = Prompts::default();
+        let mut found = false;
+        for (name, slot) in [
+            ("action_scores", &mut p.action_scores),
+            ("verify", &mut p.verify),
+        ] {
+            let path = dir.join(format!("{name}.txt"));
+            match std::fs::read_to_string(&path) {
+                Ok(text) => {
+                    *slot = Template::new(name, &text);
+                    found = true;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(source) => {
+                    return Err(PromptError::Read {
+                        path: path.display().to_string(),
+                        source,
+                    })
+                }
+            }
+        }
+        if !found {
+            return Err(PromptError::Empty(dir.display().to_string()));
+        }
+        Ok(p)
+    }
+
+    pub fn render_action_scores(
+        &self,
+        target: Category,
+        history: Option<(&ActionHistory, usize)>,
+    ) -> String {
+        let h = history.map(|(h, n)| h.render(n));
+        self.action_scores.render(target, h.as_deref())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::action::Action;
+
+    #[test]
+    fn history_block_is_optional() {
+        let p = Prompts::default();
+        let mut h = ActionHistory::default();
+        h.push(Action::TurnLeft, false);
+        h.push(Action::MoveForward, true);
+        let with = p.render_action_scores(Category::Sofa, Some((&h, 10)));
+        assert!(with.contains("in search of a couch"));
+        assert!(with.contains("oldest first, were: turn_left, move_forward."));
+        assert!(with.contains("Avoid suggesting actions that contradict previous observations"));
+        assert!(with.contains(
+            "Maintain forward progress toward corridor exits and avoid repetitive actions."
+        ));
+        let without = p.render_action_scores(Category::Sofa, None);
+        assert!(!without.contains("last actions") && !without.contains("Avoid suggesting"));
+        assert!(without.contains("Maintain forward progress"));
+        assert!(!with.contains('{') && !without.contains('{'));
+    }
+}

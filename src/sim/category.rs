@@ -1,0 +1,327 @@
+//! Object classes, the six HM3D ObjectNav target categories, room types, and the
+//! per-pixel semantic encoding shared by the simulator and the simulated oracles.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// The six HM3D ObjectNav target categories (the paper's "couch" is `sofa`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Category {
+    Chair,
+    Bed,
+    Plant,
+    Toilet,
+    TvMonitor,
+    Sofa,
+}
+
+impl Category {
+    pub const ALL: [Category; 6] = [
+        Category::Chair,
+        Category::Bed,
+        Category::Plant,
+        Category::Toilet,
+        Category::TvMonitor,
+        Category::Sofa,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Category::Chair => "chair",
+            Category::Bed => "bed",
+            Category::Plant => "plant",
+            Category::Toilet => "toilet",
+            Category::TvMonitor => "tv_monitor",
+            Category::Sofa => "sofa",
+        }
+    }
+    /// The word used in prompts (the paper's Listing 1 says "couch").
+    pub fn prompt_name(self) -> &'static str {
+        match self {
+            Category::Chair => "chair",
+            Category::Bed => "bed",
+            Category::Plant => "potted plant",
+            Category::Toilet => "toilet",
+            Category::TvMonitor => "tv",
+            Category::Sofa => "couch",
+        }
+    }
+    pub fn class(self) -> ObjectClass {
+        match self {
+            Category::Chair => ObjectClass::Chair,
+            Category::Bed => ObjectClass::Bed,
+            Category::Plant => ObjectClass::Plant,
+            Category::Toilet => ObjectClass::Toilet,
+            Category::TvMonitor => ObjectClass::TvMonitor,
+            Category::Sofa => ObjectClass::Sofa,
+        }
+    }
+}
+
+impl fmt::Display for Category {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("unknown category `{0}` (expected one of: chair, bed, plant, toilet, tv_monitor, sofa)")]
+pub struct UnknownCategory(pub String);
+
+impl FromStr for Category {
+    type Err = UnknownCategory;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Category::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| UnknownCategory(s.to_string()))
+    }
+}
+
+/// Every object class the simulator places: the six targets and the distractors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectClass {
+    Chair,
+    Bed,
+    Plant,
+    Toilet,
+    TvMonitor,
+    Sofa,
+    Table,
+    Cabinet,
+    Sink,
+    Bathtub,
+    Counter,
+    Desk,
+    Wardrobe,
+    Bookshelf,
+}
+
+impl ObjectClass {
+    pub const ALL: [ObjectClass; 14] = [
+        ObjectClass::Chair,
+        ObjectClass::Bed,
+        ObjectClass::Plant,
+        ObjectClass::Toilet,
+        ObjectClass::TvMonitor,
+        ObjectClass::Sofa,
+        ObjectClass::Table,
+        ObjectClass::Cabinet,
+        ObjectClass::Sink,
+        ObjectClass::Bathtub,
+        ObjectClass::Counter,
+        ObjectClass::Desk,
+        ObjectClass::Wardrobe,
+        ObjectClass::Bookshelf,
+    ];
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.get(c as usize).copied()
+    }
+    pub fn target(self) -> Option<Category> {
+        Category::ALL.into_iter().find(|c| c.class() == self)
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectClass::Chair => "chair",
+            ObjectClass::Bed => "bed",
+            ObjectClass::Plant => "plant",
+            ObjectClass::Toilet => "toilet",
+            ObjectClass::TvMonitor => "tv_monitor",
+            ObjectClass::Sofa => "sofa",
+            ObjectClass::Table => "table",
+            ObjectClass::Cabinet => "cabinet",
+            ObjectClass::Sink => "sink",
+            ObjectClass::Bathtub => "bathtub",
+            ObjectClass::Counter => "counter",
+            ObjectClass::Desk => "desk",
+            ObjectClass::Wardrobe => "wardrobe",
+            ObjectClass::Bookshelf => "bookshelf",
+        }
+    }
+    /// Base albedo used by the renderer and the top-down pictures.
+    pub fn color(self) -> [u8; 3] {
+        match self {
+            ObjectClass::Chair => [200, 120, 40],
+            ObjectClass::Bed => [70, 110, 200],
+            ObjectClass::Plant => [40, 160, 60],
+            ObjectClass::Toilet => [235, 235, 240],
+            ObjectClass::TvMonitor => [30, 30, 35],
+            ObjectClass::Sofa => [150, 40, 60],
+            ObjectClass::Table => [140, 95, 60],
+            ObjectClass::Cabinet => [110, 80, 55],
+            ObjectClass::Sink => [190, 200, 210],
+            ObjectClass::Bathtub => [215, 225, 230],
+            ObjectClass::Counter => [120, 120, 125],
+            ObjectClass::Desk => [160, 125, 85],
+            ObjectClass::Wardrobe => [95, 70, 50],
+            ObjectClass::Bookshelf => [130, 85, 45],
+        }
+    }
+}
+
+/// Room types of the procedural houses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RoomType {
+    LivingRoom,
+    Kitchen,
+    Bedroom,
+    Bathroom,
+    Hallway,
+    Office,
+    DiningRoom,
+}
+
+impl RoomType {
+    pub const ALL: [RoomType; 7] = [
+        RoomType::LivingRoom,
+        RoomType::Kitchen,
+        RoomType::Bedroom,
+        RoomType::Bathroom,
+        RoomType::Hallway,
+        RoomType::Office,
+        RoomType::DiningRoom,
+    ];
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.get(c as usize).copied()
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RoomType::LivingRoom => "living_room",
+            RoomType::Kitchen => "kitchen",
+            RoomType::Bedroom => "bedroom",
+            RoomType::Bathroom => "bathroom",
+            RoomType::Hallway => "hallway",
+            RoomType::Office => "office",
+            RoomType::DiningRoom => "dining_room",
+        }
+    }
+    /// Floor albedo and wall albedo: room types look different, as in real homes.
+    pub fn floor_color(self) -> [u8; 3] {
+        match self {
+            RoomType::LivingRoom => [150, 105, 65],
+            RoomType::Kitchen => [200, 200, 190],
+            RoomType::Bedroom => [120, 100, 140],
+            RoomType::Bathroom => [170, 200, 215],
+            RoomType::Hallway => [135, 130, 120],
+            RoomType::Office => [100, 110, 100],
+            RoomType::DiningRoom => [165, 120, 80],
+        }
+    }
+    pub fn wall_color(self) -> [u8; 3] {
+        match self {
+            RoomType::LivingRoom => [225, 215, 190],
+            RoomType::Kitchen => [240, 235, 200],
+            RoomType::Bedroom => [190, 205, 230],
+            RoomType::Bathroom => [210, 240, 235],
+            RoomType::Hallway => [220, 220, 220],
+            RoomType::Office => [205, 225, 200],
+            RoomType::DiningRoom => [235, 205, 190],
+        }
+    }
+    /// The floor pattern family (planks, tiles, carpet, stone).
+    pub fn floor_pattern(self) -> FloorPattern {
+        match self {
+            RoomType::LivingRoom | RoomType::DiningRoom => FloorPattern::Planks,
+            RoomType::Kitchen | RoomType::Bathroom => FloorPattern::Tiles,
+            RoomType::Bedroom | RoomType::Office => FloorPattern::Carpet,
+            RoomType::Hallway => FloorPattern::Stone,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FloorPattern {
+    Planks,
+    Tiles,
+    Carpet,
+    Stone,
+}
+
+/// What a pixel of the semantic image shows. Encoded in 32 bits per pixel as
+/// `kind << 24 | class << 16 | instance`, see [`Semantic::encode`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Semantic {
+    Void,
+    Object { class: ObjectClass, instance: u16 },
+    Floor { room: RoomType },
+    Wall { room: RoomType },
+    DoorFrame,
+    Ceiling,
+}
+
+impl Semantic {
+    pub fn encode(self) -> u32 {
+        match self {
+            Semantic::Void => 0,
+            Semantic::Object { class, instance } => {
+                (1 << 24) | ((class.code() as u32) << 16) | instance as u32
+            }
+            Semantic::Floor { room } => (2 << 24) | ((room.code() as u32) << 16),
+            Semantic::Wall { room } => (3 << 24) | ((room.code() as u32) << 16),
+            Semantic::DoorFrame => 4 << 24,
+            Semantic::Ceiling => 5 << 24,
+        }
+    }
+    pub fn decode(v: u32) -> Semantic {
+        let kind = v >> 24;
+        let class = ((v >> 16) & 0xff) as u8;
+        let inst = (v & 0xffff) as u16;
+        match kind {
+            1 => match ObjectClass::from_code(class) {
+                Some(class) => Semantic::Object {
+                    class,
+                    instance: inst,
+                },
+                None => Semantic::Void,
+            },
+            2 => RoomType::from_code(class).map_or(Semantic::Void, |room| Semantic::Floor { room }),
+            3 => RoomType::from_code(class).map_or(Semantic::Void, |room| Semantic::Wall { room }),
+            4 => Semantic::DoorFrame,
+            5 => Semantic::Ceiling,
+            _ => Semantic::Void,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn semantic_roundtrip() {
+        for s in [
+            Semantic::Void,
+            Semantic::Object {
+                class: ObjectClass::Sofa,
+                instance: 17,
+            },
+            Semantic::Floor {
+                room: RoomType::Kitchen,
+            },
+            Semantic::Wall {
+                room: RoomType::Office,
+            },
+            Semantic::DoorFrame,
+            Semantic::Ceiling,
+        ] {
+            assert_eq!(Semantic::decode(s.encode()), s);
+        }
+    }
+    #[test]
+    fn category_parse() {
+        assert_eq!(
+            "tv_monitor".parse::<Category>().unwrap(),
+            Category::TvMonitor
+        );
+        assert!("couch".parse::<Category>().is_err());
+    }
+}

@@ -1,0 +1,271 @@
+//! A generated house plus what is derived from it once: a room lookup grid and the
+//! navigability grid (agent radius inflated) with geodesic distance fields.
+//!
+//! Geodesic distances are shortest paths on the 8-connected 5 cm navigability grid
+//! (steps of 5 cm and 5√2 cm), which overestimates the true Euclidean-in-free-space
+//! shortest path by at most ≈ 8 % on diagonal-free stretches and much less in practice;
+//! they are used for SPL's ℓ and for distance-to-goal (docs/metrics.md).
+
+use crate::sim::category::{Category, RoomType};
+use crate::sim::house::{House, Rect};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+pub const AGENT_RADIUS: f64 = 0.18;
+pub const AGENT_HEIGHT: f64 = 0.88;
+pub const NAV_CELL: f64 = 0.05;
+pub const SUCCESS_RADIUS: f64 = 1.0;
+
+pub struct Scene {
+    pub house: House,
+    room_grid: Vec<u8>,
+    room_w: usize,
+    room_h: usize,
+    pub nav: NavGrid,
+}
+
+const ROOM_CELL: f64 = 0.1;
+
+impl Scene {
+    pub fn generate(seed: u64) -> Scene {
+        Scene::new(House::generate(seed))
+    }
+
+    pub fn new(house: House) -> Scene {
+        let room_w = (house.width / ROOM_CELL).ceil() as usize + 1;
+        let room_h = (house.height / ROOM_CELL).ceil() as usize + 1;
+        let mut room_grid = vec![u8::MAX; room_w * room_h];
+        for j in 0..room_h {
+            for i in 0..room_w {
+                let (x, y) = ((i as f64 + 0.5) * ROOM_CELL, (j as f64 + 0.5) * ROOM_CELL);
+                if let Some(r) = house.room_at(x, y) {
+                    room_grid[j * room_w + i] = r.kind.code();
+                }
+            }
+        }
+        let nav = NavGrid::build(&house);
+        Scene {
+            house,
+            room_grid,
+            room_w,
+            room_h,
+            nav,
+        }
+    }
+
+    /// Room type at a floor point (O(1), 10 cm lookup grid).
+    #[inline]
+    pub fn room_type_at(&self, x: f64, y: f64) -> Option<RoomType> {
+        if x < 0.0 || y < 0.0 {
+            return None;
+        }
+        let (i, j) = ((x / ROOM_CELL) as usize, (y / ROOM_CELL) as usize);
+        if i >= self.room_w || j >= self.room_h {
+            return None;
+        }
+        RoomType::from_code(self.room_grid[j * self.room_w + i])
+    }
+
+    /// True when a disc of the agent's radius at (x, y) touches nothing.
+    pub fn disc_free(&self, x: f64, y: f64) -> bool {
+        self.house
+            .blocking(AGENT_HEIGHT)
+            .all(|p| p.rect.distance(x, y) >= AGENT_RADIUS)
+            && x > 0.0
+            && y > 0.0
+            && x < self.house.width
+            && y < self.house.height
+    }
+
+    /// Footprints of every instance of the target category.
+    pub fn goal_rects(&self, target: Category) -> Vec<Rect> {
+        self.house
+            .objects_of(target.class())
+            .map(|o| o.rect)
+            .collect()
+    }
+
+    /// Euclidean distance from a point to the nearest instance of the category.
+    pub fn euclidean_to(&self, target: Category, x: f64, y: f64) -> f64 {
+        self.goal_rects(target)
+            .iter()
+            .map(|r| r.distance(x, y))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Geodesic distance field to the success region of `target` (every free cell within
+    /// 1.0 m of an instance's footprint).
+    pub fn goal_field(&self, target: Category) -> DistanceField {
+        let rects = self.goal_rects(target);
+        let nav = &self.nav;
+        let sources: Vec<usize> = (0..nav.free.len())
+            .filter(|&i| {
+                nav.free[i] && {
+                    let (x, y) = nav.center(i);
+                    rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
+                }
+            })
+            .collect();
+        nav.distance_field(&sources)
+    }
+}
+
+/// Free cells for the agent's disc, on a 5 cm grid over the house.
+pub struct NavGrid {
+    pub x0: f64,
+    pub y0: f64,
+    pub w: usize,
+    pub h: usize,
+    pub free: Vec<bool>,
+}
+
+impl NavGrid {
+    fn build(house: &House) -> NavGrid {
+        let (x0, y0) = (-0.3, -0.3);
+        let w = ((house.width + 0.6) / NAV_CELL).ceil() as usize;
+        let h = ((house.height + 0.6) / NAV_CELL).ceil() as usize;
+        let mut free = vec![false; w * h];
+        for j in 0..h {
+            for i in 0..w {
+                let (x, y) = (
+                    x0 + (i as f64 + 0.5) * NAV_CELL,
+                    y0 + (j as f64 + 0.5) * NAV_CELL,
+                );
+                free[j * w + i] = x > AGENT_RADIUS
+                    && y > AGENT_RADIUS
+                    && x < house.width - AGENT_RADIUS
+                    && y < house.height - AGENT_RADIUS;
+            }
+        }
+        for p in house.blocking(AGENT_HEIGHT) {
+            let r = p.rect.expand(AGENT_RADIUS);
+            let i0 = (((r.x0 - x0) / NAV_CELL).floor().max(0.0)) as usize;
+            let j0 = (((r.y0 - y0) / NAV_CELL).floor().max(0.0)) as usize;
+            let i1 = ((((r.x1 - x0) / NAV_CELL).ceil()) as usize).min(w);
+            let j1 = ((((r.y1 - y0) / NAV_CELL).ceil()) as usize).min(h);
+            for j in j0..j1 {
+                for i in i0..i1 {
+                    let (x, y) = (
+                        x0 + (i as f64 + 0.5) * NAV_CELL,
+                        y0 + (j as f64 + 0.5) * NAV_CELL,
+                    );
+                    if p.rect.distance(x, y) < AGENT_RADIUS {
+                        free[j * w + i] = false;
+                    }
+                }
+            }
+        }
+        NavGrid { x0, y0, w, h, free }
+    }
+
+    pub fn center(&self, i: usize) -> (f64, f64) {
+        (
+            self.x0 + ((i % self.w) as f64 + 0.5) * NAV_CELL,
+            self.y0 + ((i / self.w) as f64 + 0.5) * NAV_CELL,
+        )
+    }
+
+    pub fn cell(&self, x: f64, y: f64) -> Option<usize> {
+        let i = ((x - self.x0) / NAV_CELL).floor();
+        let j = ((y - self.y0) / NAV_CELL).floor();
+        if i < 0.0 || j < 0.0 || i as usize >= self.w || j as usize >= self.h {
+            return None;
+        }
+        Some(j as usize * self.w + i as usize)
+    }
+
+    /// Multi-source Dijkstra over free cells, 8-connected, no corner cutting.
+    pub fn distance_field(&self, sources: &[usize]) -> DistanceField {
+        let mut dist = vec![f64::INFINITY; self.free.len()];
+        let mut heap = BinaryHeap::new();
+        for &s in sources {
+            dist[s] = 0.0;
+            heap.push(Reverse((Ord64(0.0), s)));
+        }
+        let diag = NAV_CELL * std::f64::consts::SQRT_2;
+        while let Some(Reverse((Ord64(d), c))) = heap.pop() {
+            if d > dist[c] {
+                continue;
+            }
+            let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
+            for (di, dj) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (ni, nj) = (ci + di, cj + dj);
+                if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
+                    continue;
+                }
+                let n = nj as usize * self.w + ni as usize;
+                if !self.free[n] {
+                    continue;
+                }
+                let step = if di != 0 && dj != 0 {
+                    // No cutting corners past a blocked cell.
+                    let a = cj as usize * self.w + ni as usize;
+                    let b = nj as usize * self.w + ci as usize;
+                    if !self.free[a] || !self.free[b] {
+                        continue;
+                    }
+                    diag
+                } else {
+                    NAV_CELL
+                };
+                let nd = d + step;
+                if nd < dist[n] {
+                    dist[n] = nd;
+                    heap.push(Reverse((Ord64(nd), n)));
+                }
+            }
+        }
+        DistanceField { dist }
+    }
+}
+
+/// Geodesic distances (metres) from a source set to every cell; ∞ where unreachable.
+pub struct DistanceField {
+    pub dist: Vec<f64>,
+}
+
+impl DistanceField {
+    /// Distance at a world point: its own cell, or the nearest free cell within 15 cm
+    /// (plus the offset) when the point sits in the inflated margin.
+    pub fn at(&self, nav: &NavGrid, x: f64, y: f64) -> f64 {
+        let Some(c) = nav.cell(x, y) else {
+            return f64::INFINITY;
+        };
+        if self.dist[c].is_finite() {
+            return self.dist[c];
+        }
+        let (ci, cj) = ((c % nav.w) as isize, (c / nav.w) as isize);
+        let mut best = f64::INFINITY;
+        for dj in -3..=3isize {
+            for di in -3..=3isize {
+                let (ni, nj) = (ci + di, cj + dj);
+                if ni < 0 || nj < 0 || ni as usize >= nav.w || nj as usize >= nav.h {
+                    continue;
+                }
+                let n = nj as usize * nav.w + ni as usize;
+                let (nx, ny) = nav.center(n);
+                let off = ((nx - x) * (nx - x) + (ny - y) * (ny - y)).sqrt();
+                best = best.min(self.dist[n] + off);
+            }
+        }
+        best
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, PartialOrd)]
+struct Ord64(f64);
+impl Eq for Ord64 {}
+impl Ord for Ord64 {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
