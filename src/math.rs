@@ -87,20 +87,12 @@ impl Pose2 {
         let (s, c) = (sin(self.yaw), cos(self.yaw));
         let dx = p.x - self.x;
         let dy = p.y - self.y;
-        Pose2 {
-            x: c * dx + s * dy,
-            y: -s * dx + c * dy,
-            yaw: wrap_angle(p.yaw - self.yaw),
-        }
+        Pose2 { x: c * dx + s * dy, y: -s * dx + c * dy, yaw: wrap_angle(p.yaw - self.yaw) }
     }
     /// The inverse of [`Pose2::relative`]: a pose given in `self`'s frame, in the world.
     pub fn compose(&self, local: &Pose2) -> Pose2 {
         let (s, c) = (sin(self.yaw), cos(self.yaw));
-        Pose2 {
-            x: self.x + c * local.x - s * local.y,
-            y: self.y + s * local.x + c * local.y,
-            yaw: wrap_angle(self.yaw + local.yaw),
-        }
+        Pose2 { x: self.x + c * local.x - s * local.y, y: self.y + s * local.x + c * local.y, yaw: wrap_angle(self.yaw + local.yaw) }
     }
     pub fn dist(&self, o: &Pose2) -> f64 {
         ((self.x - o.x) * (self.x - o.x) + (self.y - o.y) * (self.y - o.y)).sqrt()

@@ -15,9 +15,7 @@ pub enum HistoryCmd {
 pub fn run(cmd: HistoryCmd) -> CliResult {
     let HistoryCmd::Check = cmd;
     let mut text = String::new();
-    std::io::stdin()
-        .read_to_string(&mut text)
-        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    std::io::stdin().read_to_string(&mut text).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
     let items: Vec<ActionRecordInput> = serde_json::from_str(&text).map_err(|e| {
         CliError::usage(anyhow::anyhow!(
             "stdin is not a JSON array of actions (\"move_forward\", \"turn_left\", \"turn_right\" or {{\"action\": ..., \"collided\": bool}}): {e}"
@@ -25,13 +23,8 @@ pub fn run(cmd: HistoryCmd) -> CliResult {
     })?;
     let records: Vec<ActionRecord> = items.into_iter().map(Into::into).collect();
     if records.iter().any(|r| r.action == histnav::Action::Stop) {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "`stop` ends an episode and cannot appear in an action history"
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("`stop` ends an episode and cannot appear in an action history")));
     }
-    println!(
-        "{}",
-        serde_json::to_string(&check(&records)).map_err(CliError::failure)?
-    );
+    println!("{}", serde_json::to_string(&check(&records)).map_err(CliError::failure)?);
     Ok(())
 }

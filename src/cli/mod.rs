@@ -44,17 +44,11 @@ pub struct CliError {
 impl CliError {
     /// Bad arguments or unreadable input: exit code 2.
     pub fn usage(e: impl Into<anyhow::Error>) -> Self {
-        CliError {
-            code: 2,
-            error: e.into(),
-        }
+        CliError { code: 2, error: e.into() }
     }
     /// Anything that went wrong while working: exit code 1.
     pub fn failure(e: impl Into<anyhow::Error>) -> Self {
-        CliError {
-            code: 1,
-            error: e.into(),
-        }
+        CliError { code: 1, error: e.into() }
     }
 }
 
@@ -64,12 +58,8 @@ pub fn dispatch(cli: Cli) -> CliResult {
     match cli.cmd {
         Command::Run(a) => run::run(a),
         Command::Episodes { spec } => {
-            let set =
-                histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&set).map_err(CliError::failure)?
-            );
+            let set = histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
+            println!("{}", serde_json::to_string_pretty(&set).map_err(CliError::failure)?);
             Ok(())
         }
         Command::RenderScene(a) => render_scene::run(a),

@@ -13,9 +13,7 @@ pub enum ParseCmd {
 
 pub fn run(cmd: ParseCmd) -> CliResult {
     let mut bytes = Vec::new();
-    std::io::stdin()
-        .read_to_end(&mut bytes)
-        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    std::io::stdin().read_to_end(&mut bytes).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
     // Replies are text; invalid UTF-8 is read lossily rather than refused.
     let text = String::from_utf8_lossy(&bytes);
     let line = match cmd {

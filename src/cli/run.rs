@@ -62,31 +62,18 @@ fn default_threads() -> usize {
 }
 
 pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("`{s}` is not WxH (e.g. 640x480)"))?;
-    let w: u32 = w
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: width is not a number"))?;
-    let h: u32 = h
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: height is not a number"))?;
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}` is not WxH (e.g. 640x480)"))?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("`{s}`: width is not a number"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("`{s}`: height is not a number"))?;
     if !(16..=4096).contains(&w) || !(12..=4096).contains(&h) {
-        return Err(format!(
-            "`{s}`: width must be 16–4096 and height 12–4096 pixels"
-        ));
+        return Err(format!("`{s}`: width must be 16–4096 and height 12–4096 pixels"));
     }
     Ok((w, h))
 }
 
 pub fn run(a: RunArgs) -> CliResult {
     if a.sim != "builtin" {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "unknown --sim `{}`: only `builtin` (the simulated houses) is available",
-            a.sim
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("unknown --sim `{}`: only `builtin` (the simulated houses) is available", a.sim)));
     }
     if a.vlm != "sim" {
         return Err(CliError::usage(anyhow::anyhow!(
@@ -95,24 +82,16 @@ pub fn run(a: RunArgs) -> CliResult {
         )));
     }
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "--vlm-malformed-rate must be within [0, 1]"
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
     }
     if !(100..=4000).contains(&a.map_size) {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "--map-size must be 100–4000 cells"
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("--map-size must be 100–4000 cells")));
     }
     if a.max_steps == 0 || a.max_steps > 100_000 {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "--max-steps must be 1–100000"
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("--max-steps must be 1–100000")));
     }
     if !(0.0..=1.0).contains(&a.odometry_noise) {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "--odometry-noise must be within [0, 1] metres"
-        )));
+        return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
     let set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
     let prompts = Arc::new(match &a.prompts {
@@ -120,12 +99,8 @@ pub fn run(a: RunArgs) -> CliResult {
         None => Prompts::default(),
     });
     if let Some(dir) = &a.render {
-        std::fs::create_dir_all(dir).map_err(|e| {
-            CliError::usage(anyhow::anyhow!(
-                "cannot create --render directory {}: {e}",
-                dir.display()
-            ))
-        })?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --render directory {}: {e}", dir.display())))?;
     }
     let camera = CameraSpec::with_resolution(a.resolution.0, a.resolution.1);
     let mut all: Vec<RunResults> = Vec::new();
@@ -133,44 +108,28 @@ pub fn run(a: RunArgs) -> CliResult {
         let mut cfg = RunConfig::new(policy, camera, &prompts, a.seed);
         cfg.agent.map.size = a.map_size;
         cfg.max_steps = a.max_steps;
-        cfg.odometry_noise = OdometryNoise {
-            xy_m: a.odometry_noise,
-            yaw_rad: a.odometry_noise / 10.0,
-        };
+        cfg.odometry_noise = OdometryNoise { xy_m: a.odometry_noise, yaw_rad: a.odometry_noise / 10.0 };
         let VlmSpec::Simulated(v) = &mut cfg.vlm;
         v.malformed_rate = a.vlm_malformed_rate;
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
         bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}",
-            )
-            .expect("a valid progress template")
-            .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}")
+                .expect("a valid progress template")
+                .progress_chars("=> "),
         );
         bar.set_prefix(policy.as_str());
         let render = a.render.clone();
         let specs = set.episodes.clone();
-        let on_done = |r: &histnav::eval::runner::EpisodeResult,
-                       art: histnav::eval::runner::Artifacts| {
+        let on_done = |r: &histnav::eval::runner::EpisodeResult, art: histnav::eval::runner::Artifacts| {
             if let Some(dir) = &render {
-                let spec = specs
-                    .iter()
-                    .find(|s| s.id == r.id)
-                    .expect("the result belongs to the set");
+                let spec = specs.iter().find(|s| s.id == r.id).expect("the result belongs to the set");
                 let png = dir.join(format!("{}.{}.png", r.id, r.policy));
                 histnav::viz::draw_episode(spec, r, &art)
                     .save_png(&png)
-                    .map_err(|message| histnav::eval::runner::RunError::Render {
-                        id: r.id.clone(),
-                        message,
-                    })?;
+                    .map_err(|message| histnav::eval::runner::RunError::Render { id: r.id.clone(), message })?;
             }
             bar.inc(1);
-            bar.set_message(if r.success {
-                "last: success"
-            } else {
-                "last: failure"
-            });
+            bar.set_message(if r.success { "last: success" } else { "last: failure" });
             Ok(())
         };
         let res = run_set(&cfg, &prompts, &set, a.threads, &on_done).map_err(CliError::failure)?;
@@ -184,16 +143,11 @@ pub fn run(a: RunArgs) -> CliResult {
             let path = if all.len() == 1 {
                 out.clone()
             } else {
-                let stem = out
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().to_string())
-                    .unwrap_or_else(|| "results".into());
+                let stem = out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
                 out.with_file_name(format!("{stem}.{}.json", r.config.agent.policy))
             };
             let json = serde_json::to_string_pretty(r).map_err(CliError::failure)?;
-            std::fs::write(&path, json + "\n").map_err(|e| {
-                CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display()))
-            })?;
+            std::fs::write(&path, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display())))?;
             eprintln!("wrote {}", path.display());
         }
     }

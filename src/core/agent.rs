@@ -17,9 +17,7 @@ use crate::core::approach::{self, ApproachConfig};
 use crate::core::frontier::{FrontierConfig, Frontiers};
 use crate::core::grid::{ChangeLog, MapGeometry};
 use crate::core::history::{self, ActionHistory, FlipFlop};
-use crate::core::navigator::{
-    GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator,
-};
+use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator};
 use crate::core::obstacle_map::{ObstacleConfig, ObstacleMap};
 use crate::core::value_map::{ValueMap, ValueMapConfig};
 use crate::math::{cos, sin, Pose2, PI};
@@ -73,9 +71,7 @@ impl FromStr for Policy {
             "full" => Ok(Policy::Full),
             "no-history" => Ok(Policy::NoHistory),
             "fbe" => Ok(Policy::Fbe),
-            _ => Err(format!(
-                "unknown policy `{s}` (expected full, no-history or fbe)"
-            )),
+            _ => Err(format!("unknown policy `{s}` (expected full, no-history or fbe)")),
         }
     }
 }
@@ -225,12 +221,7 @@ pub struct Agent {
 }
 
 impl Agent {
-    pub fn new(
-        cfg: AgentConfig,
-        target: Category,
-        cam: CameraSpec,
-        prompts: Arc<Prompts>,
-    ) -> Agent {
+    pub fn new(cfg: AgentConfig, target: Category, cam: CameraSpec, prompts: Arc<Prompts>) -> Agent {
         let geo = cfg.map;
         let mut hash = [0u8; 32];
         // The chain starts from the configuration, so a config change shows in every link.
@@ -278,11 +269,7 @@ impl Agent {
 
     /// One decision. Oracle failures surface as errors; nothing is half-applied to the
     /// hash chain.
-    pub fn step(
-        &mut self,
-        obs: &Observation,
-        oracles: &mut Oracles<'_>,
-    ) -> Result<StepRecord, AgentError> {
+    pub fn step(&mut self, obs: &Observation, oracles: &mut Oracles<'_>) -> Result<StepRecord, AgentError> {
         if self.phase == Phase::Done {
             return Err(AgentError::Finished);
         }
@@ -299,34 +286,20 @@ impl Agent {
                 collided = moved < 0.2;
                 // Stuck, or sliding along something three forward moves running: whatever
                 // is just ahead blocks the way, even if depth did not show it.
-                let recent_slides = self
-                    .history
-                    .records
-                    .iter()
-                    .rev()
-                    .take(4)
-                    .filter(|r| r.action == Action::MoveForward && r.collided)
-                    .count();
+                let recent_slides =
+                    self.history.records.iter().rev().take(4).filter(|r| r.action == Action::MoveForward && r.collided).count();
                 if moved < 0.05 || (collided && recent_slides >= 2) {
                     self.mark_blocked_ahead();
                 }
             }
             self.history.push(a, collided);
         } else {
-            self.map.mark_free_disc(
-                self.pose.x,
-                self.pose.y,
-                self.cfg.obstacle.agent_radius,
-                &mut self.log,
-            );
+            self.map.mark_free_disc(self.pose.x, self.pose.y, self.cfg.obstacle.agent_radius, &mut self.log);
         }
 
         // 2. Maps.
         self.map.update(frame, &self.cam, &self.pose, &mut self.log);
-        let dirty = self
-            .map
-            .dirty
-            .unwrap_or_else(|| self.map.geo.rect_around(self.pose.x, self.pose.y, 1.0));
+        let dirty = self.map.dirty.unwrap_or_else(|| self.map.geo.rect_around(self.pose.x, self.pose.y, 1.0));
         self.frontiers.update(&self.map, dirty);
 
         // 3. VLM direction scores → value map.
@@ -336,16 +309,10 @@ impl Agent {
             if let Some(vlm) = oracles.vlm.as_deref_mut() {
                 let with_history = policy.uses_history();
                 let n = self.cfg.history_len;
-                let prompt = self
-                    .prompts
-                    .render_action_scores(self.target, with_history.then_some((&self.history, n)));
+                let prompt = self.prompts.render_action_scores(self.target, with_history.then_some((&self.history, n)));
                 let task = VlmTask::ActionScores {
                     target: self.target,
-                    history: if with_history {
-                        self.history.last(n).iter().map(|r| r.action).collect()
-                    } else {
-                        Vec::new()
-                    },
+                    history: if with_history { self.history.last(n).iter().map(|r| r.action).collect() } else { Vec::new() },
                 };
                 let req = VlmRequest {
                     model: vlm.model().to_string(),
@@ -375,27 +342,14 @@ impl Agent {
             let dets = oracles.detector.detect(frame).map_err(oerr)?;
             let best = dets
                 .iter()
-                .filter(|d| {
-                    d.category == self.target
-                        && d.confidence > self.cfg.approach.detection_threshold
-                })
-                .max_by(|a, b| {
-                    a.confidence
-                        .total_cmp(&b.confidence)
-                        .then(b.bbox[0].total_cmp(&a.bbox[0]))
-                })
+                .filter(|d| d.category == self.target && d.confidence > self.cfg.approach.detection_threshold)
+                .max_by(|a, b| a.confidence.total_cmp(&b.confidence).then(b.bbox[0].total_cmp(&a.bbox[0])))
                 .copied();
             if let Some(det) = best {
-                let rough = approach::backproject(
-                    frame,
-                    &self.cam,
-                    &self.pose,
-                    &approach::box_mask(frame.width, frame.height, det.bbox),
-                    200,
-                );
+                let rough =
+                    approach::backproject(frame, &self.cam, &self.pose, &approach::box_mask(frame.width, frame.height, det.bbox), 200);
                 let centroid = centroid(&rough);
-                let known_bad = centroid
-                    .is_none_or(|c| self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75));
+                let known_bad = centroid.is_none_or(|c| self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75));
                 if !known_bad {
                     let centroid = centroid.expect("checked above");
                     detection = Some(det);
@@ -404,10 +358,7 @@ impl Agent {
                             let prompt = self.prompts.verify.render(self.target, None);
                             let req = VlmRequest {
                                 model: vlm.model().to_string(),
-                                task: VlmTask::Verify {
-                                    target: self.target,
-                                    bbox: det.bbox,
-                                },
+                                task: VlmTask::Verify { target: self.target, bbox: det.bbox },
                                 prompt,
                                 template_sha256: self.prompts.verify.sha256.clone(),
                                 image: Arc::clone(frame),
@@ -416,13 +367,7 @@ impl Agent {
                             let reply = vlm.query(&req).map_err(|e| oerr(e.into()))?;
                             let answer = parse_verify(&reply.text).answer;
                             tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
-                            vlm_log.push(VlmExchange {
-                                task: "verify".into(),
-                                reply: reply.text,
-                                status: None,
-                                scores: None,
-                                answer,
-                            });
+                            vlm_log.push(VlmExchange { task: "verify".into(), reply: reply.text, status: None, scores: None, answer });
                             answer == Some(true)
                         }
                         _ => true,
@@ -433,25 +378,13 @@ impl Agent {
                         } else {
                             approach::box_mask(frame.width, frame.height, det.bbox)
                         };
-                        let mut points =
-                            approach::backproject(frame, &self.cam, &self.pose, &mask, 400);
+                        let mut points = approach::backproject(frame, &self.cam, &self.pose, &mask, 400);
                         if points.is_empty() {
                             points = rough;
                         }
-                        let (wps, _) = approach::waypoints(
-                            &points,
-                            &self.map,
-                            &self.values,
-                            &self.cfg.approach,
-                        );
+                        let (wps, _) = approach::waypoints(&points, &self.map, &self.values, &self.cfg.approach);
                         self.object_points = points.clone();
-                        self.approach = Some(ApproachState {
-                            points,
-                            centroid,
-                            waypoints: wps,
-                            next: 0,
-                            started: step,
-                        });
+                        self.approach = Some(ApproachState { points, centroid, waypoints: wps, next: 0, started: step });
                         self.phase = Phase::GoalNavigation;
                     } else {
                         self.rejected.push(centroid);
@@ -463,8 +396,7 @@ impl Agent {
         // 5. Plan from here, once, for everything below.
         let start = self.map.geo.cell(self.pose.x, self.pose.y);
         if let Some(s) = start {
-            self.planner
-                .plan(&self.map, s, self.cfg.navigator.margin_cells);
+            self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells);
         }
 
         // 6. Act by phase.
@@ -487,9 +419,7 @@ impl Agent {
                     self.explore_action(step, &mut goal, &mut frontier, &mut fallback)
                 }
             },
-            Phase::Exploration => {
-                self.explore_action(step, &mut goal, &mut frontier, &mut fallback)
-            }
+            Phase::Exploration => self.explore_action(step, &mut goal, &mut frontier, &mut fallback),
             Phase::Done => Action::Stop,
         };
         if action == Action::Stop {
@@ -520,7 +450,7 @@ impl Agent {
         self.log.clear();
         self.last = Some((action, self.pose));
         self.step += 1;
-        tracing::trace!(target: "histnav::agent", step, ?action, phase = ?record_phase, "step");
+        tracing::debug!(target: "histnav::agent", step, ?action, phase = ?record_phase, ?frontier, ?goal, fallback = fallback.is_some(), "step");
         Ok(StepRecord {
             step,
             phase: record_phase,
@@ -546,17 +476,11 @@ impl Agent {
         let (x, y, yaw) = (self.pose.x, self.pose.y, self.pose.yaw);
         let fov = crate::math::deg(self.cam.hfov_deg) as f32;
         if let Some(v) = s.go_forward {
-            self.values
-                .project_cone(&self.map.cone, fov, v as f32, &mut self.log);
+            self.values.project_cone(&self.map.cone, fov, v as f32, &mut self.log);
         }
-        for (score, offset) in [
-            (s.go_backward, PI),
-            (s.turn_left, PI / 2.0),
-            (s.turn_right, -PI / 2.0),
-        ] {
+        for (score, offset) in [(s.go_backward, PI), (s.turn_left, PI / 2.0), (s.turn_right, -PI / 2.0)] {
             if let Some(v) = score {
-                self.values
-                    .project_sector(x, y, yaw, offset, v as f32, &mut self.log);
+                self.values.project_sector(x, y, yaw, offset, v as f32, &mut self.log);
             }
         }
     }
@@ -567,10 +491,7 @@ impl Agent {
         let ahead = self.cfg.obstacle.agent_radius + 0.07;
         for k in -2..=2 {
             let lat = k as f64 * 0.05;
-            let (x, y) = (
-                self.pose.x + c * ahead - s * lat,
-                self.pose.y + s * ahead + c * lat,
-            );
+            let (x, y) = (self.pose.x + c * ahead - s * lat, self.pose.y + s * ahead + c * lat);
             if let Some(idx) = self.map.geo.cell(x, y) {
                 self.map.add_obstacle(idx, &mut self.log);
             }
@@ -579,12 +500,9 @@ impl Agent {
 
     fn ahead_is_free(&self) -> bool {
         let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
-        [0.1, 0.2, 0.3].iter().all(|&d| {
-            self.map
-                .geo
-                .cell(self.pose.x + c * d, self.pose.y + s * d)
-                .is_some_and(|i| !self.map.is_obstacle(i))
-        })
+        [0.1, 0.2, 0.3]
+            .iter()
+            .all(|&d| self.map.geo.cell(self.pose.x + c * d, self.pose.y + s * d).is_some_and(|i| !self.map.is_obstacle(i)))
     }
 
     /// The best reachable frontier for the policy; None when exploration is over.
@@ -592,11 +510,7 @@ impl Agent {
         let cell_m = self.map.geo.cell_m;
         let mut best: Option<(i64, f64, u32, (f64, f64))> = None;
         for f in &self.frontiers.list {
-            if self
-                .exhausted
-                .iter()
-                .any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)
-            {
+            if self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4) {
                 continue;
             }
             let Some(cost) = self.planner.cost_m(f.cell as usize, cell_m) else {
@@ -611,9 +525,7 @@ impl Agent {
             };
             let better = match &best {
                 None => true,
-                Some((bk, bc, bcell, _)) => {
-                    key > *bk || (key == *bk && (cost < *bc || (cost == *bc && f.cell < *bcell)))
-                }
+                Some((bk, bc, bcell, _)) => key > *bk || (key == *bk && (cost < *bc || (cost == *bc && f.cell < *bcell))),
             };
             if better {
                 best = Some((key, cost, f.cell, (f.x, f.y)));
@@ -635,11 +547,7 @@ impl Agent {
             if step < self.commit_until {
                 if let Some(cur) = self.current {
                     if let Some(f) = self.frontiers.list.iter().find(|f| f.cell == cur) {
-                        if self
-                            .planner
-                            .cost_m(f.cell as usize, self.map.geo.cell_m)
-                            .is_some()
-                        {
+                        if self.planner.cost_m(f.cell as usize, self.map.geo.cell_m).is_some() {
                             choice = Some((f.cell, (f.x, f.y)));
                         }
                     }
@@ -655,9 +563,7 @@ impl Agent {
             self.current = Some(cell);
             *goal = Some([gx, gy]);
             *frontier = Some(cell);
-            let nav = self
-                .navigator
-                .step(&self.map, &mut self.planner, &self.pose, (gx, gy));
+            let nav = self.navigator.step(&self.map, &mut self.planner, &self.pose, (gx, gy));
             let action = match nav {
                 NavOutcome::Act { action } => action,
                 NavOutcome::Reached | NavOutcome::Unreachable => {
@@ -667,30 +573,17 @@ impl Agent {
                 }
             };
             if self.cfg.policy.uses_history() {
-                let check = history::check(
-                    &self.history.records[self.explore_from.min(self.history.records.len())..],
-                );
+                let check = history::check(&self.history.records[self.explore_from.min(self.history.records.len())..]);
                 let (rule, reason) = if flip_flop {
-                    (
-                        Some("frontier_flip_flop"),
-                        "the exploration target alternated between two frontiers (A, B, A, B)"
-                            .to_string(),
-                    )
+                    (Some("frontier_flip_flop"), "the exploration target alternated between two frontiers (A, B, A, B)".to_string())
                 } else if check.oscillating {
                     (Some("action_history"), check.reason.clone())
                 } else {
                     (None, String::new())
                 };
                 if let Some(rule) = rule {
-                    if check.fallback == Some(Action::MoveForward)
-                        && action != Action::MoveForward
-                        && self.ahead_is_free()
-                    {
-                        *fallback = Some(FallbackEvent {
-                            rule: rule.into(),
-                            reason,
-                            replaced: action,
-                        });
+                    if check.fallback == Some(Action::MoveForward) && action != Action::MoveForward && self.ahead_is_free() {
+                        *fallback = Some(FallbackEvent { rule: rule.into(), reason, replaced: action });
                         return Action::MoveForward;
                     }
                 }
@@ -723,17 +616,10 @@ impl Agent {
             let st = self.approach.as_mut()?;
             let Some(&wp) = st.waypoints.get(st.next) else {
                 // Every waypoint visited: inside the success radius by our estimate → stop.
-                return if d <= 1.0 {
-                    Some(Action::Stop)
-                } else {
-                    give_up(self)
-                };
+                return if d <= 1.0 { Some(Action::Stop) } else { give_up(self) };
             };
             *goal = Some([wp.0, wp.1]);
-            match self
-                .navigator
-                .step(&self.map, &mut self.planner, &self.pose, wp)
-            {
+            match self.navigator.step(&self.map, &mut self.planner, &self.pose, wp) {
                 NavOutcome::Act { action } => return Some(action),
                 NavOutcome::Reached | NavOutcome::Unreachable => {
                     self.approach.as_mut()?.next += 1;
@@ -752,8 +638,5 @@ fn centroid(p: &[(f64, f64)]) -> Option<(f64, f64)> {
         return None;
     }
     let n = p.len() as f64;
-    Some((
-        p.iter().map(|q| q.0).sum::<f64>() / n,
-        p.iter().map(|q| q.1).sum::<f64>() / n,
-    ))
+    Some((p.iter().map(|q| q.0).sum::<f64>() / n, p.iter().map(|q| q.1).sum::<f64>() / n))
 }

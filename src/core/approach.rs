@@ -35,25 +35,12 @@ pub struct ApproachConfig {
 
 impl Default for ApproachConfig {
     fn default() -> Self {
-        ApproachConfig {
-            detection_threshold: 0.8,
-            value_threshold: 0.8,
-            near_m: 1.0,
-            max_clusters: 3,
-            stop_m: 0.8,
-            max_steps: 80,
-        }
+        ApproachConfig { detection_threshold: 0.8, value_threshold: 0.8, near_m: 1.0, max_clusters: 3, stop_m: 0.8, max_steps: 80 }
     }
 }
 
 /// Back-projected object points in the map frame (subsampled to at most `max_points`).
-pub fn backproject(
-    frame: &Frame,
-    cam: &CameraSpec,
-    pose: &Pose2,
-    mask: &Mask,
-    max_points: usize,
-) -> Vec<(f64, f64)> {
+pub fn backproject(frame: &Frame, cam: &CameraSpec, pose: &Pose2, mask: &Mask, max_points: usize) -> Vec<(f64, f64)> {
     let (w, h) = (frame.width as usize, frame.height as usize);
     let f = cam.focal();
     let (cx, cy) = (cam.cx(), cam.cy());
@@ -98,11 +85,7 @@ pub fn box_mask(width: u32, height: u32, bbox: [f32; 4]) -> Mask {
             bits[v * w + u] = 1;
         }
     }
-    Mask {
-        width,
-        height,
-        bits,
-    }
+    Mask { width, height, bits }
 }
 
 /// Deterministic k-means on 2-D points: farthest-point initialisation from the first
@@ -117,10 +100,7 @@ pub fn kmeans(points: &[(f64, f64)], k: usize, iters: usize) -> Vec<(f64, f64)> 
     while centres.len() < k {
         let (mut best, mut best_d) = (0usize, -1.0f64);
         for (i, &p) in points.iter().enumerate() {
-            let d = centres
-                .iter()
-                .map(|&c| d2(p, c))
-                .fold(f64::INFINITY, f64::min);
+            let d = centres.iter().map(|&c| d2(p, c)).fold(f64::INFINITY, f64::min);
             if d > best_d {
                 best = i;
                 best_d = d;
@@ -160,22 +140,12 @@ pub fn kmeans(points: &[(f64, f64)], k: usize, iters: usize) -> Vec<(f64, f64)> 
 
 /// Supplementary waypoints near the object (see the module doc). `used_values` tells
 /// whether the value threshold selected the cells (false: the fallback was used).
-pub fn waypoints(
-    points: &[(f64, f64)],
-    map: &ObstacleMap,
-    values: &ValueMap,
-    cfg: &ApproachConfig,
-) -> (Vec<(f64, f64)>, bool) {
+pub fn waypoints(points: &[(f64, f64)], map: &ObstacleMap, values: &ValueMap, cfg: &ApproachConfig) -> (Vec<(f64, f64)>, bool) {
     let geo: MapGeometry = map.geo;
     if points.is_empty() {
         return (Vec::new(), false);
     }
-    let (mut x0, mut y0, mut x1, mut y1) = (
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    );
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
     for &(x, y) in points {
         x0 = x0.min(x);
         y0 = y0.min(y);
@@ -195,10 +165,7 @@ pub fn waypoints(
                 continue;
             }
             let (x, y) = geo.center_ij(i, j);
-            if !points
-                .iter()
-                .any(|&(px, py)| (px - x) * (px - x) + (py - y) * (py - y) <= near2)
-            {
+            if !points.iter().any(|&(px, py)| (px - x) * (px - x) + (py - y) * (py - y) <= near2) {
                 continue;
             }
             near.push((x, y));
@@ -207,11 +174,7 @@ pub fn waypoints(
             }
         }
     }
-    let (cands, used) = if valued.is_empty() {
-        (near, false)
-    } else {
-        (valued, true)
-    };
+    let (cands, used) = if valued.is_empty() { (near, false) } else { (valued, true) };
     let centres = kmeans(&cands, cfg.max_clusters, 10);
     // Snap each centre to its nearest candidate (navigable by construction).
     let snapped = centres
@@ -229,10 +192,7 @@ pub fn waypoints(
 
 /// Distance from a point to the nearest object point.
 pub fn distance_to(points: &[(f64, f64)], x: f64, y: f64) -> f64 {
-    points
-        .iter()
-        .map(|&(px, py)| ((px - x) * (px - x) + (py - y) * (py - y)).sqrt())
-        .fold(f64::INFINITY, f64::min)
+    points.iter().map(|&(px, py)| ((px - x) * (px - x) + (py - y) * (py - y)).sqrt()).fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
@@ -244,20 +204,14 @@ mod tests {
         let mut pts = Vec::new();
         for (cx, cy) in [(0.0, 0.0), (5.0, 0.0), (0.0, 5.0)] {
             for k in 0..9 {
-                pts.push((
-                    cx + (k % 3) as f64 * 0.1 - 0.1,
-                    cy + (k / 3) as f64 * 0.1 - 0.1,
-                ));
+                pts.push((cx + (k % 3) as f64 * 0.1 - 0.1, cy + (k / 3) as f64 * 0.1 - 0.1));
             }
         }
         let mut c = kmeans(&pts, 3, 10);
         c.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
         let want = [(0.0, 0.0), (0.0, 5.0), (5.0, 0.0)];
         for (got, w) in c.iter().zip(want) {
-            assert!(
-                (got.0 - w.0).abs() < 1e-9 && (got.1 - w.1).abs() < 1e-9,
-                "{got:?} vs {w:?}"
-            );
+            assert!((got.0 - w.0).abs() < 1e-9 && (got.1 - w.1).abs() < 1e-9, "{got:?} vs {w:?}");
         }
         assert_eq!(kmeans(&pts[..2], 3, 10).len(), 2);
         assert!(kmeans(&[], 3, 10).is_empty());

@@ -71,18 +71,10 @@ impl Frontiers {
     fn classify(map: &ObstacleMap, i: usize, j: usize) -> bool {
         let n = map.geo.size;
         let idx = j * n + i;
-        if !map.is_explored(idx)
-            || !map.is_navigable(idx)
-            || i == 0
-            || j == 0
-            || i + 1 >= n
-            || j + 1 >= n
-        {
+        if !map.is_explored(idx) || !map.is_navigable(idx) || i == 0 || j == 0 || i + 1 >= n || j + 1 >= n {
             return false;
         }
-        [idx - 1, idx + 1, idx - n, idx + n]
-            .iter()
-            .any(|&k| !map.is_explored(k) && !map.is_obstacle(k))
+        [idx - 1, idx + 1, idx - n, idx + n].iter().any(|&k| !map.is_explored(k) && !map.is_obstacle(k))
     }
 
     /// Re-examines the cells in `rect` (the step's dirty area grown by one cell) and
@@ -161,12 +153,7 @@ impl Frontiers {
                 })
                 .expect("component is not empty");
             let (x, y) = geo.center(best as usize);
-            self.list.push(Frontier {
-                cell: best,
-                x,
-                y,
-                size: self.members.len() as u32,
-            });
+            self.list.push(Frontier { cell: best, x, y, size: self.members.len() as u32 });
         }
         self.list.sort_by_key(|f| f.cell);
     }
@@ -180,10 +167,7 @@ mod tests {
 
     #[test]
     fn an_explored_disc_has_one_ring_frontier() {
-        let geo = MapGeometry {
-            size: 100,
-            cell_m: 0.05,
-        };
+        let geo = MapGeometry { size: 100, cell_m: 0.05 };
         let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
         let mut log = ChangeLog::default();
         m.mark_free_disc(0.0, 0.0, 1.0, &mut log);
@@ -198,10 +182,7 @@ mod tests {
 
     #[test]
     fn walls_close_frontiers() {
-        let geo = MapGeometry {
-            size: 100,
-            cell_m: 0.05,
-        };
+        let geo = MapGeometry { size: 100, cell_m: 0.05 };
         let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
         let mut log = ChangeLog::default();
         m.mark_free_disc(0.0, 0.0, 1.0, &mut log);

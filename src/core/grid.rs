@@ -14,10 +14,7 @@ pub struct MapGeometry {
 
 impl Default for MapGeometry {
     fn default() -> Self {
-        MapGeometry {
-            size: 1000,
-            cell_m: 0.05,
-        }
+        MapGeometry { size: 1000, cell_m: 0.05 }
     }
 }
 
@@ -47,10 +44,7 @@ impl MapGeometry {
     }
     #[inline]
     pub fn center_ij(&self, i: usize, j: usize) -> (f64, f64) {
-        (
-            (i as f64 - self.half() + 0.5) * self.cell_m,
-            (j as f64 - self.half() + 0.5) * self.cell_m,
-        )
+        ((i as f64 - self.half() + 0.5) * self.cell_m, (j as f64 - self.half() + 0.5) * self.cell_m)
     }
     #[inline]
     pub fn center(&self, idx: usize) -> (f64, f64) {
@@ -80,12 +74,7 @@ pub struct CellRect {
 
 impl CellRect {
     pub fn union(&self, o: &CellRect) -> CellRect {
-        CellRect {
-            i0: self.i0.min(o.i0),
-            j0: self.j0.min(o.j0),
-            i1: self.i1.max(o.i1),
-            j1: self.j1.max(o.j1),
-        }
+        CellRect { i0: self.i0.min(o.i0), j0: self.j0.min(o.j0), i1: self.i1.max(o.i1), j1: self.j1.max(o.j1) }
     }
     pub fn grow(&self, m: usize, size: usize) -> CellRect {
         CellRect {

@@ -40,10 +40,7 @@ pub enum ActionRecordInput {
 impl From<ActionRecordInput> for ActionRecord {
     fn from(i: ActionRecordInput) -> Self {
         match i {
-            ActionRecordInput::Bare(action) => ActionRecord {
-                action,
-                collided: false,
-            },
+            ActionRecordInput::Bare(action) => ActionRecord { action, collided: false },
             ActionRecordInput::Full(r) => r,
         }
     }
@@ -61,11 +58,7 @@ pub const PROGRESS_WINDOW: usize = 10;
 
 /// Applies the two oscillation rules and finds the fallback.
 pub fn check(history: &[ActionRecord]) -> OscillationCheck {
-    let fallback = history
-        .iter()
-        .rev()
-        .find(|r| r.action == Action::MoveForward && !r.collided)
-        .map(|r| r.action);
+    let fallback = history.iter().rev().find(|r| r.action == Action::MoveForward && !r.collided).map(|r| r.action);
     let n = history.len();
     // Rule 1: length of the alternating turn run at the end.
     let mut run = 0;
@@ -80,36 +73,20 @@ pub fn check(history: &[ActionRecord]) -> OscillationCheck {
         run += 1;
     }
     if run >= ALTERNATION_WINDOW {
-        return OscillationCheck {
-            oscillating: true,
-            fallback,
-            reason: format!("the last {run} actions alternate turn_left/turn_right"),
-        };
+        return OscillationCheck { oscillating: true, fallback, reason: format!("the last {run} actions alternate turn_left/turn_right") };
     }
     if n >= PROGRESS_WINDOW {
         let window = &history[n - PROGRESS_WINDOW..];
-        if !window
-            .iter()
-            .any(|r| r.action == Action::MoveForward && !r.collided)
-        {
-            let collided = window
-                .iter()
-                .filter(|r| r.action == Action::MoveForward)
-                .count();
+        if !window.iter().any(|r| r.action == Action::MoveForward && !r.collided) {
+            let collided = window.iter().filter(|r| r.action == Action::MoveForward).count();
             return OscillationCheck {
                 oscillating: true,
                 fallback,
-                reason: format!(
-                    "no successful move_forward in the last {PROGRESS_WINDOW} actions ({collided} forward moves collided)"
-                ),
+                reason: format!("no successful move_forward in the last {PROGRESS_WINDOW} actions ({collided} forward moves collided)"),
             };
         }
     }
-    OscillationCheck {
-        oscillating: false,
-        fallback,
-        reason: "no oscillation".into(),
-    }
+    OscillationCheck { oscillating: false, fallback, reason: "no oscillation".into() }
 }
 
 /// The agent's record of executed actions.
@@ -132,10 +109,7 @@ impl ActionHistory {
         if last.is_empty() {
             return "none yet".into();
         }
-        last.iter()
-            .map(|r| r.action.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+        last.iter().map(|r| r.action.as_str()).collect::<Vec<_>>().join(", ")
     }
 }
 
@@ -174,12 +148,7 @@ mod tests {
     use Action::*;
 
     fn h(a: &[Action]) -> Vec<ActionRecord> {
-        a.iter()
-            .map(|&action| ActionRecord {
-                action,
-                collided: false,
-            })
-            .collect()
+        a.iter().map(|&action| ActionRecord { action, collided: false }).collect()
     }
 
     #[test]
@@ -196,10 +165,7 @@ mod tests {
     #[test]
     fn no_progress_oscillates() {
         let mut v = h(&[TurnLeft; 9]);
-        v.push(ActionRecord {
-            action: MoveForward,
-            collided: true,
-        });
+        v.push(ActionRecord { action: MoveForward, collided: true });
         let c = check(&v);
         assert!(c.oscillating && c.reason.contains("1 forward moves collided"));
         assert_eq!(c.fallback, None);
@@ -209,28 +175,15 @@ mod tests {
         ok.extend(h(&[TurnLeft; 10]));
         let c = check(&ok);
         assert!(c.oscillating);
-        assert_eq!(
-            c.fallback,
-            Some(MoveForward),
-            "fallback looks through the whole history"
-        );
+        assert_eq!(c.fallback, Some(MoveForward), "fallback looks through the whole history");
     }
 
     #[test]
     fn collided_forwards_are_not_fallbacks() {
         let v = vec![
-            ActionRecord {
-                action: MoveForward,
-                collided: false,
-            },
-            ActionRecord {
-                action: TurnLeft,
-                collided: false,
-            },
-            ActionRecord {
-                action: MoveForward,
-                collided: true,
-            },
+            ActionRecord { action: MoveForward, collided: false },
+            ActionRecord { action: TurnLeft, collided: false },
+            ActionRecord { action: MoveForward, collided: true },
         ];
         let c = check(&v);
         assert!(!c.oscillating);

@@ -35,11 +35,7 @@ pub struct NavigatorConfig {
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
-        NavigatorConfig {
-            lookahead_m: 0.5,
-            goal_tolerance_m: 0.25,
-            margin_cells: 12,
-        }
+        NavigatorConfig { lookahead_m: 0.5, goal_tolerance_m: 0.25, margin_cells: 12 }
     }
 }
 
@@ -75,20 +71,8 @@ impl Planner {
             self.gen = 1;
         }
         let (si, sj) = (start % n, start / n);
-        let base = map.known.unwrap_or(CellRect {
-            i0: si,
-            j0: sj,
-            i1: si,
-            j1: sj,
-        });
-        let region = base
-            .union(&CellRect {
-                i0: si,
-                j0: sj,
-                i1: si,
-                j1: sj,
-            })
-            .grow(margin, n);
+        let base = map.known.unwrap_or(CellRect { i0: si, j0: sj, i1: si, j1: sj });
+        let region = base.union(&CellRect { i0: si, j0: sj, i1: si, j1: sj }).grow(margin, n);
         self.region = Some(region);
         self.start = Some(start);
         for b in &mut self.buckets {
@@ -119,29 +103,17 @@ impl Planner {
                     (-1, -1, DIAGONAL),
                 ] {
                     let (ni, nj) = (ci as i64 + di, cj as i64 + dj);
-                    if ni < region.i0 as i64
-                        || nj < region.j0 as i64
-                        || ni > region.i1 as i64
-                        || nj > region.j1 as i64
-                    {
+                    if ni < region.i0 as i64 || nj < region.j0 as i64 || ni > region.i1 as i64 || nj > region.j1 as i64 {
                         continue;
                     }
                     let k = nj as usize * n + ni as usize;
                     if map.is_obstacle(k) {
                         continue;
                     }
-                    if di != 0
-                        && dj != 0
-                        && (map.is_obstacle(cj * n + ni as usize)
-                            || map.is_obstacle(nj as usize * n + ci))
-                    {
+                    if di != 0 && dj != 0 && (map.is_obstacle(cj * n + ni as usize) || map.is_obstacle(nj as usize * n + ci)) {
                         continue;
                     }
-                    let cost = w + if map.is_inflated(k) {
-                        INFLATED_PENALTY
-                    } else {
-                        0
-                    };
+                    let cost = w + if map.is_inflated(k) { INFLATED_PENALTY } else { 0 };
                     let nd = d + cost;
                     if self.stamp[k] != self.gen || nd < self.dist[k] {
                         self.stamp[k] = self.gen;
@@ -208,13 +180,7 @@ pub enum NavOutcome {
 /// The navigator boundary: the geometric planner here, a learned PointNav policy (VER,
 /// `--pointnav onnx:PATH`) in the live-models issue.
 pub trait PointNavigator {
-    fn step(
-        &mut self,
-        map: &ObstacleMap,
-        planner: &mut Planner,
-        pose: &Pose2,
-        goal: (f64, f64),
-    ) -> NavOutcome;
+    fn step(&mut self, map: &ObstacleMap, planner: &mut Planner, pose: &Pose2, goal: (f64, f64)) -> NavOutcome;
 }
 
 #[derive(Debug, Clone, Default)]
@@ -223,16 +189,9 @@ pub struct GeometricNavigator {
 }
 
 impl PointNavigator for GeometricNavigator {
-    fn step(
-        &mut self,
-        map: &ObstacleMap,
-        planner: &mut Planner,
-        pose: &Pose2,
-        goal: (f64, f64),
-    ) -> NavOutcome {
+    fn step(&mut self, map: &ObstacleMap, planner: &mut Planner, pose: &Pose2, goal: (f64, f64)) -> NavOutcome {
         let geo = map.geo;
-        let gd =
-            ((goal.0 - pose.x) * (goal.0 - pose.x) + (goal.1 - pose.y) * (goal.1 - pose.y)).sqrt();
+        let gd = ((goal.0 - pose.x) * (goal.0 - pose.x) + (goal.1 - pose.y) * (goal.1 - pose.y)).sqrt();
         if gd <= self.cfg.goal_tolerance_m {
             return NavOutcome::Reached;
         }
@@ -305,10 +264,7 @@ mod tests {
 
     #[test]
     fn plans_around_a_wall() {
-        let geo = MapGeometry {
-            size: 120,
-            cell_m: 0.05,
-        };
+        let geo = MapGeometry { size: 120, cell_m: 0.05 };
         let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
         let mut log = ChangeLog::default();
         m.mark_free_disc(0.0, 0.0, 2.5, &mut log);
@@ -330,11 +286,6 @@ mod tests {
         // The first move heads left (+y), around the wall's open end.
         let mut nav = GeometricNavigator::default();
         let out = nav.step(&m, &mut p, &Pose2::new(0.0, 0.0, 0.0), (2.0, 0.0));
-        assert_eq!(
-            out,
-            NavOutcome::Act {
-                action: Action::TurnLeft
-            }
-        );
+        assert_eq!(out, NavOutcome::Act { action: Action::TurnLeft });
     }
 }

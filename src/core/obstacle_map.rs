@@ -29,11 +29,7 @@ impl Default for ObstacleConfig {
         // VLFM uses 0.61–0.88 m for HM3D, where the navmesh already keeps the agent off low
         // furniture; the builtin houses have beds and tables below 0.61 m, so we start at
         // 0.15 m (still above any floor noise).
-        ObstacleConfig {
-            min_obstacle_height: 0.15,
-            max_obstacle_height: 0.88,
-            agent_radius: 0.18,
-        }
+        ObstacleConfig { min_obstacle_height: 0.15, max_obstacle_height: 0.88, agent_radius: 0.18 }
     }
 }
 
@@ -136,13 +132,7 @@ impl ObstacleMap {
             }
         }
         let r = (self.cfg.agent_radius / self.geo.cell_m).ceil() as usize;
-        let cr = CellRect {
-            i0: i as usize,
-            j0: j as usize,
-            i1: i as usize,
-            j1: j as usize,
-        }
-        .grow(r, self.geo.size);
+        let cr = CellRect { i0: i as usize, j0: j as usize, i1: i as usize, j1: j as usize }.grow(r, self.geo.size);
         self.grow_known(cr);
     }
 
@@ -205,11 +195,7 @@ impl ObstacleMap {
         let w = cam.width as f64;
         let max_d = cam.max_depth;
         let half_fov = crate::math::deg(cam.hfov_deg) / 2.0;
-        let rect = geo.rect_around(
-            pose.x,
-            pose.y,
-            max_d / crate::math::cos(half_fov) + geo.cell_m,
-        );
+        let rect = geo.rect_around(pose.x, pose.y, max_d / crate::math::cos(half_fov) + geo.cell_m);
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         let mut any = false;
         for j in rect.j0..=rect.j1 {
@@ -237,11 +223,7 @@ impl ObstacleMap {
                 }
                 self.mark_explored(idx, log);
                 any = true;
-                self.cone.push(ConeCell {
-                    idx: idx as u32,
-                    dist: dist as f32,
-                    angle: atanf((lat / fw) as f32),
-                });
+                self.cone.push(ConeCell { idx: idx as u32, dist: dist as f32, angle: atanf((lat / fw) as f32) });
             }
         }
         let r = (self.cfg.agent_radius / geo.cell_m).ceil() as usize + 1;
@@ -293,13 +275,7 @@ mod tests {
     #[test]
     fn a_wall_ahead_becomes_obstacles_and_cuts_the_cone() {
         let cam = CameraSpec::with_resolution(80, 60);
-        let mut m = ObstacleMap::new(
-            MapGeometry {
-                size: 200,
-                cell_m: 0.05,
-            },
-            ObstacleConfig::default(),
-        );
+        let mut m = ObstacleMap::new(MapGeometry { size: 200, cell_m: 0.05 }, ObstacleConfig::default());
         let mut log = ChangeLog::default();
         m.update(&wall_frame(&cam, 2.0), &cam, &Pose2::default(), &mut log);
         let ahead = m.geo.cell(2.01, 0.0).unwrap();
@@ -309,22 +285,13 @@ mod tests {
         assert!(!m.is_explored(m.geo.cell(3.0, 0.0).unwrap()));
         // Behind the agent nothing is explored.
         assert!(!m.is_explored(m.geo.cell(-1.0, 0.0).unwrap()));
-        assert!(m
-            .cone
-            .iter()
-            .all(|c| c.angle.abs() <= (79f32.to_radians() / 2.0) + 0.01));
+        assert!(m.cone.iter().all(|c| c.angle.abs() <= (79f32.to_radians() / 2.0) + 0.01));
     }
 
     #[test]
     fn far_readings_and_holes_make_no_obstacles() {
         let cam = CameraSpec::with_resolution(80, 60);
-        let mut m = ObstacleMap::new(
-            MapGeometry {
-                size: 300,
-                cell_m: 0.05,
-            },
-            ObstacleConfig::default(),
-        );
+        let mut m = ObstacleMap::new(MapGeometry { size: 300, cell_m: 0.05 }, ObstacleConfig::default());
         let mut log = ChangeLog::default();
         m.update(&wall_frame(&cam, 5.0), &cam, &Pose2::default(), &mut log);
         m.update(&wall_frame(&cam, 0.0), &cam, &Pose2::default(), &mut log);

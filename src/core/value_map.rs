@@ -31,12 +31,7 @@ pub struct ValueMapConfig {
 
 impl Default for ValueMapConfig {
     fn default() -> Self {
-        ValueMapConfig {
-            lambda: 0.2,
-            sector_radius_m: 2.5,
-            sector_width_deg: 90.0,
-            frontier_radius_m: 0.5,
-        }
+        ValueMapConfig { lambda: 0.2, sector_radius_m: 2.5, sector_width_deg: 90.0, frontier_radius_m: 0.5 }
     }
 }
 
@@ -60,10 +55,7 @@ pub fn fuse(v_prev: f32, c_prev: f32, v_curr: f32, c_curr: f32) -> (f32, f32) {
     if s <= 0.0 {
         return (v_prev, c_prev);
     }
-    (
-        (c_curr * v_curr + c_prev * v_prev) / s,
-        (c_curr * c_curr + c_prev * c_prev) / s,
-    )
+    ((c_curr * v_curr + c_prev * v_prev) / s, (c_curr * c_curr + c_prev * c_prev) / s)
 }
 
 /// Which direction a score belongs to.
@@ -84,12 +76,7 @@ pub struct ValueMap {
 
 impl ValueMap {
     pub fn new(geo: MapGeometry, cfg: ValueMapConfig) -> Self {
-        ValueMap {
-            geo,
-            cfg,
-            value: vec![0.0; geo.cells()],
-            conf: vec![0.0; geo.cells()],
-        }
+        ValueMap { geo, cfg, value: vec![0.0; geo.cells()], conf: vec![0.0; geo.cells()] }
     }
 
     #[inline]
@@ -113,13 +100,7 @@ impl ValueMap {
     }
 
     /// Projects the forward score onto the view cone's cells.
-    pub fn project_cone(
-        &mut self,
-        cone: &[ConeCell],
-        hfov_rad: f32,
-        score: f32,
-        log: &mut ChangeLog,
-    ) {
+    pub fn project_cone(&mut self, cone: &[ConeCell], hfov_rad: f32, score: f32, log: &mut ChangeLog) {
         let lambda = self.cfg.lambda;
         for cell in cone {
             let c = confidence(cell.dist, cell.angle, hfov_rad, lambda);
@@ -128,15 +109,7 @@ impl ValueMap {
     }
 
     /// Projects a score onto the sector centred at `yaw + offset` around (x, y).
-    pub fn project_sector(
-        &mut self,
-        x: f64,
-        y: f64,
-        yaw: f64,
-        offset: f64,
-        score: f32,
-        log: &mut ChangeLog,
-    ) {
+    pub fn project_sector(&mut self, x: f64, y: f64, yaw: f64, offset: f64, score: f32, log: &mut ChangeLog) {
         let r = self.cfg.sector_radius_m;
         let width = crate::math::deg(self.cfg.sector_width_deg);
         let half = width / 2.0;
@@ -229,10 +202,7 @@ mod tests {
 
     #[test]
     fn sectors_point_where_they_should() {
-        let geo = MapGeometry {
-            size: 200,
-            cell_m: 0.05,
-        };
+        let geo = MapGeometry { size: 200, cell_m: 0.05 };
         let mut vm = ValueMap::new(geo, ValueMapConfig::default());
         let mut log = ChangeLog::default();
         vm.project_sector(0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.9, &mut log);

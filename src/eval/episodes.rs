@@ -37,31 +37,20 @@ pub enum EpisodeError {
     #[error("bad episode set `{0}`: expected builtin:N@SEED (e.g. builtin:20@7) or a path to a .json file")]
     BadSpec(String),
     #[error("cannot read episode file {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("episode file {path} does not parse: {message}")]
     Parse { path: String, message: String },
     #[error("episode file {path}: episode `{id}`: {message}")]
-    Invalid {
-        path: String,
-        id: String,
-        message: String,
-    },
+    Invalid { path: String, id: String, message: String },
 }
 
 impl EpisodeSet {
     /// Parses `builtin:N@SEED` or reads a JSON file (a set object or a bare array).
     pub fn from_arg(arg: &str) -> Result<EpisodeSet, EpisodeError> {
         if let Some(rest) = arg.strip_prefix("builtin:") {
-            let (n, seed) = rest
-                .split_once('@')
-                .ok_or_else(|| EpisodeError::BadSpec(arg.into()))?;
+            let (n, seed) = rest.split_once('@').ok_or_else(|| EpisodeError::BadSpec(arg.into()))?;
             let n: usize = n.parse().map_err(|_| EpisodeError::BadSpec(arg.into()))?;
-            let seed: u64 = seed
-                .parse()
-                .map_err(|_| EpisodeError::BadSpec(arg.into()))?;
+            let seed: u64 = seed.parse().map_err(|_| EpisodeError::BadSpec(arg.into()))?;
             if n == 0 || n > 100_000 {
                 return Err(EpisodeError::BadSpec(arg.into()));
             }
@@ -76,35 +65,19 @@ impl EpisodeSet {
 
 fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| EpisodeError::Read {
-        path: p.clone(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(|source| EpisodeError::Read { path: p.clone(), source })?;
     let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| EpisodeError::Parse {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        serde_json::from_str(&text).map_err(|e| EpisodeError::Parse { path: p.clone(), message: e.to_string() })?;
     #[derive(Deserialize)]
     struct SetShape {
         episodes: Vec<EpisodeSpec>,
     }
-    let episodes: Vec<EpisodeSpec> = if value.is_array() {
-        serde_json::from_value(value)
-    } else {
-        serde_json::from_value::<SetShape>(value).map(|s| s.episodes)
-    }
-    .map_err(|e| EpisodeError::Parse {
-        path: p.clone(),
-        message: e.to_string(),
-    })?;
+    let episodes: Vec<EpisodeSpec> =
+        if value.is_array() { serde_json::from_value(value) } else { serde_json::from_value::<SetShape>(value).map(|s| s.episodes) }
+            .map_err(|e| EpisodeError::Parse { path: p.clone(), message: e.to_string() })?;
     for e in &episodes {
         if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite()) {
-            return Err(EpisodeError::Invalid {
-                path: p.clone(),
-                id: e.id.clone(),
-                message: "start pose is not finite".into(),
-            });
+            return Err(EpisodeError::Invalid { path: p.clone(), id: e.id.clone(), message: "start pose is not finite".into() });
         }
         let scene = Scene::generate(e.scene_seed);
         if scene.house.objects_of(e.target.class()).next().is_none() {
@@ -122,10 +95,7 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
             });
         }
     }
-    Ok(EpisodeSet {
-        source: p,
-        episodes,
-    })
+    Ok(EpisodeSet { source: p, episodes })
 }
 
 /// Generates `builtin:N@SEED`.
@@ -135,19 +105,15 @@ pub fn generate(n: usize, seed: u64) -> EpisodeSet {
     while episodes.len() < n {
         let scene_seed: u64 = rng.random();
         let scene = Scene::generate(scene_seed);
-        let present: Vec<Category> = Category::ALL
-            .into_iter()
-            .filter(|c| scene.house.objects_of(c.class()).next().is_some())
-            .collect();
+        let present: Vec<Category> = Category::ALL.into_iter().filter(|c| scene.house.objects_of(c.class()).next().is_some()).collect();
         if present.is_empty() {
             continue;
         }
         let target = present[rng.random_range(0..present.len())];
         let field = scene.goal_field(target);
         let nav = &scene.nav;
-        let candidates: Vec<usize> = (0..nav.free.len())
-            .filter(|&i| nav.free[i] && field.dist[i].is_finite() && field.dist[i] >= 1.5)
-            .collect();
+        let candidates: Vec<usize> =
+            (0..nav.free.len()).filter(|&i| nav.free[i] && field.dist[i].is_finite() && field.dist[i] >= 1.5).collect();
         if candidates.is_empty() {
             continue;
         }
@@ -159,18 +125,11 @@ pub fn generate(n: usize, seed: u64) -> EpisodeSet {
             id: format!("builtin-{seed}-{i:04}"),
             scene_seed,
             target,
-            start: Pose2::new(
-                (x * 1000.0).round() / 1000.0,
-                (y * 1000.0).round() / 1000.0,
-                yaw,
-            ),
+            start: Pose2::new((x * 1000.0).round() / 1000.0, (y * 1000.0).round() / 1000.0, yaw),
             geodesic_distance: (field.dist[c] * 1000.0).round() / 1000.0,
         });
     }
-    EpisodeSet {
-        source: format!("builtin:{n}@{seed}"),
-        episodes,
-    }
+    EpisodeSet { source: format!("builtin:{n}@{seed}"), episodes }
 }
 
 #[cfg(test)]
@@ -190,17 +149,8 @@ mod tests {
 
     #[test]
     fn bad_specs_are_errors() {
-        for bad in [
-            "builtin:x@y",
-            "builtin:5",
-            "builtin:0@1",
-            "builtin:-3@1",
-            "nonsense",
-        ] {
-            assert!(
-                matches!(EpisodeSet::from_arg(bad), Err(EpisodeError::BadSpec(_))),
-                "{bad}"
-            );
+        for bad in ["builtin:x@y", "builtin:5", "builtin:0@1", "builtin:-3@1", "nonsense"] {
+            assert!(matches!(EpisodeSet::from_arg(bad), Err(EpisodeError::BadSpec(_))), "{bad}");
         }
     }
 }

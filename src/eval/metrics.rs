@@ -48,11 +48,7 @@ impl EpisodeMetrics {
         EpisodeMetrics {
             success: m.success,
             spl: spl(m.success, m.geodesic_start, m.path_length),
-            soft_spl: soft_spl(
-                m.geodesic_start,
-                m.path_length,
-                if m.success { 0.0 } else { m.distance_to_goal },
-            ),
+            soft_spl: soft_spl(m.geodesic_start, m.path_length, if m.success { 0.0 } else { m.distance_to_goal }),
             distance_to_goal: m.distance_to_goal,
             path_length: m.path_length,
             steps: m.steps,
@@ -105,10 +101,7 @@ pub fn summarize(items: &[(Category, EpisodeMetrics)]) -> Summary {
     let mut per_category = BTreeMap::new();
     for c in Category::ALL {
         if items.iter().any(|(k, _)| *k == c) {
-            per_category.insert(
-                c,
-                aggregate(items.iter().filter(|(k, _)| *k == c).map(|(_, m)| m)),
-            );
+            per_category.insert(c, aggregate(items.iter().filter(|(k, _)| *k == c).map(|(_, m)| m)));
         }
     }
     Summary {
@@ -152,11 +145,7 @@ mod tests {
         assert!((b.soft_spl - 0.5 * 4.0 / 6.0).abs() < 1e-12);
         // Failure farther than the start: no progress.
         assert_eq!(m(false, 4.0, 6.0, 5.0).soft_spl, 0.0);
-        let s = summarize(&[
-            (Category::Bed, a),
-            (Category::Bed, b),
-            (Category::Sofa, m(false, 2.0, 1.0, 2.0)),
-        ]);
+        let s = summarize(&[(Category::Bed, a), (Category::Bed, b), (Category::Sofa, m(false, 2.0, 1.0, 2.0))]);
         assert_eq!(s.episodes, 3);
         assert!((s.success_rate - 1.0 / 3.0).abs() < 1e-12);
         assert!((s.spl - 0.5 / 3.0).abs() < 1e-12);

@@ -48,18 +48,12 @@ pub struct RunConfig {
 impl RunConfig {
     pub fn new(policy: Policy, camera: CameraSpec, prompts: &Prompts, seed: u64) -> Self {
         let mut sha = std::collections::BTreeMap::new();
-        sha.insert(
-            "action_scores".to_string(),
-            prompts.action_scores.sha256.clone(),
-        );
+        sha.insert("action_scores".to_string(), prompts.action_scores.sha256.clone());
         sha.insert("verify".to_string(), prompts.verify.sha256.clone());
         RunConfig {
             sim: "builtin (simulated)".into(),
             camera,
-            agent: AgentConfig {
-                policy,
-                ..Default::default()
-            },
+            agent: AgentConfig { policy, ..Default::default() },
             vlm: VlmSpec::Simulated(SimVlmConfig::default()),
             detector: SimDetectorConfig::default(),
             segmenter_boundary_flip: 0.25,
@@ -141,20 +135,9 @@ impl SimOracles {
         };
         let VlmSpec::Simulated(vcfg) = cfg.vlm.clone();
         SimOracles {
-            vlm: SimulatedVlm::new(SimVlmConfig {
-                seed: seed("vlm"),
-                ..vcfg
-            }),
-            detector: SimulatedDetector {
-                cfg: SimDetectorConfig {
-                    seed: seed("detector"),
-                    ..cfg.detector
-                },
-            },
-            segmenter: SimulatedSegmenter {
-                boundary_flip: cfg.segmenter_boundary_flip,
-                seed: seed("segmenter"),
-            },
+            vlm: SimulatedVlm::new(SimVlmConfig { seed: seed("vlm"), ..vcfg }),
+            detector: SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } },
+            segmenter: SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") },
         }
     }
 }
@@ -189,30 +172,12 @@ pub fn drive<'a>(
     mut on_step: impl FnMut(&StepRecord, Pose2),
 ) -> Result<(EpisodeResult, Agent), RunError> {
     let id = spec.id.clone();
-    let mut agent = Agent::new(
-        cfg.agent.clone(),
-        spec.target,
-        env.camera(),
-        prompts.clone(),
-    );
-    let mut oracles = Oracles {
-        vlm,
-        detector,
-        segmenter,
-    };
-    let mut obs = env.reset().map_err(|source| RunError::Env {
-        id: id.clone(),
-        source,
-    })?;
-    let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) =
-        (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
+    let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
+    let mut oracles = Oracles { vlm, detector, segmenter };
+    let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
+    let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     loop {
-        let rec = agent
-            .step(&obs, &mut oracles)
-            .map_err(|source| RunError::Agent {
-                id: id.clone(),
-                source,
-            })?;
+        let rec = agent.step(&obs, &mut oracles).map_err(|source| RunError::Agent { id: id.clone(), source })?;
         for x in &rec.vlm {
             queries += 1;
             match x.status {
@@ -229,10 +194,7 @@ pub fn drive<'a>(
         fallbacks += rec.fallback.is_some() as u32;
         collisions += rec.collided as u32;
         on_step(&rec, env.true_pose());
-        obs = env.step(rec.action).map_err(|source| RunError::Env {
-            id: id.clone(),
-            source,
-        })?;
+        obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == crate::core::action::Action::Stop || obs.step >= cfg.max_steps {
             break;
         }
@@ -262,39 +224,14 @@ pub fn drive<'a>(
 }
 
 /// One builtin episode with the simulated oracles.
-pub fn run_builtin_episode(
-    cfg: &RunConfig,
-    prompts: &Arc<Prompts>,
-    spec: &EpisodeSpec,
-) -> Result<(EpisodeResult, Artifacts), RunError> {
+pub fn run_builtin_episode(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec) -> Result<(EpisodeResult, Artifacts), RunError> {
     let (mut env, scene) = builtin_env(cfg, spec);
     let mut o = SimOracles::new(cfg, &spec.id);
     let mut path = vec![spec.start];
-    let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() {
-        Some(&mut o.vlm)
-    } else {
-        None
-    };
-    let (result, agent) = drive(
-        cfg,
-        prompts,
-        spec,
-        &mut env,
-        vlm,
-        &mut o.detector,
-        &mut o.segmenter,
-        |_, p| path.push(p),
-    )?;
+    let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut o.vlm) } else { None };
+    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |_, p| path.push(p))?;
     path.push(env.true_pose());
-    Ok((
-        result,
-        Artifacts {
-            true_path: path,
-            agent,
-            scene,
-            start: spec.start,
-        },
-    ))
+    Ok((result, Artifacts { true_path: path, agent, scene, start: spec.start }))
 }
 
 /// Runs a set in parallel on `threads` workers; results in episode order.
@@ -306,10 +243,7 @@ pub fn run_set(
     on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
     use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()
-        .expect("a thread pool of the requested size");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().expect("a thread pool of the requested size");
     let results: Vec<Result<EpisodeResult, RunError>> = pool.install(|| {
         set.episodes
             .par_iter()
@@ -322,12 +256,7 @@ pub fn run_set(
     });
     let episodes = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     let items: Vec<_> = episodes.iter().map(|e| (e.target, metrics_of(e))).collect();
-    Ok(RunResults {
-        summary: summarize(&items),
-        episodes,
-        config: cfg.clone(),
-        episode_set: set.source.clone(),
-    })
+    Ok(RunResults { summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
 }
 
 pub fn metrics_of(e: &EpisodeResult) -> EpisodeMetrics {

@@ -6,11 +6,7 @@ use std::fmt::Write;
 /// The results table `run` and `replay` print: one column block per run.
 pub fn results_table(runs: &[&RunResults]) -> String {
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{:<12} {:>8} {:>7} {:>7} {:>8} {:>7} {:>7}",
-        "policy", "episodes", "SR", "SPL", "SoftSPL", "DTG(m)", "steps"
-    );
+    let _ = writeln!(out, "{:<12} {:>8} {:>7} {:>7} {:>8} {:>7} {:>7}", "policy", "episodes", "SR", "SPL", "SoftSPL", "DTG(m)", "steps");
     for r in runs {
         let s = &r.summary;
         let _ = writeln!(
@@ -28,31 +24,17 @@ pub fn results_table(runs: &[&RunResults]) -> String {
     let _ = writeln!(out);
     let _ = write!(out, "{:<12} {:>4}", "category", "n");
     for r in runs {
-        let _ = write!(
-            out,
-            " {:>13}",
-            format!("{} SR/SPL", short(r.config.agent.policy.as_str()))
-        );
+        let _ = write!(out, " {:>13}", format!("{} SR/SPL", short(r.config.agent.policy.as_str())));
     }
     let _ = writeln!(out);
-    let cats: std::collections::BTreeSet<_> = runs
-        .iter()
-        .flat_map(|r| r.summary.per_category.keys().copied())
-        .collect();
+    let cats: std::collections::BTreeSet<_> = runs.iter().flat_map(|r| r.summary.per_category.keys().copied()).collect();
     for c in cats {
-        let n = runs
-            .first()
-            .and_then(|r| r.summary.per_category.get(&c))
-            .map_or(0, |a| a.episodes);
+        let n = runs.first().and_then(|r| r.summary.per_category.get(&c)).map_or(0, |a| a.episodes);
         let _ = write!(out, "{:<12} {:>4}", c.as_str(), n);
         for r in runs {
             match r.summary.per_category.get(&c) {
                 Some(a) => {
-                    let _ = write!(
-                        out,
-                        " {:>13}",
-                        format!("{:.2}/{:.2}", a.success_rate, a.spl)
-                    );
+                    let _ = write!(out, " {:>13}", format!("{:.2}/{:.2}", a.success_rate, a.spl));
                 }
                 None => {
                     let _ = write!(out, " {:>13}", "-");

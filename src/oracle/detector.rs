@@ -43,12 +43,7 @@ pub struct SimDetectorConfig {
 
 impl Default for SimDetectorConfig {
     fn default() -> Self {
-        SimDetectorConfig {
-            noise: 0.04,
-            confusion_rate: 0.05,
-            min_confidence: 0.25,
-            seed: 0,
-        }
+        SimDetectorConfig { noise: 0.04, confusion_rate: 0.05, min_confidence: 0.25, seed: 0 }
     }
 }
 
@@ -87,27 +82,13 @@ fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
             let k = match out.binary_search_by_key(&instance, |b| b.instance) {
                 Ok(k) => k,
                 Err(k) => {
-                    out.insert(
-                        k,
-                        Blob {
-                            instance,
-                            class,
-                            n: 0,
-                            bbox: [u, v, u, v],
-                            depth_sum: 0.0,
-                        },
-                    );
+                    out.insert(k, Blob { instance, class, n: 0, bbox: [u, v, u, v], depth_sum: 0.0 });
                     k
                 }
             };
             let b = &mut out[k];
             b.n += 1;
-            b.bbox = [
-                b.bbox[0].min(u),
-                b.bbox[1].min(v),
-                b.bbox[2].max(u),
-                b.bbox[3].max(v),
-            ];
+            b.bbox = [b.bbox[0].min(u), b.bbox[1].min(v), b.bbox[2].max(u), b.bbox[3].max(v)];
             b.depth_sum += frame.depth[i] as f64;
         }
     }
@@ -120,11 +101,10 @@ impl Detector for SimulatedDetector {
     }
 
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let sem = frame.semantic.as_ref().ok_or_else(|| {
-            OracleError::Unavailable(
-                "the simulated detector needs the frame's semantic image".into(),
-            )
-        })?;
+        let sem = frame
+            .semantic
+            .as_ref()
+            .ok_or_else(|| OracleError::Unavailable("the simulated detector needs the frame's semantic image".into()))?;
         let mut seed = [0u8; 32];
         let px = frame.rgb_sha256();
         for (k, b) in seed.iter_mut().enumerate() {
@@ -153,20 +133,11 @@ impl Detector for SimulatedDetector {
             let frac = b.n as f64 / total;
             let depth = b.depth_sum / b.n as f64;
             let sat = 1.0 - crate::math::exp(-frac / 0.004);
-            let dist = if depth <= 3.0 {
-                1.0
-            } else {
-                crate::math::exp(-(depth - 3.0) / 2.0)
-            };
-            let conf = (0.97 * sat * dist * scale + self.cfg.noise * normal(&mut rng))
-                .clamp(0.0, 0.99) as f32;
+            let dist = if depth <= 3.0 { 1.0 } else { crate::math::exp(-(depth - 3.0) / 2.0) };
+            let conf = (0.97 * sat * dist * scale + self.cfg.noise * normal(&mut rng)).clamp(0.0, 0.99) as f32;
             if conf >= self.cfg.min_confidence {
                 let bb = b.bbox;
-                out.push(Detection {
-                    category,
-                    confidence: conf,
-                    bbox: [bb[0] as f32, bb[1] as f32, bb[2] as f32, bb[3] as f32],
-                });
+                out.push(Detection { category, confidence: conf, bbox: [bb[0] as f32, bb[1] as f32, bb[2] as f32, bb[3] as f32] });
             }
         }
         Ok(out)

@@ -25,24 +25,13 @@ pub struct CameraSpec {
 
 impl Default for CameraSpec {
     fn default() -> Self {
-        CameraSpec {
-            width: 640,
-            height: 480,
-            hfov_deg: 79.0,
-            height_m: 0.88,
-            min_depth: 0.5,
-            max_depth: 5.0,
-        }
+        CameraSpec { width: 640, height: 480, hfov_deg: 79.0, height_m: 0.88, min_depth: 0.5, max_depth: 5.0 }
     }
 }
 
 impl CameraSpec {
     pub fn with_resolution(width: u32, height: u32) -> Self {
-        CameraSpec {
-            width,
-            height,
-            ..Default::default()
-        }
+        CameraSpec { width, height, ..Default::default() }
     }
     /// Focal length in pixels, fx = fy = W / (2 tan(HFOV/2)).
     pub fn focal(&self) -> f64 {
@@ -77,31 +66,12 @@ pub struct Frame {
 }
 
 impl Frame {
-    pub fn new(
-        width: u32,
-        height: u32,
-        rgb: Vec<u8>,
-        depth: Vec<f32>,
-        semantic: Option<Vec<u32>>,
-    ) -> Self {
-        Frame {
-            width,
-            height,
-            rgb,
-            depth,
-            semantic,
-            rgb_sha: OnceLock::new(),
-        }
+    pub fn new(width: u32, height: u32, rgb: Vec<u8>, depth: Vec<f32>, semantic: Option<Vec<u32>>) -> Self {
+        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new() }
     }
     pub fn blank(width: u32, height: u32) -> Self {
         let n = width as usize * height as usize;
-        Frame::new(
-            width,
-            height,
-            vec![0; n * 3],
-            vec![0.0; n],
-            Some(vec![0; n]),
-        )
+        Frame::new(width, height, vec![0; n * 3], vec![0.0; n], Some(vec![0; n]))
     }
     /// sha256 of the raw RGB pixels (not of any compressed encoding): the image part of
     /// every request key. Computed once per frame.

@@ -41,10 +41,7 @@ pub struct SimulatedSegmenter {
 
 impl Default for SimulatedSegmenter {
     fn default() -> Self {
-        SimulatedSegmenter {
-            boundary_flip: 0.25,
-            seed: 0,
-        }
+        SimulatedSegmenter { boundary_flip: 0.25, seed: 0 }
     }
 }
 
@@ -54,19 +51,13 @@ impl Segmenter for SimulatedSegmenter {
     }
 
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
-        let sem = frame.semantic.as_ref().ok_or_else(|| {
-            OracleError::Unavailable(
-                "the simulated segmenter needs the frame's semantic image".into(),
-            )
-        })?;
+        let sem = frame
+            .semantic
+            .as_ref()
+            .ok_or_else(|| OracleError::Unavailable("the simulated segmenter needs the frame's semantic image".into()))?;
         let (w, h) = (frame.width as usize, frame.height as usize);
         let clamp = |v: f32, hi: usize| (v.max(0.0) as usize).min(hi.saturating_sub(1));
-        let (u0, v0, u1, v1) = (
-            clamp(bbox[0], w),
-            clamp(bbox[1], h),
-            clamp(bbox[2], w),
-            clamp(bbox[3], h),
-        );
+        let (u0, v0, u1, v1) = (clamp(bbox[0], w), clamp(bbox[1], h), clamp(bbox[2], w), clamp(bbox[3], h));
         // The dominant object instance in the box (ties → lower code).
         let mut counts: Vec<(u32, u32)> = Vec::new();
         for v in v0..=v1 {
@@ -81,15 +72,8 @@ impl Segmenter for SimulatedSegmenter {
             }
         }
         let mut bits = vec![0u8; w * h];
-        let Some(&(code, _)) = counts
-            .iter()
-            .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
-        else {
-            return Ok(Mask {
-                width: w as u32,
-                height: h as u32,
-                bits,
-            });
+        let Some(&(code, _)) = counts.iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))) else {
+            return Ok(Mask { width: w as u32, height: h as u32, bits });
         };
         for v in v0..=v1 {
             for u in u0..=u1 {
@@ -108,24 +92,15 @@ impl Segmenter for SimulatedSegmenter {
         for v in v0..=v1 {
             for u in u0..=u1 {
                 let i = v * w + u;
-                let boundary = [
-                    (u > 0).then(|| i - 1),
-                    (u + 1 < w).then(|| i + 1),
-                    (v > 0).then(|| i - w),
-                    (v + 1 < h).then(|| i + w),
-                ]
-                .iter()
-                .flatten()
-                .any(|&k| orig[k] != orig[i]);
+                let boundary = [(u > 0).then(|| i - 1), (u + 1 < w).then(|| i + 1), (v > 0).then(|| i - w), (v + 1 < h).then(|| i + w)]
+                    .iter()
+                    .flatten()
+                    .any(|&k| orig[k] != orig[i]);
                 if boundary && rng.random::<f64>() < self.boundary_flip {
                     bits[i] ^= 1;
                 }
             }
         }
-        Ok(Mask {
-            width: w as u32,
-            height: h as u32,
-            bits,
-        })
+        Ok(Mask { width: w as u32, height: h as u32, bits })
     }
 }

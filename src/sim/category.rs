@@ -18,14 +18,7 @@ pub enum Category {
 }
 
 impl Category {
-    pub const ALL: [Category; 6] = [
-        Category::Chair,
-        Category::Bed,
-        Category::Plant,
-        Category::Toilet,
-        Category::TvMonitor,
-        Category::Sofa,
-    ];
+    pub const ALL: [Category; 6] = [Category::Chair, Category::Bed, Category::Plant, Category::Toilet, Category::TvMonitor, Category::Sofa];
     pub fn as_str(self) -> &'static str {
         match self {
             Category::Chair => "chair",
@@ -72,10 +65,7 @@ pub struct UnknownCategory(pub String);
 impl FromStr for Category {
     type Err = UnknownCategory;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Category::ALL
-            .into_iter()
-            .find(|c| c.as_str() == s)
-            .ok_or_else(|| UnknownCategory(s.to_string()))
+        Category::ALL.into_iter().find(|c| c.as_str() == s).ok_or_else(|| UnknownCategory(s.to_string()))
     }
 }
 
@@ -263,9 +253,7 @@ impl Semantic {
     pub fn encode(self) -> u32 {
         match self {
             Semantic::Void => 0,
-            Semantic::Object { class, instance } => {
-                (1 << 24) | ((class.code() as u32) << 16) | instance as u32
-            }
+            Semantic::Object { class, instance } => (1 << 24) | ((class.code() as u32) << 16) | instance as u32,
             Semantic::Floor { room } => (2 << 24) | ((room.code() as u32) << 16),
             Semantic::Wall { room } => (3 << 24) | ((room.code() as u32) << 16),
             Semantic::DoorFrame => 4 << 24,
@@ -278,10 +266,7 @@ impl Semantic {
         let inst = (v & 0xffff) as u16;
         match kind {
             1 => match ObjectClass::from_code(class) {
-                Some(class) => Semantic::Object {
-                    class,
-                    instance: inst,
-                },
+                Some(class) => Semantic::Object { class, instance: inst },
                 None => Semantic::Void,
             },
             2 => RoomType::from_code(class).map_or(Semantic::Void, |room| Semantic::Floor { room }),
@@ -300,16 +285,9 @@ mod tests {
     fn semantic_roundtrip() {
         for s in [
             Semantic::Void,
-            Semantic::Object {
-                class: ObjectClass::Sofa,
-                instance: 17,
-            },
-            Semantic::Floor {
-                room: RoomType::Kitchen,
-            },
-            Semantic::Wall {
-                room: RoomType::Office,
-            },
+            Semantic::Object { class: ObjectClass::Sofa, instance: 17 },
+            Semantic::Floor { room: RoomType::Kitchen },
+            Semantic::Wall { room: RoomType::Office },
             Semantic::DoorFrame,
             Semantic::Ceiling,
         ] {
@@ -318,10 +296,7 @@ mod tests {
     }
     #[test]
     fn category_parse() {
-        assert_eq!(
-            "tv_monitor".parse::<Category>().unwrap(),
-            Category::TvMonitor
-        );
+        assert_eq!("tv_monitor".parse::<Category>().unwrap(), Category::TvMonitor);
         assert!("couch".parse::<Category>().is_err());
     }
 }

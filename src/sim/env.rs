@@ -82,19 +82,10 @@ impl BuiltinEnv {
             self.frame = Arc::new(Frame::blank(self.cam.width, self.cam.height));
         }
         let frame = Arc::get_mut(&mut self.frame).expect("unique after the check above");
-        self.renderer
-            .render(&self.scene, &self.cam, &self.pose, frame);
+        self.renderer.render(&self.scene, &self.cam, &self.pose, frame);
         let rel = self.start.relative(&self.pose);
-        let odometry = Pose2::new(
-            rel.x + self.drift.x,
-            rel.y + self.drift.y,
-            wrap_angle(rel.yaw + self.drift.yaw),
-        );
-        Observation {
-            step: self.steps,
-            frame: Arc::clone(&self.frame),
-            odometry,
-        }
+        let odometry = Pose2::new(rel.x + self.drift.x, rel.y + self.drift.y, wrap_angle(rel.yaw + self.drift.yaw));
+        Observation { step: self.steps, frame: Arc::clone(&self.frame), odometry }
     }
 
     fn add_noise(&mut self) {
@@ -108,10 +99,7 @@ impl BuiltinEnv {
     /// One forward move with sliding; returns true when something was hit.
     pub fn move_forward(&mut self) -> bool {
         let sub = 5;
-        let (dx, dy) = (
-            cos(self.pose.yaw) * FORWARD_STEP_M / sub as f64,
-            sin(self.pose.yaw) * FORWARD_STEP_M / sub as f64,
-        );
+        let (dx, dy) = (cos(self.pose.yaw) * FORWARD_STEP_M / sub as f64, sin(self.pose.yaw) * FORWARD_STEP_M / sub as f64);
         let mut collided = false;
         for _ in 0..sub {
             let (x, y) = (self.pose.x, self.pose.y);
@@ -175,9 +163,7 @@ impl Env for BuiltinEnv {
     }
 
     fn measures(&self) -> EpisodeMeasures {
-        let euclid = self
-            .scene
-            .euclidean_to(self.target, self.pose.x, self.pose.y);
+        let euclid = self.scene.euclidean_to(self.target, self.pose.x, self.pose.y);
         let dtg = self.field.at(&self.scene.nav, self.pose.x, self.pose.y);
         EpisodeMeasures {
             success: self.called_stop && euclid <= SUCCESS_RADIUS,

@@ -31,12 +31,7 @@ pub struct Rect {
 
 impl Rect {
     pub fn new(x0: f64, y0: f64, x1: f64, y1: f64) -> Self {
-        Rect {
-            x0: x0.min(x1),
-            y0: y0.min(y1),
-            x1: x0.max(x1),
-            y1: y0.max(y1),
-        }
+        Rect { x0: x0.min(x1), y0: y0.min(y1), x1: x0.max(x1), y1: y0.max(y1) }
     }
     pub fn width(&self) -> f64 {
         self.x1 - self.x0
@@ -54,12 +49,7 @@ impl Rect {
         x >= self.x0 && x <= self.x1 && y >= self.y0 && y <= self.y1
     }
     pub fn expand(&self, m: f64) -> Rect {
-        Rect {
-            x0: self.x0 - m,
-            y0: self.y0 - m,
-            x1: self.x1 + m,
-            y1: self.y1 + m,
-        }
+        Rect { x0: self.x0 - m, y0: self.y0 - m, x1: self.x1 + m, y1: self.y1 + m }
     }
     pub fn overlaps(&self, o: &Rect) -> bool {
         self.x0 < o.x1 && o.x0 < self.x1 && self.y0 < o.y1 && o.y0 < self.y1
@@ -161,10 +151,7 @@ fn q(v: f64) -> f64 {
 
 impl Generator {
     fn new(seed: u64) -> Self {
-        Generator {
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6869_7374_6e61_7601),
-            seed,
-        }
+        Generator { rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6869_7374_6e61_7601), seed }
     }
 
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
@@ -212,24 +199,12 @@ impl Generator {
         let top = self.split(0.0, width, n_top, 2.6);
 
         // Band rooms, bottom then top, left to right; the hallway is room 0.
-        let mut rooms = vec![Room {
-            id: 0,
-            kind: RoomType::Hallway,
-            rect: Rect::new(0.0, corr_y0, width, corr_y1),
-        }];
+        let mut rooms = vec![Room { id: 0, kind: RoomType::Hallway, rect: Rect::new(0.0, corr_y0, width, corr_y1) }];
         for i in 0..n_bot {
-            rooms.push(Room {
-                id: rooms.len() as u16,
-                kind: RoomType::Hallway,
-                rect: Rect::new(bot[i], 0.0, bot[i + 1], corr_y0),
-            });
+            rooms.push(Room { id: rooms.len() as u16, kind: RoomType::Hallway, rect: Rect::new(bot[i], 0.0, bot[i + 1], corr_y0) });
         }
         for i in 0..n_top {
-            rooms.push(Room {
-                id: rooms.len() as u16,
-                kind: RoomType::Hallway,
-                rect: Rect::new(top[i], corr_y1, top[i + 1], height),
-            });
+            rooms.push(Room { id: rooms.len() as u16, kind: RoomType::Hallway, rect: Rect::new(top[i], corr_y1, top[i + 1], height) });
         }
         self.assign_types(&mut rooms);
 
@@ -244,52 +219,31 @@ impl Generator {
             Rect::new(width, 0.0, width + t, height),
         ];
         for r in outer {
-            prisms.push(Prism {
-                rect: r,
-                z0: 0.0,
-                z1: CEILING_HEIGHT,
-                material: Material::Wall,
-            });
+            prisms.push(Prism { rect: r, z0: 0.0, z1: CEILING_HEIGHT, material: Material::Wall });
         }
         // Corridor walls with one doorway per room.
-        for (wall_y, band_rooms) in [
-            (corr_y0, (1..=n_bot).collect::<Vec<_>>()),
-            (corr_y1, (n_bot + 1..=n_bot + n_top).collect::<Vec<_>>()),
-        ] {
+        for (wall_y, band_rooms) in [(corr_y0, (1..=n_bot).collect::<Vec<_>>()), (corr_y1, (n_bot + 1..=n_bot + n_top).collect::<Vec<_>>())]
+        {
             let mut gaps = Vec::new();
             for &ri in &band_rooms {
                 let r = rooms[ri].rect;
                 let x = q(self.uniform(r.x0 + 0.35, r.x1 - 0.35 - DOOR_WIDTH));
                 gaps.push((x, x + DOOR_WIDTH));
-                doorways.push(Doorway {
-                    rect: Rect::new(x, wall_y - t / 2.0, x + DOOR_WIDTH, wall_y + t / 2.0),
-                    rooms: (0, ri as u16),
-                });
+                doorways.push(Doorway { rect: Rect::new(x, wall_y - t / 2.0, x + DOOR_WIDTH, wall_y + t / 2.0), rooms: (0, ri as u16) });
             }
             wall_with_gaps(&mut prisms, true, wall_y, 0.0, width, &gaps);
         }
         // Dividers between neighbouring rooms of a band; some get an inner doorway.
-        for (cuts, y0, y1, first) in [
-            (&bot, 0.0, corr_y0, 1usize),
-            (&top, corr_y1, height, n_bot + 1),
-        ] {
+        for (cuts, y0, y1, first) in [(&bot, 0.0, corr_y0, 1usize), (&top, corr_y1, height, n_bot + 1)] {
             for i in 1..cuts.len() - 1 {
                 let x = cuts[i];
                 let (a, b) = (first + i - 1, first + i);
-                let social = |k: RoomType| {
-                    matches!(
-                        k,
-                        RoomType::LivingRoom | RoomType::Kitchen | RoomType::DiningRoom
-                    )
-                };
+                let social = |k: RoomType| matches!(k, RoomType::LivingRoom | RoomType::Kitchen | RoomType::DiningRoom);
                 let mut gaps = Vec::new();
                 if social(rooms[a].kind) && social(rooms[b].kind) && self.chance(0.7) {
                     let y = q(self.uniform(y0 + 0.5, y1 - 0.5 - DOOR_WIDTH));
                     gaps.push((y, y + DOOR_WIDTH));
-                    doorways.push(Doorway {
-                        rect: Rect::new(x - t / 2.0, y, x + t / 2.0, y + DOOR_WIDTH),
-                        rooms: (a as u16, b as u16),
-                    });
+                    doorways.push(Doorway { rect: Rect::new(x - t / 2.0, y, x + t / 2.0, y + DOOR_WIDTH), rooms: (a as u16, b as u16) });
                 }
                 wall_with_gaps(&mut prisms, false, x, y0, y1, &gaps);
             }
@@ -297,75 +251,34 @@ impl Generator {
         // Identical frames over every doorway: the look-alike doorways.
         for d in &doorways {
             let r = d.rect;
-            prisms.push(Prism {
-                rect: r,
-                z0: DOOR_HEIGHT,
-                z1: CEILING_HEIGHT,
-                material: Material::DoorFrame,
-            });
+            prisms.push(Prism { rect: r, z0: DOOR_HEIGHT, z1: CEILING_HEIGHT, material: Material::DoorFrame });
             let horizontal = r.width() > r.depth();
             let (j0, j1) = if horizontal {
-                (
-                    Rect::new(r.x0 - 0.06, r.y0 - 0.02, r.x0, r.y1 + 0.02),
-                    Rect::new(r.x1, r.y0 - 0.02, r.x1 + 0.06, r.y1 + 0.02),
-                )
+                (Rect::new(r.x0 - 0.06, r.y0 - 0.02, r.x0, r.y1 + 0.02), Rect::new(r.x1, r.y0 - 0.02, r.x1 + 0.06, r.y1 + 0.02))
             } else {
-                (
-                    Rect::new(r.x0 - 0.02, r.y0 - 0.06, r.x1 + 0.02, r.y0),
-                    Rect::new(r.x0 - 0.02, r.y1, r.x1 + 0.02, r.y1 + 0.06),
-                )
+                (Rect::new(r.x0 - 0.02, r.y0 - 0.06, r.x1 + 0.02, r.y0), Rect::new(r.x0 - 0.02, r.y1, r.x1 + 0.02, r.y1 + 0.06))
             };
             for j in [j0, j1] {
-                prisms.push(Prism {
-                    rect: j,
-                    z0: 0.0,
-                    z1: DOOR_HEIGHT,
-                    material: Material::DoorFrame,
-                });
+                prisms.push(Prism { rect: j, z0: 0.0, z1: DOOR_HEIGHT, material: Material::DoorFrame });
             }
         }
 
-        let mut house = House {
-            seed: self.seed,
-            width,
-            height,
-            rooms,
-            doorways,
-            objects: Vec::new(),
-            prisms,
-        };
+        let mut house = House { seed: self.seed, width, height, rooms, doorways, objects: Vec::new(), prisms };
         self.furnish(&mut house);
         house
     }
 
     fn assign_types(&mut self, rooms: &mut [Room]) {
         let mut idx: Vec<usize> = (1..rooms.len()).collect();
-        idx.sort_by(|&a, &b| {
-            rooms[a]
-                .rect
-                .area()
-                .total_cmp(&rooms[b].rect.area())
-                .then(a.cmp(&b))
-        });
+        idx.sort_by(|&a, &b| rooms[a].rect.area().total_cmp(&rooms[b].rect.area()).then(a.cmp(&b)));
         let smallest = idx[0];
         let largest = *idx.last().unwrap();
         rooms[smallest].kind = RoomType::Bathroom;
         rooms[largest].kind = RoomType::LivingRoom;
-        let mut rest: Vec<RoomType> = vec![
-            RoomType::Kitchen,
-            RoomType::Bedroom,
-            if self.chance(0.5) {
-                RoomType::Office
-            } else {
-                RoomType::DiningRoom
-            },
-        ];
+        let mut rest: Vec<RoomType> =
+            vec![RoomType::Kitchen, RoomType::Bedroom, if self.chance(0.5) { RoomType::Office } else { RoomType::DiningRoom }];
         if rooms.len() - 1 == 6 {
-            rest.push(if self.chance(0.5) {
-                RoomType::Bedroom
-            } else {
-                RoomType::DiningRoom
-            });
+            rest.push(if self.chance(0.5) { RoomType::Bedroom } else { RoomType::DiningRoom });
         }
         // Fisher–Yates with the seeded stream.
         for i in (1..rest.len()).rev() {
@@ -396,55 +309,29 @@ impl Generator {
         let rooms = house.rooms.clone();
         let mut placed: Vec<Object> = Vec::new();
         for room in &rooms {
-            let mut p = Placer {
-                g: self,
-                room,
-                keep_out: &keep_out,
-                placed: &mut placed,
-            };
+            let mut p = Placer { g: self, room, keep_out: &keep_out, placed: &mut placed };
             p.furnish_room();
         }
         for (i, o) in placed.iter_mut().enumerate() {
             o.id = (i + 1) as u16;
         }
         for o in &placed {
-            house.prisms.push(Prism {
-                rect: o.rect,
-                z0: o.z0,
-                z1: o.z1,
-                material: Material::Object(o.id),
-            });
+            house.prisms.push(Prism { rect: o.rect, z0: o.z0, z1: o.z1, material: Material::Object(o.id) });
         }
         house.objects = placed;
     }
 }
 
 /// Splits a wall line into wall-thick rectangles around the given gaps.
-fn wall_with_gaps(
-    out: &mut Vec<Prism>,
-    horizontal: bool,
-    at: f64,
-    from: f64,
-    to: f64,
-    gaps: &[(f64, f64)],
-) {
+fn wall_with_gaps(out: &mut Vec<Prism>, horizontal: bool, at: f64, from: f64, to: f64, gaps: &[(f64, f64)]) {
     let t = WALL_THICKNESS / 2.0;
     let mut g = gaps.to_vec();
     g.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut start = from;
     let mut push = |a: f64, b: f64| {
         if b - a > 1e-6 {
-            let r = if horizontal {
-                Rect::new(a, at - t, b, at + t)
-            } else {
-                Rect::new(at - t, a, at + t, b)
-            };
-            out.push(Prism {
-                rect: r,
-                z0: 0.0,
-                z1: CEILING_HEIGHT,
-                material: Material::Wall,
-            });
+            let r = if horizontal { Rect::new(a, at - t, b, at + t) } else { Rect::new(at - t, a, at + t, b) };
+            out.push(Prism { rect: r, z0: 0.0, z1: CEILING_HEIGHT, material: Material::Wall });
         }
     };
     for (a, b) in g {
@@ -481,21 +368,11 @@ impl Placer<'_> {
             && r.x1 <= inner.x1
             && r.y1 <= inner.y1
             && !self.keep_out.iter().any(|k| k.overlaps(r))
-            && !self
-                .placed
-                .iter()
-                .any(|o| o.rect.expand(margin).overlaps(r))
+            && !self.placed.iter().any(|o| o.rect.expand(margin).overlaps(r))
     }
 
     fn add(&mut self, class: ObjectClass, rect: Rect, z0: f64, z1: f64) -> Rect {
-        self.placed.push(Object {
-            id: 0,
-            class,
-            rect,
-            z0,
-            z1,
-            room: self.room.id,
-        });
+        self.placed.push(Object { id: 0, class, rect, z0, z1, room: self.room.id });
         rect
     }
 
@@ -512,20 +389,12 @@ impl Placer<'_> {
             let r = match side {
                 Side::South | Side::North => {
                     let x = q(self.g.uniform(inner.x0, inner.x1 - w));
-                    let y = if matches!(side, Side::South) {
-                        inner.y0
-                    } else {
-                        inner.y1 - d
-                    };
+                    let y = if matches!(side, Side::South) { inner.y0 } else { inner.y1 - d };
                     Rect::new(x, y, x + w, y + d)
                 }
                 Side::West | Side::East => {
                     let y = q(self.g.uniform(inner.y0, inner.y1 - w));
-                    let x = if matches!(side, Side::West) {
-                        inner.x0
-                    } else {
-                        inner.x1 - d
-                    };
+                    let x = if matches!(side, Side::West) { inner.x0 } else { inner.x1 - d };
                     Rect::new(x, y, x + d, y + w)
                 }
             };
@@ -537,14 +406,7 @@ impl Placer<'_> {
     }
 
     /// An object near the middle of the room.
-    fn centered(
-        &mut self,
-        class: ObjectClass,
-        w: f64,
-        d: f64,
-        h: f64,
-        margin: f64,
-    ) -> Option<Rect> {
+    fn centered(&mut self, class: ObjectClass, w: f64, d: f64, h: f64, margin: f64) -> Option<Rect> {
         let inner = self.interior().expand(-margin);
         for _ in 0..40 {
             let (w, d) = if self.g.chance(0.5) { (w, d) } else { (d, w) };
@@ -574,13 +436,9 @@ impl Placer<'_> {
                 break;
             }
             let inner = self.interior();
-            let inside =
-                r.x0 >= inner.x0 && r.y0 >= inner.y0 && r.x1 <= inner.x1 && r.y1 <= inner.y1;
+            let inside = r.x0 >= inner.x0 && r.y0 >= inner.y0 && r.x1 <= inner.x1 && r.y1 <= inner.y1;
             let clear = !self.keep_out.iter().any(|z| z.overlaps(&r))
-                && !self
-                    .placed
-                    .iter()
-                    .any(|o| o.rect != t && o.rect.expand(0.05).overlaps(&r));
+                && !self.placed.iter().any(|o| o.rect != t && o.rect.expand(0.05).overlaps(&r));
             if inside && clear {
                 self.add(ObjectClass::Chair, r, 0.0, 0.9);
                 k += 1;
@@ -620,12 +478,7 @@ impl Placer<'_> {
             RoomType::Kitchen => {
                 if let Some(c) = self.against_wall(Counter, 2.0, 0.6, 0.9) {
                     let (cx, cy) = c.center();
-                    self.add(
-                        Sink,
-                        Rect::new(cx - 0.3, cy - 0.25, cx + 0.3, cy + 0.25),
-                        0.6,
-                        0.97,
-                    );
+                    self.add(Sink, Rect::new(cx - 0.3, cy - 0.25, cx + 0.3, cy + 0.25), 0.6, 0.97);
                 }
                 self.against_wall(Cabinet, 0.8, 0.5, 1.9);
                 if let Some(t) = self.centered(Table, 1.0, 0.8, 0.75, 0.7) {
@@ -696,36 +549,20 @@ mod tests {
         for seed in 0..40 {
             let h = House::generate(seed);
             let kinds: Vec<RoomType> = h.rooms.iter().map(|r| r.kind).collect();
-            for k in [
-                RoomType::LivingRoom,
-                RoomType::Kitchen,
-                RoomType::Bedroom,
-                RoomType::Bathroom,
-                RoomType::Hallway,
-            ] {
+            for k in [RoomType::LivingRoom, RoomType::Kitchen, RoomType::Bedroom, RoomType::Bathroom, RoomType::Hallway] {
                 assert!(kinds.contains(&k), "seed {seed}: no {k:?} in {kinds:?}");
             }
             assert!(kinds.contains(&RoomType::Office) || kinds.contains(&RoomType::DiningRoom));
             // Every room reaches the hallway through a doorway.
             for r in h.rooms.iter().skip(1) {
-                assert!(
-                    h.doorways.iter().any(|d| d.rooms == (0, r.id)),
-                    "seed {seed}: room {} has no door",
-                    r.id
-                );
+                assert!(h.doorways.iter().any(|d| d.rooms == (0, r.id)), "seed {seed}: room {} has no door", r.id);
             }
-            let present: Vec<Category> = Category::ALL
-                .into_iter()
-                .filter(|c| h.objects_of(c.class()).next().is_some())
-                .collect();
+            let present: Vec<Category> = Category::ALL.into_iter().filter(|c| h.objects_of(c.class()).next().is_some()).collect();
             assert!(present.len() >= 3, "seed {seed}: only {present:?}");
             // Objects never overlap a doorway keep-out or leave their room.
             for o in &h.objects {
                 let room = &h.rooms[o.room as usize];
-                assert!(
-                    room.rect.contains(o.rect.x0, o.rect.y0)
-                        && room.rect.contains(o.rect.x1, o.rect.y1)
-                );
+                assert!(room.rect.contains(o.rect.x0, o.rect.y0) && room.rect.contains(o.rect.x1, o.rect.y1));
             }
         }
     }

@@ -40,11 +40,7 @@ impl Renderer {
     /// Renders the view from `pose` (world frame; camera at `cam.height_m`) into `out`.
     pub fn render(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2, out: &mut Frame) {
         let (w, h) = (cam.width as usize, cam.height as usize);
-        assert_eq!(
-            out.width as usize * out.height as usize,
-            w * h,
-            "frame size must match the camera"
-        );
+        assert_eq!(out.width as usize * out.height as usize, w * h, "frame size must match the camera");
         out.invalidate();
         let f = cam.focal();
         let (cx, cy) = (cam.cx(), cam.cy());
@@ -60,16 +56,10 @@ impl Renderer {
             self.hits.clear();
             for (i, p) in prisms.iter().enumerate() {
                 if let Some((t_in, t_out, face)) = slab(pose.x, pose.y, dx, dy, &p.rect) {
-                    self.hits.push(Hit {
-                        t_in,
-                        t_out,
-                        prism: i as u32,
-                        face,
-                    });
+                    self.hits.push(Hit { t_in, t_out, prism: i as u32, face });
                 }
             }
-            self.hits
-                .sort_unstable_by(|a, b| a.t_in.total_cmp(&b.t_in).then(a.prism.cmp(&b.prism)));
+            self.hits.sort_unstable_by(|a, b| a.t_in.total_cmp(&b.t_in).then(a.prism.cmp(&b.prism)));
             // Nothing behind the first floor-to-ceiling prism can be seen.
             if let Some(k) = self.hits.iter().position(|hh| {
                 let p = &prisms[hh.prism as usize];
@@ -112,14 +102,7 @@ impl Renderer {
                         }
                     }
                 }
-                let (r, surf) = hit.unwrap_or((
-                    r_plane,
-                    if k < 0.0 {
-                        Surface::Floor
-                    } else {
-                        Surface::Ceiling
-                    },
-                ));
+                let (r, surf) = hit.unwrap_or((r_plane, if k < 0.0 { Surface::Floor } else { Surface::Ceiling }));
                 let r = if r.is_finite() { r } else { 1e3 };
                 let px = pose.x + dx * r;
                 let py = pose.y + dy * r;
@@ -175,11 +158,7 @@ fn slab(ox: f64, oy: f64, dx: f64, dy: f64, r: &crate::sim::house::Rect) -> Opti
 /// Deterministic value noise in [−1, 1] from integer lattice coordinates.
 #[inline]
 fn noise(a: i64, b: i64, salt: u64) -> f64 {
-    let h = mix64(
-        (a as u64).wrapping_mul(0x9E37_79B9)
-            ^ (b as u64).wrapping_mul(0xC2B2_AE35).rotate_left(17)
-            ^ salt,
-    );
+    let h = mix64((a as u64).wrapping_mul(0x9E37_79B9) ^ (b as u64).wrapping_mul(0xC2B2_AE35).rotate_left(17) ^ salt);
     (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
 }
 
@@ -189,53 +168,24 @@ fn qi(v: f64, cell: f64) -> i64 {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn shade(
-    scene: &Scene,
-    surf: Surface,
-    x: f64,
-    y: f64,
-    z: f64,
-    dx: f64,
-    dy: f64,
-    r: f64,
-) -> (Semantic, [u8; 3]) {
+fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
     let atten = 1.0 / (1.0 + 0.05 * r);
     let (sem, base, light, tex) = match surf {
         Surface::Floor => {
             let room = scene.room_type_at(x, y).unwrap_or(RoomType::Hallway);
-            (
-                Semantic::Floor { room },
-                room.floor_color(),
-                0.95,
-                floor_texture(room.floor_pattern(), x, y),
-            )
+            (Semantic::Floor { room }, room.floor_color(), 0.95, floor_texture(room.floor_pattern(), x, y))
         }
-        Surface::Ceiling => (
-            Semantic::Ceiling,
-            [235, 235, 230],
-            0.8,
-            1.0 + 0.02 * noise(qi(x, 0.1), qi(y, 0.1), 7),
-        ),
-        Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m)
-            if matches!(m, Material::Wall) =>
-        {
+        Surface::Ceiling => (Semantic::Ceiling, [235, 235, 230], 0.8, 1.0 + 0.02 * noise(qi(x, 0.1), qi(y, 0.1), 7)),
+        Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) if matches!(m, Material::Wall) => {
             // The wall's colour is the room it faces: look a few cm back toward the camera.
-            let room = scene
-                .room_type_at(x - dx * 0.08, y - dy * 0.08)
-                .unwrap_or(RoomType::Hallway);
+            let room = scene.room_type_at(x - dx * 0.08, y - dy * 0.08).unwrap_or(RoomType::Hallway);
             let light = match surf {
                 Surface::Side(_, 0) => 0.9,
                 Surface::Side(_, _) => 0.75,
                 _ => 0.95,
             };
-            let along = if matches!(surf, Surface::Side(_, 0)) {
-                y
-            } else {
-                x
-            };
-            let tex = 1.0
-                + 0.04 * noise(qi(along, 0.04), qi(z, 0.04), 11)
-                + if z < 0.1 { -0.25 } else { 0.0 };
+            let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
+            let tex = 1.0 + 0.04 * noise(qi(along, 0.04), qi(z, 0.04), 11) + if z < 0.1 { -0.25 } else { 0.0 };
             (Semantic::Wall { room }, room.wall_color(), light, tex)
         }
         Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) => {
@@ -246,32 +196,12 @@ fn shade(
                 _ => 0.68,
             };
             match m {
-                Material::DoorFrame => (
-                    Semantic::DoorFrame,
-                    [245, 245, 240],
-                    light,
-                    1.0 + 0.03 * noise(qi(x + y, 0.03), qi(z, 0.03), 13),
-                ),
+                Material::DoorFrame => (Semantic::DoorFrame, [245, 245, 240], light, 1.0 + 0.03 * noise(qi(x + y, 0.03), qi(z, 0.03), 13)),
                 Material::Object(id) => {
-                    let o = scene
-                        .house
-                        .object(id)
-                        .expect("prism refers to a placed object");
-                    let along = if matches!(surf, Surface::Side(_, 0)) {
-                        y
-                    } else {
-                        x
-                    };
+                    let o = scene.house.object(id).expect("prism refers to a placed object");
+                    let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
                     let tex = 1.0 + 0.07 * noise(qi(along, 0.05), qi(z, 0.05), 17 + id as u64);
-                    (
-                        Semantic::Object {
-                            class: o.class,
-                            instance: id,
-                        },
-                        o.class.color(),
-                        light,
-                        tex,
-                    )
+                    (Semantic::Object { class: o.class, instance: id }, o.class.color(), light, tex)
                 }
                 Material::Wall => unreachable!("walls are handled above"),
             }
@@ -288,8 +218,7 @@ fn floor_texture(p: FloorPattern, x: f64, y: f64) -> f64 {
             let plank = qi(y, 0.2);
             let seam = (y / 0.2 - crate::math::floor(y / 0.2)) < 0.06;
             let board = qi(x + plank as f64 * 0.37, 1.2);
-            1.0 + 0.10 * noise(plank, board, 3) + 0.03 * noise(qi(x, 0.02), plank, 5)
-                - if seam { 0.25 } else { 0.0 }
+            1.0 + 0.10 * noise(plank, board, 3) + 0.03 * noise(qi(x, 0.02), plank, 5) - if seam { 0.25 } else { 0.0 }
         }
         FloorPattern::Tiles => {
             let fx = x / 0.3 - crate::math::floor(x / 0.3);
@@ -298,9 +227,6 @@ fn floor_texture(p: FloorPattern, x: f64, y: f64) -> f64 {
             1.0 + 0.05 * noise(qi(x, 0.3), qi(y, 0.3), 19) - if grout { 0.35 } else { 0.0 }
         }
         FloorPattern::Carpet => 1.0 + 0.08 * noise(qi(x, 0.02), qi(y, 0.02), 23),
-        FloorPattern::Stone => {
-            1.0 + 0.12 * noise(qi(x, 0.5), qi(y, 0.5), 29)
-                + 0.04 * noise(qi(x, 0.05), qi(y, 0.05), 31)
-        }
+        FloorPattern::Stone => 1.0 + 0.12 * noise(qi(x, 0.5), qi(y, 0.5), 29) + 0.04 * noise(qi(x, 0.05), qi(y, 0.05), 31),
     }
 }

@@ -44,13 +44,7 @@ impl Scene {
             }
         }
         let nav = NavGrid::build(&house);
-        Scene {
-            house,
-            room_grid,
-            room_w,
-            room_h,
-            nav,
-        }
+        Scene { house, room_grid, room_w, room_h, nav }
     }
 
     /// Room type at a floor point (O(1), 10 cm lookup grid).
@@ -68,9 +62,7 @@ impl Scene {
 
     /// True when a disc of the agent's radius at (x, y) touches nothing.
     pub fn disc_free(&self, x: f64, y: f64) -> bool {
-        self.house
-            .blocking(AGENT_HEIGHT)
-            .all(|p| p.rect.distance(x, y) >= AGENT_RADIUS)
+        self.house.blocking(AGENT_HEIGHT).all(|p| p.rect.distance(x, y) >= AGENT_RADIUS)
             && x > 0.0
             && y > 0.0
             && x < self.house.width
@@ -79,18 +71,12 @@ impl Scene {
 
     /// Footprints of every instance of the target category.
     pub fn goal_rects(&self, target: Category) -> Vec<Rect> {
-        self.house
-            .objects_of(target.class())
-            .map(|o| o.rect)
-            .collect()
+        self.house.objects_of(target.class()).map(|o| o.rect).collect()
     }
 
     /// Euclidean distance from a point to the nearest instance of the category.
     pub fn euclidean_to(&self, target: Category, x: f64, y: f64) -> f64 {
-        self.goal_rects(target)
-            .iter()
-            .map(|r| r.distance(x, y))
-            .fold(f64::INFINITY, f64::min)
+        self.goal_rects(target).iter().map(|r| r.distance(x, y)).fold(f64::INFINITY, f64::min)
     }
 
     /// Geodesic distance field to the success region of `target` (every free cell within
@@ -127,14 +113,8 @@ impl NavGrid {
         let mut free = vec![false; w * h];
         for j in 0..h {
             for i in 0..w {
-                let (x, y) = (
-                    x0 + (i as f64 + 0.5) * NAV_CELL,
-                    y0 + (j as f64 + 0.5) * NAV_CELL,
-                );
-                free[j * w + i] = x > AGENT_RADIUS
-                    && y > AGENT_RADIUS
-                    && x < house.width - AGENT_RADIUS
-                    && y < house.height - AGENT_RADIUS;
+                let (x, y) = (x0 + (i as f64 + 0.5) * NAV_CELL, y0 + (j as f64 + 0.5) * NAV_CELL);
+                free[j * w + i] = x > AGENT_RADIUS && y > AGENT_RADIUS && x < house.width - AGENT_RADIUS && y < house.height - AGENT_RADIUS;
             }
         }
         for p in house.blocking(AGENT_HEIGHT) {
@@ -145,10 +125,7 @@ impl NavGrid {
             let j1 = ((((r.y1 - y0) / NAV_CELL).ceil()) as usize).min(h);
             for j in j0..j1 {
                 for i in i0..i1 {
-                    let (x, y) = (
-                        x0 + (i as f64 + 0.5) * NAV_CELL,
-                        y0 + (j as f64 + 0.5) * NAV_CELL,
-                    );
+                    let (x, y) = (x0 + (i as f64 + 0.5) * NAV_CELL, y0 + (j as f64 + 0.5) * NAV_CELL);
                     if p.rect.distance(x, y) < AGENT_RADIUS {
                         free[j * w + i] = false;
                     }
@@ -159,10 +136,7 @@ impl NavGrid {
     }
 
     pub fn center(&self, i: usize) -> (f64, f64) {
-        (
-            self.x0 + ((i % self.w) as f64 + 0.5) * NAV_CELL,
-            self.y0 + ((i / self.w) as f64 + 0.5) * NAV_CELL,
-        )
+        (self.x0 + ((i % self.w) as f64 + 0.5) * NAV_CELL, self.y0 + ((i / self.w) as f64 + 0.5) * NAV_CELL)
     }
 
     pub fn cell(&self, x: f64, y: f64) -> Option<usize> {
@@ -188,16 +162,7 @@ impl NavGrid {
                 continue;
             }
             let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
-            for (di, dj) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
+            for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
                 let (ni, nj) = (ci + di, cj + dj);
                 if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
                     continue;

@@ -134,19 +134,10 @@ pub struct View {
 
 impl View {
     pub fn for_house(h: &House, scale: f64) -> View {
-        View {
-            scale,
-            ox: -0.3,
-            oy: -0.3,
-            height_m: h.height + 0.6,
-            margin: 30.0,
-        }
+        View { scale, ox: -0.3, oy: -0.3, height_m: h.height + 0.6, margin: 30.0 }
     }
     pub fn px(&self, x: f64, y: f64) -> (i64, i64) {
-        (
-            ((x - self.ox) * self.scale + self.margin) as i64,
-            ((self.height_m - (y - self.oy)) * self.scale + self.margin) as i64,
-        )
+        (((x - self.ox) * self.scale + self.margin) as i64, ((self.height_m - (y - self.oy)) * self.scale + self.margin) as i64)
     }
 }
 
@@ -183,12 +174,7 @@ pub fn draw_house(house: &House, scale: f64) -> (Canvas, View) {
     }
     // Objects: larger first so a tv on its stand stays visible.
     let mut objs: Vec<_> = house.objects.iter().collect();
-    objs.sort_by(|a, b| {
-        b.rect
-            .area()
-            .total_cmp(&a.rect.area())
-            .then(a.id.cmp(&b.id))
-    });
+    objs.sort_by(|a, b| b.rect.area().total_cmp(&a.rect.area()).then(a.id.cmp(&b.id)));
     for o in objs {
         let (x0, y0) = v.px(o.rect.x0, o.rect.y1);
         let (x1, y1) = v.px(o.rect.x1, o.rect.y0);
@@ -211,30 +197,14 @@ pub fn draw_house(house: &House, scale: f64) -> (Canvas, View) {
     for cl in ObjectClass::ALL {
         c.rect(lx, ly, lx + 12, ly + 9, cl.color());
         c.outline(lx, ly, lx + 12, ly + 9, [20, 20, 20], 1);
-        let tag = if cl.target().is_some() {
-            " (target)"
-        } else {
-            ""
-        };
-        c.text(
-            lx + 18,
-            ly + 1,
-            &format!("{}{tag}", cl.as_str()),
-            [0, 0, 0],
-            1,
-        );
+        let tag = if cl.target().is_some() { " (target)" } else { "" };
+        c.text(lx + 18, ly + 1, &format!("{}{tag}", cl.as_str()), [0, 0, 0], 1);
         ly += 14;
     }
     ly += 6;
     for rt in RoomType::ALL {
         c.rect(lx, ly, lx + 12, ly + 9, lighten(rt.floor_color(), 0.45));
-        c.text(
-            lx + 18,
-            ly + 1,
-            &rt.as_str().replace('_', " "),
-            [0, 0, 0],
-            1,
-        );
+        c.text(lx + 18, ly + 1, &rt.as_str().replace('_', " "), [0, 0, 0], 1);
         ly += 14;
     }
     (c, v)
@@ -273,11 +243,7 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
                     c.rect(px, py, px + cell_px - 1, py + cell_px - 1, [0, 190, 220]);
                 } else if agent.map.is_explored(idx) {
                     let val = agent.values.value(idx).clamp(0.0, 1.0) as f64;
-                    let tint = [
-                        (40.0 + 215.0 * val) as u8,
-                        (90.0 + 140.0 * val) as u8,
-                        (200.0 - 170.0 * val) as u8,
-                    ];
+                    let tint = [(40.0 + 215.0 * val) as u8, (90.0 + 140.0 * val) as u8, (200.0 - 170.0 * val) as u8];
                     for dy in 0..cell_px {
                         for dx in 0..cell_px {
                             c.blend(px + dx, py + dy, tint, 0.35);
@@ -298,10 +264,7 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
     }
     let (sx, sy) = v.px(art.start.x, art.start.y);
     c.disc(sx, sy, 6, [0, 160, 0]);
-    let (hx, hy) = v.px(
-        art.start.x + 0.4 * crate::math::cos(art.start.yaw),
-        art.start.y + 0.4 * crate::math::sin(art.start.yaw),
-    );
+    let (hx, hy) = v.px(art.start.x + 0.4 * crate::math::cos(art.start.yaw), art.start.y + 0.4 * crate::math::sin(art.start.yaw));
     c.line(sx, sy, hx, hy, [0, 120, 0], 3);
     if let Some(end) = art.true_path.last() {
         let (ex, ey) = v.px(end.x, end.y);
@@ -313,11 +276,7 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
     let lines = [
         format!("{}", result.id),
         format!("target {} / {}", spec.target, result.policy),
-        format!(
-            "{} SPL {:.2}",
-            if result.success { "SUCCESS" } else { "FAILURE" },
-            result.spl
-        ),
+        format!("{} SPL {:.2}", if result.success { "SUCCESS" } else { "FAILURE" }, result.spl),
         format!("steps {} path {:.1} m", result.steps, result.path_length),
         format!("dtg {:.2} m", result.distance_to_goal),
     ];
@@ -325,12 +284,8 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
         c.text(lx, ly, &l, [0, 0, 0], 1);
         ly += 13;
     }
-    let keys: [([u8; 3], &str); 4] = [
-        ([230, 60, 0], "path"),
-        ([200, 30, 30], "obstacles (agent)"),
-        ([0, 190, 220], "frontiers"),
-        ([220, 0, 200], "target instances"),
-    ];
+    let keys: [([u8; 3], &str); 4] =
+        [([230, 60, 0], "path"), ([200, 30, 30], "obstacles (agent)"), ([0, 190, 220], "frontiers"), ([220, 0, 200], "target instances")];
     for (col, name) in keys {
         c.rect(lx, ly, lx + 12, ly + 8, col);
         c.text(lx + 18, ly, name, [0, 0, 0], 1);

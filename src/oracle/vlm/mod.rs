@@ -25,12 +25,7 @@ pub struct SamplingParams {
 
 impl Default for SamplingParams {
     fn default() -> Self {
-        SamplingParams {
-            temperature: 0.0,
-            top_p: 1.0,
-            max_tokens: 256,
-            seed: 0,
-        }
+        SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 256, seed: 0 }
     }
 }
 
@@ -40,10 +35,7 @@ impl Default for SamplingParams {
 pub enum VlmTask {
     /// Listing 1: four direction scores. `history` is what was rendered into the prompt
     /// (empty for the no-history ablation).
-    ActionScores {
-        target: Category,
-        history: Vec<Action>,
-    },
+    ActionScores { target: Category, history: Vec<Action> },
     /// Is the detection in `bbox` (pixels, x0 y0 x1 y1) really a `target`?
     Verify { target: Category, bbox: [f32; 4] },
 }

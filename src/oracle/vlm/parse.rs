@@ -5,6 +5,8 @@
 //! - A score is the number that follows an action's label, after optional spaces and
 //!   markup (`-` `*` `•` `–` `**` `:` `=` `[` `(`), anywhere in a line; several per line
 //!   are allowed. A `-` directly before a digit is a minus sign, elsewhere it is markup.
+//!   Extension: quotes, backticks and `|` also count as markup, so JSON-like replies
+//!   (`"go forward": 0.7`) and Markdown tables (`| Go forward | 0.7 |`) parse.
 //! - Labels are case-insensitive; `_` and `-` count as spaces. Variants: go/move forward,
 //!   forward; go/move backward, go back, backward, turn around; turn/rotate right, right;
 //!   turn/rotate left, left. The longest label at a position wins ("turn left" over "left").
@@ -42,15 +44,7 @@ pub struct Scores {
 
 impl Scores {
     pub fn count(&self) -> usize {
-        [
-            self.go_forward,
-            self.go_backward,
-            self.turn_right,
-            self.turn_left,
-        ]
-        .iter()
-        .filter(|s| s.is_some())
-        .count()
+        [self.go_forward, self.go_backward, self.turn_right, self.turn_left].iter().filter(|s| s.is_some()).count()
     }
 }
 
@@ -103,11 +97,7 @@ fn verify_regex() -> &'static Regex {
 }
 
 enum Value {
-    Number {
-        v: f64,
-        percent: bool,
-        negative: bool,
-    },
+    Number { v: f64, percent: bool, negative: bool },
     Placeholder,
     NotANumber,
 }
@@ -124,13 +114,12 @@ fn read_value(rest: &str) -> Value {
             return Value::NotANumber;
         }
         let c = rest[i..].chars().next().unwrap_or(' ');
-        if c == '-' && (digit_at(i + 1) || (i + 2 < b.len() && b[i + 1] == b'.' && digit_at(i + 2)))
-        {
+        if c == '-' && (digit_at(i + 1) || (i + 2 < b.len() && b[i + 1] == b'.' && digit_at(i + 2))) {
             negative = true;
             i += 1;
             break;
         }
-        if c.is_whitespace() || matches!(c, '-' | '*' | '•' | '–' | ':' | '=' | '[' | '(') {
+        if c.is_whitespace() || matches!(c, '-' | '*' | '•' | '–' | ':' | '=' | '[' | '(' | '"' | '\'' | '`' | '|') {
             i += c.len_utf8();
             continue;
         }
@@ -149,11 +138,7 @@ fn read_value(rest: &str) -> Value {
     if i == start {
         // Not a number: a bracketed word is an echoed placeholder like `[Score]`.
         let prev_bracket = start > 0 && b[start - 1] == b'[';
-        return if prev_bracket {
-            Value::Placeholder
-        } else {
-            Value::NotANumber
-        };
+        return if prev_bracket { Value::Placeholder } else { Value::NotANumber };
     }
     let Ok(v) = rest[start..i].parse::<f64>() else {
         return Value::NotANumber;
@@ -163,11 +148,7 @@ fn read_value(rest: &str) -> Value {
         j += 1;
     }
     let percent = j < b.len() && b[j] == b'%';
-    Value::Number {
-        v,
-        percent,
-        negative,
-    }
+    Value::Number { v, percent, negative }
 }
 
 /// Parses an action-score reply. Never fails and never panics.
@@ -192,30 +173,15 @@ pub fn parse_scores(reply: &str) -> ScoreParse {
             };
             let k = slot as usize;
             match read_value(&line[m.end()..]) {
-                Value::Number {
-                    v,
-                    percent,
-                    negative,
-                } => {
+                Value::Number { v, percent, negative } => {
                     let mut v = if percent { v / 100.0 } else { v };
+                    let shown = if percent { format!("{}%", fmt_num(v * 100.0)) } else { fmt_num(v) };
                     if negative {
-                        warnings.push(format!(
-                            "{}: negative score -{} clamped to 0",
-                            slot.name(),
-                            fmt_num(v)
-                        ));
+                        warnings.push(format!("{}: negative score -{shown} clamped to 0", slot.name()));
                         v = 0.0;
                     } else if v > 1.0 {
-                        let what = if percent {
-                            "percentage above 100"
-                        } else {
-                            "score above 1"
-                        };
-                        warnings.push(format!(
-                            "{}: {what} ({}) clamped to 1",
-                            slot.name(),
-                            fmt_num(v)
-                        ));
+                        let what = if percent { "percentage above 100" } else { "score above 1" };
+                        warnings.push(format!("{}: {what} ({shown}) clamped to 1", slot.name()));
                         v = 1.0;
                     }
                     found[k] = Some(v);
@@ -226,47 +192,28 @@ pub fn parse_scores(reply: &str) -> ScoreParse {
             }
         }
     }
-    for (k, slot) in [Slot::Forward, Slot::Backward, Slot::Right, Slot::Left]
-        .into_iter()
-        .enumerate()
-    {
+    for (k, slot) in [Slot::Forward, Slot::Backward, Slot::Right, Slot::Left].into_iter().enumerate() {
         if times[k] > 1 {
-            warnings.push(format!(
-                "{}: given {} times; the last one wins",
-                slot.name(),
-                times[k]
-            ));
+            warnings.push(format!("{}: given {} times; the last one wins", slot.name(), times[k]));
         }
     }
     if placeholder {
         warnings.push("the reply echoes a placeholder such as [Score]".into());
     }
-    let scores = Scores {
-        go_forward: found[0],
-        go_backward: found[1],
-        turn_right: found[2],
-        turn_left: found[3],
-    };
+    let scores = Scores { go_forward: found[0], go_backward: found[1], turn_right: found[2], turn_left: found[3] };
     let status = match scores.count() {
         4 => ParseStatus::Ok,
         0 => ParseStatus::Unparseable,
         _ => ParseStatus::Partial,
     };
     if status != ParseStatus::Ok {
-        for (k, slot) in [Slot::Forward, Slot::Backward, Slot::Right, Slot::Left]
-            .into_iter()
-            .enumerate()
-        {
+        for (k, slot) in [Slot::Forward, Slot::Backward, Slot::Right, Slot::Left].into_iter().enumerate() {
             if found[k].is_none() {
                 warnings.push(format!("{}: no score found", slot.name()));
             }
         }
     }
-    ScoreParse {
-        status,
-        scores,
-        warnings,
-    }
+    ScoreParse { status, scores, warnings }
 }
 
 fn fmt_num(v: f64) -> String {
@@ -276,9 +223,7 @@ fn fmt_num(v: f64) -> String {
 
 /// Parses a yes/no verification reply.
 pub fn parse_verify(reply: &str) -> VerifyParse {
-    let answer = verify_regex()
-        .find(reply)
-        .map(|m| m.as_str().eq_ignore_ascii_case("yes"));
+    let answer = verify_regex().find(reply).map(|m| m.as_str().eq_ignore_ascii_case("yes"));
     VerifyParse { answer }
 }
 
@@ -294,15 +239,7 @@ mod tests {
     fn the_template_itself() {
         let p = s("- Go forward: 0.8\n- Go backward: 0.1\n- Turn right: 0.35\n- Turn left: .2\n");
         assert_eq!(p.status, ParseStatus::Ok);
-        assert_eq!(
-            p.scores,
-            Scores {
-                go_forward: Some(0.8),
-                go_backward: Some(0.1),
-                turn_right: Some(0.35),
-                turn_left: Some(0.2)
-            }
-        );
+        assert_eq!(p.scores, Scores { go_forward: Some(0.8), go_backward: Some(0.1), turn_right: Some(0.35), turn_left: Some(0.2) });
         assert!(p.warnings.is_empty());
     }
 
@@ -338,10 +275,7 @@ mod tests {
     #[test]
     fn verify_words() {
         assert_eq!(parse_verify("**Yes**, it is a couch.").answer, Some(true));
-        assert_eq!(
-            parse_verify("No. That is a bed; yes, I am sure.").answer,
-            Some(false)
-        );
+        assert_eq!(parse_verify("No. That is a bed; yes, I am sure.").answer, Some(false));
         assert_eq!(parse_verify("I cannot know; nothing is noted").answer, None);
     }
 }

@@ -25,11 +25,7 @@ pub struct Template {
 
 impl Template {
     pub fn new(name: &str, text: &str) -> Self {
-        Template {
-            name: name.into(),
-            text: text.into(),
-            sha256: sha256_hex(text.as_bytes()),
-        }
+        Template { name: name.into(), text: text.into(), sha256: sha256_hex(text.as_bytes()) }
     }
 
     /// Renders the template. `history = None` drops the `{#history}` block.
@@ -51,8 +47,7 @@ impl Template {
             }
             out.push_str(line);
         }
-        out.replace("{target}", target.prompt_name())
-            .replace("{history}", history.unwrap_or(""))
+        out.replace("{target}", target.prompt_name()).replace("{history}", history.unwrap_or(""))
     }
 }
 
@@ -65,20 +60,14 @@ pub struct Prompts {
 #[derive(Debug, thiserror::Error)]
 pub enum PromptError {
     #[error("cannot read prompt template {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("prompt directory {0} holds neither action_scores.txt nor verify.txt")]
     Empty(String),
 }
 
 impl Default for Prompts {
     fn default() -> Self {
-        Prompts {
-            action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT),
-            verify: Template::new("verify", VERIFY_DEFAULT),
-        }
+        Prompts { action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT), verify: Template::new("verify", VERIFY_DEFAULT) }
     }
 }
 
@@ -88,10 +77,7 @@ impl Prompts {
     pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
         let mut p = Prompts::default();
         let mut found = false;
-        for (name, slot) in [
-            ("action_scores", &mut p.action_scores),
-            ("verify", &mut p.verify),
-        ] {
+        for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify)] {
             let path = dir.join(format!("{name}.txt"));
             match std::fs::read_to_string(&path) {
                 Ok(text) => {
@@ -99,12 +85,7 @@ impl Prompts {
                     found = true;
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(source) => {
-                    return Err(PromptError::Read {
-                        path: path.display().to_string(),
-                        source,
-                    })
-                }
+                Err(source) => return Err(PromptError::Read { path: path.display().to_string(), source }),
             }
         }
         if !found {
@@ -113,11 +94,7 @@ impl Prompts {
         Ok(p)
     }
 
-    pub fn render_action_scores(
-        &self,
-        target: Category,
-        history: Option<(&ActionHistory, usize)>,
-    ) -> String {
+    pub fn render_action_scores(&self, target: Category, history: Option<(&ActionHistory, usize)>) -> String {
         let h = history.map(|(h, n)| h.render(n));
         self.action_scores.render(target, h.as_deref())
     }
@@ -138,9 +115,7 @@ mod tests {
         assert!(with.contains("in search of a couch"));
         assert!(with.contains("oldest first, were: turn_left, move_forward."));
         assert!(with.contains("Avoid suggesting actions that contradict previous observations"));
-        assert!(with.contains(
-            "Maintain forward progress toward corridor exits and avoid repetitive actions."
-        ));
+        assert!(with.contains("Maintain forward progress toward corridor exits and avoid repetitive actions."));
         let without = p.render_action_scores(Category::Sofa, None);
         assert!(!without.contains("last actions") && !without.contains("Avoid suggesting"));
         assert!(without.contains("Maintain forward progress"));

@@ -43,12 +43,7 @@ pub struct SimVlmConfig {
 
 impl Default for SimVlmConfig {
     fn default() -> Self {
-        SimVlmConfig {
-            malformed_rate: 0.15,
-            noise: 0.07,
-            verify_error: 0.05,
-            seed: 0,
-        }
+        SimVlmConfig { malformed_rate: 0.15, noise: 0.07, verify_error: 0.05, seed: 0 }
     }
 }
 
@@ -101,12 +96,7 @@ pub fn prior(target: Category, sem: Semantic) -> f64 {
     let base = match sem {
         Semantic::Object { class, .. } if class == target.class() => return 1.0,
         Semantic::DoorFrame => EXIT_PRIOR,
-        Semantic::Floor {
-            room: RoomType::Hallway,
-        }
-        | Semantic::Wall {
-            room: RoomType::Hallway,
-        } => 0.3,
+        Semantic::Floor { room: RoomType::Hallway } | Semantic::Wall { room: RoomType::Hallway } => 0.3,
         _ => 0.0,
     };
     PRIORS
@@ -153,11 +143,7 @@ fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
             for u in u0..u1 {
                 let code = sem[v * w + u];
                 // Instances of one class count together.
-                let key = if code >> 24 == 1 {
-                    code & 0xffff_0000
-                } else {
-                    code
-                };
+                let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
                 match counts.binary_search_by_key(&key, |c| c.0) {
                     Ok(i) => counts[i].1 += 1,
                     Err(i) => counts.insert(i, (key, 1)),
@@ -184,10 +170,7 @@ fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
 /// True when the target class makes up at least 30 % of the object pixels in the box.
 fn box_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass, b: [f32; 4]) -> bool {
     let (u0, v0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
-    let (u1, v1) = (
-        (b[2].max(0.0) as usize).min(w.saturating_sub(1)),
-        (b[3].max(0.0) as usize).min(h.saturating_sub(1)),
-    );
+    let (u1, v1) = ((b[2].max(0.0) as usize).min(w.saturating_sub(1)), (b[3].max(0.0) as usize).min(h.saturating_sub(1)));
     let (mut hit, mut objects) = (0usize, 0usize);
     for v in v0..=v1.max(v0).min(h.saturating_sub(1)) {
         for u in u0..=u1.max(u0).min(w.saturating_sub(1)) {
@@ -203,10 +186,7 @@ fn box_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass, b: [f32; 4]) -
 }
 
 fn alternating_turns(h: &[Action]) -> bool {
-    h.len() >= 4
-        && h[h.len() - 4..]
-            .windows(2)
-            .all(|p| p[0].is_turn() && p[1].is_turn() && p[0] != p[1])
+    h.len() >= 4 && h[h.len() - 4..].windows(2).all(|p| p[0].is_turn() && p[1].is_turn() && p[0] != p[1])
 }
 
 impl Vlm for SimulatedVlm {
@@ -222,11 +202,7 @@ impl Vlm for SimulatedVlm {
         let text = match &req.task {
             VlmTask::Verify { target, bbox } => {
                 let truth = box_shows(sem, w, h, target.class(), *bbox);
-                let answer = if rng.random::<f64>() < self.cfg.verify_error {
-                    !truth
-                } else {
-                    truth
-                };
+                let answer = if rng.random::<f64>() < self.cfg.verify_error { !truth } else { truth };
                 verify_text(answer, *target, &mut rng, self.cfg.malformed_rate)
             }
             VlmTask::ActionScores { target, history } => {
@@ -247,8 +223,7 @@ impl Vlm for SimulatedVlm {
                 let mut fwd = 0.15 + 0.8 * c.max(0.7 * l.max(r)) + 0.1 * openness;
                 let mut left = 0.1 + 0.8 * l;
                 let mut right = 0.1 + 0.8 * r;
-                let back =
-                    0.1 + 0.4 * (1.0 - openness) + if l.max(c).max(r) < 0.3 { 0.15 } else { 0.0 };
+                let back = 0.1 + 0.4 * (1.0 - openness) + if l.max(c).max(r) < 0.3 { 0.15 } else { 0.0 };
                 if !history.is_empty() {
                     if alternating_turns(history) {
                         fwd += 0.25;
@@ -263,10 +238,7 @@ impl Vlm for SimulatedVlm {
                         right -= 0.15;
                     }
                 }
-                let mut noisy = |v: f64| {
-                    ((v + self.cfg.noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round()
-                        / 100.0
-                };
+                let mut noisy = |v: f64| ((v + self.cfg.noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round() / 100.0;
                 let s = [noisy(fwd), noisy(back), noisy(right), noisy(left)];
                 scores_text(s, &mut rng, self.cfg.malformed_rate, *target)
             }
@@ -278,10 +250,7 @@ impl Vlm for SimulatedVlm {
 const LABELS: [&str; 4] = ["Go forward", "Go backward", "Turn right", "Turn left"];
 
 fn template(s: [f64; 4]) -> String {
-    (0..4)
-        .map(|k| format!("- {}: {:.2}", LABELS[k], s[k]))
-        .collect::<Vec<_>>()
-        .join("\n")
+    (0..4).map(|k| format!("- {}: {:.2}", LABELS[k], s[k])).collect::<Vec<_>>().join("\n")
 }
 
 /// A reply in the template, or (at the configured rate) one of the ways LLaVA deviates.
@@ -311,19 +280,10 @@ fn scores_text(s: [f64; 4], rng: &mut ChaCha8Rng, malformed_rate: f64, target: C
     }
 }
 
-fn verify_text(
-    answer: bool,
-    target: Category,
-    rng: &mut ChaCha8Rng,
-    malformed_rate: f64,
-) -> String {
+fn verify_text(answer: bool, target: Category, rng: &mut ChaCha8Rng, malformed_rate: f64) -> String {
     let name = target.prompt_name();
     if rng.random::<f64>() >= malformed_rate {
-        return if answer {
-            format!("Yes, the detected object is a {name}.")
-        } else {
-            format!("No, the detected object is not a {name}.")
-        };
+        return if answer { format!("Yes, the detected object is a {name}.") } else { format!("No, the detected object is not a {name}.") };
     }
     match rng.random_range(0..3) {
         0 => {
@@ -370,11 +330,7 @@ mod tests {
     }
 
     fn ask(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64) -> String {
-        let mut vlm = SimulatedVlm::new(SimVlmConfig {
-            malformed_rate: malformed,
-            noise: 0.0,
-            ..Default::default()
-        });
+        let mut vlm = SimulatedVlm::new(SimVlmConfig { malformed_rate: malformed, noise: 0.0, ..Default::default() });
         let req = VlmRequest {
             model: SIM_VLM_MODEL.into(),
             task: VlmTask::ActionScores { target, history },
@@ -388,21 +344,10 @@ mod tests {
 
     #[test]
     fn scores_follow_what_is_visible() {
-        let bath = Semantic::Floor {
-            room: RoomType::Bathroom,
-        };
-        let hall = Semantic::Wall {
-            room: RoomType::Hallway,
-        };
-        let kitchen = Semantic::Floor {
-            room: RoomType::Kitchen,
-        };
-        let p = parse_scores(&ask(
-            frame_with(bath, hall, kitchen),
-            Category::Toilet,
-            vec![],
-            0.0,
-        ));
+        let bath = Semantic::Floor { room: RoomType::Bathroom };
+        let hall = Semantic::Wall { room: RoomType::Hallway };
+        let kitchen = Semantic::Floor { room: RoomType::Kitchen };
+        let p = parse_scores(&ask(frame_with(bath, hall, kitchen), Category::Toilet, vec![], 0.0));
         assert_eq!(p.status, ParseStatus::Ok);
         let s = p.scores;
         assert!(s.turn_left.unwrap() > s.turn_right.unwrap() + 0.5, "{s:?}");
@@ -410,27 +355,17 @@ mod tests {
 
     #[test]
     fn history_of_alternating_turns_pushes_forward() {
-        let hall = Semantic::Wall {
-            room: RoomType::Hallway,
-        };
+        let hall = Semantic::Wall { room: RoomType::Hallway };
         let f = frame_with(hall, hall, hall);
         use Action::*;
         let a = parse_scores(&ask(f.clone(), Category::Bed, vec![], 0.0)).scores;
-        let b = parse_scores(&ask(
-            f,
-            Category::Bed,
-            vec![TurnLeft, TurnRight, TurnLeft, TurnRight],
-            0.0,
-        ))
-        .scores;
+        let b = parse_scores(&ask(f, Category::Bed, vec![TurnLeft, TurnRight, TurnLeft, TurnRight], 0.0)).scores;
         assert!(b.go_forward.unwrap() > a.go_forward.unwrap() + 0.2);
     }
 
     #[test]
     fn malformed_replies_come_at_the_configured_rate() {
-        let hall = Semantic::Wall {
-            room: RoomType::Hallway,
-        };
+        let hall = Semantic::Wall { room: RoomType::Hallway };
         let f = frame_with(hall, hall, hall);
         let text = ask(f, Category::Bed, vec![], 1.0);
         assert_ne!(text, template([0.0; 4]));

@@ -1,0 +1,196 @@
+//! The `histnav` binary end to end: results, determinism, pictures, bad input, the
+//! stdin tools.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_histnav"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("histnav-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("the binary runs")
+}
+
+fn with_stdin(args: &[&str], input: &str) -> Output {
+    let mut child = bin().args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn fbe_run_succeeds_and_is_byte_identical_across_runs_and_threads() {
+    let d = tmp("fbe");
+    let a = d.join("a.json");
+    let b = d.join("b.json");
+    let render = d.join("pics");
+    let common = ["run", "--sim", "builtin", "--episodes", "builtin:12@101", "--policy", "fbe", "--resolution", "160x120"];
+    let o = run(&[&common[..], &["--out", a.to_str().unwrap(), "--threads", "2", "--render", render.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("fbe") && table.contains("SPL"), "{table}");
+    let o = run(&[&common[..], &["--out", b.to_str().unwrap(), "--threads", "1"]].concat());
+    assert!(o.status.success());
+    let (ja, jb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(ja, jb, "same arguments (and 1 vs 2 threads) must give byte-identical JSON");
+    let v: serde_json::Value = serde_json::from_slice(&ja).unwrap();
+    let s = &v["summary"];
+    let (sr, spl) = (s["success_rate"].as_f64().unwrap(), s["spl"].as_f64().unwrap());
+    assert!(0.0 <= spl && spl <= sr && sr <= 1.0, "spl {spl} sr {sr}");
+    assert!(sr > 0.0, "some successes expected");
+    assert_eq!(s["episodes"], 12);
+    assert!(s["per_category"].as_object().unwrap().len() >= 2);
+    let e0 = &v["episodes"][0];
+    for k in ["id", "scene_seed", "target", "success", "spl", "steps", "path_length"] {
+        assert!(!e0[k].is_null(), "episode field {k}");
+    }
+    assert!(v["config"]["camera"]["width"] == 160);
+    // One picture per episode, real PNGs.
+    let pics: Vec<_> = std::fs::read_dir(&render).unwrap().collect();
+    assert_eq!(pics.len(), 12);
+    let first = std::fs::read(pics[0].as_ref().unwrap().path()).unwrap();
+    assert_eq!(&first[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn render_scene_writes_a_png() {
+    let d = tmp("scene");
+    let out = d.join("house.png");
+    let o = run(&["render-scene", "--seed", "3", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(bytes.len() > 5000);
+}
+
+#[test]
+fn episodes_prints_a_set() {
+    let o = run(&["episodes", "builtin:3@7"]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 3);
+    assert!(v["episodes"][0]["geodesic_distance"].as_f64().unwrap() >= 1.5);
+    // The printed set reads back as an episode file and gives the same episodes.
+    let d = tmp("eps");
+    let f = d.join("set.json");
+    std::fs::write(&f, &o.stdout).unwrap();
+    let o2 = run(&["episodes", f.to_str().unwrap()]);
+    assert!(o2.status.success(), "{}", String::from_utf8_lossy(&o2.stderr));
+    let v2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
+    assert_eq!(v["episodes"], v2["episodes"]);
+}
+
+#[test]
+fn bad_input_exits_2_with_a_clear_message() {
+    let d = tmp("bad");
+    let garbage = d.join("garbage.json");
+    std::fs::write(&garbage, "{ not json").unwrap();
+    let unknown = d.join("unknown.json");
+    std::fs::write(&unknown, r#"[{"id":"a","scene_seed":1,"target":"couch","start":{"x":1.0,"y":1.0,"yaw":0.0}}]"#).unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["run", "--episodes", "builtin:x@y"], "builtin:N@SEED"),
+        (vec!["run", "--episodes", "builtin:2@1", "--resolution", "0x5"], "width"),
+        (vec!["run", "--episodes", garbage.to_str().unwrap()], "does not parse"),
+        (vec!["run", "--episodes", unknown.to_str().unwrap()], "couch"),
+        (vec!["run", "--episodes", "builtin:2@1", "--policy", "magic"], "unknown policy"),
+        (vec!["run", "--episodes", "/nonexistent/x.json"], "cannot read"),
+        (vec!["run", "--sim", "habitat"], "builtin"),
+        (vec!["episodes", "builtin:5"], "builtin:N@SEED"),
+        (vec!["render-scene", "--seed", "minus-one"], "invalid value"),
+        (vec!["frobnicate"], "unrecognized"),
+    ];
+    for (args, needle) in cases {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: stderr lacks `{needle}`: {err}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}
+
+#[test]
+fn parse_tools_read_stdin() {
+    let o = with_stdin(&["parse", "scores"], "- Go forward: 70%\n- Turn left: [Score]\n");
+    assert_eq!(o.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["status"], "partial");
+    assert_eq!(v["scores"]["go_forward"], 0.7);
+    assert!(v["scores"]["turn_left"].is_null());
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 1);
+    // Any reply exits 0, even binary garbage.
+    let o = with_stdin(&["parse", "scores"], "\u{0}\u{1}garbage\u{7f}");
+    assert_eq!(o.status.code(), Some(0));
+    let o = with_stdin(&["parse", "verify"], "**No**, that is a bed.");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), r#"{"answer":false}"#);
+    let o = with_stdin(&["parse", "verify"], "hard to say");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), r#"{"answer":null}"#);
+}
+
+#[test]
+fn history_check_reads_stdin() {
+    let o = with_stdin(&["history", "check"], r#"["move_forward","turn_left","turn_right","turn_left","turn_right"]"#);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["oscillating"], true);
+    assert_eq!(v["fallback"], "move_forward");
+    assert!(v["reason"].as_str().unwrap().contains("alternate"));
+    let o = with_stdin(
+        &["history", "check"],
+        r#"[{"action":"move_forward","collided":true},"turn_left","turn_left","turn_left","turn_left","turn_left","turn_left","turn_left","turn_left",{"action":"move_forward","collided":true}]"#,
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["oscillating"], true);
+    assert!(v["fallback"].is_null());
+    let o = with_stdin(&["history", "check"], r#"["move_forward","turn_left"]"#);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["oscillating"], false);
+    assert_eq!(v["fallback"], "move_forward");
+    for bad in ["not json", r#"["fly"]"#, r#"["stop"]"#, r#"{"a":1}"#] {
+        let o = with_stdin(&["history", "check"], bad);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+    }
+}
+
+#[test]
+fn full_and_no_history_query_the_vlm_every_decision_step() {
+    for policy in ["full", "no-history"] {
+        let d = tmp(policy);
+        let out = d.join("r.json");
+        let o = bin()
+            .args([
+                "run",
+                "--episodes",
+                "builtin:10@5",
+                "--policy",
+                policy,
+                "--vlm",
+                "sim",
+                "--resolution",
+                "160x120",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .env("RUST_LOG", "histnav=debug")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{policy}: {}", &err[err.len().saturating_sub(2000)..]);
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(v["summary"]["episodes"], 10);
+        let replies = err.lines().filter(|l| l.contains("vlm action scores")).count();
+        let queries: u64 = v["episodes"].as_array().unwrap().iter().map(|e| e["vlm_queries"].as_u64().unwrap()).sum();
+        assert!(replies > 0 && replies as u64 <= queries, "{policy}: {replies} logged replies, {queries} queries");
+        // Every step before goal navigation is a decision step with one VLM query.
+        let steps = err.lines().filter(|l| l.contains(" step ") && (l.contains("Initialization") || l.contains("Exploration"))).count();
+        assert!(replies >= steps, "{policy}: {replies} VLM replies for {steps} decision steps");
+        assert!(err.contains("reply="), "replies are visible in the debug log");
+    }
+}
