@@ -393,10 +393,16 @@ impl Agent {
             }
         }
 
-        // 5. Plan from here, once, for everything below.
-        let start = self.map.geo.cell(self.pose.x, self.pose.y);
-        if let Some(s) = start {
-            self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells);
+        // 5. Plan from here, once, for everything below: to every frontier while
+        // exploring, to the waypoints while approaching (the search stops when all of
+        // them are settled). The initial turn needs no plan.
+        let init_turning = self.phase == Phase::Initialization && self.init_left > 0;
+        if let (false, Some(s)) = (init_turning, self.map.geo.cell(self.pose.x, self.pose.y)) {
+            let mut targets: Vec<u32> = self.frontiers.list.iter().map(|f| f.cell).collect();
+            if let Some(st) = &self.approach {
+                targets.extend(st.waypoints.iter().filter_map(|&(x, y)| self.map.geo.cell(x, y)).map(|c| c as u32));
+            }
+            self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells, &targets);
         }
 
         // 6. Act by phase.

@@ -27,16 +27,16 @@ impl MapGeometry {
     pub fn half(&self) -> f64 {
         self.size as f64 / 2.0
     }
-    /// Cell coordinates of a point, or None outside the map.
+    /// Cell coordinates of a point, or None outside the map. (Truncation of a value
+    /// checked non-negative is floor, exactly; no libm call on this hot path.)
     #[inline]
     pub fn cell_ij(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let i = crate::math::floor(x / self.cell_m + self.half());
-        let j = crate::math::floor(y / self.cell_m + self.half());
-        if i < 0.0 || j < 0.0 || i >= self.size as f64 || j >= self.size as f64 {
-            None
-        } else {
-            Some((i as usize, j as usize))
+        let fi = x / self.cell_m + self.half();
+        let fj = y / self.cell_m + self.half();
+        if !(fi >= 0.0 && fj >= 0.0 && fi < self.size as f64 && fj < self.size as f64) {
+            return None;
         }
+        Some((fi as usize, fj as usize))
     }
     #[inline]
     pub fn cell(&self, x: f64, y: f64) -> Option<usize> {

@@ -47,6 +47,7 @@ pub struct Planner {
     pub region: Option<CellRect>,
     pub start: Option<usize>,
     path: Vec<u32>,
+    targets: Vec<u32>,
 }
 
 impl Planner {
@@ -59,11 +60,19 @@ impl Planner {
             region: None,
             start: None,
             path: Vec::new(),
+            targets: Vec::new(),
         }
     }
 
-    /// Distances from `start` to every reachable cell of the known area + margin.
-    pub fn plan(&mut self, map: &ObstacleMap, start: usize, margin: usize) {
+    /// Distances from `start` over the known area + margin. With `targets`, the search
+    /// stops once every target cell is settled (their costs and paths are then exact;
+    /// other cells may hold tentative costs); without, it covers the whole region.
+    pub fn plan(&mut self, map: &ObstacleMap, start: usize, margin: usize, targets: &[u32]) {
+        self.targets.clear();
+        self.targets.extend_from_slice(targets);
+        self.targets.sort_unstable();
+        self.targets.dedup();
+        let mut remaining = self.targets.len();
         let n = map.geo.size;
         self.gen = self.gen.wrapping_add(1);
         if self.gen == 0 {
@@ -90,6 +99,12 @@ impl Planner {
                 let c = c as usize;
                 if self.dist[c] != d {
                     continue;
+                }
+                if remaining > 0 && self.targets.binary_search(&(c as u32)).is_ok() {
+                    remaining -= 1;
+                    if remaining == 0 {
+                        return;
+                    }
                 }
                 let (ci, cj) = (c % n, c / n);
                 for (di, dj, w) in [
@@ -274,7 +289,7 @@ mod tests {
         }
         let mut p = Planner::new(geo.cells());
         let start = geo.cell(0.0, 0.0).unwrap();
-        p.plan(&m, start, 5);
+        p.plan(&m, start, 5, &[]);
         let goal = geo.cell(2.0, 0.0).unwrap();
         let direct = 2.0;
         let cost = p.cost_m(goal, geo.cell_m).unwrap();

@@ -34,7 +34,8 @@ impl Default for ObstacleConfig {
 }
 
 /// A cell seen in the current frame: distance from the camera and angle from the optical
-/// axis (radians, left positive), for Eq. (1).
+/// axis (radians, left positive) — the angle of the image column it is seen through, within
+/// half a pixel of the cell centre's own — for Eq. (1).
 #[derive(Debug, Clone, Copy)]
 pub struct ConeCell {
     pub idx: u32,
@@ -49,7 +50,7 @@ pub struct ObstacleMap {
     inflated: Vec<u8>,
     explored: Vec<u8>,
     disc: Vec<(i32, i32)>,
-    /// Bounding box of everything observed so far (None before the first frame).
+    /// Tight bounding box of every explored or obstacle cell (None before the first frame).
     pub known: Option<CellRect>,
     /// Cells of the last frame's view cone.
     pub cone: Vec<ConeCell>,
@@ -57,6 +58,10 @@ pub struct ObstacleMap {
     /// changed this step.
     pub dirty: Option<CellRect>,
     col_range: Vec<f32>,
+    /// Per image column: the lateral factor (cx − u − ½)/f and the angle from the optical
+    /// axis (rad) through the column's centre.
+    col_lat: Vec<f64>,
+    col_angle: Vec<f32>,
     pub obstacle_cells: usize,
     pub explored_cells: usize,
 }
@@ -85,6 +90,8 @@ impl ObstacleMap {
             cone: Vec::new(),
             dirty: None,
             col_range: Vec::new(),
+            col_lat: Vec::new(),
+            col_angle: Vec::new(),
             obstacle_cells: 0,
             explored_cells: 0,
         }
@@ -108,10 +115,12 @@ impl ObstacleMap {
         self.obstacle[idx] == 0 && self.inflated[idx] == 0
     }
 
-    fn grow_known(&mut self, r: CellRect) {
+    #[inline]
+    fn grow_known_cell(&mut self, idx: usize) {
+        let (i, j) = (idx % self.geo.size, idx / self.geo.size);
         self.known = Some(match self.known {
-            Some(k) => k.union(&r),
-            None => r,
+            Some(k) => CellRect { i0: k.i0.min(i), j0: k.j0.min(j), i1: k.i1.max(i), j1: k.j1.max(j) },
+            None => CellRect { i0: i, j0: j, i1: i, j1: j },
         });
     }
 
@@ -131,9 +140,7 @@ impl ObstacleMap {
                 self.inflated[(nj * s + ni) as usize] = 1;
             }
         }
-        let r = (self.cfg.agent_radius / self.geo.cell_m).ceil() as usize;
-        let cr = CellRect { i0: i as usize, j0: j as usize, i1: i as usize, j1: j as usize }.grow(r, self.geo.size);
-        self.grow_known(cr);
+        self.grow_known_cell(idx);
     }
 
     /// Integrates one depth frame seen from `pose` (odometry frame).
@@ -146,6 +153,10 @@ impl ObstacleMap {
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         self.col_range.clear();
         self.col_range.resize(w, max_d);
+        if self.col_lat.len() != w || self.col_angle.len() != w {
+            self.col_lat = (0..w).map(|u| (cx - (u as f64 + 0.5)) / f).collect();
+            self.col_angle = self.col_lat.iter().map(|&l| atanf(l as f32)).collect();
+        }
         let (hmin, hmax) = (self.cfg.min_obstacle_height, self.cfg.max_obstacle_height);
         let far = max_d - 1e-3;
         for v in 0..h {
@@ -175,7 +186,7 @@ impl ObstacleMap {
                     self.col_range[u] = d;
                 }
                 let dd = d as f64;
-                let lat = (cx - (u as f64 + 0.5)) / f * dd;
+                let lat = self.col_lat[u] * dd;
                 let x = pose.x + c * dd - s * lat;
                 let y = pose.y + s * dd + c * lat;
                 if let Some(idx) = self.geo.cell(x, y) {
@@ -193,44 +204,100 @@ impl ObstacleMap {
         let f = cam.focal();
         let cx = cam.cx();
         let w = cam.width as f64;
-        let max_d = cam.max_depth;
-        let half_fov = crate::math::deg(cam.hfov_deg) / 2.0;
-        let rect = geo.rect_around(pose.x, pose.y, max_d / crate::math::cos(half_fov) + geo.cell_m);
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
-        let mut any = false;
+        self.clip_by_map(cam, pose);
+        // In z-depth terms the visible region is a triangle: forward ≤ R, |lateral| ≤
+        // forward · tan(HFOV/2). Rasterise its bounding box only.
+        let r_max = self.col_range.iter().fold(0.0f32, |a, &b| a.max(b)) as f64;
+        let t = cx / f;
+        let corners = [(0.0, 0.0), (r_max, r_max * t), (r_max, -r_max * t)];
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for (fw, lat) in corners {
+            let (x, y) = (pose.x + c * fw - s * lat, pose.y + s * fw + c * lat);
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+        let m = geo.cell_m;
+        let rect = geo.rect_around((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0);
+        let rect = crate::core::grid::CellRect {
+            i0: geo.rect_around(x0 - m, y0 - m, 0.0).i0,
+            j0: geo.rect_around(x0 - m, y0 - m, 0.0).j0,
+            i1: geo.rect_around(x1 + m, y1 + m, 0.0).i1,
+            j1: geo.rect_around(x1 + m, y1 + m, 0.0).j1,
+        }
+        .union(&rect);
         for j in rect.j0..=rect.j1 {
+            // Camera-frame coordinates of the row's first cell, then constant steps.
+            let (x, y) = geo.center_ij(rect.i0, j);
+            let (dx, dy) = (x - pose.x, y - pose.y);
+            let mut fw = c * dx + s * dy;
+            let mut lat = -s * dx + c * dy;
+            let (dfw, dlat) = (c * m, -s * m);
             for i in rect.i0..=rect.i1 {
-                let (x, y) = geo.center_ij(i, j);
-                let (dx, dy) = (x - pose.x, y - pose.y);
-                let fw = c * dx + s * dy;
-                let lat = -s * dx + c * dy;
+                let (cfw, clat) = (fw, lat);
+                fw += dfw;
+                lat += dlat;
                 let idx = j * geo.size + i;
-                let dist = (fw * fw + lat * lat).sqrt();
-                if fw <= 1e-9 {
+                if cfw <= 1e-9 {
                     // The agent's own cell is always seen.
-                    if dist < geo.cell_m {
+                    if cfw * cfw + clat * clat < m * m {
                         self.mark_explored(idx, log);
                     }
                     continue;
                 }
-                let u = cx - f * lat / fw;
-                if u < 0.0 || u >= w {
-                    continue;
-                }
-                let range = self.col_range[u as usize] as f64;
-                if fw > range {
+                let u = cx - f * clat / cfw;
+                if u < 0.0 || u >= w || cfw > self.col_range[u as usize] as f64 {
                     continue;
                 }
                 self.mark_explored(idx, log);
-                any = true;
-                self.cone.push(ConeCell { idx: idx as u32, dist: dist as f32, angle: atanf((lat / fw) as f32) });
+                let dist = (cfw * cfw + clat * clat).sqrt();
+                // θ of Eq. (1): the angle of the image column the cell is seen through.
+                self.cone.push(ConeCell { idx: idx as u32, dist: dist as f32, angle: self.col_angle[u as usize] });
             }
         }
         let r = (self.cfg.agent_radius / geo.cell_m).ceil() as usize + 1;
-        let dirty = rect.grow(r, geo.size);
-        self.dirty = Some(dirty);
-        if any {
-            self.grow_known(rect);
+        self.dirty = Some(rect.grow(r, geo.size));
+    }
+
+    /// Cuts each column's free range at the first obstacle already on the map along it
+    /// (VLFM's fog of war is cut by the map too): a frame of holes or of clipped readings —
+    /// the camera right against a cabinet — must not reveal space behind known walls. One
+    /// ray per group of columns, so the angular step stays under half a cell at 5 m.
+    fn clip_by_map(&mut self, cam: &CameraSpec, pose: &Pose2) {
+        let geo = self.geo;
+        let w = cam.width as usize;
+        let f = cam.focal();
+        let cx = cam.cx();
+        let group = (w / 256).max(1);
+        let (s, c) = (sin(pose.yaw), cos(pose.yaw));
+        let step = geo.cell_m * 0.5;
+        let mut u0 = 0;
+        while u0 < w {
+            let u1 = (u0 + group).min(w);
+            let reach = self.col_range[u0..u1].iter().fold(0.0f32, |a, &b| a.max(b)) as f64;
+            let uc = (u0 + u1) as f64 / 2.0;
+            let l = (cx - uc) / f;
+            let (dx, dy) = (c - s * l, s + c * l);
+            // March in forward-depth units from just beyond the agent's own disc.
+            let mut fw = self.cfg.agent_radius.max(step);
+            let mut cut = f64::INFINITY;
+            while fw <= reach {
+                if let Some(idx) = geo.cell(pose.x + dx * fw, pose.y + dy * fw) {
+                    if self.obstacle[idx] != 0 {
+                        cut = fw;
+                        break;
+                    }
+                }
+                fw += step / (1.0 + l * l).sqrt();
+            }
+            if cut.is_finite() {
+                for r in &mut self.col_range[u0..u1] {
+                    *r = r.min(cut as f32);
+                }
+            }
+            u0 = u1;
         }
     }
 
@@ -239,6 +306,7 @@ impl ObstacleMap {
         if self.explored[idx] == 0 {
             self.explored[idx] = 1;
             self.explored_cells += 1;
+            self.grow_known_cell(idx);
             log.cell(ChangeLog::EXPLORED, idx);
         }
     }
@@ -255,7 +323,6 @@ impl ObstacleMap {
                 }
             }
         }
-        self.grow_known(rect);
     }
 }
 

@@ -48,13 +48,15 @@ pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
 }
 
 /// Eq. (2)–(3): confidence-weighted fusion of a new observation into a cell.
-/// Returns the previous state unchanged when both confidences are zero.
+/// Returns the previous state unchanged (bit for bit) when the new confidence is zero.
 #[inline]
 pub fn fuse(v_prev: f32, c_prev: f32, v_curr: f32, c_curr: f32) -> (f32, f32) {
-    let s = c_curr + c_prev;
-    if s <= 0.0 {
+    // No new confidence: Eq. (2)–(3) return the previous state; return it exactly rather
+    // than through a rounding division.
+    if c_curr <= 0.0 {
         return (v_prev, c_prev);
     }
+    let s = c_curr + c_prev;
     ((c_curr * v_curr + c_prev * v_prev) / s, (c_curr * c_curr + c_prev * c_prev) / s)
 }
 

@@ -1,0 +1,137 @@
+//! Per-frame mapping cost on VLFM's own benchmark frames (../shared/bench/vlfm_frames),
+//! side by side with VLFM's Python figures measured on the same frames and machine kind.
+//!
+//! Same input as VLFM's run: 166 depth frames, 640×480, HFOV 79°, camera 0.88 m, depth
+//! 0.5–5.0 m, a 1000×1000 map at 5 cm, obstacles 0.61–0.88 m (VLFM's HM3D band), agent
+//! radius 0.18 m, the frame's scalar `values[i]` as the forward score. One thread.
+//!
+//! Run: `cargo bench --bench mapping` (set HISTNAV_VLFM_FRAMES to read frames elsewhere).
+
+use histnav::core::frontier::{FrontierConfig, Frontiers};
+use histnav::core::grid::{ChangeLog, MapGeometry};
+use histnav::core::navigator::Planner;
+use histnav::core::obstacle_map::{ObstacleConfig, ObstacleMap};
+use histnav::core::value_map::{ValueMap, ValueMapConfig};
+use histnav::math::Pose2;
+use histnav::oracle::env::{CameraSpec, Frame};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn frames_dir() -> PathBuf {
+    std::env::var_os("HISTNAV_VLFM_FRAMES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/bench/vlfm_frames"))
+}
+
+fn load_png16(path: &std::path::Path) -> (u32, u32, Vec<u16>) {
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size().unwrap()];
+    let info = r.next_frame(&mut buf).unwrap();
+    let px = buf[..info.buffer_size()].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
+    (info.width, info.height, px)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() {
+    let dir = frames_dir();
+    let Ok(poses) = std::fs::read_to_string(dir.join("poses.json")) else {
+        eprintln!("mapping bench: no frames at {} (set HISTNAV_VLFM_FRAMES); skipped", dir.display());
+        return;
+    };
+    let poses: serde_json::Value = serde_json::from_str(&poses).unwrap();
+    let xy: Vec<[f64; 3]> = serde_json::from_value(poses["xy_yaw"].clone()).unwrap();
+    let values: Vec<f64> = serde_json::from_value(poses["values"].clone()).unwrap();
+    let raw: Vec<Vec<u16>> = (0..xy.len()).map(|i| load_png16(&dir.join(format!("depth_{i:03}.png"))).2).collect();
+    let cam = CameraSpec::default();
+    let geo = MapGeometry { size: 1000, cell_m: 0.05 };
+    let ocfg = ObstacleConfig { min_obstacle_height: 0.61, max_obstacle_height: 0.88, agent_radius: 0.18 };
+    let fov = 79f32.to_radians();
+    let stages =
+        ["depth decode + hole filling", "obstacle map + explored cone", "frontier update", "value map (cone, Eq. 1-3)", "frontier scoring"];
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); stages.len() + 1];
+    let passes = 5;
+    let mut last = None;
+    for _pass in 0..passes {
+        let mut map = ObstacleMap::new(geo, ocfg);
+        let mut fr = Frontiers::new(geo, FrontierConfig::default());
+        let mut vm = ValueMap::new(geo, ValueMapConfig::default());
+        let mut log = ChangeLog::default();
+        let mut frame = Frame::blank(cam.width, cam.height);
+        let mut scores = Vec::new();
+        for (i, q) in raw.iter().enumerate() {
+            let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
+            let t0 = Instant::now();
+            // Habitat-normalised depth; q = 0 is a hole, filled as "far" (VLFM does too).
+            for (d, &q) in frame.depth.iter_mut().zip(q) {
+                *d = if q == 0 { cam.max_depth as f32 } else { 0.5 + 4.5 * q as f32 / 65535.0 };
+            }
+            let t1 = Instant::now();
+            map.update(&frame, &cam, &pose, &mut log);
+            let t2 = Instant::now();
+            fr.update(&map, map.dirty.unwrap());
+            let t3 = Instant::now();
+            vm.project_cone(&map.cone, fov, values[i] as f32, &mut log);
+            let t4 = Instant::now();
+            scores.clear();
+            scores.extend(fr.list.iter().map(|f| vm.value_around(f.x, f.y)));
+            let t5 = Instant::now();
+            log.clear();
+            let ts = [t0, t1, t2, t3, t4, t5];
+            for k in 0..stages.len() {
+                times[k].push((ts[k + 1] - ts[k]).as_secs_f64() * 1e3);
+            }
+            times[stages.len()].push((t5 - t0).as_secs_f64() * 1e3);
+        }
+        last = Some((map, fr, vm, pose_of(&xy)));
+    }
+    let vlfm = [18.0, 28.6, f64::NAN, 24.0, 0.37];
+    println!("# mapping per frame, {} frames × {passes} passes, 640×480, 1000×1000 map, one thread", raw.len());
+    println!("| stage | histnav ms (median) | VLFM ms (median, shared/bench) | ratio |");
+    println!("|---|---|---|---|");
+    for (k, s) in stages.iter().enumerate() {
+        let m = median(&mut times[k]);
+        let v = vlfm[k];
+        let ratio = if v.is_nan() { "(in VLFM's obstacle stage)".to_string() } else { format!("{:.0}×", v / m) };
+        let vs = if v.is_nan() { "–".into() } else { format!("{v}") };
+        println!("| {s} | {m:.3} | {vs} | {ratio} |");
+    }
+    let total = median(&mut times[stages.len()]);
+    println!("| **total** | **{total:.3}** | **≈ 70 (70–74)** | **{:.0}×** |", 70.0 / total);
+    let (map, fr, _vm, pose) = last.unwrap();
+    println!();
+    println!("final state: {} obstacle cells, {} explored cells, {} frontiers", map.obstacle_cells, map.explored_cells, fr.list.len());
+    for f in &fr.list {
+        println!("  frontier midpoint ({:.2}, {:.2}) m, {} cells", f.x, f.y, f.size);
+    }
+    // Planning on the final map from the last pose, to every frontier.
+    let mut planner = Planner::new(geo.cells());
+    let start = geo.cell(pose.x, pose.y).unwrap();
+    let targets: Vec<u32> = fr.list.iter().map(|f| f.cell).collect();
+    let mut pt = Vec::new();
+    for _ in 0..20 {
+        let t = Instant::now();
+        planner.plan(&map, start, 12, &targets);
+        pt.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mut full = Vec::new();
+    for _ in 0..20 {
+        let t = Instant::now();
+        planner.plan(&map, start, 12, &[]);
+        full.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    println!(
+        "planning on the final map: {:.3} ms to every frontier, {:.3} ms whole known region (median of 20)",
+        median(&mut pt),
+        median(&mut full)
+    );
+}
+
+fn pose_of(xy: &[[f64; 3]]) -> Pose2 {
+    let l = xy.last().unwrap();
+    Pose2::new(l[0], l[1], l[2])
+}
