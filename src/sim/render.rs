@@ -11,7 +11,7 @@
 //! Outputs: RGB (shaded, deterministically textured by world position), z-depth clipped
 //! to the camera's range as Habitat reports it, and the semantic image.
 
-use crate::math::{cos, mix64, sin, Pose2};
+use crate::math::{cos, sin, Pose2};
 use crate::oracle::env::{CameraSpec, Frame};
 use crate::sim::category::{FloorPattern, RoomType, Semantic};
 use crate::sim::house::{Material, CEILING_HEIGHT};
@@ -21,6 +21,9 @@ use crate::sim::scene::Scene;
 struct Hit {
     t_in: f64,
     t_out: f64,
+    z0: f64,
+    z1: f64,
+    material: Material,
     prism: u32,
     /// Entry face: 0 = a face of constant x, 1 = of constant y.
     face: u8,
@@ -29,7 +32,12 @@ struct Hit {
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 #[derive(Default)]
 pub struct Renderer {
+    /// Every column's sorted hits, flattened; `starts[u]..starts[u + 1]` is column u.
     hits: Vec<Hit>,
+    starts: Vec<usize>,
+    /// Per column: the 2-D direction (dx, dy) and n = |(1, l)|.
+    dirs: Vec<(f64, f64, f64)>,
+    inv_n: Vec<f64>,
 }
 
 impl Renderer {
@@ -48,55 +56,70 @@ impl Renderer {
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
         let prisms = &scene.house.prisms;
+        // Pass 1, per column: intersect its 2-D ray with every prism, sort the hits.
+        self.hits.clear();
+        self.starts.clear();
+        self.dirs.clear();
+        self.inv_n.clear();
         for u in 0..w {
             let l = (cx - (u as f64 + 0.5)) / f;
             let n = (1.0 + l * l).sqrt();
             let dx = (c - s * l) / n;
             let dy = (s + c * l) / n;
-            self.hits.clear();
+            self.dirs.push((dx, dy, n));
+            self.inv_n.push(1.0 / n);
+            let start = self.hits.len();
+            self.starts.push(start);
             for (i, p) in prisms.iter().enumerate() {
                 if let Some((t_in, t_out, face)) = slab(pose.x, pose.y, dx, dy, &p.rect) {
-                    self.hits.push(Hit { t_in, t_out, prism: i as u32, face });
+                    self.hits.push(Hit { t_in, t_out, z0: p.z0, z1: p.z1, material: p.material, prism: i as u32, face });
                 }
             }
-            self.hits.sort_unstable_by(|a, b| a.t_in.total_cmp(&b.t_in).then(a.prism.cmp(&b.prism)));
+            let col = &mut self.hits[start..];
+            col.sort_unstable_by(|a, b| a.t_in.total_cmp(&b.t_in).then(a.prism.cmp(&b.prism)));
             // Nothing behind the first floor-to-ceiling prism can be seen.
-            if let Some(k) = self.hits.iter().position(|hh| {
-                let p = &prisms[hh.prism as usize];
-                p.z0 <= 0.0 && p.z1 >= CEILING_HEIGHT
-            }) {
-                self.hits.truncate(k + 1);
+            if let Some(k) = col.iter().position(|hh| hh.z0 <= 0.0 && hh.z1 >= CEILING_HEIGHT) {
+                self.hits.truncate(start + k + 1);
             }
-            for v in 0..h {
-                let wv = (cy - (v as f64 + 0.5)) / f;
-                let k = wv / n;
+        }
+        self.starts.push(self.hits.len());
+        // Pass 2, row-major (the order the buffers are laid out in): walk each pixel's
+        // column hits with the row's vertical slope.
+        for v in 0..h {
+            let wv = (cy - (v as f64 + 0.5)) / f;
+            // Reciprocals once per row and column: the per-pixel path only multiplies.
+            let inv_wv = if wv != 0.0 { 1.0 / wv } else { f64::INFINITY };
+            for u in 0..w {
+                let (dx, dy, n) = self.dirs[u];
+                let k = wv * self.inv_n[u];
+                // Distance along the column where z = target, i.e. (target − h)·n/w.
+                let reach = |z: f64| (z - ch) * n * inv_wv;
                 let r_plane = if k < 0.0 {
-                    -ch / k
+                    reach(0.0)
                 } else if k > 0.0 {
-                    (CEILING_HEIGHT - ch) / k
+                    reach(CEILING_HEIGHT)
                 } else {
                     f64::INFINITY
                 };
                 let mut hit: Option<(f64, Surface)> = None;
-                for hh in &self.hits {
-                    if hh.t_in >= r_plane {
+                for p in &self.hits[self.starts[u]..self.starts[u + 1]] {
+                    if p.t_in >= r_plane {
                         break;
                     }
-                    let p = &prisms[hh.prism as usize];
-                    let z_in = ch + k * hh.t_in;
+                    let z_in = ch + k * p.t_in;
                     if z_in >= p.z0 && z_in <= p.z1 {
-                        hit = Some((hh.t_in, Surface::Side(p.material, hh.face)));
+                        hit = Some((p.t_in, Surface::Side(p.material, p.face)));
                         break;
                     }
                     if z_in > p.z1 && k < 0.0 {
-                        let r_top = (p.z1 - ch) / k;
-                        if r_top <= hh.t_out {
+                        let r_top = reach(p.z1);
+                        if r_top <= p.t_out {
                             hit = Some((r_top, Surface::Top(p.material)));
                             break;
                         }
                     } else if z_in < p.z0 && k > 0.0 {
-                        let r_bot = (p.z0 - ch) / k;
-                        if r_bot <= hh.t_out {
+                        let r_bot = reach(p.z0);
+                        if r_bot <= p.t_out {
                             hit = Some((r_bot, Surface::Bottom(p.material)));
                             break;
                         }
@@ -109,7 +132,7 @@ impl Renderer {
                 let pz = ch + k * r;
                 let (sem, rgb) = shade(scene, surf, px, py, pz, dx, dy, r);
                 let i = v * w + u;
-                out.depth[i] = ((r / n) as f32).clamp(cam.min_depth as f32, cam.max_depth as f32);
+                out.depth[i] = ((r * self.inv_n[u]) as f32).clamp(cam.min_depth as f32, cam.max_depth as f32);
                 semantic[i] = sem.encode();
                 out.rgb[3 * i..3 * i + 3].copy_from_slice(&rgb);
             }
@@ -155,19 +178,35 @@ fn slab(ox: f64, oy: f64, dx: f64, dy: f64, r: &crate::sim::house::Rect) -> Opti
     Some((t0.max(0.0), t1, face))
 }
 
-/// Deterministic value noise in [−1, 1] from integer lattice coordinates.
+/// Deterministic value noise in [−1, 1] from integer lattice coordinates (one
+/// multiply-xorshift round: texture, not cryptography).
 #[inline]
 fn noise(a: i64, b: i64, salt: u64) -> f64 {
-    let h = mix64((a as u64).wrapping_mul(0x9E37_79B9) ^ (b as u64).wrapping_mul(0xC2B2_AE35).rotate_left(17) ^ salt);
-    (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    let mut h = (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ salt.wrapping_mul(0x1656_67B1_9E37_79F9);
+    h ^= h >> 29;
+    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^= h >> 32;
+    // 23 bits through an i32: a one-instruction conversion (u64 → f64 is not).
+    ((h >> 41) as i32) as f64 * (2.0 / (1u64 << 23) as f64) - 1.0
 }
 
+/// floor(v / cell) as an integer: exact (truncation corrected for negatives), no libm call.
 #[inline]
 fn qi(v: f64, cell: f64) -> i64 {
-    crate::math::floor(v / cell) as i64
+    // `cell` is a literal at every call site, so this is one multiply by a constant.
+    let q = v * (1.0 / cell);
+    let t = q as i64;
+    if (t as f64) > q {
+        t - 1
+    } else {
+        t
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
+
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
     let atten = 1.0 / (1.0 + 0.05 * r);
     let (sem, base, light, tex) = match surf {
@@ -207,8 +246,8 @@ fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64,
             }
         }
     };
-    let k = light * atten * tex;
-    let px = |c: u8| ((c as f64) * k).clamp(0.0, 255.0) as u8;
+    let k = (light * atten * tex) as f32;
+    let px = |c: u8| (((c as f32) * k) as i32).clamp(0, 255) as u8;
     (sem, [px(base[0]), px(base[1]), px(base[2])])
 }
 
@@ -216,13 +255,13 @@ fn floor_texture(p: FloorPattern, x: f64, y: f64) -> f64 {
     match p {
         FloorPattern::Planks => {
             let plank = qi(y, 0.2);
-            let seam = (y / 0.2 - crate::math::floor(y / 0.2)) < 0.06;
+            let seam = (y * 5.0 - plank as f64) < 0.06;
             let board = qi(x + plank as f64 * 0.37, 1.2);
             1.0 + 0.10 * noise(plank, board, 3) + 0.03 * noise(qi(x, 0.02), plank, 5) - if seam { 0.25 } else { 0.0 }
         }
         FloorPattern::Tiles => {
-            let fx = x / 0.3 - crate::math::floor(x / 0.3);
-            let fy = y / 0.3 - crate::math::floor(y / 0.3);
+            let fx = x * (1.0 / 0.3) - qi(x, 0.3) as f64;
+            let fy = y * (1.0 / 0.3) - qi(y, 0.3) as f64;
             let grout = fx < 0.05 || fy < 0.05;
             1.0 + 0.05 * noise(qi(x, 0.3), qi(y, 0.3), 19) - if grout { 0.35 } else { 0.0 }
         }

@@ -53,7 +53,8 @@ impl Scene {
         if x < 0.0 || y < 0.0 {
             return None;
         }
-        let (i, j) = ((x / ROOM_CELL) as usize, (y / ROOM_CELL) as usize);
+        // A multiply, not a division: this runs for every rendered pixel.
+        let (i, j) = ((x * (1.0 / ROOM_CELL)) as usize, (y * (1.0 / ROOM_CELL)) as usize);
         if i >= self.room_w || j >= self.room_h {
             return None;
         }
