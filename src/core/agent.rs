@@ -14,7 +14,7 @@
 
 use crate::core::action::Action;
 use crate::core::approach::{self, ApproachConfig};
-use crate::core::frontier::{FrontierConfig, Frontiers};
+use crate::core::frontier::{rank, Candidate, FrontierConfig, Frontiers};
 use crate::core::grid::{ChangeLog, MapGeometry};
 use crate::core::history::{self, ActionHistory, FlipFlop};
 use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator};
@@ -514,30 +514,21 @@ impl Agent {
     /// The best reachable frontier for the policy; None when exploration is over.
     fn choose_frontier(&self) -> Option<(u32, (f64, f64))> {
         let cell_m = self.map.geo.cell_m;
-        let mut best: Option<(i64, f64, u32, (f64, f64))> = None;
-        for f in &self.frontiers.list {
-            if self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4) {
-                continue;
-            }
-            let Some(cost) = self.planner.cost_m(f.cell as usize, cell_m) else {
-                continue;
-            };
-            // Larger key is better: the quantised value for VLM policies, 0 for FBE.
-            let key = if self.cfg.policy.uses_vlm() {
-                let v = self.values.value_around(f.x, f.y);
-                crate::math::floor((v / self.cfg.value_tie.max(1e-6)) as f64) as i64
-            } else {
-                0
-            };
-            let better = match &best {
-                None => true,
-                Some((bk, bc, bcell, _)) => key > *bk || (key == *bk && (cost < *bc || (cost == *bc && f.cell < *bcell))),
-            };
-            if better {
-                best = Some((key, cost, f.cell, (f.x, f.y)));
-            }
-        }
-        best.map(|(_, _, c, p)| (c, p))
+        let uses_vlm = self.cfg.policy.uses_vlm();
+        let candidates: Vec<Candidate> = self
+            .frontiers
+            .list
+            .iter()
+            .filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+            .filter_map(|f| {
+                let cost = self.planner.cost_m(f.cell as usize, cell_m)?;
+                let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
+                Some(Candidate { cell: f.cell, value, cost })
+            })
+            .collect();
+        let best = rank(&candidates, self.cfg.value_tie)?;
+        let f = self.frontiers.list.iter().find(|f| f.cell == candidates[best].cell)?;
+        Some((f.cell, (f.x, f.y)))
     }
 
     fn explore_action(

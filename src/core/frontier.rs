@@ -159,8 +159,42 @@ impl Frontiers {
     }
 }
 
+/// A reachable frontier as the ranking sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    pub cell: u32,
+    /// Value around the midpoint (None for the geometry-only FBE baseline).
+    pub value: Option<f32>,
+    /// Planned (geodesic) cost from the agent, metres.
+    pub cost: f64,
+}
+
+/// The index of the best frontier (§II-B): highest value, where values within `tie` of
+/// each other tie (values are compared in buckets of width `tie`, so the order is a total
+/// order) and a tie goes to the geodesic-nearer one, then to the lower cell index. Without
+/// values (FBE) it is simply the nearest frontier.
+pub fn rank(c: &[Candidate], tie: f32) -> Option<usize> {
+    let key = |x: &Candidate| x.value.map_or(0i64, |v| (v as f64 / tie.max(1e-6) as f64).floor() as i64);
+    (0..c.len()).min_by(|&a, &b| key(&c[b]).cmp(&key(&c[a])).then(c[a].cost.total_cmp(&c[b].cost)).then(c[a].cell.cmp(&c[b].cell)))
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn ranking() {
+        use super::{rank, Candidate};
+        let c = |cell, value, cost| Candidate { cell, value, cost };
+        // The higher value wins even when farther.
+        assert_eq!(rank(&[c(1, Some(0.3), 1.0), c(2, Some(0.9), 8.0)], 0.02), Some(1));
+        // Values in the same 0.02 bucket tie: the nearer one wins.
+        assert_eq!(rank(&[c(1, Some(0.905), 5.0), c(2, Some(0.915), 2.0)], 0.02), Some(1));
+        // Full ties go to the lower cell index.
+        assert_eq!(rank(&[c(9, Some(0.5), 2.0), c(3, Some(0.5), 2.0)], 0.02), Some(1));
+        // FBE: nearest.
+        assert_eq!(rank(&[c(1, None, 3.0), c(2, None, 1.5), c(3, None, 2.0)], 0.02), Some(1));
+        assert_eq!(rank(&[], 0.02), None);
+    }
+
     use super::*;
     use crate::core::grid::ChangeLog;
     use crate::core::obstacle_map::ObstacleConfig;
