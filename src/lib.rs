@@ -11,6 +11,7 @@
 //!   implementations and the VLM reply parser.
 //! - [`sim`] — the builtin, **simulated** procedural house world (RGB-D + semantics).
 //! - [`eval`] — episode sets, ObjectNav metrics, the episode runner and result tables.
+//! - [`trace`] — MCAP recording, bit-exact replay and divergence reports.
 //! - [`viz`] — top-down pictures of houses and episodes.
 //!
 //! Everything a test needs is reachable from here; the binary is a thin clap front end.
@@ -20,6 +21,7 @@ pub mod eval;
 pub mod math;
 pub mod oracle;
 pub mod sim;
+pub mod trace;
 pub mod viz;
 
 pub use crate::core::action::Action;

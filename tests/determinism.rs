@@ -20,8 +20,11 @@ fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
     let mut o = SimOracles::new(&cfg, &spec.id);
     let mut hashes = Vec::new();
     let vlm: Option<&mut dyn Vlm> = if policy.uses_vlm() { Some(&mut o.vlm) } else { None };
-    let (r, _) =
-        drive(&cfg, &prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |rec, _| hashes.push(rec.hash.clone())).unwrap();
+    let (r, _) = drive(&cfg, &prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |rec, _| {
+        hashes.push(rec.hash.clone());
+        Ok(())
+    })
+    .unwrap();
     (hashes, serde_json::to_string(&r).unwrap())
 }
 
@@ -49,9 +52,9 @@ fn thread_count_does_not_change_results() {
     cfg.agent.map.size = 400;
     cfg.max_steps = 80;
     let set = generate(4, 77);
-    let one = run_set(&cfg, &prompts, &set, 1, &|_, _| Ok(())).unwrap();
-    let two = run_set(&cfg, &prompts, &set, 2, &|_, _| Ok(())).unwrap();
-    let three = run_set(&cfg, &prompts, &set, 3, &|_, _| Ok(())).unwrap();
+    let one = run_set(&cfg, &prompts, &set, 1, None, &|_, _| Ok(())).unwrap();
+    let two = run_set(&cfg, &prompts, &set, 2, None, &|_, _| Ok(())).unwrap();
+    let three = run_set(&cfg, &prompts, &set, 3, None, &|_, _| Ok(())).unwrap();
     let j = |r: &histnav::eval::runner::RunResults| serde_json::to_string(r).unwrap();
     assert_eq!(j(&one), j(&two));
     assert_eq!(j(&one), j(&three));

@@ -1,8 +1,10 @@
 //! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
 
 mod history;
+mod inspect;
 mod parse;
 mod render_scene;
+mod replay;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +36,14 @@ pub enum Command {
     /// Action-history tools.
     #[command(subcommand)]
     History(history::HistoryCmd),
+    /// Re-run the current code against recorded traces; verify every step's state hash.
+    ///
+    /// Exit 0 when everything reproduced, 1 on any divergence, 2 on unreadable input.
+    Replay(replay::ReplayArgs),
+    /// What a trace holds: steps, channels, blobs, bytes per step, models, prompts, result.
+    Inspect(inspect::InspectArgs),
+    /// The first step where two traces differ, side by side (exit 1 when they differ).
+    Diff(inspect::DiffArgs),
 }
 
 pub struct CliError {
@@ -65,5 +75,8 @@ pub fn dispatch(cli: Cli) -> CliResult {
         Command::RenderScene(a) => render_scene::run(a),
         Command::Parse(c) => parse::run(c),
         Command::History(c) => history::run(c),
+        Command::Replay(a) => replay::run(a),
+        Command::Inspect(a) => inspect::run(a),
+        Command::Diff(a) => inspect::run_diff(a),
     }
 }

@@ -40,6 +40,9 @@ pub struct RunArgs {
     /// Write one top-down PNG per episode into DIR.
     #[arg(long)]
     pub render: Option<PathBuf>,
+    /// Record every episode into DIR as an MCAP trace (`<id>.<policy>.mcap`).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Worker threads (episodes run in parallel; results do not depend on this).
     #[arg(long, default_value_t = default_threads())]
     pub threads: usize,
@@ -132,7 +135,7 @@ pub fn run(a: RunArgs) -> CliResult {
             bar.set_message(if r.success { "last: success" } else { "last: failure" });
             Ok(())
         };
-        let res = run_set(&cfg, &prompts, &set, a.threads, &on_done).map_err(CliError::failure)?;
+        let res = run_set(&cfg, &prompts, &set, a.threads, a.record.as_deref(), &on_done).map_err(CliError::failure)?;
         bar.finish_and_clear();
         all.push(res);
     }

@@ -110,6 +110,27 @@ pub enum RunError {
     Env { id: String, source: EnvError },
     #[error("episode {id}: cannot write its picture: {message}")]
     Render { id: String, message: String },
+    #[error("{0}")]
+    Diverged(Box<crate::trace::Divergence>),
+    #[error(transparent)]
+    Trace(#[from] crate::trace::TraceError),
+}
+
+impl RunError {
+    /// The divergence behind this error, however deep it is wrapped.
+    pub fn divergence(&self) -> Option<&crate::trace::Divergence> {
+        use crate::oracle::vlm::VlmError;
+        use crate::oracle::OracleError;
+        match self {
+            RunError::Diverged(d) => Some(d),
+            RunError::Env { source: EnvError::Divergence(d), .. } => Some(d),
+            RunError::Agent { source: AgentError::Oracle { source, .. }, .. } => match source {
+                OracleError::Divergence(d) | OracleError::Vlm(VlmError::Divergence(d)) => Some(d),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
 }
 
 /// What an episode leaves behind besides its result: for pictures.
@@ -169,7 +190,7 @@ pub fn drive<'a>(
     vlm: Option<&'a mut dyn Vlm>,
     detector: &'a mut dyn Detector,
     segmenter: &'a mut dyn Segmenter,
-    mut on_step: impl FnMut(&StepRecord, Pose2),
+    mut on_step: impl FnMut(&StepRecord, Pose2) -> Result<(), RunError>,
 ) -> Result<(EpisodeResult, Agent), RunError> {
     let id = spec.id.clone();
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
@@ -193,7 +214,7 @@ pub fn drive<'a>(
         }
         fallbacks += rec.fallback.is_some() as u32;
         collisions += rec.collided as u32;
-        on_step(&rec, env.true_pose());
+        on_step(&rec, env.true_pose())?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == crate::core::action::Action::Stop || obs.step >= cfg.max_steps {
             break;
@@ -229,7 +250,10 @@ pub fn run_builtin_episode(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &Episo
     let mut o = SimOracles::new(cfg, &spec.id);
     let mut path = vec![spec.start];
     let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut o.vlm) } else { None };
-    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |_, p| path.push(p))?;
+    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |_, p| {
+        path.push(p);
+        Ok(())
+    })?;
     path.push(env.true_pose());
     Ok((result, Artifacts { true_path: path, agent, scene, start: spec.start }))
 }
@@ -240,6 +264,7 @@ pub fn run_set(
     prompts: &Arc<Prompts>,
     set: &EpisodeSet,
     threads: usize,
+    record: Option<&std::path::Path>,
     on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
     use rayon::prelude::*;
@@ -248,7 +273,14 @@ pub fn run_set(
         set.episodes
             .par_iter()
             .map(|spec| {
-                let (r, art) = run_builtin_episode(cfg, prompts, spec)?;
+                let (r, art) = match record {
+                    Some(dir) => {
+                        let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
+                        let (r, art, _) = crate::trace::replay::record_builtin(cfg, prompts, spec, &path, None)?;
+                        (r, art)
+                    }
+                    None => run_builtin_episode(cfg, prompts, spec)?,
+                };
                 on_done(&r, art)?;
                 Ok(r)
             })
@@ -257,6 +289,11 @@ pub fn run_set(
     let episodes = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     let items: Vec<_> = episodes.iter().map(|e| (e.target, metrics_of(e))).collect();
     Ok(RunResults { summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
+}
+
+/// The trace file of an episode: `<episode id>.<policy>.mcap`.
+pub fn trace_file_name(id: &str, policy: Policy) -> String {
+    format!("{id}.{policy}.mcap")
 }
 
 pub fn metrics_of(e: &EpisodeResult) -> EpisodeMetrics {

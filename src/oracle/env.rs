@@ -124,6 +124,9 @@ pub enum EnvError {
     EpisodeOver,
     #[error("environment failure: {0}")]
     Failed(String),
+    /// Replay: the agent asked the environment for something the trace did not record.
+    #[error("{0}")]
+    Divergence(Box<crate::trace::Divergence>),
 }
 
 pub trait Env {

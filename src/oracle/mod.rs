@@ -16,6 +16,9 @@ pub enum OracleError {
     Failed { oracle: String, message: String },
     #[error(transparent)]
     Vlm(#[from] vlm::VlmError),
+    /// Replay: the trace holds no answer to this request.
+    #[error("{0}")]
+    Divergence(Box<crate::trace::Divergence>),
 }
 
 /// The oracles an agent step may consult. The VLM is absent for the FBE baseline.

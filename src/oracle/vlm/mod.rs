@@ -63,6 +63,9 @@ pub enum VlmError {
     NoSemantics,
     #[error("VLM at {endpoint}: {message}")]
     Failed { endpoint: String, message: String },
+    /// Replay: the trace holds no answer to this request.
+    #[error("{0}")]
+    Divergence(Box<crate::trace::Divergence>),
 }
 
 pub trait Vlm: Send {

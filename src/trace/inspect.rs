@@ -1,0 +1,262 @@
+//! `histnav inspect` and `histnav diff`: what a trace holds, and where two traces part.
+
+use crate::trace::reader::Trace;
+use crate::trace::schema::Footer;
+use crate::trace::writer::TraceWriter;
+use crate::trace::TraceError;
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write;
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub path: String,
+    pub status: String,
+    pub episode: String,
+    pub policy: String,
+    pub target: String,
+    pub steps: usize,
+    pub file_bytes: u64,
+    pub channels: BTreeMap<String, u64>,
+    pub blobs: usize,
+    /// Stored bytes per step by payload kind (rgb_u8, depth_f32le, vlm_reply_utf8, …).
+    pub bytes_per_step: BTreeMap<String, f64>,
+    pub models: BTreeMap<String, BTreeSet<String>>,
+    pub prompt_sha256: BTreeSet<String>,
+    /// Oracle latency in microseconds: (calls, median, max).
+    pub latency_us: BTreeMap<String, (usize, u64, u64)>,
+    pub result: Option<Value>,
+}
+
+pub fn report(t: &Trace) -> Report {
+    let steps = t.steps.len();
+    let mut kinds: BTreeMap<String, u64> = BTreeMap::new();
+    for (kind, bytes) in t.blobs.values() {
+        *kinds.entry(kind.clone()).or_insert(0) += bytes.len() as u64;
+    }
+    let bytes_per_step = kinds.into_iter().map(|(k, b)| (k, b as f64 / steps.max(1) as f64)).collect();
+    let mut models: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut prompt_sha256 = BTreeSet::new();
+    let mut lat: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    for m in &t.oracles {
+        if let Some(model) = m.request.get("model").and_then(|v| v.as_str()) {
+            models.entry(m.oracle.clone()).or_default().insert(model.to_string());
+        }
+        if let Some(sha) = m.request.get("template_sha256").and_then(|v| v.as_str()) {
+            prompt_sha256.insert(sha.to_string());
+        }
+        lat.entry(m.oracle.clone()).or_default().push(m.latency_us);
+    }
+    let latency_us = lat
+        .into_iter()
+        .map(|(k, mut v)| {
+            v.sort_unstable();
+            let n = v.len();
+            (k, (n, v[n / 2], *v.last().unwrap_or(&0)))
+        })
+        .collect();
+    let status = match t.incompleteness() {
+        None => "complete".to_string(),
+        Some(why) => format!("PARTIAL: {why}"),
+    };
+    Report {
+        path: t.path.clone(),
+        status,
+        episode: t.header.episode.id.clone(),
+        policy: t.header.config.agent.policy.to_string(),
+        target: t.header.episode.target.to_string(),
+        steps,
+        file_bytes: t.file_bytes,
+        channels: t.channel_counts.clone(),
+        blobs: t.blobs.len(),
+        bytes_per_step,
+        models,
+        prompt_sha256,
+        latency_us,
+        result: t.footer.as_ref().and_then(|f| f.result.as_ref()).map(|r| serde_json::to_value(r).unwrap_or(Value::Null)),
+    }
+}
+
+pub fn render_report(r: &Report) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "{}", r.path);
+    let _ = writeln!(o, "  status      {}", r.status);
+    let _ = writeln!(o, "  episode     {} (target {}, policy {})", r.episode, r.target, r.policy);
+    let _ = writeln!(o, "  steps       {}", r.steps);
+    let _ = writeln!(o, "  file        {} bytes ({:.0} bytes/step)", r.file_bytes, r.file_bytes as f64 / r.steps.max(1) as f64);
+    let _ = writeln!(o, "  channels");
+    for (k, v) in &r.channels {
+        let _ = writeln!(o, "    {k:<28} {v} messages");
+    }
+    let _ = writeln!(o, "  blobs       {} (stored once each)", r.blobs);
+    let _ = writeln!(o, "  bytes/step by kind (uncompressed)");
+    for (k, v) in &r.bytes_per_step {
+        let _ = writeln!(o, "    {k:<28} {v:.0}");
+    }
+    for (k, v) in &r.models {
+        let _ = writeln!(o, "  {k:<11} {}", v.iter().cloned().collect::<Vec<_>>().join(", "));
+    }
+    let _ = writeln!(o, "  prompts     {}", r.prompt_sha256.iter().cloned().collect::<Vec<_>>().join(", "));
+    for (k, (n, med, max)) in &r.latency_us {
+        let _ = writeln!(o, "  latency     {k}: {n} calls, median {med} µs, max {max} µs");
+    }
+    match &r.result {
+        Some(res) => {
+            let _ = writeln!(
+                o,
+                "  result      success {} spl {} steps {} final hash {}",
+                res["success"],
+                res["spl"],
+                res["steps"],
+                res["final_hash"].as_str().unwrap_or("")
+            );
+        }
+        None => {
+            let _ = writeln!(o, "  result      none");
+        }
+    }
+    o
+}
+
+/// Writes what a damaged trace still holds into a new, valid file. The copy says it is
+/// incomplete (its footer is `complete: false`), so replay reports it as partial.
+pub fn recover(t: &Trace, out: &Path) -> Result<usize, TraceError> {
+    let mut w = TraceWriter::create(out, &t.header)?;
+    let mut obs = t.observations.iter().peekable();
+    let mut acts = t.actions.iter().peekable();
+    let mut ors = t.oracles.iter().peekable();
+    for s in &t.steps {
+        while let Some(o) = obs.next_if(|o| o.step <= s.step) {
+            for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
+                if let Some((kind, bytes)) = t.blobs.get(id) {
+                    w.blob(o.step, kind, bytes.clone())?;
+                }
+            }
+            w.observation_msg(o)?;
+        }
+        while let Some(m) = ors.next_if(|m| m.step <= s.step) {
+            if let Some((kind, bytes)) = m.response.as_ref().and_then(|id| t.blobs.get(id)) {
+                w.blob(m.step, kind, bytes.clone())?;
+            }
+            w.oracle(m)?;
+        }
+        w.step_record(s)?;
+        if let Some(a) = acts.next_if(|a| a.step <= s.step) {
+            w.action(a.step, a.action)?;
+        }
+    }
+    let why = t.incompleteness().unwrap_or_else(|| "recovered copy".into());
+    w.finish(&Footer {
+        complete: false,
+        steps: t.steps.len() as u32,
+        final_hash: t.steps.last().map(|s| s.hash.clone()).unwrap_or_default(),
+        result: None,
+        measures: None,
+        error: Some(format!("recovered: {why}")),
+    })?;
+    Ok(t.steps.len())
+}
+
+/// The first step where two traces differ, field by field.
+#[derive(Debug, Clone, Serialize)]
+pub struct TraceDiff {
+    pub step: Option<u32>,
+    pub rows: Vec<(String, String, String)>,
+}
+
+pub fn diff(a: &Trace, b: &Trace) -> Option<TraceDiff> {
+    let mut rows = Vec::new();
+    let ha = serde_json::to_value(&a.header.config).unwrap_or(Value::Null);
+    let hb = serde_json::to_value(&b.header.config).unwrap_or(Value::Null);
+    for d in crate::trace::key::diff(&ha, &hb) {
+        rows.push((format!("config.{}", d.field), d.recorded.to_string(), d.now.to_string()));
+    }
+    if a.header.prompts != b.header.prompts {
+        rows.push(("prompts".into(), a.header.prompts.action_scores.sha256.clone(), b.header.prompts.action_scores.sha256.clone()));
+    }
+    if a.header.episode != b.header.episode {
+        rows.push((
+            "episode".into(),
+            serde_json::to_string(&a.header.episode).unwrap_or_default(),
+            serde_json::to_string(&b.header.episode).unwrap_or_default(),
+        ));
+    }
+    let n = a.steps.len().max(b.steps.len());
+    for i in 0..n {
+        let (sa, sb) = (a.steps.get(i), b.steps.get(i));
+        let step = i as u32;
+        let obs = |t: &Trace| {
+            t.observations.iter().find(|o| o.step == step).map(|o| {
+                format!(
+                    "rgb {} depth {} pose ({:.3}, {:.3}, {:.3})",
+                    &o.rgb[..12],
+                    &o.depth[..12],
+                    o.odometry.x,
+                    o.odometry.y,
+                    o.odometry.yaw
+                )
+            })
+        };
+        let replies = |t: &Trace| {
+            t.oracles
+                .iter()
+                .filter(|m| m.step == step)
+                .map(|m| format!("{}:{}", m.oracle, m.response.as_deref().map_or("error", |r| &r[..12])))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let mut step_rows = Vec::new();
+        let (oa, ob) = (obs(a), obs(b));
+        if oa != ob {
+            step_rows.push(("observation".to_string(), oa.unwrap_or("-".into()), ob.unwrap_or("-".into())));
+        }
+        let (ra, rb) = (replies(a), replies(b));
+        if ra != rb {
+            step_rows.push(("oracle replies".to_string(), ra, rb));
+        }
+        match (sa, sb) {
+            (Some(x), Some(y)) if x.hash != y.hash => {
+                let (vx, vy) = (serde_json::to_value(x).unwrap_or(Value::Null), serde_json::to_value(y).unwrap_or(Value::Null));
+                for d in crate::trace::key::diff(&vx, &vy) {
+                    step_rows.push((d.field, d.recorded.to_string(), d.now.to_string()));
+                }
+            }
+            (Some(_), None) => step_rows.push(("step".into(), "present".into(), "trace ended".into())),
+            (None, Some(_)) => step_rows.push(("step".into(), "trace ended".into(), "present".into())),
+            _ => {}
+        }
+        if !step_rows.is_empty() {
+            rows.extend(step_rows);
+            return Some(TraceDiff { step: Some(step), rows });
+        }
+    }
+    (!rows.is_empty()).then_some(TraceDiff { step: None, rows })
+}
+
+pub fn render_diff(a: &str, b: &str, d: &Option<TraceDiff>) -> String {
+    let mut o = String::new();
+    match d {
+        None => {
+            let _ = writeln!(o, "no difference: every step, observation, oracle reply and state hash is identical");
+        }
+        Some(d) => {
+            match d.step {
+                Some(s) => {
+                    let _ = writeln!(o, "first difference at step {s}");
+                }
+                None => {
+                    let _ = writeln!(o, "the headers differ; every step is identical");
+                }
+            }
+            let _ = writeln!(o, "{:<18} | {:<50} | {}", "field", a, b);
+            for (f, x, y) in &d.rows {
+                let cut =
+                    |s: &str| if s.chars().count() > 50 { format!("{}…", s.chars().take(49).collect::<String>()) } else { s.to_string() };
+                let _ = writeln!(o, "{:<18} | {:<50} | {}", f, cut(x), cut(y));
+            }
+        }
+    }
+    o
+}

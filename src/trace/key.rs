@@ -1,0 +1,93 @@
+//! Request keys (DESIGN.md §3): the sha256 of the canonical encoding — msgpack with maps
+//! in sorted key order — of everything that determines an answer: oracle kind and version,
+//! model id, rendered prompt, template hash, sha256 of the raw pixels, every sampling
+//! parameter (defaults made explicit), the structured task, the key-schema version. Never
+//! secrets, endpoints or timestamps.
+
+use crate::oracle::env::Frame;
+use crate::oracle::vlm::VlmRequest;
+use crate::trace::{FieldDiff, KEY_SCHEMA};
+use serde_json::{json, Map, Value};
+
+/// Oracle versions: bump when an oracle's answers to the same request change meaning.
+pub const VLM_ORACLE_VERSION: u32 = 1;
+pub const DETECTOR_ORACLE_VERSION: u32 = 1;
+pub const SEGMENTER_ORACLE_VERSION: u32 = 1;
+
+/// The request's determining fields as a sorted map.
+pub fn vlm_fields(req: &VlmRequest) -> Value {
+    json!({
+        "image_sha256": req.image.rgb_sha256_hex(),
+        "key_schema": KEY_SCHEMA,
+        "max_tokens": req.params.max_tokens,
+        "model": req.model,
+        "oracle": "vlm",
+        "oracle_version": VLM_ORACLE_VERSION,
+        "prompt": req.prompt,
+        "seed": req.params.seed,
+        "task": serde_json::to_value(&req.task).unwrap_or(Value::Null),
+        "temperature": req.params.temperature,
+        "template_sha256": req.template_sha256,
+        "top_p": req.params.top_p,
+    })
+}
+
+pub fn detector_fields(model: &str, frame: &Frame) -> Value {
+    json!({
+        "image_sha256": frame.rgb_sha256_hex(),
+        "key_schema": KEY_SCHEMA,
+        "model": model,
+        "oracle": "detector",
+        "oracle_version": DETECTOR_ORACLE_VERSION,
+    })
+}
+
+pub fn segmenter_fields(model: &str, frame: &Frame, bbox: [f32; 4]) -> Value {
+    json!({
+        "bbox": bbox,
+        "image_sha256": frame.rgb_sha256_hex(),
+        "key_schema": KEY_SCHEMA,
+        "model": model,
+        "oracle": "segmenter",
+        "oracle_version": SEGMENTER_ORACLE_VERSION,
+    })
+}
+
+/// The key of a field map: sha256 of its canonical msgpack (serde_json maps are sorted).
+pub fn key_of(fields: &Value) -> String {
+    crate::math::sha256_hex(&rmp_serde::to_vec_named(fields).unwrap_or_default())
+}
+
+/// Field-by-field differences of two field maps (sorted by field name).
+pub fn diff(recorded: &Value, now: &Value) -> Vec<FieldDiff> {
+    let empty = Map::new();
+    let a = recorded.as_object().unwrap_or(&empty);
+    let b = now.as_object().unwrap_or(&empty);
+    let mut names: Vec<&String> = a.keys().chain(b.keys()).collect();
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| FieldDiff {
+            field: k.clone(),
+            recorded: a.get(k).cloned().unwrap_or(Value::Null),
+            now: b.get(k).cloned().unwrap_or(Value::Null),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_order_independent_and_field_sensitive() {
+        let a = json!({"b": 1, "a": "x"});
+        let b = json!({"a": "x", "b": 1});
+        assert_eq!(key_of(&a), key_of(&b));
+        assert_ne!(key_of(&a), key_of(&json!({"a": "x", "b": 2})));
+        let d = diff(&a, &json!({"a": "y", "b": 1, "c": true}));
+        assert_eq!(d.iter().map(|f| f.field.as_str()).collect::<Vec<_>>(), vec!["a", "c"]);
+    }
+}

@@ -1,0 +1,468 @@
+//! Replay: the oracle traits implemented by lookup in a trace, the replay driver that
+//! verifies every step's state hash, and the record/fill driver.
+//!
+//! Request matching: an oracle request is answered when its key (see [`super::key`])
+//! equals a recorded request's key — exact match on every determining field, nothing
+//! else. The environment is matched by position: the observation of step i, and the
+//! action executed at step i must be the one the agent asks for now.
+
+use crate::core::action::Action;
+use crate::core::agent::StepRecord;
+use crate::eval::episodes::EpisodeSpec;
+use crate::eval::runner::{builtin_env, drive, Artifacts, EpisodeResult, RunConfig, RunError, SimOracles};
+use crate::math::Pose2;
+use crate::oracle::detector::{Detection, Detector};
+use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::segmenter::{Mask, Segmenter};
+use crate::oracle::vlm::prompt::Prompts;
+use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
+use crate::oracle::OracleError;
+use crate::trace::key::{detector_fields, diff, key_of, segmenter_fields, vlm_fields};
+use crate::trace::reader::Trace;
+use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingSegmenter, RecordingVlm};
+use crate::trace::schema::{Footer, Header, OracleMsg};
+use crate::trace::writer::TraceWriter;
+use crate::trace::{Divergence, TraceError, FORMAT_VERSION, KEY_SCHEMA};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
+
+/// The trace's oracle answers, indexed by request key.
+pub struct Answers<'t> {
+    trace: &'t Trace,
+    by_key: BTreeMap<&'t str, &'t OracleMsg>,
+    step: &'t AtomicU32,
+}
+
+impl<'t> Answers<'t> {
+    pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Self {
+        let mut by_key = BTreeMap::new();
+        for m in &trace.oracles {
+            by_key.entry(m.key.as_str()).or_insert(m);
+        }
+        Answers { trace, by_key, step }
+    }
+
+    /// The recorded answer's payload, or the recorded failure.
+    fn lookup(&self, fields: &Value) -> Option<Result<&'t [u8], String>> {
+        let m = self.by_key.get(key_of(fields).as_str())?;
+        Some(match (&m.response, &m.error) {
+            (Some(id), _) => self.trace.blob(id).ok_or_else(|| format!("blob {id} is missing from the trace")),
+            (None, e) => Err(e.clone().unwrap_or_else(|| "recorded failure".into())),
+        })
+    }
+
+    /// The report for a request the trace does not hold: against the closest recorded
+    /// request of the same oracle (same step first, then the nearest step).
+    fn miss(&self, oracle: &str, fields: Value) -> Box<Divergence> {
+        let step = self.step.load(Ordering::Relaxed);
+        let closest = self
+            .trace
+            .oracles
+            .iter()
+            .filter(|m| m.oracle == oracle)
+            .min_by_key(|m| (m.step.abs_diff(step), diff(&m.request, &fields).len(), m.step));
+        let (recorded, differing_fields) = match closest {
+            Some(m) => (m.request.clone(), diff(&m.request, &fields)),
+            None => (Value::Null, Vec::new()),
+        };
+        Box::new(Divergence {
+            episode: self.trace.header.episode.id.clone(),
+            step,
+            kind: oracle.into(),
+            recorded,
+            now: fields,
+            differing_fields,
+        })
+    }
+}
+
+pub struct ReplayEnv<'t> {
+    trace: &'t Trace,
+    step: &'t AtomicU32,
+    cam: CameraSpec,
+}
+
+impl<'t> ReplayEnv<'t> {
+    pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Self {
+        ReplayEnv { trace, step, cam: trace.header.config.camera }
+    }
+
+    fn observation(&self, step: u32) -> Result<Observation, EnvError> {
+        let t = self.trace;
+        let o = t.observations.iter().find(|o| o.step == step).ok_or_else(|| {
+            EnvError::Divergence(Box::new(Divergence {
+                episode: t.header.episode.id.clone(),
+                step,
+                kind: "length".into(),
+                recorded: Value::from(format!("the trace ends after step {}", t.observations.len().saturating_sub(1))),
+                now: Value::from(format!("the agent asks for step {step}")),
+                differing_fields: Vec::new(),
+            }))
+        })?;
+        let blob = |id: &str| t.blob(id).ok_or_else(|| EnvError::Failed(format!("{}: blob {id} missing", t.path)));
+        let rgb = blob(&o.rgb)?.to_vec();
+        let depth = blob(&o.depth)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let semantic = match &o.semantic {
+            Some(id) => Some(blob(id)?.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
+            None => None,
+        };
+        let frame = Frame::new(o.width, o.height, rgb, depth, semantic);
+        if frame.rgb.len() != frame.width as usize * frame.height as usize * 3
+            || frame.depth.len() != frame.width as usize * frame.height as usize
+        {
+            return Err(EnvError::Failed(format!("{}: observation {step} has the wrong size", t.path)));
+        }
+        Ok(Observation { step, frame: Arc::new(frame), odometry: o.odometry })
+    }
+}
+
+impl Env for ReplayEnv<'_> {
+    fn camera(&self) -> CameraSpec {
+        self.cam
+    }
+    fn reset(&mut self) -> Result<Observation, EnvError> {
+        self.step.store(0, Ordering::Relaxed);
+        self.observation(0)
+    }
+    fn step(&mut self, action: Action) -> Result<Observation, EnvError> {
+        let step = self.step.load(Ordering::Relaxed);
+        let recorded = self.trace.actions.iter().find(|a| a.step == step).map(|a| a.action);
+        if recorded != Some(action) {
+            return Err(EnvError::Divergence(Box::new(Divergence {
+                episode: self.trace.header.episode.id.clone(),
+                step,
+                kind: "action".into(),
+                recorded: serde_json::to_value(recorded).unwrap_or(Value::Null),
+                now: serde_json::to_value(action).unwrap_or(Value::Null),
+                differing_fields: Vec::new(),
+            })));
+        }
+        self.step.store(step + 1, Ordering::Relaxed);
+        if action == Action::Stop {
+            return self.observation(step);
+        }
+        self.observation(step + 1)
+    }
+    fn measures(&self) -> EpisodeMeasures {
+        self.trace.footer.as_ref().and_then(|f| f.measures).unwrap_or(EpisodeMeasures {
+            success: false,
+            called_stop: false,
+            steps: self.step.load(Ordering::Relaxed),
+            path_length: 0.0,
+            geodesic_start: 0.0,
+            distance_to_goal: f64::NAN,
+            euclidean_to_goal: f64::NAN,
+        })
+    }
+    fn true_pose(&self) -> Pose2 {
+        Pose2::default()
+    }
+}
+
+/// Replayed VLM; with `live`, misses go to the live VLM (fill mode).
+pub struct ReplayVlm<'t, 'l> {
+    pub answers: &'t Answers<'t>,
+    pub live: Option<&'l mut dyn Vlm>,
+    pub model: String,
+    pub misses: u32,
+}
+
+impl Vlm for ReplayVlm<'_, '_> {
+    fn model(&self) -> &str {
+        &self.model
+    }
+    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
+        let fields = vlm_fields(req);
+        match self.answers.lookup(&fields) {
+            Some(Ok(bytes)) => Ok(VlmReply { text: String::from_utf8_lossy(bytes).into_owned() }),
+            Some(Err(e)) => Err(VlmError::Failed { endpoint: "(recorded)".into(), message: e }),
+            None => match self.live.as_deref_mut() {
+                Some(live) => {
+                    self.misses += 1;
+                    live.query(req)
+                }
+                None => Err(VlmError::Divergence(self.answers.miss("vlm", fields))),
+            },
+        }
+    }
+}
+
+pub struct ReplayDetector<'t, 'l> {
+    pub answers: &'t Answers<'t>,
+    pub live: Option<&'l mut dyn Detector>,
+    pub id: String,
+    pub misses: u32,
+}
+
+impl Detector for ReplayDetector<'_, '_> {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
+        let fields = detector_fields(&self.id, frame);
+        match self.answers.lookup(&fields) {
+            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
+                .map_err(|e| OracleError::Failed { oracle: "detector (replayed)".into(), message: e.to_string() }),
+            Some(Err(e)) => Err(OracleError::Failed { oracle: "detector (recorded)".into(), message: e }),
+            None => match self.live.as_deref_mut() {
+                Some(live) => {
+                    self.misses += 1;
+                    live.detect(frame)
+                }
+                None => Err(OracleError::Divergence(self.answers.miss("detector", fields))),
+            },
+        }
+    }
+}
+
+pub struct ReplaySegmenter<'t, 'l> {
+    pub answers: &'t Answers<'t>,
+    pub live: Option<&'l mut dyn Segmenter>,
+    pub id: String,
+    pub misses: u32,
+}
+
+impl Segmenter for ReplaySegmenter<'_, '_> {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
+        let fields = segmenter_fields(&self.id, frame, bbox);
+        match self.answers.lookup(&fields) {
+            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
+                .map_err(|e| OracleError::Failed { oracle: "segmenter (replayed)".into(), message: e.to_string() }),
+            Some(Err(e)) => Err(OracleError::Failed { oracle: "segmenter (recorded)".into(), message: e }),
+            None => match self.live.as_deref_mut() {
+                Some(live) => {
+                    self.misses += 1;
+                    live.segment(frame, bbox)
+                }
+                None => Err(OracleError::Divergence(self.answers.miss("segmenter", fields))),
+            },
+        }
+    }
+}
+
+/// What replaying one trace showed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReplayOutcome {
+    pub path: String,
+    pub id: String,
+    pub policy: crate::core::agent::Policy,
+    pub steps: u32,
+    pub final_hash: String,
+    pub recorded_hash: String,
+    pub reproduced: bool,
+    pub result: Option<EpisodeResult>,
+    pub divergence: Option<Divergence>,
+}
+
+/// The model ids the trace's oracles answered as (from its requests).
+fn recorded_model(trace: &Trace, oracle: &str, fallback: &str) -> String {
+    trace
+        .oracles
+        .iter()
+        .find(|m| m.oracle == oracle)
+        .and_then(|m| m.request.get("model"))
+        .and_then(|v| v.as_str())
+        .unwrap_or(fallback)
+        .to_string()
+}
+
+fn step_divergence(id: &str, now: &StepRecord, recorded: Option<&StepRecord>) -> Box<Divergence> {
+    let now_v = serde_json::to_value(now).unwrap_or(Value::Null);
+    let rec_v = recorded.map(|r| serde_json::to_value(r).unwrap_or(Value::Null)).unwrap_or(Value::Null);
+    let mut fields = diff(&rec_v, &now_v);
+    // The hash differs whenever anything does; name it only when nothing else differs.
+    if fields.len() > 1 {
+        fields.retain(|f| f.field != "hash");
+    }
+    Box::new(Divergence {
+        episode: id.into(),
+        step: now.step,
+        kind: if recorded.is_some() { "state_hash".into() } else { "length".into() },
+        recorded: rec_v,
+        now: now_v,
+        differing_fields: fields,
+    })
+}
+
+/// Replays a complete trace with the current code (`prompts` overrides the recorded
+/// templates). Errors only for an unusable trace; a divergence is an outcome.
+pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<ReplayOutcome, TraceError> {
+    if let Some(why) = trace.incompleteness() {
+        return Err(TraceError::Invalid { path: trace.path.clone(), message: format!("partial trace, not replayable as a whole: {why}") });
+    }
+    let cfg: &RunConfig = &trace.header.config;
+    let spec = &trace.header.episode;
+    let prompts = prompts.unwrap_or_else(|| Arc::new(trace.header.prompts.clone()));
+    let step = AtomicU32::new(0);
+    let answers = Answers::new(trace, &step);
+    let mut env = ReplayEnv::new(trace, &step);
+    let mut vlm =
+        ReplayVlm { answers: &answers, live: None, model: recorded_model(trace, "vlm", crate::oracle::vlm::sim::SIM_VLM_MODEL), misses: 0 };
+    let mut det = ReplayDetector {
+        answers: &answers,
+        live: None,
+        id: recorded_model(trace, "detector", crate::oracle::detector::SIM_DETECTOR_ID),
+        misses: 0,
+    };
+    let mut seg = ReplaySegmenter {
+        answers: &answers,
+        live: None,
+        id: recorded_model(trace, "segmenter", crate::oracle::segmenter::SIM_SEGMENTER_ID),
+        misses: 0,
+    };
+    let recorded_hash = trace.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default();
+    let mut i = 0usize;
+    let mut last_hash = String::new();
+    let vlm_dyn: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None };
+    let r = drive(cfg, &prompts, spec, &mut env, vlm_dyn, &mut det, &mut seg, |rec, _| {
+        let recorded = trace.steps.get(i);
+        i += 1;
+        last_hash = rec.hash.clone();
+        match recorded {
+            Some(r) if r.hash == rec.hash => Ok(()),
+            other => Err(RunError::Diverged(step_divergence(&spec.id, rec, other))),
+        }
+    });
+    let mk = |steps: u32, final_hash: String, result: Option<EpisodeResult>, divergence: Option<Divergence>| ReplayOutcome {
+        path: trace.path.clone(),
+        id: spec.id.clone(),
+        policy: cfg.agent.policy,
+        steps,
+        reproduced: divergence.is_none() && final_hash == recorded_hash,
+        final_hash,
+        recorded_hash: recorded_hash.clone(),
+        result,
+        divergence,
+    };
+    match r {
+        Ok((result, agent)) => {
+            if i < trace.steps.len() {
+                let d = Divergence {
+                    episode: spec.id.clone(),
+                    step: i as u32,
+                    kind: "length".into(),
+                    recorded: Value::from(format!("{} steps", trace.steps.len())),
+                    now: Value::from(format!("the agent stopped after {i} steps")),
+                    differing_fields: Vec::new(),
+                };
+                return Ok(mk(i as u32, agent.hash_hex(), None, Some(d)));
+            }
+            Ok(mk(i as u32, agent.hash_hex(), Some(result), None))
+        }
+        Err(e) => match e.divergence() {
+            Some(d) => Ok(mk(i as u32, last_hash, None, Some(d.clone()))),
+            None => Err(TraceError::Invalid { path: trace.path.clone(), message: format!("replay failed: {e}") }),
+        },
+    }
+}
+
+/// Seeds of the simulated components of an episode, for the header.
+fn seeds(cfg: &RunConfig, spec: &EpisodeSpec) -> BTreeMap<String, u64> {
+    let o = SimOracles::new(cfg, &spec.id);
+    let mut s = BTreeMap::new();
+    s.insert("run".into(), cfg.seed);
+    s.insert("scene".into(), spec.scene_seed);
+    s.insert("vlm".into(), o.vlm.cfg.seed);
+    s.insert("detector".into(), o.detector.cfg.seed);
+    s.insert("segmenter".into(), o.segmenter.seed);
+    s
+}
+
+pub fn header(cfg: &RunConfig, prompts: &Prompts, spec: &EpisodeSpec) -> Header {
+    Header {
+        format: "histnav-trace".into(),
+        format_version: FORMAT_VERSION,
+        key_schema: KEY_SCHEMA,
+        histnav_version: env!("CARGO_PKG_VERSION").into(),
+        git_revision: option_env!("HISTNAV_GIT_REVISION").unwrap_or("unknown").into(),
+        episode: spec.clone(),
+        config: cfg.clone(),
+        prompts: prompts.clone(),
+        seeds: seeds(cfg, spec),
+    }
+}
+
+/// Records one builtin episode into `path`. With `old`, this is fill mode: answers the old
+/// trace holds are served from it, only misses call the (simulated) oracles; the new trace
+/// holds both. Returns the result and how many requests went live.
+pub fn record_builtin(
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    spec: &EpisodeSpec,
+    path: &Path,
+    old: Option<&Trace>,
+) -> Result<(EpisodeResult, Artifacts, u32), RunError> {
+    let writer = TraceWriter::create(path, &header(cfg, prompts, spec))?;
+    let rec = Recorder::new(writer);
+    let (env, scene) = builtin_env(cfg, spec);
+    let mut true_path = vec![spec.start];
+    let mut env = RecordingEnv { inner: env, rec: &rec };
+    let mut o = SimOracles::new(cfg, &spec.id);
+    let step = AtomicU32::new(0);
+    let answers = old.map(|t| Answers::new(t, &step));
+    // Fill mode serves recorded answers first; plain recording calls live directly.
+    let (mut fv, mut fd, mut fs) = (None, None, None);
+    let (vlm_inner, det_inner, seg_inner): (&mut dyn Vlm, &mut dyn Detector, &mut dyn Segmenter) = match &answers {
+        Some(a) => (
+            fv.insert(ReplayVlm { answers: a, live: Some(&mut o.vlm), model: crate::oracle::vlm::sim::SIM_VLM_MODEL.into(), misses: 0 }),
+            fd.insert(ReplayDetector {
+                answers: a,
+                live: Some(&mut o.detector),
+                id: crate::oracle::detector::SIM_DETECTOR_ID.into(),
+                misses: 0,
+            }),
+            fs.insert(ReplaySegmenter {
+                answers: a,
+                live: Some(&mut o.segmenter),
+                id: crate::oracle::segmenter::SIM_SEGMENTER_ID.into(),
+                misses: 0,
+            }),
+        ),
+        None => (&mut o.vlm, &mut o.detector, &mut o.segmenter),
+    };
+    let mut vlm = RecordingVlm { inner: vlm_inner, rec: &rec };
+    let mut det = RecordingDetector { inner: det_inner, rec: &rec };
+    let mut seg = RecordingSegmenter { inner: seg_inner, rec: &rec };
+    let vlm_dyn: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None };
+    let r = drive(cfg, prompts, spec, &mut env, vlm_dyn, &mut det, &mut seg, |s, p| {
+        true_path.push(p);
+        rec.write(|w| w.step_record(s));
+        Ok(())
+    });
+    let measures = env.measures();
+    true_path.push(env.true_pose());
+    drop((vlm, det, seg, env));
+    let misses = fv.as_ref().map_or(0, |v| v.misses) + fd.as_ref().map_or(0, |v| v.misses) + fs.as_ref().map_or(0, |v| v.misses);
+    let (writer, write_error) = rec.into_writer();
+    let footer = match &r {
+        Ok((result, agent)) => Footer {
+            complete: write_error.is_none(),
+            steps: result.steps,
+            final_hash: agent.hash_hex(),
+            result: Some(result.clone()),
+            measures: Some(measures),
+            error: write_error.as_ref().map(|e| e.to_string()),
+        },
+        Err(e) => Footer {
+            complete: false,
+            steps: measures.steps,
+            final_hash: String::new(),
+            result: None,
+            measures: None,
+            error: Some(e.to_string()),
+        },
+    };
+    writer.finish(&footer)?;
+    if let Some(e) = write_error {
+        return Err(e.into());
+    }
+    let (result, agent) = r?;
+    Ok((result, Artifacts { true_path, agent, scene, start: spec.start }, misses))
+}

@@ -1,0 +1,85 @@
+//! The messages of a trace, each encoded as msgpack (rmp-serde, struct-as-map) on its own
+//! channel, with a schema name carrying the version.
+
+use crate::eval::episodes::EpisodeSpec;
+use crate::eval::runner::{EpisodeResult, RunConfig};
+use crate::math::Pose2;
+use crate::oracle::env::EpisodeMeasures;
+use crate::oracle::vlm::prompt::Prompts;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub const SCHEMA_HEADER: &str = "histnav.EpisodeHeader/1";
+pub const SCHEMA_OBSERVATION: &str = "histnav.Observation/1";
+pub const SCHEMA_ACTION: &str = "histnav.EnvAction/1";
+pub const SCHEMA_ORACLE: &str = "histnav.OracleExchange/1";
+pub const SCHEMA_STEP: &str = "histnav.AgentStep/1";
+pub const SCHEMA_BLOB: &str = "histnav.Blob/1";
+pub const SCHEMA_FOOTER: &str = "histnav.EpisodeFooter/1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub format: String,
+    pub format_version: u32,
+    pub key_schema: u32,
+    pub histnav_version: String,
+    pub git_revision: String,
+    pub episode: EpisodeSpec,
+    pub config: RunConfig,
+    pub prompts: Prompts,
+    /// Seeds of every seeded component, by name.
+    pub seeds: BTreeMap<String, u64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObservationMsg {
+    pub step: u32,
+    pub odometry: Pose2,
+    pub width: u32,
+    pub height: u32,
+    /// Blob ids (sha256 of the stored bytes): RGB u8, depth f32 LE, semantics u32 LE.
+    pub rgb: String,
+    pub depth: String,
+    pub semantic: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActionMsg {
+    pub step: u32,
+    pub action: crate::core::action::Action,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OracleMsg {
+    pub step: u32,
+    pub oracle: String,
+    /// The request key (hex sha256 of the canonical request fields).
+    pub key: String,
+    /// The canonical request fields (what the key hashes).
+    pub request: serde_json::Value,
+    /// Blob id of the response payload; None when the call failed.
+    pub response: Option<String>,
+    pub error: Option<String>,
+    /// Wall-clock latency of the live call, microseconds. Timing only: never hashed,
+    /// never part of a key; 0 for a replayed answer.
+    pub latency_us: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlobMsg {
+    pub sha256: String,
+    pub kind: String,
+    /// msgpack `bin`, not an array of integers.
+    #[serde(with = "serde_bytes")]
+    pub bytes: Vec<u8>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Footer {
+    pub complete: bool,
+    pub steps: u32,
+    pub final_hash: String,
+    pub result: Option<EpisodeResult>,
+    pub measures: Option<EpisodeMeasures>,
+    pub error: Option<String>,
+}
