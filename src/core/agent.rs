@@ -167,6 +167,9 @@ pub enum AgentError {
     Finished,
 }
 
+/// Steps before an object whose verification was unparseable is asked about again.
+const UNSURE_RETRY_STEPS: u32 = 10;
+
 struct ApproachState {
     points: Vec<(f64, f64)>,
     centroid: (f64, f64),
@@ -211,6 +214,8 @@ pub struct Agent {
     pose: Pose2,
     last: Option<(Action, Pose2)>,
     rejected: Vec<(f64, f64)>,
+    /// Objects whose verification reply had no yes/no, with the step to ask again.
+    unsure: Vec<((f64, f64), u32)>,
     exhausted: Vec<(f64, f64)>,
     approach: Option<ApproachState>,
     log: ChangeLog,
@@ -248,6 +253,7 @@ impl Agent {
             pose: Pose2::default(),
             last: None,
             rejected: Vec::new(),
+            unsure: Vec::new(),
             exhausted: Vec::new(),
             approach: None,
             log: ChangeLog::default(),
@@ -349,7 +355,10 @@ impl Agent {
                 let rough =
                     approach::backproject(frame, &self.cam, &self.pose, &approach::box_mask(frame.width, frame.height, det.bbox), 200);
                 let centroid = centroid(&rough);
-                let known_bad = centroid.is_none_or(|c| self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75));
+                let known_bad = centroid.is_none_or(|c| {
+                    self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75)
+                        || self.unsure.iter().any(|&(u, until)| step < until && dist2(u, c) < 0.75 * 0.75)
+                });
                 if !known_bad {
                     let centroid = centroid.expect("checked above");
                     detection = Some(det);
@@ -368,11 +377,11 @@ impl Agent {
                             let answer = parse_verify(&reply.text).answer;
                             tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
                             vlm_log.push(VlmExchange { task: "verify".into(), reply: reply.text, status: None, scores: None, answer });
-                            answer == Some(true)
+                            answer
                         }
-                        _ => true,
+                        _ => Some(true),
                     };
-                    if verified {
+                    if verified == Some(true) {
                         let mask = if policy.uses_vlm() {
                             oracles.segmenter.segment(frame, det.bbox).map_err(oerr)?
                         } else {
@@ -386,8 +395,11 @@ impl Agent {
                         self.object_points = points.clone();
                         self.approach = Some(ApproachState { points, centroid, waypoints: wps, next: 0, started: step });
                         self.phase = Phase::GoalNavigation;
-                    } else {
+                    } else if verified == Some(false) {
                         self.rejected.push(centroid);
+                    } else {
+                        // No yes/no in the reply: not a rejection; ask again after a while.
+                        self.unsure.push((centroid, step + UNSURE_RETRY_STEPS));
                     }
                 }
             }
@@ -504,11 +516,20 @@ impl Agent {
         }
     }
 
-    fn ahead_is_free(&self) -> bool {
+    /// Whether repeating a forward move is still valid here: the last action did not
+    /// collide, and the next 0.3 m ahead are free of obstacles and the agent-radius margin
+    /// ends within the first 0.1 m (the agent may stand in it, but must be leaving it).
+    fn forward_is_valid(&self) -> bool {
+        if self.history.records.last().is_some_and(|r| r.collided) {
+            return false;
+        }
         let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
-        [0.1, 0.2, 0.3]
-            .iter()
-            .all(|&d| self.map.geo.cell(self.pose.x + c * d, self.pose.y + s * d).is_some_and(|i| !self.map.is_obstacle(i)))
+        [0.1, 0.2, 0.3].iter().all(|&d| {
+            self.map
+                .geo
+                .cell(self.pose.x + c * d, self.pose.y + s * d)
+                .is_some_and(|i| !self.map.is_obstacle(i) && (d < 0.15 || !self.map.is_inflated(i)))
+        })
     }
 
     /// The best reachable frontier for the policy; None when exploration is over.
@@ -579,7 +600,7 @@ impl Agent {
                     (None, String::new())
                 };
                 if let Some(rule) = rule {
-                    if check.fallback == Some(Action::MoveForward) && action != Action::MoveForward && self.ahead_is_free() {
+                    if check.fallback == Some(Action::MoveForward) && action != Action::MoveForward && self.forward_is_valid() {
                         *fallback = Some(FallbackEvent { rule: rule.into(), reason, replaced: action });
                         return Action::MoveForward;
                     }

@@ -206,7 +206,7 @@ pub fn drive<'a>(
                 Some(ParseStatus::Partial) => parse.partial += 1,
                 Some(ParseStatus::Unparseable) => parse.unparseable += 1,
                 None => {
-                    if x.answer != Some(true) {
+                    if x.answer == Some(false) {
                         rejected += 1;
                     }
                 }

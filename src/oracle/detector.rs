@@ -28,6 +28,10 @@ pub struct Detection {
 pub trait Detector: Send {
     fn id(&self) -> &str;
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError>;
+    /// See [`crate::oracle::vlm::Vlm::is_simulated`].
+    fn is_simulated(&self) -> bool {
+        false
+    }
 }
 
 pub const SIM_DETECTOR_ID: &str = "histnav-simulated-detector/1";
@@ -98,6 +102,9 @@ fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
 impl Detector for SimulatedDetector {
     fn id(&self) -> &str {
         SIM_DETECTOR_ID
+    }
+    fn is_simulated(&self) -> bool {
+        true
     }
 
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {

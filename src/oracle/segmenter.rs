@@ -30,6 +30,10 @@ impl Mask {
 pub trait Segmenter: Send {
     fn id(&self) -> &str;
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError>;
+    /// See [`crate::oracle::vlm::Vlm::is_simulated`].
+    fn is_simulated(&self) -> bool {
+        false
+    }
 }
 
 pub const SIM_SEGMENTER_ID: &str = "histnav-simulated-segmenter/1";
@@ -48,6 +52,9 @@ impl Default for SimulatedSegmenter {
 impl Segmenter for SimulatedSegmenter {
     fn id(&self) -> &str {
         SIM_SEGMENTER_ID
+    }
+    fn is_simulated(&self) -> bool {
+        true
     }
 
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {

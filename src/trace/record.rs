@@ -2,7 +2,7 @@
 //! everything crossing the boundary into the episode's trace.
 //!
 //! Latency is measured here, at the edge (never in the agent core), and stored beside the
-//! hashed data. A write failure does not interrupt the episode's decisions; it is kept and
+//! hashed data; simulated oracles record 0, so their recordings are byte-identical. A write failure does not interrupt the episode's decisions; it is kept and
 //! reported when the episode ends, and the trace then has no `complete` footer.
 
 use crate::core::action::Action;
@@ -113,7 +113,7 @@ impl Vlm for RecordingVlm<'_, '_> {
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
         let t = Instant::now();
         let r = self.inner.query(req);
-        let us = t.elapsed().as_micros() as u64;
+        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
         let resp = match &r {
             Ok(reply) => Ok(("vlm_reply_utf8", reply.text.clone().into_bytes())),
             Err(e) => Err(e.to_string()),
@@ -135,7 +135,7 @@ impl Detector for RecordingDetector<'_, '_> {
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
         let t = Instant::now();
         let r = self.inner.detect(frame);
-        let us = t.elapsed().as_micros() as u64;
+        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
         let resp = match &r {
             Ok(d) => Ok(("detections_msgpack", rmp_serde::to_vec_named(d).unwrap_or_default())),
             Err(e) => Err(e.to_string()),
@@ -157,7 +157,7 @@ impl Segmenter for RecordingSegmenter<'_, '_> {
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
         let t = Instant::now();
         let r = self.inner.segment(frame, bbox);
-        let us = t.elapsed().as_micros() as u64;
+        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
         let resp = match &r {
             Ok(m) => Ok(("mask_msgpack", rmp_serde::to_vec_named(m).unwrap_or_default())),
             Err(e) => Err(e.to_string()),

@@ -175,6 +175,9 @@ impl Vlm for ReplayVlm<'_, '_> {
     fn model(&self) -> &str {
         &self.model
     }
+    fn is_simulated(&self) -> bool {
+        self.live.as_ref().is_none_or(|l| l.is_simulated())
+    }
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
         let fields = vlm_fields(req);
         match self.answers.lookup(&fields) {
@@ -201,6 +204,9 @@ pub struct ReplayDetector<'t, 'l> {
 impl Detector for ReplayDetector<'_, '_> {
     fn id(&self) -> &str {
         &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        self.live.as_ref().is_none_or(|l| l.is_simulated())
     }
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
         let fields = detector_fields(&self.id, frame);
@@ -229,6 +235,9 @@ pub struct ReplaySegmenter<'t, 'l> {
 impl Segmenter for ReplaySegmenter<'_, '_> {
     fn id(&self) -> &str {
         &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        self.live.as_ref().is_none_or(|l| l.is_simulated())
     }
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
         let fields = segmenter_fields(&self.id, frame, bbox);

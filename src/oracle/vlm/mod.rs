@@ -72,4 +72,9 @@ pub trait Vlm: Send {
     /// The model id that goes into request keys.
     fn model(&self) -> &str;
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError>;
+    /// True for simulated oracles: they answer instantly and their recorded latency is 0,
+    /// so recordings with simulated oracles are byte-identical.
+    fn is_simulated(&self) -> bool {
+        false
+    }
 }

@@ -193,6 +193,9 @@ impl Vlm for SimulatedVlm {
     fn model(&self) -> &str {
         SIM_VLM_MODEL
     }
+    fn is_simulated(&self) -> bool {
+        true
+    }
 
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
         let frame = &req.image;
