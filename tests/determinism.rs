@@ -17,9 +17,9 @@ fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
     let set = generate(1, 21);
     let spec = &set.episodes[0];
     let (mut env, _) = builtin_env(&cfg, spec);
-    let mut o = SimOracles::new(&cfg, &spec.id);
+    let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
     let mut hashes = Vec::new();
-    let vlm: Option<&mut dyn Vlm> = if policy.uses_vlm() { Some(&mut o.vlm) } else { None };
+    let vlm: Option<&mut dyn Vlm> = if policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
     let (r, _) = drive(&cfg, &prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |rec, _| {
         hashes.push(rec.hash.clone());
         Ok(())

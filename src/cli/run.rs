@@ -25,9 +25,35 @@ pub struct RunArgs {
     /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
     #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
     pub resolution: (u32, u32),
-    /// The VLM. `sim` is the simulated VLM (not a real model).
+    /// The VLM: `sim` (the simulated VLM, not a real model) or the base URL of an
+    /// OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (key from HISTNAV_API_KEY).
     #[arg(long, default_value = "sim")]
     pub vlm: String,
+    /// Model name the server serves (required with a URL), e.g. llava-hf/llava-v1.6-mistral-7b-hf.
+    #[arg(long)]
+    pub vlm_model: Option<String>,
+    /// Total time allowed per VLM request, seconds.
+    #[arg(long, default_value_t = 120.0)]
+    pub vlm_timeout_s: f64,
+    /// Time allowed to connect, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub vlm_connect_timeout_s: f64,
+    /// Retries after a 429, a 5xx, a timeout or a connection error.
+    #[arg(long, default_value_t = 4)]
+    pub vlm_retries: u32,
+    /// Most VLM requests in flight at once, across all episodes.
+    #[arg(long, default_value_t = 4)]
+    pub vlm_concurrency: usize,
+    /// Sampling temperature (part of every request key).
+    #[arg(long, default_value_t = 0.0)]
+    pub vlm_temperature: f32,
+    /// Maximum tokens per reply (part of every request key).
+    #[arg(long, default_value_t = 256)]
+    pub vlm_max_tokens: u32,
+    /// When a VLM call fails after its retries: stop the episode (its trace stays valid up
+    /// to the last completed step) or skip that query and go on without VLM guidance.
+    #[arg(long, value_enum, default_value_t = OnVlmErrorArg::Stop)]
+    pub on_vlm_error: OnVlmErrorArg,
     /// Fraction of simulated-VLM replies that are malformed.
     #[arg(long, default_value_t = 0.15)]
     pub vlm_malformed_rate: f64,
@@ -60,6 +86,12 @@ pub struct RunArgs {
     pub max_steps: u32,
 }
 
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnVlmErrorArg {
+    Stop,
+    Skip,
+}
+
 fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -78,12 +110,30 @@ pub fn run(a: RunArgs) -> CliResult {
     if a.sim != "builtin" {
         return Err(CliError::usage(anyhow::anyhow!("unknown --sim `{}`: only `builtin` (the simulated houses) is available", a.sim)));
     }
-    if a.vlm != "sim" {
+    let http = if a.vlm == "sim" {
+        None
+    } else if a.vlm.starts_with("http://") || a.vlm.starts_with("https://") {
+        let model = a
+            .vlm_model
+            .clone()
+            .ok_or_else(|| CliError::usage(anyhow::anyhow!("--vlm {} needs --vlm-model NAME (the model the server serves)", a.vlm)))?;
+        if !(a.vlm_timeout_s > 0.0 && a.vlm_connect_timeout_s > 0.0) || a.vlm_concurrency == 0 {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--vlm-timeout-s, --vlm-connect-timeout-s and --vlm-concurrency must be positive"
+            )));
+        }
+        let mut h = histnav::oracle::vlm::http::HttpVlmConfig::new(&a.vlm, &model);
+        h.timeout_ms = (a.vlm_timeout_s * 1000.0) as u64;
+        h.connect_timeout_ms = (a.vlm_connect_timeout_s * 1000.0) as u64;
+        h.retries = a.vlm_retries;
+        h.concurrency = a.vlm_concurrency;
+        Some(h)
+    } else {
         return Err(CliError::usage(anyhow::anyhow!(
-            "unknown --vlm `{}`: only `sim` (the simulated VLM) is available in this build",
+            "--vlm `{}`: give `sim` (the simulated VLM) or an http(s):// base URL of an OpenAI-compatible server",
             a.vlm
         )));
-    }
+    };
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
     }
@@ -112,8 +162,17 @@ pub fn run(a: RunArgs) -> CliResult {
         cfg.agent.map.size = a.map_size;
         cfg.max_steps = a.max_steps;
         cfg.odometry_noise = OdometryNoise { xy_m: a.odometry_noise, yaw_rad: a.odometry_noise / 10.0 };
-        let VlmSpec::Simulated(v) = &mut cfg.vlm;
-        v.malformed_rate = a.vlm_malformed_rate;
+        match (&http, &mut cfg.vlm) {
+            (Some(h), vlm) => *vlm = VlmSpec::Http(h.clone()),
+            (None, VlmSpec::Simulated(v)) => v.malformed_rate = a.vlm_malformed_rate,
+            (None, VlmSpec::Http(_)) => unreachable!("the default is the simulated VLM"),
+        }
+        cfg.agent.sampling.temperature = a.vlm_temperature;
+        cfg.agent.sampling.max_tokens = a.vlm_max_tokens;
+        cfg.agent.on_vlm_error = match a.on_vlm_error {
+            OnVlmErrorArg::Stop => histnav::core::agent::OnVlmError::Stop,
+            OnVlmErrorArg::Skip => histnav::core::agent::OnVlmError::Skip,
+        };
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}")

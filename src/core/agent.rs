@@ -25,7 +25,7 @@ use crate::oracle::detector::Detection;
 use crate::oracle::env::{CameraSpec, Observation};
 use crate::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus, Scores};
 use crate::oracle::vlm::prompt::Prompts;
-use crate::oracle::vlm::{SamplingParams, VlmRequest, VlmTask};
+use crate::oracle::vlm::{SamplingParams, VlmError, VlmReply, VlmRequest, VlmTask};
 use crate::oracle::{OracleError, Oracles};
 use crate::sim::category::Category;
 use serde::{Deserialize, Serialize};
@@ -94,6 +94,23 @@ pub struct AgentConfig {
     /// Frontier values within this of each other tie (→ the geodesic-nearer one).
     pub value_tie: f32,
     pub sampling: SamplingParams,
+    /// What a failed VLM call does: stop the episode (default) or skip that query.
+    #[serde(default, skip_serializing_if = "OnVlmError::is_stop")]
+    pub on_vlm_error: OnVlmError,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnVlmError {
+    #[default]
+    Stop,
+    Skip,
+}
+
+impl OnVlmError {
+    fn is_stop(&self) -> bool {
+        *self == OnVlmError::Stop
+    }
 }
 
 impl Default for AgentConfig {
@@ -111,6 +128,7 @@ impl Default for AgentConfig {
             flip_flop_commit_steps: 10,
             value_tie: 0.02,
             sampling: SamplingParams::default(),
+            on_vlm_error: OnVlmError::Stop,
         }
     }
 }
@@ -140,6 +158,9 @@ pub struct VlmExchange {
     pub status: Option<ParseStatus>,
     pub scores: Option<Scores>,
     pub answer: Option<bool>,
+    /// The failure, when the VLM call failed and `--on-vlm-error skip` went on without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// Everything decided in one step, plus the state hash after it.
@@ -328,17 +349,30 @@ impl Agent {
                     image: Arc::clone(frame),
                     params: self.cfg.sampling,
                 };
-                let reply = vlm.query(&req).map_err(|e| oerr(e.into()))?;
-                let parsed = parse_scores(&reply.text);
-                tracing::debug!(target: "histnav::agent", step, status = ?parsed.status, reply = %reply.text.replace('\n', " | "), "vlm action scores");
-                self.project_scores(&parsed.scores);
-                vlm_log.push(VlmExchange {
-                    task: "action_scores".into(),
-                    reply: reply.text,
-                    status: Some(parsed.status),
-                    scores: Some(parsed.scores),
-                    answer: None,
-                });
+                match self.vlm_answer(vlm.query(&req), step)? {
+                    Ok(reply) => {
+                        let parsed = parse_scores(&reply.text);
+                        tracing::debug!(target: "histnav::agent", step, status = ?parsed.status, reply = %reply.text.replace('\n', " | "), "vlm action scores");
+                        self.project_scores(&parsed.scores);
+                        vlm_log.push(VlmExchange {
+                            task: "action_scores".into(),
+                            reply: reply.text,
+                            status: Some(parsed.status),
+                            scores: Some(parsed.scores),
+                            answer: None,
+                            error: None,
+                        });
+                    }
+                    // --on-vlm-error skip: this step goes on without VLM guidance.
+                    Err(error) => vlm_log.push(VlmExchange {
+                        task: "action_scores".into(),
+                        reply: String::new(),
+                        status: None,
+                        scores: None,
+                        answer: None,
+                        error: Some(error),
+                    }),
+                }
             }
         }
 
@@ -373,11 +407,33 @@ impl Agent {
                                 image: Arc::clone(frame),
                                 params: self.cfg.sampling,
                             };
-                            let reply = vlm.query(&req).map_err(|e| oerr(e.into()))?;
-                            let answer = parse_verify(&reply.text).answer;
-                            tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
-                            vlm_log.push(VlmExchange { task: "verify".into(), reply: reply.text, status: None, scores: None, answer });
-                            answer
+                            match self.vlm_answer(vlm.query(&req), step)? {
+                                Ok(reply) => {
+                                    let answer = parse_verify(&reply.text).answer;
+                                    tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
+                                    vlm_log.push(VlmExchange {
+                                        task: "verify".into(),
+                                        reply: reply.text,
+                                        status: None,
+                                        scores: None,
+                                        answer,
+                                        error: None,
+                                    });
+                                    answer
+                                }
+                                // Skipped: no answer, so the object is asked about again later.
+                                Err(error) => {
+                                    vlm_log.push(VlmExchange {
+                                        task: "verify".into(),
+                                        reply: String::new(),
+                                        status: None,
+                                        scores: None,
+                                        answer: None,
+                                        error: Some(error),
+                                    });
+                                    None
+                                }
+                            }
                         }
                         _ => Some(true),
                     };
@@ -482,6 +538,20 @@ impl Agent {
             fallback,
             hash: self.hash_hex(),
         })
+    }
+
+    /// A VLM result under the error policy: Ok(Ok(reply)), Ok(Err(message)) when the
+    /// failure is skipped, Err when it stops the episode. A replay divergence always stops.
+    fn vlm_answer(&self, r: Result<VlmReply, VlmError>, step: u32) -> Result<Result<VlmReply, String>, AgentError> {
+        match r {
+            Ok(reply) => Ok(Ok(reply)),
+            Err(e @ VlmError::Divergence(_)) => Err(AgentError::Oracle { step, source: e.into() }),
+            Err(e) if self.cfg.on_vlm_error == OnVlmError::Skip => {
+                tracing::warn!(target: "histnav::agent", step, "VLM failed, step continues without it: {e}");
+                Ok(Err(e.to_string()))
+            }
+            Err(e) => Err(AgentError::Oracle { step, source: e.into() }),
+        }
     }
 
     fn enter_exploration(&mut self) {

@@ -12,6 +12,7 @@ use crate::math::Pose2;
 use crate::oracle::detector::{Detector, SimDetectorConfig, SimulatedDetector};
 use crate::oracle::env::{CameraSpec, Env, EnvError};
 use crate::oracle::segmenter::{Segmenter, SimulatedSegmenter};
+use crate::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use crate::oracle::vlm::parse::ParseStatus;
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::sim::{SimVlmConfig, SimulatedVlm};
@@ -27,6 +28,8 @@ use std::sync::Arc;
 pub enum VlmSpec {
     /// The simulated VLM (not a real model).
     Simulated(SimVlmConfig),
+    /// A live OpenAI-compatible server (no API key here: it comes from the environment).
+    Http(HttpVlmConfig),
 }
 
 /// Everything that determines a run's results.
@@ -141,25 +144,44 @@ pub struct Artifacts {
     pub start: Pose2,
 }
 
-/// The simulated oracles of a run, seeded per episode.
+/// The seed of one seeded component of an episode, derived from the run seed and the
+/// episode id (never from execution order).
+pub fn component_seed(cfg: &RunConfig, episode_id: &str, label: &str) -> u64 {
+    use rand::RngCore;
+    crate::math::derived_rng(cfg.seed, &format!("{episode_id}/{label}")).next_u64()
+}
+
+/// Every HTTP VLM client of this process shares one in-flight limit.
+fn in_flight() -> Arc<InFlight> {
+    static SHARED: std::sync::OnceLock<Arc<InFlight>> = std::sync::OnceLock::new();
+    Arc::clone(SHARED.get_or_init(|| Arc::new(InFlight::default())))
+}
+
+/// The oracles of an episode: the configured VLM, the simulated detector and segmenter.
 pub struct SimOracles {
-    pub vlm: SimulatedVlm,
+    pub vlm: Box<dyn Vlm>,
     pub detector: SimulatedDetector,
     pub segmenter: SimulatedSegmenter,
 }
 
 impl SimOracles {
-    pub fn new(cfg: &RunConfig, episode_id: &str) -> Self {
-        let seed = |label: &str| {
-            use rand::RngCore;
-            crate::math::derived_rng(cfg.seed, &format!("{episode_id}/{label}")).next_u64()
+    pub fn new(cfg: &RunConfig, episode_id: &str) -> Result<Self, RunError> {
+        let seed = |label: &str| component_seed(cfg, episode_id, label);
+        let vlm: Box<dyn Vlm> = match &cfg.vlm {
+            VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed("vlm"), ..*vcfg })),
+            VlmSpec::Http(h) => {
+                let key = std::env::var(crate::oracle::vlm::http::API_KEY_ENV).ok().filter(|k| !k.is_empty());
+                Box::new(
+                    HttpVlm::new(h.clone(), key, seed("vlm-retry"), in_flight())
+                        .map_err(|e| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e.into() } })?,
+                )
+            }
         };
-        let VlmSpec::Simulated(vcfg) = cfg.vlm.clone();
-        SimOracles {
-            vlm: SimulatedVlm::new(SimVlmConfig { seed: seed("vlm"), ..vcfg }),
+        Ok(SimOracles {
+            vlm,
             detector: SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } },
             segmenter: SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") },
-        }
+        })
     }
 }
 
@@ -247,9 +269,9 @@ pub fn drive<'a>(
 /// One builtin episode with the simulated oracles.
 pub fn run_builtin_episode(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec) -> Result<(EpisodeResult, Artifacts), RunError> {
     let (mut env, scene) = builtin_env(cfg, spec);
-    let mut o = SimOracles::new(cfg, &spec.id);
+    let mut o = SimOracles::new(cfg, &spec.id)?;
     let mut path = vec![spec.start];
-    let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut o.vlm) } else { None };
+    let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
     let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |_, p| {
         path.push(p);
         Ok(())

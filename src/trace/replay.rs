@@ -9,7 +9,7 @@
 use crate::core::action::Action;
 use crate::core::agent::StepRecord;
 use crate::eval::episodes::EpisodeSpec;
-use crate::eval::runner::{builtin_env, drive, Artifacts, EpisodeResult, RunConfig, RunError, SimOracles};
+use crate::eval::runner::{builtin_env, component_seed, drive, Artifacts, EpisodeResult, RunConfig, RunError, SimOracles};
 use crate::math::Pose2;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
@@ -182,7 +182,7 @@ impl Vlm for ReplayVlm<'_, '_> {
         let fields = vlm_fields(req);
         match self.answers.lookup(&fields) {
             Some(Ok(bytes)) => Ok(VlmReply { text: String::from_utf8_lossy(bytes).into_owned() }),
-            Some(Err(e)) => Err(VlmError::Failed { endpoint: "(recorded)".into(), message: e }),
+            Some(Err(e)) => Err(VlmError::Recorded(e)),
             None => match self.live.as_deref_mut() {
                 Some(live) => {
                     self.misses += 1;
@@ -374,13 +374,12 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
 
 /// Seeds of the simulated components of an episode, for the header.
 fn seeds(cfg: &RunConfig, spec: &EpisodeSpec) -> BTreeMap<String, u64> {
-    let o = SimOracles::new(cfg, &spec.id);
     let mut s = BTreeMap::new();
     s.insert("run".into(), cfg.seed);
     s.insert("scene".into(), spec.scene_seed);
-    s.insert("vlm".into(), o.vlm.cfg.seed);
-    s.insert("detector".into(), o.detector.cfg.seed);
-    s.insert("segmenter".into(), o.segmenter.seed);
+    for c in ["vlm", "detector", "segmenter"] {
+        s.insert(c.into(), component_seed(cfg, &spec.id, c));
+    }
     s
 }
 
@@ -413,14 +412,15 @@ pub fn record_builtin(
     let (env, scene) = builtin_env(cfg, spec);
     let mut true_path = vec![spec.start];
     let mut env = RecordingEnv { inner: env, rec: &rec };
-    let mut o = SimOracles::new(cfg, &spec.id);
+    let mut o = SimOracles::new(cfg, &spec.id)?;
+    let vlm_model = o.vlm.model().to_string();
     let step = AtomicU32::new(0);
     let answers = old.map(|t| Answers::new(t, &step));
     // Fill mode serves recorded answers first; plain recording calls live directly.
     let (mut fv, mut fd, mut fs) = (None, None, None);
     let (vlm_inner, det_inner, seg_inner): (&mut dyn Vlm, &mut dyn Detector, &mut dyn Segmenter) = match &answers {
         Some(a) => (
-            fv.insert(ReplayVlm { answers: a, live: Some(&mut o.vlm), model: crate::oracle::vlm::sim::SIM_VLM_MODEL.into(), misses: 0 }),
+            fv.insert(ReplayVlm { answers: a, live: Some(o.vlm.as_mut()), model: vlm_model, misses: 0 }),
             fd.insert(ReplayDetector {
                 answers: a,
                 live: Some(&mut o.detector),
@@ -434,7 +434,7 @@ pub fn record_builtin(
                 misses: 0,
             }),
         ),
-        None => (&mut o.vlm, &mut o.detector, &mut o.segmenter),
+        None => (o.vlm.as_mut(), &mut o.detector, &mut o.segmenter),
     };
     let mut vlm = RecordingVlm { inner: vlm_inner, rec: &rec };
     let mut det = RecordingDetector { inner: det_inner, rec: &rec };

@@ -4,6 +4,7 @@
 //! Implementations: [`sim::SimulatedVlm`] (`--vlm sim`, **simulated**); the live
 //! OpenAI-compatible HTTP client and the trace replayer implement the same trait.
 
+pub mod http;
 pub mod parse;
 pub mod prompt;
 pub mod sim;
@@ -66,6 +67,9 @@ pub enum VlmError {
     /// Replay: the trace holds no answer to this request.
     #[error("{0}")]
     Divergence(Box<crate::trace::Divergence>),
+    /// Replay: the recorded call failed; this is its message, exactly as recorded.
+    #[error("{0}")]
+    Recorded(String),
 }
 
 pub trait Vlm: Send {

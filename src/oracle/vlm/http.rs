@@ -1,0 +1,238 @@
+//! The live VLM: an OpenAI-compatible chat-completions client (vLLM, SGLang, llama.cpp's
+//! server and Ollama's `/v1` all serve LLaVA-1.6 this way).
+//!
+//! One request per query: `POST {base}/chat/completions` with one user message holding the
+//! prompt text and the frame as a `data:image/png;base64,…` URL (a deterministic PNG of the
+//! raw pixels), and every sampling parameter explicit. The API key comes from
+//! `HISTNAV_API_KEY` and is sent as `Authorization: Bearer …`; it is never written to a
+//! trace, a log, an error or a result (errors name the endpoint, never the key).
+//!
+//! Faults: connect and total timeouts; 429, 5xx, connection errors and timeouts are retried
+//! with exponential backoff and jitter from a seeded generator (so retry timing is
+//! reproducible, though it never affects results); other 4xx, invalid JSON and empty
+//! `choices` fail at once with a clear error. A bounded number of requests is in flight
+//! across all episodes of a run (`--vlm-concurrency`).
+
+use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
+use base64::Engine;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+pub const API_KEY_ENV: &str = "HISTNAV_API_KEY";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HttpVlmConfig {
+    /// OpenAI-compatible base URL, e.g. `http://127.0.0.1:8000/v1`.
+    pub base_url: String,
+    pub model: String,
+    pub connect_timeout_ms: u64,
+    pub timeout_ms: u64,
+    /// Retries after the first attempt.
+    pub retries: u32,
+    pub backoff_base_ms: u64,
+    pub backoff_max_ms: u64,
+    pub concurrency: usize,
+}
+
+impl HttpVlmConfig {
+    pub fn new(base_url: &str, model: &str) -> Self {
+        HttpVlmConfig {
+            base_url: base_url.trim_end_matches('/').to_string(),
+            model: model.to_string(),
+            connect_timeout_ms: 5_000,
+            timeout_ms: 120_000,
+            retries: 4,
+            backoff_base_ms: 500,
+            backoff_max_ms: 20_000,
+            concurrency: 4,
+        }
+    }
+}
+
+/// A counting semaphore shared by every episode's client.
+#[derive(Debug, Default)]
+pub struct InFlight {
+    count: Mutex<usize>,
+    freed: Condvar,
+}
+
+impl InFlight {
+    fn acquire(&self, limit: usize) -> InFlightGuard<'_> {
+        let mut n = self.count.lock().unwrap_or_else(|p| p.into_inner());
+        while *n >= limit.max(1) {
+            n = self.freed.wait(n).unwrap_or_else(|p| p.into_inner());
+        }
+        *n += 1;
+        InFlightGuard(self)
+    }
+}
+
+struct InFlightGuard<'a>(&'a InFlight);
+
+impl Drop for InFlightGuard<'_> {
+    fn drop(&mut self) {
+        let mut n = self.0.count.lock().unwrap_or_else(|p| p.into_inner());
+        *n -= 1;
+        self.0.freed.notify_one();
+    }
+}
+
+pub struct HttpVlm {
+    cfg: HttpVlmConfig,
+    key: Option<String>,
+    client: reqwest::blocking::Client,
+    rng: ChaCha8Rng,
+    in_flight: Arc<InFlight>,
+}
+
+/// Deterministic PNG of a frame's RGB pixels.
+pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, String> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(rgb).map_err(|e| e.to_string())?;
+    }
+    Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
+}
+
+impl HttpVlm {
+    pub fn new(cfg: HttpVlmConfig, key: Option<String>, seed: u64, in_flight: Arc<InFlight>) -> Result<Self, VlmError> {
+        let client = reqwest::blocking::Client::builder()
+            .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
+            .timeout(Duration::from_millis(cfg.timeout_ms))
+            .build()
+            .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })?;
+        Ok(HttpVlm { cfg, key, client, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6874_7470), in_flight })
+    }
+
+    fn endpoint(&self) -> String {
+        format!("{}/chat/completions", self.cfg.base_url)
+    }
+
+    fn body(&self, req: &VlmRequest) -> Result<serde_json::Value, VlmError> {
+        let f = &req.image;
+        let url = png_data_url(f.width, f.height, &f.rgb).map_err(|e| self.fail(format!("cannot encode the frame: {e}")))?;
+        Ok(serde_json::json!({
+            "model": req.model,
+            "messages": [{"role": "user", "content": [
+                {"type": "text", "text": req.prompt},
+                {"type": "image_url", "image_url": {"url": url}},
+            ]}],
+            "temperature": req.params.temperature,
+            "top_p": req.params.top_p,
+            "max_tokens": req.params.max_tokens,
+            "seed": req.params.seed,
+        }))
+    }
+
+    fn fail(&self, message: String) -> VlmError {
+        VlmError::Failed { endpoint: self.endpoint(), message }
+    }
+
+    fn backoff(&mut self, attempt: u32) -> Duration {
+        let base = self.cfg.backoff_base_ms.saturating_mul(1u64 << attempt.min(16)).min(self.cfg.backoff_max_ms);
+        // Full jitter from the seeded stream.
+        Duration::from_millis(self.rng.random_range(base / 2..=base.max(1)))
+    }
+
+    /// One attempt: Ok(reply), Err((retryable, message)).
+    fn attempt(&self, body: &serde_json::Value) -> Result<String, (bool, String)> {
+        let mut rb = self.client.post(self.endpoint()).json(body);
+        if let Some(k) = &self.key {
+            rb = rb.bearer_auth(k);
+        }
+        let resp = match rb.send() {
+            Ok(r) => r,
+            Err(e) => return Err((true, describe_transport(&e, &self.cfg))),
+        };
+        let status = resp.status();
+        let text = resp.text().map_err(|e| (true, format!("reading the response failed: {}", describe_transport(&e, &self.cfg))))?;
+        if status.as_u16() == 429 || status.is_server_error() {
+            return Err((true, format!("HTTP {status}: {}", snippet(&text))));
+        }
+        if !status.is_success() {
+            let hint = if status.as_u16() == 401 || status.as_u16() == 403 { format!(" (check {API_KEY_ENV})") } else { String::new() };
+            return Err((false, format!("HTTP {status}{hint}: {}", snippet(&text))));
+        }
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| (false, format!("the response is not JSON ({e}): {}", snippet(&text))))?;
+        let choices = v
+            .get("choices")
+            .and_then(|c| c.as_array())
+            .ok_or_else(|| (false, format!("the response has no `choices`: {}", snippet(&text))))?;
+        let first = choices.first().ok_or_else(|| (false, "the response has an empty `choices` list".to_string()))?;
+        let content = first
+            .pointer("/message/content")
+            .and_then(|c| c.as_str())
+            .ok_or_else(|| (false, format!("choices[0].message.content is missing: {}", snippet(&text))))?;
+        Ok(content.to_string())
+    }
+}
+
+fn snippet(s: &str) -> String {
+    let t: String = s.chars().take(200).collect();
+    if s.chars().count() > 200 {
+        format!("{t}…")
+    } else {
+        t
+    }
+}
+
+fn describe_transport(e: &reqwest::Error, cfg: &HttpVlmConfig) -> String {
+    if e.is_timeout() {
+        return format!("timed out (connect {} ms, total {} ms)", cfg.connect_timeout_ms, cfg.timeout_ms);
+    }
+    if e.is_connect() {
+        // The root cause names refusals plainly.
+        let mut src: Option<&dyn std::error::Error> = std::error::Error::source(e);
+        let mut refused = false;
+        while let Some(s) = src {
+            if s.to_string().to_lowercase().contains("refused") {
+                refused = true;
+            }
+            src = s.source();
+        }
+        return if refused {
+            format!("connection refused: no server is listening at {} — is the VLM server running?", cfg.base_url)
+        } else {
+            format!("cannot connect to {}: {e}", cfg.base_url)
+        };
+    }
+    format!("request failed: {e}")
+}
+
+impl Vlm for HttpVlm {
+    fn model(&self) -> &str {
+        &self.cfg.model
+    }
+
+    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
+        let body = self.body(req)?;
+        let in_flight = Arc::clone(&self.in_flight);
+        let mut last = String::new();
+        for attempt in 0..=self.cfg.retries {
+            let r = {
+                let _slot = in_flight.acquire(self.cfg.concurrency);
+                self.attempt(&body)
+            };
+            match r {
+                Ok(text) => return Ok(VlmReply { text }),
+                Err((false, m)) => return Err(self.fail(m)),
+                Err((true, m)) => {
+                    tracing::warn!(target: "histnav::vlm", endpoint = %self.endpoint(), attempt, "retrying: {m}");
+                    last = m;
+                    if attempt < self.cfg.retries {
+                        std::thread::sleep(self.backoff(attempt));
+                    }
+                }
+            }
+        }
+        Err(self.fail(format!("gave up after {} attempts: {last}", self.cfg.retries + 1)))
+    }
+}

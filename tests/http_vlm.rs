@@ -1,0 +1,271 @@
+//! The live VLM client against a real HTTP server on loopback, started by the test (not a
+//! mocked client): replies, retries, timeouts, refusals, bad JSON, auth errors; and a run
+//! recorded against it that replays offline with the server stopped.
+
+use histnav::oracle::env::Frame;
+use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
+use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest, VlmTask};
+use histnav::sim::category::Category;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+const KEY: &str = "sk-loopback-test-key-7781";
+
+/// A loopback server answering each request with `reply(n, body)` → (status, body, delay).
+struct Server {
+    url: String,
+    hits: Arc<AtomicUsize>,
+    bodies: Arc<Mutex<Vec<(String, Option<String>)>>>,
+    server: Arc<tiny_http::Server>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Server {
+    fn start(reply: impl Fn(usize, &str) -> (u16, String, u64) + Send + 'static) -> Server {
+        let server = Arc::new(tiny_http::Server::http("127.0.0.1:0").unwrap());
+        let port = server.server_addr().to_ip().unwrap().port();
+        let hits = Arc::new(AtomicUsize::new(0));
+        let bodies = Arc::new(Mutex::new(Vec::new()));
+        let (s, h, b) = (server.clone(), hits.clone(), bodies.clone());
+        let thread = std::thread::spawn(move || {
+            // Bounded: the test server stops by itself after 2000 requests or when unblocked.
+            for _ in 0..2000 {
+                let Ok(mut req) = s.recv() else { break };
+                let n = h.fetch_add(1, Ordering::SeqCst);
+                let mut body = String::new();
+                let _ = req.as_reader().read_to_string(&mut body);
+                let auth = req.headers().iter().find(|x| x.field.equiv("Authorization")).map(|x| x.value.to_string());
+                b.lock().unwrap().push((body.clone(), auth));
+                let (status, text, delay) = reply(n, &body);
+                if delay > 0 {
+                    std::thread::sleep(Duration::from_millis(delay));
+                }
+                let resp = tiny_http::Response::from_string(text)
+                    .with_status_code(status)
+                    .with_header("Content-Type: application/json".parse::<tiny_http::Header>().unwrap());
+                let _ = req.respond(resp);
+            }
+        });
+        Server { url: format!("http://127.0.0.1:{port}/v1"), hits, bodies, server, thread: Some(thread) }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.server.unblock();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+use std::io::Read;
+
+fn ok(content: &str) -> String {
+    serde_json::json!({"id": "x", "choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}).to_string()
+}
+
+fn client(url: &str, timeout_ms: u64, retries: u32) -> HttpVlm {
+    let mut cfg = HttpVlmConfig::new(url, "test-llava");
+    cfg.timeout_ms = timeout_ms;
+    cfg.connect_timeout_ms = 1000;
+    cfg.retries = retries;
+    cfg.backoff_base_ms = 10;
+    cfg.backoff_max_ms = 40;
+    HttpVlm::new(cfg, Some(KEY.into()), 1, Arc::new(InFlight::default())).unwrap()
+}
+
+fn request() -> VlmRequest {
+    let mut f = Frame::blank(8, 6);
+    f.rgb.iter_mut().enumerate().for_each(|(i, p)| *p = (i * 7) as u8);
+    VlmRequest {
+        model: "test-llava".into(),
+        task: VlmTask::ActionScores { target: Category::Sofa, history: vec![] },
+        prompt: "You are a robot navigating an indoor environment in search of a couch.".into(),
+        template_sha256: "t".into(),
+        image: Arc::new(f),
+        params: SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 64, seed: 9 },
+    }
+}
+
+#[test]
+fn well_formed_reply_and_request_shape() {
+    let s = Server::start(|_, _| (200, ok("- Go forward: 0.7\n- Go backward: 0.1\n- Turn right: 0.2\n- Turn left: 0.3"), 0));
+    let r = client(&s.url, 5000, 0).query(&request()).unwrap();
+    assert!(r.text.contains("Go forward: 0.7"));
+    let (body, auth) = s.bodies.lock().unwrap()[0].clone();
+    assert_eq!(auth.as_deref(), Some(format!("Bearer {KEY}").as_str()));
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["model"], "test-llava");
+    assert_eq!(v["temperature"], 0.0);
+    assert_eq!(v["max_tokens"], 64);
+    assert_eq!(v["seed"], 9);
+    assert_eq!(v["messages"][0]["role"], "user");
+    assert_eq!(v["messages"][0]["content"][0]["type"], "text");
+    let url = v["messages"][0]["content"][1]["image_url"]["url"].as_str().unwrap();
+    assert!(url.starts_with("data:image/png;base64,"));
+    // The PNG is deterministic: the same frame gives the same data URL.
+    let _ = client(&s.url, 5000, 0).query(&request()).unwrap();
+    let again = s.bodies.lock().unwrap()[1].0.clone();
+    assert_eq!(body, again);
+}
+
+#[test]
+fn malformed_reply_text_is_passed_through_for_the_parser() {
+    let s = Server::start(|_, _| (200, ok("I think going forward: 80% is best, turn left: [Score]"), 0));
+    let r = client(&s.url, 5000, 0).query(&request()).unwrap();
+    let p = histnav::oracle::vlm::parse::parse_scores(&r.text);
+    assert_eq!(p.status, histnav::oracle::vlm::parse::ParseStatus::Partial);
+    assert_eq!(p.scores.go_forward, Some(0.8));
+}
+
+#[test]
+fn a_500_then_success_is_retried() {
+    let s = Server::start(|n, _| if n == 0 { (500, "overloaded".into(), 0) } else { (200, ok("- Go forward: 0.5"), 0) });
+    let r = client(&s.url, 5000, 3).query(&request()).unwrap();
+    assert!(r.text.contains("0.5"));
+    assert_eq!(s.hits.load(Ordering::SeqCst), 2);
+    // 429 is retried too; exhausted retries say how many attempts were made.
+    let s = Server::start(|_, _| (429, "slow down".into(), 0));
+    let e = client(&s.url, 5000, 2).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("gave up after 3 attempts") && e.contains("429"), "{e}");
+    assert_eq!(s.hits.load(Ordering::SeqCst), 3);
+}
+
+#[test]
+fn a_slow_reply_beyond_the_timeout_is_an_error() {
+    let s = Server::start(|_, _| (200, ok("late"), 1500));
+    let e = client(&s.url, 300, 0).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("timed out"), "{e}");
+    assert!(e.contains(&s.url), "names the endpoint: {e}");
+}
+
+#[test]
+fn connection_refused_says_so() {
+    let port = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        l.local_addr().unwrap().port()
+    };
+    let e = client(&format!("http://127.0.0.1:{port}/v1"), 2000, 1).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("connection refused"), "{e}");
+    assert!(!e.contains(KEY));
+}
+
+#[test]
+fn invalid_json_empty_choices_and_401_fail_clearly_without_the_key() {
+    let s = Server::start(|_, _| (200, "<html>not json</html>".into(), 0));
+    let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("not JSON"), "{e}");
+    assert_eq!(s.hits.load(Ordering::SeqCst), 1, "invalid JSON is not retried");
+    let s = Server::start(|_, _| (200, r#"{"choices": []}"#.into(), 0));
+    let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("empty `choices`"), "{e}");
+    let s = Server::start(|_, _| (401, r#"{"error": "invalid api key"}"#.into(), 0));
+    let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("401") && e.contains("HISTNAV_API_KEY"), "{e}");
+    assert!(!e.contains(KEY), "the key leaked into an error: {e}");
+    assert_eq!(s.hits.load(Ordering::SeqCst), 1, "a 401 is not retried");
+}
+
+#[test]
+fn a_run_recorded_against_the_server_replays_offline() {
+    let dir = std::env::temp_dir().join(format!("histnav-http-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let traces = dir.join("traces");
+    let s = Server::start(|_, body| {
+        let verify = body.contains("Answer yes or no");
+        (200, ok(if verify { "Yes." } else { "- Go forward: 0.6\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.4" }), 0)
+    });
+    let out = dir.join("run.json");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args(["run", "--episodes", "builtin:2@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "60"])
+        .args(["--vlm", &s.url, "--vlm-model", "test-llava", "--record", traces.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .env("HISTNAV_API_KEY", KEY)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(s.hits.load(Ordering::SeqCst) > 10);
+    drop(s);
+    for f in std::fs::read_dir(&traces).unwrap() {
+        let bytes = std::fs::read(f.unwrap().path()).unwrap();
+        assert!(!bytes.windows(KEY.len()).any(|w| w == KEY.as_bytes()), "the API key is in a trace");
+    }
+    // Offline: the server is gone.
+    let o =
+        std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", traces.to_str().unwrap(), "--json"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    let rep: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rec: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(rep["summary"], rec["summary"]);
+    // inspect shows the live model and real latencies.
+    let f = std::fs::read_dir(&traces).unwrap().next().unwrap().unwrap().path();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["inspect", f.to_str().unwrap()]).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("test-llava") && text.contains("latency     vlm"), "{text}");
+}
+
+#[test]
+fn vlm_failures_stop_the_episode_or_are_skipped() {
+    let dir = std::env::temp_dir().join(format!("histnav-http-fail-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // Every request from the 15th on fails: by default the episode stops with the endpoint
+    // and the cause, and the trace keeps every completed step (marked incomplete).
+    let s = Server::start(|n, _| if n >= 14 { (503, "down for maintenance".into(), 0) } else { (200, ok("- Go forward: 0.6"), 0) });
+    let stop = dir.join("stop");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args([
+            "run",
+            "--episodes",
+            "builtin:1@101",
+            "--policy",
+            "full",
+            "--resolution",
+            "64x48",
+            "--map-size",
+            "400",
+            "--max-steps",
+            "60",
+            "--threads",
+            "1",
+        ])
+        .args(["--vlm", &s.url, "--vlm-model", "test-llava", "--vlm-retries", "1", "--record", stop.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains(&s.url) && err.contains("503"), "names the endpoint and the cause: {err}");
+    let f = std::fs::read_dir(&stop).unwrap().next().unwrap().unwrap().path();
+    let t = histnav::trace::reader::read_trace(&f).unwrap();
+    assert!(!t.is_complete() && t.steps.len() >= 13, "{} steps, complete {}", t.steps.len(), t.is_complete());
+    assert!(t.incompleteness().unwrap().contains("503"));
+    drop(s);
+    // With --on-vlm-error skip the episode goes on; the failures are recorded and replay
+    // reproduces the run exactly.
+    let s = Server::start(|n, _| if n % 3 == 2 { (500, "flaky".into(), 0) } else { (200, ok("- Go forward: 0.6\n- Turn left: 0.2"), 0) });
+    let skip = dir.join("skip");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args(["run", "--episodes", "builtin:1@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "60"])
+        .args([
+            "--vlm",
+            &s.url,
+            "--vlm-model",
+            "test-llava",
+            "--vlm-retries",
+            "0",
+            "--on-vlm-error",
+            "skip",
+            "--record",
+            skip.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    drop(s);
+    let f = std::fs::read_dir(&skip).unwrap().next().unwrap().unwrap().path();
+    let t = histnav::trace::reader::read_trace(&f).unwrap();
+    assert!(t.is_complete());
+    assert!(t.oracles.iter().any(|m| m.oracle == "vlm" && m.error.as_deref().is_some_and(|e| e.contains("500"))));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", skip.to_str().unwrap()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+}
