@@ -1,5 +1,6 @@
 //! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
 
+mod eval;
 mod history;
 mod inspect;
 mod parse;
@@ -44,6 +45,9 @@ pub enum Command {
     Inspect(inspect::InspectArgs),
     /// The first step where two traces differ, side by side (exit 1 when they differ).
     Diff(inspect::DiffArgs),
+    /// Evaluation tools: merge shards, compare runs.
+    #[command(subcommand)]
+    Eval(eval::EvalCmd),
 }
 
 pub struct CliError {
@@ -78,5 +82,6 @@ pub fn dispatch(cli: Cli) -> CliResult {
         Command::Replay(a) => replay::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Diff(a) => inspect::run_diff(a),
+        Command::Eval(c) => eval::run(c),
     }
 }

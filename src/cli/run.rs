@@ -66,6 +66,10 @@ pub struct RunArgs {
     /// Write one top-down PNG per episode into DIR.
     #[arg(long)]
     pub render: Option<PathBuf>,
+    /// Run only shard I of N: every N-th episode of the set, starting at I. The results
+    /// file then records where its episodes belong; `histnav eval merge` joins shards.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<histnav::eval::shard::Shard>,
     /// Record every episode into DIR as an MCAP trace (`<id>.<policy>.mcap`).
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -146,7 +150,12 @@ pub fn run(a: RunArgs) -> CliResult {
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
-    let set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
+    let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
+    let positions: Vec<usize> = match a.shard {
+        Some(s) => s.positions(full_set.episodes.len()),
+        None => (0..full_set.episodes.len()).collect(),
+    };
+    let set = EpisodeSet { source: full_set.source.clone(), episodes: positions.iter().map(|&i| full_set.episodes[i].clone()).collect() };
     let prompts = Arc::new(match &a.prompts {
         Some(dir) => Prompts::load(dir).map_err(CliError::usage)?,
         None => Prompts::default(),
@@ -208,7 +217,16 @@ pub fn run(a: RunArgs) -> CliResult {
                 let stem = out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
                 out.with_file_name(format!("{stem}.{}.json", r.config.agent.policy))
             };
-            let json = serde_json::to_string_pretty(r).map_err(CliError::failure)?;
+            let json = match a.shard {
+                Some(shard) => serde_json::to_string_pretty(&histnav::eval::shard::ShardResults {
+                    shard,
+                    total: full_set.episodes.len(),
+                    positions: positions.clone(),
+                    results: r.clone(),
+                }),
+                None => serde_json::to_string_pretty(r),
+            }
+            .map_err(CliError::failure)?;
             std::fs::write(&path, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display())))?;
             eprintln!("wrote {}", path.display());
         }

@@ -3,4 +3,5 @@
 pub mod episodes;
 pub mod metrics;
 pub mod runner;
+pub mod shard;
 pub mod table;

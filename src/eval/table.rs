@@ -52,3 +52,63 @@ fn short(p: &str) -> &str {
         other => other,
     }
 }
+
+/// A 95 % percentile-bootstrap confidence interval of a mean, from a seeded ChaCha stream
+/// (`resamples` draws with replacement), so the same inputs give the same interval.
+pub fn bootstrap_ci(xs: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
+    use rand::{Rng, SeedableRng};
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let n = xs.len();
+    let mut means: Vec<f64> = (0..resamples.max(1)).map(|_| (0..n).map(|_| xs[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
+    means.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    (at(0.025), at(0.975))
+}
+
+/// Policies side by side with 95 % bootstrap intervals, as Markdown or CSV.
+pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
+    let mut out = String::new();
+    if csv {
+        let _ = writeln!(out, "run,policy,category,episodes,sr,sr_lo,sr_hi,spl,spl_lo,spl_hi,soft_spl,distance_to_goal");
+    } else {
+        let _ = writeln!(out, "| run | policy | category | n | SR [95% CI] | SPL [95% CI] | SoftSPL | DTG (m) |");
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    }
+    for (name, r) in runs {
+        let mut groups: Vec<(String, Vec<&crate::eval::runner::EpisodeResult>)> = vec![("all".into(), r.episodes.iter().collect())];
+        for c in r.summary.per_category.keys() {
+            groups.push((c.as_str().into(), r.episodes.iter().filter(|e| e.target == *c).collect()));
+        }
+        for (cat, eps) in groups {
+            let sr: Vec<f64> = eps.iter().map(|e| e.success as u8 as f64).collect();
+            let spl: Vec<f64> = eps.iter().map(|e| e.spl).collect();
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let soft = mean(&eps.iter().map(|e| e.soft_spl).collect::<Vec<_>>());
+            let dtg = mean(&eps.iter().map(|e| e.distance_to_goal).collect::<Vec<_>>());
+            let (a, b) = bootstrap_ci(&sr, 1000, 7);
+            let (c, d) = bootstrap_ci(&spl, 1000, 7);
+            let p = r.config.agent.policy.as_str();
+            if csv {
+                let _ = writeln!(
+                    out,
+                    "{name},{p},{cat},{},{:.4},{a:.4},{b:.4},{:.4},{c:.4},{d:.4},{soft:.4},{dtg:.4}",
+                    eps.len(),
+                    mean(&sr),
+                    mean(&spl)
+                );
+            } else {
+                let _ = writeln!(
+                    out,
+                    "| {name} | {p} | {cat} | {} | {:.3} [{a:.3}, {b:.3}] | {:.3} [{c:.3}, {d:.3}] | {soft:.3} | {dtg:.2} |",
+                    eps.len(),
+                    mean(&sr),
+                    mean(&spl)
+                );
+            }
+        }
+    }
+    out
+}

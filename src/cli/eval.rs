@@ -1,0 +1,66 @@
+use super::{CliError, CliResult};
+use clap::Subcommand;
+use histnav::eval::runner::RunResults;
+use histnav::eval::shard::{merge, ShardResults};
+use histnav::eval::table::comparison_table;
+use std::path::PathBuf;
+
+#[derive(Subcommand, Debug)]
+pub enum EvalCmd {
+    /// Merge `run --shard I/N` results into exactly what the unsharded run writes.
+    ///
+    /// Slurm: `#SBATCH --array=0-7` then
+    /// `histnav run --episodes builtin:1000@1 --shard $SLURM_ARRAY_TASK_ID/8 --out r.$SLURM_ARRAY_TASK_ID.json`,
+    /// and afterwards `histnav eval merge r.*.json --out results.json`.
+    Merge {
+        files: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Policies side by side: SR, SPL (with 95 % bootstrap intervals), SoftSPL, DTG, per
+    /// category; Markdown, or CSV with --csv.
+    Table {
+        files: Vec<PathBuf>,
+        #[arg(long)]
+        csv: bool,
+    },
+}
+
+fn read(path: &PathBuf) -> Result<serde_json::Value, CliError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read {}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| CliError::usage(anyhow::anyhow!("{} is not JSON: {e}", path.display())))
+}
+
+pub fn run(cmd: EvalCmd) -> CliResult {
+    match cmd {
+        EvalCmd::Merge { files, out } => {
+            let mut shards = Vec::new();
+            for f in &files {
+                let v = read(f)?;
+                let s: ShardResults = serde_json::from_value(v)
+                    .map_err(|e| CliError::usage(histnav::eval::shard::MergeError::NotAShard(f.display().to_string(), e.to_string())))?;
+                shards.push((f.display().to_string(), s));
+            }
+            let merged = merge(&shards).map_err(CliError::usage)?;
+            let json = serde_json::to_string_pretty(&merged).map_err(CliError::failure)?;
+            std::fs::write(&out, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", out.display())))?;
+            eprintln!("merged {} shards ({} episodes) into {}", shards.len(), merged.episodes.len(), out.display());
+            Ok(())
+        }
+        EvalCmd::Table { files, csv } => {
+            if files.is_empty() {
+                return Err(CliError::usage(anyhow::anyhow!("give one or more results files")));
+            }
+            let mut runs: Vec<(String, RunResults)> = Vec::new();
+            for f in &files {
+                let v = read(f)?;
+                let r: RunResults = serde_json::from_value(v.get("results").cloned().unwrap_or(v))
+                    .map_err(|e| CliError::usage(anyhow::anyhow!("{} is not a results file of `histnav run`: {e}", f.display())))?;
+                runs.push((f.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), r));
+            }
+            let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
+            print!("{}", comparison_table(&refs, csv));
+            Ok(())
+        }
+    }
+}

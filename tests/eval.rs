@@ -1,0 +1,57 @@
+//! Sharded evaluation and comparison tables.
+
+use std::process::Command;
+
+fn run(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_histnav")).args(args).output().unwrap()
+}
+
+#[test]
+fn shards_merged_equal_the_unsharded_run() {
+    let d = std::env::temp_dir().join(format!("histnav-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
+    let base = ["run", "--episodes", "builtin:5@3", "--policy", "fbe", "--resolution", "64x48", "--map-size", "400"];
+    assert!(run(&[&base[..], &["--out", &p("all.json")]].concat()).status.success());
+    assert!(run(&[&base[..], &["--out", &p("s0.json"), "--shard", "0/2"]].concat()).status.success());
+    assert!(run(&[&base[..], &["--out", &p("s1.json"), "--shard", "1/2"]].concat()).status.success());
+    let o = run(&["eval", "merge", &p("s1.json"), &p("s0.json"), "--out", &p("merged.json")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read(p("all.json")).unwrap(),
+        std::fs::read(p("merged.json")).unwrap(),
+        "merged shards differ from the unsharded run"
+    );
+    // A missing shard, a duplicated one, a file that is not a shard, a bad shard spec.
+    let o = run(&["eval", "merge", &p("s0.json"), "--out", &p("x.json")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shard 1/2 is missing"));
+    let o = run(&["eval", "merge", &p("s0.json"), &p("s0.json"), "--out", &p("x.json")]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
+    let o = run(&["eval", "merge", &p("all.json"), "--out", &p("x.json")]);
+    assert_eq!(o.status.code(), Some(2));
+    for bad in ["2/2", "x/3", "1/0"] {
+        let o = run(&[&base[..], &["--shard", bad]].concat());
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+    }
+    // The comparison table: Markdown and CSV, with intervals around the mean.
+    let o = run(&["eval", "table", &p("all.json"), &p("merged.json")]);
+    let t = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && t.contains("SR [95% CI]") && t.lines().filter(|l| l.contains("| fbe | all |")).count() == 2, "{t}");
+    let o = run(&["eval", "table", &p("all.json"), "--csv"]);
+    let csv = String::from_utf8_lossy(&o.stdout);
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    let (sr, lo, hi): (f64, f64, f64) = (row[4].parse().unwrap(), row[5].parse().unwrap(), row[6].parse().unwrap());
+    assert!(lo <= sr && sr <= hi && (0.0..=1.0).contains(&lo) && hi <= 1.0, "{csv}");
+}
+
+#[test]
+fn bootstrap_is_seeded_and_sensible() {
+    use histnav::eval::table::bootstrap_ci;
+    let xs: Vec<f64> = (0..50).map(|i| (i % 2) as f64).collect();
+    let a = bootstrap_ci(&xs, 1000, 7);
+    assert_eq!(a, bootstrap_ci(&xs, 1000, 7));
+    assert!(a.0 < 0.5 && a.1 > 0.5 && a.0 > 0.25 && a.1 < 0.75, "{a:?}");
+    assert_eq!(bootstrap_ci(&[1.0; 10], 200, 1), (1.0, 1.0));
+}
