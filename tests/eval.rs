@@ -44,6 +44,13 @@ fn shards_merged_equal_the_unsharded_run() {
     let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
     let (sr, lo, hi): (f64, f64, f64) = (row[4].parse().unwrap(), row[5].parse().unwrap(), row[6].parse().unwrap());
     assert!(lo <= sr && sr <= hi && (0.0..=1.0).contains(&lo) && hi <= 1.0, "{csv}");
+    // Charts.
+    let o = run(&["eval", "plot", &p("all.json"), "--out", &p("plots")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["metrics.png", "distance.png"] {
+        let bytes = std::fs::read(d.join("plots").join(f)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+    }
 }
 
 #[test]

@@ -24,6 +24,28 @@ pub enum EvalCmd {
         #[arg(long)]
         csv: bool,
     },
+    /// PNG charts: SR/SPL per run with error bars (`metrics.png`) and success rate vs
+    /// geodesic start distance (`distance.png`), written into --out DIR.
+    Plot {
+        files: Vec<PathBuf>,
+        #[arg(long, default_value = "plots")]
+        out: PathBuf,
+    },
+}
+
+/// Results files of `histnav run` (a shard file's results are read too).
+fn load_runs(files: &[PathBuf]) -> Result<Vec<(String, RunResults)>, CliError> {
+    if files.is_empty() {
+        return Err(CliError::usage(anyhow::anyhow!("give one or more results files")));
+    }
+    let mut runs = Vec::new();
+    for f in files {
+        let v = read(f)?;
+        let r: RunResults = serde_json::from_value(v.get("results").cloned().unwrap_or(v))
+            .map_err(|e| CliError::usage(anyhow::anyhow!("{} is not a results file of `histnav run`: {e}", f.display())))?;
+        runs.push((f.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), r));
+    }
+    Ok(runs)
 }
 
 fn read(path: &PathBuf) -> Result<serde_json::Value, CliError> {
@@ -48,18 +70,22 @@ pub fn run(cmd: EvalCmd) -> CliResult {
             Ok(())
         }
         EvalCmd::Table { files, csv } => {
-            if files.is_empty() {
-                return Err(CliError::usage(anyhow::anyhow!("give one or more results files")));
-            }
-            let mut runs: Vec<(String, RunResults)> = Vec::new();
-            for f in &files {
-                let v = read(f)?;
-                let r: RunResults = serde_json::from_value(v.get("results").cloned().unwrap_or(v))
-                    .map_err(|e| CliError::usage(anyhow::anyhow!("{} is not a results file of `histnav run`: {e}", f.display())))?;
-                runs.push((f.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), r));
-            }
+            let runs = load_runs(&files)?;
             let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
             print!("{}", comparison_table(&refs, csv));
+            Ok(())
+        }
+        EvalCmd::Plot { files, out } => {
+            let runs = load_runs(&files)?;
+            let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
+            std::fs::create_dir_all(&out).map_err(|e| CliError::usage(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
+            for (name, canvas) in
+                [("metrics.png", histnav::viz::plot::metrics_chart(&refs)), ("distance.png", histnav::viz::plot::distance_chart(&refs))]
+            {
+                let p = out.join(name);
+                canvas.save_png(&p).map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", p.display())))?;
+                eprintln!("wrote {}", p.display());
+            }
             Ok(())
         }
     }

@@ -85,6 +85,18 @@ pub struct RunArgs {
     /// Agent map size in cells per side (5 cm cells).
     #[arg(long, default_value_t = 1000)]
     pub map_size: usize,
+    /// λ of Eq. (1): confidence decay per metre of distance.
+    #[arg(long, default_value_t = 0.2)]
+    pub lambda: f32,
+    /// Radius of the go-backward / turn-left / turn-right sectors on the value map, metres.
+    #[arg(long, default_value_t = 2.5)]
+    pub sector_radius: f64,
+    /// Full angular width of those sectors, degrees.
+    #[arg(long, default_value_t = 90.0)]
+    pub sector_width: f64,
+    /// N: how many past actions go into each prompt.
+    #[arg(long, default_value_t = 10)]
+    pub history_len: usize,
     /// Step limit.
     #[arg(long, default_value_t = 500)]
     pub max_steps: u32,
@@ -147,6 +159,15 @@ pub fn run(a: RunArgs) -> CliResult {
     if a.max_steps == 0 || a.max_steps > 100_000 {
         return Err(CliError::usage(anyhow::anyhow!("--max-steps must be 1–100000")));
     }
+    if !(a.lambda >= 0.0 && a.lambda <= 10.0)
+        || !(a.sector_radius > 0.0 && a.sector_radius <= 10.0)
+        || !(a.sector_width > 0.0 && a.sector_width <= 180.0)
+    {
+        return Err(CliError::usage(anyhow::anyhow!("--lambda must be 0–10, --sector-radius 0–10 m, --sector-width 0–180°")));
+    }
+    if a.history_len == 0 || a.history_len > 100 {
+        return Err(CliError::usage(anyhow::anyhow!("--history-len must be 1–100")));
+    }
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
@@ -176,6 +197,10 @@ pub fn run(a: RunArgs) -> CliResult {
             (None, VlmSpec::Simulated(v)) => v.malformed_rate = a.vlm_malformed_rate,
             (None, VlmSpec::Http(_)) => unreachable!("the default is the simulated VLM"),
         }
+        cfg.agent.value_map.lambda = a.lambda;
+        cfg.agent.value_map.sector_radius_m = a.sector_radius;
+        cfg.agent.value_map.sector_width_deg = a.sector_width;
+        cfg.agent.history_len = a.history_len;
         cfg.agent.sampling.temperature = a.vlm_temperature;
         cfg.agent.sampling.max_tokens = a.vlm_max_tokens;
         cfg.agent.on_vlm_error = match a.on_vlm_error {

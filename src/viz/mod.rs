@@ -11,6 +11,8 @@ use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Material};
 use std::path::Path;
 
+pub mod plot;
+
 pub struct Canvas {
     pub w: usize,
     pub h: usize,
