@@ -129,6 +129,52 @@ fn main() {
         median(&mut pt),
         median(&mut full)
     );
+    println!();
+    println!("# scaling: mapping ms per frame (median; first and last third of the sequence)");
+    println!("| map | resolution | all frames | first third | last third |");
+    println!("|---|---|---|---|---|");
+    for (size, step) in [(500, 1), (1000, 1), (2000, 1), (1000, 2), (1000, 4)] {
+        let (all, first, last) = scaling_run(&raw, &xy, &values, size, step);
+        println!("| {size}² | {}×{} | {all:.3} | {first:.3} | {last:.3} |", 640 / step, 480 / step);
+    }
+}
+
+/// Mapping cost (obstacle map + frontiers + value map + scoring) per frame for one map size
+/// and one resolution (frames subsampled from 640×480 with the intrinsics scaled to match).
+fn scaling_run(raw: &[Vec<u16>], xy: &[[f64; 3]], values: &[f64], size: usize, step: usize) -> (f64, f64, f64) {
+    let cam = CameraSpec::with_resolution(640 / step as u32, 480 / step as u32);
+    let geo = MapGeometry { size, cell_m: 0.05 };
+    let ocfg = ObstacleConfig { min_obstacle_height: 0.61, max_obstacle_height: 0.88, agent_radius: 0.18 };
+    let mut map = ObstacleMap::new(geo, ocfg);
+    let mut fr = Frontiers::new(geo, FrontierConfig::default());
+    let mut vm = ValueMap::new(geo, ValueMapConfig::default());
+    let mut log = ChangeLog::default();
+    let mut frame = Frame::blank(cam.width, cam.height);
+    let mut per_frame = Vec::new();
+    for (i, q) in raw.iter().enumerate() {
+        for v in 0..cam.height as usize {
+            for u in 0..cam.width as usize {
+                let qq = q[(v * step) * 640 + u * step];
+                frame.depth[v * cam.width as usize + u] = if qq == 0 { 5.0 } else { 0.5 + 4.5 * qq as f32 / 65535.0 };
+            }
+        }
+        let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
+        let t = Instant::now();
+        map.update(&frame, &cam, &pose, &mut log);
+        fr.update(&map, map.dirty.unwrap());
+        vm.project_cone(&map.cone, 79f32.to_radians(), values[i] as f32, &mut log);
+        let s: f32 = fr.list.iter().map(|f| vm.value_around(f.x, f.y)).sum();
+        std::hint::black_box(s);
+        log.clear();
+        per_frame.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let n = per_frame.len();
+    let (first, last) = (per_frame[..n / 3].to_vec(), per_frame[2 * n / 3..].to_vec());
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    (med(per_frame), med(first), med(last))
 }
 
 fn pose_of(xy: &[[f64; 3]]) -> Pose2 {
