@@ -57,6 +57,10 @@ pub struct RunArgs {
     /// Fraction of simulated-VLM replies that are malformed.
     #[arg(long, default_value_t = 0.15)]
     pub vlm_malformed_rate: f64,
+    /// The detector: `sim` (the simulated detector) or `onnx:PATH` (a YOLO-family COCO export
+    /// with input `images` [1,3,S,S] and output `output` [1,N,85]; needs ORT_DYLIB_PATH).
+    #[arg(long, default_value = "sim")]
+    pub detector: String,
     /// Override the prompt templates with DIR/action_scores.txt and DIR/verify.txt.
     #[arg(long)]
     pub prompts: Option<PathBuf>,
@@ -171,6 +175,17 @@ pub fn run(a: RunArgs) -> CliResult {
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
+    let detector_model = match a.detector.as_str() {
+        "sim" => None,
+        d => match d.strip_prefix("onnx:") {
+            Some(p) if std::path::Path::new(p).is_file() => {
+                histnav::oracle::onnx::environment().map_err(CliError::usage)?;
+                Some(p.to_string())
+            }
+            Some(p) => return Err(CliError::usage(anyhow::anyhow!("--detector onnx:{p}: no such file"))),
+            None => return Err(CliError::usage(anyhow::anyhow!("--detector `{d}`: give `sim` or `onnx:PATH`"))),
+        },
+    };
     let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
     let positions: Vec<usize> = match a.shard {
         Some(s) => s.positions(full_set.episodes.len()),
@@ -197,6 +212,7 @@ pub fn run(a: RunArgs) -> CliResult {
             (None, VlmSpec::Simulated(v)) => v.malformed_rate = a.vlm_malformed_rate,
             (None, VlmSpec::Http(_)) => unreachable!("the default is the simulated VLM"),
         }
+        cfg.detector_model = detector_model.clone();
         cfg.agent.value_map.lambda = a.lambda;
         cfg.agent.value_map.sector_radius_m = a.sector_radius;
         cfg.agent.value_map.sector_width_deg = a.sector_width;

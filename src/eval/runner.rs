@@ -40,6 +40,9 @@ pub struct RunConfig {
     pub agent: AgentConfig,
     pub vlm: VlmSpec,
     pub detector: SimDetectorConfig,
+    /// `--detector onnx:PATH`: a YOLO-family ONNX export instead of the simulated detector.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector_model: Option<String>,
     pub segmenter_boundary_flip: f64,
     pub odometry_noise: OdometryNoise,
     pub max_steps: u32,
@@ -59,6 +62,7 @@ impl RunConfig {
             agent: AgentConfig { policy, ..Default::default() },
             vlm: VlmSpec::Simulated(SimVlmConfig::default()),
             detector: SimDetectorConfig::default(),
+            detector_model: None,
             segmenter_boundary_flip: 0.25,
             odometry_noise: OdometryNoise::default(),
             max_steps: crate::core::action::MAX_STEPS,
@@ -160,7 +164,7 @@ fn in_flight() -> Arc<InFlight> {
 /// The oracles of an episode: the configured VLM, the simulated detector and segmenter.
 pub struct SimOracles {
     pub vlm: Box<dyn Vlm>,
-    pub detector: SimulatedDetector,
+    pub detector: Box<dyn Detector>,
     pub segmenter: SimulatedSegmenter,
 }
 
@@ -179,7 +183,13 @@ impl SimOracles {
         };
         Ok(SimOracles {
             vlm,
-            detector: SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } },
+            detector: match &cfg.detector_model {
+                None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } }),
+                Some(path) => Box::new(
+                    crate::oracle::onnx::OnnxDetector::load(std::path::Path::new(path))
+                        .map_err(|e| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } })?,
+                ),
+            },
             segmenter: SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") },
         })
     }
@@ -272,7 +282,7 @@ pub fn run_builtin_episode(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &Episo
     let mut o = SimOracles::new(cfg, &spec.id)?;
     let mut path = vec![spec.start];
     let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
-    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |_, p| {
+    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, o.detector.as_mut(), &mut o.segmenter, |_, p| {
         path.push(p);
         Ok(())
     })?;

@@ -5,6 +5,7 @@
 
 pub mod detector;
 pub mod env;
+pub mod onnx;
 pub mod segmenter;
 pub mod vlm;
 

@@ -414,6 +414,7 @@ pub fn record_builtin(
     let mut env = RecordingEnv { inner: env, rec: &rec };
     let mut o = SimOracles::new(cfg, &spec.id)?;
     let vlm_model = o.vlm.model().to_string();
+    let det_id = o.detector.id().to_string();
     let step = AtomicU32::new(0);
     let answers = old.map(|t| Answers::new(t, &step));
     // Fill mode serves recorded answers first; plain recording calls live directly.
@@ -421,12 +422,7 @@ pub fn record_builtin(
     let (vlm_inner, det_inner, seg_inner): (&mut dyn Vlm, &mut dyn Detector, &mut dyn Segmenter) = match &answers {
         Some(a) => (
             fv.insert(ReplayVlm { answers: a, live: Some(o.vlm.as_mut()), model: vlm_model, misses: 0 }),
-            fd.insert(ReplayDetector {
-                answers: a,
-                live: Some(&mut o.detector),
-                id: crate::oracle::detector::SIM_DETECTOR_ID.into(),
-                misses: 0,
-            }),
+            fd.insert(ReplayDetector { answers: a, live: Some(o.detector.as_mut()), id: det_id, misses: 0 }),
             fs.insert(ReplaySegmenter {
                 answers: a,
                 live: Some(&mut o.segmenter),
@@ -434,7 +430,7 @@ pub fn record_builtin(
                 misses: 0,
             }),
         ),
-        None => (o.vlm.as_mut(), &mut o.detector, &mut o.segmenter),
+        None => (o.vlm.as_mut(), o.detector.as_mut(), &mut o.segmenter),
     };
     let mut vlm = RecordingVlm { inner: vlm_inner, rec: &rec };
     let mut det = RecordingDetector { inner: det_inner, rec: &rec };
