@@ -20,7 +20,7 @@ fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
     let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
     let mut hashes = Vec::new();
     let vlm: Option<&mut dyn Vlm> = if policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
-    let (r, _) = drive(&cfg, &prompts, spec, &mut env, vlm, &mut o.detector, &mut o.segmenter, |rec, _| {
+    let (r, _) = drive(&cfg, &prompts, spec, &mut env, vlm, o.detector.as_mut(), &mut o.segmenter, |rec, _| {
         hashes.push(rec.hash.clone());
         Ok(())
     })
