@@ -224,7 +224,7 @@ mod tests {
         for k in 0..720 {
             let a = k as f64 * std::f64::consts::TAU / 720.0;
             for r in [1.05, 1.1] {
-                if let Some(idx) = geo.cell(r * a.cos(), r * a.sin()) {
+                if let Some(idx) = geo.cell(r * crate::math::cos(a), r * crate::math::sin(a)) {
                     m.add_obstacle(idx, &mut log);
                 }
             }

@@ -179,7 +179,7 @@ mod tests {
         // On the axis at distance 0: full confidence.
         assert_eq!(confidence(0.0, 0.0, fov, 0.2), 1.0);
         // exp(−0.2·2) on the axis.
-        assert!((confidence(2.0, 0.0, fov, 0.2) - (-0.4f32).exp()).abs() < 1e-6);
+        assert!((confidence(2.0, 0.0, fov, 0.2) - crate::math::expf(-0.4)).abs() < 1e-6);
         // Half way to the edge: cos²(π/4) = 0.5.
         assert!((confidence(0.0, fov / 4.0, fov, 0.2) - 0.5).abs() < 1e-6);
         // At the edge and beyond: 0.
