@@ -269,3 +269,51 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", skip.to_str().unwrap()]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
 }
+
+#[test]
+fn vlm_concurrency_does_not_change_results() {
+    let dir = std::env::temp_dir().join(format!("histnav-http-conc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Replies depend on the request only (its length), never on arrival order.
+    let s = Server::start(|_, body| {
+        let f = (body.len() % 7) as f64 / 10.0 + 0.2;
+        (200, ok(&format!("- Go forward: {f:.2}\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.25")), 0)
+    });
+    let mut outs = Vec::new();
+    for conc in ["1", "3"] {
+        let out = dir.join(format!("c{conc}.json"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+            .args([
+                "run",
+                "--episodes",
+                "builtin:3@101",
+                "--policy",
+                "full",
+                "--resolution",
+                "64x48",
+                "--map-size",
+                "400",
+                "--max-steps",
+                "40",
+            ])
+            .args([
+                "--vlm",
+                &s.url,
+                "--vlm-model",
+                "test-llava",
+                "--vlm-concurrency",
+                conc,
+                "--threads",
+                "3",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        outs.push((v["episodes"].clone(), v["summary"].clone()));
+    }
+    assert_eq!(outs[0], outs[1], "the in-flight limit changed a result");
+}
