@@ -14,7 +14,7 @@ use clap::{Parser, Subcommand};
 /// research framework. The builtin simulator and the simulated VLM, detector and
 /// segmenter are simulations, named so everywhere.
 #[derive(Parser, Debug)]
-#[command(name = "histnav", version, about, long_about = None, propagate_version = true)]
+#[command(name = "histnav", version, propagate_version = true)]
 pub struct Cli {
     #[command(subcommand)]
     pub cmd: Command,
