@@ -107,17 +107,19 @@ impl Frontiers {
             self.stamp = 1;
         }
         let n = geo.size as i64;
-        let cells: Vec<u32> = self.cells.iter().copied().collect();
-        for &start in &cells {
-            if self.seen[start as usize] == self.stamp {
+        // Split borrows: walk the sorted set while filling the scratch buffers, no copy.
+        let Frontiers { cfg, flag, cells, seen, stamp, queue, members, list } = self;
+        let stamp = *stamp;
+        for &start in cells.iter() {
+            if seen[start as usize] == stamp {
                 continue;
             }
-            self.queue.clear();
-            self.members.clear();
-            self.queue.push(start);
-            self.seen[start as usize] = self.stamp;
-            while let Some(c) = self.queue.pop() {
-                self.members.push(c);
+            queue.clear();
+            members.clear();
+            queue.push(start);
+            seen[start as usize] = stamp;
+            while let Some(c) = queue.pop() {
+                members.push(c);
                 let (ci, cj) = (c as i64 % n, c as i64 / n);
                 for dj in -1..=1 {
                     for di in -1..=1 {
@@ -126,25 +128,24 @@ impl Frontiers {
                             continue;
                         }
                         let k = (nj * n + ni) as usize;
-                        if self.flag[k] != 0 && self.seen[k] != self.stamp {
-                            self.seen[k] = self.stamp;
-                            self.queue.push(k as u32);
+                        if flag[k] != 0 && seen[k] != stamp {
+                            seen[k] = stamp;
+                            queue.push(k as u32);
                         }
                     }
                 }
             }
-            if self.members.len() < self.cfg.min_cells {
+            if members.len() < cfg.min_cells {
                 continue;
             }
             // Integer centroid arithmetic: exact and order-independent.
             let (mut si, mut sj) = (0i64, 0i64);
-            for &m in &self.members {
+            for &m in members.iter() {
                 si += m as i64 % n;
                 sj += m as i64 / n;
             }
-            let k = self.members.len() as i64;
-            let best = *self
-                .members
+            let k = members.len() as i64;
+            let best = *members
                 .iter()
                 .min_by_key(|&&m| {
                     let (mi, mj) = (m as i64 % n, m as i64 / n);
@@ -153,7 +154,7 @@ impl Frontiers {
                 })
                 .expect("component is not empty");
             let (x, y) = geo.center(best as usize);
-            self.list.push(Frontier { cell: best, x, y, size: self.members.len() as u32 });
+            list.push(Frontier { cell: best, x, y, size: members.len() as u32 });
         }
         self.list.sort_by_key(|f| f.cell);
     }

@@ -177,7 +177,7 @@ impl Detector for OnnxDetector {
     }
 
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let fail = |m: String| OracleError::Failed { oracle: self_id(&self.id), message: m };
+        let fail = |m: String| OracleError::Failed { oracle: self.id.clone(), message: m };
         let lb = Letterbox::new(frame.width, frame.height, self.size);
         let s = self.size as usize;
         let input = ort::value::Tensor::from_array(([1usize, 3, s, s], lb.tensor(frame))).map_err(|e| fail(e.to_string()))?;
@@ -199,10 +199,6 @@ impl Detector for OnnxDetector {
             })
             .collect())
     }
-}
-
-fn self_id(id: &str) -> String {
-    id.to_string()
 }
 
 #[cfg(test)]

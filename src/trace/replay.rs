@@ -55,6 +55,29 @@ impl<'t> Answers<'t> {
         })
     }
 
+    /// A detector or segmenter answer: the recorded payload decoded, the recorded failure,
+    /// the live call (fill mode, counted as a miss), or a divergence.
+    fn serve<T: serde::de::DeserializeOwned>(
+        &self,
+        oracle: &str,
+        fields: Value,
+        misses: &mut u32,
+        live: Option<impl FnOnce() -> Result<T, OracleError>>,
+    ) -> Result<T, OracleError> {
+        match self.lookup(&fields) {
+            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
+                .map_err(|e| OracleError::Failed { oracle: format!("{oracle} (replayed)"), message: e.to_string() }),
+            Some(Err(e)) => Err(OracleError::Failed { oracle: format!("{oracle} (recorded)"), message: e }),
+            None => match live {
+                Some(call) => {
+                    *misses += 1;
+                    call()
+                }
+                None => Err(OracleError::Divergence(self.miss(oracle, fields))),
+            },
+        }
+    }
+
     /// The report for a request the trace does not hold: against the closest recorded
     /// request of the same oracle (same step first, then the nearest step).
     fn miss(&self, oracle: &str, fields: Value) -> Box<Divergence> {
@@ -210,18 +233,8 @@ impl Detector for ReplayDetector<'_, '_> {
     }
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
         let fields = detector_fields(&self.id, frame);
-        match self.answers.lookup(&fields) {
-            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
-                .map_err(|e| OracleError::Failed { oracle: "detector (replayed)".into(), message: e.to_string() }),
-            Some(Err(e)) => Err(OracleError::Failed { oracle: "detector (recorded)".into(), message: e }),
-            None => match self.live.as_deref_mut() {
-                Some(live) => {
-                    self.misses += 1;
-                    live.detect(frame)
-                }
-                None => Err(OracleError::Divergence(self.answers.miss("detector", fields))),
-            },
-        }
+        let live = self.live.as_deref_mut().map(|l| move || l.detect(frame));
+        self.answers.serve("detector", fields, &mut self.misses, live)
     }
 }
 
@@ -241,18 +254,8 @@ impl Segmenter for ReplaySegmenter<'_, '_> {
     }
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
         let fields = segmenter_fields(&self.id, frame, bbox);
-        match self.answers.lookup(&fields) {
-            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
-                .map_err(|e| OracleError::Failed { oracle: "segmenter (replayed)".into(), message: e.to_string() }),
-            Some(Err(e)) => Err(OracleError::Failed { oracle: "segmenter (recorded)".into(), message: e }),
-            None => match self.live.as_deref_mut() {
-                Some(live) => {
-                    self.misses += 1;
-                    live.segment(frame, bbox)
-                }
-                None => Err(OracleError::Divergence(self.answers.miss("segmenter", fields))),
-            },
-        }
+        let live = self.live.as_deref_mut().map(|l| move || l.segment(frame, bbox));
+        self.answers.serve("segmenter", fields, &mut self.misses, live)
     }
 }
 
