@@ -194,3 +194,16 @@ fn full_and_no_history_query_the_vlm_every_decision_step() {
         assert!(err.contains("reply="), "replies are visible in the debug log");
     }
 }
+
+#[test]
+fn a_closed_pipe_ends_output_quietly() {
+    // `histnav episodes … | head -1`: the reader goes away; no panic message, no error.
+    let mut child = bin().args(["episodes", "builtin:400@1"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut out = child.stdout.take().unwrap();
+    let mut first = [0u8; 16];
+    std::io::Read::read_exact(&mut out, &mut first).unwrap();
+    drop(out);
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+}

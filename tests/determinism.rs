@@ -6,7 +6,6 @@ use histnav::eval::episodes::generate;
 use histnav::eval::runner::{builtin_env, drive, run_set, RunConfig, SimOracles};
 use histnav::oracle::env::CameraSpec;
 use histnav::oracle::vlm::prompt::Prompts;
-use histnav::oracle::vlm::Vlm;
 use std::sync::Arc;
 
 fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
@@ -19,8 +18,7 @@ fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
     let (mut env, _) = builtin_env(&cfg, spec);
     let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
     let mut hashes = Vec::new();
-    let vlm: Option<&mut dyn Vlm> = if policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
-    let (r, _) = drive(&cfg, &prompts, spec, &mut env, vlm, o.detector.as_mut(), &mut o.segmenter, |rec, _| {
+    let (r, _) = drive(&cfg, &prompts, spec, &mut env, o.borrow(&cfg), |rec, _| {
         hashes.push(rec.hash.clone());
         Ok(())
     })

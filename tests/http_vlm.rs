@@ -60,8 +60,6 @@ impl Drop for Server {
     }
 }
 
-use std::io::Read;
-
 fn ok(content: &str) -> String {
     serde_json::json!({"id": "x", "choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}).to_string()
 }
@@ -203,6 +201,50 @@ fn a_run_recorded_against_the_server_replays_offline() {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["inspect", f.to_str().unwrap()]).output().unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("test-llava") && text.contains("latency     vlm"), "{text}");
+
+    // A changed verification prompt, re-recorded with --mode fill against a server at a new
+    // address: only the requests the trace lacks go to the server.
+    let prompts = dir.join("prompts");
+    std::fs::create_dir_all(&prompts).unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("prompts");
+    std::fs::copy(root.join("action_scores.txt"), prompts.join("action_scores.txt")).unwrap();
+    let verify = std::fs::read_to_string(root.join("verify.txt")).unwrap();
+    std::fs::write(prompts.join("verify.txt"), verify.replace("really", "truly")).unwrap();
+    let fill = |url: Option<&str>, out: &std::path::Path| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"));
+        c.args(["replay", traces.to_str().unwrap(), "--mode", "fill", "--prompts", prompts.to_str().unwrap()]);
+        c.args(["--out", out.to_str().unwrap(), "--vlm-connect-timeout-s", "1", "--vlm-retries", "0"]);
+        if let Some(u) = url {
+            c.args(["--vlm", u, "--vlm-model", "test-llava"]);
+        }
+        c.env("HISTNAV_API_KEY", KEY).output().unwrap()
+    };
+    // The recorded server is gone: fill says so and names it, and writes no claim of success.
+    let o = fill(None, &dir.join("filled-refused"));
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("connection refused"), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = Server::start(|_, body| {
+        let verify = body.contains("Answer yes or no");
+        (200, ok(if verify { "Yes." } else { "- Go forward: 0.6\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.4" }), 0)
+    });
+    let filled = dir.join("filled");
+    let o = fill(Some(&s.url), &filled);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let hits = s.hits.load(Ordering::SeqCst);
+    let verifies = s.bodies.lock().unwrap().iter().filter(|(b, _)| b.contains("truly")).count();
+    assert!(hits > 0 && verifies == hits, "fill sent {hits} requests, {verifies} of them verifications: only misses may go live");
+    drop(s);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args(["replay", filled.to_str().unwrap(), "--prompts", prompts.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "the filled traces replay offline: {}", String::from_utf8_lossy(&o.stdout));
+    // --vlm belongs to fill mode only.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args(["replay", traces.to_str().unwrap(), "--vlm", "http://127.0.0.1:9/v1", "--vlm-model", "m"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
 }
 
 #[test]

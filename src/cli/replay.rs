@@ -13,8 +13,8 @@ use std::sync::Arc;
 pub enum Mode {
     /// Never call a live oracle; a request the trace lacks is a divergence (exit 1).
     Replay,
-    /// Serve what the trace holds, call the (simulated) oracles only for misses, and
-    /// write a new trace with both into --out.
+    /// Serve what the trace holds, call the live oracles only for misses (the VLM the
+    /// trace was recorded with, or --vlm), and write a new trace with both into --out.
     Fill,
 }
 
@@ -34,6 +34,9 @@ pub struct ReplayArgs {
     /// Replay with these prompt templates instead of the recorded ones.
     #[arg(long)]
     pub prompts: Option<PathBuf>,
+    /// Fill mode: where the VLM answers the requests the trace lacks.
+    #[command(flatten)]
+    pub server: super::run::VlmServerArgs,
     /// Worker threads (episodes replay in parallel; output does not depend on this).
     #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, |n| n.get()))]
     pub threads: usize,
@@ -72,6 +75,17 @@ pub fn run(a: ReplayArgs) -> CliResult {
     if a.mode == Mode::Fill && a.out.is_none() {
         return Err(CliError::usage(anyhow::anyhow!("--mode fill writes new traces: give --out DIR")));
     }
+    if a.mode == Mode::Replay && (a.server.vlm.is_some() || a.server.vlm_model.is_some()) {
+        return Err(CliError::usage(anyhow::anyhow!("--vlm and --vlm-model are for --mode fill: replay never calls a live VLM")));
+    }
+    // None: each trace's own VLM; Some(spec): this one for every trace.
+    let vlm_override = match &a.server.vlm {
+        None => None,
+        Some(_) => Some(match a.server.http()? {
+            Some(h) => histnav::eval::runner::VlmSpec::Http(h),
+            None => histnav::eval::runner::VlmSpec::Simulated(Default::default()),
+        }),
+    };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(a.threads.max(1)).build().map_err(CliError::failure)?;
     use rayon::prelude::*;
     let outcomes: Vec<Result<ReplayOutcome, String>> = pool.install(|| {
@@ -81,7 +95,7 @@ pub fn run(a: ReplayArgs) -> CliResult {
                 let t = read_trace(f).map_err(|e| e.to_string())?;
                 match a.mode {
                     Mode::Replay => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
-                    Mode::Fill => fill(&t, prompts.clone(), a.out.as_deref().expect("checked"), f),
+                    Mode::Fill => fill(&t, prompts.clone(), vlm_override.as_ref(), a.out.as_deref().expect("checked"), f),
                 }
             })
             .collect()
@@ -157,13 +171,26 @@ pub fn run(a: ReplayArgs) -> CliResult {
     Ok(())
 }
 
-fn fill(t: &histnav::trace::reader::Trace, prompts: Option<Arc<Prompts>>, out: &Path, file: &Path) -> Result<ReplayOutcome, String> {
+fn fill(
+    t: &histnav::trace::reader::Trace,
+    prompts: Option<Arc<Prompts>>,
+    vlm: Option<&histnav::eval::runner::VlmSpec>,
+    out: &Path,
+    file: &Path,
+) -> Result<ReplayOutcome, String> {
     if t.header.config.sim != "builtin (simulated)" {
         return Err(format!("{}: fill mode needs the live oracles this trace was recorded with ({})", t.path, t.header.config.sim));
     }
     let prompts = prompts.unwrap_or_else(|| Arc::new(t.header.prompts.clone()));
     let dest = out.join(file.file_name().unwrap_or_default());
-    let (result, _, misses) = record_builtin(&t.header.config, &prompts, &t.header.episode, &dest, Some(t)).map_err(|e| e.to_string())?;
+    if dest.exists() && std::fs::canonicalize(&dest).ok() == std::fs::canonicalize(file).ok() {
+        return Err(format!("{}: --out would overwrite the trace being filled; give another directory", t.path));
+    }
+    let mut cfg = t.header.config.clone();
+    if let Some(v) = vlm {
+        cfg.vlm = v.clone();
+    }
+    let (result, _, misses) = record_builtin(&cfg, &prompts, &t.header.episode, &dest, Some(t)).map_err(|e| e.to_string())?;
     eprintln!("{}: {misses} requests answered live, the rest from the trace → {}", t.path, dest.display());
     Ok(ReplayOutcome {
         path: dest.display().to_string(),

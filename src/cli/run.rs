@@ -25,25 +25,8 @@ pub struct RunArgs {
     /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
     #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
     pub resolution: (u32, u32),
-    /// The VLM: `sim` (the simulated VLM, not a real model) or the base URL of an
-    /// OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (key from HISTNAV_API_KEY).
-    #[arg(long, default_value = "sim")]
-    pub vlm: String,
-    /// Model name the server serves (required with a URL), e.g. llava-hf/llava-v1.6-mistral-7b-hf.
-    #[arg(long)]
-    pub vlm_model: Option<String>,
-    /// Total time allowed per VLM request, seconds.
-    #[arg(long, default_value_t = 120.0)]
-    pub vlm_timeout_s: f64,
-    /// Time allowed to connect, seconds.
-    #[arg(long, default_value_t = 5.0)]
-    pub vlm_connect_timeout_s: f64,
-    /// Retries after a 429, a 5xx, a timeout or a connection error.
-    #[arg(long, default_value_t = 4)]
-    pub vlm_retries: u32,
-    /// Most VLM requests in flight at once, across all episodes.
-    #[arg(long, default_value_t = 4)]
-    pub vlm_concurrency: usize,
+    #[command(flatten)]
+    pub server: VlmServerArgs,
     /// Sampling temperature (part of every request key).
     #[arg(long, default_value_t = 0.0)]
     pub vlm_temperature: f32,
@@ -61,6 +44,15 @@ pub struct RunArgs {
     /// with input `images` [1,3,S,S] and output `output` [1,N,85]; needs ORT_DYLIB_PATH).
     #[arg(long, default_value = "sim")]
     pub detector: String,
+    /// The segmenter: `sim` (the simulated segmenter) or `onnx:ENCODER,DECODER` (a Mobile-SAM
+    /// export: encoder input `image` [1,3,S,S]; SAM's decoder signature; see docs/live.md).
+    #[arg(long, default_value = "sim")]
+    pub segmenter: String,
+    /// The point navigator: `geometric` (the planner, default) or `onnx:PATH` (a PointNav
+    /// policy export such as VER: depth, pointgoal, rnn_hidden, prev_action, mask → logits,
+    /// rnn_hidden_out; see docs/live.md).
+    #[arg(long, default_value = "geometric")]
+    pub pointnav: String,
     /// Override the prompt templates with DIR/action_scores.txt and DIR/verify.txt.
     #[arg(long)]
     pub prompts: Option<PathBuf>,
@@ -106,6 +98,85 @@ pub struct RunArgs {
     pub max_steps: u32,
 }
 
+/// Where the VLM answers: the simulated one or a live server (shared by `run` and
+/// `replay --mode fill`).
+#[derive(Args, Debug, Clone)]
+pub struct VlmServerArgs {
+    /// The VLM: `sim` (the simulated VLM, not a real model) or the base URL of an
+    /// OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (key from HISTNAV_API_KEY).
+    /// `run` defaults to `sim`; `replay --mode fill` to the VLM the trace was recorded with.
+    #[arg(long)]
+    pub vlm: Option<String>,
+    /// Model name the server serves (required with a URL), e.g. llava-hf/llava-v1.6-mistral-7b-hf.
+    #[arg(long)]
+    pub vlm_model: Option<String>,
+    /// Total time allowed per VLM request, seconds.
+    #[arg(long, default_value_t = 120.0)]
+    pub vlm_timeout_s: f64,
+    /// Time allowed to connect, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub vlm_connect_timeout_s: f64,
+    /// Retries after a 429, a 5xx, a timeout or a connection error.
+    #[arg(long, default_value_t = 4)]
+    pub vlm_retries: u32,
+    /// Most VLM requests in flight at once, across all episodes.
+    #[arg(long, default_value_t = 4)]
+    pub vlm_concurrency: usize,
+}
+
+impl VlmServerArgs {
+    /// The HTTP client configuration, None for `sim`, or a usage error.
+    pub fn http(&self) -> Result<Option<histnav::oracle::vlm::http::HttpVlmConfig>, CliError> {
+        let url = self.vlm.as_deref().unwrap_or("sim");
+        if url == "sim" {
+            return Ok(None);
+        }
+        if !(url.starts_with("http://") || url.starts_with("https://")) {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--vlm `{url}`: give `sim` (the simulated VLM) or an http(s):// base URL of an OpenAI-compatible server"
+            )));
+        }
+        let model = self
+            .vlm_model
+            .clone()
+            .ok_or_else(|| CliError::usage(anyhow::anyhow!("--vlm {url} needs --vlm-model NAME (the model the server serves)")))?;
+        if !(self.vlm_timeout_s > 0.0 && self.vlm_connect_timeout_s > 0.0) || self.vlm_concurrency == 0 {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--vlm-timeout-s, --vlm-connect-timeout-s and --vlm-concurrency must be positive"
+            )));
+        }
+        let mut h = histnav::oracle::vlm::http::HttpVlmConfig::new(url, &model);
+        h.timeout_ms = (self.vlm_timeout_s * 1000.0) as u64;
+        h.connect_timeout_ms = (self.vlm_connect_timeout_s * 1000.0) as u64;
+        h.retries = self.vlm_retries;
+        h.concurrency = self.vlm_concurrency;
+        Ok(Some(h))
+    }
+}
+
+/// `onnx:PATH[,PATH…]` with exactly `n` existing files, the runtime loadable; None for
+/// `default`.
+pub fn onnx_models(flag: &str, value: &str, default: &str, n: usize) -> Result<Option<Vec<String>>, CliError> {
+    if value == default {
+        return Ok(None);
+    }
+    let form = if n == 1 { "onnx:PATH" } else { "onnx:ENCODER,DECODER" };
+    let Some(rest) = value.strip_prefix("onnx:") else {
+        return Err(CliError::usage(anyhow::anyhow!("{flag} `{value}`: give `{default}` or `{form}`")));
+    };
+    let paths: Vec<String> = rest.split(',').map(str::to_string).collect();
+    if paths.len() != n || paths.iter().any(|p| p.is_empty()) {
+        return Err(CliError::usage(anyhow::anyhow!("{flag} `{value}`: expected {form}")));
+    }
+    for p in &paths {
+        if !std::path::Path::new(p).is_file() {
+            return Err(CliError::usage(anyhow::anyhow!("{flag} {value}: {p}: no such file")));
+        }
+    }
+    histnav::oracle::onnx::environment().map_err(CliError::usage)?;
+    Ok(Some(paths))
+}
+
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum OnVlmErrorArg {
     Stop,
@@ -130,30 +201,7 @@ pub fn run(a: RunArgs) -> CliResult {
     if a.sim != "builtin" {
         return Err(CliError::usage(anyhow::anyhow!("unknown --sim `{}`: only `builtin` (the simulated houses) is available", a.sim)));
     }
-    let http = if a.vlm == "sim" {
-        None
-    } else if a.vlm.starts_with("http://") || a.vlm.starts_with("https://") {
-        let model = a
-            .vlm_model
-            .clone()
-            .ok_or_else(|| CliError::usage(anyhow::anyhow!("--vlm {} needs --vlm-model NAME (the model the server serves)", a.vlm)))?;
-        if !(a.vlm_timeout_s > 0.0 && a.vlm_connect_timeout_s > 0.0) || a.vlm_concurrency == 0 {
-            return Err(CliError::usage(anyhow::anyhow!(
-                "--vlm-timeout-s, --vlm-connect-timeout-s and --vlm-concurrency must be positive"
-            )));
-        }
-        let mut h = histnav::oracle::vlm::http::HttpVlmConfig::new(&a.vlm, &model);
-        h.timeout_ms = (a.vlm_timeout_s * 1000.0) as u64;
-        h.connect_timeout_ms = (a.vlm_connect_timeout_s * 1000.0) as u64;
-        h.retries = a.vlm_retries;
-        h.concurrency = a.vlm_concurrency;
-        Some(h)
-    } else {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "--vlm `{}`: give `sim` (the simulated VLM) or an http(s):// base URL of an OpenAI-compatible server",
-            a.vlm
-        )));
-    };
+    let http = a.server.http()?;
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
     }
@@ -175,17 +223,9 @@ pub fn run(a: RunArgs) -> CliResult {
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
-    let detector_model = match a.detector.as_str() {
-        "sim" => None,
-        d => match d.strip_prefix("onnx:") {
-            Some(p) if std::path::Path::new(p).is_file() => {
-                histnav::oracle::onnx::environment().map_err(CliError::usage)?;
-                Some(p.to_string())
-            }
-            Some(p) => return Err(CliError::usage(anyhow::anyhow!("--detector onnx:{p}: no such file"))),
-            None => return Err(CliError::usage(anyhow::anyhow!("--detector `{d}`: give `sim` or `onnx:PATH`"))),
-        },
-    };
+    let detector_model = onnx_models("--detector", &a.detector, "sim", 1)?.map(|mut p| p.remove(0));
+    let segmenter_model = onnx_models("--segmenter", &a.segmenter, "sim", 2)?.map(|p| [p[0].clone(), p[1].clone()]);
+    let pointnav_model = onnx_models("--pointnav", &a.pointnav, "geometric", 1)?.map(|mut p| p.remove(0));
     let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
     let positions: Vec<usize> = match a.shard {
         Some(s) => s.positions(full_set.episodes.len()),
@@ -213,6 +253,9 @@ pub fn run(a: RunArgs) -> CliResult {
             (None, VlmSpec::Http(_)) => unreachable!("the default is the simulated VLM"),
         }
         cfg.detector_model = detector_model.clone();
+        cfg.segmenter_model = segmenter_model.clone();
+        cfg.agent.learned_pointnav = pointnav_model.is_some();
+        cfg.pointnav_model = pointnav_model.clone();
         cfg.agent.value_map.lambda = a.lambda;
         cfg.agent.value_map.sector_radius_m = a.sector_radius;
         cfg.agent.value_map.sector_width_deg = a.sector_width;

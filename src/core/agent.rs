@@ -20,9 +20,10 @@ use crate::core::history::{self, ActionHistory, FlipFlop};
 use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator};
 use crate::core::obstacle_map::{ObstacleConfig, ObstacleMap};
 use crate::core::value_map::{ValueMap, ValueMapConfig};
-use crate::math::{cos, sin, Pose2, PI};
+use crate::math::{atan2, cos, sin, wrap_angle, Pose2, PI};
 use crate::oracle::detector::Detection;
-use crate::oracle::env::{CameraSpec, Observation};
+use crate::oracle::env::{CameraSpec, Frame, Observation};
+use crate::oracle::pointnav::{PointNavPolicy, PointNavRequest};
 use crate::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus, Scores};
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{SamplingParams, VlmError, VlmReply, VlmRequest, VlmTask};
@@ -97,6 +98,10 @@ pub struct AgentConfig {
     /// What a failed VLM call does: stop the episode (default) or skip that query.
     #[serde(default, skip_serializing_if = "OnVlmError::is_stop")]
     pub on_vlm_error: OnVlmError,
+    /// Navigate with the learned PointNav policy oracle (`--pointnav onnx:PATH`, the
+    /// paper's VER) instead of the geometric navigator.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub learned_pointnav: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -129,6 +134,7 @@ impl Default for AgentConfig {
             value_tie: 0.02,
             sampling: SamplingParams::default(),
             on_vlm_error: OnVlmError::Stop,
+            learned_pointnav: false,
         }
     }
 }
@@ -191,6 +197,18 @@ pub enum AgentError {
 /// Steps before an object whose verification was unparseable is asked about again.
 const UNSURE_RETRY_STEPS: u32 = 10;
 
+/// The learned policy's recurrent state, held here so the policy itself stays stateless
+/// (and a recorded answer carries everything the next request needs).
+#[derive(Default)]
+struct LearnedNavState {
+    hidden: Vec<f32>,
+    prev: Option<Action>,
+    goal: Option<(f64, f64)>,
+}
+
+/// A goal this far from the last one starts the policy afresh (VLFM resets VER likewise).
+const LEARNED_GOAL_RESET_M: f64 = 0.1;
+
 struct ApproachState {
     points: Vec<(f64, f64)>,
     centroid: (f64, f64),
@@ -239,6 +257,7 @@ pub struct Agent {
     unsure: Vec<((f64, f64), u32)>,
     exhausted: Vec<(f64, f64)>,
     approach: Option<ApproachState>,
+    learned: LearnedNavState,
     log: ChangeLog,
     hash: [u8; 32],
     step: u32,
@@ -277,6 +296,7 @@ impl Agent {
             unsure: Vec::new(),
             exhausted: Vec::new(),
             approach: None,
+            learned: LearnedNavState::default(),
             log: ChangeLog::default(),
             hash,
             step: 0,
@@ -484,16 +504,17 @@ impl Agent {
                 self.enter_exploration();
             }
         }
+        let pn = &mut oracles.pointnav;
         let action = match self.phase {
             Phase::Initialization => Action::TurnLeft,
-            Phase::GoalNavigation => match self.approach_action(&mut goal) {
+            Phase::GoalNavigation => match self.approach_action(frame, pn, &mut goal).map_err(oerr)? {
                 Some(a) => a,
                 None => {
                     self.enter_exploration();
-                    self.explore_action(step, &mut goal, &mut frontier, &mut fallback)
+                    self.explore_action(step, frame, pn, &mut goal, &mut frontier, &mut fallback).map_err(oerr)?
                 }
             },
-            Phase::Exploration => self.explore_action(step, &mut goal, &mut frontier, &mut fallback),
+            Phase::Exploration => self.explore_action(step, frame, pn, &mut goal, &mut frontier, &mut fallback).map_err(oerr)?,
             Phase::Done => Action::Stop,
         };
         if action == Action::Stop {
@@ -625,10 +646,12 @@ impl Agent {
     fn explore_action(
         &mut self,
         step: u32,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
         goal: &mut Option<[f64; 2]>,
         frontier: &mut Option<u32>,
         fallback: &mut Option<FallbackEvent>,
-    ) -> Action {
+    ) -> Result<Action, OracleError> {
         for _attempt in 0..4 {
             let mut choice = self.choose_frontier();
             // Commitment after a flip-flop: keep the current target while it exists.
@@ -642,7 +665,7 @@ impl Agent {
                 }
             }
             let Some((cell, (gx, gy))) = choice else {
-                return Action::Stop;
+                return Ok(Action::Stop);
             };
             let flip_flop = self.cfg.policy.uses_history() && self.flip.observe(cell);
             if flip_flop {
@@ -651,7 +674,7 @@ impl Agent {
             self.current = Some(cell);
             *goal = Some([gx, gy]);
             *frontier = Some(cell);
-            let nav = self.navigator.step(&self.map, &mut self.planner, &self.pose, (gx, gy));
+            let nav = self.navigate(frame, pn, (gx, gy))?;
             let action = match nav {
                 NavOutcome::Act { action } => action,
                 NavOutcome::Reached | NavOutcome::Unreachable => {
@@ -672,24 +695,76 @@ impl Agent {
                 if let Some(rule) = rule {
                     if check.fallback == Some(Action::MoveForward) && action != Action::MoveForward && self.forward_is_valid() {
                         *fallback = Some(FallbackEvent { rule: rule.into(), reason, replaced: action });
-                        return Action::MoveForward;
+                        return Ok(Action::MoveForward);
                     }
                 }
             }
-            return action;
+            return Ok(action);
         }
-        Action::TurnLeft
+        Ok(Action::TurnLeft)
+    }
+
+    /// One navigator decision toward `goal`: the geometric navigator, or with
+    /// `learned_pointnav` the policy oracle. Whether the goal is reached or reachable is
+    /// judged on the map either way; a policy's stop counts as reached.
+    fn navigate(
+        &mut self,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
+        goal: (f64, f64),
+    ) -> Result<NavOutcome, OracleError> {
+        if !self.cfg.learned_pointnav {
+            return Ok(self.navigator.step(&self.map, &mut self.planner, &self.pose, goal));
+        }
+        let policy = pn
+            .as_deref_mut()
+            .ok_or_else(|| OracleError::Unavailable("the agent is configured for a learned PointNav policy, but none was given".into()))?;
+        let (dx, dy) = (goal.0 - self.pose.x, goal.1 - self.pose.y);
+        let rho = (dx * dx + dy * dy).sqrt();
+        if rho <= self.cfg.navigator.goal_tolerance_m {
+            return Ok(NavOutcome::Reached);
+        }
+        let reachable = self.map.geo.cell(goal.0, goal.1).is_some_and(|c| self.planner.cost_m(c, self.map.geo.cell_m).is_some());
+        if !reachable {
+            return Ok(NavOutcome::Unreachable);
+        }
+        let st = &mut self.learned;
+        if st.goal.is_none_or(|g| dist2(g, goal) > LEARNED_GOAL_RESET_M * LEARNED_GOAL_RESET_M) {
+            *st = LearnedNavState { goal: Some(goal), ..Default::default() };
+        }
+        let theta = wrap_angle(atan2(dy, dx) - self.pose.yaw);
+        let req = PointNavRequest {
+            frame,
+            rho: rho as f32,
+            theta: theta as f32,
+            hidden: &st.hidden,
+            prev_action: st.prev.unwrap_or(Action::Stop),
+            not_done: st.prev.is_some(),
+        };
+        let answer = policy.act(&req)?;
+        if answer.action == Action::Stop {
+            *st = LearnedNavState::default();
+            return Ok(NavOutcome::Reached);
+        }
+        st.hidden = answer.hidden;
+        st.prev = Some(answer.action);
+        Ok(NavOutcome::Act { action: answer.action })
     }
 
     /// The approach action, or None to give up on this object.
-    fn approach_action(&mut self, goal: &mut Option<[f64; 2]>) -> Option<Action> {
+    fn approach_action(
+        &mut self,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
+        goal: &mut Option<[f64; 2]>,
+    ) -> Result<Option<Action>, OracleError> {
         let step = self.step;
         let cfg = self.cfg.approach;
         let (x, y) = (self.pose.x, self.pose.y);
-        let st = self.approach.as_mut()?;
+        let Some(st) = self.approach.as_mut() else { return Ok(None) };
         let d = approach::distance_to(&st.points, x, y);
         if d <= cfg.stop_m {
-            return Some(Action::Stop);
+            return Ok(Some(Action::Stop));
         }
         let give_up = |agent: &mut Agent| {
             if let Some(st) = agent.approach.take() {
@@ -698,19 +773,21 @@ impl Agent {
             None
         };
         if step.saturating_sub(st.started) > cfg.max_steps {
-            return give_up(self);
+            return Ok(give_up(self));
         }
         loop {
-            let st = self.approach.as_mut()?;
+            let Some(st) = self.approach.as_mut() else { return Ok(None) };
             let Some(&wp) = st.waypoints.get(st.next) else {
                 // Every waypoint visited: inside the success radius by our estimate → stop.
-                return if d <= 1.0 { Some(Action::Stop) } else { give_up(self) };
+                return Ok(if d <= 1.0 { Some(Action::Stop) } else { give_up(self) });
             };
             *goal = Some([wp.0, wp.1]);
-            match self.navigator.step(&self.map, &mut self.planner, &self.pose, wp) {
-                NavOutcome::Act { action } => return Some(action),
+            match self.navigate(frame, pn, wp)? {
+                NavOutcome::Act { action } => return Ok(Some(action)),
                 NavOutcome::Reached | NavOutcome::Unreachable => {
-                    self.approach.as_mut()?.next += 1;
+                    if let Some(st) = self.approach.as_mut() {
+                        st.next += 1;
+                    }
                 }
             }
         }

@@ -11,15 +11,17 @@ use crate::eval::metrics::{summarize, EpisodeMetrics, Summary};
 use crate::math::Pose2;
 use crate::oracle::detector::{Detector, SimDetectorConfig, SimulatedDetector};
 use crate::oracle::env::{CameraSpec, Env, EnvError};
+use crate::oracle::pointnav::PointNavPolicy;
 use crate::oracle::segmenter::{Segmenter, SimulatedSegmenter};
 use crate::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use crate::oracle::vlm::parse::ParseStatus;
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::sim::{SimVlmConfig, SimulatedVlm};
 use crate::oracle::vlm::Vlm;
-use crate::oracle::Oracles;
+use crate::oracle::{OracleError, Oracles};
 use crate::sim::{BuiltinEnv, OdometryNoise, Scene};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::sync::Arc;
 
 /// Which VLM answers the prompts.
@@ -44,6 +46,14 @@ pub struct RunConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detector_model: Option<String>,
     pub segmenter_boundary_flip: f64,
+    /// `--segmenter onnx:ENCODER,DECODER`: a Mobile-SAM export instead of the simulated
+    /// segmenter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmenter_model: Option<[String; 2]>,
+    /// `--pointnav onnx:PATH`: a PointNav policy export (VER); `agent.learned_pointnav`
+    /// is then set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pointnav_model: Option<String>,
     pub odometry_noise: OdometryNoise,
     pub max_steps: u32,
     pub seed: u64,
@@ -64,6 +74,8 @@ impl RunConfig {
             detector: SimDetectorConfig::default(),
             detector_model: None,
             segmenter_boundary_flip: 0.25,
+            segmenter_model: None,
+            pointnav_model: None,
             odometry_noise: OdometryNoise::default(),
             max_steps: crate::core::action::MAX_STEPS,
             seed,
@@ -161,37 +173,49 @@ fn in_flight() -> Arc<InFlight> {
     Arc::clone(SHARED.get_or_init(|| Arc::new(InFlight::default())))
 }
 
-/// The oracles of an episode: the configured VLM, the simulated detector and segmenter.
+/// The oracles of an episode, as configured: the VLM (simulated or HTTP), the detector
+/// and segmenter (simulated or ONNX), and the learned PointNav policy when there is one.
 pub struct SimOracles {
     pub vlm: Box<dyn Vlm>,
     pub detector: Box<dyn Detector>,
-    pub segmenter: SimulatedSegmenter,
+    pub segmenter: Box<dyn Segmenter>,
+    pub pointnav: Option<Box<dyn PointNavPolicy>>,
 }
 
 impl SimOracles {
     pub fn new(cfg: &RunConfig, episode_id: &str) -> Result<Self, RunError> {
         let seed = |label: &str| component_seed(cfg, episode_id, label);
+        let fail = |e: OracleError| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } };
         let vlm: Box<dyn Vlm> = match &cfg.vlm {
             VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed("vlm"), ..*vcfg })),
             VlmSpec::Http(h) => {
                 let key = std::env::var(crate::oracle::vlm::http::API_KEY_ENV).ok().filter(|k| !k.is_empty());
-                Box::new(
-                    HttpVlm::new(h.clone(), key, seed("vlm-retry"), in_flight())
-                        .map_err(|e| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e.into() } })?,
-                )
+                Box::new(HttpVlm::new(h.clone(), key, seed("vlm-retry"), in_flight()).map_err(|e| fail(e.into()))?)
             }
         };
-        Ok(SimOracles {
-            vlm,
-            detector: match &cfg.detector_model {
-                None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } }),
-                Some(path) => Box::new(
-                    crate::oracle::onnx::OnnxDetector::load(std::path::Path::new(path))
-                        .map_err(|e| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } })?,
-                ),
-            },
-            segmenter: SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") },
-        })
+        let detector: Box<dyn Detector> = match &cfg.detector_model {
+            None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } }),
+            Some(path) => Box::new(crate::oracle::onnx::OnnxDetector::load(Path::new(path)).map_err(fail)?),
+        };
+        let segmenter: Box<dyn Segmenter> = match &cfg.segmenter_model {
+            None => Box::new(SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") }),
+            Some([enc, dec]) => Box::new(crate::oracle::onnx::OnnxSegmenter::load(Path::new(enc), Path::new(dec)).map_err(fail)?),
+        };
+        let pointnav: Option<Box<dyn PointNavPolicy>> = match &cfg.pointnav_model {
+            None => None,
+            Some(path) => Some(Box::new(crate::oracle::onnx::OnnxPointNav::load(Path::new(path)).map_err(fail)?)),
+        };
+        Ok(SimOracles { vlm, detector, segmenter, pointnav })
+    }
+
+    /// The oracles as one agent borrows them (no VLM for a policy that uses none).
+    pub fn borrow(&mut self, cfg: &RunConfig) -> Oracles<'_> {
+        Oracles {
+            vlm: if cfg.agent.policy.uses_vlm() { Some(self.vlm.as_mut()) } else { None },
+            detector: self.detector.as_mut(),
+            segmenter: self.segmenter.as_mut(),
+            pointnav: self.pointnav.as_deref_mut().map(|p| p as &mut dyn PointNavPolicy),
+        }
     }
 }
 
@@ -214,19 +238,16 @@ pub fn builtin_env(cfg: &RunConfig, spec: &EpisodeSpec) -> (BuiltinEnv, Arc<Scen
 
 /// Runs one episode through any environment and oracles; `on_step` sees every record.
 #[allow(clippy::too_many_arguments)]
-pub fn drive<'a>(
+pub fn drive(
     cfg: &RunConfig,
     prompts: &Arc<Prompts>,
     spec: &EpisodeSpec,
     env: &mut dyn Env,
-    vlm: Option<&'a mut dyn Vlm>,
-    detector: &'a mut dyn Detector,
-    segmenter: &'a mut dyn Segmenter,
+    mut oracles: Oracles<'_>,
     mut on_step: impl FnMut(&StepRecord, Pose2) -> Result<(), RunError>,
 ) -> Result<(EpisodeResult, Agent), RunError> {
     let id = spec.id.clone();
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
-    let mut oracles = Oracles { vlm, detector, segmenter };
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     loop {
@@ -281,8 +302,7 @@ pub fn run_builtin_episode(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &Episo
     let (mut env, scene) = builtin_env(cfg, spec);
     let mut o = SimOracles::new(cfg, &spec.id)?;
     let mut path = vec![spec.start];
-    let vlm: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(o.vlm.as_mut()) } else { None };
-    let (result, agent) = drive(cfg, prompts, spec, &mut env, vlm, o.detector.as_mut(), &mut o.segmenter, |_, p| {
+    let (result, agent) = drive(cfg, prompts, spec, &mut env, o.borrow(cfg), |_, p| {
         path.push(p);
         Ok(())
     })?;

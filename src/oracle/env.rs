@@ -63,11 +63,13 @@ pub struct Frame {
     pub semantic: Option<Vec<u32>>,
     #[serde(skip)]
     rgb_sha: OnceLock<[u8; 32]>,
+    #[serde(skip)]
+    depth_sha: OnceLock<[u8; 32]>,
 }
 
 impl Frame {
     pub fn new(width: u32, height: u32, rgb: Vec<u8>, depth: Vec<f32>, semantic: Option<Vec<u32>>) -> Self {
-        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new() }
+        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new() }
     }
     pub fn blank(width: u32, height: u32) -> Self {
         let n = width as usize * height as usize;
@@ -88,9 +90,24 @@ impl Frame {
     pub fn rgb_sha256_hex(&self) -> String {
         hex::encode(self.rgb_sha256())
     }
-    /// Resets the cached pixel hash after the pixels were rewritten in place.
+    /// sha256 of the raw depth (f32 little-endian, with the size in front): the input part
+    /// of a PointNav policy's request key. Computed once per frame.
+    pub fn depth_sha256_hex(&self) -> String {
+        hex::encode(self.depth_sha.get_or_init(|| {
+            use sha2::Digest;
+            let mut h = sha2::Sha256::new();
+            h.update(self.width.to_le_bytes());
+            h.update(self.height.to_le_bytes());
+            for d in &self.depth {
+                h.update(d.to_le_bytes());
+            }
+            h.finalize().into()
+        }))
+    }
+    /// Resets the cached pixel hashes after the pixels were rewritten in place.
     pub fn invalidate(&mut self) {
         self.rgb_sha = OnceLock::new();
+        self.depth_sha = OnceLock::new();
     }
 }
 

@@ -1,11 +1,12 @@
 //! The oracle boundary (DESIGN.md §1): every nondeterministic or expensive answer the
 //! agent depends on crosses one of these traits — [`env::Env`], [`vlm::Vlm`],
-//! [`detector::Detector`], [`segmenter::Segmenter`]. Live implementations, simulated ones
+//! [`detector::Detector`], [`segmenter::Segmenter`], [`pointnav::PointNavPolicy`]. Live implementations, simulated ones
 //! and trace replayers implement the same traits; the agent core cannot tell them apart.
 
 pub mod detector;
 pub mod env;
 pub mod onnx;
+pub mod pointnav;
 pub mod segmenter;
 pub mod vlm;
 
@@ -22,9 +23,11 @@ pub enum OracleError {
     Divergence(Box<crate::trace::Divergence>),
 }
 
-/// The oracles an agent step may consult. The VLM is absent for the FBE baseline.
+/// The oracles an agent step may consult. The VLM is absent for the FBE baseline; the
+/// PointNav policy is present only when the agent is configured for a learned one.
 pub struct Oracles<'a> {
     pub vlm: Option<&'a mut dyn vlm::Vlm>,
     pub detector: &'a mut dyn detector::Detector,
     pub segmenter: &'a mut dyn segmenter::Segmenter,
+    pub pointnav: Option<&'a mut dyn pointnav::PointNavPolicy>,
 }

@@ -13,6 +13,7 @@ use serde_json::{json, Map, Value};
 pub const VLM_ORACLE_VERSION: u32 = 1;
 pub const DETECTOR_ORACLE_VERSION: u32 = 1;
 pub const SEGMENTER_ORACLE_VERSION: u32 = 1;
+pub const POINTNAV_ORACLE_VERSION: u32 = 1;
 
 /// The request's determining fields as a sorted map.
 pub fn vlm_fields(req: &VlmRequest) -> Value {
@@ -50,6 +51,22 @@ pub fn segmenter_fields(model: &str, frame: &Frame, bbox: [f32; 4]) -> Value {
         "model": model,
         "oracle": "segmenter",
         "oracle_version": SEGMENTER_ORACLE_VERSION,
+    })
+}
+
+/// A PointNav policy request: the depth image, the polar goal, the recurrent state (by
+/// hash: it is the previous answer's, which the trace holds), the previous action.
+pub fn pointnav_fields(model: &str, req: &crate::oracle::pointnav::PointNavRequest<'_>) -> Value {
+    json!({
+        "depth_sha256": req.frame.depth_sha256_hex(),
+        "goal": [req.rho, req.theta],
+        "hidden_sha256": crate::oracle::pointnav::hidden_sha256_hex(req.hidden),
+        "key_schema": KEY_SCHEMA,
+        "model": model,
+        "not_done": req.not_done,
+        "oracle": "pointnav",
+        "oracle_version": POINTNAV_ORACLE_VERSION,
+        "prev_action": req.prev_action,
     })
 }
 

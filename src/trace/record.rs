@@ -9,10 +9,11 @@ use crate::core::action::Action;
 use crate::math::Pose2;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use crate::oracle::OracleError;
-use crate::trace::key::{detector_fields, key_of, segmenter_fields, vlm_fields};
+use crate::trace::key::{detector_fields, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::trace::schema::OracleMsg;
 use crate::trace::writer::TraceWriter;
 use crate::trace::TraceError;
@@ -163,6 +164,28 @@ impl Segmenter for RecordingSegmenter<'_, '_> {
             Err(e) => Err(e.to_string()),
         };
         self.rec.exchange("segmenter", segmenter_fields(self.inner.id(), frame, bbox), resp, us);
+        r
+    }
+}
+
+pub struct RecordingPointNav<'r, 'p> {
+    pub inner: &'p mut dyn PointNavPolicy,
+    pub rec: &'r Recorder,
+}
+
+impl PointNavPolicy for RecordingPointNav<'_, '_> {
+    fn id(&self) -> &str {
+        self.inner.id()
+    }
+    fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
+        let t = Instant::now();
+        let r = self.inner.act(req);
+        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
+        let resp = match &r {
+            Ok(a) => Ok(("pointnav_msgpack", rmp_serde::to_vec_named(a).unwrap_or_default())),
+            Err(e) => Err(e.to_string()),
+        };
+        self.rec.exchange("pointnav", pointnav_fields(self.inner.id(), req), resp, us);
         r
     }
 }

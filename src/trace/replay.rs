@@ -13,13 +13,14 @@ use crate::eval::runner::{builtin_env, component_seed, drive, Artifacts, Episode
 use crate::math::Pose2;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
-use crate::oracle::OracleError;
-use crate::trace::key::{detector_fields, diff, key_of, segmenter_fields, vlm_fields};
+use crate::oracle::{OracleError, Oracles};
+use crate::trace::key::{detector_fields, diff, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::trace::reader::Trace;
-use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingSegmenter, RecordingVlm};
+use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingPointNav, RecordingSegmenter, RecordingVlm};
 use crate::trace::schema::{Footer, Header, OracleMsg};
 use crate::trace::writer::TraceWriter;
 use crate::trace::{Divergence, TraceError, FORMAT_VERSION, KEY_SCHEMA};
@@ -259,6 +260,27 @@ impl Segmenter for ReplaySegmenter<'_, '_> {
     }
 }
 
+pub struct ReplayPointNav<'t, 'l> {
+    pub answers: &'t Answers<'t>,
+    pub live: Option<&'l mut dyn PointNavPolicy>,
+    pub id: String,
+    pub misses: u32,
+}
+
+impl PointNavPolicy for ReplayPointNav<'_, '_> {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        self.live.as_ref().is_none_or(|l| l.is_simulated())
+    }
+    fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
+        let fields = pointnav_fields(&self.id, req);
+        let live = self.live.as_deref_mut().map(|l| move || l.act(req));
+        self.answers.serve("pointnav", fields, &mut self.misses, live)
+    }
+}
+
 /// What replaying one trace showed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReplayOutcome {
@@ -329,11 +351,17 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
         id: recorded_model(trace, "segmenter", crate::oracle::segmenter::SIM_SEGMENTER_ID),
         misses: 0,
     };
+    let mut pn = ReplayPointNav { answers: &answers, live: None, id: recorded_model(trace, "pointnav", "none-recorded"), misses: 0 };
     let recorded_hash = trace.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default();
     let mut i = 0usize;
     let mut last_hash = String::new();
-    let vlm_dyn: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None };
-    let r = drive(cfg, &prompts, spec, &mut env, vlm_dyn, &mut det, &mut seg, |rec, _| {
+    let oracles = Oracles {
+        vlm: if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None },
+        detector: &mut det,
+        segmenter: &mut seg,
+        pointnav: if cfg.agent.learned_pointnav { Some(&mut pn) } else { None },
+    };
+    let r = drive(cfg, &prompts, spec, &mut env, oracles, |rec, _| {
         let recorded = trace.steps.get(i);
         i += 1;
         last_hash = rec.hash.clone();
@@ -416,38 +444,55 @@ pub fn record_builtin(
     let mut true_path = vec![spec.start];
     let mut env = RecordingEnv { inner: env, rec: &rec };
     let mut o = SimOracles::new(cfg, &spec.id)?;
-    let vlm_model = o.vlm.model().to_string();
-    let det_id = o.detector.id().to_string();
     let step = AtomicU32::new(0);
     let answers = old.map(|t| Answers::new(t, &step));
     // Fill mode serves recorded answers first; plain recording calls live directly.
-    let (mut fv, mut fd, mut fs) = (None, None, None);
-    let (vlm_inner, det_inner, seg_inner): (&mut dyn Vlm, &mut dyn Detector, &mut dyn Segmenter) = match &answers {
-        Some(a) => (
-            fv.insert(ReplayVlm { answers: a, live: Some(o.vlm.as_mut()), model: vlm_model, misses: 0 }),
-            fd.insert(ReplayDetector { answers: a, live: Some(o.detector.as_mut()), id: det_id, misses: 0 }),
-            fs.insert(ReplaySegmenter {
-                answers: a,
-                live: Some(&mut o.segmenter),
-                id: crate::oracle::segmenter::SIM_SEGMENTER_ID.into(),
-                misses: 0,
-            }),
-        ),
-        None => (o.vlm.as_mut(), o.detector.as_mut(), &mut o.segmenter),
+    let (mut fv, mut fd, mut fs, mut fp) = (None, None, None, None);
+    let (vlm_inner, det_inner, seg_inner, pn_inner): (
+        &mut dyn Vlm,
+        &mut dyn Detector,
+        &mut dyn Segmenter,
+        Option<&mut dyn PointNavPolicy>,
+    ) = match &answers {
+        Some(a) => {
+            let (vlm_model, det_id, seg_id) = (o.vlm.model().to_string(), o.detector.id().to_string(), o.segmenter.id().to_string());
+            let pn = o.pointnav.as_deref_mut().map(|live| {
+                let id = live.id().to_string();
+                fp.insert(ReplayPointNav { answers: a, live: Some(live), id, misses: 0 }) as &mut dyn PointNavPolicy
+            });
+            (
+                fv.insert(ReplayVlm { answers: a, live: Some(o.vlm.as_mut()), model: vlm_model, misses: 0 }),
+                fd.insert(ReplayDetector { answers: a, live: Some(o.detector.as_mut()), id: det_id, misses: 0 }),
+                fs.insert(ReplaySegmenter { answers: a, live: Some(o.segmenter.as_mut()), id: seg_id, misses: 0 }),
+                pn,
+            )
+        }
+        None => {
+            (o.vlm.as_mut(), o.detector.as_mut(), o.segmenter.as_mut(), o.pointnav.as_deref_mut().map(|p| p as &mut dyn PointNavPolicy))
+        }
     };
     let mut vlm = RecordingVlm { inner: vlm_inner, rec: &rec };
     let mut det = RecordingDetector { inner: det_inner, rec: &rec };
     let mut seg = RecordingSegmenter { inner: seg_inner, rec: &rec };
-    let vlm_dyn: Option<&mut dyn Vlm> = if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None };
-    let r = drive(cfg, prompts, spec, &mut env, vlm_dyn, &mut det, &mut seg, |s, p| {
+    let mut pn = pn_inner.map(|inner| RecordingPointNav { inner, rec: &rec });
+    let oracles = Oracles {
+        vlm: if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None },
+        detector: &mut det,
+        segmenter: &mut seg,
+        pointnav: pn.as_mut().map(|p| p as &mut dyn PointNavPolicy),
+    };
+    let r = drive(cfg, prompts, spec, &mut env, oracles, |s, p| {
         true_path.push(p);
         rec.write(|w| w.step_record(s));
         Ok(())
     });
     let measures = env.measures();
     true_path.push(env.true_pose());
-    drop((vlm, det, seg, env));
-    let misses = fv.as_ref().map_or(0, |v| v.misses) + fd.as_ref().map_or(0, |v| v.misses) + fs.as_ref().map_or(0, |v| v.misses);
+    drop((vlm, det, seg, pn, env));
+    let misses = fv.as_ref().map_or(0, |v| v.misses)
+        + fd.as_ref().map_or(0, |v| v.misses)
+        + fs.as_ref().map_or(0, |v| v.misses)
+        + fp.as_ref().map_or(0, |v| v.misses);
     let (writer, write_error) = rec.into_writer();
     let footer = match &r {
         Ok((result, agent)) => Footer {

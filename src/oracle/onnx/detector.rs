@@ -1,34 +1,14 @@
-//! ONNX models through ONNX Runtime (`ort`, `load-dynamic`: the library comes from the
-//! `onnxruntime` wheel on PyPI, found through `ORT_DYLIB_PATH`; nothing is downloaded).
-//!
-//! Here: the YOLO-family COCO detector (`--detector onnx:PATH`) behind the [`Detector`]
-//! trait — letterbox to the model's square input, confidence filtering, class-aware NMS,
-//! boxes back to frame coordinates, COCO classes mapped onto the six target categories.
-//! The pre/post-processing is pure and unit-tested on its own. One ONNX Runtime environment
-//! per process (a second one is not allowed), shared through a `OnceLock`.
+//! The YOLO-family COCO detector (`--detector onnx:PATH`) behind the [`Detector`] trait:
+//! letterbox to the model's square input, confidence filtering, class-aware NMS, boxes back
+//! to frame coordinates, COCO classes mapped onto the six target categories.
 
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::Frame;
+use crate::oracle::onnx::{failure, input_shape, load};
 use crate::oracle::OracleError;
 use crate::sim::category::Category;
 use std::path::Path;
-use std::sync::{Arc, OnceLock};
-
-/// The process's ONNX Runtime environment, or why there is none.
-pub fn environment() -> Result<&'static ort::environment::Environment, OracleError> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
-    ENV.get_or_init(|| {
-        let path = std::env::var("ORT_DYLIB_PATH").map_err(|_| {
-            "ONNX Runtime not found: set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (pip install onnxruntime==1.31.1; the file is in site-packages/onnxruntime/capi/)".to_string()
-        })?;
-        if !Path::new(&path).is_file() {
-            return Err(format!("ORT_DYLIB_PATH={path}: no such file"));
-        }
-        ort::init_from(&path).map_err(|e| format!("cannot load ONNX Runtime from {path}: {e}"))?.build().map_err(|e| format!("ONNX Runtime environment: {e}"))
-    })
-    .as_ref()
-    .map_err(|e| OracleError::Unavailable(e.clone()))
-}
+use std::sync::Arc;
 
 /// How a frame was fitted into the model's square input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -151,23 +131,13 @@ pub struct OnnxDetector {
 impl OnnxDetector {
     /// Loads a YOLO export with input `images` [1, 3, S, S] and output `output` [1, N, 85].
     pub fn load(path: &Path) -> Result<Self, OracleError> {
-        let env = environment()?;
-        let fail = |m: String| OracleError::Failed { oracle: format!("detector {}", path.display()), message: m };
-        let session = ort::session::Session::builder(env)
-            .map_err(|e| fail(e.to_string()))?
-            .with_intra_threads(1)
-            .map_err(|e| fail(e.to_string()))?
-            .commit_from_file(path)
-            .map_err(|e| fail(e.to_string()))?;
-        let size = session
-            .inputs()
-            .first()
-            .and_then(|i| i.dtype().tensor_shape().and_then(|s| s.get(2).copied()))
-            .filter(|&s| s > 0)
-            .ok_or_else(|| fail("the model's first input is not [1, 3, S, S]".into()))? as u32;
-        let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-        let id = format!("onnx-detector/{}", &crate::math::sha256_hex(&bytes)[..16]);
-        Ok(OnnxDetector { session, id, size, min_score: 0.25, max_iou: 0.45 })
+        let m = load("detector", path)?;
+        let shape = input_shape(&m, "images", "detector", path)?;
+        let size = match shape[..] {
+            [_, 3, h, w] if h > 0 && h == w => h as u32,
+            _ => return Err(failure("detector", path, format!("input `images` is {shape:?}, not [1, 3, S, S]"))),
+        };
+        Ok(OnnxDetector { session: m.session, id: format!("onnx-detector/{}", m.sha16), size, min_score: 0.25, max_iou: 0.45 })
     }
 }
 

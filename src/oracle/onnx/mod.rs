@@ -1,0 +1,75 @@
+//! ONNX models through ONNX Runtime (`ort`, `load-dynamic`: the library comes from the
+//! `onnxruntime` wheel on PyPI, found through `ORT_DYLIB_PATH`; nothing is downloaded).
+//!
+//! Three models, each behind its oracle trait and recorded like every other oracle:
+//! - [`detector`]: a YOLO-family COCO detector (`--detector onnx:PATH`);
+//! - [`segmenter`]: Mobile-SAM, image encoder + box-prompted mask decoder
+//!   (`--segmenter onnx:ENCODER,DECODER`);
+//! - [`pointnav`]: a PointNav policy such as VER (`--pointnav onnx:PATH`).
+//!
+//! Each module keeps its pre- and post-processing in pure functions with unit tests of
+//! their own; the sessions only move tensors. One ONNX Runtime environment per process (a
+//! second one is not allowed), shared through a `OnceLock`; every session runs on one intra-op
+//! thread, so episodes in parallel do not oversubscribe the cores.
+
+pub mod detector;
+pub mod pointnav;
+pub mod segmenter;
+
+pub use detector::{coco_category, decode, iou, nms, Candidate, Letterbox, OnnxDetector};
+pub use pointnav::OnnxPointNav;
+pub use segmenter::OnnxSegmenter;
+
+use crate::oracle::OracleError;
+use std::path::Path;
+use std::sync::OnceLock;
+
+/// The process's ONNX Runtime environment, or why there is none.
+pub fn environment() -> Result<&'static ort::environment::Environment, OracleError> {
+    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+    ENV.get_or_init(|| {
+        let path = std::env::var("ORT_DYLIB_PATH").map_err(|_| {
+            "ONNX Runtime not found: set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (pip install onnxruntime==1.31.1; the file is in site-packages/onnxruntime/capi/)".to_string()
+        })?;
+        if !Path::new(&path).is_file() {
+            return Err(format!("ORT_DYLIB_PATH={path}: no such file"));
+        }
+        ort::init_from(&path).map_err(|e| format!("cannot load ONNX Runtime from {path}: {e}"))?.build().map_err(|e| format!("ONNX Runtime environment: {e}"))
+    })
+    .as_ref()
+    .map_err(|e| OracleError::Unavailable(e.clone()))
+}
+
+/// A loaded model: its session and the first 16 hex digits of the file's sha256 (the model
+/// part of every request key, so a different export never answers from an old trace).
+pub(crate) struct Model {
+    pub session: ort::session::Session,
+    pub sha16: String,
+}
+
+/// The failure of a model named by its role and file.
+pub(crate) fn failure(role: &str, path: &Path, message: impl std::fmt::Display) -> OracleError {
+    OracleError::Failed { oracle: format!("{role} {}", path.display()), message: message.to_string() }
+}
+
+pub(crate) fn load(role: &str, path: &Path) -> Result<Model, OracleError> {
+    let env = environment()?;
+    let bytes = std::fs::read(path).map_err(|e| failure(role, path, e))?;
+    let session = ort::session::Session::builder(env)
+        .map_err(|e| failure(role, path, e))?
+        .with_intra_threads(1)
+        .map_err(|e| failure(role, path, e))?
+        .commit_from_memory(&bytes)
+        .map_err(|e| failure(role, path, e))?;
+    Ok(Model { session, sha16: crate::math::sha256_hex(&bytes)[..16].to_string() })
+}
+
+/// The static dimensions of a model input (dynamic ones as -1), or an error naming it.
+pub(crate) fn input_shape(m: &Model, name: &str, role: &str, path: &Path) -> Result<Vec<i64>, OracleError> {
+    m.session
+        .inputs()
+        .iter()
+        .find(|i| i.name() == name)
+        .and_then(|i| i.dtype().tensor_shape().map(|s| s.iter().copied().collect()))
+        .ok_or_else(|| failure(role, path, format!("the model has no tensor input `{name}`")))
+}
