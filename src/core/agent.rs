@@ -258,6 +258,11 @@ pub struct Agent {
     exhausted: Vec<(f64, f64)>,
     approach: Option<ApproachState>,
     learned: LearnedNavState,
+    /// Scratch buffers kept between steps (the plan's targets, the ranked candidates, the
+    /// step digest's encoding), so the per-step decision allocates no map-sized work.
+    targets: Vec<u32>,
+    candidates: Vec<Candidate>,
+    digest_buf: Vec<u8>,
     log: ChangeLog,
     hash: [u8; 32],
     step: u32,
@@ -297,6 +302,9 @@ impl Agent {
             exhausted: Vec::new(),
             approach: None,
             learned: LearnedNavState::default(),
+            targets: Vec::new(),
+            candidates: Vec::new(),
+            digest_buf: Vec::new(),
             log: ChangeLog::default(),
             hash,
             step: 0,
@@ -486,11 +494,14 @@ impl Agent {
         // them are settled). The initial turn needs no plan.
         let init_turning = self.phase == Phase::Initialization && self.init_left > 0;
         if let (false, Some(s)) = (init_turning, self.map.geo.cell(self.pose.x, self.pose.y)) {
-            let mut targets: Vec<u32> = self.frontiers.list.iter().map(|f| f.cell).collect();
+            let mut targets = std::mem::take(&mut self.targets);
+            targets.clear();
+            targets.extend(self.frontiers.list.iter().map(|f| f.cell));
             if let Some(st) = &self.approach {
                 targets.extend(st.waypoints.iter().filter_map(|&(x, y)| self.map.geo.cell(x, y)).map(|c| c as u32));
             }
             self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells, &targets);
+            self.targets = targets;
         }
 
         // 6. Act by phase.
@@ -539,7 +550,13 @@ impl Agent {
         };
         let mut h = sha2::Sha256::new();
         h.update(self.hash);
-        h.update(rmp_serde::to_vec_named(&digest).unwrap_or_default());
+        self.digest_buf.clear();
+        // Writing plain data into a Vec does not fail; if it ever did, the link hashes an
+        // empty digest (as before), never panics.
+        if rmp_serde::encode::write_named(&mut self.digest_buf, &digest).is_err() {
+            self.digest_buf.clear();
+        }
+        h.update(&self.digest_buf);
         h.update(&self.log.bytes);
         self.hash.copy_from_slice(&h.finalize());
         self.log.clear();
@@ -624,23 +641,24 @@ impl Agent {
     }
 
     /// The best reachable frontier for the policy; None when exploration is over.
-    fn choose_frontier(&self) -> Option<(u32, (f64, f64))> {
+    fn choose_frontier(&mut self) -> Option<(u32, (f64, f64))> {
         let cell_m = self.map.geo.cell_m;
         let uses_vlm = self.cfg.policy.uses_vlm();
-        let candidates: Vec<Candidate> = self
-            .frontiers
-            .list
-            .iter()
-            .filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
-            .filter_map(|f| {
+        // A scratch buffer kept between steps: ranking allocates nothing.
+        let mut candidates = std::mem::take(&mut self.candidates);
+        candidates.clear();
+        candidates.extend(
+            self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).filter_map(|f| {
                 let cost = self.planner.cost_m(f.cell as usize, cell_m)?;
                 let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
                 Some(Candidate { cell: f.cell, value, cost })
-            })
-            .collect();
-        let best = rank(&candidates, self.cfg.value_tie)?;
-        let f = self.frontiers.list.iter().find(|f| f.cell == candidates[best].cell)?;
-        Some((f.cell, (f.x, f.y)))
+            }),
+        );
+        let choice = rank(&candidates, self.cfg.value_tie)
+            .and_then(|best| self.frontiers.list.iter().find(|f| f.cell == candidates[best].cell))
+            .map(|f| (f.cell, (f.x, f.y)));
+        self.candidates = candidates;
+        choice
     }
 
     fn explore_action(

@@ -3,7 +3,8 @@
 //! A frontier cell is explored, navigable (not an obstacle, not within the agent radius of
 //! one) and has a 4-neighbour that is neither explored nor an obstacle. Frontier cells are
 //! maintained incrementally — only the cells of the step's dirty rectangle are re-examined
-//! — and kept in a sorted set, so grouping them into 8-connected components costs
+//! — and kept in a sorted vector (its capacity is kept, so a step allocates nothing once
+//! the set has reached its working size), so grouping them into 8-connected components costs
 //! O(frontier cells), never O(map). Components smaller than `min_cells` are ignored. The
 //! waypoint of a frontier is its midpoint: the member cell nearest the component's
 //! centroid (ties → lower index), which lies on the frontier itself, like the arc-length
@@ -12,7 +13,6 @@
 use crate::core::grid::{CellRect, MapGeometry};
 use crate::core::obstacle_map::ObstacleMap;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeSet;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FrontierConfig {
@@ -37,7 +37,8 @@ pub struct Frontier {
 pub struct Frontiers {
     pub cfg: FrontierConfig,
     flag: Vec<u8>,
-    cells: BTreeSet<u32>,
+    /// The frontier cells, sorted ascending, no duplicates.
+    cells: Vec<u32>,
     seen: Vec<u32>,
     stamp: u32,
     queue: Vec<u32>,
@@ -50,7 +51,7 @@ impl Frontiers {
         Frontiers {
             cfg,
             flag: vec![0; geo.cells()],
-            cells: BTreeSet::new(),
+            cells: Vec::new(),
             seen: vec![0; geo.cells()],
             stamp: 0,
             queue: Vec::new(),
@@ -88,10 +89,14 @@ impl Frontiers {
                 let f = Self::classify(map, i, j);
                 if f != (self.flag[idx] != 0) {
                     self.flag[idx] = f as u8;
-                    if f {
-                        self.cells.insert(idx as u32);
-                    } else {
-                        self.cells.remove(&(idx as u32));
+                    // The flag says whether the cell is in the set, so the search below
+                    // finds (remove) or misses (insert) it as expected.
+                    match (f, self.cells.binary_search(&(idx as u32))) {
+                        (true, Err(at)) => self.cells.insert(at, idx as u32),
+                        (false, Ok(at)) => {
+                            self.cells.remove(at);
+                        }
+                        _ => {}
                     }
                 }
             }

@@ -15,7 +15,7 @@
 
 use crate::core::action::Action;
 use crate::core::grid::CellRect;
-use crate::core::obstacle_map::ObstacleMap;
+use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
 use crate::math::{atan2, deg, wrap_angle, Pose2};
 use serde::{Deserialize, Serialize};
 
@@ -40,102 +40,159 @@ impl Default for NavigatorConfig {
 }
 
 pub struct Planner {
+    map_size: usize,
+    /// The plan's region copied into a local grid with a one-cell border of obstacles, so
+    /// the search needs no bounds test: per cell its class ([`FREE`], [`INFLATED`],
+    /// [`OBSTACLE`]) with [`TARGET_BIT`] set on the plan's targets.
+    cls: Vec<u8>,
+    /// Distance in cost units per local cell; `u32::MAX` where the search did not reach.
     dist: Vec<u32>,
-    stamp: Vec<u32>,
-    gen: u32,
+    /// Local grid width (region width + 2).
+    stride: usize,
     buckets: Vec<Vec<u32>>,
     pub region: Option<CellRect>,
     pub start: Option<usize>,
     path: Vec<u32>,
-    targets: Vec<u32>,
 }
+
+const TARGET_BIT: u8 = 0x80;
+const UNREACHED: u32 = u32::MAX;
 
 impl Planner {
     pub fn new(cells: usize) -> Self {
+        let map_size = (cells as f64).sqrt().round() as usize;
+        // Room for the largest region (the whole map plus its border) up front, so a plan
+        // never reallocates; pages the search never touches are never made resident.
+        let most = (map_size + 2) * (map_size + 2);
         Planner {
-            dist: vec![0; cells],
-            stamp: vec![0; cells],
-            gen: 0,
+            map_size,
+            cls: Vec::with_capacity(most),
+            dist: Vec::with_capacity(most),
+            stride: 0,
             buckets: vec![Vec::new(); BUCKETS],
             region: None,
             start: None,
             path: Vec::new(),
-            targets: Vec::new(),
         }
+    }
+
+    /// The local index of a map cell, when it lies in the plan's region.
+    #[inline]
+    fn local(&self, idx: usize) -> Option<usize> {
+        let r = self.region?;
+        let (i, j) = (idx % self.map_size, idx / self.map_size);
+        (i >= r.i0 && i <= r.i1 && j >= r.j0 && j <= r.j1).then(|| (j - r.j0 + 1) * self.stride + (i - r.i0 + 1))
+    }
+
+    /// The map cell of a local index inside the region.
+    #[inline]
+    fn global(&self, l: usize) -> usize {
+        let r = self.region.expect("a plan exists");
+        (r.j0 + l / self.stride - 1) * self.map_size + r.i0 + l % self.stride - 1
     }
 
     /// Distances from `start` over the known area + margin. With `targets`, the search
     /// stops once every target cell is settled (their costs and paths are then exact;
     /// other cells may hold tentative costs); without, it covers the whole region.
     pub fn plan(&mut self, map: &ObstacleMap, start: usize, margin: usize, targets: &[u32]) {
-        self.targets.clear();
-        self.targets.extend_from_slice(targets);
-        self.targets.sort_unstable();
-        self.targets.dedup();
-        let mut remaining = self.targets.len();
         let n = map.geo.size;
-        self.gen = self.gen.wrapping_add(1);
-        if self.gen == 0 {
-            self.stamp.iter_mut().for_each(|s| *s = 0);
-            self.gen = 1;
-        }
+        self.map_size = n;
         let (si, sj) = (start % n, start / n);
         let base = map.known.unwrap_or(CellRect { i0: si, j0: sj, i1: si, j1: sj });
         let region = base.union(&CellRect { i0: si, j0: sj, i1: si, j1: sj }).grow(margin, n);
         self.region = Some(region);
         self.start = Some(start);
+        let (rw, rh) = (region.i1 - region.i0 + 1, region.j1 - region.j0 + 1);
+        let stride = rw + 2;
+        self.stride = stride;
+        let cells = stride * (rh + 2);
+        // Fill the local grid (capacity is kept between plans: no allocation once the
+        // largest region has been seen).
+        self.cls.clear();
+        self.cls.resize(cells, OBSTACLE);
+        self.dist.clear();
+        self.dist.resize(cells, UNREACHED);
+        let class = map.classes();
+        for j in 0..rh {
+            let src = (region.j0 + j) * n + region.i0;
+            let dst = (j + 1) * stride + 1;
+            self.cls[dst..dst + rw].copy_from_slice(&class[src..src + rw]);
+        }
+        // Targets outside the region are never settled: the search then covers it all.
+        let mut remaining = 0usize;
+        let mut outside = false;
+        for &t in targets {
+            match self.local(t as usize) {
+                Some(l) if self.cls[l] & TARGET_BIT == 0 => {
+                    self.cls[l] |= TARGET_BIT;
+                    remaining += 1;
+                }
+                Some(_) => {}
+                None => outside = true,
+            }
+        }
+        let remaining_outside = outside as usize;
+        let mut remaining = remaining + remaining_outside;
         for b in &mut self.buckets {
             b.clear();
         }
-        self.dist[start] = 0;
-        self.stamp[start] = self.gen;
-        self.buckets[0].push(start as u32);
+        let Planner { cls, dist, buckets, .. } = self;
+        let s0 = (sj - region.j0 + 1) * stride + (si - region.i0 + 1);
+        dist[s0] = 0;
+        buckets[0].push(s0 as u32);
         let mut pending = 1usize;
         let mut d = 0u32;
+        // Relaxes the move from the cell being expanded (at distance `d`) to `k` at step
+        // cost `w`: obstacles (and the border) are impassable, the inflated margin costs
+        // extra.
+        macro_rules! relax {
+            ($k:expr, $w:expr) => {{
+                let k: usize = $k;
+                let c = cls[k] & !TARGET_BIT;
+                if c != OBSTACLE {
+                    let nd = d + $w + if c != FREE { INFLATED_PENALTY } else { 0 };
+                    if nd < dist[k] {
+                        dist[k] = nd;
+                        buckets[nd as usize % BUCKETS].push(k as u32);
+                        pending += 1;
+                    }
+                }
+            }};
+        }
+        let blocked = |k: usize| cls[k] & !TARGET_BIT == OBSTACLE;
         while pending > 0 {
             let slot = d as usize % BUCKETS;
-            while let Some(c) = self.buckets[slot].pop() {
+            while let Some(c) = buckets[slot].pop() {
                 pending -= 1;
                 let c = c as usize;
-                if self.dist[c] != d {
+                if dist[c] != d {
                     continue;
                 }
-                if remaining > 0 && self.targets.binary_search(&(c as u32)).is_ok() {
+                if remaining > remaining_outside && cls[c] & TARGET_BIT != 0 {
                     remaining -= 1;
                     if remaining == 0 {
                         return;
                     }
                 }
-                let (ci, cj) = (c % n, c / n);
-                for (di, dj, w) in [
-                    (1i64, 0i64, STRAIGHT),
-                    (-1, 0, STRAIGHT),
-                    (0, 1, STRAIGHT),
-                    (0, -1, STRAIGHT),
-                    (1, 1, DIAGONAL),
-                    (1, -1, DIAGONAL),
-                    (-1, 1, DIAGONAL),
-                    (-1, -1, DIAGONAL),
-                ] {
-                    let (ni, nj) = (ci as i64 + di, cj as i64 + dj);
-                    if ni < region.i0 as i64 || nj < region.j0 as i64 || ni > region.i1 as i64 || nj > region.j1 as i64 {
-                        continue;
-                    }
-                    let k = nj as usize * n + ni as usize;
-                    if map.is_obstacle(k) {
-                        continue;
-                    }
-                    if di != 0 && dj != 0 && (map.is_obstacle(cj * n + ni as usize) || map.is_obstacle(nj as usize * n + ci)) {
-                        continue;
-                    }
-                    let cost = w + if map.is_inflated(k) { INFLATED_PENALTY } else { 0 };
-                    let nd = d + cost;
-                    if self.stamp[k] != self.gen || nd < self.dist[k] {
-                        self.stamp[k] = self.gen;
-                        self.dist[k] = nd;
-                        self.buckets[nd as usize % BUCKETS].push(k as u32);
-                        pending += 1;
-                    }
+                // The moves in a fixed order (it decides which of equal-distance cells is
+                // expanded first); a diagonal move may not cut an obstacle's corner.
+                let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
+                let (be, bw, bs, bn) = (blocked(e), blocked(w), blocked(s), blocked(no));
+                relax!(e, STRAIGHT);
+                relax!(w, STRAIGHT);
+                relax!(s, STRAIGHT);
+                relax!(no, STRAIGHT);
+                if !(be || bs) {
+                    relax!(s + 1, DIAGONAL);
+                }
+                if !(be || bn) {
+                    relax!(no + 1, DIAGONAL);
+                }
+                if !(bw || bs) {
+                    relax!(s - 1, DIAGONAL);
+                }
+                if !(bw || bn) {
+                    relax!(no - 1, DIAGONAL);
                 }
             }
             d += 1;
@@ -144,39 +201,33 @@ impl Planner {
 
     /// Planned cost to a cell, in metres-equivalent (cost units / 5 × cell size).
     pub fn cost_m(&self, idx: usize, cell_m: f64) -> Option<f64> {
-        (self.stamp[idx] == self.gen).then(|| self.dist[idx] as f64 / STRAIGHT as f64 * cell_m)
+        let l = self.local(idx)?;
+        (self.dist[l] != UNREACHED).then(|| self.dist[l] as f64 / STRAIGHT as f64 * cell_m)
     }
 
     /// The path from the start to `goal` (start first), by steepest descent of the
     /// distance field; empty when unreachable.
-    pub fn path_to(&mut self, map: &ObstacleMap, goal: usize) -> &[u32] {
+    pub fn path_to(&mut self, _map: &ObstacleMap, goal: usize) -> &[u32] {
         self.path.clear();
-        if self.stamp[goal] != self.gen {
+        let Some(mut c) = self.local(goal).filter(|&l| self.dist[l] != UNREACHED) else {
             return &self.path;
-        }
-        let n = map.geo.size;
-        let mut c = goal;
-        self.path.push(c as u32);
+        };
+        self.path.push(self.global(c) as u32);
+        let stride = self.stride;
         while self.dist[c] > 0 {
-            let (ci, cj) = ((c % n) as i64, (c / n) as i64);
+            // Neighbours in row-major order, so ties go to the lower map index, as the
+            // local grid keeps the map's order.
             let mut best = c;
-            for dj in -1..=1i64 {
-                for di in -1..=1i64 {
-                    let (ni, nj) = (ci + di, cj + dj);
-                    if ni < 0 || nj < 0 || ni >= n as i64 || nj >= n as i64 {
-                        continue;
-                    }
-                    let k = nj as usize * n + ni as usize;
-                    if self.stamp[k] == self.gen && (self.dist[k], k) < (self.dist[best], best) {
-                        best = k;
-                    }
+            for k in [c - stride - 1, c - stride, c - stride + 1, c - 1, c + 1, c + stride - 1, c + stride, c + stride + 1] {
+                if (self.dist[k], k) < (self.dist[best], best) {
+                    best = k;
                 }
             }
             if best == c {
                 break;
             }
             c = best;
-            self.path.push(c as u32);
+            self.path.push(self.global(c) as u32);
         }
         self.path.reverse();
         &self.path

@@ -43,11 +43,16 @@ pub struct ConeCell {
     pub angle: f32,
 }
 
+pub const FREE: u8 = 0;
+pub const INFLATED: u8 = 1;
+pub const OBSTACLE: u8 = 2;
+
 pub struct ObstacleMap {
     pub geo: MapGeometry,
     pub cfg: ObstacleConfig,
-    obstacle: Vec<u8>,
-    inflated: Vec<u8>,
+    /// Per cell: [`FREE`], [`INFLATED`] (within the agent radius of an obstacle) or
+    /// [`OBSTACLE`] (which is inflated too). One layer, so the planner reads one byte.
+    class: Vec<u8>,
     explored: Vec<u8>,
     disc: Vec<(i32, i32)>,
     /// Tight bounding box of every explored or obstacle cell (None before the first frame).
@@ -82,8 +87,7 @@ impl ObstacleMap {
         ObstacleMap {
             geo,
             cfg,
-            obstacle: vec![0; n],
-            inflated: vec![0; n],
+            class: vec![FREE; n],
             explored: vec![0; n],
             disc,
             known: None,
@@ -99,11 +103,17 @@ impl ObstacleMap {
 
     #[inline]
     pub fn is_obstacle(&self, idx: usize) -> bool {
-        self.obstacle[idx] != 0
+        self.class[idx] == OBSTACLE
     }
+    /// Within the agent radius of an obstacle (obstacle cells included).
     #[inline]
     pub fn is_inflated(&self, idx: usize) -> bool {
-        self.inflated[idx] != 0
+        self.class[idx] != FREE
+    }
+    /// The cell classes ([`FREE`], [`INFLATED`], [`OBSTACLE`]), row-major.
+    #[inline]
+    pub fn classes(&self) -> &[u8] {
+        &self.class
     }
     #[inline]
     pub fn is_explored(&self, idx: usize) -> bool {
@@ -112,7 +122,7 @@ impl ObstacleMap {
     /// Free for the agent's disc according to what has been seen.
     #[inline]
     pub fn is_navigable(&self, idx: usize) -> bool {
-        self.obstacle[idx] == 0 && self.inflated[idx] == 0
+        self.class[idx] == FREE
     }
 
     #[inline]
@@ -126,10 +136,9 @@ impl ObstacleMap {
 
     /// Marks one obstacle cell (and inflates it); logs it when new.
     pub fn add_obstacle(&mut self, idx: usize, log: &mut ChangeLog) {
-        if self.obstacle[idx] != 0 {
+        if self.class[idx] == OBSTACLE {
             return;
         }
-        self.obstacle[idx] = 1;
         self.obstacle_cells += 1;
         log.cell(ChangeLog::OBSTACLE, idx);
         let s = self.geo.size as i32;
@@ -137,9 +146,11 @@ impl ObstacleMap {
         for &(di, dj) in &self.disc {
             let (ni, nj) = (i + di, j + dj);
             if ni >= 0 && nj >= 0 && ni < s && nj < s {
-                self.inflated[(nj * s + ni) as usize] = 1;
+                let k = (nj * s + ni) as usize;
+                self.class[k] = self.class[k].max(INFLATED);
             }
         }
+        self.class[idx] = OBSTACLE;
         self.grow_known_cell(idx);
     }
 
@@ -285,7 +296,7 @@ impl ObstacleMap {
             let mut cut = f64::INFINITY;
             while fw <= reach {
                 if let Some(idx) = geo.cell(pose.x + dx * fw, pose.y + dy * fw) {
-                    if self.obstacle[idx] != 0 {
+                    if self.class[idx] == OBSTACLE {
                         cut = fw;
                         break;
                     }
