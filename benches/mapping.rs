@@ -67,8 +67,11 @@ fn main() {
             let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
             let t0 = Instant::now();
             // Habitat-normalised depth; q = 0 is a hole, filled as "far" (VLFM does too).
+            // Both values computed and one selected: no branch, so the loop vectorises.
+            let far = cam.max_depth as f32;
             for (d, &q) in frame.depth.iter_mut().zip(q) {
-                *d = if q == 0 { cam.max_depth as f32 } else { 0.5 + 4.5 * q as f32 / 65535.0 };
+                let v = 0.5 + 4.5 * q as f32 / 65535.0;
+                *d = if q == 0 { far } else { v };
             }
             let t1 = Instant::now();
             map.update(&frame, &cam, &pose, &mut log);

@@ -42,6 +42,24 @@ impl MapGeometry {
     pub fn cell(&self, x: f64, y: f64) -> Option<usize> {
         self.cell_ij(x, y).map(|(i, j)| j * self.size + i)
     }
+    /// [`Self::cell`], bit for bit, with a multiplication by `inv` = 1 / `cell_m` instead of
+    /// the two divisions, for loops over many points. The product differs from the
+    /// quotient by a few ulps (under 1e-11 cells on maps up to 10⁶ cells wide), so it has
+    /// the same floor unless it lies within 1e-9 of a cell boundary; there, and for
+    /// non-finite input, the division decides.
+    #[inline]
+    pub fn cell_mul(&self, inv: f64, x: f64, y: f64) -> Option<usize> {
+        const EPS: f64 = 1e-9;
+        let fi = x * inv + self.half();
+        let fj = y * inv + self.half();
+        let (ti, tj) = (fi as i64, fj as i64);
+        let (ri, rj) = (fi - ti as f64, fj - tj as f64);
+        if !(ri > EPS && ri < 1.0 - EPS && rj > EPS && rj < 1.0 - EPS) {
+            return self.cell(x, y);
+        }
+        let n = self.size as i64;
+        (ti >= 0 && tj >= 0 && ti < n && tj < n && fi > 0.0 && fj > 0.0).then(|| tj as usize * self.size + ti as usize)
+    }
     #[inline]
     pub fn center_ij(&self, i: usize, j: usize) -> (f64, f64) {
         ((i as f64 - self.half() + 0.5) * self.cell_m, (j as f64 - self.half() + 0.5) * self.cell_m)
@@ -116,5 +134,38 @@ impl ChangeLog {
     }
     pub fn clear(&mut self) {
         self.bytes.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        // `cell_mul` is `cell`, exactly: on random points, on points a few ulps from cell
+        // boundaries (where the product and the quotient may floor differently), and off
+        // the map.
+        #[test]
+        fn cell_mul_equals_cell(x in -40.0f64..40.0, y in -40.0f64..40.0, k in -800i64..800, ulps in -4i64..4, size in prop::sample::select(vec![100usize, 1000, 1001, 4000])) {
+            for cell_m in [0.05, 0.1, 0.025, 0.07] {
+                let g = MapGeometry { size, cell_m };
+                let inv = 1.0 / cell_m;
+                prop_assert_eq!(g.cell_mul(inv, x, y), g.cell(x, y));
+                // A boundary k·cell_m nudged by a few ulps.
+                let b = f64::from_bits(((k as f64 * cell_m).to_bits() as i64 + ulps) as u64);
+                prop_assert_eq!(g.cell_mul(inv, b, y), g.cell(b, y));
+                prop_assert_eq!(g.cell_mul(inv, x, b), g.cell(x, b));
+            }
+        }
+    }
+
+    #[test]
+    fn cell_mul_off_the_map_and_non_finite() {
+        let g = MapGeometry::default();
+        for (x, y) in [(25.0, 0.0), (-25.0, 0.0), (-25.000001, 0.0), (24.99999, 0.0), (f64::NAN, 0.0), (f64::INFINITY, 1.0), (0.0, -1e300)]
+        {
+            assert_eq!(g.cell_mul(20.0, x, y), g.cell(x, y), "({x}, {y})");
+        }
     }
 }

@@ -170,6 +170,7 @@ impl ObstacleMap {
         }
         let (hmin, hmax) = (self.cfg.min_obstacle_height, self.cfg.max_obstacle_height);
         let far = max_d - 1e-3;
+        let inv = 1.0 / self.geo.cell_m;
         for v in 0..h {
             // Height of a point at depth d on this row: z = ch + a·d.
             let a = (cy - (v as f64 + 0.5)) / f;
@@ -188,20 +189,30 @@ impl ObstacleMap {
                 continue;
             }
             let row = &frame.depth[v * w..(v + 1) * w];
-            for (u, &d) in row.iter().enumerate() {
-                // A hole (0) is filled as "far": it never makes an obstacle.
-                if d < dlo || d > dhi || d <= 0.0 {
-                    continue;
+            // The band test, branch-free, 32 pixels at a time into a bit mask (whether a
+            // pixel is in the band is unpredictable near obstacle edges); then only the
+            // in-band pixels are projected, in column order. A hole (0) is filled as
+            // "far": it never makes an obstacle.
+            for (chunk_i, chunk) in row.chunks(32).enumerate() {
+                let mut mask = 0u32;
+                for (b, &d) in chunk.iter().enumerate() {
+                    mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
                 }
-                if d < self.col_range[u] {
-                    self.col_range[u] = d;
-                }
-                let dd = d as f64;
-                let lat = self.col_lat[u] * dd;
-                let x = pose.x + c * dd - s * lat;
-                let y = pose.y + s * dd + c * lat;
-                if let Some(idx) = self.geo.cell(x, y) {
-                    self.add_obstacle(idx, log);
+                while mask != 0 {
+                    let u = chunk_i * 32 + mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    let d = row[u];
+                    self.col_range[u] = self.col_range[u].min(d);
+                    let dd = d as f64;
+                    let lat = self.col_lat[u] * dd;
+                    let x = pose.x + c * dd - s * lat;
+                    let y = pose.y + s * dd + c * lat;
+                    if let Some(idx) = self.geo.cell_mul(inv, x, y) {
+                        // Most in-band pixels land on a cell marked already: test inline.
+                        if self.class[idx] != OBSTACLE {
+                            self.add_obstacle(idx, log);
+                        }
+                    }
                 }
             }
         }
@@ -284,6 +295,7 @@ impl ObstacleMap {
         let group = (w / 256).max(1);
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         let step = geo.cell_m * 0.5;
+        let inv = 1.0 / geo.cell_m;
         let mut u0 = 0;
         while u0 < w {
             let u1 = (u0 + group).min(w);
@@ -295,7 +307,7 @@ impl ObstacleMap {
             let mut fw = self.cfg.agent_radius.max(step);
             let mut cut = f64::INFINITY;
             while fw <= reach {
-                if let Some(idx) = geo.cell(pose.x + dx * fw, pose.y + dy * fw) {
+                if let Some(idx) = geo.cell_mul(inv, pose.x + dx * fw, pose.y + dy * fw) {
                     if self.class[idx] == OBSTACLE {
                         cut = fw;
                         break;

@@ -65,9 +65,12 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
     let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::ValidateChunkCrcs.into())
         .map_err(|e| TraceError::Unreadable { path: p.into(), message: e.to_string() })?;
     let mut header = None;
-    let mut first_failure: Option<String> = None;
+    // The first failure in stream order (position, report).
+    let mut first_failure: Option<(usize, String)> = None;
     let mut t = Parts { file_bytes: buf.len() as u64, ..Parts::default() };
-    for m in stream {
+    // Blobs are hashed after the stream is read, in parallel (they are most of the bytes).
+    let mut blobs: Vec<(usize, u32, BlobMsg)> = Vec::new();
+    for (pos, m) in stream.enumerate() {
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -82,7 +85,7 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
         // reading goes on: the CRC error, when it comes, is the better diagnosis.
         let mut fail = |what: &str, e: String| {
             if first_failure.is_none() {
-                first_failure = Some(format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence));
+                first_failure = Some((pos, format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence)));
             }
         };
         match topic {
@@ -112,10 +115,7 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
                 Err(e) => fail("step", e.to_string()),
             },
             TOPIC_BLOB => match rmp_serde::from_slice::<BlobMsg>(&m.data) {
-                Ok(b) if crate::math::sha256_hex(&b.bytes) == b.sha256 => {
-                    t.blobs.insert(b.sha256, (b.kind, b.bytes));
-                }
-                Ok(b) => fail("blob", format!("blob {} does not hash to its id", b.sha256)),
+                Ok(b) => blobs.push((pos, m.sequence, b)),
                 Err(e) => fail("blob", e.to_string()),
             },
             TOPIC_FOOTER => match rmp_serde::from_slice(&m.data) {
@@ -125,8 +125,18 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
             _ => {}
         }
     }
+    use rayon::prelude::*;
+    let verified: Vec<bool> = blobs.par_iter().map(|(_, _, b)| crate::math::sha256_hex(&b.bytes) == b.sha256).collect();
+    for ((pos, seq, b), ok) in blobs.into_iter().zip(verified) {
+        if ok {
+            t.blobs.insert(b.sha256, (b.kind, b.bytes));
+        } else if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
+            first_failure =
+                Some((pos, format!("message {seq} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", b.sha256)));
+        }
+    }
     if t.damage.is_none() {
-        t.damage = first_failure;
+        t.damage = first_failure.map(|(_, m)| m);
     }
     let Some(header) = header else {
         return Err(match t.damage {
