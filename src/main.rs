@@ -24,7 +24,7 @@ fn main() -> ExitCode {
     match cli::dispatch(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {:#}", e.error);
+            eprintln!("error: {}", cli::describe(&e.error));
             ExitCode::from(e.code)
         }
     }

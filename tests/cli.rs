@@ -106,6 +106,10 @@ fn bad_input_exits_2_with_a_clear_message() {
         (vec!["episodes", "builtin:5"], "builtin:N@SEED"),
         (vec!["render-scene", "--seed", "minus-one"], "invalid value"),
         (vec!["frobnicate"], "unrecognized"),
+        (vec!["run", "--segmenter", "onnx:only-one.onnx"], "onnx:ENCODER,DECODER"),
+        (vec!["run", "--pointnav", "ver"], "`geometric` or `onnx:PATH`"),
+        (vec!["run", "--detector", "onnx:/nonexistent/y.onnx"], "no such file"),
+        (vec!["replay", "traces", "--vlm", "http://127.0.0.1:9/v1"], "--mode fill"),
     ];
     for (args, needle) in cases {
         let o = run(&args);

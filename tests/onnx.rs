@@ -186,6 +186,13 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
             "no {oracle} in the traces (if the agent changed, pick an episode where the couch is verified): {text}"
         );
     }
+    // A file that is not the model the flag names is a usage error before any episode.
+    let o = Command::new(env!("CARGO_BIN_EXE_histnav"))
+        .args(["run", "--episodes", "builtin:1@1", "--pointnav", &format!("onnx:{}", m("yolo_test.onnx"))])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no tensor input `depth`"), "{}", String::from_utf8_lossy(&o.stderr));
     // Replay with no ONNX Runtime anywhere: every answer comes from the traces.
     let o =
         Command::new(env!("CARGO_BIN_EXE_histnav")).env_remove("ORT_DYLIB_PATH").args(["replay", "--json"]).arg(&record).output().unwrap();

@@ -85,3 +85,17 @@ pub fn dispatch(cli: Cli) -> CliResult {
         Command::Eval(c) => eval::run(c),
     }
 }
+
+/// An error and its causes in one line, each cause once: the library's errors already
+/// name their source in their own message, so a cause whose text is there is not repeated.
+pub fn describe(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !out.contains(&c) {
+            out.push_str(": ");
+            out.push_str(&c);
+        }
+    }
+    out
+}

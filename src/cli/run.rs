@@ -226,6 +226,19 @@ pub fn run(a: RunArgs) -> CliResult {
     let detector_model = onnx_models("--detector", &a.detector, "sim", 1)?.map(|mut p| p.remove(0));
     let segmenter_model = onnx_models("--segmenter", &a.segmenter, "sim", 2)?.map(|p| [p[0].clone(), p[1].clone()]);
     let pointnav_model = onnx_models("--pointnav", &a.pointnav, "geometric", 1)?.map(|mut p| p.remove(0));
+    // Load each model once now, so a file that is not the model it should be is a usage
+    // error before any episode starts.
+    use histnav::oracle::onnx::{OnnxDetector, OnnxPointNav, OnnxSegmenter};
+    if let Some(p) = &detector_model {
+        OnnxDetector::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--detector: {e}")))?;
+    }
+    if let Some([enc, dec]) = &segmenter_model {
+        OnnxSegmenter::load(std::path::Path::new(enc), std::path::Path::new(dec))
+            .map_err(|e| CliError::usage(anyhow::anyhow!("--segmenter: {e}")))?;
+    }
+    if let Some(p) = &pointnav_model {
+        OnnxPointNav::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--pointnav: {e}")))?;
+    }
     let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
     let positions: Vec<usize> = match a.shard {
         Some(s) => s.positions(full_set.episodes.len()),

@@ -12,9 +12,9 @@
 //! All arithmetic is f32 with `libm` transcendental functions, so values are bit-identical
 //! across machines.
 
-use crate::core::grid::{ChangeLog, MapGeometry};
+use crate::core::grid::{CellRect, ChangeLog, MapGeometry};
 use crate::core::obstacle_map::ConeCell;
-use crate::math::{atan2, cos, sin};
+use crate::math::{atan2, cos, sin, wrap_angle, PI};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -38,6 +38,36 @@ impl Default for ValueMapConfig {
 /// Eq. (1): confidence of a point at distance `d` (m) and angle `theta` (rad) from the
 /// axis of a view of full width `fov` (rad). Zero outside the view.
 #[inline]
+/// The cells to visit for a sector (apex `(x, y)`, radius `r`, axis angle `axis`, half
+/// width `half`): the bounding box of the apex, the arc's ends and the arc's extreme points
+/// in x and y, grown by one cell, within the disc's box. Every cell centre inside the
+/// sector lies in it, and it is visited in the same row-major order as the disc's box, so
+/// the fused cells and their order are the same — the projection just skips the cells it
+/// would reject (three quarters of them for a 90° sector).
+fn sector_rect(geo: MapGeometry, x: f64, y: f64, r: f64, axis: f64, half: f64) -> CellRect {
+    let disc = geo.rect_around(x, y, r);
+    let (mut x0, mut y0, mut x1, mut y1) = (x, y, x, y);
+    let mut take = |a: f64| {
+        let (px, py) = (x + r * cos(a), y + r * sin(a));
+        x0 = x0.min(px);
+        y0 = y0.min(py);
+        x1 = x1.max(px);
+        y1 = y1.max(py);
+    };
+    take(axis - half);
+    take(axis + half);
+    for k in 0..4 {
+        let a = k as f64 * PI / 2.0;
+        if wrap_angle(a - axis).abs() <= half + 1e-9 {
+            take(a);
+        }
+    }
+    let m = geo.cell_m;
+    let lo = geo.rect_around(x0 - m, y0 - m, 0.0);
+    let hi = geo.rect_around(x1 + m, y1 + m, 0.0);
+    CellRect { i0: lo.i0.max(disc.i0), j0: lo.j0.max(disc.j0), i1: hi.i1.min(disc.i1), j1: hi.j1.min(disc.j1) }
+}
+
 pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
     let half = fov * 0.5;
     if theta.abs() > half {
@@ -112,13 +142,18 @@ impl ValueMap {
 
     /// Projects a score onto the sector centred at `yaw + offset` around (x, y).
     pub fn project_sector(&mut self, x: f64, y: f64, yaw: f64, offset: f64, score: f32, log: &mut ChangeLog) {
+        let half = crate::math::deg(self.cfg.sector_width_deg) / 2.0;
+        let rect = sector_rect(self.geo, x, y, self.cfg.sector_radius_m, yaw + offset, half);
+        self.project_sector_over(rect, x, y, yaw + offset, score, log);
+    }
+
+    /// The sector projection over the cells of `rect` (which must hold the sector).
+    fn project_sector_over(&mut self, rect: CellRect, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
         let r = self.cfg.sector_radius_m;
         let width = crate::math::deg(self.cfg.sector_width_deg);
         let half = width / 2.0;
         let cos_half = cos(half);
-        let axis = yaw + offset;
         let (ax, ay) = (cos(axis), sin(axis));
-        let rect = self.geo.rect_around(x, y, r);
         let lambda = self.cfg.lambda;
         for j in rect.j0..=rect.j1 {
             for i in rect.i0..=rect.i1 {
@@ -172,6 +207,23 @@ impl ValueMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        // Visiting only the sector's bounding box fuses exactly the cells, values and order
+        // that visiting the whole disc's box does.
+        #[test]
+        fn sector_box_changes_nothing(x in -3.0f64..3.0, y in -3.0f64..3.0, axis in -7.0f64..7.0, width in 10.0f64..180.0, r in 0.3f64..3.0) {
+            let geo = MapGeometry { size: 200, cell_m: 0.05 };
+            let cfg = ValueMapConfig { sector_radius_m: r, sector_width_deg: width, ..Default::default() };
+            let (mut a, mut b) = (ValueMap::new(geo, cfg), ValueMap::new(geo, cfg));
+            let (mut la, mut lb) = (ChangeLog::default(), ChangeLog::default());
+            a.project_sector(x, y, axis, 0.0, 0.7, &mut la);
+            b.project_sector_over(geo.rect_around(x, y, r), x, y, axis, 0.7, &mut lb);
+            prop_assert!(!la.bytes.is_empty());
+            prop_assert_eq!(la.bytes, lb.bytes);
+        }
+    }
 
     #[test]
     fn eq1_known_values() {
