@@ -17,7 +17,7 @@ use crate::core::approach::{self, ApproachConfig};
 use crate::core::frontier::{rank, Candidate, FrontierConfig, Frontiers};
 use crate::core::grid::{ChangeLog, MapGeometry};
 use crate::core::history::{self, ActionHistory, FlipFlop};
-use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner, PointNavigator};
+use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner};
 use crate::core::obstacle_map::{ObstacleConfig, ObstacleMap};
 use crate::core::value_map::{ValueMap, ValueMapConfig};
 use crate::math::{atan2, cos, sin, wrap_angle, Pose2, PI};

@@ -1,7 +1,10 @@
 //! The point navigator: from the agent's pose and a goal point to one discrete action.
 //!
-//! The geometric navigator (the default; the paper uses a learned VER PointNav policy,
-//! which plugs in behind the same [`PointNavigator`] trait) replans every step: Dijkstra
+//! The geometric navigator is the default. The paper's learned VER PointNav policy
+//! (`--pointnav onnx:PATH`) is an oracle instead ([`crate::oracle::pointnav`]), because its
+//! answers must be recorded and replayed; the agent asks it in place of this navigator,
+//! and still uses this module's planner to judge reachability. The geometric navigator
+//! replans every step: Dijkstra
 //! from the agent's cell over the obstacle map, restricted to the known area grown by a
 //! margin, with integer costs (5 straight, 7 diagonal — √2 to 1 %), a penalty for cells in
 //! the inflated margin (the agent may start inside it, and narrow doorways pass through
@@ -11,7 +14,9 @@
 //! turn, otherwise move forward.
 //!
 //! Dial's bucket queue keeps planning O(cells in the region) with no floating point and no
-//! heap; a generation stamp avoids clearing the distance array between plans.
+//! heap. The region is copied into a local grid with a one-cell obstacle border, so the
+//! search needs no bounds tests; its buffers keep the largest region's size, so a plan
+//! allocates nothing.
 
 use crate::core::action::Action;
 use crate::core::grid::CellRect;
@@ -207,7 +212,7 @@ impl Planner {
 
     /// The path from the start to `goal` (start first), by steepest descent of the
     /// distance field; empty when unreachable.
-    pub fn path_to(&mut self, _map: &ObstacleMap, goal: usize) -> &[u32] {
+    pub fn path_to(&mut self, goal: usize) -> &[u32] {
         self.path.clear();
         let Some(mut c) = self.local(goal).filter(|&l| self.dist[l] != UNREACHED) else {
             return &self.path;
@@ -243,19 +248,14 @@ pub enum NavOutcome {
     Unreachable,
 }
 
-/// The navigator boundary: the geometric planner here, a learned PointNav policy (VER,
-/// `--pointnav onnx:PATH`) in the live-models issue.
-pub trait PointNavigator {
-    fn step(&mut self, map: &ObstacleMap, planner: &mut Planner, pose: &Pose2, goal: (f64, f64)) -> NavOutcome;
-}
-
 #[derive(Debug, Clone, Default)]
 pub struct GeometricNavigator {
     pub cfg: NavigatorConfig,
 }
 
-impl PointNavigator for GeometricNavigator {
-    fn step(&mut self, map: &ObstacleMap, planner: &mut Planner, pose: &Pose2, goal: (f64, f64)) -> NavOutcome {
+impl GeometricNavigator {
+    /// One action toward `goal` along the planner's current plan.
+    pub fn step(&mut self, map: &ObstacleMap, planner: &mut Planner, pose: &Pose2, goal: (f64, f64)) -> NavOutcome {
         let geo = map.geo;
         let gd = ((goal.0 - pose.x) * (goal.0 - pose.x) + (goal.1 - pose.y) * (goal.1 - pose.y)).sqrt();
         if gd <= self.cfg.goal_tolerance_m {
@@ -264,7 +264,7 @@ impl PointNavigator for GeometricNavigator {
         let Some(goal_cell) = geo.cell(goal.0, goal.1) else {
             return NavOutcome::Unreachable;
         };
-        let path = planner.path_to(map, goal_cell);
+        let path = planner.path_to(goal_cell);
         if path.is_empty() {
             return NavOutcome::Unreachable;
         }
@@ -345,7 +345,7 @@ mod tests {
         let direct = 2.0;
         let cost = p.cost_m(goal, geo.cell_m).unwrap();
         assert!(cost > direct + 1.5, "cost {cost} should go around the wall");
-        let path = p.path_to(&m, goal).to_vec();
+        let path = p.path_to(goal).to_vec();
         assert_eq!(path[0] as usize, start);
         assert_eq!(*path.last().unwrap() as usize, goal);
         assert!(path.iter().all(|&c| !m.is_obstacle(c as usize)));

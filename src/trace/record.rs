@@ -66,6 +66,28 @@ impl Recorder {
         });
     }
 
+    /// Runs one live call of a msgpack-answering oracle (detector, segmenter, PointNav
+    /// policy), timed unless `simulated`, and records its request fields and answer (or
+    /// failure) under blob kind `kind`.
+    fn call<T: serde::Serialize>(
+        &self,
+        oracle: &str,
+        kind: &str,
+        simulated: bool,
+        fields: serde_json::Value,
+        call: impl FnOnce() -> Result<T, OracleError>,
+    ) -> Result<T, OracleError> {
+        let t = Instant::now();
+        let r = call();
+        let us = if simulated { 0 } else { t.elapsed().as_micros() as u64 };
+        let resp = match &r {
+            Ok(v) => Ok((kind, rmp_serde::to_vec_named(v).unwrap_or_default())),
+            Err(e) => Err(e.to_string()),
+        };
+        self.exchange(oracle, fields, resp, us);
+        r
+    }
+
     pub fn into_writer(self) -> (TraceWriter, Option<TraceError>) {
         (self.writer.into_inner().unwrap_or_else(|p| p.into_inner()), self.error.into_inner().unwrap_or_else(|p| p.into_inner()))
     }
@@ -134,15 +156,8 @@ impl Detector for RecordingDetector<'_, '_> {
         self.inner.id()
     }
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let t = Instant::now();
-        let r = self.inner.detect(frame);
-        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
-        let resp = match &r {
-            Ok(d) => Ok(("detections_msgpack", rmp_serde::to_vec_named(d).unwrap_or_default())),
-            Err(e) => Err(e.to_string()),
-        };
-        self.rec.exchange("detector", detector_fields(self.inner.id(), frame), resp, us);
-        r
+        let fields = detector_fields(self.inner.id(), frame);
+        self.rec.call("detector", "detections_msgpack", self.inner.is_simulated(), fields, || self.inner.detect(frame))
     }
 }
 
@@ -156,15 +171,8 @@ impl Segmenter for RecordingSegmenter<'_, '_> {
         self.inner.id()
     }
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
-        let t = Instant::now();
-        let r = self.inner.segment(frame, bbox);
-        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
-        let resp = match &r {
-            Ok(m) => Ok(("mask_msgpack", rmp_serde::to_vec_named(m).unwrap_or_default())),
-            Err(e) => Err(e.to_string()),
-        };
-        self.rec.exchange("segmenter", segmenter_fields(self.inner.id(), frame, bbox), resp, us);
-        r
+        let fields = segmenter_fields(self.inner.id(), frame, bbox);
+        self.rec.call("segmenter", "mask_msgpack", self.inner.is_simulated(), fields, || self.inner.segment(frame, bbox))
     }
 }
 
@@ -178,14 +186,7 @@ impl PointNavPolicy for RecordingPointNav<'_, '_> {
         self.inner.id()
     }
     fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
-        let t = Instant::now();
-        let r = self.inner.act(req);
-        let us = if self.inner.is_simulated() { 0 } else { t.elapsed().as_micros() as u64 };
-        let resp = match &r {
-            Ok(a) => Ok(("pointnav_msgpack", rmp_serde::to_vec_named(a).unwrap_or_default())),
-            Err(e) => Err(e.to_string()),
-        };
-        self.rec.exchange("pointnav", pointnav_fields(self.inner.id(), req), resp, us);
-        r
+        let fields = pointnav_fields(self.inner.id(), req);
+        self.rec.call("pointnav", "pointnav_msgpack", self.inner.is_simulated(), fields, || self.inner.act(req))
     }
 }
