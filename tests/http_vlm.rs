@@ -64,6 +64,12 @@ fn ok(content: &str) -> String {
     serde_json::json!({"id": "x", "choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}).to_string()
 }
 
+/// A well-behaved server: "Yes." to every verification, fixed scores to every other prompt.
+fn llava_like(_: usize, body: &str) -> (u16, String, u64) {
+    let verify = body.contains("Answer yes or no");
+    (200, ok(if verify { "Yes." } else { "- Go forward: 0.6\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.4" }), 0)
+}
+
 fn client(url: &str, timeout_ms: u64, retries: u32) -> HttpVlm {
     let mut cfg = HttpVlmConfig::new(url, "test-llava");
     cfg.timeout_ms = timeout_ms;
@@ -171,10 +177,7 @@ fn a_run_recorded_against_the_server_replays_offline() {
     let dir = std::env::temp_dir().join(format!("histnav-http-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let traces = dir.join("traces");
-    let s = Server::start(|_, body| {
-        let verify = body.contains("Answer yes or no");
-        (200, ok(if verify { "Yes." } else { "- Go forward: 0.6\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.4" }), 0)
-    });
+    let s = Server::start(llava_like);
     let out = dir.join("run.json");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
         .args(["run", "--episodes", "builtin:2@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "60"])
@@ -223,10 +226,7 @@ fn a_run_recorded_against_the_server_replays_offline() {
     let o = fill(None, &dir.join("filled-refused"));
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("connection refused"), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = Server::start(|_, body| {
-        let verify = body.contains("Answer yes or no");
-        (200, ok(if verify { "Yes." } else { "- Go forward: 0.6\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.4" }), 0)
-    });
+    let s = Server::start(llava_like);
     let filled = dir.join("filled");
     let o = fill(Some(&s.url), &filled);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
