@@ -119,12 +119,14 @@ fn main() {
     for _ in 0..20 {
         let t = Instant::now();
         planner.plan(&map, start, 12, &targets);
+        planner.finish();
         pt.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let mut full = Vec::new();
     for _ in 0..20 {
         let t = Instant::now();
         planner.plan(&map, start, 12, &[]);
+        planner.finish();
         full.push(t.elapsed().as_secs_f64() * 1e3);
     }
     println!(

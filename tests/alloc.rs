@@ -127,6 +127,7 @@ fn mapping_stages_and_planning_allocate_nothing_per_step() {
         targets.clear();
         targets.extend(fr.list.iter().map(|f| f.cell));
         planner.plan(&map, map.geo.cell(p.x, p.y).unwrap(), a.navigator.margin_cells, &targets);
+        planner.finish();
         let t4 = allocs();
         log.clear();
         if k >= warm {

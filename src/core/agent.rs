@@ -14,7 +14,7 @@
 
 use crate::core::action::Action;
 use crate::core::approach::{self, ApproachConfig};
-use crate::core::frontier::{rank, Candidate, FrontierConfig, Frontiers};
+use crate::core::frontier::{self, FrontierConfig, Frontiers};
 use crate::core::grid::{ChangeLog, MapGeometry};
 use crate::core::history::{self, ActionHistory, FlipFlop};
 use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner};
@@ -261,7 +261,7 @@ pub struct Agent {
     /// Scratch buffers kept between steps (the plan's targets, the ranked candidates, the
     /// step digest's encoding), so the per-step decision allocates no map-sized work.
     targets: Vec<u32>,
-    candidates: Vec<Candidate>,
+    candidates: Vec<(std::cmp::Reverse<i64>, u32)>,
     digest_buf: Vec<u8>,
     log: ChangeLog,
     hash: [u8; 32],
@@ -640,24 +640,34 @@ impl Agent {
         })
     }
 
-    /// The best reachable frontier for the policy; None when exploration is over.
+    /// The best reachable frontier for the policy ([`frontier::rank`]'s order); None when
+    /// exploration is over. Values come first: the frontiers are grouped by value bucket,
+    /// best first, and the planner is asked for the nearest reachable frontier of a group
+    /// — so the search stops at the best group's nearest member instead of settling every
+    /// frontier.
     fn choose_frontier(&mut self) -> Option<(u32, (f64, f64))> {
-        let cell_m = self.map.geo.cell_m;
         let uses_vlm = self.cfg.policy.uses_vlm();
-        // A scratch buffer kept between steps: ranking allocates nothing.
-        let mut candidates = std::mem::take(&mut self.candidates);
-        candidates.clear();
-        candidates.extend(
-            self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).filter_map(|f| {
-                let cost = self.planner.cost_m(f.cell as usize, cell_m)?;
-                let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
-                Some(Candidate { cell: f.cell, value, cost })
-            }),
-        );
-        let choice = rank(&candidates, self.cfg.value_tie)
-            .and_then(|best| self.frontiers.list.iter().find(|f| f.cell == candidates[best].cell))
-            .map(|f| (f.cell, (f.x, f.y)));
-        self.candidates = candidates;
+        let tie = self.cfg.value_tie;
+        // Scratch buffers kept between steps: ranking allocates nothing.
+        let mut ranked = std::mem::take(&mut self.candidates);
+        let mut group = std::mem::take(&mut self.targets);
+        ranked.clear();
+        ranked.extend(self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).map(|f| {
+            let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
+            (std::cmp::Reverse(frontier::value_key(value, tie)), f.cell)
+        }));
+        ranked.sort_unstable();
+        let mut choice = None;
+        for run in ranked.chunk_by(|a, b| a.0 == b.0) {
+            group.clear();
+            group.extend(run.iter().map(|&(_, cell)| cell));
+            if let Some(cell) = self.planner.nearest(&group) {
+                choice = self.frontiers.list.iter().find(|f| f.cell == cell).map(|f| (f.cell, (f.x, f.y)));
+                break;
+            }
+        }
+        self.candidates = ranked;
+        self.targets = group;
         choice
     }
 

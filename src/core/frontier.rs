@@ -175,12 +175,17 @@ pub struct Candidate {
     pub cost: f64,
 }
 
+/// A frontier's value bucket for [`rank`]: higher is better; all equal without values.
+pub fn value_key(value: Option<f32>, tie: f32) -> i64 {
+    value.map_or(0, |v| (v as f64 / tie.max(1e-6) as f64).floor() as i64)
+}
+
 /// The index of the best frontier (§II-B): highest value, where values within `tie` of
 /// each other tie (values are compared in buckets of width `tie`, so the order is a total
 /// order) and a tie goes to the geodesic-nearer one, then to the lower cell index. Without
 /// values (FBE) it is simply the nearest frontier.
 pub fn rank(c: &[Candidate], tie: f32) -> Option<usize> {
-    let key = |x: &Candidate| x.value.map_or(0i64, |v| (v as f64 / tie.max(1e-6) as f64).floor() as i64);
+    let key = |x: &Candidate| value_key(x.value, tie);
     (0..c.len()).min_by(|&a, &b| key(&c[b]).cmp(&key(&c[a])).then(c[a].cost.total_cmp(&c[b].cost)).then(c[a].cell.cmp(&c[b].cell)))
 }
 
