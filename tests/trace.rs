@@ -187,3 +187,56 @@ fn shipped_traces_replay_bit_exactly() {
     assert_eq!(eps.len(), 6);
     assert!(eps.iter().any(|e| e["success"] == true) && eps.iter().any(|e| e["success"] == false));
 }
+
+#[test]
+fn streamed_frames_replay_and_recover_like_kept_ones() {
+    use histnav::trace::reader::{read_trace, read_trace_with_budget, FrameCursor};
+    let d = tmp("stream");
+    let a = d.join("t");
+    assert!(record(&a, &d.join("r.json")).status.success());
+    let f = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap();
+    let kept = read_trace(&f).unwrap();
+    let streamed = read_trace_with_budget(&f, 0).unwrap();
+    assert!(!kept.streams_frames(), "a small trace keeps its frames");
+    assert!(streamed.streams_frames(), "budget 0 streams every frame");
+    assert_eq!(kept.blobs.len(), streamed.blobs.len());
+    // The same bytes either way, in order and out of order (the cursor rereads the file).
+    // It holds only frames that recur later (a full initial turn ends where it began, so
+    // its first frames come back) plus the ones just read.
+    let (mut ck, mut cs) = (FrameCursor::new(&kept, true).unwrap(), FrameCursor::new(&streamed, true).unwrap());
+    let mut most_held = 0;
+    for o in &kept.observations {
+        for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
+            assert_eq!(ck.fetch(id, o.step).unwrap(), cs.fetch(id, o.step).unwrap(), "blob {id} at step {}", o.step);
+            most_held = most_held.max(cs.held());
+        }
+    }
+    let mut uses = std::collections::BTreeMap::new();
+    for o in &kept.observations {
+        for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
+            *uses.entry(id.clone()).or_insert(0) += 1;
+        }
+    }
+    let recurring = uses.values().filter(|&&n| n > 1).count();
+    assert!(recurring > 0, "the initial turn repeats its first frames");
+    assert!(most_held <= recurring + 3, "held {most_held} frames, {recurring} recur");
+    let first = &kept.observations[0];
+    let mut again = FrameCursor::new(&streamed, false).unwrap();
+    let last = kept.observations.last().unwrap();
+    let late = again.fetch(&last.depth, last.step).unwrap();
+    assert_eq!(again.fetch(&first.rgb, 0).unwrap(), FrameCursor::new(&kept, false).unwrap().fetch(&first.rgb, 0).unwrap());
+    assert_eq!(late.len(), last.width as usize * last.height as usize * 4);
+    assert!(again.fetch("0000", 0).is_err(), "an unknown blob is an error, not a panic");
+    // Replay reproduces from streamed frames.
+    let rk = histnav::trace::replay::replay_trace(&kept, None).unwrap();
+    let rs = histnav::trace::replay::replay_trace(&streamed, None).unwrap();
+    assert!(rk.reproduced && rs.reproduced);
+    assert_eq!(rk.final_hash, rs.final_hash);
+    // A recovered copy holds the same blobs either way.
+    let (ok, os) = (d.join("kept.mcap"), d.join("streamed.mcap"));
+    histnav::trace::inspect::recover(&kept, &ok).unwrap();
+    histnav::trace::inspect::recover(&streamed, &os).unwrap();
+    let (tk, ts) = (read_trace(&ok).unwrap(), read_trace(&os).unwrap());
+    assert_eq!(tk.blobs.keys().collect::<Vec<_>>(), ts.blobs.keys().collect::<Vec<_>>());
+    assert_eq!(tk.blobs.len(), kept.blobs.len());
+}

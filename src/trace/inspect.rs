@@ -1,6 +1,6 @@
 //! `histnav inspect` and `histnav diff`: what a trace holds, and where two traces part.
 
-use crate::trace::reader::Trace;
+use crate::trace::reader::{FrameCursor, Trace};
 use crate::trace::schema::Footer;
 use crate::trace::writer::TraceWriter;
 use crate::trace::TraceError;
@@ -33,8 +33,8 @@ pub struct Report {
 pub fn report(t: &Trace) -> Report {
     let steps = t.steps.len();
     let mut kinds: BTreeMap<String, u64> = BTreeMap::new();
-    for (kind, bytes) in t.blobs.values() {
-        *kinds.entry(kind.clone()).or_insert(0) += bytes.len() as u64;
+    for b in t.blobs.values() {
+        *kinds.entry(b.kind.clone()).or_insert(0) += b.len as u64;
     }
     let bytes_per_step = kinds.into_iter().map(|(k, b)| (k, b as f64 / steps.max(1) as f64)).collect();
     let mut models: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
@@ -124,21 +124,22 @@ pub fn render_report(r: &Report) -> String {
 /// incomplete (its footer is `complete: false`), so replay reports it as partial.
 pub fn recover(t: &Trace, out: &Path) -> Result<usize, TraceError> {
     let mut w = TraceWriter::create(out, &t.header)?;
+    let mut frames = FrameCursor::new(t, true)?;
     let mut obs = t.observations.iter().peekable();
     let mut acts = t.actions.iter().peekable();
     let mut ors = t.oracles.iter().peekable();
     for s in &t.steps {
         while let Some(o) = obs.next_if(|o| o.step <= s.step) {
             for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
-                if let Some((kind, bytes)) = t.blobs.get(id) {
-                    w.blob(o.step, kind, bytes.clone())?;
+                if let Some(b) = t.blobs.get(id) {
+                    w.blob(o.step, &b.kind, frames.fetch(id, o.step)?)?;
                 }
             }
             w.observation_msg(o)?;
         }
         while let Some(m) = ors.next_if(|m| m.step <= s.step) {
-            if let Some((kind, bytes)) = m.response.as_ref().and_then(|id| t.blobs.get(id)) {
-                w.blob(m.step, kind, bytes.clone())?;
+            if let Some((id, b)) = m.response.as_ref().and_then(|id| Some((id, t.blobs.get(id)?))) {
+                w.blob(m.step, &b.kind, frames.fetch(id, m.step)?)?;
             }
             w.oracle(m)?;
         }

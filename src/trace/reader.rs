@@ -1,11 +1,58 @@
 //! Reading a trace back. A truncated file yields every message of its complete chunks and
 //! is reported as partial; a corrupted chunk fails its CRC and is reported as such.
+//!
+//! Memory stays bounded whatever the episode's length: every blob is verified against its
+//! id when the trace is read (in batches, in parallel), and the small answer blobs (VLM
+//! replies, detections, masks, …) are kept. Sensor frames ([`FRAME_KINDS`]) are most of an
+//! episode's bytes — 1.5 GB decompressed for 500 steps at 640×480 — so they are kept only
+//! while all of them fit in [`FRAME_BUDGET_BYTES`]; a trace with more leaves them in the
+//! (compressed) file, and [`FrameCursor`] reads them again, in order, as a replay reaches
+//! them. Either way a replay sees the same bytes.
 
 use crate::core::agent::StepRecord;
 use crate::trace::schema::*;
 use crate::trace::*;
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
+
+/// Blob kinds that hold sensor frames: verified at read, then streamed, never kept.
+pub const FRAME_KINDS: [&str; 3] = ["rgb_u8", "depth_f32le", "semantic_u32le"];
+
+/// Blobs are verified in batches of about this many bytes: parallel hashing, bounded
+/// memory.
+const VERIFY_BATCH_BYTES: usize = 16 << 20;
+
+/// Frames are kept in memory while all of a trace's frames fit in this many bytes (a
+/// 500-step episode at 160×120 does, with room); beyond it they are streamed.
+pub const FRAME_BUDGET_BYTES: usize = 128 << 20;
+
+/// A verified blob: its kind and size, and its bytes unless it is a sensor frame.
+#[derive(Debug, Clone)]
+pub struct Blob {
+    pub kind: String,
+    pub len: usize,
+    bytes: Option<Vec<u8>>,
+}
+
+/// The trace file's bytes (compressed, as on disk), shared by the trace and its cursors.
+#[derive(Clone)]
+pub struct FileBytes(Arc<Vec<u8>>);
+
+impl std::fmt::Debug for FileBytes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FileBytes({} bytes)", self.0.len())
+    }
+}
+
+/// A blob message read in place: the bytes borrow the decompressed chunk.
+#[derive(serde::Deserialize)]
+struct BlobView<'a> {
+    sha256: &'a str,
+    kind: &'a str,
+    #[serde(with = "serde_bytes", borrow)]
+    bytes: &'a [u8],
+}
 
 #[derive(Debug, Clone)]
 pub struct Trace {
@@ -15,13 +62,14 @@ pub struct Trace {
     pub actions: Vec<ActionMsg>,
     pub oracles: Vec<OracleMsg>,
     pub steps: Vec<StepRecord>,
-    /// Blob id → (kind, bytes).
-    pub blobs: BTreeMap<String, (String, Vec<u8>)>,
+    /// Every verified blob by id (a blob that failed verification is left out).
+    pub blobs: BTreeMap<String, Blob>,
     pub footer: Option<Footer>,
     /// Why reading stopped early (truncation, CRC failure), if it did.
     pub damage: Option<String>,
     pub channel_counts: BTreeMap<String, u64>,
     pub file_bytes: u64,
+    file: FileBytes,
 }
 
 impl Trace {
@@ -30,8 +78,10 @@ impl Trace {
         self.damage.is_none() && self.footer.as_ref().is_some_and(|f| f.complete)
     }
 
+    /// The bytes of a kept blob: every answer, and frames when they fit the budget. Read
+    /// frames with a [`FrameCursor`], which serves both cases.
     pub fn blob(&self, id: &str) -> Option<&[u8]> {
-        self.blobs.get(id).map(|(_, b)| b.as_slice())
+        self.blobs.get(id)?.bytes.as_deref()
     }
 
     /// Why this trace cannot be replayed as a whole, in words.
@@ -57,10 +107,87 @@ fn bad(path: &str, message: impl Into<String>) -> TraceError {
 pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
     let p = path.display().to_string();
     let buf = std::fs::read(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
-    parse_trace(&p, &buf)
+    parse_trace(&p, buf)
 }
 
-pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
+/// [`read_trace`] with another frame budget (0 streams every frame; tests use it to
+/// exercise the streamed path on small traces).
+pub fn read_trace_with_budget(path: &Path, frame_budget: usize) -> Result<Trace, TraceError> {
+    let p = path.display().to_string();
+    let buf = std::fs::read(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
+    parse_trace_with_budget(&p, buf, frame_budget)
+}
+
+/// Verifies a batch of blob messages in parallel; keeps the verified ones (bytes only for
+/// non-frames) and remembers the first failure in stream order.
+fn verify_batch(
+    batch: &mut Vec<(usize, mcap::Message<'static>)>,
+    blobs: &mut BTreeMap<String, Blob>,
+    frames: &mut FrameBudget,
+    first_failure: &mut Option<(usize, String)>,
+) {
+    use rayon::prelude::*;
+    let checked: Vec<Result<(String, bool, Blob), String>> = batch
+        .par_iter()
+        .map(|(_, m)| {
+            let b: BlobView =
+                rmp_serde::from_slice(&m.data).map_err(|e| format!("message {} on {TOPIC_BLOB} (blob) is corrupt: {e}", m.sequence))?;
+            if crate::math::sha256_hex(b.bytes) != b.sha256 {
+                return Err(format!("message {} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", m.sequence, b.sha256));
+            }
+            let frame = FRAME_KINDS.contains(&b.kind);
+            let keep = !frame || frames.keeping;
+            Ok((b.sha256.to_string(), frame, Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) }))
+        })
+        .collect();
+    for ((pos, _), r) in batch.drain(..).zip(checked) {
+        match r {
+            Ok((id, frame, b)) => {
+                if frame && frames.keeping {
+                    frames.kept += b.len;
+                    frames.ids.push(id.clone());
+                }
+                blobs.insert(id, b);
+            }
+            Err(e) => {
+                if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
+                    *first_failure = Some((pos, e));
+                }
+            }
+        }
+    }
+}
+
+/// Which frames the read keeps, and whether it still keeps frames at all.
+struct FrameBudget {
+    keeping: bool,
+    kept: usize,
+    budget: usize,
+    ids: Vec<String>,
+}
+
+impl FrameBudget {
+    /// Over budget: drop every kept frame, keep none from now on (the trace is streamed).
+    fn enforce(&mut self, blobs: &mut BTreeMap<String, Blob>) {
+        if self.keeping && self.kept > self.budget {
+            for id in self.ids.drain(..) {
+                if let Some(b) = blobs.get_mut(&id) {
+                    b.bytes = None;
+                }
+            }
+            self.keeping = false;
+            self.kept = 0;
+        }
+    }
+}
+
+pub fn parse_trace(p: &str, buf: Vec<u8>) -> Result<Trace, TraceError> {
+    parse_trace_with_budget(p, buf, FRAME_BUDGET_BYTES)
+}
+
+pub fn parse_trace_with_budget(p: &str, buf: Vec<u8>, frame_budget: usize) -> Result<Trace, TraceError> {
+    let file = FileBytes(Arc::new(buf));
+    let buf = file.0.as_slice();
     // Chunk CRCs are checked, so a flipped byte is reported as corruption, by name.
     let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::ValidateChunkCrcs.into())
         .map_err(|e| TraceError::Unreadable { path: p.into(), message: e.to_string() })?;
@@ -68,8 +195,15 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
     // The first failure in stream order (position, report).
     let mut first_failure: Option<(usize, String)> = None;
     let mut t = Parts { file_bytes: buf.len() as u64, ..Parts::default() };
-    // Blobs are hashed after the stream is read, in parallel (they are most of the bytes).
-    let mut blobs: Vec<(usize, u32, BlobMsg)> = Vec::new();
+    // Blobs are hashed in batches, in parallel (they are most of the bytes).
+    let mut batch: Vec<(usize, mcap::Message<'static>)> = Vec::new();
+    let mut batch_bytes = 0usize;
+    // The summary's chunk index says how much the file decompresses to, so a trace too
+    // big to keep is streamed from the start; without a summary (an unfinished recording)
+    // frames are kept until they pass the budget.
+    let unpacked = mcap::read::Summary::read(buf).ok().flatten().map(|s| s.chunk_indexes.iter().map(|c| c.uncompressed_size).sum::<u64>());
+    let keeping = unpacked.is_none_or(|b| b <= frame_budget as u64);
+    let mut frames = FrameBudget { keeping, kept: 0, budget: frame_budget, ids: Vec::new() };
     for (pos, m) in stream.enumerate() {
         let m = match m {
             Ok(m) => m,
@@ -114,10 +248,15 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
                 Ok(v) => t.steps.push(v),
                 Err(e) => fail("step", e.to_string()),
             },
-            TOPIC_BLOB => match rmp_serde::from_slice::<BlobMsg>(&m.data) {
-                Ok(b) => blobs.push((pos, m.sequence, b)),
-                Err(e) => fail("blob", e.to_string()),
-            },
+            TOPIC_BLOB => {
+                batch_bytes += m.data.len();
+                batch.push((pos, m));
+                if batch_bytes >= VERIFY_BATCH_BYTES {
+                    verify_batch(&mut batch, &mut t.blobs, &mut frames, &mut first_failure);
+                    frames.enforce(&mut t.blobs);
+                    batch_bytes = 0;
+                }
+            }
             TOPIC_FOOTER => match rmp_serde::from_slice(&m.data) {
                 Ok(v) => t.footer = Some(v),
                 Err(e) => fail("footer", e.to_string()),
@@ -125,16 +264,8 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
             _ => {}
         }
     }
-    use rayon::prelude::*;
-    let verified: Vec<bool> = blobs.par_iter().map(|(_, _, b)| crate::math::sha256_hex(&b.bytes) == b.sha256).collect();
-    for ((pos, seq, b), ok) in blobs.into_iter().zip(verified) {
-        if ok {
-            t.blobs.insert(b.sha256, (b.kind, b.bytes));
-        } else if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
-            first_failure =
-                Some((pos, format!("message {seq} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", b.sha256)));
-        }
-    }
+    verify_batch(&mut batch, &mut t.blobs, &mut frames, &mut first_failure);
+    frames.enforce(&mut t.blobs);
     if t.damage.is_none() {
         t.damage = first_failure.map(|(_, m)| m);
     }
@@ -156,6 +287,7 @@ pub fn parse_trace(p: &str, buf: &[u8]) -> Result<Trace, TraceError> {
         damage: t.damage,
         channel_counts: t.channel_counts,
         file_bytes: t.file_bytes,
+        file,
     })
 }
 
@@ -166,9 +298,98 @@ struct Parts {
     actions: Vec<ActionMsg>,
     oracles: Vec<OracleMsg>,
     steps: Vec<StepRecord>,
-    blobs: BTreeMap<String, (String, Vec<u8>)>,
+    blobs: BTreeMap<String, Blob>,
     footer: Option<Footer>,
     damage: Option<String>,
     channel_counts: BTreeMap<String, u64>,
     file_bytes: u64,
+}
+
+/// Reads a trace's frame blobs back from its file, in stream order, for a replay that
+/// asks for them step by step. A frame is stored once, at its first use, so one that
+/// recurs (a full initial turn ends where it began; a blocked agent sees the same view) is
+/// held from its first use to its last; nothing else is held. Asking out of order works
+/// (the cursor rereads the file from the start) but costs a pass.
+pub struct FrameCursor<'t> {
+    trace: &'t Trace,
+    stream: mcap::MessageStream<'t>,
+    /// Frames read ahead of their use, by id.
+    held: BTreeMap<String, Vec<u8>>,
+    /// Per wanted frame blob, the last observation step that uses it.
+    last_use: BTreeMap<&'t str, u32>,
+}
+
+impl Trace {
+    /// Whether the frames are streamed from the file (over [`FRAME_BUDGET_BYTES`]) rather
+    /// than kept.
+    pub fn streams_frames(&self) -> bool {
+        self.blobs.values().any(|b| b.bytes.is_none())
+    }
+}
+
+impl<'t> FrameCursor<'t> {
+    /// A cursor for the RGB and depth frames of every observation, and the semantic frames
+    /// too with `semantics`.
+    pub fn new(trace: &'t Trace, semantics: bool) -> Result<Self, TraceError> {
+        let mut last_use = BTreeMap::new();
+        for o in &trace.observations {
+            let sem = if semantics { o.semantic.as_deref() } else { None };
+            for id in [Some(o.rgb.as_str()), Some(o.depth.as_str()), sem].into_iter().flatten() {
+                let e = last_use.entry(id).or_insert(o.step);
+                *e = (*e).max(o.step);
+            }
+        }
+        Ok(FrameCursor { trace, stream: Self::open(trace)?, held: BTreeMap::new(), last_use })
+    }
+
+    fn open(trace: &'t Trace) -> Result<mcap::MessageStream<'t>, TraceError> {
+        mcap::MessageStream::new_with_options(trace.file.0.as_slice(), mcap::read::Options::ValidateChunkCrcs.into())
+            .map_err(|e| TraceError::Unreadable { path: trace.path.clone(), message: e.to_string() })
+    }
+
+    /// The bytes of blob `id` for observation `step`. Only blobs verified at read are
+    /// served.
+    pub fn fetch(&mut self, id: &str, step: u32) -> Result<Vec<u8>, TraceError> {
+        let trace = self.trace;
+        let missing = || TraceError::Invalid { path: trace.path.clone(), message: format!("blob {id} is missing from the trace") };
+        let blob = trace.blobs.get(id).ok_or_else(missing)?;
+        if let Some(b) = &blob.bytes {
+            return Ok(b.clone());
+        }
+        let later = |cursor: &Self, id: &str| cursor.last_use.get(id).is_some_and(|&last| last > step);
+        if let Some(b) = self.held.get(id) {
+            return Ok(if later(self, id) { b.clone() } else { self.held.remove(id).unwrap_or_default() });
+        }
+        let mut restarted = false;
+        loop {
+            let m = match self.stream.next() {
+                Some(Ok(m)) => m,
+                // The read already reported damage; nothing past it was verified.
+                Some(Err(_)) | None if !restarted => {
+                    self.stream = Self::open(trace)?;
+                    restarted = true;
+                    continue;
+                }
+                _ => return Err(missing()),
+            };
+            if m.channel.topic != TOPIC_BLOB {
+                continue;
+            }
+            let Ok(b) = rmp_serde::from_slice::<BlobView>(&m.data) else { continue };
+            if b.sha256 == id {
+                if later(self, id) {
+                    self.held.insert(id.to_string(), b.bytes.to_vec());
+                }
+                return Ok(b.bytes.to_vec());
+            }
+            if self.last_use.get(b.sha256).is_some_and(|&last| last >= step) && trace.blobs.contains_key(b.sha256) {
+                self.held.entry(b.sha256.to_string()).or_insert_with(|| b.bytes.to_vec());
+            }
+        }
+    }
+
+    /// How many frames are held ahead of their use.
+    pub fn held(&self) -> usize {
+        self.held.len()
+    }
 }

@@ -19,7 +19,7 @@ use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use crate::oracle::{OracleError, Oracles};
 use crate::trace::key::{detector_fields, diff, key_of, pointnav_fields, segmenter_fields, vlm_fields};
-use crate::trace::reader::Trace;
+use crate::trace::reader::{FrameCursor, Trace};
 use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingPointNav, RecordingSegmenter, RecordingVlm};
 use crate::trace::schema::{Footer, Header, OracleMsg};
 use crate::trace::writer::TraceWriter;
@@ -104,18 +104,27 @@ impl<'t> Answers<'t> {
     }
 }
 
+/// The recorded environment: observation i is the trace's observation of step i, its frames
+/// streamed from the file by a [`FrameCursor`]. Replayed frames carry no semantics (only
+/// simulated oracles read them, and a replay answers every oracle from the trace).
 pub struct ReplayEnv<'t> {
     trace: &'t Trace,
     step: &'t AtomicU32,
     cam: CameraSpec,
+    frames: FrameCursor<'t>,
+    /// The last observation served (a stop repeats it).
+    last: Option<Observation>,
 }
 
 impl<'t> ReplayEnv<'t> {
-    pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Self {
-        ReplayEnv { trace, step, cam: trace.header.config.camera }
+    pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Result<Self, TraceError> {
+        Ok(ReplayEnv { trace, step, cam: trace.header.config.camera, frames: FrameCursor::new(trace, false)?, last: None })
     }
 
-    fn observation(&self, step: u32) -> Result<Observation, EnvError> {
+    fn observation(&mut self, step: u32) -> Result<Observation, EnvError> {
+        if let Some(o) = self.last.as_ref().filter(|o| o.step == step) {
+            return Ok(o.clone());
+        }
         let t = self.trace;
         let o = t.observations.iter().find(|o| o.step == step).ok_or_else(|| {
             EnvError::Divergence(Box::new(Divergence {
@@ -127,20 +136,18 @@ impl<'t> ReplayEnv<'t> {
                 differing_fields: Vec::new(),
             }))
         })?;
-        let blob = |id: &str| t.blob(id).ok_or_else(|| EnvError::Failed(format!("{}: blob {id} missing", t.path)));
-        let rgb = blob(&o.rgb)?.to_vec();
+        let mut blob = |id: &str| self.frames.fetch(id, step).map_err(|e| EnvError::Failed(e.to_string()));
+        let rgb = blob(&o.rgb)?;
         let depth = blob(&o.depth)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-        let semantic = match &o.semantic {
-            Some(id) => Some(blob(id)?.chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-            None => None,
-        };
-        let frame = Frame::new(o.width, o.height, rgb, depth, semantic);
+        let frame = Frame::new(o.width, o.height, rgb, depth, None);
         if frame.rgb.len() != frame.width as usize * frame.height as usize * 3
             || frame.depth.len() != frame.width as usize * frame.height as usize
         {
             return Err(EnvError::Failed(format!("{}: observation {step} has the wrong size", t.path)));
         }
-        Ok(Observation { step, frame: Arc::new(frame), odometry: o.odometry })
+        let obs = Observation { step, frame: Arc::new(frame), odometry: o.odometry };
+        self.last = Some(obs.clone());
+        Ok(obs)
     }
 }
 
@@ -336,7 +343,7 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
     let prompts = prompts.unwrap_or_else(|| Arc::new(trace.header.prompts.clone()));
     let step = AtomicU32::new(0);
     let answers = Answers::new(trace, &step);
-    let mut env = ReplayEnv::new(trace, &step);
+    let mut env = ReplayEnv::new(trace, &step)?;
     let mut vlm =
         ReplayVlm { answers: &answers, live: None, model: recorded_model(trace, "vlm", crate::oracle::vlm::sim::SIM_VLM_MODEL), misses: 0 };
     let mut det = ReplayDetector {
