@@ -87,18 +87,28 @@ pub fn run(a: ReplayArgs) -> CliResult {
         }),
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(a.threads.max(1)).build().map_err(CliError::failure)?;
-    use rayon::prelude::*;
-    let outcomes: Vec<Result<ReplayOutcome, String>> = pool.install(|| {
-        files
-            .par_iter()
-            .map(|f| {
-                let t = read_trace(f).map_err(|e| e.to_string())?;
-                match a.mode {
-                    Mode::Replay => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
-                    Mode::Fill => fill(&t, prompts.clone(), vlm_override.as_ref(), a.out.as_deref().expect("checked"), f),
-                }
-            })
-            .collect()
+    // Largest files first, taken one at a time from a shared queue by every worker
+    // (greedy longest-first), so the longest episodes do not start last and leave a core
+    // idle at the end; the outcomes are put back in file order.
+    let mut order: Vec<usize> = (0..files.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(std::fs::metadata(&files[i]).map(|m| m.len()).unwrap_or(0)));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<Result<ReplayOutcome, String>>>> = files.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    let work = || {
+        while let Some(&i) = order.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+            let f = &files[i];
+            let outcome = read_trace(f).map_err(|e| e.to_string()).and_then(|t| match a.mode {
+                Mode::Replay => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
+                Mode::Fill => fill(&t, prompts.clone(), vlm_override.as_ref(), a.out.as_deref().expect("checked"), f),
+            });
+            if let Ok(mut slot) = slots[i].lock() {
+                *slot = Some(outcome);
+            }
+        }
+    };
+    pool.install(|| rayon::scope(|s| (0..a.threads.max(1)).for_each(|_| s.spawn(|_| work()))));
+    let outcomes = slots.into_iter().enumerate().map(|(i, s)| {
+        s.into_inner().ok().flatten().unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display())))
     });
     let mut unreadable = false;
     let mut good = Vec::new();

@@ -303,6 +303,9 @@ impl Planner {
     /// gives, found by searching only until the nearest of them is settled (and every
     /// cell at its distance, for the tie).
     pub fn nearest(&mut self, cells: &[u32]) -> Option<u32> {
+        if cells.is_empty() {
+            return None;
+        }
         let mut all_targets = true;
         for &c in cells {
             match self.local(c as usize) {
@@ -568,6 +571,8 @@ mod lazy_tests {
         let far = start + 14 * n;
         let mut p = Planner::new(m.geo.cells());
         p.plan(&m, start, 3, &[near as u32, far as u32]);
+        assert_eq!(p.nearest(&[]), None);
+        assert_eq!(p.search.d, 0, "an empty question searches nothing");
         assert_eq!(p.nearest(&[near as u32]), Some(near as u32));
         assert!(!p.search.over(), "the far target is not settled yet");
         assert_eq!(p.cls[p.local(far).unwrap()] & SETTLED_BIT, 0);

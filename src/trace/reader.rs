@@ -4,10 +4,11 @@
 //! Memory stays bounded whatever the episode's length: every blob is verified against its
 //! id when the trace is read (in batches, in parallel), and the small answer blobs (VLM
 //! replies, detections, masks, …) are kept. Sensor frames ([`FRAME_KINDS`]) are most of an
-//! episode's bytes — 1.5 GB decompressed for 500 steps at 640×480 — so they are kept only
-//! while all of them fit in [`FRAME_BUDGET_BYTES`]; a trace with more leaves them in the
-//! (compressed) file, and [`FrameCursor`] reads them again, in order, as a replay reaches
-//! them. Either way a replay sees the same bytes.
+//! episode's bytes — 1.5 GB decompressed for 500 steps at 640×480 — so RGB and depth are
+//! kept only while all frames fit in [`FRAME_BUDGET_BYTES`] (semantic frames never: no
+//! replay reads them); a trace with more leaves them in the (compressed) file, and
+//! [`FrameCursor`] reads them again, in order, as a replay reaches them. Either way a
+//! replay sees the same bytes.
 
 use crate::core::agent::StepRecord;
 use crate::trace::schema::*;
@@ -16,8 +17,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-/// Blob kinds that hold sensor frames: verified at read, then streamed, never kept.
-pub const FRAME_KINDS: [&str; 3] = ["rgb_u8", "depth_f32le", "semantic_u32le"];
+/// Blob kinds that hold sensor frames: verified at read, kept only within the budget.
+pub const FRAME_KINDS: [&str; 3] = ["rgb_u8", "depth_f32le", SEMANTIC_KIND];
+
+/// Semantic frames are never kept: only simulated oracles read them, and a replay answers
+/// from the trace (a recovered copy streams them back).
+const SEMANTIC_KIND: &str = "semantic_u32le";
 
 /// Blobs are verified in batches of about this many bytes: parallel hashing, bounded
 /// memory.
@@ -136,14 +141,14 @@ fn verify_batch(
                 return Err(format!("message {} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", m.sequence, b.sha256));
             }
             let frame = FRAME_KINDS.contains(&b.kind);
-            let keep = !frame || frames.keeping;
+            let keep = !frame || (frames.keeping && b.kind != SEMANTIC_KIND);
             Ok((b.sha256.to_string(), frame, Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) }))
         })
         .collect();
     for ((pos, _), r) in batch.drain(..).zip(checked) {
         match r {
             Ok((id, frame, b)) => {
-                if frame && frames.keeping {
+                if frame && b.bytes.is_some() {
                     frames.kept += b.len;
                     frames.ids.push(id.clone());
                 }
@@ -320,10 +325,10 @@ pub struct FrameCursor<'t> {
 }
 
 impl Trace {
-    /// Whether the frames are streamed from the file (over [`FRAME_BUDGET_BYTES`]) rather
-    /// than kept.
+    /// Whether the RGB and depth frames are streamed from the file (over
+    /// [`FRAME_BUDGET_BYTES`]) rather than kept.
     pub fn streams_frames(&self) -> bool {
-        self.blobs.values().any(|b| b.bytes.is_none())
+        self.blobs.values().any(|b| b.bytes.is_none() && b.kind != SEMANTIC_KIND)
     }
 }
 
