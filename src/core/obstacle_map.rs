@@ -47,12 +47,21 @@ pub const FREE: u8 = 0;
 pub const INFLATED: u8 = 1;
 pub const OBSTACLE: u8 = 2;
 
+/// Side of an obstacle block, in cells.
+const BLOCK: usize = 8;
+/// How far inside its block's edges a march sample must lie for the block to be stepped
+/// over (metres; cell lookups round at the 1e-13-cell level).
+const BLOCK_EPS_M: f64 = 1e-7;
+
 pub struct ObstacleMap {
     pub geo: MapGeometry,
     pub cfg: ObstacleConfig,
     /// Per cell: [`FREE`], [`INFLATED`] (within the agent radius of an obstacle) or
     /// [`OBSTACLE`] (which is inflated too). One layer, so the planner reads one byte.
     class: Vec<u8>,
+    /// Per block of [`BLOCK`]×[`BLOCK`] cells: 1 when it holds an obstacle cell, so the
+    /// map-clipping march can pass obstacle-free blocks without a cell lookup per sample.
+    blocks: Vec<u8>,
     explored: Vec<u8>,
     disc: Vec<(i32, i32)>,
     /// Tight bounding box of every explored or obstacle cell (None before the first frame).
@@ -63,6 +72,11 @@ pub struct ObstacleMap {
     /// changed this step.
     pub dirty: Option<CellRect>,
     col_range: Vec<f32>,
+    /// Per image column, the depth of its last in-band pixel this frame: a pixel with the
+    /// same depth projects to the same point (the ground position depends on column and
+    /// depth only), so it can change nothing and is passed over. Vertical surfaces give
+    /// one z-depth down a whole column.
+    col_last: Vec<f32>,
     /// Per image column: the lateral factor (cx − u − ½)/f and the angle from the optical
     /// axis (rad) through the column's centre.
     col_lat: Vec<f64>,
@@ -88,12 +102,14 @@ impl ObstacleMap {
             geo,
             cfg,
             class: vec![FREE; n],
+            blocks: vec![0; geo.size.div_ceil(BLOCK) * geo.size.div_ceil(BLOCK)],
             explored: vec![0; n],
             disc,
             known: None,
             cone: Vec::new(),
             dirty: None,
             col_range: Vec::new(),
+            col_last: Vec::new(),
             col_lat: Vec::new(),
             col_angle: Vec::new(),
             obstacle_cells: 0,
@@ -151,6 +167,7 @@ impl ObstacleMap {
             }
         }
         self.class[idx] = OBSTACLE;
+        self.blocks[(j as usize / BLOCK) * self.geo.size.div_ceil(BLOCK) + i as usize / BLOCK] = 1;
         self.grow_known_cell(idx);
     }
 
@@ -164,6 +181,8 @@ impl ObstacleMap {
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         self.col_range.clear();
         self.col_range.resize(w, max_d);
+        self.col_last.clear();
+        self.col_last.resize(w, -1.0);
         if self.col_lat.len() != w || self.col_angle.len() != w {
             self.col_lat = (0..w).map(|u| (cx - (u as f64 + 0.5)) / f).collect();
             self.col_angle = self.col_lat.iter().map(|&l| atanf(l as f32)).collect();
@@ -202,6 +221,10 @@ impl ObstacleMap {
                     let u = chunk_i * 32 + mask.trailing_zeros() as usize;
                     mask &= mask - 1;
                     let d = row[u];
+                    if d == self.col_last[u] {
+                        continue;
+                    }
+                    self.col_last[u] = d;
                     self.col_range[u] = self.col_range[u].min(d);
                     let dd = d as f64;
                     let lat = self.col_lat[u] * dd;
@@ -288,6 +311,12 @@ impl ObstacleMap {
     /// the camera right against a cabinet — must not reveal space behind known walls. One
     /// ray per group of columns, so the angular step stays under half a cell at 5 m.
     fn clip_by_map(&mut self, cam: &CameraSpec, pose: &Pose2) {
+        self.clip_by_map_with(cam, pose, true);
+    }
+
+    /// [`Self::clip_by_map`]; without `skip_blocks` every sample is looked up (the
+    /// reference the block skipping is tested against).
+    fn clip_by_map_with(&mut self, cam: &CameraSpec, pose: &Pose2, skip_blocks: bool) {
         let geo = self.geo;
         let w = cam.width as usize;
         let f = cam.focal();
@@ -303,17 +332,29 @@ impl ObstacleMap {
             let uc = (u0 + u1) as f64 / 2.0;
             let l = (cx - uc) / f;
             let (dx, dy) = (c - s * l, s + c * l);
-            // March in forward-depth units from just beyond the agent's own disc.
+            // March in forward-depth units from just beyond the agent's own disc. Where a
+            // sample lies in a block without obstacles, the samples up to where the ray
+            // leaves the block cannot cut, so they are stepped over (the same sums, so
+            // the same samples; see `block_exit`).
             let mut fw = self.cfg.agent_radius.max(step);
+            let inc = step / (1.0 + l * l).sqrt();
             let mut cut = f64::INFINITY;
             while fw <= reach {
-                if let Some(idx) = geo.cell_mul(inv, pose.x + dx * fw, pose.y + dy * fw) {
+                let (x, y) = (pose.x + dx * fw, pose.y + dy * fw);
+                if let Some(idx) = geo.cell_mul(inv, x, y) {
                     if self.class[idx] == OBSTACLE {
                         cut = fw;
                         break;
                     }
+                    if let Some(until) = self.block_exit(idx, (x, y), (pose.x, pose.y), (dx, dy)).filter(|_| skip_blocks) {
+                        fw += inc;
+                        while fw < until && fw <= reach {
+                            fw += inc;
+                        }
+                        continue;
+                    }
                 }
-                fw += step / (1.0 + l * l).sqrt();
+                fw += inc;
             }
             if cut.is_finite() {
                 for r in &mut self.col_range[u0..u1] {
@@ -322,6 +363,39 @@ impl ObstacleMap {
             }
             u0 = u1;
         }
+    }
+
+    /// For a march sample at `p` in cell `idx` along the ray `o + t·d`: when the cell's
+    /// block holds no obstacle and `p` lies inside the block shrunk by [`BLOCK_EPS_M`], the
+    /// ray parameter below which every point of the ray beyond `p` stays inside that
+    /// shrunk box. Such points are farther than the margin from every block edge (a convex
+    /// box), far beyond the rounding of a cell lookup, so each falls in a cell of this
+    /// obstacle-free block.
+    #[inline]
+    fn block_exit(&self, idx: usize, p: (f64, f64), o: (f64, f64), d: (f64, f64)) -> Option<f64> {
+        let geo = self.geo;
+        let n = geo.size;
+        let nb = n.div_ceil(BLOCK);
+        let (bi, bj) = ((idx % n) / BLOCK, (idx / n) / BLOCK);
+        if self.blocks[bj * nb + bi] != 0 {
+            return None;
+        }
+        let edge = |c: usize| (c as f64 - geo.half()) * geo.cell_m;
+        let (x0, x1) = (edge(bi * BLOCK) + BLOCK_EPS_M, edge(((bi + 1) * BLOCK).min(n)) - BLOCK_EPS_M);
+        let (y0, y1) = (edge(bj * BLOCK) + BLOCK_EPS_M, edge(((bj + 1) * BLOCK).min(n)) - BLOCK_EPS_M);
+        if !(p.0 > x0 && p.0 < x1 && p.1 > y0 && p.1 < y1) {
+            return None;
+        }
+        let exit = |o: f64, d: f64, lo: f64, hi: f64| {
+            if d > 0.0 {
+                (hi - o) / d
+            } else if d < 0.0 {
+                (lo - o) / d
+            } else {
+                f64::INFINITY
+            }
+        };
+        Some(exit(o.0, d.0, x0, x1).min(exit(o.1, d.1, y0, y1)) - 1e-9)
     }
 
     #[inline]
@@ -352,6 +426,44 @@ impl ObstacleMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        // Stepping over obstacle-free blocks cuts every column exactly where looking up
+        // every sample does.
+        #[test]
+        fn block_skipping_changes_no_cut(
+            x in -2.0f64..2.0, y in -2.0f64..2.0, yaw in -7.0f64..7.0,
+            walls in proptest::collection::vec((-4.0f64..4.0, -4.0f64..4.0, 0usize..40, 0usize..4), 0..12),
+            reach in proptest::collection::vec(0.3f32..5.0, 64),
+            axis_aligned in any::<bool>(),
+        ) {
+            let geo = MapGeometry { size: 240, cell_m: 0.05 };
+            let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+            let mut log = ChangeLog::default();
+            // Short wall segments (some along the axes, where rays can run along block edges).
+            for &(wx, wy, len, dir) in &walls {
+                let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
+                for k in 0..len {
+                    if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
+                        m.add_obstacle(c, &mut log);
+                    }
+                }
+            }
+            let yaw = if axis_aligned { (yaw / std::f64::consts::FRAC_PI_2).round() * std::f64::consts::FRAC_PI_2 } else { yaw };
+            let pose = Pose2::new(x, y, yaw);
+            let cam = CameraSpec::with_resolution(64, 48);
+            let (mut a, mut b) = (m.col_range.clone(), m.col_range.clone());
+            m.col_range = reach.clone();
+            m.clip_by_map_with(&cam, &pose, true);
+            std::mem::swap(&mut a, &mut m.col_range);
+            m.col_range = reach.clone();
+            m.clip_by_map_with(&cam, &pose, false);
+            std::mem::swap(&mut b, &mut m.col_range);
+            let bits = |v: &[f32]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&a), bits(&b));
+        }
+    }
 
     /// A synthetic frame: a wall at z-depth 2 m across the whole image.
     fn wall_frame(cam: &CameraSpec, depth: f32) -> Frame {
