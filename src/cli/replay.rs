@@ -151,12 +151,7 @@ pub fn run(a: ReplayArgs) -> CliResult {
             .map(|&p| {
                 let eps: Vec<_> = results.iter().filter(|r| r.policy == p).cloned().collect();
                 let items: Vec<_> = eps.iter().map(|r| (r.target, metrics_of(r))).collect();
-                let cfg = good
-                    .iter()
-                    .find(|o| o.policy == p)
-                    .and_then(|o| read_trace(Path::new(&o.path)).ok())
-                    .map(|t| t.header.config)
-                    .expect("a replayed trace of this policy");
+                let cfg = good.iter().find(|o| o.policy == p).map(|o| o.config.clone()).expect("a replayed trace of this policy");
                 RunResults { summary: summarize(&items), episodes: eps, config: cfg, episode_set: "replay".into() }
             })
             .collect();
@@ -212,5 +207,6 @@ fn fill(
         reproduced: true,
         result: Some(result),
         divergence: None,
+        config: cfg,
     })
 }

@@ -300,6 +300,8 @@ pub struct ReplayOutcome {
     pub reproduced: bool,
     pub result: Option<EpisodeResult>,
     pub divergence: Option<Divergence>,
+    /// The configuration the trace was recorded with (its header's).
+    pub config: RunConfig,
 }
 
 /// The model ids the trace's oracles answered as (from its requests).
@@ -387,6 +389,7 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
         recorded_hash: recorded_hash.clone(),
         result,
         divergence,
+        config: cfg.clone(),
     };
     match r {
         Ok((result, agent)) => {
