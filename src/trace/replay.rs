@@ -21,7 +21,7 @@ use crate::oracle::{OracleError, Oracles};
 use crate::trace::key::{detector_fields, diff, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::trace::reader::{FrameCursor, Trace};
 use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingPointNav, RecordingSegmenter, RecordingVlm};
-use crate::trace::schema::{Footer, Header, OracleMsg};
+use crate::trace::schema::{Footer, Header, ObservationMsg, OracleMsg};
 use crate::trace::writer::TraceWriter;
 use crate::trace::{Divergence, TraceError, FORMAT_VERSION, KEY_SCHEMA};
 use serde::{Deserialize, Serialize};
@@ -114,11 +114,35 @@ pub struct ReplayEnv<'t> {
     frames: FrameCursor<'t>,
     /// The last observation served (a stop repeats it).
     last: Option<Observation>,
+    ahead: Option<std::sync::mpsc::Receiver<Prefetched>>,
 }
 
 impl<'t> ReplayEnv<'t> {
     pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Result<Self, TraceError> {
-        Ok(ReplayEnv { trace, step, cam: trace.header.config.camera, frames: FrameCursor::new(trace, false)?, last: None })
+        Ok(ReplayEnv { trace, step, cam: trace.header.config.camera, frames: FrameCursor::new(trace, false)?, last: None, ahead: None })
+    }
+
+    /// Frames read ahead by another thread, in step order; observations are then taken
+    /// from it (the env's own cursor serves anything asked out of order).
+    fn prefetched(mut self, rx: std::sync::mpsc::Receiver<Prefetched>) -> Self {
+        self.ahead = Some(rx);
+        self
+    }
+
+    /// The prefetched frame of `step`, when the read-ahead has it; None (and no more
+    /// read-ahead) when it has gone past it or stopped.
+    fn take_prefetched(&mut self, step: u32) -> Option<Result<Arc<Frame>, String>> {
+        let rx = self.ahead.as_ref()?;
+        while let Ok((s, frame)) = rx.recv() {
+            if s == step {
+                return Some(frame);
+            }
+            if s > step {
+                break;
+            }
+        }
+        self.ahead = None;
+        None
     }
 
     fn observation(&mut self, step: u32) -> Result<Observation, EnvError> {
@@ -136,16 +160,12 @@ impl<'t> ReplayEnv<'t> {
                 differing_fields: Vec::new(),
             }))
         })?;
-        let mut blob = |id: &str| self.frames.fetch(id, step).map_err(|e| EnvError::Failed(e.to_string()));
-        let rgb = blob(&o.rgb)?;
-        let depth = blob(&o.depth)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-        let frame = Frame::new(o.width, o.height, rgb, depth, None);
-        if frame.rgb.len() != frame.width as usize * frame.height as usize * 3
-            || frame.depth.len() != frame.width as usize * frame.height as usize
-        {
-            return Err(EnvError::Failed(format!("{}: observation {step} has the wrong size", t.path)));
+        let frame = match self.take_prefetched(step) {
+            Some(f) => f,
+            None => load_frame(t, &mut self.frames, o).map(Arc::new),
         }
-        let obs = Observation { step, frame: Arc::new(frame), odometry: o.odometry };
+        .map_err(EnvError::Failed)?;
+        let obs = Observation { step, frame, odometry: o.odometry };
         self.last = Some(obs.clone());
         Ok(obs)
     }
@@ -340,12 +360,61 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
     if let Some(why) = trace.incompleteness() {
         return Err(TraceError::Invalid { path: trace.path.clone(), message: format!("partial trace, not replayable as a whole: {why}") });
     }
+    let step = AtomicU32::new(0);
+    // A second thread reads, decompresses and decodes the frames ahead of the agent (and
+    // hashes each RGB frame for the request keys), so reading overlaps the agent's work.
+    let (tx, rx) = std::sync::mpsc::sync_channel(PREFETCH_FRAMES);
+    std::thread::scope(|s| {
+        s.spawn(move || prefetch_frames(trace, tx));
+        let env = ReplayEnv::new(trace, &step)?.prefetched(rx);
+        replay_with(trace, prompts, &step, env)
+    })
+}
+
+/// How many frames the prefetching thread may run ahead.
+const PREFETCH_FRAMES: usize = 2;
+
+/// A frame read ahead for observation `step`, or why it could not be read.
+type Prefetched = (u32, Result<Arc<Frame>, String>);
+
+/// Reads every observation's frames in step order and sends them, until the receiver goes.
+fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
+    let Ok(mut cursor) = FrameCursor::new(trace, false) else { return };
+    for o in &trace.observations {
+        let frame = load_frame(trace, &mut cursor, o).map(|f| {
+            f.rgb_sha256();
+            Arc::new(f)
+        });
+        if tx.send((o.step, frame)).is_err() {
+            return;
+        }
+    }
+}
+
+/// The frame of a recorded observation (RGB and depth; no semantics), size-checked.
+fn load_frame(t: &Trace, frames: &mut FrameCursor<'_>, o: &ObservationMsg) -> Result<Frame, String> {
+    let mut blob = |id: &str| frames.fetch(id, o.step).map_err(|e| e.to_string());
+    let rgb = blob(&o.rgb)?;
+    let depth = blob(&o.depth)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    let frame = Frame::new(o.width, o.height, rgb, depth, None);
+    if frame.rgb.len() != frame.width as usize * frame.height as usize * 3
+        || frame.depth.len() != frame.width as usize * frame.height as usize
+    {
+        return Err(format!("{}: observation {} has the wrong size", t.path, o.step));
+    }
+    Ok(frame)
+}
+
+fn replay_with(
+    trace: &Trace,
+    prompts: Option<Arc<Prompts>>,
+    step: &AtomicU32,
+    mut env: ReplayEnv<'_>,
+) -> Result<ReplayOutcome, TraceError> {
     let cfg: &RunConfig = &trace.header.config;
     let spec = &trace.header.episode;
     let prompts = prompts.unwrap_or_else(|| Arc::new(trace.header.prompts.clone()));
-    let step = AtomicU32::new(0);
-    let answers = Answers::new(trace, &step);
-    let mut env = ReplayEnv::new(trace, &step)?;
+    let answers = Answers::new(trace, step);
     let mut vlm =
         ReplayVlm { answers: &answers, live: None, model: recorded_model(trace, "vlm", crate::oracle::vlm::sim::SIM_VLM_MODEL), misses: 0 };
     let mut det = ReplayDetector {
@@ -528,4 +597,60 @@ pub fn record_builtin(
     }
     let (result, agent) = r?;
     Ok((result, Artifacts { true_path, agent, scene, start: spec.start }, misses))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::reader::read_trace;
+
+    fn shipped() -> Trace {
+        read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0010.full.mcap"))).unwrap()
+    }
+
+    #[test]
+    fn read_ahead_frames_are_used_in_order_and_passed_over_out_of_order() {
+        let t = shipped();
+        let step = AtomicU32::new(0);
+        let (w, h) = (t.observations[0].width as usize, t.observations[0].height as usize);
+        let marked = || Arc::new(Frame::new(w as u32, h as u32, vec![7; w * h * 3], vec![1.0; w * h], None));
+        // In order: the read-ahead's frame is the observation's.
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        tx.send((0, Ok(marked()))).unwrap();
+        let mut env = ReplayEnv::new(&t, &step).unwrap().prefetched(rx);
+        assert!(env.observation(0).unwrap().frame.rgb.iter().all(|&v| v == 7));
+        // The read-ahead is past the step asked for: the env reads it itself, and stops
+        // using the read-ahead.
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        tx.send((3, Ok(marked()))).unwrap();
+        let mut env = ReplayEnv::new(&t, &step).unwrap().prefetched(rx);
+        let mut direct = ReplayEnv::new(&t, &step).unwrap();
+        let (a, b) = (env.observation(1).unwrap(), direct.observation(1).unwrap());
+        assert_eq!(a.frame.rgb, b.frame.rgb);
+        assert_eq!(a.frame.depth, b.frame.depth);
+        assert!(env.ahead.is_none());
+        // A read-ahead that fails passes its error on.
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        tx.send((0, Err("blob x is missing".to_string()))).unwrap();
+        let mut env = ReplayEnv::new(&t, &step).unwrap().prefetched(rx);
+        assert!(matches!(env.observation(0), Err(EnvError::Failed(m)) if m.contains("missing")));
+    }
+
+    #[test]
+    fn prefetched_frames_equal_direct_ones() {
+        let t = shipped();
+        let step = AtomicU32::new(0);
+        let (tx, rx) = std::sync::mpsc::sync_channel(PREFETCH_FRAMES);
+        std::thread::scope(|s| {
+            s.spawn(|| prefetch_frames(&t, tx));
+            let mut ahead = ReplayEnv::new(&t, &step).unwrap().prefetched(rx);
+            let mut direct = ReplayEnv::new(&t, &step).unwrap();
+            for o in &t.observations {
+                let (a, b) = (ahead.observation(o.step).unwrap(), direct.observation(o.step).unwrap());
+                assert_eq!(a.frame.rgb_sha256(), b.frame.rgb_sha256());
+                assert_eq!(a.frame.depth, b.frame.depth);
+            }
+            assert!(ahead.ahead.is_some(), "in step order the read-ahead serves every frame");
+        });
+    }
 }
