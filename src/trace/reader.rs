@@ -2,13 +2,13 @@
 //! is reported as partial; a corrupted chunk fails its CRC and is reported as such.
 //!
 //! Memory stays bounded whatever the episode's length: every blob is verified against its
-//! id when the trace is read (in batches, in parallel), and the small answer blobs (VLM
-//! replies, detections, masks, …) are kept. Sensor frames ([`FRAME_KINDS`]) are most of an
-//! episode's bytes — 1.5 GB decompressed for 500 steps at 640×480 — so RGB and depth are
-//! kept only while all frames fit in [`FRAME_BUDGET_BYTES`] (semantic frames never: no
-//! replay reads them); a trace with more leaves them in the (compressed) file, and
-//! [`FrameCursor`] reads them again, in order, as a replay reaches them. Either way a
-//! replay sees the same bytes.
+//! id when the trace is read (in batches, on a second thread while the first decompresses
+//! the file), and the small answer blobs (VLM replies, detections, masks, …) are kept.
+//! Sensor frames ([`FRAME_KINDS`]) are most of an episode's bytes — 1.5 GB decompressed for
+//! 500 steps at 640×480 — so RGB and depth are kept only while all frames fit in
+//! [`FRAME_BUDGET_BYTES`] (semantic frames never: no replay reads them); a trace with more
+//! leaves them in the (compressed) file, and [`FrameCursor`] reads them again, in order, as
+//! a replay reaches them. Either way a replay sees the same bytes.
 
 use crate::core::agent::StepRecord;
 use crate::trace::schema::*;
@@ -24,9 +24,9 @@ pub const FRAME_KINDS: [&str; 3] = ["rgb_u8", "depth_f32le", SEMANTIC_KIND];
 /// from the trace (a recovered copy streams them back).
 const SEMANTIC_KIND: &str = "semantic_u32le";
 
-/// Blobs are verified in batches of about this many bytes: parallel hashing, bounded
-/// memory.
-const VERIFY_BATCH_BYTES: usize = 16 << 20;
+/// Blobs are verified in batches of about this many bytes (hashing overlaps decompression;
+/// bounded memory: one batch being verified, one queued, one being filled).
+const VERIFY_BATCH_BYTES: usize = 8 << 20;
 
 /// Frames are kept in memory while all of a trace's frames fit in this many bytes (a
 /// 500-step episode at 160×120 does, with room); beyond it they are streamed.
@@ -123,7 +123,7 @@ pub fn read_trace_with_budget(path: &Path, frame_budget: usize) -> Result<Trace,
     parse_trace_with_budget(&p, buf, frame_budget)
 }
 
-/// Verifies a batch of blob messages in parallel; keeps the verified ones (bytes only for
+/// Verifies a batch of blob messages; keeps the verified ones (bytes only for
 /// non-frames) and remembers the first failure in stream order.
 fn verify_batch(
     batch: &mut Vec<(usize, mcap::Message<'static>)>,
@@ -131,9 +131,8 @@ fn verify_batch(
     frames: &mut FrameBudget,
     first_failure: &mut Option<(usize, String)>,
 ) {
-    use rayon::prelude::*;
     let checked: Vec<Result<(String, bool, Blob), String>> = batch
-        .par_iter()
+        .iter()
         .map(|(_, m)| {
             let b: BlobView =
                 rmp_serde::from_slice(&m.data).map_err(|e| format!("message {} on {TOPIC_BLOB} (blob) is corrupt: {e}", m.sequence))?;
@@ -200,77 +199,97 @@ pub fn parse_trace_with_budget(p: &str, buf: Vec<u8>, frame_budget: usize) -> Re
     // The first failure in stream order (position, report).
     let mut first_failure: Option<(usize, String)> = None;
     let mut t = Parts { file_bytes: buf.len() as u64, ..Parts::default() };
-    // Blobs are hashed in batches, in parallel (they are most of the bytes).
-    let mut batch: Vec<(usize, mcap::Message<'static>)> = Vec::new();
-    let mut batch_bytes = 0usize;
     // The summary's chunk index says how much the file decompresses to, so a trace too
     // big to keep is streamed from the start; without a summary (an unfinished recording)
     // frames are kept until they pass the budget.
     let unpacked = mcap::read::Summary::read(buf).ok().flatten().map(|s| s.chunk_indexes.iter().map(|c| c.uncompressed_size).sum::<u64>());
     let keeping = unpacked.is_none_or(|b| b <= frame_budget as u64);
-    let mut frames = FrameBudget { keeping, kept: 0, budget: frame_budget, ids: Vec::new() };
-    for (pos, m) in stream.enumerate() {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                t.damage = Some(e.to_string());
-                break;
+    // Blobs are hashed in batches on another thread while this one goes on decompressing:
+    // one batch being hashed, one queued, one being filled.
+    let (batches, verify_rx) = std::sync::mpsc::sync_channel::<Vec<(usize, mcap::Message<'static>)>>(1);
+    let (blobs, blob_failure) = std::thread::scope(|s| -> Result<_, TraceError> {
+        let verifier = s.spawn(move || {
+            let mut blobs = BTreeMap::new();
+            let mut frames = FrameBudget { keeping, kept: 0, budget: frame_budget, ids: Vec::new() };
+            let mut failure = None;
+            while let Ok(mut batch) = verify_rx.recv() {
+                verify_batch(&mut batch, &mut blobs, &mut frames, &mut failure);
+                frames.enforce(&mut blobs);
             }
-        };
-        let topic = m.channel.topic.as_str();
-        *t.channel_counts.entry(topic.to_string()).or_insert(0) += 1;
-        // A corrupted chunk yields its messages before the reader checks its CRC, so a
-        // message that fails to decode (or a blob that fails its hash) is remembered and
-        // reading goes on: the CRC error, when it comes, is the better diagnosis.
-        let mut fail = |what: &str, e: String| {
-            if first_failure.is_none() {
-                first_failure = Some((pos, format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence)));
-            }
-        };
-        match topic {
-            TOPIC_HEADER => match rmp_serde::from_slice::<Header>(&m.data) {
-                Ok(h) => {
-                    if h.format_version > FORMAT_VERSION {
-                        return Err(TraceError::TooNew { path: p.into(), found: h.format_version, supported: FORMAT_VERSION });
+            (blobs, failure)
+        });
+        let mut batch: Vec<(usize, mcap::Message<'static>)> = Vec::new();
+        let mut batch_bytes = 0usize;
+        for (pos, m) in stream.enumerate() {
+            let m = match m {
+                Ok(m) => m,
+                Err(e) => {
+                    t.damage = Some(e.to_string());
+                    break;
+                }
+            };
+            let topic = m.channel.topic.as_str();
+            *t.channel_counts.entry(topic.to_string()).or_insert(0) += 1;
+            // A corrupted chunk yields its messages before the reader checks its CRC, so a
+            // message that fails to decode (or a blob that fails its hash) is remembered
+            // and reading goes on: the CRC error, when it comes, is the better diagnosis.
+            let mut fail = |what: &str, e: String| {
+                if first_failure.is_none() {
+                    first_failure = Some((pos, format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence)));
+                }
+            };
+            match topic {
+                TOPIC_HEADER => match rmp_serde::from_slice::<Header>(&m.data) {
+                    Ok(h) => {
+                        if h.format_version > FORMAT_VERSION {
+                            return Err(TraceError::TooNew { path: p.into(), found: h.format_version, supported: FORMAT_VERSION });
+                        }
+                        header = Some(h);
                     }
-                    header = Some(h);
+                    Err(e) => fail("header", e.to_string()),
+                },
+                TOPIC_OBSERVATION => match rmp_serde::from_slice(&m.data) {
+                    Ok(v) => t.observations.push(v),
+                    Err(e) => fail("observation", e.to_string()),
+                },
+                TOPIC_ACTION => match rmp_serde::from_slice(&m.data) {
+                    Ok(v) => t.actions.push(v),
+                    Err(e) => fail("action", e.to_string()),
+                },
+                TOPIC_ORACLE => match rmp_serde::from_slice(&m.data) {
+                    Ok(v) => t.oracles.push(v),
+                    Err(e) => fail("oracle", e.to_string()),
+                },
+                TOPIC_STEP => match rmp_serde::from_slice(&m.data) {
+                    Ok(v) => t.steps.push(v),
+                    Err(e) => fail("step", e.to_string()),
+                },
+                TOPIC_BLOB => {
+                    batch_bytes += m.data.len();
+                    batch.push((pos, m));
+                    if batch_bytes >= VERIFY_BATCH_BYTES {
+                        // The verifier only stops when this sender goes.
+                        let _ = batches.send(std::mem::take(&mut batch));
+                        batch_bytes = 0;
+                    }
                 }
-                Err(e) => fail("header", e.to_string()),
-            },
-            TOPIC_OBSERVATION => match rmp_serde::from_slice(&m.data) {
-                Ok(v) => t.observations.push(v),
-                Err(e) => fail("observation", e.to_string()),
-            },
-            TOPIC_ACTION => match rmp_serde::from_slice(&m.data) {
-                Ok(v) => t.actions.push(v),
-                Err(e) => fail("action", e.to_string()),
-            },
-            TOPIC_ORACLE => match rmp_serde::from_slice(&m.data) {
-                Ok(v) => t.oracles.push(v),
-                Err(e) => fail("oracle", e.to_string()),
-            },
-            TOPIC_STEP => match rmp_serde::from_slice(&m.data) {
-                Ok(v) => t.steps.push(v),
-                Err(e) => fail("step", e.to_string()),
-            },
-            TOPIC_BLOB => {
-                batch_bytes += m.data.len();
-                batch.push((pos, m));
-                if batch_bytes >= VERIFY_BATCH_BYTES {
-                    verify_batch(&mut batch, &mut t.blobs, &mut frames, &mut first_failure);
-                    frames.enforce(&mut t.blobs);
-                    batch_bytes = 0;
-                }
+                TOPIC_FOOTER => match rmp_serde::from_slice(&m.data) {
+                    Ok(v) => t.footer = Some(v),
+                    Err(e) => fail("footer", e.to_string()),
+                },
+                _ => {}
             }
-            TOPIC_FOOTER => match rmp_serde::from_slice(&m.data) {
-                Ok(v) => t.footer = Some(v),
-                Err(e) => fail("footer", e.to_string()),
-            },
-            _ => {}
+        }
+        let _ = batches.send(batch);
+        drop(batches);
+        verifier.join().map_err(|_| TraceError::Unreadable { path: p.into(), message: "the blob verifier failed".into() })
+    })?;
+    t.blobs = blobs;
+    if let Some((pos, m)) = blob_failure {
+        if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
+            first_failure = Some((pos, m));
         }
     }
-    verify_batch(&mut batch, &mut t.blobs, &mut frames, &mut first_failure);
-    frames.enforce(&mut t.blobs);
     if t.damage.is_none() {
         t.damage = first_failure.map(|(_, m)| m);
     }
