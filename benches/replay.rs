@@ -16,7 +16,7 @@ fn main() {
     let prompts = Arc::new(Prompts::default());
     let dir = std::env::temp_dir().join(format!("histnav-replay-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    println!("| resolution | steps | file bytes | bytes/step | read ms | replay ms (1 thread) | steps/s |");
+    println!("| resolution | steps | file bytes | bytes/step | read ms | replay ms (agent thread + read-ahead thread) | steps/s |");
     println!("|---|---|---|---|---|---|---|");
     for (w, h) in [(160u32, 120u32), (640, 480)] {
         let cfg = RunConfig::new(Policy::Full, CameraSpec::with_resolution(w, h), &prompts, 0);
