@@ -83,6 +83,12 @@ impl Trace {
         self.damage.is_none() && self.footer.as_ref().is_some_and(|f| f.complete)
     }
 
+    /// Whether the RGB and depth frames are streamed from the file (over
+    /// [`FRAME_BUDGET_BYTES`]) rather than kept.
+    pub fn streams_frames(&self) -> bool {
+        self.blobs.values().any(|b| b.bytes.is_none() && b.kind != SEMANTIC_KIND)
+    }
+
     /// The bytes of a kept blob: every answer, and frames when they fit the budget. Read
     /// frames with a [`FrameCursor`], which serves both cases.
     pub fn blob(&self, id: &str) -> Option<&[u8]> {
@@ -343,14 +349,6 @@ pub struct FrameCursor<'t> {
     last_use: BTreeMap<&'t str, u32>,
 }
 
-impl Trace {
-    /// Whether the RGB and depth frames are streamed from the file (over
-    /// [`FRAME_BUDGET_BYTES`]) rather than kept.
-    pub fn streams_frames(&self) -> bool {
-        self.blobs.values().any(|b| b.bytes.is_none() && b.kind != SEMANTIC_KIND)
-    }
-}
-
 impl<'t> FrameCursor<'t> {
     /// A cursor for the RGB and depth frames of every observation, and the semantic frames
     /// too with `semantics`.
@@ -388,7 +386,9 @@ impl<'t> FrameCursor<'t> {
         loop {
             let m = match self.stream.next() {
                 Some(Ok(m)) => m,
-                // The read already reported damage; nothing past it was verified.
+                // At the end of the file (or at damage, which the read has reported and
+                // past which nothing was verified) start over once: the blob may lie
+                // behind the cursor.
                 Some(Err(_)) | None if !restarted => {
                     self.stream = Self::open(trace)?;
                     restarted = true;
