@@ -116,9 +116,7 @@ fn bad(path: &str, message: impl Into<String>) -> TraceError {
 }
 
 pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
-    let p = path.display().to_string();
-    let buf = std::fs::read(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
-    parse_trace(&p, buf)
+    read_trace_with_budget(path, FRAME_BUDGET_BYTES)
 }
 
 /// [`read_trace`] with another frame budget (0 streams every frame; tests use it to
