@@ -183,7 +183,10 @@ pub fn value_key(value: Option<f32>, tie: f32) -> i64 {
 /// The index of the best frontier (§II-B): highest value, where values within `tie` of
 /// each other tie (values are compared in buckets of width `tie`, so the order is a total
 /// order) and a tie goes to the geodesic-nearer one, then to the lower cell index. Without
-/// values (FBE) it is simply the nearest frontier.
+/// values (FBE) it is simply the nearest frontier. The reference order: the agent reaches
+/// the same choice lazily, a value bucket at a time, with [`Planner::nearest`].
+///
+/// [`Planner::nearest`]: crate::core::navigator::Planner::nearest
 pub fn rank(c: &[Candidate], tie: f32) -> Option<usize> {
     let key = |x: &Candidate| value_key(x.value, tie);
     (0..c.len()).min_by(|&a, &b| key(&c[b]).cmp(&key(&c[a])).then(c[a].cost.total_cmp(&c[b].cost)).then(c[a].cell.cmp(&c[b].cell)))

@@ -127,35 +127,36 @@ pub fn read_trace_with_budget(path: &Path, frame_budget: usize) -> Result<Trace,
     parse_trace_with_budget(&p, buf, frame_budget)
 }
 
-/// Verifies a batch of blob messages; keeps the verified ones (bytes only for
-/// non-frames) and remembers the first failure in stream order.
+/// Verifies a batch of blob messages; keeps the verified ones (bytes only for answers, and
+/// for RGB and depth frames while the budget keeps frames) and remembers the first failure in stream order.
 fn verify_batch(
     batch: &mut Vec<(usize, mcap::Message<'static>)>,
     blobs: &mut BTreeMap<String, Blob>,
     frames: &mut FrameBudget,
     first_failure: &mut Option<(usize, String)>,
 ) {
-    let checked: Vec<Result<(String, bool, Blob), String>> = batch
-        .iter()
-        .map(|(_, m)| {
-            let b: BlobView =
-                rmp_serde::from_slice(&m.data).map_err(|e| format!("message {} on {TOPIC_BLOB} (blob) is corrupt: {e}", m.sequence))?;
-            if crate::math::sha256_hex(b.bytes) != b.sha256 {
-                return Err(format!("message {} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", m.sequence, b.sha256));
-            }
-            let frame = FRAME_KINDS.contains(&b.kind);
-            let keep = !frame || (frames.keeping && b.kind != SEMANTIC_KIND);
-            Ok((b.sha256.to_string(), frame, Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) }))
-        })
-        .collect();
-    for ((pos, _), r) in batch.drain(..).zip(checked) {
-        match r {
-            Ok((id, frame, b)) => {
-                if frame && b.bytes.is_some() {
-                    frames.kept += b.len;
-                    frames.ids.push(id.clone());
+    for (pos, m) in batch.drain(..) {
+        let checked = rmp_serde::from_slice::<BlobView>(&m.data)
+            .map_err(|e| format!("message {} on {TOPIC_BLOB} (blob) is corrupt: {e}", m.sequence))
+            .and_then(|b| {
+                if crate::math::sha256_hex(b.bytes) == b.sha256 {
+                    Ok(b)
+                } else {
+                    Err(format!("message {} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", m.sequence, b.sha256))
                 }
-                blobs.insert(id, b);
+            });
+        match checked {
+            Ok(b) => {
+                let frame = FRAME_KINDS.contains(&b.kind);
+                let keep = !frame || (frames.keeping && b.kind != SEMANTIC_KIND);
+                if frame && keep {
+                    frames.kept += b.bytes.len();
+                    frames.ids.push(b.sha256.to_string());
+                }
+                blobs.insert(
+                    b.sha256.to_string(),
+                    Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) },
+                );
             }
             Err(e) => {
                 if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {

@@ -8,7 +8,7 @@
 //!   pixel mean and standard deviation, zero-padded on the right and at the bottom; its
 //!   first output is the embedding.
 //! - decoder: inputs `image_embeddings`, `point_coords` [1, P, 2], `point_labels` [1, P],
-//!   `mask_input` [1, 1, M, M], `has_mask_input` [1], `orig_im_size` [2]; outputs `masks`
+//!   `mask_input` [1, 1, M, M], `has_mask_input` \[1\], `orig_im_size` \[2\]; outputs `masks`
 //!   [1, K, H, W] (logits) and `iou_predictions` [1, K]. A box prompt is its two corners
 //!   with the labels 2 (top left) and 3 (bottom right), in the resized frame's pixels.
 //!
