@@ -25,6 +25,15 @@ for path in files:
         attachments = list(r.iter_attachments())
         ok = n == stats.message_count and stats.channel_count == len(summary.channels) and len(attachments) == 2
         ok = ok and "/histnav/header" in topics and "/histnav/footer" in topics
+        # Format 2: a chunk holding frames holds nothing else (RGB with depth, semantics
+        # alone), as the chunk indexes say.
+        by_id = {c.id: c.topic for c in summary.channels.values()}
+        groups = {"/histnav/frame/rgb": 1, "/histnav/frame/depth": 1, "/histnav/frame/semantic": 2}
+        for ci in summary.chunk_indexes:
+            kinds = {groups.get(by_id[c], 0) for c in ci.message_index_offsets}
+            if any(t in groups for t in topics) and len(kinds) > 1:
+                print(f"{path}: the chunk at byte {ci.chunk_start_offset} mixes frames with other messages")
+                ok = False
         print(f"{path}: {n} messages (statistics: {stats.message_count}), {stats.chunk_count} chunks, "
               f"{len(attachments)} attachments, topics {sorted(topics)}: {'ok' if ok else 'MISMATCH'}")
         bad += not ok

@@ -188,46 +188,56 @@ fn shipped_traces_replay_bit_exactly() {
     assert!(eps.iter().any(|e| e["success"] == true) && eps.iter().any(|e| e["success"] == false));
 }
 
+/// Every RGB, depth and semantic frame of every observation, with its kind.
+fn frames_of(t: &histnav::trace::reader::Trace) -> Vec<String> {
+    t.observations.iter().flat_map(|o| [Some(o.rgb.clone()), Some(o.depth.clone()), o.semantic.clone()]).flatten().collect()
+}
+
 #[test]
-fn streamed_frames_replay_and_recover_like_kept_ones() {
-    use histnav::trace::reader::{read_trace, read_trace_with_budget, FrameCursor};
+fn frames_stream_from_chunks_of_their_own() {
+    use histnav::trace::reader::{read_trace, read_trace_verified, read_trace_with, FrameCursor, ReadOptions};
     let d = tmp("stream");
     let a = d.join("t");
     assert!(record(&a, &d.join("r.json")).status.success());
     let f = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap();
-    let kept = read_trace(&f).unwrap();
-    let streamed = read_trace_with_budget(&f, 0).unwrap();
-    assert!(!kept.streams_frames(), "a small trace keeps its frames");
-    assert!(streamed.streams_frames(), "budget 0 streams every frame");
-    assert_eq!(kept.blobs.len(), streamed.blobs.len());
-    // The same bytes either way, in order and out of order (the cursor rereads the file).
-    // It holds only frames that recur later (a full initial turn ends where it began, so
-    // its first frames come back) plus the ones just read.
+    // A replay read leaves every frame in the file (chunks of their own, left packed);
+    // a verified read unpacks and hashes everything, and keeps a small trace's frames.
+    let streamed = read_trace(&f).unwrap();
+    let kept = read_trace_verified(&f).unwrap();
+    assert_eq!(streamed.format_version(), 2);
+    assert!(streamed.is_complete() && kept.is_complete());
+    assert!(streamed.streams_frames() && !kept.streams_frames());
+    let frames = frames_of(&kept);
+    assert!(frames.iter().all(|id| !streamed.blobs.contains_key(id)), "a replay read unpacked a frame chunk");
+    assert!(frames.iter().all(|id| kept.blobs.contains_key(id)));
+    assert_eq!(streamed.channel_counts, kept.channel_counts, "packed chunks are counted from their index");
+    assert_eq!(kept.blobs.len() - streamed.blobs.len(), frames.iter().collect::<std::collections::BTreeSet<_>>().len());
+    // The same bytes either way, in order and in reverse; in order each frame chunk is
+    // unpacked about once (a frame that recurs — the initial turn ends where it began —
+    // sends the cursor back to its chunk).
     let (mut ck, mut cs) = (FrameCursor::new(&kept, true).unwrap(), FrameCursor::new(&streamed, true).unwrap());
-    let mut most_held = 0;
-    for o in &kept.observations {
-        for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
-            assert_eq!(ck.fetch(id, o.step).unwrap(), cs.fetch(id, o.step).unwrap(), "blob {id} at step {}", o.step);
-            most_held = most_held.max(cs.held());
-        }
+    for id in &frames {
+        assert_eq!(ck.fetch(id).unwrap(), cs.fetch(id).unwrap(), "frame {id}");
     }
-    let mut uses = std::collections::BTreeMap::new();
+    let mut rgbd = FrameCursor::new(&kept, false).unwrap();
     for o in &kept.observations {
-        for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
-            *uses.entry(id.clone()).or_insert(0) += 1;
-        }
+        rgbd.fetch(&o.rgb).unwrap();
+        rgbd.fetch(&o.depth).unwrap();
     }
-    let recurring = uses.values().filter(|&&n| n > 1).count();
-    assert!(recurring > 0, "the initial turn repeats its first frames");
-    assert!(most_held <= recurring + 3, "held {most_held} frames, {recurring} recur");
-    let first = &kept.observations[0];
-    let mut again = FrameCursor::new(&streamed, false).unwrap();
-    let last = kept.observations.last().unwrap();
-    let late = again.fetch(&last.depth, last.step).unwrap();
-    assert_eq!(again.fetch(&first.rgb, 0).unwrap(), FrameCursor::new(&kept, false).unwrap().fetch(&first.rgb, 0).unwrap());
-    assert_eq!(late.len(), last.width as usize * last.height as usize * 4);
-    assert!(again.fetch("0000", 0).is_err(), "an unknown blob is an error, not a panic");
-    // Replay reproduces from streamed frames.
+    assert_eq!(rgbd.unpacked(), 0, "kept RGB and depth frames need no unpacking (semantic frames are never kept)");
+    let in_order = cs.unpacked();
+    assert!(in_order > 0 && in_order < frames.len() / 2, "{in_order} unpackings for {} frames", frames.len());
+    let mut back = FrameCursor::new(&streamed, false).unwrap();
+    for o in kept.observations.iter().rev() {
+        assert_eq!(back.fetch(&o.depth).unwrap(), ck.fetch(&o.depth).unwrap());
+    }
+    assert!(back.fetch("0000").is_err(), "an unknown blob is an error, not a panic");
+    // Budget 0 streams a verified read's frames too.
+    let verified_streamed = read_trace_with(&f, ReadOptions { frame_budget: 0, ..ReadOptions::verified() }).unwrap();
+    assert!(verified_streamed.streams_frames());
+    let mut vs = FrameCursor::new(&verified_streamed, true).unwrap();
+    assert!(frames.iter().all(|id| vs.fetch(id).unwrap() == ck.fetch(id).unwrap()));
+    // Replay reproduces from streamed frames as from kept ones.
     let rk = histnav::trace::replay::replay_trace(&kept, None).unwrap();
     let rs = histnav::trace::replay::replay_trace(&streamed, None).unwrap();
     assert!(rk.reproduced && rs.reproduced);
@@ -236,7 +246,95 @@ fn streamed_frames_replay_and_recover_like_kept_ones() {
     let (ok, os) = (d.join("kept.mcap"), d.join("streamed.mcap"));
     histnav::trace::inspect::recover(&kept, &ok).unwrap();
     histnav::trace::inspect::recover(&streamed, &os).unwrap();
-    let (tk, ts) = (read_trace(&ok).unwrap(), read_trace(&os).unwrap());
+    let (tk, ts) = (read_trace_verified(&ok).unwrap(), read_trace_verified(&os).unwrap());
     assert_eq!(tk.blobs.keys().collect::<Vec<_>>(), ts.blobs.keys().collect::<Vec<_>>());
     assert_eq!(tk.blobs.len(), kept.blobs.len());
+}
+
+#[test]
+fn version_1_traces_still_replay() {
+    use histnav::trace::reader::{read_trace, read_trace_with, ReadOptions};
+    // Recorded before format 2 (frames among the answer blobs, mixed chunks, no recorded
+    // image hashes); the same episode as the shipped traces/builtin-2024-0010.fbe.mcap.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let v1 = root.join("tests/fixtures/v1/builtin-2024-0010.fbe.mcap");
+    let t = read_trace(&v1).unwrap();
+    assert_eq!(t.format_version(), 1);
+    assert!(t.observations.iter().all(|o| o.image_sha256.is_none()));
+    assert!(!t.streams_frames(), "a small version-1 trace keeps its frames");
+    let streamed = read_trace_with(&v1, ReadOptions { frame_budget: 0, ..ReadOptions::default() }).unwrap();
+    assert!(streamed.streams_frames());
+    let now = read_trace(&root.join("traces/builtin-2024-0010.fbe.mcap")).unwrap();
+    assert_eq!(now.format_version(), histnav::trace::FORMAT_VERSION);
+    let outcomes: Vec<_> = [&t, &streamed, &now].iter().map(|t| histnav::trace::replay::replay_trace(t, None).unwrap()).collect();
+    assert!(outcomes.iter().all(|o| o.reproduced), "{:?}", outcomes.iter().map(|o| &o.divergence).collect::<Vec<_>>());
+    assert!(outcomes.iter().all(|o| o.final_hash == outcomes[0].final_hash), "format 1 and 2 recordings of one episode differ");
+    let o = run(&["inspect", v1.to_str().unwrap()]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("complete"));
+}
+
+/// Copies a trace message by message (the mcap crate's own layout, CRCs recomputed),
+/// letting `edit` change a blob: a file that is well-formed but not what was recorded.
+fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&mut histnav::trace::schema::BlobMsg) -> bool) -> bool {
+    let buf = std::fs::read(src).unwrap();
+    let out = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
+    let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).create(out).unwrap();
+    let mut edited = false;
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let mut m = m.unwrap();
+        if m.channel.schema.as_ref().is_some_and(|s| s.name.starts_with("histnav.Blob")) && !edited {
+            let mut b: histnav::trace::schema::BlobMsg = rmp_serde::from_slice(&m.data).unwrap();
+            if edit(&mut b) {
+                edited = true;
+                m.data = std::borrow::Cow::Owned(rmp_serde::to_vec_named(&b).unwrap());
+            }
+        }
+        w.write(&m).unwrap();
+    }
+    w.finish().unwrap();
+    edited
+}
+
+#[test]
+fn blobs_that_do_not_hash_to_their_id_are_found() {
+    use histnav::trace::reader::{read_trace, read_trace_verified};
+    use histnav::trace::replay::replay_trace;
+    let d = tmp("tamper");
+    let a = d.join("t");
+    assert!(record(&a, &d.join("r.json")).status.success());
+    let f = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap();
+    assert!(replay_trace(&read_trace(&f).unwrap(), None).unwrap().reproduced);
+    // A changed answer (a VLM reply): every read hashes answers, so replay refuses it.
+    let reply = d.join("reply.mcap");
+    assert!(rewrite(&f, &reply, |b| b.kind == "vlm_reply_utf8" && {
+        b.bytes = b"Scores: 9.9, 9.9, 9.9".to_vec();
+        true
+    }));
+    let t = read_trace(&reply).unwrap();
+    assert!(t.damage.as_deref().is_some_and(|d| d.contains("does not hash to its id")), "{:?}", t.damage);
+    let o = run(&["replay", reply.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    // A changed depth frame: a replay read does not hash frames, but the per-step state
+    // hash commits to the maps the frame built, so the replay diverges by name.
+    let depth = d.join("depth.mcap");
+    assert!(rewrite(&f, &depth, |b| b.kind == "depth_f32le" && {
+        b.bytes.iter_mut().for_each(|x| *x = 0);
+        true
+    }));
+    let out = replay_trace(&read_trace(&depth).unwrap(), None).unwrap();
+    assert!(!out.reproduced);
+    assert_eq!(out.divergence.map(|d| d.kind).as_deref(), Some("state_hash"));
+    // A changed RGB frame: nothing a replay uses differs (its request keys take the
+    // recorded image hash), so it reproduces; a verified read — `histnav inspect` — finds
+    // both the frame and the recorded image hash that no longer matches it.
+    let rgb = d.join("rgb.mcap");
+    assert!(rewrite(&f, &rgb, |b| b.kind == "rgb_u8" && {
+        b.bytes[0] ^= 1;
+        true
+    }));
+    assert!(replay_trace(&read_trace(&rgb).unwrap(), None).unwrap().reproduced);
+    let v = read_trace_verified(&rgb).unwrap();
+    assert!(v.damage.as_deref().is_some_and(|d| d.contains("does not hash to its id")), "{:?}", v.damage);
+    let o = run(&["inspect", rgb.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "{}", String::from_utf8_lossy(&o.stdout));
 }

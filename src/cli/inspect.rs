@@ -1,7 +1,7 @@
 use super::{CliError, CliResult};
 use clap::Args;
 use histnav::trace::inspect::{diff, recover, render_diff, render_report, report};
-use histnav::trace::reader::read_trace;
+use histnav::trace::reader::{read_trace, read_trace_verified};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -24,7 +24,8 @@ pub fn run(a: InspectArgs) -> CliResult {
     }
     let mut bad = false;
     for f in &files {
-        let t = match read_trace(f) {
+        // Inspecting checks everything: every blob, frames included, against its id.
+        let t = match read_trace_verified(f) {
             Ok(t) => t,
             Err(e) => {
                 eprintln!("error: {e}");

@@ -67,6 +67,17 @@ pub struct Frame {
     depth_sha: OnceLock<[u8; 32]>,
 }
 
+/// The image hash of request keys: sha256 of width and height (u32 little-endian) and the
+/// row-major RGB pixels.
+pub fn image_sha256(width: u32, height: u32, rgb: &[u8]) -> [u8; 32] {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    h.update(width.to_le_bytes());
+    h.update(height.to_le_bytes());
+    h.update(rgb);
+    h.finalize().into()
+}
+
 impl Frame {
     pub fn new(width: u32, height: u32, rgb: Vec<u8>, depth: Vec<f32>, semantic: Option<Vec<u32>>) -> Self {
         Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new() }
@@ -75,17 +86,17 @@ impl Frame {
         let n = width as usize * height as usize;
         Frame::new(width, height, vec![0; n * 3], vec![0.0; n], Some(vec![0; n]))
     }
-    /// sha256 of the raw RGB pixels (not of any compressed encoding): the image part of
-    /// every request key. Computed once per frame.
+    /// sha256 of the raw RGB pixels (not of any compressed encoding), with the size in
+    /// front ([`image_sha256`]): the image part of every request key. Computed once per
+    /// frame.
     pub fn rgb_sha256(&self) -> [u8; 32] {
-        *self.rgb_sha.get_or_init(|| {
-            use sha2::Digest;
-            let mut h = sha2::Sha256::new();
-            h.update(self.width.to_le_bytes());
-            h.update(self.height.to_le_bytes());
-            h.update(&self.rgb);
-            h.finalize().into()
-        })
+        *self.rgb_sha.get_or_init(|| image_sha256(self.width, self.height, &self.rgb))
+    }
+    /// The frame, its image hash known already: a replayed frame whose trace recorded the
+    /// hash of these very pixels (checked by a verified read), so it is not hashed again.
+    pub fn with_rgb_sha256(self, sha: [u8; 32]) -> Self {
+        let _ = self.rgb_sha.set(sha);
+        self
     }
     pub fn rgb_sha256_hex(&self) -> String {
         hex::encode(self.rgb_sha256())

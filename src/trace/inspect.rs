@@ -130,16 +130,18 @@ pub fn recover(t: &Trace, out: &Path) -> Result<usize, TraceError> {
     let mut ors = t.oracles.iter().peekable();
     for s in &t.steps {
         while let Some(o) = obs.next_if(|o| o.step <= s.step) {
-            for id in [Some(&o.rgb), Some(&o.depth), o.semantic.as_ref()].into_iter().flatten() {
-                if let Some(b) = t.blobs.get(id) {
-                    w.blob(o.step, &b.kind, frames.fetch(id, o.step)?)?;
+            let frames_of = [("rgb_u8", Some(&o.rgb)), ("depth_f32le", Some(&o.depth)), ("semantic_u32le", o.semantic.as_ref())];
+            for (kind, id) in frames_of.into_iter().filter_map(|(k, id)| Some((k, id?))) {
+                // A frame the damage took (or that failed verification) is left out.
+                if let Ok(bytes) = frames.fetch(id) {
+                    w.blob(o.step, kind, bytes)?;
                 }
             }
             w.observation_msg(o)?;
         }
         while let Some(m) = ors.next_if(|m| m.step <= s.step) {
             if let Some((id, b)) = m.response.as_ref().and_then(|id| Some((id, t.blobs.get(id)?))) {
-                w.blob(m.step, &b.kind, frames.fetch(id, m.step)?)?;
+                w.blob(m.step, &b.kind, frames.fetch(id)?)?;
             }
             w.oracle(m)?;
         }

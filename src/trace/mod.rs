@@ -13,6 +13,7 @@
 //! - `fill` (`replay --mode fill --out DIR`): serve what the trace holds, call the live
 //!   oracle only for misses, and write a new trace with both.
 
+pub mod chunks;
 pub mod inspect;
 pub mod key;
 pub mod reader;
@@ -24,7 +25,9 @@ pub mod writer;
 use serde::{Deserialize, Serialize};
 
 /// The trace format's version (header field `format_version`).
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 put sensor frames on their own topics ([`TOPIC_FRAME_RGB`], …), in chunks
+/// of their own; version 1 traces (frames on [`TOPIC_BLOB`]) still read and replay.
+pub const FORMAT_VERSION: u32 = 2;
 /// The request-key derivation's version (part of every key).
 pub const KEY_SCHEMA: u32 = 1;
 
@@ -34,6 +37,11 @@ pub const TOPIC_ACTION: &str = "/histnav/env/action";
 pub const TOPIC_ORACLE: &str = "/histnav/oracle";
 pub const TOPIC_STEP: &str = "/histnav/agent/step";
 pub const TOPIC_BLOB: &str = "/histnav/blob";
+/// Sensor frames (schema [`schema::SCHEMA_BLOB`], like every blob), one topic per kind;
+/// a chunk holding frames holds nothing else (see `docs/trace-format.md`).
+pub const TOPIC_FRAME_RGB: &str = "/histnav/frame/rgb";
+pub const TOPIC_FRAME_DEPTH: &str = "/histnav/frame/depth";
+pub const TOPIC_FRAME_SEMANTIC: &str = "/histnav/frame/semantic";
 pub const TOPIC_FOOTER: &str = "/histnav/footer";
 
 /// Where replay stopped following the trace, and why.

@@ -1,38 +1,73 @@
 //! Reading a trace back. A truncated file yields every message of its complete chunks and
 //! is reported as partial; a corrupted chunk fails its CRC and is reported as such.
 //!
-//! Memory stays bounded whatever the episode's length: every blob is verified against its
-//! id when the trace is read (in batches, on a second thread while the first decompresses
-//! the file), and the small answer blobs (VLM replies, detections, masks, …) are kept.
-//! Sensor frames ([`FRAME_KINDS`]) are most of an episode's bytes — 1.5 GB decompressed for
-//! 500 steps at 640×480 — so RGB and depth are kept only while all frames fit in
-//! [`FRAME_BUDGET_BYTES`] (semantic frames never: no replay reads them); a trace with more
-//! leaves them in the (compressed) file, and [`FrameCursor`] reads them again, in order, as
-//! a replay reaches them. Either way a replay sees the same bytes.
+//! What is checked, and when:
+//! - every byte of the file: the data section's CRC (one pass over the compressed file)
+//!   and every unpacked chunk's CRC; a file that fails either is read chunk by chunk up
+//!   to the damage and reported as damaged;
+//! - every answer blob (VLM replies, detections, masks, …) is hashed against its id at
+//!   read: a replay serves exactly what was recorded;
+//! - sensor frames ([`FRAME_KINDS`]) are hashed only by a verified read
+//!   ([`ReadOptions::verified`], which `histnav inspect` uses). A replay relies on the
+//!   CRCs for them, and the per-step state hash chain commits to everything a frame
+//!   changed in the maps, so a frame that replays differently diverges by name.
+//!
+//! Memory stays bounded whatever the episode's length. Frames are most of an episode's
+//! bytes (1.5 GB unpacked for 500 steps at 640×480). In a version-2 trace they lie in
+//! chunks of their own, which a replay read does not unpack: [`FrameCursor`] unpacks the
+//! chunk that holds a frame when a replay asks for it (found by the frame's first-use
+//! step, its log time). A version-1 trace mixes frames with the rest; its frames are kept
+//! while all of them fit [`ReadOptions::frame_budget`] (semantic frames never: no replay
+//! reads them), and streamed otherwise.
 
 use crate::core::agent::StepRecord;
+use crate::trace::chunks::{self, Chunk, RawRecord, Records, Unpacker};
 use crate::trace::schema::*;
 use crate::trace::*;
-use std::collections::BTreeMap;
+use mcap::records::op;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::sync::Arc;
 
-/// Blob kinds that hold sensor frames: verified at read, kept only within the budget.
+/// Blob kinds that hold sensor frames.
 pub const FRAME_KINDS: [&str; 3] = ["rgb_u8", "depth_f32le", SEMANTIC_KIND];
+
+/// The topics frames are written to (version 2).
+const FRAME_TOPICS: [&str; 3] = [TOPIC_FRAME_RGB, TOPIC_FRAME_DEPTH, TOPIC_FRAME_SEMANTIC];
 
 /// Semantic frames are never kept: only simulated oracles read them, and a replay answers
 /// from the trace (a recovered copy streams them back).
 const SEMANTIC_KIND: &str = "semantic_u32le";
 
-/// Blobs are verified in batches of about this many bytes (hashing overlaps decompression;
-/// bounded memory: one batch being verified, one queued, one being filled).
-const VERIFY_BATCH_BYTES: usize = 8 << 20;
-
-/// Frames are kept in memory while all of a trace's frames fit in this many bytes (a
-/// 500-step episode at 160×120 does, with room); beyond it they are streamed.
+/// Frames of a version-1 trace are kept in memory while all its chunks unpack to at most
+/// this many bytes (a 500-step episode at 160×120 does, with room); beyond, they stream.
 pub const FRAME_BUDGET_BYTES: usize = 128 << 20;
 
-/// A verified blob: its kind and size, and its bytes unless it is a sensor frame.
+/// How a trace is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Hash every frame against its id too (and unpack every chunk to do it).
+    pub verify_frames: bool,
+    /// Frames of a version-1 trace are kept when its chunks unpack to at most this.
+    pub frame_budget: usize,
+}
+
+impl Default for ReadOptions {
+    /// What a replay needs: answers verified, frames left in the file.
+    fn default() -> Self {
+        ReadOptions { verify_frames: false, frame_budget: FRAME_BUDGET_BYTES }
+    }
+}
+
+impl ReadOptions {
+    /// Every blob hashed against its id, every chunk unpacked (`histnav inspect`).
+    pub fn verified() -> Self {
+        ReadOptions { verify_frames: true, ..Self::default() }
+    }
+}
+
+/// A blob read (verified, for answers): its kind and size, and its bytes unless it is a
+/// frame left in the file.
 #[derive(Debug, Clone)]
 pub struct Blob {
     pub kind: String,
@@ -50,13 +85,24 @@ impl std::fmt::Debug for FileBytes {
     }
 }
 
-/// A blob message read in place: the bytes borrow the decompressed chunk.
+/// A blob message read in place: the bytes borrow the unpacked chunk.
 #[derive(serde::Deserialize)]
 struct BlobView<'a> {
     sha256: &'a str,
     kind: &'a str,
     #[serde(with = "serde_bytes", borrow)]
     bytes: &'a [u8],
+}
+
+/// Where a chunk lies in the file, the log times it spans, and (from the message-index
+/// records after it) which channels it holds.
+#[derive(Debug, Clone)]
+struct ChunkLoc {
+    offset: usize,
+    start_time: u64,
+    end_time: u64,
+    /// Empty when the file holds no index for it (then it may hold anything).
+    channels: Vec<u16>,
 }
 
 #[derive(Debug, Clone)]
@@ -67,14 +113,22 @@ pub struct Trace {
     pub actions: Vec<ActionMsg>,
     pub oracles: Vec<OracleMsg>,
     pub steps: Vec<StepRecord>,
-    /// Every verified blob by id (a blob that failed verification is left out).
+    /// Every blob read, by id: all answers (a blob that failed verification is left out),
+    /// and the frames of every chunk the read unpacked.
     pub blobs: BTreeMap<String, Blob>,
     pub footer: Option<Footer>,
     /// Why reading stopped early (truncation, CRC failure), if it did.
     pub damage: Option<String>,
+    /// Messages per topic (of chunks left packed, as their index counts them).
     pub channel_counts: BTreeMap<String, u64>,
     pub file_bytes: u64,
+    /// How it was read.
+    pub options: ReadOptions,
     file: FileBytes,
+    /// The data section matched its CRC (so unpacked chunks need not be checked again).
+    intact: bool,
+    chunks: Vec<ChunkLoc>,
+    topics: BTreeMap<u16, String>,
 }
 
 impl Trace {
@@ -83,16 +137,21 @@ impl Trace {
         self.damage.is_none() && self.footer.as_ref().is_some_and(|f| f.complete)
     }
 
-    /// Whether the RGB and depth frames are streamed from the file (over
-    /// [`FRAME_BUDGET_BYTES`]) rather than kept.
+    /// Whether any observation's RGB or depth frame is left in the file (read back by a
+    /// [`FrameCursor`]) rather than kept.
     pub fn streams_frames(&self) -> bool {
-        self.blobs.values().any(|b| b.bytes.is_none() && b.kind != SEMANTIC_KIND)
+        self.observations.iter().any(|o| self.blob(&o.rgb).is_none() || self.blob(&o.depth).is_none())
     }
 
-    /// The bytes of a kept blob: every answer, and frames when they fit the budget. Read
-    /// frames with a [`FrameCursor`], which serves both cases.
+    /// The bytes of a kept blob: every answer, and frames when kept. Read frames with a
+    /// [`FrameCursor`], which serves both cases.
     pub fn blob(&self, id: &str) -> Option<&[u8]> {
         self.blobs.get(id)?.bytes.as_deref()
+    }
+
+    /// The trace format version its header states.
+    pub fn format_version(&self) -> u32 {
+        self.header.format_version
     }
 
     /// Why this trace cannot be replayed as a whole, in words.
@@ -109,220 +168,193 @@ impl Trace {
             _ => None,
         }
     }
+
+    fn chunk_at(&self, loc: &ChunkLoc) -> Result<Chunk<'_>, String> {
+        file_chunk(&self.file.0, loc)
+    }
 }
 
 fn bad(path: &str, message: impl Into<String>) -> TraceError {
     TraceError::Invalid { path: path.into(), message: message.into() }
 }
 
+/// Reads a trace as a replay needs it ([`ReadOptions::default`]).
 pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
-    read_trace_with_budget(path, FRAME_BUDGET_BYTES)
+    read_trace_with(path, ReadOptions::default())
 }
 
-/// [`read_trace`] with another frame budget (0 streams every frame; tests use it to
-/// exercise the streamed path on small traces).
-pub fn read_trace_with_budget(path: &Path, frame_budget: usize) -> Result<Trace, TraceError> {
+/// Reads a trace hashing every blob, frames included ([`ReadOptions::verified`]).
+pub fn read_trace_verified(path: &Path) -> Result<Trace, TraceError> {
+    read_trace_with(path, ReadOptions::verified())
+}
+
+pub fn read_trace_with(path: &Path, options: ReadOptions) -> Result<Trace, TraceError> {
     let p = path.display().to_string();
     let buf = std::fs::read(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
-    parse_trace_with_budget(&p, buf, frame_budget)
-}
-
-/// Verifies a batch of blob messages; keeps the verified ones (bytes only for answers, and
-/// for RGB and depth frames while the budget keeps frames) and remembers the first failure in stream order.
-fn verify_batch(
-    batch: &mut Vec<(usize, mcap::Message<'static>)>,
-    blobs: &mut BTreeMap<String, Blob>,
-    frames: &mut FrameBudget,
-    first_failure: &mut Option<(usize, String)>,
-) {
-    for (pos, m) in batch.drain(..) {
-        let checked = rmp_serde::from_slice::<BlobView>(&m.data)
-            .map_err(|e| format!("message {} on {TOPIC_BLOB} (blob) is corrupt: {e}", m.sequence))
-            .and_then(|b| {
-                if crate::math::sha256_hex(b.bytes) == b.sha256 {
-                    Ok(b)
-                } else {
-                    Err(format!("message {} on {TOPIC_BLOB} (blob) is corrupt: blob {} does not hash to its id", m.sequence, b.sha256))
-                }
-            });
-        match checked {
-            Ok(b) => {
-                let frame = FRAME_KINDS.contains(&b.kind);
-                let keep = !frame || (frames.keeping && b.kind != SEMANTIC_KIND);
-                if frame && keep {
-                    frames.kept += b.bytes.len();
-                    frames.ids.push(b.sha256.to_string());
-                }
-                blobs.insert(
-                    b.sha256.to_string(),
-                    Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) },
-                );
-            }
-            Err(e) => {
-                if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
-                    *first_failure = Some((pos, e));
-                }
-            }
-        }
-    }
-}
-
-/// Which frames the read keeps, and whether it still keeps frames at all.
-struct FrameBudget {
-    keeping: bool,
-    kept: usize,
-    budget: usize,
-    ids: Vec<String>,
-}
-
-impl FrameBudget {
-    /// Over budget: drop every kept frame, keep none from now on (the trace is streamed).
-    fn enforce(&mut self, blobs: &mut BTreeMap<String, Blob>) {
-        if self.keeping && self.kept > self.budget {
-            for id in self.ids.drain(..) {
-                if let Some(b) = blobs.get_mut(&id) {
-                    b.bytes = None;
-                }
-            }
-            self.keeping = false;
-            self.kept = 0;
-        }
-    }
+    parse_trace_with(&p, buf, options)
 }
 
 pub fn parse_trace(p: &str, buf: Vec<u8>) -> Result<Trace, TraceError> {
-    parse_trace_with_budget(p, buf, FRAME_BUDGET_BYTES)
+    parse_trace_with(p, buf, ReadOptions::default())
 }
 
-pub fn parse_trace_with_budget(p: &str, buf: Vec<u8>, frame_budget: usize) -> Result<Trace, TraceError> {
-    let file = FileBytes(Arc::new(buf));
-    let buf = file.0.as_slice();
-    // Chunk CRCs are checked, so a flipped byte is reported as corruption, by name.
-    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::ValidateChunkCrcs.into())
-        .map_err(|e| TraceError::Unreadable { path: p.into(), message: e.to_string() })?;
-    let mut header = None;
-    // The first failure in stream order (position, report).
-    let mut first_failure: Option<(usize, String)> = None;
-    let mut t = Parts { file_bytes: buf.len() as u64, ..Parts::default() };
-    // The summary's chunk index says how much the file decompresses to, so a trace too
-    // big to keep is streamed from the start; without a summary (an unfinished recording)
-    // frames are kept until they pass the budget.
-    let unpacked = mcap::read::Summary::read(buf).ok().flatten().map(|s| s.chunk_indexes.iter().map(|c| c.uncompressed_size).sum::<u64>());
-    let keeping = unpacked.is_none_or(|b| b <= frame_budget as u64);
-    // Blobs are hashed in batches on another thread while this one goes on decompressing:
-    // one batch being hashed, one queued, one being filled.
-    let (batches, verify_rx) = std::sync::mpsc::sync_channel::<Vec<(usize, mcap::Message<'static>)>>(1);
-    let (blobs, blob_failure) = std::thread::scope(|s| -> Result<_, TraceError> {
-        let verifier = s.spawn(move || {
-            let mut blobs = BTreeMap::new();
-            let mut frames = FrameBudget { keeping, kept: 0, budget: frame_budget, ids: Vec::new() };
-            let mut failure = None;
-            while let Ok(mut batch) = verify_rx.recv() {
-                verify_batch(&mut batch, &mut blobs, &mut frames, &mut failure);
-                frames.enforce(&mut blobs);
+/// What the walk over the file's top-level records found.
+#[derive(Default)]
+struct Layout {
+    chunks: Vec<ChunkLoc>,
+    /// Channel records of the summary section (the writer repeats every channel there).
+    summary_topics: BTreeMap<u16, String>,
+    /// Whether the data section's CRC matched (None: no data-end record or no CRC).
+    intact: Option<bool>,
+    /// Why the walk stopped early, at which chunk count.
+    damage: Option<(usize, String)>,
+    /// Messages per channel, by chunk, from the message-index records.
+    indexed: Vec<BTreeMap<u16, u64>>,
+}
+
+fn walk(buf: &[u8]) -> Result<Layout, String> {
+    let mut l = Layout::default();
+    let mut in_summary = false;
+    for r in Records::file(buf)? {
+        let r = match r {
+            Ok(r) => r,
+            Err(e) => {
+                l.damage = Some((l.chunks.len(), e));
+                break;
             }
-            (blobs, failure)
-        });
-        let mut batch: Vec<(usize, mcap::Message<'static>)> = Vec::new();
-        let mut batch_bytes = 0usize;
-        for (pos, m) in stream.enumerate() {
-            let m = match m {
-                Ok(m) => m,
+        };
+        match r.op {
+            op::CHUNK if !in_summary => match Chunk::parse(r) {
+                Ok(c) => {
+                    l.chunks.push(ChunkLoc {
+                        offset: r.offset,
+                        start_time: c.header.message_start_time,
+                        end_time: c.header.message_end_time,
+                        channels: Vec::new(),
+                    });
+                    l.indexed.push(BTreeMap::new());
+                }
                 Err(e) => {
-                    t.damage = Some(e.to_string());
+                    l.damage = Some((l.chunks.len(), e));
                     break;
                 }
-            };
-            let topic = m.channel.topic.as_str();
-            *t.channel_counts.entry(topic.to_string()).or_insert(0) += 1;
-            // A corrupted chunk yields its messages before the reader checks its CRC, so a
-            // message that fails to decode (or a blob that fails its hash) is remembered
-            // and reading goes on: the CRC error, when it comes, is the better diagnosis.
-            let mut fail = |what: &str, e: String| {
-                if first_failure.is_none() {
-                    first_failure = Some((pos, format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence)));
-                }
-            };
-            match topic {
-                TOPIC_HEADER => match rmp_serde::from_slice::<Header>(&m.data) {
-                    Ok(h) => {
-                        if h.format_version > FORMAT_VERSION {
-                            return Err(TraceError::TooNew { path: p.into(), found: h.format_version, supported: FORMAT_VERSION });
-                        }
-                        header = Some(h);
-                    }
-                    Err(e) => fail("header", e.to_string()),
-                },
-                TOPIC_OBSERVATION => match rmp_serde::from_slice(&m.data) {
-                    Ok(v) => t.observations.push(v),
-                    Err(e) => fail("observation", e.to_string()),
-                },
-                TOPIC_ACTION => match rmp_serde::from_slice(&m.data) {
-                    Ok(v) => t.actions.push(v),
-                    Err(e) => fail("action", e.to_string()),
-                },
-                TOPIC_ORACLE => match rmp_serde::from_slice(&m.data) {
-                    Ok(v) => t.oracles.push(v),
-                    Err(e) => fail("oracle", e.to_string()),
-                },
-                TOPIC_STEP => match rmp_serde::from_slice(&m.data) {
-                    Ok(v) => t.steps.push(v),
-                    Err(e) => fail("step", e.to_string()),
-                },
-                TOPIC_BLOB => {
-                    batch_bytes += m.data.len();
-                    batch.push((pos, m));
-                    if batch_bytes >= VERIFY_BATCH_BYTES {
-                        // The verifier only stops when this sender goes.
-                        let _ = batches.send(std::mem::take(&mut batch));
-                        batch_bytes = 0;
+            },
+            op::MESSAGE_INDEX if !in_summary => {
+                if let (Some(c), Some(ix)) = (l.chunks.last_mut(), l.indexed.last_mut()) {
+                    if let Some((id, n)) = chunks::message_index(r) {
+                        c.channels.push(id);
+                        ix.insert(id, n);
                     }
                 }
-                TOPIC_FOOTER => match rmp_serde::from_slice(&m.data) {
-                    Ok(v) => t.footer = Some(v),
-                    Err(e) => fail("footer", e.to_string()),
-                },
-                _ => {}
+            }
+            op::CHANNEL if in_summary => {
+                if let Ok((id, topic)) = chunks::channel(r) {
+                    l.summary_topics.insert(id, topic);
+                }
+            }
+            op::DATA_END => {
+                in_summary = true;
+                l.intact = chunks::data_section_intact(buf, r);
+            }
+            _ => {}
+        }
+    }
+    Ok(l)
+}
+
+pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<Trace, TraceError> {
+    let file = FileBytes(Arc::new(buf));
+    let buf = file.0.as_slice();
+    let layout = walk(buf).map_err(|message| TraceError::Unreadable { path: p.into(), message })?;
+    // Frame chunks may be left packed only when the whole data section is known intact.
+    let may_skip = !options.verify_frames && layout.intact == Some(true);
+    let unpacked: u64 = layout.chunks.iter().filter_map(|c| chunk_size(buf, c)).sum();
+    let keeping = unpacked <= options.frame_budget as u64;
+    let mut r = Read { options, keeping, topics: layout.summary_topics.clone(), ..Read::default() };
+    let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
+    for (i, loc) in layout.chunks.iter().enumerate() {
+        let frames_only =
+            !loc.channels.is_empty() && loc.channels.iter().all(|id| r.topics.get(id).is_some_and(|t| FRAME_TOPICS.contains(&t.as_str())));
+        if may_skip && frames_only {
+            for (id, n) in &layout.indexed[i] {
+                let topic = r.topics.get(id).cloned().unwrap_or_default();
+                *r.channel_counts.entry(topic).or_insert(0) += n;
+            }
+            continue;
+        }
+        let chunk = match file_chunk(buf, loc).and_then(|c| c.unpack(&mut scratch, &mut z, layout.intact != Some(true))) {
+            Ok(()) => &scratch,
+            Err(e) => {
+                r.damage = Some(e);
+                break;
+            }
+        };
+        for rec in Records::inner(chunk) {
+            match rec {
+                Ok(rec) => r.record(rec),
+                Err(e) => {
+                    r.fail(format!("inside the chunk at byte {}: {e}", loc.offset));
+                    break;
+                }
             }
         }
-        let _ = batches.send(batch);
-        drop(batches);
-        verifier.join().map_err(|_| TraceError::Unreadable { path: p.into(), message: "the blob verifier failed".into() })
-    })?;
-    t.blobs = blobs;
-    if let Some((pos, m)) = blob_failure {
-        if first_failure.as_ref().is_none_or(|(p, _)| pos < *p) {
-            first_failure = Some((pos, m));
+        if r.damage.is_some() {
+            break;
         }
     }
-    if t.damage.is_none() {
-        t.damage = first_failure.map(|(_, m)| m);
+    if r.damage.is_none() {
+        r.damage = layout.damage.map(|(_, e)| e).or(r.first_failure.take());
     }
-    let Some(header) = header else {
-        return Err(match t.damage {
+    if r.damage.is_none() && layout.intact == Some(false) {
+        // Every chunk passed its own CRC, so the damage lies between them (an index, an
+        // attachment): nothing read is wrong, but the file is not as written.
+        r.damage = Some("the data section fails its CRC outside every chunk: the file is corrupt".into());
+    }
+    let Some(header) = r.header else {
+        return Err(match r.damage {
             Some(d) => TraceError::Unreadable { path: p.into(), message: format!("no readable header ({d})") },
             None => bad(p, "no header message: not a histnav trace"),
         });
     };
+    if header.format_version > FORMAT_VERSION {
+        return Err(TraceError::TooNew { path: p.into(), found: header.format_version, supported: FORMAT_VERSION });
+    }
     Ok(Trace {
         path: p.into(),
         header,
-        observations: t.observations,
-        actions: t.actions,
-        oracles: t.oracles,
-        steps: t.steps,
-        blobs: t.blobs,
-        footer: t.footer,
-        damage: t.damage,
-        channel_counts: t.channel_counts,
-        file_bytes: t.file_bytes,
-        file,
+        observations: r.observations,
+        actions: r.actions,
+        oracles: r.oracles,
+        steps: r.steps,
+        blobs: r.blobs,
+        footer: r.footer,
+        damage: r.damage,
+        channel_counts: r.channel_counts,
+        file_bytes: buf.len() as u64,
+        options,
+        intact: layout.intact == Some(true),
+        chunks: layout.chunks,
+        topics: r.topics,
+        file: file.clone(),
     })
 }
 
-/// What parsing collects before the header is known.
+fn file_chunk<'a>(buf: &'a [u8], loc: &ChunkLoc) -> Result<Chunk<'a>, String> {
+    let rec = Records::inner(&buf[loc.offset..]).next().ok_or("no chunk record")??;
+    Chunk::parse(RawRecord { offset: loc.offset, ..rec })
+}
+
+fn chunk_size(buf: &[u8], loc: &ChunkLoc) -> Option<u64> {
+    file_chunk(buf, loc).ok().map(|c| c.header.uncompressed_size)
+}
+
+/// What reading collects, message by message.
 #[derive(Default)]
-struct Parts {
+struct Read {
+    options: ReadOptions,
+    keeping: bool,
+    topics: BTreeMap<u16, String>,
+    header: Option<Header>,
     observations: Vec<ObservationMsg>,
     actions: Vec<ActionMsg>,
     oracles: Vec<OracleMsg>,
@@ -330,89 +362,198 @@ struct Parts {
     blobs: BTreeMap<String, Blob>,
     footer: Option<Footer>,
     damage: Option<String>,
+    /// The first message that failed to decode or verify, in stream order.
+    first_failure: Option<String>,
     channel_counts: BTreeMap<String, u64>,
-    file_bytes: u64,
+    /// A verified read: the image hash of every RGB frame, by blob id.
+    image_sha256: BTreeMap<String, String>,
 }
 
-/// Reads a trace's frame blobs back from its file, in stream order, for a replay that
-/// asks for them step by step. A frame is stored once, at its first use, so one that
-/// recurs (a full initial turn ends where it began; a blocked agent sees the same view) is
-/// held from its first use to its last; nothing else is held. Asking out of order works
-/// (the cursor rereads the file from the start) but costs a pass.
+impl Read {
+    fn fail(&mut self, e: String) {
+        self.first_failure.get_or_insert(e);
+    }
+
+    fn record(&mut self, rec: RawRecord<'_>) {
+        match rec.op {
+            op::CHANNEL => match chunks::channel(rec) {
+                Ok((id, topic)) => {
+                    self.topics.insert(id, topic);
+                }
+                Err(e) => self.fail(e),
+            },
+            op::MESSAGE => match chunks::message(rec) {
+                Ok(m) => self.message(m),
+                Err(e) => self.fail(e),
+            },
+            _ => {}
+        }
+    }
+
+    fn message(&mut self, m: chunks::RawMessage<'_>) {
+        let Some(topic) = self.topics.get(&m.channel_id).cloned() else {
+            return self.fail(format!("message {} is on channel {}, which the file never defines", m.sequence, m.channel_id));
+        };
+        *self.channel_counts.entry(topic.clone()).or_insert(0) += 1;
+        let what = |what: &str, e: &dyn std::fmt::Display| format!("message {} on {topic} ({what}) is corrupt: {e}", m.sequence);
+        match topic.as_str() {
+            TOPIC_HEADER => match rmp_serde::from_slice::<Header>(m.data) {
+                Ok(h) => self.header = Some(h),
+                Err(e) => self.fail(what("header", &e)),
+            },
+            TOPIC_OBSERVATION => match rmp_serde::from_slice::<ObservationMsg>(m.data) {
+                Ok(v) => {
+                    // A verified read checks the recorded image hash against the pixels.
+                    let cam = self.header.as_ref().map(|h| (h.config.camera.width, h.config.camera.height));
+                    if let (Some(rec), Some(found)) = (&v.image_sha256, self.image_sha256.get(&v.rgb)) {
+                        if cam == Some((v.width, v.height)) && rec != found {
+                            self.fail(what("observation", &format!("its image hash {rec} is not that of its RGB frame ({found})")));
+                        }
+                    }
+                    self.observations.push(v)
+                }
+                Err(e) => self.fail(what("observation", &e)),
+            },
+            TOPIC_ACTION => match rmp_serde::from_slice(m.data) {
+                Ok(v) => self.actions.push(v),
+                Err(e) => self.fail(what("action", &e)),
+            },
+            TOPIC_ORACLE => match rmp_serde::from_slice(m.data) {
+                Ok(v) => self.oracles.push(v),
+                Err(e) => self.fail(what("oracle", &e)),
+            },
+            TOPIC_STEP => match rmp_serde::from_slice(m.data) {
+                Ok(v) => self.steps.push(v),
+                Err(e) => self.fail(what("step", &e)),
+            },
+            TOPIC_FOOTER => match rmp_serde::from_slice(m.data) {
+                Ok(v) => self.footer = Some(v),
+                Err(e) => self.fail(what("footer", &e)),
+            },
+            t if t == TOPIC_BLOB || FRAME_TOPICS.contains(&t) => match rmp_serde::from_slice::<BlobView>(m.data) {
+                Ok(b) => {
+                    let frame = FRAME_KINDS.contains(&b.kind);
+                    if (!frame || self.options.verify_frames) && crate::math::sha256_hex(b.bytes) != b.sha256 {
+                        return self.fail(what("blob", &format!("blob {} does not hash to its id", b.sha256)));
+                    }
+                    if self.options.verify_frames && b.kind == "rgb_u8" {
+                        if let Some(cam) = self.header.as_ref().map(|h| h.config.camera) {
+                            let sha = crate::oracle::env::image_sha256(cam.width, cam.height, b.bytes);
+                            self.image_sha256.insert(b.sha256.to_string(), hex::encode(sha));
+                        }
+                    }
+                    let keep = !frame || (self.keeping && b.kind != SEMANTIC_KIND);
+                    let blob = Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) };
+                    self.blobs.insert(b.sha256.to_string(), blob);
+                }
+                Err(e) => self.fail(what("blob", &e)),
+            },
+            _ => {}
+        }
+    }
+}
+
+/// Reads a trace's frames back from its file as a replay (or a recovery) asks for them.
+/// The chunk holding a frame is found by the frame's log time (the step it was first
+/// used, when it was stored) and the chunk's time span, and unpacked (CRC-checked unless
+/// the read matched the data section's CRC). The last two chunks unpacked are kept (RGB
+/// and depth share one, semantics have their own), so frames asked in step order cost
+/// one unpacking per chunk; any order works. A trace read verified has its frames hashed
+/// here too.
 pub struct FrameCursor<'t> {
     trace: &'t Trace,
-    stream: mcap::MessageStream<'t>,
-    /// Frames read ahead of their use, by id.
-    held: BTreeMap<String, Vec<u8>>,
-    /// Per wanted frame blob, the last observation step that uses it.
-    last_use: BTreeMap<&'t str, u32>,
+    /// Per frame of an observation, the step of its first use.
+    first_use: BTreeMap<&'t str, u32>,
+    /// The channels that may hold the wanted frames.
+    wanted: BTreeSet<u16>,
+    /// Unpacked chunks by index into the trace's chunks, the most recent last.
+    cache: Vec<(usize, Vec<u8>)>,
+    z: Unpacker,
+    unpacked: usize,
 }
+
+/// How many unpacked chunks a cursor keeps.
+const CURSOR_CHUNKS: usize = 2;
 
 impl<'t> FrameCursor<'t> {
     /// A cursor for the RGB and depth frames of every observation, and the semantic frames
     /// too with `semantics`.
     pub fn new(trace: &'t Trace, semantics: bool) -> Result<Self, TraceError> {
-        let mut last_use = BTreeMap::new();
+        let mut first_use = BTreeMap::new();
         for o in &trace.observations {
             let sem = if semantics { o.semantic.as_deref() } else { None };
             for id in [Some(o.rgb.as_str()), Some(o.depth.as_str()), sem].into_iter().flatten() {
-                let e = last_use.entry(id).or_insert(o.step);
-                *e = (*e).max(o.step);
+                first_use.entry(id).or_insert(o.step);
             }
         }
-        Ok(FrameCursor { trace, stream: Self::open(trace)?, held: BTreeMap::new(), last_use })
+        // Version 1 keeps frames among the answer blobs; version 2 on topics of their own.
+        let mut topics = if trace.format_version() < 2 { vec![TOPIC_BLOB] } else { vec![TOPIC_FRAME_RGB, TOPIC_FRAME_DEPTH] };
+        if semantics && trace.format_version() >= 2 {
+            topics.push(TOPIC_FRAME_SEMANTIC);
+        }
+        let wanted = trace.topics.iter().filter(|(_, t)| topics.contains(&t.as_str())).map(|(&id, _)| id).collect();
+        Ok(FrameCursor { trace, first_use, wanted, cache: Vec::new(), z: Unpacker::default(), unpacked: 0 })
     }
 
-    fn open(trace: &'t Trace) -> Result<mcap::MessageStream<'t>, TraceError> {
-        mcap::MessageStream::new_with_options(trace.file.0.as_slice(), mcap::read::Options::ValidateChunkCrcs.into())
-            .map_err(|e| TraceError::Unreadable { path: trace.path.clone(), message: e.to_string() })
+    /// The bytes of frame (or kept answer) `id`.
+    pub fn fetch(&mut self, id: &str) -> Result<Vec<u8>, TraceError> {
+        self.fetch_with(id, <[u8]>::to_vec)
     }
 
-    /// The bytes of blob `id` for observation `step`. Only blobs verified at read are
-    /// served.
-    pub fn fetch(&mut self, id: &str, step: u32) -> Result<Vec<u8>, TraceError> {
-        let trace = self.trace;
-        let missing = || TraceError::Invalid { path: trace.path.clone(), message: format!("blob {id} is missing from the trace") };
-        let blob = trace.blobs.get(id).ok_or_else(missing)?;
-        if let Some(b) = &blob.bytes {
-            return Ok(b.clone());
+    /// `read` applied to the bytes of frame (or kept answer) `id`, in place.
+    pub fn fetch_with<T>(&mut self, id: &str, read: impl FnOnce(&[u8]) -> T) -> Result<T, TraceError> {
+        let FrameCursor { trace, first_use, wanted, cache, z, unpacked } = self;
+        let trace: &Trace = trace;
+        let fail = |m: String| TraceError::Invalid { path: trace.path.clone(), message: m };
+        if let Some(b) = trace.blob(id) {
+            return Ok(read(b));
         }
-        let later = |cursor: &Self, id: &str| cursor.last_use.get(id).is_some_and(|&last| last > step);
-        if let Some(b) = self.held.get(id) {
-            return Ok(if later(self, id) { b.clone() } else { self.held.remove(id).unwrap_or_default() });
-        }
-        let mut restarted = false;
-        loop {
-            let m = match self.stream.next() {
-                Some(Ok(m)) => m,
-                // At the end of the file (or at damage, which the read has reported and
-                // past which nothing was verified) start over once: the blob may lie
-                // behind the cursor.
-                Some(Err(_)) | None if !restarted => {
-                    self.stream = Self::open(trace)?;
-                    restarted = true;
+        let Some(&step) = first_use.get(id) else {
+            return Err(fail(format!("blob {id} is missing from the trace")));
+        };
+        let locs = &trace.chunks;
+        let holds = |i: &usize| locs[*i].channels.is_empty() || locs[*i].channels.iter().any(|ch| wanted.contains(ch));
+        let spans = |i: &usize| locs[*i].start_time <= step as u64 && step as u64 <= locs[*i].end_time;
+        // The kept chunks whose span holds the first use, then every other such chunk,
+        // then (should a writer have logged the frame at another time) all the rest.
+        let kept: Vec<usize> = cache.iter().rev().map(|(i, _)| *i).filter(|i| spans(i)).collect();
+        let spanning = (0..locs.len()).filter(|i| holds(i) && spans(i) && !kept.contains(i));
+        let others = (0..locs.len()).filter(|i| holds(i) && !spans(i));
+        for i in kept.clone().into_iter().chain(spanning).chain(others) {
+            let slot = match cache.iter().position(|(c, _)| *c == i) {
+                Some(slot) => slot,
+                None => {
+                    let mut buf = if cache.len() >= CURSOR_CHUNKS { cache.remove(0).1 } else { Vec::new() };
+                    trace.chunk_at(&locs[i]).and_then(|c| c.unpack(&mut buf, z, !trace.intact)).map_err(&fail)?;
+                    *unpacked += 1;
+                    cache.push((i, buf));
+                    cache.len() - 1
+                }
+            };
+            for rec in Records::inner(&cache[slot].1) {
+                let Ok(rec) = rec else { break };
+                if rec.op != op::MESSAGE {
                     continue;
                 }
-                _ => return Err(missing()),
-            };
-            if m.channel.topic != TOPIC_BLOB {
-                continue;
-            }
-            let Ok(b) = rmp_serde::from_slice::<BlobView>(&m.data) else { continue };
-            if b.sha256 == id {
-                if later(self, id) {
-                    self.held.insert(id.to_string(), b.bytes.to_vec());
+                let Ok(m) = chunks::message(rec) else { continue };
+                if !wanted.contains(&m.channel_id) {
+                    continue;
                 }
-                return Ok(b.bytes.to_vec());
-            }
-            if self.last_use.get(b.sha256).is_some_and(|&last| last >= step) && trace.blobs.contains_key(b.sha256) {
-                self.held.entry(b.sha256.to_string()).or_insert_with(|| b.bytes.to_vec());
+                let Ok(b) = rmp_serde::from_slice::<BlobView>(m.data) else { continue };
+                if b.sha256 != id {
+                    continue;
+                }
+                if trace.options.verify_frames && crate::math::sha256_hex(b.bytes) != id {
+                    return Err(fail(format!("frame {id} does not hash to its id: the file is corrupt")));
+                }
+                return Ok(read(b.bytes));
             }
         }
+        Err(fail(format!("frame {id} is missing from the trace")))
     }
 
-    /// How many frames are held ahead of their use.
-    pub fn held(&self) -> usize {
-        self.held.len()
+    /// How many chunks this cursor has unpacked.
+    pub fn unpacked(&self) -> usize {
+        self.unpacked
     }
 }

@@ -377,7 +377,8 @@ const PREFETCH_FRAMES: usize = 2;
 /// A frame read ahead for observation `step`, or why it could not be read.
 type Prefetched = (u32, Result<Arc<Frame>, String>);
 
-/// Reads every observation's frames in step order and sends them, until the receiver goes.
+/// Reads every observation's frames in step order and sends them, until the receiver goes
+/// (each with its image hash, recorded or computed here).
 fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
     let Ok(mut cursor) = FrameCursor::new(trace, false) else { return };
     for o in &trace.observations {
@@ -393,16 +394,39 @@ fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
 
 /// The frame of a recorded observation (RGB and depth; no semantics), size-checked.
 fn load_frame(t: &Trace, frames: &mut FrameCursor<'_>, o: &ObservationMsg) -> Result<Frame, String> {
-    let mut blob = |id: &str| frames.fetch(id, o.step).map_err(|e| e.to_string());
-    let rgb = blob(&o.rgb)?;
-    let depth = blob(&o.depth)?.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    let frame = Frame::new(o.width, o.height, rgb, depth, None);
-    if frame.rgb.len() != frame.width as usize * frame.height as usize * 3
-        || frame.depth.len() != frame.width as usize * frame.height as usize
-    {
+    let rgb = frames.fetch(&o.rgb).map_err(|e| e.to_string())?;
+    let depth = frames.fetch_with(&o.depth, f32_le).map_err(|e| e.to_string())?;
+    let n = o.width as usize * o.height as usize;
+    if rgb.len() != n * 3 || depth.as_ref().is_none_or(|d| d.len() != n) {
         return Err(format!("{}: observation {} has the wrong size", t.path, o.step));
     }
-    Ok(frame)
+    let frame = Frame::new(o.width, o.height, rgb, depth.unwrap_or_default(), None);
+    // The recorded image hash serves when it was made the way keys are made now.
+    let recorded = o.image_sha256.as_deref().filter(|_| t.header.key_schema == KEY_SCHEMA).and_then(|h| hex::decode(h).ok());
+    Ok(match recorded.and_then(|h| <[u8; 32]>::try_from(h).ok()) {
+        Some(sha) => frame.with_rgb_sha256(sha),
+        None => frame,
+    })
+}
+
+/// Little-endian f32s from bytes (None unless a whole number of them): one copy.
+fn f32_le(bytes: &[u8]) -> Option<Vec<f32>> {
+    if !bytes.len().is_multiple_of(4) {
+        return None;
+    }
+    let n = bytes.len() / 4;
+    let mut v: Vec<f32> = Vec::with_capacity(n);
+    // SAFETY: the capacity holds n f32s = bytes.len() bytes; every bit pattern is a valid
+    // f32, so the copied elements are initialised. (Zero-filling first cost 6 % of a
+    // 640×480 replay's read-ahead thread.)
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), v.as_mut_ptr().cast::<u8>(), bytes.len());
+        v.set_len(n);
+    }
+    if cfg!(target_endian = "big") {
+        v.iter_mut().for_each(|x| *x = f32::from_bits(x.to_bits().swap_bytes()));
+    }
+    Some(v)
 }
 
 fn replay_with(

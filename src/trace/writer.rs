@@ -4,6 +4,15 @@
 //!
 //! The writer reads no clock and no environment, and compression runs single-threaded, so
 //! the same messages give the same file bytes.
+//!
+//! Sensor frames go to their own topics, and a chunk never mixes them with anything else
+//! (RGB with depth, semantics alone, everything else together): a replay then reads the
+//! episode's small messages without unpacking a frame, and streams only the RGB and depth
+//! chunks it uses. Messages wait in one queue per group until the RGB and depth queue
+//! fills a chunk ([`CHUNK_BYTES`]), so frames of consecutive steps still share a chunk
+//! (and its compression) at small resolutions; then the queues go to the file in turn, one
+//! chunk (or more) each. What waits is what an open chunk held before: on a crash, at
+//! most one chunk's worth of steps is lost.
 
 use crate::core::agent::StepRecord;
 use crate::oracle::env::Observation;
@@ -21,6 +30,33 @@ pub struct TraceWriter {
     channels: BTreeMap<&'static str, u16>,
     seq: BTreeMap<u16, u32>,
     blobs: BTreeSet<String>,
+    /// Encoded messages waiting for their chunk, by [`chunk_group`], and the bytes the
+    /// frame queue holds.
+    pending: [Vec<(mcap::records::MessageHeader, Vec<u8>)>; 3],
+    frame_bytes: usize,
+}
+
+/// Chunks are closed at about this many bytes (before compression).
+const CHUNK_BYTES: usize = 1 << 20;
+
+/// Which messages may share a chunk: RGB with depth (a replay reads both), semantic frames
+/// alone (no replay reads them), and all the small messages together.
+fn chunk_group(topic: &str) -> usize {
+    match topic {
+        TOPIC_FRAME_RGB | TOPIC_FRAME_DEPTH => 1,
+        TOPIC_FRAME_SEMANTIC => 2,
+        _ => 0,
+    }
+}
+
+/// The topic a blob of `kind` is written to.
+fn blob_topic(kind: &str) -> &'static str {
+    match kind {
+        "rgb_u8" => TOPIC_FRAME_RGB,
+        "depth_f32le" => TOPIC_FRAME_DEPTH,
+        "semantic_u32le" => TOPIC_FRAME_SEMANTIC,
+        _ => TOPIC_BLOB,
+    }
 }
 
 fn werr(path: &Path, e: impl std::fmt::Display) -> TraceError {
@@ -38,13 +74,20 @@ impl TraceWriter {
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(9)
             .compression_threads(0)
-            .chunk_size(Some(1 << 20))
+            .chunk_size(Some(CHUNK_BYTES as u64))
             .profile("histnav")
             .library(format!("histnav/{}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|e| werr(path, e))?;
-        let mut tw =
-            TraceWriter { path: path.to_path_buf(), w: Some(w), channels: BTreeMap::new(), seq: BTreeMap::new(), blobs: BTreeSet::new() };
+        let mut tw = TraceWriter {
+            path: path.to_path_buf(),
+            w: Some(w),
+            channels: BTreeMap::new(),
+            seq: BTreeMap::new(),
+            blobs: BTreeSet::new(),
+            pending: Default::default(),
+            frame_bytes: 0,
+        };
         for (topic, schema) in [
             (TOPIC_HEADER, SCHEMA_HEADER),
             (TOPIC_OBSERVATION, SCHEMA_OBSERVATION),
@@ -52,6 +95,9 @@ impl TraceWriter {
             (TOPIC_ORACLE, SCHEMA_ORACLE),
             (TOPIC_STEP, SCHEMA_STEP),
             (TOPIC_BLOB, SCHEMA_BLOB),
+            (TOPIC_FRAME_RGB, SCHEMA_BLOB),
+            (TOPIC_FRAME_DEPTH, SCHEMA_BLOB),
+            (TOPIC_FRAME_SEMANTIC, SCHEMA_BLOB),
             (TOPIC_FOOTER, SCHEMA_FOOTER),
         ] {
             let w = tw.w.as_mut().expect("open");
@@ -63,6 +109,7 @@ impl TraceWriter {
             tw.channels.insert(topic, cid);
         }
         tw.message(TOPIC_HEADER, 0, header)?;
+        tw.drain()?;
         let w = tw.w.as_mut().expect("open");
         for t in [&header.prompts.action_scores, &header.prompts.verify] {
             w.attach(&mcap::Attachment {
@@ -93,19 +140,41 @@ impl TraceWriter {
         let seq = self.seq.entry(channel_id).or_insert(0);
         *seq += 1;
         let header = mcap::records::MessageHeader { channel_id, sequence: *seq, log_time, publish_time: log_time };
+        let group = chunk_group(topic);
+        if group == 1 {
+            self.frame_bytes += data.len();
+        }
+        self.pending[group].push((header, data));
+        if self.frame_bytes >= CHUNK_BYTES {
+            self.drain()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the waiting messages: frames, semantic frames, the rest, each group ending
+    /// its chunk (and handing it to the file).
+    fn drain(&mut self) -> Result<(), TraceError> {
         let path = self.path.clone();
-        self.w
-            .as_mut()
-            .ok_or_else(|| werr(&path, "the trace is already finished"))?
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| werr(&path, e))
+        let w = self.w.as_mut().ok_or_else(|| werr(&path, "the trace is already finished"))?;
+        for group in [1, 2, 0] {
+            if self.pending[group].is_empty() {
+                continue;
+            }
+            for (header, data) in self.pending[group].drain(..) {
+                w.write_to_known_channel(&header, &data).map_err(|e| werr(&path, e))?;
+            }
+            w.flush().map_err(|e| werr(&path, e))?;
+        }
+        self.frame_bytes = 0;
+        Ok(())
     }
 
     /// Stores a blob once; returns its id (sha256 of the bytes).
     pub fn blob(&mut self, step: u32, kind: &str, bytes: Vec<u8>) -> Result<String, TraceError> {
         let sha = crate::math::sha256_hex(&bytes);
         if self.blobs.insert(sha.clone()) {
-            self.message(TOPIC_BLOB, step as u64, &BlobMsg { sha256: sha.clone(), kind: kind.into(), bytes })?;
+            // The log time is the step of first use: a reader finds a frame by it.
+            self.message(blob_topic(kind), step as u64, &BlobMsg { sha256: sha.clone(), kind: kind.into(), bytes })?;
         }
         Ok(sha)
     }
@@ -118,7 +187,16 @@ impl TraceWriter {
             Some(s) => Some(self.blob(obs.step, "semantic_u32le", s.iter().flat_map(|d| d.to_le_bytes()).collect())?),
             None => None,
         };
-        let msg = ObservationMsg { step: obs.step, odometry: obs.odometry, width: f.width, height: f.height, rgb, depth, semantic };
+        let msg = ObservationMsg {
+            step: obs.step,
+            odometry: obs.odometry,
+            width: f.width,
+            height: f.height,
+            rgb,
+            depth,
+            semantic,
+            image_sha256: Some(f.rgb_sha256_hex()),
+        };
         self.message(TOPIC_OBSERVATION, obs.step as u64, &msg)
     }
 
@@ -142,9 +220,20 @@ impl TraceWriter {
     /// Writes the footer and the summary section.
     pub fn finish(mut self, footer: &Footer) -> Result<(), TraceError> {
         self.message(TOPIC_FOOTER, footer.steps as u64, footer)?;
+        self.drain()?;
         let path = self.path.clone();
         let mut w = self.w.take().expect("open");
         w.finish().map_err(|e| werr(&path, e))?;
         Ok(())
+    }
+}
+
+impl Drop for TraceWriter {
+    /// A writer dropped unfinished (an error path, a panic) still hands what waits to the
+    /// file; the trace then reads as unfinished (no footer), its steps recoverable.
+    fn drop(&mut self) {
+        if self.w.is_some() {
+            let _ = self.drain();
+        }
     }
 }

@@ -1,0 +1,277 @@
+//! The MCAP container, walked record by record without copying.
+//!
+//! Owns the file-level reading that [`super::reader`] builds on: top-level records borrow
+//! the file's bytes; a chunk is unpacked in one call into a buffer of its stated size and
+//! its CRC is checked there; the records inside a chunk borrow that buffer. Records are
+//! parsed by the `mcap` crate ([`mcap::parse_record`]); this module only frames them
+//! (opcode, little-endian length, body — the MCAP spec's record layout) and decides what
+//! to unpack.
+//!
+//! Promises: no panic on any input (a record that runs past the end of the file is an
+//! error naming its offset); a chunk whose bytes do not match its CRC is never handed on;
+//! [`data_section_intact`] tells, for the cost of one CRC over the compressed file, whether
+//! every byte of the data section is as written.
+
+use mcap::records::{op, ChunkHeader};
+
+/// A record at `offset` in its buffer: opcode and body (the bytes after the length).
+#[derive(Debug, Clone, Copy)]
+pub struct RawRecord<'a> {
+    pub offset: usize,
+    pub op: u8,
+    pub body: &'a [u8],
+}
+
+/// Walks records laid out back to back (a file after its magic, or an unpacked chunk).
+pub struct Records<'a> {
+    buf: &'a [u8],
+    pos: usize,
+    /// Within a file: stop at its footer record (the closing magic follows it).
+    file: bool,
+    after_footer: bool,
+    done: bool,
+}
+
+impl<'a> Records<'a> {
+    /// The records of a whole MCAP file; an error if it does not start with MCAP's magic.
+    pub fn file(buf: &'a [u8]) -> Result<Self, String> {
+        if !buf.starts_with(mcap::MAGIC) {
+            return Err("the file does not start with MCAP's magic bytes".into());
+        }
+        Ok(Records { buf, pos: mcap::MAGIC.len(), file: true, after_footer: false, done: false })
+    }
+
+    /// The records inside an unpacked chunk.
+    pub fn inner(buf: &'a [u8]) -> Self {
+        Records { buf, pos: 0, file: false, after_footer: false, done: false }
+    }
+}
+
+impl<'a> Iterator for Records<'a> {
+    type Item = Result<RawRecord<'a>, String>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        if self.after_footer {
+            self.done = true;
+            let ok = &self.buf[self.pos..] == mcap::MAGIC;
+            return (!ok).then(|| Err(format!("the file does not end with MCAP's magic after its footer at byte {}", self.pos)));
+        }
+        let rest = self.buf.len() - self.pos;
+        if rest == 0 {
+            self.done = true;
+            // A chunk simply ends; a file must end with its footer record and magic.
+            return self.file.then(|| Err(format!("the file ends at byte {} without MCAP's footer (truncated)", self.pos)));
+        }
+        if rest < 9 {
+            self.done = true;
+            return Some(Err(format!("truncated record header at byte {}", self.pos)));
+        }
+        let op = self.buf[self.pos];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&self.buf[self.pos + 1..self.pos + 9]);
+        let len = u64::from_le_bytes(len);
+        if len > (rest - 9) as u64 {
+            self.done = true;
+            return Some(Err(format!("the record at byte {} needs {len} bytes, {} are left (truncated)", self.pos, rest - 9)));
+        }
+        let start = self.pos + 9;
+        let body = &self.buf[start..start + len as usize];
+        let rec = RawRecord { offset: self.pos, op, body };
+        self.pos = start + len as usize;
+        self.after_footer = self.file && op == op::FOOTER;
+        Some(Ok(rec))
+    }
+}
+
+/// A chunk record of the file: where it is, its header, its compressed bytes.
+#[derive(Debug, Clone)]
+pub struct Chunk<'a> {
+    pub offset: usize,
+    pub header: ChunkHeader,
+    pub compressed: &'a [u8],
+}
+
+impl<'a> Chunk<'a> {
+    pub fn parse(rec: RawRecord<'a>) -> Result<Self, String> {
+        match mcap::parse_record(op::CHUNK, rec.body) {
+            Ok(mcap::records::Record::Chunk { header, data: std::borrow::Cow::Borrowed(compressed) }) => {
+                Ok(Chunk { offset: rec.offset, header, compressed })
+            }
+            Ok(_) => Err(format!("the chunk at byte {} could not be read in place", rec.offset)),
+            Err(e) => Err(format!("the chunk at byte {} is corrupt: {e}", rec.offset)),
+        }
+    }
+
+    /// Unpacks the chunk into `out` (its previous contents are dropped) and checks its CRC
+    /// with `check_crc` (a reader that has matched the data section's CRC over the
+    /// compressed bytes knows them intact already).
+    pub fn unpack(&self, out: &mut Vec<u8>, zstd: &mut Unpacker, check_crc: bool) -> Result<(), String> {
+        let size = self.header.uncompressed_size;
+        // A size no chunk of ours reaches: a damaged header, not an allocation to attempt.
+        if size > MAX_CHUNK_BYTES {
+            return Err(format!("the chunk at byte {} claims {size} bytes unpacked (corrupt header)", self.offset));
+        }
+        out.clear();
+        out.reserve(size as usize);
+        match self.header.compression.as_str() {
+            "" => out.extend_from_slice(self.compressed),
+            "zstd" => {
+                zstd.ctx()?
+                    .decompress_to_buffer(self.compressed, out)
+                    .map_err(|e| format!("the chunk at byte {} does not decompress: {e}", self.offset))?;
+            }
+            other => {
+                return Err(format!("the chunk at byte {} uses compression `{other}`, which histnav does not write or read", self.offset))
+            }
+        }
+        if out.len() as u64 != size {
+            return Err(format!("the chunk at byte {} unpacks to {} bytes, its header says {size} (corrupt)", self.offset, out.len()));
+        }
+        let crc = self.header.uncompressed_crc;
+        if check_crc && crc != 0 {
+            let found = crc32fast::hash(out);
+            if found != crc {
+                return Err(format!(
+                    "the chunk at byte {} fails its CRC (stored {crc:#010x}, computed {found:#010x}): the file is corrupt",
+                    self.offset
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Chunks larger than this when unpacked are refused as corrupt (ours are a few MB).
+const MAX_CHUNK_BYTES: u64 = 1 << 32;
+
+/// A reusable zstd decompression context, made on first use.
+#[derive(Default)]
+pub struct Unpacker(Option<zstd::bulk::Decompressor<'static>>);
+
+impl Unpacker {
+    fn ctx(&mut self) -> Result<&mut zstd::bulk::Decompressor<'static>, String> {
+        if self.0.is_none() {
+            self.0 = Some(zstd::bulk::Decompressor::new().map_err(|e| format!("cannot start zstd: {e}"))?);
+        }
+        Ok(self.0.as_mut().expect("just made"))
+    }
+}
+
+/// A message record in place: its channel, sequence, log time and payload.
+pub struct RawMessage<'a> {
+    pub channel_id: u16,
+    pub sequence: u32,
+    pub log_time: u64,
+    pub data: &'a [u8],
+}
+
+/// Reads a message record in place (the body borrows the buffer it lies in).
+pub fn message(rec: RawRecord<'_>) -> Result<RawMessage<'_>, String> {
+    match mcap::parse_record(op::MESSAGE, rec.body) {
+        Ok(mcap::records::Record::Message { header, data: std::borrow::Cow::Borrowed(data) }) => {
+            Ok(RawMessage { channel_id: header.channel_id, sequence: header.sequence, log_time: header.log_time, data })
+        }
+        Ok(_) => Err(format!("the message at byte {} could not be read in place", rec.offset)),
+        Err(e) => Err(format!("the message at byte {} is corrupt: {e}", rec.offset)),
+    }
+}
+
+/// A channel record: its id and topic.
+pub fn channel(rec: RawRecord<'_>) -> Result<(u16, String), String> {
+    match mcap::parse_record(op::CHANNEL, rec.body) {
+        Ok(mcap::records::Record::Channel(c)) => Ok((c.id, c.topic)),
+        Ok(_) => Err(format!("the channel at byte {} could not be read", rec.offset)),
+        Err(e) => Err(format!("the channel at byte {} is corrupt: {e}", rec.offset)),
+    }
+}
+
+/// A message-index record's channel and how many messages of it the chunk before holds
+/// (its entries are 16 bytes each: log time and offset).
+pub fn message_index(rec: RawRecord<'_>) -> Option<(u16, u64)> {
+    let b = rec.body;
+    let channel = u16::from_le_bytes(b.get(..2)?.try_into().ok()?);
+    let len = u32::from_le_bytes(b.get(2..6)?.try_into().ok()?);
+    Some((channel, len as u64 / 16))
+}
+
+/// Whether the data section (magic up to the data-end record at `data_end`) matches the
+/// CRC the writer stored in that record: one CRC over the compressed bytes, so every chunk
+/// is known intact before any is unpacked. None when the file stores no CRC (0).
+pub fn data_section_intact(buf: &[u8], data_end: RawRecord<'_>) -> Option<bool> {
+    let stored = u32::from_le_bytes(data_end.body.get(..4)?.try_into().ok()?);
+    (stored != 0).then(|| crc32fast::hash(&buf[..data_end.offset]) == stored)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny_mcap() -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).create(&mut out).unwrap();
+            let sid = w.add_schema("s", "jsonschema", b"{}").unwrap();
+            let cid = w.add_channel(sid, "/t", "msgpack", &Default::default()).unwrap();
+            for i in 0..10u32 {
+                let h = mcap::records::MessageHeader { channel_id: cid, sequence: i, log_time: i as u64, publish_time: i as u64 };
+                w.write_to_known_channel(&h, &vec![i as u8; 1000]).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        out.into_inner()
+    }
+
+    fn messages(buf: &[u8]) -> Result<Vec<(u32, Vec<u8>)>, String> {
+        let mut out = Vec::new();
+        let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
+        for r in Records::file(buf)? {
+            let r = r?;
+            if r.op == op::CHUNK {
+                Chunk::parse(r)?.unpack(&mut scratch, &mut z, true)?;
+                for m in Records::inner(&scratch) {
+                    let m = m?;
+                    if m.op == op::MESSAGE {
+                        let m = message(m)?;
+                        out.push((m.sequence, m.data.to_vec()));
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    #[test]
+    fn reads_what_the_mcap_writer_wrote() {
+        let buf = tiny_mcap();
+        let m = messages(&buf).unwrap();
+        assert_eq!(m.len(), 10);
+        assert!(m.iter().enumerate().all(|(i, (s, d))| *s == i as u32 && d == &vec![i as u8; 1000]));
+        let end = Records::file(&buf).unwrap().map(|r| r.unwrap()).find(|r| r.op == op::DATA_END).unwrap();
+        assert_eq!(data_section_intact(&buf, end), Some(true));
+    }
+
+    #[test]
+    fn damage_is_an_error_never_a_panic() {
+        let buf = tiny_mcap();
+        for cut in 0..buf.len() {
+            let _ = messages(&buf[..cut]);
+            if cut > 8 {
+                assert!(messages(&buf[..cut]).is_err(), "a cut at {cut} passes");
+            }
+        }
+        let end = Records::file(&buf).unwrap().map(|r| r.unwrap()).find(|r| r.op == op::DATA_END).unwrap();
+        for at in 8..end.offset {
+            let mut b = buf.clone();
+            b[at] ^= 0x20;
+            let _ = messages(&b);
+            let rec = Records::file(&b).ok().and_then(|r| r.filter_map(Result::ok).find(|r| r.op == op::DATA_END));
+            if let Some(rec) = rec {
+                assert_ne!(data_section_intact(&b, rec), Some(true), "a flip at {at} goes unseen");
+            }
+        }
+        assert!(Records::file(b"not mcap").is_err());
+    }
+}
