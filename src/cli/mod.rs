@@ -41,7 +41,8 @@ pub enum Command {
     ///
     /// Exit 0 when everything reproduced, 1 on any divergence, 2 on unreadable input.
     Replay(replay::ReplayArgs),
-    /// What a trace holds: steps, channels, blobs, bytes per step, models, prompts, result.
+    /// What a trace holds (steps, channels, blobs, bytes per step, models, prompts, result),
+    /// every blob, frames included, checked against its content address.
     Inspect(inspect::InspectArgs),
     /// The first step where two traces differ, side by side (exit 1 when they differ).
     Diff(inspect::DiffArgs),

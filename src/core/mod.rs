@@ -5,6 +5,7 @@
 pub mod action;
 pub mod agent;
 pub mod approach;
+pub mod depth_band;
 pub mod frontier;
 pub mod grid;
 pub mod history;

@@ -1,9 +1,9 @@
 //! Depth → height-filtered obstacles and the explored area (paper §II-A).
 //!
-//! Per frame, in one pass over the depth pixels: holes (depth 0) are filled as "far";
-//! every pixel nearer than the maximum range becomes a 3-D point; points whose height lies
-//! in `[min_obstacle_height, max_obstacle_height]` mark obstacle cells, and each column
-//! remembers its nearest obstacle depth. Then the view cone is rasterised over its own
+//! Per frame, in one pass over the depth pixels ([`crate::core::depth_band`]): holes
+//! (depth 0) are filled as "far"; every pixel nearer than the maximum range becomes a 3-D
+//! point; points whose height lies in `[min_obstacle_height, max_obstacle_height]` mark
+//! obstacle cells, and each column remembers its nearest obstacle depth. Then the view cone is rasterised over its own
 //! bounding box only: a cell is explored when it lies inside the horizontal FOV and in
 //! front of its column's nearest obstacle (the cone cut by obstacle shadows). The visible
 //! cells, with their distance and angle from the optical axis, are kept for the value map.
@@ -11,6 +11,7 @@
 //! Promise: O(pixels + cells of the cone) per frame, never O(map); no allocation per
 //! frame after the first; the result depends only on the inputs (portable math).
 
+use crate::core::depth_band::{BandPixels, BandSpec};
 use crate::core::grid::{CellRect, ChangeLog, MapGeometry};
 use crate::math::{atanf, cos, sin, Pose2};
 use crate::oracle::env::{CameraSpec, Frame};
@@ -72,17 +73,28 @@ pub struct ObstacleMap {
     /// changed this step.
     pub dirty: Option<CellRect>,
     col_range: Vec<f32>,
-    /// Per image column, the depth of its last in-band pixel this frame: a pixel with the
-    /// same depth projects to the same point (the ground position depends on column and
-    /// depth only), so it can change nothing and is passed over. Vertical surfaces give
-    /// one z-depth down a whole column.
-    col_last: Vec<f32>,
+    /// The band pass's buffers, for frames that arrive without it computed.
+    band: BandPixels,
     /// Per image column: the lateral factor (cx − u − ½)/f and the angle from the optical
     /// axis (rad) through the column's centre.
     col_lat: Vec<f64>,
     col_angle: Vec<f32>,
     pub obstacle_cells: usize,
     pub explored_cells: usize,
+}
+
+/// What the band pass of a `width`×`height` frame from `cam` depends on.
+pub fn band_spec(width: u32, height: u32, cam: &CameraSpec, cfg: &ObstacleConfig) -> BandSpec {
+    BandSpec {
+        width: width as usize,
+        height: height as usize,
+        focal: cam.focal(),
+        cy: cam.cy(),
+        camera_height: cam.height_m,
+        max_depth: cam.max_depth as f32,
+        min_height: cfg.min_obstacle_height,
+        max_height: cfg.max_obstacle_height,
+    }
 }
 
 impl ObstacleMap {
@@ -109,7 +121,7 @@ impl ObstacleMap {
             cone: Vec::new(),
             dirty: None,
             col_range: Vec::new(),
-            col_last: Vec::new(),
+            band: BandPixels::default(),
             col_lat: Vec::new(),
             col_angle: Vec::new(),
             obstacle_cells: 0,
@@ -171,74 +183,43 @@ impl ObstacleMap {
         self.grow_known_cell(idx);
     }
 
-    /// Integrates one depth frame seen from `pose` (odometry frame).
+    /// Integrates one depth frame seen from `pose` (odometry frame). The frame's band
+    /// pixels ([`crate::core::depth_band`]) are taken from the frame when they were
+    /// computed ahead for this camera and band, and computed here otherwise.
     pub fn update(&mut self, frame: &Frame, cam: &CameraSpec, pose: &Pose2, log: &mut ChangeLog) {
-        let (w, h) = (frame.width as usize, frame.height as usize);
+        let w = frame.width as usize;
         let f = cam.focal();
-        let (cx, cy) = (cam.cx(), cam.cy());
-        let ch = cam.height_m;
-        let max_d = cam.max_depth as f32;
+        let cx = cam.cx();
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
-        self.col_range.clear();
-        self.col_range.resize(w, max_d);
-        self.col_last.clear();
-        self.col_last.resize(w, -1.0);
         if self.col_lat.len() != w || self.col_angle.len() != w {
             self.col_lat = (0..w).map(|u| (cx - (u as f64 + 0.5)) / f).collect();
             self.col_angle = self.col_lat.iter().map(|&l| atanf(l as f32)).collect();
         }
-        let (hmin, hmax) = (self.cfg.min_obstacle_height, self.cfg.max_obstacle_height);
-        let far = max_d - 1e-3;
-        let inv = 1.0 / self.geo.cell_m;
-        for v in 0..h {
-            // Height of a point at depth d on this row: z = ch + a·d.
-            let a = (cy - (v as f64 + 0.5)) / f;
-            // Depth interval of this row whose points fall in the obstacle band.
-            let (dlo, dhi) = if a > 1e-12 {
-                ((hmin - ch) / a, (hmax - ch) / a)
-            } else if a < -1e-12 {
-                ((hmax - ch) / a, (hmin - ch) / a)
-            } else if ch >= hmin && ch <= hmax {
-                (0.0, f64::INFINITY)
-            } else {
-                continue;
-            };
-            let (dlo, dhi) = (dlo.max(0.0) as f32, dhi.min(far as f64) as f32);
-            if dlo > dhi {
-                continue;
+        let spec = band_spec(frame.width, frame.height, cam, &self.cfg);
+        let mut own = std::mem::take(&mut self.band);
+        let band = match frame.band_ahead() {
+            Some(b) if b.spec() == Some(spec) => b,
+            _ => {
+                own.compute(&frame.depth, spec);
+                &own
             }
-            let row = &frame.depth[v * w..(v + 1) * w];
-            // The band test, branch-free, 32 pixels at a time into a bit mask (whether a
-            // pixel is in the band is unpredictable near obstacle edges); then only the
-            // in-band pixels are projected, in column order. A hole (0) is filled as
-            // "far": it never makes an obstacle.
-            for (chunk_i, chunk) in row.chunks(32).enumerate() {
-                let mut mask = 0u32;
-                for (b, &d) in chunk.iter().enumerate() {
-                    mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
-                }
-                while mask != 0 {
-                    let u = chunk_i * 32 + mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    let d = row[u];
-                    if d == self.col_last[u] {
-                        continue;
-                    }
-                    self.col_last[u] = d;
-                    self.col_range[u] = self.col_range[u].min(d);
-                    let dd = d as f64;
-                    let lat = self.col_lat[u] * dd;
-                    let x = pose.x + c * dd - s * lat;
-                    let y = pose.y + s * dd + c * lat;
-                    if let Some(idx) = self.geo.cell_mul(inv, x, y) {
-                        // Most in-band pixels land on a cell marked already: test inline.
-                        if self.class[idx] != OBSTACLE {
-                            self.add_obstacle(idx, log);
-                        }
-                    }
+        };
+        self.col_range.clear();
+        self.col_range.extend_from_slice(band.col_range());
+        let inv = 1.0 / self.geo.cell_m;
+        for &(u, d) in band.pixels() {
+            let dd = d as f64;
+            let lat = self.col_lat[u as usize] * dd;
+            let x = pose.x + c * dd - s * lat;
+            let y = pose.y + s * dd + c * lat;
+            if let Some(idx) = self.geo.cell_mul(inv, x, y) {
+                // Most in-band pixels land on a cell marked already: test inline.
+                if self.class[idx] != OBSTACLE {
+                    self.add_obstacle(idx, log);
                 }
             }
         }
+        self.band = own;
         self.rasterize_cone(cam, pose, log);
     }
 
@@ -462,6 +443,33 @@ mod tests {
             std::mem::swap(&mut b, &mut m.col_range);
             let bits = |v: &[f32]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&a), bits(&b));
+        }
+
+        // A frame whose band pass was computed ahead (a replay's read-ahead) updates the
+        // map exactly as one the map passes itself; one computed for another band is
+        // passed again, not trusted.
+        #[test]
+        fn band_computed_ahead_changes_nothing(
+            depth in proptest::collection::vec(prop_oneof![Just(0.0f32), 0.2f32..5.0], 32 * 24),
+            x in -1.0f64..1.0, yaw in -7.0f64..7.0,
+        ) {
+            let geo = MapGeometry { size: 200, cell_m: 0.05 };
+            let cam = CameraSpec::with_resolution(32, 24);
+            let pose = Pose2::new(x, 0.3, yaw);
+            let plain = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth.clone(), None);
+            let ahead = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth.clone(), None);
+            ahead.prepare_band(band_spec(32, 24, &cam, &ObstacleConfig::default()));
+            let other = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth, None);
+            other.prepare_band(BandSpec { min_height: 0.5, ..band_spec(32, 24, &cam, &ObstacleConfig::default()) });
+            let mut logs = Vec::new();
+            for f in [&plain, &ahead, &other] {
+                let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+                let mut log = ChangeLog::default();
+                m.update(f, &cam, &pose, &mut log);
+                logs.push((log.bytes, m.classes().to_vec(), m.cone.len()));
+            }
+            prop_assert_eq!(&logs[0], &logs[1]);
+            prop_assert_eq!(&logs[0], &logs[2]);
         }
     }
 

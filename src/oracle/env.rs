@@ -7,6 +7,7 @@
 //! implement this trait; the agent cannot tell them apart.
 
 use crate::core::action::Action;
+use crate::core::depth_band::{BandPixels, BandSpec};
 use crate::math::Pose2;
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, OnceLock};
@@ -65,6 +66,9 @@ pub struct Frame {
     rgb_sha: OnceLock<[u8; 32]>,
     #[serde(skip)]
     depth_sha: OnceLock<[u8; 32]>,
+    /// The obstacle band pass over the depth, when computed ahead of the agent.
+    #[serde(skip)]
+    band: OnceLock<BandPixels>,
 }
 
 /// The image hash of request keys: sha256 of width and height (u32 little-endian) and the
@@ -80,7 +84,7 @@ pub fn image_sha256(width: u32, height: u32, rgb: &[u8]) -> [u8; 32] {
 
 impl Frame {
     pub fn new(width: u32, height: u32, rgb: Vec<u8>, depth: Vec<f32>, semantic: Option<Vec<u32>>) -> Self {
-        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new() }
+        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new(), band: OnceLock::new() }
     }
     pub fn blank(width: u32, height: u32) -> Self {
         let n = width as usize * height as usize;
@@ -119,6 +123,22 @@ impl Frame {
     pub fn invalidate(&mut self) {
         self.rgb_sha = OnceLock::new();
         self.depth_sha = OnceLock::new();
+        self.band = OnceLock::new();
+    }
+    /// Runs the obstacle band pass over this frame's depth now, ahead of the agent (a
+    /// replay's read-ahead thread does, so the agent's thread need not): a pure function
+    /// of the depth and `spec`, which the obstacle map uses when its own spec is the same.
+    pub fn prepare_band(&self, spec: BandSpec) {
+        self.band.get_or_init(|| {
+            let mut b = BandPixels::default();
+            b.compute(&self.depth, spec);
+            b.shrink();
+            b
+        });
+    }
+    /// The band pass computed ahead, if any.
+    pub fn band_ahead(&self) -> Option<&BandPixels> {
+        self.band.get()
     }
 }
 

@@ -378,12 +378,16 @@ const PREFETCH_FRAMES: usize = 2;
 type Prefetched = (u32, Result<Arc<Frame>, String>);
 
 /// Reads every observation's frames in step order and sends them, until the receiver goes
-/// (each with its image hash, recorded or computed here).
+/// (each with its image hash, recorded or computed here, and its obstacle band pass done
+/// here for the recorded camera and agent configuration).
 fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
     let Ok(mut cursor) = FrameCursor::new(trace, false) else { return };
+    let cfg = &trace.header.config;
     for o in &trace.observations {
+        let band = crate::core::obstacle_map::band_spec(o.width, o.height, &cfg.camera, &cfg.agent.obstacle);
         let frame = load_frame(trace, &mut cursor, o).map(|f| {
             f.rgb_sha256();
+            f.prepare_band(band);
             Arc::new(f)
         });
         if tx.send((o.step, frame)).is_err() {

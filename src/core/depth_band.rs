@@ -1,0 +1,151 @@
+//! Which depth pixels of a frame can mark obstacles (the pixel pass of paper §II-A's
+//! obstacle map).
+//!
+//! A pixel marks an obstacle when its point's height lies in the obstacle band. On image
+//! row v a point at z-depth d has height `camera_height + a·d` with `a = (cy − v − ½)/f`,
+//! so the band is a depth interval per row; holes (0) and points at the far limit never
+//! count. Down one column, a pixel at the depth of the column's previous in-band pixel
+//! projects to the same ground point (the ground position depends on column and depth
+//! only: vertical surfaces give one z-depth down a whole column), so it is dropped.
+//!
+//! Promise: [`BandPixels::compute`] is a pure function of the depth image and the
+//! [`BandSpec`] — no pose, no map — and lists the pixels in the order the obstacle map
+//! projects them (row by row, left to right). So it may run ahead of the agent on another
+//! thread (a replay's read-ahead does), and the map update is the same either way.
+
+/// Everything the pass depends on besides the depth pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandSpec {
+    pub width: usize,
+    pub height: usize,
+    pub focal: f64,
+    pub cy: f64,
+    pub camera_height: f64,
+    pub max_depth: f32,
+    pub min_height: f64,
+    pub max_height: f64,
+}
+
+/// The pass's result: the pixels `(column, depth)` to project, and per column the nearest
+/// in-band depth (the maximum depth where none is).
+#[derive(Debug, Clone, Default)]
+pub struct BandPixels {
+    spec: Option<BandSpec>,
+    pixels: Vec<(u32, f32)>,
+    col_range: Vec<f32>,
+    /// Per column, the depth of its last in-band pixel so far (scratch).
+    col_last: Vec<f32>,
+}
+
+impl BandPixels {
+    /// The spec this was computed for (None before the first computation).
+    pub fn spec(&self) -> Option<BandSpec> {
+        self.spec
+    }
+    pub fn pixels(&self) -> &[(u32, f32)] {
+        &self.pixels
+    }
+    pub fn col_range(&self) -> &[f32] {
+        &self.col_range
+    }
+
+    /// Gives back the room a one-off computation does not need (its scratch, the unused
+    /// pixel capacity): for results kept beside a frame.
+    pub fn shrink(&mut self) {
+        self.pixels.shrink_to_fit();
+        self.col_last = Vec::new();
+    }
+
+    /// Recomputes for `depth` (row-major, `spec.width × spec.height`), reusing the buffers.
+    pub fn compute(&mut self, depth: &[f32], spec: BandSpec) {
+        let (w, h) = (spec.width, spec.height);
+        let (f, cy, ch, max_d) = (spec.focal, spec.cy, spec.camera_height, spec.max_depth);
+        self.spec = Some(spec);
+        self.pixels.clear();
+        // Room for every pixel once, so a buffer kept across frames never grows (the
+        // obstacle map's hot path allocates nothing per frame).
+        self.pixels.reserve(w * h);
+        self.col_range.clear();
+        self.col_range.resize(w, max_d);
+        self.col_last.clear();
+        self.col_last.resize(w, -1.0);
+        let (hmin, hmax) = (spec.min_height, spec.max_height);
+        let far = max_d - 1e-3;
+        for v in 0..h.min(depth.len() / w.max(1)) {
+            // Height of a point at depth d on this row: z = ch + a·d.
+            let a = (cy - (v as f64 + 0.5)) / f;
+            // Depth interval of this row whose points fall in the obstacle band.
+            let (dlo, dhi) = if a > 1e-12 {
+                ((hmin - ch) / a, (hmax - ch) / a)
+            } else if a < -1e-12 {
+                ((hmax - ch) / a, (hmin - ch) / a)
+            } else if ch >= hmin && ch <= hmax {
+                (0.0, f64::INFINITY)
+            } else {
+                continue;
+            };
+            let (dlo, dhi) = (dlo.max(0.0) as f32, dhi.min(far as f64) as f32);
+            if dlo > dhi {
+                continue;
+            }
+            let row = &depth[v * w..(v + 1) * w];
+            // The band test, branch-free, 32 pixels at a time into a bit mask (whether a
+            // pixel is in the band is unpredictable near obstacle edges); then only the
+            // in-band pixels are visited, in column order. A hole (0) is "far": it never
+            // makes an obstacle.
+            for (chunk_i, chunk) in row.chunks(32).enumerate() {
+                let mut mask = 0u32;
+                for (b, &d) in chunk.iter().enumerate() {
+                    mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
+                }
+                while mask != 0 {
+                    let u = chunk_i * 32 + mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    let d = row[u];
+                    if d == self.col_last[u] {
+                        continue;
+                    }
+                    self.col_last[u] = d;
+                    self.col_range[u] = self.col_range[u].min(d);
+                    self.pixels.push((u as u32, d));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> BandSpec {
+        BandSpec { width: 4, height: 2, focal: 2.0, cy: 1.0, camera_height: 0.88, max_depth: 5.0, min_height: 0.15, max_height: 0.88 }
+    }
+
+    #[test]
+    fn rows_keep_their_band_and_columns_drop_repeats() {
+        // Row 0 looks up (a > 0): every point is above the camera, out of the band. Row 1
+        // looks down (a = −0.25): heights 0.88 − d/4 lie in [0.15, 0.88] for d ≤ 2.92.
+        let depth = [1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 3.5, 2.0];
+        let mut b = BandPixels::default();
+        b.compute(&depth, spec());
+        assert_eq!(b.pixels(), &[(0, 1.0), (3, 2.0)]);
+        assert_eq!(b.col_range(), &[1.0, 5.0, 5.0, 2.0]);
+        // Three rows looking down with a wide band (every depth up to the far limit): a
+        // depth its column had on the row above is dropped, a new one is kept.
+        let s = BandSpec { height: 3, cy: 0.0, camera_height: 3.0, max_height: 3.0, ..spec() };
+        let depth = [1.0, 0.0, 3.5, 2.0, 1.0, 0.0, 3.5, 2.0, 1.5, 0.0, 3.5, 2.0];
+        b.compute(&depth, s);
+        assert_eq!(b.spec(), Some(s));
+        assert_eq!(b.pixels(), &[(0, 1.0), (2, 3.5), (3, 2.0), (0, 1.5)]);
+        assert_eq!(b.col_range(), &[1.0, 5.0, 3.5, 2.0]);
+    }
+
+    #[test]
+    fn short_depth_never_panics() {
+        let mut b = BandPixels::default();
+        b.compute(&[1.0, 2.0], spec());
+        b.compute(&[], BandSpec { width: 0, ..spec() });
+        assert!(b.pixels().is_empty());
+    }
+}
