@@ -274,25 +274,40 @@ fn version_1_traces_still_replay() {
 }
 
 /// Copies a trace message by message (the mcap crate's own layout, CRCs recomputed),
-/// letting `edit` change a blob: a file that is well-formed but not what was recorded.
-fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&mut histnav::trace::schema::BlobMsg) -> bool) -> bool {
+/// letting `edit` change one message (given its schema name and payload): a file that is
+/// well-formed but not what was recorded.
+fn rewrite_with(src: &Path, dst: &Path, mut edit: impl FnMut(&str, &mut Vec<u8>) -> bool) -> bool {
     let buf = std::fs::read(src).unwrap();
     let out = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
     let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).create(out).unwrap();
     let mut edited = false;
     for m in mcap::MessageStream::new(&buf).unwrap() {
         let mut m = m.unwrap();
-        if m.channel.schema.as_ref().is_some_and(|s| s.name.starts_with("histnav.Blob")) && !edited {
-            let mut b: histnav::trace::schema::BlobMsg = rmp_serde::from_slice(&m.data).unwrap();
-            if edit(&mut b) {
-                edited = true;
-                m.data = std::borrow::Cow::Owned(rmp_serde::to_vec_named(&b).unwrap());
-            }
+        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        let mut data = m.data.to_vec();
+        if !edited && edit(&schema, &mut data) {
+            edited = true;
+            m.data = std::borrow::Cow::Owned(data);
         }
         w.write(&m).unwrap();
     }
     w.finish().unwrap();
     edited
+}
+
+/// [`rewrite_with`] editing one blob.
+fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&mut histnav::trace::schema::BlobMsg) -> bool) -> bool {
+    rewrite_with(src, dst, |schema, data| {
+        if !schema.starts_with("histnav.Blob") {
+            return false;
+        }
+        let mut b: histnav::trace::schema::BlobMsg = rmp_serde::from_slice(data).unwrap();
+        let hit = edit(&mut b);
+        if hit {
+            *data = rmp_serde::to_vec_named(&b).unwrap();
+        }
+        hit
+    })
 }
 
 #[test]
@@ -337,4 +352,18 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     assert!(v.damage.as_deref().is_some_and(|d| d.contains("does not hash to its id")), "{:?}", v.damage);
     let o = run(&["inspect", rgb.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "{}", String::from_utf8_lossy(&o.stdout));
+    // A recorded image hash that is not its frame's: the replay's request keys then miss
+    // (a divergence naming the image), and a verified read names the observation.
+    let image = d.join("image.mcap");
+    assert!(rewrite_with(&f, &image, |schema, data| schema.starts_with("histnav.Observation") && {
+        let mut o: histnav::trace::schema::ObservationMsg = rmp_serde::from_slice(data).unwrap();
+        o.image_sha256 = Some("00".repeat(32));
+        *data = rmp_serde::to_vec_named(&o).unwrap();
+        true
+    }));
+    let out = replay_trace(&read_trace(&image).unwrap(), None).unwrap();
+    let div = out.divergence.expect("a wrong image hash cannot replay");
+    assert!(div.differing_fields.iter().any(|f| f.field.contains("image_sha256")), "{div}");
+    let v = read_trace_verified(&image).unwrap();
+    assert!(v.damage.as_deref().is_some_and(|d| d.contains("image hash")), "{:?}", v.damage);
 }

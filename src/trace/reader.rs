@@ -2,9 +2,9 @@
 //! is reported as partial; a corrupted chunk fails its CRC and is reported as such.
 //!
 //! What is checked, and when:
-//! - every byte of the file: the data section's CRC (one pass over the compressed file)
-//!   and every unpacked chunk's CRC; a file that fails either is read chunk by chunk up
-//!   to the damage and reported as damaged;
+//! - every byte of the file: the data section's CRC (one pass over the compressed file);
+//!   when it does not match, every unpacked chunk's CRC too, and the file is read up to
+//!   the damage and reported as damaged;
 //! - every answer blob (VLM replies, detections, masks, …) is hashed against its id at
 //!   read: a replay serves exactly what was recorded;
 //! - sensor frames ([`FRAME_KINDS`]) are hashed only by a verified read
@@ -19,6 +19,10 @@
 //! step, its log time). A version-1 trace mixes frames with the rest; its frames are kept
 //! while all of them fit [`ReadOptions::frame_budget`] (semantic frames never: no replay
 //! reads them), and streamed otherwise.
+//!
+//! The chunks a read unpacks are unpacked and their blobs checked in parallel (the first,
+//! which holds the header, alone), then taken in file order: the result is the sequential
+//! one whatever the thread count.
 
 use crate::core::agent::StepRecord;
 use crate::trace::chunks::{self, Chunk, RawRecord, Records, Unpacker};
@@ -263,6 +267,7 @@ fn walk(buf: &[u8]) -> Result<Layout, String> {
 }
 
 pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<Trace, TraceError> {
+    use rayon::prelude::*;
     let file = FileBytes(Arc::new(buf));
     let buf = file.0.as_slice();
     let layout = walk(buf).map_err(|message| TraceError::Unreadable { path: p.into(), message })?;
@@ -271,8 +276,9 @@ pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<T
     let unpacked: u64 = layout.chunks.iter().filter_map(|c| chunk_size(buf, c)).sum();
     let keeping = unpacked <= options.frame_budget as u64;
     let mut r = Read { options, keeping, topics: layout.summary_topics.clone(), ..Read::default() };
-    let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
-    for (i, loc) in layout.chunks.iter().enumerate() {
+    // A chunk left packed is counted from its index.
+    let skip = |r: &mut Read, i: usize| {
+        let loc = &layout.chunks[i];
         let frames_only =
             !loc.channels.is_empty() && loc.channels.iter().all(|id| r.topics.get(id).is_some_and(|t| FRAME_TOPICS.contains(&t.as_str())));
         if may_skip && frames_only {
@@ -280,26 +286,34 @@ pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<T
                 let topic = r.topics.get(id).cloned().unwrap_or_default();
                 *r.channel_counts.entry(topic).or_insert(0) += n;
             }
-            continue;
         }
-        let chunk = match file_chunk(buf, loc).and_then(|c| c.unpack(&mut scratch, &mut z, layout.intact != Some(true))) {
-            Ok(()) => &scratch,
-            Err(e) => {
-                r.damage = Some(e);
+        may_skip && frames_only
+    };
+    // Chunk by chunk until the header is read (it opens the first chunk): a verified read
+    // hashes RGB frames as request keys do, with the header's camera size.
+    let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
+    let mut next = 0;
+    while next < layout.chunks.len() && r.header.is_none() && r.damage.is_none() {
+        if !skip(&mut r, next) {
+            let items = decode_chunk(buf, &layout.chunks[next], &r.decoding(layout.intact), &mut scratch, &mut z);
+            r.apply(items);
+        }
+        next += 1;
+    }
+    // Then the other chunks unpacked and their blobs checked in parallel, each into its
+    // list of items, which are taken in file order: the result is the sequential one.
+    let todo: Vec<usize> = (next..layout.chunks.len()).filter(|&i| !skip(&mut r, i)).collect();
+    if r.damage.is_none() {
+        let ctx = r.decoding(layout.intact);
+        let parts: Vec<Vec<Item>> = todo
+            .par_iter()
+            .map_init(|| (Vec::new(), Unpacker::default()), |(scratch, z), &i| decode_chunk(buf, &layout.chunks[i], &ctx, scratch, z))
+            .collect();
+        for items in parts {
+            r.apply(items);
+            if r.damage.is_some() {
                 break;
             }
-        };
-        for rec in Records::inner(chunk) {
-            match rec {
-                Ok(rec) => r.record(rec),
-                Err(e) => {
-                    r.fail(format!("inside the chunk at byte {}: {e}", loc.offset));
-                    break;
-                }
-            }
-        }
-        if r.damage.is_some() {
-            break;
         }
     }
     if r.damage.is_none() {
@@ -374,19 +388,51 @@ impl Read {
         self.first_failure.get_or_insert(e);
     }
 
-    fn record(&mut self, rec: RawRecord<'_>) {
-        match rec.op {
-            op::CHANNEL => match chunks::channel(rec) {
-                Ok((id, topic)) => {
+    /// What decoding a chunk needs to know of this read.
+    fn decoding(&self, intact: Option<bool>) -> Decoding {
+        Decoding {
+            check_crc: intact != Some(true),
+            verify_frames: self.options.verify_frames,
+            keeping: self.keeping,
+            camera: self.header.as_ref().map(|h| (h.config.camera.width, h.config.camera.height)),
+            topics: self.topics.clone(),
+        }
+    }
+
+    /// Takes one chunk's items, in order; a damaged chunk ends the read.
+    fn apply(&mut self, items: Vec<Item>) {
+        for item in items {
+            match item {
+                Item::Channel(id, topic) => {
                     self.topics.insert(id, topic);
                 }
-                Err(e) => self.fail(e),
-            },
-            op::MESSAGE => match chunks::message(rec) {
-                Ok(m) => self.message(m),
-                Err(e) => self.fail(e),
-            },
-            _ => {}
+                Item::Message { channel_id, sequence, data } => {
+                    self.message(chunks::RawMessage { channel_id, sequence, log_time: 0, data: &data })
+                }
+                Item::Blob { channel_id, sequence, checked } => {
+                    let topic = self.topics.get(&channel_id).cloned().unwrap_or_default();
+                    *self.channel_counts.entry(topic.clone()).or_insert(0) += 1;
+                    let what = |what: &str, e: &dyn std::fmt::Display| format!("message {sequence} on {topic} ({what}) is corrupt: {e}");
+                    self.take_blob(checked, &what);
+                }
+                Item::Fail(e) => self.fail(e),
+                Item::Damage(e) => {
+                    self.damage = Some(e);
+                    return;
+                }
+            }
+        }
+    }
+
+    fn take_blob(&mut self, checked: Result<Checked, String>, what: &dyn Fn(&str, &dyn std::fmt::Display) -> String) {
+        match checked {
+            Ok(c) => {
+                if let Some(image) = c.image {
+                    self.image_sha256.insert(c.id.clone(), image);
+                }
+                self.blobs.insert(c.id, c.blob);
+            }
+            Err(e) => self.fail(what("blob", &e)),
         }
     }
 
@@ -432,25 +478,126 @@ impl Read {
             },
             t if t == TOPIC_BLOB || FRAME_TOPICS.contains(&t) => match rmp_serde::from_slice::<BlobView>(m.data) {
                 Ok(b) => {
-                    let frame = FRAME_KINDS.contains(&b.kind);
-                    if (!frame || self.options.verify_frames) && crate::math::sha256_hex(b.bytes) != b.sha256 {
-                        return self.fail(what("blob", &format!("blob {} does not hash to its id", b.sha256)));
-                    }
-                    if self.options.verify_frames && b.kind == "rgb_u8" {
-                        if let Some(cam) = self.header.as_ref().map(|h| h.config.camera) {
-                            let sha = crate::oracle::env::image_sha256(cam.width, cam.height, b.bytes);
-                            self.image_sha256.insert(b.sha256.to_string(), hex::encode(sha));
-                        }
-                    }
-                    let keep = !frame || (self.keeping && b.kind != SEMANTIC_KIND);
-                    let blob = Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) };
-                    self.blobs.insert(b.sha256.to_string(), blob);
+                    let checked = check_blob(&b, &self.decoding(None));
+                    self.take_blob(checked, &what);
                 }
                 Err(e) => self.fail(what("blob", &e)),
             },
             _ => {}
         }
     }
+}
+
+/// What decoding a chunk on its own needs: the read's options and what it knows so far.
+struct Decoding {
+    check_crc: bool,
+    verify_frames: bool,
+    keeping: bool,
+    /// The header's camera size (for image hashes), once read.
+    camera: Option<(u32, u32)>,
+    topics: BTreeMap<u16, String>,
+}
+
+/// One chunk's contents, decoded on its own, for the read to take in order.
+enum Item {
+    Channel(u16, String),
+    /// A message whose handling needs the read's state (all but blobs).
+    Message {
+        channel_id: u16,
+        sequence: u32,
+        data: Vec<u8>,
+    },
+    /// A blob, checked already.
+    Blob {
+        channel_id: u16,
+        sequence: u32,
+        checked: Result<Checked, String>,
+    },
+    /// A record that does not parse (reading goes on: see [`Read::fail`]).
+    Fail(String),
+    /// The chunk cannot be unpacked: reading stops here.
+    Damage(String),
+}
+
+/// A blob that passed its checks: its id, what is kept of it, its image hash (an RGB frame
+/// in a verified read).
+struct Checked {
+    id: String,
+    blob: Blob,
+    image: Option<String>,
+}
+
+/// A blob's checks: answers (and every frame in a verified read) must hash to their id.
+fn check_blob(b: &BlobView<'_>, ctx: &Decoding) -> Result<Checked, String> {
+    let frame = FRAME_KINDS.contains(&b.kind);
+    if (!frame || ctx.verify_frames) && crate::math::sha256_hex(b.bytes) != b.sha256 {
+        return Err(format!("blob {} does not hash to its id", b.sha256));
+    }
+    let image = match ctx.camera {
+        Some((w, h)) if ctx.verify_frames && b.kind == "rgb_u8" => Some(hex::encode(crate::oracle::env::image_sha256(w, h, b.bytes))),
+        _ => None,
+    };
+    let keep = !frame || (ctx.keeping && b.kind != SEMANTIC_KIND);
+    Ok(Checked {
+        id: b.sha256.to_string(),
+        blob: Blob { kind: b.kind.to_string(), len: b.bytes.len(), bytes: keep.then(|| b.bytes.to_vec()) },
+        image,
+    })
+}
+
+/// Unpacks one chunk and decodes what can be decoded on its own: channels, blobs (checked),
+/// and every other message as its bytes.
+fn decode_chunk(buf: &[u8], loc: &ChunkLoc, ctx: &Decoding, scratch: &mut Vec<u8>, z: &mut Unpacker) -> Vec<Item> {
+    if let Err(e) = file_chunk(buf, loc).and_then(|c| c.unpack(scratch, z, ctx.check_crc)) {
+        return vec![Item::Damage(e)];
+    }
+    // The channels known so far and those this chunk defines; the camera for image hashes
+    // from the read so far or from this chunk's header (the first chunk holds it).
+    let mut topics = ctx.topics.clone();
+    for rec in Records::inner(scratch).map_while(Result::ok).filter(|r| r.op == op::CHANNEL) {
+        if let Ok((id, topic)) = chunks::channel(rec) {
+            topics.entry(id).or_insert(topic);
+        }
+    }
+    let camera = ctx.camera.or_else(|| {
+        let m = Records::inner(scratch)
+            .map_while(Result::ok)
+            .filter(|r| r.op == op::MESSAGE)
+            .filter_map(|r| chunks::message(r).ok())
+            .find(|m| topics.get(&m.channel_id).is_some_and(|t| t == TOPIC_HEADER))?;
+        let h = rmp_serde::from_slice::<Header>(m.data).ok()?;
+        Some((h.config.camera.width, h.config.camera.height))
+    });
+    let ctx = &Decoding { camera, topics: BTreeMap::new(), ..*ctx };
+    let mut items = Vec::new();
+    for rec in Records::inner(scratch) {
+        let rec = match rec {
+            Ok(rec) => rec,
+            Err(e) => {
+                items.push(Item::Fail(format!("inside the chunk at byte {}: {e}", loc.offset)));
+                break;
+            }
+        };
+        match rec.op {
+            op::CHANNEL => match chunks::channel(rec) {
+                Ok((id, topic)) => items.push(Item::Channel(id, topic)),
+                Err(e) => items.push(Item::Fail(e)),
+            },
+            op::MESSAGE => match chunks::message(rec) {
+                Ok(m) => {
+                    let blob_topic = topics.get(&m.channel_id).is_some_and(|t| t == TOPIC_BLOB || FRAME_TOPICS.contains(&t.as_str()));
+                    // A blob that does not decode is left to the read, which reports it.
+                    match blob_topic.then(|| rmp_serde::from_slice::<BlobView>(m.data).ok()).flatten() {
+                        Some(b) => items.push(Item::Blob { channel_id: m.channel_id, sequence: m.sequence, checked: check_blob(&b, ctx) }),
+                        None => items.push(Item::Message { channel_id: m.channel_id, sequence: m.sequence, data: m.data.to_vec() }),
+                    }
+                }
+                Err(e) => items.push(Item::Fail(e)),
+            },
+            _ => {}
+        }
+    }
+    items
 }
 
 /// Reads a trace's frames back from its file as a replay (or a recovery) asks for them.
