@@ -49,6 +49,20 @@ fn record_replay_is_bit_exact_and_deterministic() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let files: Vec<_> = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 3);
+    // No oracle was asked the same question twice in an episode, though frames recur (the
+    // initial turn ends where it began) and the detector looks at every one: the memo
+    // answers the repeats.
+    let mut recurring = 0;
+    for f in &files {
+        let t = histnav::trace::reader::read_trace(f).unwrap();
+        let mut keys = std::collections::BTreeSet::new();
+        for m in t.oracles.iter().filter(|m| m.response.is_some()) {
+            assert!(keys.insert(&m.key), "{}: {} asked twice at step {}", f.display(), m.oracle, m.step);
+        }
+        let mut frames = std::collections::BTreeSet::new();
+        recurring += t.observations.iter().filter(|o| !frames.insert(&o.rgb)).count();
+    }
+    assert!(recurring > 0, "no frame recurs: the test shows nothing");
     // Replay: exit 0, the same summary as the recording run.
     let r1 = run(&["replay", a.to_str().unwrap(), "--json", "--threads", "1"]);
     assert_eq!(r1.status.code(), Some(0), "{}", String::from_utf8_lossy(&r1.stderr));

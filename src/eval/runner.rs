@@ -243,15 +243,18 @@ pub fn drive(
     prompts: &Arc<Prompts>,
     spec: &EpisodeSpec,
     env: &mut dyn Env,
-    mut oracles: Oracles<'_>,
+    oracles: Oracles<'_>,
     mut on_step: impl FnMut(&StepRecord, Pose2) -> Result<(), RunError>,
 ) -> Result<(EpisodeResult, Agent), RunError> {
     let id = spec.id.clone();
+    // A request answered once in the episode is answered again from the memo, live or not.
+    let mut memo = crate::oracle::memo::Memo::default();
+    let mut memo_oracles = memo.wrap(oracles);
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     loop {
-        let rec = agent.step(&obs, &mut oracles).map_err(|source| RunError::Agent { id: id.clone(), source })?;
+        let rec = agent.step(&obs, &mut memo_oracles.oracles()).map_err(|source| RunError::Agent { id: id.clone(), source })?;
         for x in &rec.vlm {
             queries += 1;
             match x.status {
@@ -273,6 +276,8 @@ pub fn drive(
             break;
         }
     }
+    let [v, d, s, p] = memo.hits();
+    tracing::debug!(episode = %id, vlm = v, detector = d, segmenter = s, pointnav = p, "requests answered from the episode's memo (no call)");
     let m = EpisodeMetrics::from_measures(&env.measures());
     let result = EpisodeResult {
         id,

@@ -5,6 +5,7 @@
 
 pub mod detector;
 pub mod env;
+pub mod memo;
 pub mod onnx;
 pub mod pointnav;
 pub mod segmenter;

@@ -31,25 +31,32 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
-/// The trace's oracle answers, indexed by request key.
+/// The trace's oracle answers, indexed by request key. A key recorded more than once (a
+/// failed call asked again: the episode's memo keeps only answers) is served in recorded
+/// order, its last exchange from then on.
 pub struct Answers<'t> {
     trace: &'t Trace,
-    by_key: BTreeMap<&'t str, &'t OracleMsg>,
+    by_key: BTreeMap<&'t str, Vec<&'t OracleMsg>>,
+    served: std::sync::Mutex<BTreeMap<&'t str, usize>>,
     step: &'t AtomicU32,
 }
 
 impl<'t> Answers<'t> {
     pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Self {
-        let mut by_key = BTreeMap::new();
+        let mut by_key: BTreeMap<&str, Vec<&OracleMsg>> = BTreeMap::new();
         for m in &trace.oracles {
-            by_key.entry(m.key.as_str()).or_insert(m);
+            by_key.entry(m.key.as_str()).or_default().push(m);
         }
-        Answers { trace, by_key, step }
+        Answers { trace, by_key, served: Default::default(), step }
     }
 
     /// The recorded answer's payload, or the recorded failure.
     fn lookup(&self, fields: &Value) -> Option<Result<&'t [u8], String>> {
-        let m = self.by_key.get(key_of(fields).as_str())?;
+        let (&key, exchanges) = self.by_key.get_key_value(key_of(fields).as_str())?;
+        let mut served = self.served.lock().unwrap_or_else(|p| p.into_inner());
+        let n = served.entry(key).or_insert(0);
+        let m = exchanges[(*n).min(exchanges.len() - 1)];
+        *n += 1;
         Some(match (&m.response, &m.error) {
             (Some(id), _) => self.trace.blob(id).ok_or_else(|| format!("blob {id} is missing from the trace")),
             (None, e) => Err(e.clone().unwrap_or_else(|| "recorded failure".into())),
@@ -634,6 +641,25 @@ mod tests {
 
     fn shipped() -> Trace {
         read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0010.full.mcap"))).unwrap()
+    }
+
+    #[test]
+    fn a_key_recorded_twice_is_served_in_recorded_order() {
+        // A call that failed and was asked again (the memo keeps only answers): the first
+        // ask gets the failure, every later one the answer, as in the recording.
+        let mut t = shipped();
+        let i = t.oracles.iter().position(|m| m.oracle == "vlm" && m.response.is_some()).unwrap();
+        let mut failed = t.oracles[i].clone();
+        failed.response = None;
+        failed.error = Some("VLM at http://x: timed out".into());
+        t.oracles.insert(i, failed);
+        let step = AtomicU32::new(0);
+        let answers = Answers::new(&t, &step);
+        let fields = t.oracles[i].request.clone();
+        assert_eq!(answers.lookup(&fields).unwrap().unwrap_err(), "VLM at http://x: timed out");
+        let reply = answers.lookup(&fields).unwrap().unwrap();
+        assert_eq!(Some(reply), t.blob(t.oracles[i + 1].response.as_ref().unwrap()));
+        assert!(answers.lookup(&fields).unwrap().is_ok());
     }
 
     #[test]
