@@ -144,8 +144,9 @@ impl<'a> Chunk<'a> {
     }
 }
 
-/// Chunks larger than this when unpacked are refused as corrupt (ours are a few MB).
-const MAX_CHUNK_BYTES: u64 = 1 << 32;
+/// Chunks larger than this when unpacked are refused as corrupt (ours are a few MB), so a
+/// damaged header cannot ask for an allocation of gigabytes.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
 /// A reusable zstd decompression context, made on first use.
 #[derive(Default)]

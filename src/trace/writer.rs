@@ -9,7 +9,7 @@
 //! (RGB with depth, semantics alone, everything else together): a replay then reads the
 //! episode's small messages without unpacking a frame, and streams only the RGB and depth
 //! chunks it uses. Messages wait in one queue per group until the RGB and depth queue
-//! fills a chunk ([`CHUNK_BYTES`]), so frames of consecutive steps still share a chunk
+//! fills a chunk (1 MiB before compression), so frames of consecutive steps still share a chunk
 //! (and its compression) at small resolutions; then the queues go to the file in turn, one
 //! chunk (or more) each. What waits is what an open chunk held before: on a crash, at
 //! most one chunk's worth of steps is lost.
