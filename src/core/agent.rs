@@ -833,3 +833,60 @@ fn centroid(p: &[(f64, f64)]) -> Option<(f64, f64)> {
     let n = p.len() as f64;
     Some((p.iter().map(|q| q.0).sum::<f64>() / n, p.iter().map(|q| q.1).sum::<f64>() / n))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::episodes::generate;
+    use crate::eval::runner::{builtin_env, RunConfig, SimOracles};
+    use crate::oracle::env::Env;
+
+    /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
+    /// the reference order's [`frontier::rank`] over every reachable frontier with its
+    /// finished-search cost, step after step of real episodes.
+    #[test]
+    fn the_lazy_choice_is_the_reference_ranking() {
+        let prompts = Arc::new(Prompts::default());
+        let mut compared = 0;
+        for policy in [Policy::Full, Policy::Fbe] {
+            let mut cfg = RunConfig::new(policy, CameraSpec::with_resolution(96, 72), &prompts, 0);
+            cfg.agent.map.size = 400;
+            for spec in generate(3, 7).episodes {
+                let (mut env, _) = builtin_env(&cfg, &spec);
+                let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
+                let mut oracles = o.borrow(&cfg);
+                let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                let mut obs = env.reset().unwrap();
+                for _ in 0..150 {
+                    let rec = agent.step(&obs, &mut oracles).unwrap();
+                    if agent.phase == Phase::Exploration && agent.planner.region.is_some() {
+                        let lazy = agent.choose_frontier().map(|c| c.0);
+                        let uses_vlm = agent.cfg.policy.uses_vlm();
+                        let frontiers: Vec<_> = agent
+                            .frontiers
+                            .list
+                            .iter()
+                            .filter(|f| !agent.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+                            .map(|f| (f.cell, uses_vlm.then(|| agent.values.value_around(f.x, f.y))))
+                            .collect();
+                        let cell_m = agent.map.geo.cell_m;
+                        let candidates: Vec<_> = frontiers
+                            .into_iter()
+                            .filter_map(|(cell, value)| {
+                                agent.planner.cost_m(cell as usize, cell_m).map(|cost| frontier::Candidate { cell, value, cost })
+                            })
+                            .collect();
+                        let reference = frontier::rank(&candidates, agent.cfg.value_tie).map(|i| candidates[i].cell);
+                        assert_eq!(lazy, reference, "{} ({policy}) at step {}", spec.id, rec.step);
+                        compared += 1;
+                    }
+                    if rec.action == Action::Stop {
+                        break;
+                    }
+                    obs = env.step(rec.action).unwrap();
+                }
+            }
+        }
+        assert!(compared > 100, "only {compared} choices compared");
+    }
+}

@@ -184,7 +184,8 @@ pub fn value_key(value: Option<f32>, tie: f32) -> i64 {
 /// each other tie (values are compared in buckets of width `tie`, so the order is a total
 /// order) and a tie goes to the geodesic-nearer one, then to the lower cell index. Without
 /// values (FBE) it is simply the nearest frontier. The reference order: the agent reaches
-/// the same choice lazily, a value bucket at a time, with [`Planner::nearest`].
+/// the same choice lazily, a value bucket at a time, with [`Planner::nearest`] (checked
+/// step by step on real episodes by `the_lazy_choice_is_the_reference_ranking`).
 ///
 /// [`Planner::nearest`]: crate::core::navigator::Planner::nearest
 pub fn rank(c: &[Candidate], tie: f32) -> Option<usize> {
