@@ -202,7 +202,7 @@ fn shipped_traces_replay_bit_exactly() {
     assert!(eps.iter().any(|e| e["success"] == true) && eps.iter().any(|e| e["success"] == false));
 }
 
-/// Every RGB, depth and semantic frame of every observation, with its kind.
+/// The ids of every RGB, depth and semantic frame of every observation.
 fn frames_of(t: &histnav::trace::reader::Trace) -> Vec<String> {
     t.observations.iter().flat_map(|o| [Some(o.rgb.clone()), Some(o.depth.clone()), o.semantic.clone()]).flatten().collect()
 }

@@ -105,6 +105,8 @@ struct ChunkLoc {
     offset: usize,
     start_time: u64,
     end_time: u64,
+    /// Its size unpacked (from its header).
+    unpacked: u64,
     /// Empty when the file holds no index for it (then it may hold anything).
     channels: Vec<u16>,
 }
@@ -172,10 +174,6 @@ impl Trace {
             _ => None,
         }
     }
-
-    fn chunk_at(&self, loc: &ChunkLoc) -> Result<Chunk<'_>, String> {
-        file_chunk(&self.file.0, loc)
-    }
 }
 
 fn bad(path: &str, message: impl Into<String>) -> TraceError {
@@ -210,8 +208,8 @@ struct Layout {
     summary_topics: BTreeMap<u16, String>,
     /// Whether the data section's CRC matched (None: no data-end record or no CRC).
     intact: Option<bool>,
-    /// Why the walk stopped early, at which chunk count.
-    damage: Option<(usize, String)>,
+    /// Why the walk stopped early.
+    damage: Option<String>,
     /// Messages per channel, by chunk, from the message-index records.
     indexed: Vec<BTreeMap<u16, u64>>,
 }
@@ -223,7 +221,7 @@ fn walk(buf: &[u8]) -> Result<Layout, String> {
         let r = match r {
             Ok(r) => r,
             Err(e) => {
-                l.damage = Some((l.chunks.len(), e));
+                l.damage = Some(e);
                 break;
             }
         };
@@ -234,12 +232,13 @@ fn walk(buf: &[u8]) -> Result<Layout, String> {
                         offset: r.offset,
                         start_time: c.header.message_start_time,
                         end_time: c.header.message_end_time,
+                        unpacked: c.header.uncompressed_size,
                         channels: Vec::new(),
                     });
                     l.indexed.push(BTreeMap::new());
                 }
                 Err(e) => {
-                    l.damage = Some((l.chunks.len(), e));
+                    l.damage = Some(e);
                     break;
                 }
             },
@@ -273,7 +272,7 @@ pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<T
     let layout = walk(buf).map_err(|message| TraceError::Unreadable { path: p.into(), message })?;
     // Frame chunks may be left packed only when the whole data section is known intact.
     let may_skip = !options.verify_frames && layout.intact == Some(true);
-    let unpacked: u64 = layout.chunks.iter().filter_map(|c| chunk_size(buf, c)).sum();
+    let unpacked: u64 = layout.chunks.iter().map(|c| c.unpacked).sum();
     let keeping = unpacked <= options.frame_budget as u64;
     let mut r = Read { options, keeping, topics: layout.summary_topics.clone(), ..Read::default() };
     // A chunk left packed is counted from its index.
@@ -317,7 +316,7 @@ pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<T
         }
     }
     if r.damage.is_none() {
-        r.damage = layout.damage.map(|(_, e)| e).or(r.first_failure.take());
+        r.damage = layout.damage.or(r.first_failure.take());
     }
     if r.damage.is_none() && layout.intact == Some(false) {
         // Every chunk passed its own CRC, so the damage lies between them (an index, an
@@ -356,10 +355,6 @@ pub fn parse_trace_with(p: &str, buf: Vec<u8>, options: ReadOptions) -> Result<T
 fn file_chunk<'a>(buf: &'a [u8], loc: &ChunkLoc) -> Result<Chunk<'a>, String> {
     let rec = Records::inner(&buf[loc.offset..]).next().ok_or("no chunk record")??;
     Chunk::parse(RawRecord { offset: loc.offset, ..rec })
-}
-
-fn chunk_size(buf: &[u8], loc: &ChunkLoc) -> Option<u64> {
-    file_chunk(buf, loc).ok().map(|c| c.header.uncompressed_size)
 }
 
 /// What reading collects, message by message.
@@ -671,7 +666,7 @@ impl<'t> FrameCursor<'t> {
                 Some(slot) => slot,
                 None => {
                     let mut buf = if cache.len() >= CURSOR_CHUNKS { cache.remove(0).1 } else { Vec::new() };
-                    trace.chunk_at(&locs[i]).and_then(|c| c.unpack(&mut buf, z, !trace.intact)).map_err(&fail)?;
+                    file_chunk(&trace.file.0, &locs[i]).and_then(|c| c.unpack(&mut buf, z, !trace.intact)).map_err(&fail)?;
                     *unpacked += 1;
                     cache.push((i, buf));
                     cache.len() - 1
