@@ -21,8 +21,9 @@ pub mod eval;
 pub mod math;
 pub mod oracle;
 pub mod sim;
+pub mod task;
 pub mod trace;
 pub mod viz;
 
-pub use crate::core::action::Action;
-pub use crate::sim::category::{Category, RoomType};
+pub use crate::sim::category::RoomType;
+pub use crate::task::{Action, Category};

@@ -68,7 +68,7 @@ impl<E: Env> Env for Keep<E> {
         self.seen.push(o.clone());
         Ok(o)
     }
-    fn step(&mut self, a: histnav::core::action::Action) -> Result<Observation, histnav::oracle::env::EnvError> {
+    fn step(&mut self, a: histnav::task::action::Action) -> Result<Observation, histnav::oracle::env::EnvError> {
         let o = self.inner.step(a)?;
         self.seen.push(o.clone());
         Ok(o)

@@ -3,9 +3,9 @@
 //! `cargo insta review`; re-record traces with `scripts/record-traces.sh` or
 //! `histnav replay traces --mode fill --out DIR`.
 
-use histnav::core::action::Action;
 use histnav::core::history::{check, ActionRecord};
 use histnav::core::value_map::{confidence, fuse};
+use histnav::task::action::Action;
 use histnav::trace::reader::read_trace;
 use histnav::trace::replay::replay_trace;
 use serde_json::json;

@@ -5,7 +5,6 @@
 //! ONNX Runtime comes from the `onnxruntime` wheel (`ORT_DYLIB_PATH`). Without it the test
 //! says so and skips — unless `HISTNAV_REQUIRE_ORT=1` (set by `.ci/run`), where it fails.
 
-use histnav::core::action::Action;
 use histnav::oracle::detector::Detector;
 use histnav::oracle::env::Frame;
 use histnav::oracle::onnx::segmenter::{PIXEL_MEAN, PIXEL_STD};
@@ -13,6 +12,7 @@ use histnav::oracle::onnx::{OnnxDetector, OnnxPointNav, OnnxSegmenter};
 use histnav::oracle::pointnav::{PointNavPolicy, PointNavRequest};
 use histnav::oracle::segmenter::Segmenter;
 use histnav::sim::category::Category;
+use histnav::task::action::Action;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;

@@ -12,7 +12,6 @@
 //! and flip-flop commitment disabled: the paper's ablation), `fbe` (frontier-based
 //! exploration: nearest frontier, no VLM, detections approached without verification).
 
-use crate::core::action::Action;
 use crate::core::approach::{self, ApproachConfig};
 use crate::core::frontier::{self, FrontierConfig, Frontiers};
 use crate::core::grid::{ChangeLog, MapGeometry};
@@ -28,7 +27,8 @@ use crate::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus, Scores}
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{SamplingParams, VlmError, VlmReply, VlmRequest, VlmTask};
 use crate::oracle::{OracleError, Oracles};
-use crate::sim::category::Category;
+use crate::task::action::Action;
+use crate::task::Category;
 use serde::{Deserialize, Serialize};
 use sha2::Digest;
 use std::fmt;

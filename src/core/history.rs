@@ -18,7 +18,7 @@
 //! frontiers), it applies the same fallback and keeps its current target for a
 //! commitment window. See [`FlipFlop`].
 
-use crate::core::action::Action;
+use crate::task::action::Action;
 use serde::{Deserialize, Serialize};
 
 /// One executed action and whether it collided.

@@ -2,7 +2,6 @@
 //! randomness, no hash-ordered containers, transcendental math through `libm` only.
 //! One paper concept per module.
 
-pub mod action;
 pub mod agent;
 pub mod approach;
 pub mod depth_band;

@@ -25,10 +25,10 @@
 //! answer is that search's answer (property-tested); what changes is only how much of the
 //! region is searched when the best frontier is near.
 
-use crate::core::action::Action;
 use crate::core::grid::CellRect;
 use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
 use crate::math::{atan2, deg, wrap_angle, Pose2};
+use crate::task::action::Action;
 use serde::{Deserialize, Serialize};
 
 const STRAIGHT: u32 = 5;

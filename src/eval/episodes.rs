@@ -6,8 +6,9 @@
 //! from a ChaCha8 stream seeded by SEED.
 
 use crate::math::{Pose2, TAU};
-use crate::sim::category::Category;
+use crate::sim::category::ObjectClass;
 use crate::sim::scene::Scene;
+use crate::task::Category;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -80,7 +81,7 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
             return Err(EpisodeError::Invalid { path: p.clone(), id: e.id.clone(), message: "start pose is not finite".into() });
         }
         let scene = Scene::generate(e.scene_seed);
-        if scene.house.objects_of(e.target.class()).next().is_none() {
+        if scene.house.objects_of(ObjectClass::of(e.target)).next().is_none() {
             return Err(EpisodeError::Invalid {
                 path: p.clone(),
                 id: e.id.clone(),
@@ -105,7 +106,8 @@ pub fn generate(n: usize, seed: u64) -> EpisodeSet {
     while episodes.len() < n {
         let scene_seed: u64 = rng.random();
         let scene = Scene::generate(scene_seed);
-        let present: Vec<Category> = Category::ALL.into_iter().filter(|c| scene.house.objects_of(c.class()).next().is_some()).collect();
+        let present: Vec<Category> =
+            Category::ALL.into_iter().filter(|c| scene.house.objects_of(ObjectClass::of(*c)).next().is_some()).collect();
         if present.is_empty() {
             continue;
         }

@@ -7,7 +7,7 @@
 //! breakdown keyed in sorted order.
 
 use crate::oracle::env::EpisodeMeasures;
-use crate::sim::category::Category;
+use crate::task::Category;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 

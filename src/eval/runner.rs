@@ -77,7 +77,7 @@ impl RunConfig {
             segmenter_model: None,
             pointnav_model: None,
             odometry_noise: OdometryNoise::default(),
-            max_steps: crate::core::action::MAX_STEPS,
+            max_steps: crate::task::action::MAX_STEPS,
             seed,
             prompt_sha256: sha,
         }
@@ -95,7 +95,7 @@ pub struct ParseCounts {
 pub struct EpisodeResult {
     pub id: String,
     pub scene_seed: u64,
-    pub target: crate::sim::category::Category,
+    pub target: crate::task::Category,
     pub policy: Policy,
     pub success: bool,
     pub spl: f64,
@@ -272,7 +272,7 @@ pub fn drive(
         collisions += rec.collided as u32;
         on_step(&rec, env.true_pose())?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
-        if rec.action == crate::core::action::Action::Stop || obs.step >= cfg.max_steps {
+        if rec.action == crate::task::action::Action::Stop || obs.step >= cfg.max_steps {
             break;
         }
     }

@@ -6,9 +6,9 @@
 //! never from the agent. The builtin simulator, a Habitat bridge and a trace replayer all
 //! implement this trait; the agent cannot tell them apart.
 
-use crate::core::action::Action;
 use crate::core::depth_band::{BandPixels, BandSpec};
 use crate::math::Pose2;
+use crate::task::action::Action;
 use serde::{Deserialize, Serialize};
 use std::sync::{Arc, OnceLock};
 

@@ -176,7 +176,7 @@ impl PointNavPolicy for MemoPointNav<'_> {
 mod tests {
     use super::*;
     use crate::oracle::vlm::{SamplingParams, VlmTask};
-    use crate::sim::category::Category;
+    use crate::task::Category;
 
     /// A live VLM that never repeats itself and fails its first call.
     struct Fickle {

@@ -7,9 +7,9 @@
 //! ([`crate::core::navigator`]) stays the default; this one is used with
 //! `--pointnav onnx:PATH`.
 
-use crate::core::action::Action;
 use crate::oracle::env::Frame;
 use crate::oracle::OracleError;
+use crate::task::action::Action;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 

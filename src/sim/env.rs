@@ -6,12 +6,12 @@
 //! Turns are exactly 30°. Odometry is relative to the start, optionally with seeded
 //! random-walk noise. The step limit is 500.
 
-use crate::core::action::{Action, FORWARD_STEP_M, MAX_STEPS, TURN_DEG};
 use crate::math::{cos, deg, normal, sin, wrap_angle, Pose2};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
-use crate::sim::category::Category;
 use crate::sim::render::Renderer;
 use crate::sim::scene::{DistanceField, Scene, SUCCESS_RADIUS};
+use crate::task::action::{Action, FORWARD_STEP_M, MAX_STEPS, TURN_DEG};
+use crate::task::Category;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 

@@ -533,7 +533,7 @@ impl Placer<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::category::Category;
+    use crate::task::Category;
 
     #[test]
     fn same_seed_same_house() {
@@ -557,7 +557,7 @@ mod tests {
             for r in h.rooms.iter().skip(1) {
                 assert!(h.doorways.iter().any(|d| d.rooms == (0, r.id)), "seed {seed}: room {} has no door", r.id);
             }
-            let present: Vec<Category> = Category::ALL.into_iter().filter(|c| h.objects_of(c.class()).next().is_some()).collect();
+            let present: Vec<Category> = Category::ALL.into_iter().filter(|c| h.objects_of(ObjectClass::of(*c)).next().is_some()).collect();
             assert!(present.len() >= 3, "seed {seed}: only {present:?}");
             // Objects never overlap a doorway keep-out or leave their room.
             for o in &h.objects {

@@ -6,8 +6,9 @@
 //! shortest path by at most ≈ 8 % on diagonal-free stretches and much less in practice;
 //! they are used for SPL's ℓ and for distance-to-goal (docs/metrics.md).
 
-use crate::sim::category::{Category, RoomType};
+use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Rect};
+use crate::task::Category;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -72,7 +73,7 @@ impl Scene {
 
     /// Footprints of every instance of the target category.
     pub fn goal_rects(&self, target: Category) -> Vec<Rect> {
-        self.house.objects_of(target.class()).map(|o| o.rect).collect()
+        self.house.objects_of(ObjectClass::of(target)).map(|o| o.rect).collect()
     }
 
     /// Euclidean distance from a point to the nearest instance of the category.

@@ -5,7 +5,6 @@
 //! hashed data; simulated oracles record 0, so their recordings are byte-identical. A write failure does not interrupt the episode's decisions; it is kept and
 //! reported when the episode ends, and the trace then has no `complete` footer.
 
-use crate::core::action::Action;
 use crate::math::Pose2;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
@@ -13,6 +12,7 @@ use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use crate::oracle::OracleError;
+use crate::task::action::Action;
 use crate::trace::key::{detector_fields, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::trace::schema::OracleMsg;
 use crate::trace::writer::TraceWriter;

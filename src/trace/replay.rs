@@ -6,7 +6,6 @@
 //! else. The environment is matched by position: the observation of step i, and the
 //! action executed at step i must be the one the agent asks for now.
 
-use crate::core::action::Action;
 use crate::core::agent::StepRecord;
 use crate::eval::episodes::EpisodeSpec;
 use crate::eval::runner::{builtin_env, component_seed, drive, Artifacts, EpisodeResult, RunConfig, RunError, SimOracles};
@@ -18,6 +17,7 @@ use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use crate::oracle::{OracleError, Oracles};
+use crate::task::action::Action;
 use crate::trace::key::{detector_fields, diff, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::trace::reader::{FrameCursor, Trace};
 use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingPointNav, RecordingSegmenter, RecordingVlm};

@@ -50,7 +50,7 @@ pub struct ObservationMsg {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActionMsg {
     pub step: u32,
-    pub action: crate::core::action::Action,
+    pub action: crate::task::action::Action,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -205,7 +205,7 @@ impl TraceWriter {
         self.message(TOPIC_OBSERVATION, msg.step as u64, msg)
     }
 
-    pub fn action(&mut self, step: u32, action: crate::core::action::Action) -> Result<(), TraceError> {
+    pub fn action(&mut self, step: u32, action: crate::task::action::Action) -> Result<(), TraceError> {
         self.message(TOPIC_ACTION, step as u64, &ActionMsg { step, action })
     }
 

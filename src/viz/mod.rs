@@ -255,7 +255,7 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
             }
         }
     }
-    for o in house.objects_of(spec.target.class()) {
+    for o in house.objects_of(ObjectClass::of(spec.target)) {
         let (x0, y0) = v.px(o.rect.x0, o.rect.y1);
         let (x1, y1) = v.px(o.rect.x1, o.rect.y0);
         c.outline(x0 - 3, y0 - 3, x1 + 3, y1 + 3, [220, 0, 200], 3);

@@ -6,7 +6,7 @@ use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::Frame;
 use crate::oracle::onnx::{failure, input_shape, load};
 use crate::oracle::OracleError;
-use crate::sim::category::Category;
+use crate::task::Category;
 use std::path::Path;
 use std::sync::Arc;
 

@@ -9,9 +9,9 @@ pub mod parse;
 pub mod prompt;
 pub mod sim;
 
-use crate::core::action::Action;
 use crate::oracle::env::Frame;
-use crate::sim::category::Category;
+use crate::task::action::Action;
+use crate::task::Category;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 

@@ -9,7 +9,7 @@
 
 use crate::core::history::ActionHistory;
 use crate::math::sha256_hex;
-use crate::sim::category::Category;
+use crate::task::Category;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -103,7 +103,7 @@ impl Prompts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::action::Action;
+    use crate::task::action::Action;
 
     #[test]
     fn history_block_is_optional() {

@@ -20,10 +20,10 @@
 //! Determinism: the noise stream is seeded from the run seed and the request (pixel hash,
 //! prompt, task), so the same request always gets the same reply.
 
-use crate::core::action::Action;
 use crate::math::normal;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, VlmTask};
 use crate::sim::category::{Category, ObjectClass, RoomType, Semantic};
+use crate::task::action::Action;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -94,7 +94,7 @@ const EXIT_PRIOR: f64 = 0.35;
 
 pub fn prior(target: Category, sem: Semantic) -> f64 {
     let base = match sem {
-        Semantic::Object { class, .. } if class == target.class() => return 1.0,
+        Semantic::Object { class, .. } if class == ObjectClass::of(target) => return 1.0,
         Semantic::DoorFrame => EXIT_PRIOR,
         Semantic::Floor { room: RoomType::Hallway } | Semantic::Wall { room: RoomType::Hallway } => 0.3,
         _ => 0.0,
@@ -204,7 +204,7 @@ impl Vlm for SimulatedVlm {
         let mut rng = self.rng_for(req);
         let text = match &req.task {
             VlmTask::Verify { target, bbox } => {
-                let truth = box_shows(sem, w, h, target.class(), *bbox);
+                let truth = box_shows(sem, w, h, ObjectClass::of(*target), *bbox);
                 let answer = if rng.random::<f64>() < self.cfg.verify_error { !truth } else { truth };
                 verify_text(answer, *target, &mut rng, self.cfg.malformed_rate)
             }
