@@ -4,12 +4,13 @@
 //! replay`.
 
 use histnav::core::agent::Policy;
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::RunConfig;
 use histnav::eval::episodes::generate;
-use histnav::eval::runner::RunConfig;
 use histnav::oracle::env::CameraSpec;
-use histnav::oracle::vlm::prompt::Prompts;
-use histnav::trace::reader::{read_trace, read_trace_verified};
-use histnav::trace::replay::{record_builtin, replay_trace};
+use histnav::run::builtin::record_builtin;
+use histnav::run::replay::replay_trace;
+use histnav::run::{read_trace, read_trace_verified};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -25,7 +26,7 @@ fn main() {
         let set = generate(8, 2024);
         let spec = &set.episodes[4];
         let path = dir.join(format!("{w}x{h}.mcap"));
-        let (r, _, _) = record_builtin(&cfg, &prompts, spec, &path, None).unwrap();
+        let r = record_builtin(&cfg, &prompts, spec, &path).unwrap().result;
         let bytes = std::fs::metadata(&path).unwrap().len();
         let mut read_ms = Vec::new();
         let mut replay_ms = Vec::new();

@@ -4,11 +4,12 @@
 //! Run: `cargo bench --bench sim`.
 
 use histnav::core::agent::Policy;
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::RunConfig;
 use histnav::eval::episodes::generate;
-use histnav::eval::runner::{run_builtin_episode, RunConfig};
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Frame};
-use histnav::oracle::vlm::prompt::Prompts;
+use histnav::run::builtin::run_builtin;
 use histnav::sim::render::Renderer;
 use histnav::sim::Scene;
 use std::sync::Arc;
@@ -53,7 +54,7 @@ fn episode(bencher: divan::Bencher, policy: &str, w: u32, h: u32) {
     let cfg = RunConfig::new(policy.parse::<Policy>().unwrap(), CameraSpec::with_resolution(w, h), &prompts, 0);
     let set = generate(1, 101);
     bencher.bench_local(|| {
-        let (r, _) = run_builtin_episode(&cfg, &prompts, &set.episodes[0]).unwrap();
+        let (r, _) = run_builtin(&cfg, &prompts, &set.episodes[0]).unwrap();
         divan::black_box(r.steps)
     });
 }

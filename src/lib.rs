@@ -20,6 +20,7 @@ pub mod core;
 pub mod eval;
 pub mod math;
 pub mod oracle;
+pub mod run;
 pub mod sim;
 pub mod task;
 pub mod trace;

@@ -11,12 +11,15 @@ use histnav::core::frontier::Frontiers;
 use histnav::core::grid::ChangeLog;
 use histnav::core::navigator::Planner;
 use histnav::core::obstacle_map::ObstacleMap;
+use histnav::core::prompt::Prompts;
 use histnav::core::value_map::ValueMap;
+use histnav::eval::config::RunConfig;
 use histnav::eval::episodes::generate;
-use histnav::eval::runner::{builtin_env, drive, RunConfig, SimOracles};
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Env, Observation};
-use histnav::oracle::vlm::prompt::Prompts;
+use histnav::run::builtin::builtin_env;
+use histnav::run::drive;
+use histnav::run::oracles::OracleSet;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;
@@ -87,7 +90,7 @@ fn episode_frames(cfg: &RunConfig) -> Vec<Observation> {
     let spec = generate(1, 2024).episodes[0].clone();
     let (env, _) = builtin_env(cfg, &spec);
     let mut env = Keep { inner: env, seen: Vec::new() };
-    let mut o = SimOracles::new(cfg, &spec.id).unwrap();
+    let mut o = OracleSet::new(cfg, &spec.id).unwrap();
     drive(cfg, &prompts, &spec, &mut env, o.borrow(cfg), |_, _| Ok(())).unwrap();
     env.seen
 }
@@ -159,7 +162,7 @@ fn whole_agent_step_allocations_are_counted() {
     cfg.max_steps = 200;
     let frames = episode_frames(&cfg);
     let spec = generate(1, 2024).episodes[0].clone();
-    let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
+    let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
     let mut oracles = o.borrow(&cfg);
     let warm = frames.len() / 4;

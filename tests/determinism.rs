@@ -2,10 +2,14 @@
 //! per-step hash chain; a set gives the same results whatever the thread count.
 
 use histnav::core::agent::Policy;
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::RunConfig;
 use histnav::eval::episodes::generate;
-use histnav::eval::runner::{builtin_env, drive, run_set, RunConfig, SimOracles};
 use histnav::oracle::env::CameraSpec;
-use histnav::oracle::vlm::prompt::Prompts;
+use histnav::run::builtin::{builtin_env, Builtin};
+use histnav::run::drive;
+use histnav::run::oracles::OracleSet;
+use histnav::run::set::run_set;
 use std::sync::Arc;
 
 fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
@@ -16,7 +20,7 @@ fn chain(policy: Policy, seed: u64) -> (Vec<String>, String) {
     let set = generate(1, 21);
     let spec = &set.episodes[0];
     let (mut env, _) = builtin_env(&cfg, spec);
-    let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
+    let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
     let mut hashes = Vec::new();
     let (r, _) = drive(&cfg, &prompts, spec, &mut env, o.borrow(&cfg), |rec, _| {
         hashes.push(rec.hash.clone());
@@ -50,10 +54,10 @@ fn thread_count_does_not_change_results() {
     cfg.agent.map.size = 400;
     cfg.max_steps = 80;
     let set = generate(4, 77);
-    let one = run_set(&cfg, &prompts, &set, 1, None, &|_, _| Ok(())).unwrap();
-    let two = run_set(&cfg, &prompts, &set, 2, None, &|_, _| Ok(())).unwrap();
-    let three = run_set(&cfg, &prompts, &set, 3, None, &|_, _| Ok(())).unwrap();
-    let j = |r: &histnav::eval::runner::RunResults| serde_json::to_string(r).unwrap();
+    let one = run_set(&Builtin, &cfg, &prompts, &set, 1, None, &|_, _| Ok(())).unwrap();
+    let two = run_set(&Builtin, &cfg, &prompts, &set, 2, None, &|_, _| Ok(())).unwrap();
+    let three = run_set(&Builtin, &cfg, &prompts, &set, 3, None, &|_, _| Ok(())).unwrap();
+    let j = |r: &histnav::eval::results::RunResults| serde_json::to_string(r).unwrap();
     assert_eq!(j(&one), j(&two));
     assert_eq!(j(&one), j(&three));
     assert_eq!(

@@ -5,9 +5,9 @@
 
 use histnav::core::history::{check, ActionRecord};
 use histnav::core::value_map::{confidence, fuse};
+use histnav::run::read_trace;
+use histnav::run::replay::replay_trace;
 use histnav::task::action::Action;
-use histnav::trace::reader::read_trace;
-use histnav::trace::replay::replay_trace;
 use serde_json::json;
 use std::path::Path;
 

@@ -5,7 +5,7 @@
 use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest, VlmTask};
-use histnav::sim::category::Category;
+use histnav::task::Category;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -278,7 +278,7 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains(&s.url) && err.contains("503"), "names the endpoint and the cause: {err}");
     let f = std::fs::read_dir(&stop).unwrap().next().unwrap().unwrap().path();
-    let t = histnav::trace::reader::read_trace(&f).unwrap();
+    let t = histnav::run::read_trace(&f).unwrap();
     assert!(!t.is_complete() && t.steps.len() >= 13, "{} steps, complete {}", t.steps.len(), t.is_complete());
     assert!(t.incompleteness().unwrap().contains("503"));
     drop(s);
@@ -305,9 +305,9 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     drop(s);
     let f = std::fs::read_dir(&skip).unwrap().next().unwrap().unwrap().path();
-    let t = histnav::trace::reader::read_trace(&f).unwrap();
+    let t = histnav::run::read_trace(&f).unwrap();
     assert!(t.is_complete());
-    assert!(t.oracles.iter().any(|m| m.oracle == "vlm" && m.error.as_deref().is_some_and(|e| e.contains("500"))));
+    assert!(t.oracles.iter().any(|m| m.oracle.as_str() == "vlm" && m.error.as_deref().is_some_and(|e| e.contains("500"))));
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", skip.to_str().unwrap()]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
 }

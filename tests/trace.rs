@@ -54,7 +54,7 @@ fn record_replay_is_bit_exact_and_deterministic() {
     // answers the repeats.
     let mut recurring = 0;
     for f in &files {
-        let t = histnav::trace::reader::read_trace(f).unwrap();
+        let t = histnav::run::read_trace(f).unwrap();
         let mut keys = std::collections::BTreeSet::new();
         for m in t.oracles.iter().filter(|m| m.response.is_some()) {
             assert!(keys.insert(&m.key), "{}: {} asked twice at step {}", f.display(), m.oracle, m.step);
@@ -177,10 +177,10 @@ fn damaged_traces_are_reported_never_passed() {
         let n = bytes.len() * k / 40;
         let p = d.join(format!("cut{k}.mcap"));
         std::fs::write(&p, &bytes[..n]).unwrap();
-        let t = histnav::trace::reader::read_trace(&p);
+        let t = histnav::run::read_trace(&p);
         if let Ok(t) = t {
             assert!(!t.is_complete(), "a cut at {n} bytes claims to be complete");
-            assert!(histnav::trace::replay::replay_trace(&t, None).is_err());
+            assert!(histnav::run::replay::replay_trace(&t, None).is_err());
         }
     }
     // Not a trace at all.
@@ -203,13 +203,14 @@ fn shipped_traces_replay_bit_exactly() {
 }
 
 /// The ids of every RGB, depth and semantic frame of every observation.
-fn frames_of(t: &histnav::trace::reader::Trace) -> Vec<String> {
+fn frames_of(t: &histnav::run::Trace) -> Vec<String> {
     t.observations.iter().flat_map(|o| [Some(o.rgb.clone()), Some(o.depth.clone()), o.semantic.clone()]).flatten().collect()
 }
 
 #[test]
 fn frames_stream_from_chunks_of_their_own() {
-    use histnav::trace::reader::{read_trace, read_trace_verified, read_trace_with, FrameCursor, ReadOptions};
+    use histnav::run::{read_trace, read_trace_verified, read_trace_with};
+    use histnav::trace::reader::{FrameCursor, ReadOptions};
     let d = tmp("stream");
     let a = d.join("t");
     assert!(record(&a, &d.join("r.json")).status.success());
@@ -252,8 +253,8 @@ fn frames_stream_from_chunks_of_their_own() {
     let mut vs = FrameCursor::new(&verified_streamed, true).unwrap();
     assert!(frames.iter().all(|id| vs.fetch(id).unwrap() == ck.fetch(id).unwrap()));
     // Replay reproduces from streamed frames as from kept ones.
-    let rk = histnav::trace::replay::replay_trace(&kept, None).unwrap();
-    let rs = histnav::trace::replay::replay_trace(&streamed, None).unwrap();
+    let rk = histnav::run::replay::replay_trace(&kept, None).unwrap();
+    let rs = histnav::run::replay::replay_trace(&streamed, None).unwrap();
     assert!(rk.reproduced && rs.reproduced);
     assert_eq!(rk.final_hash, rs.final_hash);
     // A recovered copy holds the same blobs either way.
@@ -267,7 +268,8 @@ fn frames_stream_from_chunks_of_their_own() {
 
 #[test]
 fn version_1_traces_still_replay() {
-    use histnav::trace::reader::{read_trace, read_trace_with, ReadOptions};
+    use histnav::run::{read_trace, read_trace_with};
+    use histnav::trace::reader::ReadOptions;
     // Recorded before format 2 (frames among the answer blobs, mixed chunks, no recorded
     // image hashes); the same episode as the shipped traces/builtin-2024-0010.fbe.mcap.
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -280,7 +282,7 @@ fn version_1_traces_still_replay() {
     assert!(streamed.streams_frames());
     let now = read_trace(&root.join("traces/builtin-2024-0010.fbe.mcap")).unwrap();
     assert_eq!(now.format_version(), histnav::trace::FORMAT_VERSION);
-    let outcomes: Vec<_> = [&t, &streamed, &now].iter().map(|t| histnav::trace::replay::replay_trace(t, None).unwrap()).collect();
+    let outcomes: Vec<_> = [&t, &streamed, &now].iter().map(|t| histnav::run::replay::replay_trace(t, None).unwrap()).collect();
     assert!(outcomes.iter().all(|o| o.reproduced), "{:?}", outcomes.iter().map(|o| &o.divergence).collect::<Vec<_>>());
     assert!(outcomes.iter().all(|o| o.final_hash == outcomes[0].final_hash), "format 1 and 2 recordings of one episode differ");
     let o = run(&["inspect", v1.to_str().unwrap()]);
@@ -326,8 +328,8 @@ fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&mut histnav::trace::sch
 
 #[test]
 fn blobs_that_do_not_hash_to_their_id_are_found() {
-    use histnav::trace::reader::{read_trace, read_trace_verified};
-    use histnav::trace::replay::replay_trace;
+    use histnav::run::replay::replay_trace;
+    use histnav::run::{read_trace, read_trace_verified};
     let d = tmp("tamper");
     let a = d.join("t");
     assert!(record(&a, &d.join("r.json")).status.success());
@@ -340,7 +342,7 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
         true
     }));
     let t = read_trace(&reply).unwrap();
-    assert!(t.damage.as_deref().is_some_and(|d| d.contains("does not hash to its id")), "{:?}", t.damage);
+    assert!(t.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("does not hash to its id")), "{:?}", t.damage);
     let o = run(&["replay", reply.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     // A changed depth frame: a replay read does not hash frames, but the per-step state
@@ -352,7 +354,7 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     }));
     let out = replay_trace(&read_trace(&depth).unwrap(), None).unwrap();
     assert!(!out.reproduced);
-    assert_eq!(out.divergence.map(|d| d.kind).as_deref(), Some("state_hash"));
+    assert_eq!(out.divergence.map(|d| d.kind.to_string()).as_deref(), Some("state_hash"));
     // A changed RGB frame: nothing a replay uses differs (its request keys take the
     // recorded image hash), so it reproduces; a verified read — `histnav inspect` — finds
     // both the frame and the recorded image hash that no longer matches it.
@@ -363,7 +365,7 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     }));
     assert!(replay_trace(&read_trace(&rgb).unwrap(), None).unwrap().reproduced);
     let v = read_trace_verified(&rgb).unwrap();
-    assert!(v.damage.as_deref().is_some_and(|d| d.contains("does not hash to its id")), "{:?}", v.damage);
+    assert!(v.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("does not hash to its id")), "{:?}", v.damage);
     let o = run(&["inspect", rgb.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "{}", String::from_utf8_lossy(&o.stdout));
     // A recorded image hash that is not its frame's: the replay's request keys then miss
@@ -379,5 +381,5 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     let div = out.divergence.expect("a wrong image hash cannot replay");
     assert!(div.differing_fields.iter().any(|f| f.field.contains("image_sha256")), "{div}");
     let v = read_trace_verified(&image).unwrap();
-    assert!(v.damage.as_deref().is_some_and(|d| d.contains("image hash")), "{:?}", v.damage);
+    assert!(v.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("image hash")), "{:?}", v.damage);
 }

@@ -1,6 +1,8 @@
+//! `histnav eval`: merge shards, compare runs in a table, plot them.
+
 use super::{CliError, CliResult};
 use clap::Subcommand;
-use histnav::eval::runner::RunResults;
+use histnav::eval::results::RunResults;
 use histnav::eval::shard::{merge, ShardResults};
 use histnav::eval::table::comparison_table;
 use std::path::PathBuf;

@@ -1,3 +1,5 @@
+//! `histnav history check`: the action-history fallback (paper §II-C) on a list of actions.
+
 use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::core::history::{check, ActionRecord, ActionRecordInput};

@@ -1,7 +1,10 @@
+//! `histnav inspect` (what a trace holds, every blob checked; `--recover`) and
+//! `histnav diff` (the first step where two traces differ).
+
 use super::{CliError, CliResult};
 use clap::Args;
+use histnav::run::{read_trace, read_trace_verified};
 use histnav::trace::inspect::{diff, recover, render_diff, render_report, report};
-use histnav::trace::reader::{read_trace, read_trace_verified};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -18,7 +21,7 @@ pub struct InspectArgs {
 }
 
 pub fn run(a: InspectArgs) -> CliResult {
-    let files = super::replay::collect(&a.paths)?;
+    let files = super::trace_files(&a.paths)?;
     if a.recover.is_some() && files.len() != 1 {
         return Err(CliError::usage(anyhow::anyhow!("--recover takes exactly one trace")));
     }

@@ -9,6 +9,7 @@ mod replay;
 mod run;
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 
 /// Zero-shot ObjectNav with a history-augmented VLM, as a deterministic record/replay
 /// research framework. The builtin simulator and the simulated VLM, detector and
@@ -99,4 +100,28 @@ pub fn describe(e: &anyhow::Error) -> String {
         }
     }
     out
+}
+
+/// Every *.mcap under the given paths, sorted within each directory.
+pub fn trace_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read {}: {e}", p.display())))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            v.sort();
+            out.extend(v);
+        } else if p.exists() {
+            out.push(p.clone());
+        } else {
+            return Err(CliError::usage(anyhow::anyhow!("{}: no such file or directory", p.display())));
+        }
+    }
+    if out.is_empty() {
+        return Err(CliError::usage(anyhow::anyhow!("no .mcap traces found in {:?}", paths)));
+    }
+    Ok(out)
 }

@@ -1,3 +1,5 @@
+//! `histnav parse scores|verify`: one VLM reply from stdin through the reply parser.
+
 use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::oracle::vlm::parse::{parse_scores, parse_verify};

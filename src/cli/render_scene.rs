@@ -1,3 +1,5 @@
+//! `histnav render-scene`: a builtin house drawn top-down.
+
 use super::{CliError, CliResult};
 use clap::Args;
 use std::path::PathBuf;

@@ -1,11 +1,16 @@
+//! `histnav replay`: re-runs the current code against recorded traces (or fills them),
+//! prints the results table and any divergence report; exit 1 on a divergence, 2 on an
+//! unreadable trace.
+
 use super::{CliError, CliResult};
 use clap::{Args, ValueEnum};
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::VlmSpec;
 use histnav::eval::metrics::summarize;
-use histnav::eval::runner::{metrics_of, RunResults};
+use histnav::eval::results::metrics_of;
 use histnav::eval::table::results_table;
-use histnav::oracle::vlm::prompt::Prompts;
-use histnav::trace::reader::read_trace;
-use histnav::trace::replay::{record_builtin, replay_trace, ReplayOutcome};
+use histnav::run::replay::{fill_trace, replay_trace, results_by_policy, ReplayOutcome};
+use histnav::run::{read_trace, Trace};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -42,34 +47,10 @@ pub struct ReplayArgs {
     pub threads: usize,
 }
 
-/// Every *.mcap under the given paths, sorted within each directory.
-pub fn collect(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read {}: {e}", p.display())))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
-                .collect();
-            v.sort();
-            out.extend(v);
-        } else if p.exists() {
-            out.push(p.clone());
-        } else {
-            return Err(CliError::usage(anyhow::anyhow!("{}: no such file or directory", p.display())));
-        }
-    }
-    if out.is_empty() {
-        return Err(CliError::usage(anyhow::anyhow!("no .mcap traces found in {:?}", paths)));
-    }
-    Ok(out)
-}
-
 pub fn run(a: ReplayArgs) -> CliResult {
-    let files = collect(&a.paths)?;
+    let files = super::trace_files(&a.paths)?;
     let prompts = match &a.prompts {
-        Some(dir) => Some(Arc::new(Prompts::load(dir).map_err(CliError::usage)?)),
+        Some(dir) => Some(Arc::new(histnav::run::prompts::load(dir).map_err(CliError::usage)?)),
         None => None,
     };
     if a.mode == Mode::Fill && a.out.is_none() {
@@ -82,34 +63,24 @@ pub fn run(a: ReplayArgs) -> CliResult {
     let vlm_override = match &a.server.vlm {
         None => None,
         Some(_) => Some(match a.server.http()? {
-            Some(h) => histnav::eval::runner::VlmSpec::Http(h),
-            None => histnav::eval::runner::VlmSpec::Simulated(Default::default()),
+            Some(h) => VlmSpec::Http(h),
+            None => VlmSpec::Simulated(Default::default()),
         }),
     };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(a.threads.max(1)).build().map_err(CliError::failure)?;
-    // Largest files first, taken one at a time from a shared queue by every worker
-    // (greedy longest-first), so the longest episodes do not start last and leave a core
-    // idle at the end; the outcomes are put back in file order.
-    let mut order: Vec<usize> = (0..files.len()).collect();
-    order.sort_by_key(|&i| std::cmp::Reverse(std::fs::metadata(&files[i]).map(|m| m.len()).unwrap_or(0)));
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<ReplayOutcome, String>>>> = files.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    let work = || {
-        while let Some(&i) = order.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
-            let f = &files[i];
-            let outcome = read_trace(f).map_err(|e| e.to_string()).and_then(|t| match a.mode {
-                Mode::Replay => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
-                Mode::Fill => fill(&t, prompts.clone(), vlm_override.as_ref(), a.out.as_deref().expect("checked"), f),
-            });
-            if let Ok(mut slot) = slots[i].lock() {
-                *slot = Some(outcome);
-            }
+    let out = a.out.as_deref();
+    let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
+    let outcomes = histnav::run::queue::largest_first(&sizes, a.threads, |i| {
+        let f = &files[i];
+        let t = read_trace(f).map_err(|e| e.to_string())?;
+        match (a.mode, out) {
+            (Mode::Fill, Some(out)) => fill(&t, prompts.clone(), vlm_override.as_ref(), out, f),
+            _ => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
         }
-    };
-    pool.install(|| rayon::scope(|s| (0..a.threads.max(1)).for_each(|_| s.spawn(|_| work()))));
-    let outcomes = slots.into_iter().enumerate().map(|(i, s)| {
-        s.into_inner().ok().flatten().unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display())))
     });
+    let outcomes = outcomes
+        .into_iter()
+        .enumerate()
+        .map(|(i, o)| o.unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display()))));
     let mut unreadable = false;
     let mut good = Vec::new();
     for o in outcomes {
@@ -143,18 +114,7 @@ pub fn run(a: ReplayArgs) -> CliResult {
         println!("{}", serde_json::to_string_pretty(&v).map_err(CliError::failure)?);
     } else {
         // The same table as `run`, one block per policy.
-        let mut policies: Vec<_> = results.iter().map(|r| r.policy).collect();
-        policies.sort();
-        policies.dedup();
-        let runs: Vec<RunResults> = policies
-            .iter()
-            .map(|&p| {
-                let eps: Vec<_> = results.iter().filter(|r| r.policy == p).cloned().collect();
-                let items: Vec<_> = eps.iter().map(|r| (r.target, metrics_of(r))).collect();
-                let cfg = good.iter().find(|o| o.policy == p).map(|o| o.config.clone()).expect("a replayed trace of this policy");
-                RunResults { summary: summarize(&items), episodes: eps, config: cfg, episode_set: "replay".into() }
-            })
-            .collect();
+        let runs = results_by_policy(&good);
         if !runs.is_empty() {
             print!("{}", results_table(&runs.iter().collect::<Vec<_>>()));
         }
@@ -176,37 +136,15 @@ pub fn run(a: ReplayArgs) -> CliResult {
     Ok(())
 }
 
-fn fill(
-    t: &histnav::trace::reader::Trace,
-    prompts: Option<Arc<Prompts>>,
-    vlm: Option<&histnav::eval::runner::VlmSpec>,
-    out: &Path,
-    file: &Path,
-) -> Result<ReplayOutcome, String> {
-    if t.header.config.sim != "builtin (simulated)" {
+fn fill(t: &Trace, prompts: Option<Arc<Prompts>>, vlm: Option<&VlmSpec>, out: &Path, file: &Path) -> Result<ReplayOutcome, String> {
+    if !t.header.config.is_builtin() {
         return Err(format!("{}: fill mode needs the live oracles this trace was recorded with ({})", t.path, t.header.config.sim));
     }
-    let prompts = prompts.unwrap_or_else(|| Arc::new(t.header.prompts.clone()));
     let dest = out.join(file.file_name().unwrap_or_default());
     if dest.exists() && std::fs::canonicalize(&dest).ok() == std::fs::canonicalize(file).ok() {
         return Err(format!("{}: --out would overwrite the trace being filled; give another directory", t.path));
     }
-    let mut cfg = t.header.config.clone();
-    if let Some(v) = vlm {
-        cfg.vlm = v.clone();
-    }
-    let (result, _, misses) = record_builtin(&cfg, &prompts, &t.header.episode, &dest, Some(t)).map_err(|e| e.to_string())?;
+    let (outcome, misses) = fill_trace(t, prompts, vlm, &dest).map_err(|e| e.to_string())?;
     eprintln!("{}: {misses} requests answered live, the rest from the trace → {}", t.path, dest.display());
-    Ok(ReplayOutcome {
-        path: dest.display().to_string(),
-        id: t.header.episode.id.clone(),
-        policy: t.header.config.agent.policy,
-        steps: result.steps,
-        final_hash: result.final_hash.clone(),
-        recorded_hash: t.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default(),
-        reproduced: true,
-        result: Some(result),
-        divergence: None,
-        config: cfg,
-    })
+    Ok(outcome)
 }

@@ -1,11 +1,17 @@
+//! `histnav run`: runs an episode set with one or more policies in the builtin world,
+//! prints the results table, writes results JSON, traces (`--record`) and pictures.
+
 use super::{CliError, CliResult};
 use clap::Args;
 use histnav::core::agent::Policy;
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::{RunConfig, VlmSpec};
 use histnav::eval::episodes::EpisodeSet;
-use histnav::eval::runner::{run_set, RunConfig, RunResults, VlmSpec};
+use histnav::eval::results::{EpisodeResult, RunResults};
 use histnav::eval::table::results_table;
 use histnav::oracle::env::CameraSpec;
-use histnav::oracle::vlm::prompt::Prompts;
+use histnav::run::set::run_set;
+use histnav::run::{Artifacts, RunError};
 use histnav::sim::OdometryNoise;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -246,7 +252,7 @@ pub fn run(a: RunArgs) -> CliResult {
     };
     let set = EpisodeSet { source: full_set.source.clone(), episodes: positions.iter().map(|&i| full_set.episodes[i].clone()).collect() };
     let prompts = Arc::new(match &a.prompts {
-        Some(dir) => Prompts::load(dir).map_err(CliError::usage)?,
+        Some(dir) => histnav::run::prompts::load(dir).map_err(CliError::usage)?,
         None => Prompts::default(),
     });
     if let Some(dir) = &a.render {
@@ -288,19 +294,20 @@ pub fn run(a: RunArgs) -> CliResult {
         bar.set_prefix(policy.as_str());
         let render = a.render.clone();
         let specs = set.episodes.clone();
-        let on_done = |r: &histnav::eval::runner::EpisodeResult, art: histnav::eval::runner::Artifacts| {
+        let on_done = |r: &EpisodeResult, art: Artifacts| {
             if let Some(dir) = &render {
                 let spec = specs.iter().find(|s| s.id == r.id).expect("the result belongs to the set");
                 let png = dir.join(format!("{}.{}.png", r.id, r.policy));
                 histnav::viz::draw_episode(spec, r, &art)
-                    .save_png(&png)
-                    .map_err(|message| histnav::eval::runner::RunError::Render { id: r.id.clone(), message })?;
+                    .and_then(|c| c.save_png(&png))
+                    .map_err(|message| RunError::Render { id: r.id.clone(), message })?;
             }
             bar.inc(1);
             bar.set_message(if r.success { "last: success" } else { "last: failure" });
             Ok(())
         };
-        let res = run_set(&cfg, &prompts, &set, a.threads, a.record.as_deref(), &on_done).map_err(CliError::failure)?;
+        let res = run_set(&histnav::run::builtin::Builtin, &cfg, &prompts, &set, a.threads, a.record.as_deref(), &on_done)
+            .map_err(CliError::failure)?;
         bar.finish_and_clear();
         all.push(res);
     }

@@ -18,13 +18,13 @@ use crate::core::grid::{ChangeLog, MapGeometry};
 use crate::core::history::{self, ActionHistory, FlipFlop};
 use crate::core::navigator::{GeometricNavigator, NavOutcome, NavigatorConfig, Planner};
 use crate::core::obstacle_map::{ObstacleConfig, ObstacleMap};
+use crate::core::prompt::Prompts;
 use crate::core::value_map::{ValueMap, ValueMapConfig};
 use crate::math::{atan2, cos, sin, wrap_angle, Pose2, PI};
 use crate::oracle::detector::Detection;
 use crate::oracle::env::{CameraSpec, Frame, Observation};
 use crate::oracle::pointnav::{PointNavPolicy, PointNavRequest};
 use crate::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus, Scores};
-use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{SamplingParams, VlmError, VlmReply, VlmRequest, VlmTask};
 use crate::oracle::{OracleError, Oracles};
 use crate::task::action::Action;
@@ -837,9 +837,11 @@ fn centroid(p: &[(f64, f64)]) -> Option<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::config::RunConfig;
     use crate::eval::episodes::generate;
-    use crate::eval::runner::{builtin_env, RunConfig, SimOracles};
     use crate::oracle::env::Env;
+    use crate::run::builtin::builtin_env;
+    use crate::run::oracles::OracleSet;
 
     /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
     /// the reference order's [`frontier::rank`] over every reachable frontier with its
@@ -853,7 +855,7 @@ mod tests {
             cfg.agent.map.size = 400;
             for spec in generate(3, 7).episodes {
                 let (mut env, _) = builtin_env(&cfg, &spec);
-                let mut o = SimOracles::new(&cfg, &spec.id).unwrap();
+                let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
                 let mut oracles = o.borrow(&cfg);
                 let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
                 let mut obs = env.reset().unwrap();

@@ -10,6 +10,7 @@ pub mod grid;
 pub mod history;
 pub mod navigator;
 pub mod obstacle_map;
+pub mod prompt;
 pub mod value_map;
 
 pub use agent::{Agent, AgentConfig, Phase, Policy, StepRecord};

@@ -1,7 +1,8 @@
 //! Evaluation: episode sets, ObjectNav metrics, the episode runner and result tables.
 
+pub mod config;
 pub mod episodes;
 pub mod metrics;
-pub mod runner;
+pub mod results;
 pub mod shard;
 pub mod table;

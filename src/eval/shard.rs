@@ -4,7 +4,7 @@
 //! same config — the same bytes).
 
 use crate::eval::metrics::summarize;
-use crate::eval::runner::{metrics_of, RunResults};
+use crate::eval::results::{metrics_of, RunResults};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

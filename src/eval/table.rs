@@ -1,6 +1,6 @@
 //! Plain-text result tables: one run, or several policies side by side.
 
-use crate::eval::runner::RunResults;
+use crate::eval::results::RunResults;
 use std::fmt::Write;
 
 /// The results table `run` and `replay` print: one column block per run.
@@ -78,7 +78,7 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
         let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
     }
     for (name, r) in runs {
-        let mut groups: Vec<(String, Vec<&crate::eval::runner::EpisodeResult>)> = vec![("all".into(), r.episodes.iter().collect())];
+        let mut groups: Vec<(String, Vec<&crate::eval::results::EpisodeResult>)> = vec![("all".into(), r.episodes.iter().collect())];
         for c in r.summary.per_category.keys() {
             groups.push((c.as_str().into(), r.episodes.iter().filter(|e| e.target == *c).collect()));
         }

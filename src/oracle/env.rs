@@ -174,7 +174,7 @@ pub enum EnvError {
     Failed(String),
     /// Replay: the agent asked the environment for something the trace did not record.
     #[error("{0}")]
-    Divergence(Box<crate::trace::Divergence>),
+    Divergence(Box<crate::oracle::Divergence>),
 }
 
 pub trait Env {

@@ -1,6 +1,6 @@
 //! One answer per request: the episode's memo at the oracle boundary.
 //!
-//! A request key ([`crate::trace::key`]) holds everything that determines an answer, so a
+//! A request key ([`crate::oracle::key`]) holds everything that determines an answer, so a
 //! request whose key was answered earlier in the episode is served that answer again
 //! without a call: a live VLM (or detector, segmenter, PointNav policy) is never asked the
 //! same question twice — the initial turn ends where it began, a blocked agent sees the
@@ -11,172 +11,55 @@
 //! recording and its replay agree even when a live server would not repeat itself; at
 //! most one live call per distinct key and episode.
 
-use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
-use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
-use crate::oracle::segmenter::{Mask, Segmenter};
-use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
-use crate::oracle::{OracleError, Oracles};
-use crate::trace::key::{detector_fields, key_of, pointnav_fields, segmenter_fields, vlm_fields};
+use crate::oracle::layer::{Exchange, Layer, Request};
+use crate::oracle::OracleKind;
+use std::any::Any;
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::Mutex;
 
-/// The answers of one oracle so far, by request key.
-struct Seen<T> {
-    answers: BTreeMap<String, T>,
-    hits: u32,
-}
-
-impl<T: Clone> Seen<T> {
-    fn new() -> Self {
-        Seen { answers: BTreeMap::new(), hits: 0 }
-    }
-
-    fn answer<E>(&mut self, key: String, call: impl FnOnce() -> Result<T, E>) -> Result<T, E> {
-        if let Some(a) = self.answers.get(&key) {
-            self.hits += 1;
-            return Ok(a.clone());
-        }
-        let a = call()?;
-        self.answers.insert(key, a.clone());
-        Ok(a)
-    }
-}
-
-/// The memo of one episode, for all of its oracles.
+/// The memo of one episode, for all of its oracles: a [`Layer`] that answers a key it has
+/// answered before without calling through.
+#[derive(Default)]
 pub struct Memo {
-    vlm: Seen<VlmReply>,
-    detector: Seen<Vec<Detection>>,
-    segmenter: Seen<Mask>,
-    pointnav: Seen<PointNavAnswer>,
-}
-
-impl Default for Memo {
-    fn default() -> Self {
-        Memo { vlm: Seen::new(), detector: Seen::new(), segmenter: Seen::new(), pointnav: Seen::new() }
-    }
+    /// Answers by oracle and request key (each oracle's answer type, boxed).
+    answers: Mutex<BTreeMap<(OracleKind, String), Box<dyn Any + Send>>>,
+    hits: Mutex<[u32; 4]>,
 }
 
 impl Memo {
-    /// The oracles, each behind this memo.
-    pub fn wrap<'m, 'o: 'm>(&'m mut self, o: Oracles<'o>) -> MemoOracles<'m> {
-        // (Each trait object is coerced to the memo's lifetime, one at a time.)
-        let vlm = o.vlm.map(|v| -> &'m mut dyn Vlm { v });
-        let pointnav = o.pointnav.map(|p| -> &'m mut dyn PointNavPolicy { p });
-        MemoOracles {
-            vlm: vlm.map(|inner| MemoVlm { inner, seen: &mut self.vlm }),
-            detector: MemoDetector { inner: o.detector, seen: &mut self.detector },
-            segmenter: MemoSegmenter { inner: o.segmenter, seen: &mut self.segmenter },
-            pointnav: pointnav.map(|inner| MemoPointNav { inner, seen: &mut self.pointnav }),
-        }
-    }
-
-    /// How many requests were served from the memo (by oracle: VLM, detector, segmenter,
-    /// PointNav policy).
+    /// How many requests were served from the memo, by oracle ([`OracleKind::ALL`] order:
+    /// VLM, detector, segmenter, PointNav policy).
     pub fn hits(&self) -> [u32; 4] {
-        [self.vlm.hits, self.detector.hits, self.segmenter.hits, self.pointnav.hits]
+        *self.hits.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 
-/// The wrapped oracles; [`MemoOracles::oracles`] lends them to an agent step.
-pub struct MemoOracles<'m> {
-    vlm: Option<MemoVlm<'m>>,
-    detector: MemoDetector<'m>,
-    segmenter: MemoSegmenter<'m>,
-    pointnav: Option<MemoPointNav<'m>>,
-}
-
-impl MemoOracles<'_> {
-    pub fn oracles(&mut self) -> Oracles<'_> {
-        Oracles {
-            vlm: self.vlm.as_mut().map(|v| v as &mut dyn Vlm),
-            detector: &mut self.detector,
-            segmenter: &mut self.segmenter,
-            pointnav: self.pointnav.as_mut().map(|p| p as &mut dyn PointNavPolicy),
+impl Layer for Memo {
+    fn around<X: Exchange>(&self, req: &Request, call: impl FnOnce() -> Result<X::Answer, X::Error>) -> Result<X::Answer, X::Error> {
+        let slot = (X::KIND, req.key.clone());
+        let known = self.answers.lock().unwrap_or_else(|p| p.into_inner()).get(&slot).and_then(|a| a.downcast_ref::<X::Answer>()).cloned();
+        if let Some(a) = known {
+            self.hits.lock().unwrap_or_else(|p| p.into_inner())[X::KIND.index()] += 1;
+            return Ok(a);
         }
-    }
-}
-
-struct MemoVlm<'m> {
-    inner: &'m mut dyn Vlm,
-    seen: &'m mut Seen<VlmReply>,
-}
-
-impl Vlm for MemoVlm<'_> {
-    fn model(&self) -> &str {
-        self.inner.model()
-    }
-    fn is_simulated(&self) -> bool {
-        self.inner.is_simulated()
-    }
-    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
-        let inner = &mut *self.inner;
-        self.seen.answer(key_of(&vlm_fields(req)), || inner.query(req))
-    }
-}
-
-struct MemoDetector<'m> {
-    inner: &'m mut dyn Detector,
-    seen: &'m mut Seen<Vec<Detection>>,
-}
-
-impl Detector for MemoDetector<'_> {
-    fn id(&self) -> &str {
-        self.inner.id()
-    }
-    fn is_simulated(&self) -> bool {
-        self.inner.is_simulated()
-    }
-    fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let key = key_of(&detector_fields(self.inner.id(), frame));
-        let inner = &mut *self.inner;
-        self.seen.answer(key, || inner.detect(frame))
-    }
-}
-
-struct MemoSegmenter<'m> {
-    inner: &'m mut dyn Segmenter,
-    seen: &'m mut Seen<Mask>,
-}
-
-impl Segmenter for MemoSegmenter<'_> {
-    fn id(&self) -> &str {
-        self.inner.id()
-    }
-    fn is_simulated(&self) -> bool {
-        self.inner.is_simulated()
-    }
-    fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
-        let key = key_of(&segmenter_fields(self.inner.id(), frame, bbox));
-        let inner = &mut *self.inner;
-        self.seen.answer(key, || inner.segment(frame, bbox))
-    }
-}
-
-struct MemoPointNav<'m> {
-    inner: &'m mut dyn PointNavPolicy,
-    seen: &'m mut Seen<PointNavAnswer>,
-}
-
-impl PointNavPolicy for MemoPointNav<'_> {
-    fn id(&self) -> &str {
-        self.inner.id()
-    }
-    fn is_simulated(&self) -> bool {
-        self.inner.is_simulated()
-    }
-    fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
-        let key = key_of(&pointnav_fields(self.inner.id(), req));
-        let inner = &mut *self.inner;
-        self.seen.answer(key, || inner.act(req))
+        // No lock is held across the call: the layers inside take their own.
+        let a = call()?;
+        self.answers.lock().unwrap_or_else(|p| p.into_inner()).insert(slot, Box::new(a.clone()));
+        Ok(a)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::oracle::vlm::{SamplingParams, VlmTask};
+    use crate::oracle::detector::{Detection, Detector};
+    use crate::oracle::env::Frame;
+    use crate::oracle::layer::LayeredOracles;
+    use crate::oracle::segmenter::{Mask, Segmenter};
+    use crate::oracle::vlm::{SamplingParams, Vlm, VlmError, VlmReply, VlmRequest, VlmTask};
+    use crate::oracle::{OracleError, Oracles};
     use crate::task::Category;
+    use std::sync::Arc;
 
     /// A live VLM that never repeats itself and fails its first call.
     struct Fickle {
@@ -229,9 +112,10 @@ mod tests {
     #[test]
     fn a_request_is_answered_once_and_a_failure_is_asked_again() {
         let (mut vlm, mut det, mut seg) = (Fickle { calls: 0 }, NoDetector, NoSegmenter);
-        let mut memo = Memo::default();
+        let memo = Memo::default();
         {
-            let mut m = memo.wrap(Oracles { vlm: Some(&mut vlm), detector: &mut det, segmenter: &mut seg, pointnav: None });
+            let mut m =
+                LayeredOracles::new(&memo, Oracles { vlm: Some(&mut vlm), detector: &mut det, segmenter: &mut seg, pointnav: None });
             let mut o = m.oracles();
             let v = o.vlm.as_mut().unwrap();
             assert!(v.query(&request("a")).is_err(), "the failure is passed on");

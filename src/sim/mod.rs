@@ -6,6 +6,7 @@
 pub mod category;
 pub mod env;
 pub mod house;
+pub mod oracles;
 pub mod render;
 pub mod scene;
 

@@ -14,6 +14,37 @@
 
 use mcap::records::{op, ChunkHeader};
 
+/// What can be wrong with the container, by record (offsets are bytes into the file, or
+/// into the unpacked chunk for the records inside one).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChunkError {
+    #[error("the file does not start with MCAP's magic bytes")]
+    NoMagic,
+    #[error("the file does not end with MCAP's magic after its footer at byte {at}")]
+    NoClosingMagic { at: usize },
+    #[error("the file ends at byte {at} without MCAP's footer (truncated)")]
+    NoFooter { at: usize },
+    #[error("truncated record header at byte {at}")]
+    TruncatedHeader { at: usize },
+    #[error("the record at byte {at} needs {needs} bytes, {left} are left (truncated)")]
+    TruncatedRecord { at: usize, needs: u64, left: usize },
+    /// A record the `mcap` crate parsed as something else, or could not parse.
+    #[error("the {what} at byte {at} {}", match .message { Some(m) => format!("is corrupt: {m}"), None => "could not be read in place".to_string() })]
+    BadRecord { what: &'static str, at: usize, message: Option<String> },
+    #[error("the chunk at byte {at} claims {size} bytes unpacked (corrupt header)")]
+    OversizedChunk { at: usize, size: u64 },
+    #[error("the chunk at byte {at} does not decompress: {message}")]
+    Decompress { at: usize, message: String },
+    #[error("the chunk at byte {at} uses compression `{compression}`, which histnav does not write or read")]
+    UnknownCompression { at: usize, compression: String },
+    #[error("the chunk at byte {at} unpacks to {found} bytes, its header says {size} (corrupt)")]
+    WrongSize { at: usize, found: usize, size: u64 },
+    #[error("the chunk at byte {at} fails its CRC (stored {saved:#010x}, computed {calculated:#010x}): the file is corrupt")]
+    BadChunkCrc { at: usize, saved: u32, calculated: u32 },
+    #[error("cannot start zstd: {0}")]
+    Zstd(String),
+}
+
 /// A record at `offset` in its buffer: opcode and body (the bytes after the length).
 #[derive(Debug, Clone, Copy)]
 pub struct RawRecord<'a> {
@@ -34,9 +65,9 @@ pub struct Records<'a> {
 
 impl<'a> Records<'a> {
     /// The records of a whole MCAP file; an error if it does not start with MCAP's magic.
-    pub fn file(buf: &'a [u8]) -> Result<Self, String> {
+    pub fn file(buf: &'a [u8]) -> Result<Self, ChunkError> {
         if !buf.starts_with(mcap::MAGIC) {
-            return Err("the file does not start with MCAP's magic bytes".into());
+            return Err(ChunkError::NoMagic);
         }
         Ok(Records { buf, pos: mcap::MAGIC.len(), file: true, after_footer: false, done: false })
     }
@@ -48,7 +79,7 @@ impl<'a> Records<'a> {
 }
 
 impl<'a> Iterator for Records<'a> {
-    type Item = Result<RawRecord<'a>, String>;
+    type Item = Result<RawRecord<'a>, ChunkError>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.done {
@@ -57,17 +88,17 @@ impl<'a> Iterator for Records<'a> {
         if self.after_footer {
             self.done = true;
             let ok = &self.buf[self.pos..] == mcap::MAGIC;
-            return (!ok).then(|| Err(format!("the file does not end with MCAP's magic after its footer at byte {}", self.pos)));
+            return (!ok).then_some(Err(ChunkError::NoClosingMagic { at: self.pos }));
         }
         let rest = self.buf.len() - self.pos;
         if rest == 0 {
             self.done = true;
             // A chunk simply ends; a file must end with its footer record and magic.
-            return self.file.then(|| Err(format!("the file ends at byte {} without MCAP's footer (truncated)", self.pos)));
+            return self.file.then_some(Err(ChunkError::NoFooter { at: self.pos }));
         }
         if rest < 9 {
             self.done = true;
-            return Some(Err(format!("truncated record header at byte {}", self.pos)));
+            return Some(Err(ChunkError::TruncatedHeader { at: self.pos }));
         }
         let op = self.buf[self.pos];
         let mut len = [0u8; 8];
@@ -75,7 +106,7 @@ impl<'a> Iterator for Records<'a> {
         let len = u64::from_le_bytes(len);
         if len > (rest - 9) as u64 {
             self.done = true;
-            return Some(Err(format!("the record at byte {} needs {len} bytes, {} are left (truncated)", self.pos, rest - 9)));
+            return Some(Err(ChunkError::TruncatedRecord { at: self.pos, needs: len, left: rest - 9 }));
         }
         let start = self.pos + 9;
         let body = &self.buf[start..start + len as usize];
@@ -95,24 +126,24 @@ pub struct Chunk<'a> {
 }
 
 impl<'a> Chunk<'a> {
-    pub fn parse(rec: RawRecord<'a>) -> Result<Self, String> {
+    pub fn parse(rec: RawRecord<'a>) -> Result<Self, ChunkError> {
         match mcap::parse_record(op::CHUNK, rec.body) {
             Ok(mcap::records::Record::Chunk { header, data: std::borrow::Cow::Borrowed(compressed) }) => {
                 Ok(Chunk { offset: rec.offset, header, compressed })
             }
-            Ok(_) => Err(format!("the chunk at byte {} could not be read in place", rec.offset)),
-            Err(e) => Err(format!("the chunk at byte {} is corrupt: {e}", rec.offset)),
+            Ok(_) => Err(ChunkError::BadRecord { what: "chunk", at: rec.offset, message: None }),
+            Err(e) => Err(ChunkError::BadRecord { what: "chunk", at: rec.offset, message: Some(e.to_string()) }),
         }
     }
 
     /// Unpacks the chunk into `out` (its previous contents are dropped) and checks its CRC
     /// with `check_crc` (a reader that has matched the data section's CRC over the
     /// compressed bytes knows them intact already).
-    pub fn unpack(&self, out: &mut Vec<u8>, zstd: &mut Unpacker, check_crc: bool) -> Result<(), String> {
+    pub fn unpack(&self, out: &mut Vec<u8>, zstd: &mut Unpacker, check_crc: bool) -> Result<(), ChunkError> {
         let size = self.header.uncompressed_size;
         // A size no chunk of ours reaches: a damaged header, not an allocation to attempt.
         if size > MAX_CHUNK_BYTES {
-            return Err(format!("the chunk at byte {} claims {size} bytes unpacked (corrupt header)", self.offset));
+            return Err(ChunkError::OversizedChunk { at: self.offset, size });
         }
         out.clear();
         out.reserve(size as usize);
@@ -121,23 +152,18 @@ impl<'a> Chunk<'a> {
             "zstd" => {
                 zstd.ctx()?
                     .decompress_to_buffer(self.compressed, out)
-                    .map_err(|e| format!("the chunk at byte {} does not decompress: {e}", self.offset))?;
+                    .map_err(|e| ChunkError::Decompress { at: self.offset, message: e.to_string() })?;
             }
-            other => {
-                return Err(format!("the chunk at byte {} uses compression `{other}`, which histnav does not write or read", self.offset))
-            }
+            other => return Err(ChunkError::UnknownCompression { at: self.offset, compression: other.to_string() }),
         }
         if out.len() as u64 != size {
-            return Err(format!("the chunk at byte {} unpacks to {} bytes, its header says {size} (corrupt)", self.offset, out.len()));
+            return Err(ChunkError::WrongSize { at: self.offset, found: out.len(), size });
         }
         let crc = self.header.uncompressed_crc;
         if check_crc && crc != 0 {
             let found = crc32fast::hash(out);
             if found != crc {
-                return Err(format!(
-                    "the chunk at byte {} fails its CRC (stored {crc:#010x}, computed {found:#010x}): the file is corrupt",
-                    self.offset
-                ));
+                return Err(ChunkError::BadChunkCrc { at: self.offset, saved: crc, calculated: found });
             }
         }
         Ok(())
@@ -153,9 +179,9 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 pub struct Unpacker(Option<zstd::bulk::Decompressor<'static>>);
 
 impl Unpacker {
-    fn ctx(&mut self) -> Result<&mut zstd::bulk::Decompressor<'static>, String> {
+    fn ctx(&mut self) -> Result<&mut zstd::bulk::Decompressor<'static>, ChunkError> {
         if self.0.is_none() {
-            self.0 = Some(zstd::bulk::Decompressor::new().map_err(|e| format!("cannot start zstd: {e}"))?);
+            self.0 = Some(zstd::bulk::Decompressor::new().map_err(|e| ChunkError::Zstd(e.to_string()))?);
         }
         Ok(self.0.as_mut().expect("just made"))
     }
@@ -170,22 +196,22 @@ pub struct RawMessage<'a> {
 }
 
 /// Reads a message record in place (the body borrows the buffer it lies in).
-pub fn message(rec: RawRecord<'_>) -> Result<RawMessage<'_>, String> {
+pub fn message(rec: RawRecord<'_>) -> Result<RawMessage<'_>, ChunkError> {
     match mcap::parse_record(op::MESSAGE, rec.body) {
         Ok(mcap::records::Record::Message { header, data: std::borrow::Cow::Borrowed(data) }) => {
             Ok(RawMessage { channel_id: header.channel_id, sequence: header.sequence, log_time: header.log_time, data })
         }
-        Ok(_) => Err(format!("the message at byte {} could not be read in place", rec.offset)),
-        Err(e) => Err(format!("the message at byte {} is corrupt: {e}", rec.offset)),
+        Ok(_) => Err(ChunkError::BadRecord { what: "message", at: rec.offset, message: None }),
+        Err(e) => Err(ChunkError::BadRecord { what: "message", at: rec.offset, message: Some(e.to_string()) }),
     }
 }
 
 /// A channel record: its id and topic.
-pub fn channel(rec: RawRecord<'_>) -> Result<(u16, String), String> {
+pub fn channel(rec: RawRecord<'_>) -> Result<(u16, String), ChunkError> {
     match mcap::parse_record(op::CHANNEL, rec.body) {
         Ok(mcap::records::Record::Channel(c)) => Ok((c.id, c.topic)),
-        Ok(_) => Err(format!("the channel at byte {} could not be read", rec.offset)),
-        Err(e) => Err(format!("the channel at byte {} is corrupt: {e}", rec.offset)),
+        Ok(_) => Err(ChunkError::BadRecord { what: "channel", at: rec.offset, message: None }),
+        Err(e) => Err(ChunkError::BadRecord { what: "channel", at: rec.offset, message: Some(e.to_string()) }),
     }
 }
 
@@ -225,7 +251,7 @@ mod tests {
         out.into_inner()
     }
 
-    fn messages(buf: &[u8]) -> Result<Vec<(u32, Vec<u8>)>, String> {
+    fn messages(buf: &[u8]) -> Result<Vec<(u32, Vec<u8>)>, ChunkError> {
         let mut out = Vec::new();
         let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
         for r in Records::file(buf)? {

@@ -1,7 +1,7 @@
 //! `histnav inspect` and `histnav diff`: what a trace holds, and where two traces part.
 
 use crate::trace::reader::{FrameCursor, Trace};
-use crate::trace::schema::Footer;
+use crate::trace::schema::{Footer, RunMeta};
 use crate::trace::writer::TraceWriter;
 use crate::trace::TraceError;
 use serde::Serialize;
@@ -30,7 +30,7 @@ pub struct Report {
     pub result: Option<Value>,
 }
 
-pub fn report(t: &Trace) -> Report {
+pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
     let steps = t.steps.len();
     let mut kinds: BTreeMap<String, u64> = BTreeMap::new();
     for b in t.blobs.values() {
@@ -42,12 +42,12 @@ pub fn report(t: &Trace) -> Report {
     let mut lat: BTreeMap<String, Vec<u64>> = BTreeMap::new();
     for m in &t.oracles {
         if let Some(model) = m.request.get("model").and_then(|v| v.as_str()) {
-            models.entry(m.oracle.clone()).or_default().insert(model.to_string());
+            models.entry(m.oracle.to_string()).or_default().insert(model.to_string());
         }
         if let Some(sha) = m.request.get("template_sha256").and_then(|v| v.as_str()) {
             prompt_sha256.insert(sha.to_string());
         }
-        lat.entry(m.oracle.clone()).or_default().push(m.latency_us);
+        lat.entry(m.oracle.to_string()).or_default().push(m.latency_us);
     }
     let latency_us = lat
         .into_iter()
@@ -64,9 +64,9 @@ pub fn report(t: &Trace) -> Report {
     Report {
         path: t.path.clone(),
         status,
-        episode: t.header.episode.id.clone(),
-        policy: t.header.config.agent.policy.to_string(),
-        target: t.header.episode.target.to_string(),
+        episode: M::episode_id(&t.header.episode).to_string(),
+        policy: M::policy(&t.header.config),
+        target: M::episode_target(&t.header.episode),
         steps,
         file_bytes: t.file_bytes,
         channels: t.channel_counts.clone(),
@@ -122,7 +122,7 @@ pub fn render_report(r: &Report) -> String {
 
 /// Writes what a damaged trace still holds into a new, valid file. The copy says it is
 /// incomplete (its footer is `complete: false`), so replay reports it as partial.
-pub fn recover(t: &Trace, out: &Path) -> Result<usize, TraceError> {
+pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<usize, TraceError> {
     let mut w = TraceWriter::create(out, &t.header)?;
     let mut frames = FrameCursor::new(t, true)?;
     let mut obs = t.observations.iter().peekable();
@@ -151,7 +151,7 @@ pub fn recover(t: &Trace, out: &Path) -> Result<usize, TraceError> {
         }
     }
     let why = t.incompleteness().unwrap_or_else(|| "recovered copy".into());
-    w.finish(&Footer {
+    w.finish(&Footer::<M> {
         complete: false,
         steps: t.steps.len() as u32,
         final_hash: t.steps.last().map(|s| s.hash.clone()).unwrap_or_default(),
@@ -169,11 +169,11 @@ pub struct TraceDiff {
     pub rows: Vec<(String, String, String)>,
 }
 
-pub fn diff(a: &Trace, b: &Trace) -> Option<TraceDiff> {
+pub fn diff<M: RunMeta>(a: &Trace<M>, b: &Trace<M>) -> Option<TraceDiff> {
     let mut rows = Vec::new();
     let ha = serde_json::to_value(&a.header.config).unwrap_or(Value::Null);
     let hb = serde_json::to_value(&b.header.config).unwrap_or(Value::Null);
-    for d in crate::trace::key::diff(&ha, &hb) {
+    for d in crate::oracle::key::diff(&ha, &hb) {
         rows.push((format!("config.{}", d.field), d.recorded.to_string(), d.now.to_string()));
     }
     if a.header.prompts != b.header.prompts {
@@ -190,7 +190,7 @@ pub fn diff(a: &Trace, b: &Trace) -> Option<TraceDiff> {
     for i in 0..n {
         let (sa, sb) = (a.steps.get(i), b.steps.get(i));
         let step = i as u32;
-        let obs = |t: &Trace| {
+        let obs = |t: &Trace<M>| {
             t.observations.iter().find(|o| o.step == step).map(|o| {
                 format!(
                     "rgb {} depth {} pose ({:.3}, {:.3}, {:.3})",
@@ -202,7 +202,7 @@ pub fn diff(a: &Trace, b: &Trace) -> Option<TraceDiff> {
                 )
             })
         };
-        let replies = |t: &Trace| {
+        let replies = |t: &Trace<M>| {
             t.oracles
                 .iter()
                 .filter(|m| m.step == step)
@@ -222,7 +222,7 @@ pub fn diff(a: &Trace, b: &Trace) -> Option<TraceDiff> {
         match (sa, sb) {
             (Some(x), Some(y)) if x.hash != y.hash => {
                 let (vx, vy) = (serde_json::to_value(x).unwrap_or(Value::Null), serde_json::to_value(y).unwrap_or(Value::Null));
-                for d in crate::trace::key::diff(&vx, &vy) {
+                for d in crate::oracle::key::diff(&vx, &vy) {
                     step_rows.push((d.field, d.recorded.to_string(), d.now.to_string()));
                 }
             }

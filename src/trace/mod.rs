@@ -15,21 +15,15 @@
 
 pub mod chunks;
 pub mod inspect;
-pub mod key;
 pub mod reader;
-pub mod record;
-pub mod replay;
+
 pub mod schema;
 pub mod writer;
-
-use serde::{Deserialize, Serialize};
 
 /// The trace format's version (header field `format_version`).
 /// Version 2 put sensor frames on their own topics ([`TOPIC_FRAME_RGB`], …), in chunks
 /// of their own; version 1 traces (frames on [`TOPIC_BLOB`]) still read and replay.
 pub const FORMAT_VERSION: u32 = 2;
-/// The request-key derivation's version (part of every key).
-pub const KEY_SCHEMA: u32 = 1;
 
 pub const TOPIC_HEADER: &str = "/histnav/header";
 pub const TOPIC_OBSERVATION: &str = "/histnav/env/observation";
@@ -44,52 +38,8 @@ pub const TOPIC_FRAME_DEPTH: &str = "/histnav/frame/depth";
 pub const TOPIC_FRAME_SEMANTIC: &str = "/histnav/frame/semantic";
 pub const TOPIC_FOOTER: &str = "/histnav/footer";
 
-/// Where replay stopped following the trace, and why.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Divergence {
-    pub episode: String,
-    pub step: u32,
-    /// `vlm`, `detector`, `segmenter` (a request the trace lacks), `action` (the agent
-    /// chose another action), `state_hash` (same answers, different decision or state),
-    /// `length` (the trace ends or goes on).
-    pub kind: String,
-    pub recorded: serde_json::Value,
-    pub now: serde_json::Value,
-    /// Field-by-field differences between the closest recorded request (or step) and now.
-    pub differing_fields: Vec<FieldDiff>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FieldDiff {
-    pub field: String,
-    pub recorded: serde_json::Value,
-    pub now: serde_json::Value,
-}
-
-impl std::fmt::Display for Divergence {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "divergence in episode {} at step {} ({}):", self.episode, self.step, self.kind)?;
-        if self.differing_fields.is_empty() {
-            writeln!(f, "  recorded: {}", short(&self.recorded))?;
-            writeln!(f, "  now:      {}", short(&self.now))?;
-        }
-        for d in &self.differing_fields {
-            writeln!(f, "  field `{}` differs:", d.field)?;
-            writeln!(f, "    recorded: {}", short(&d.recorded))?;
-            writeln!(f, "    now:      {}", short(&d.now))?;
-        }
-        Ok(())
-    }
-}
-
-fn short(v: &serde_json::Value) -> String {
-    let s = v.to_string();
-    if s.chars().count() > 300 {
-        format!("{}… ({} chars)", s.chars().take(300).collect::<String>(), s.len())
-    } else {
-        s
-    }
-}
+pub use crate::oracle::divergence::{Divergence, FieldDiff};
+pub use crate::oracle::key::KEY_SCHEMA;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TraceError {

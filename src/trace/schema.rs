@@ -1,13 +1,34 @@
 //! The messages of a trace, each encoded as msgpack (rmp-serde, struct-as-map) on its own
 //! channel, with a schema name carrying the version.
+//!
+//! The format owns the framing; what a header says about the run (the episode, the
+//! configuration) and what a footer says about its result are the run layer's types,
+//! named through [`RunMeta`], so the format does not depend on the layers that drive
+//! episodes.
 
-use crate::eval::episodes::EpisodeSpec;
-use crate::eval::runner::{EpisodeResult, RunConfig};
+use crate::core::prompt::Prompts;
 use crate::math::Pose2;
 use crate::oracle::env::EpisodeMeasures;
-use crate::oracle::vlm::prompt::Prompts;
+use crate::oracle::OracleKind;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::fmt::Debug;
+
+/// The run description a trace carries: its episode, configuration and result types, and
+/// the few facts the format itself reads from them.
+pub trait RunMeta: Clone + Debug + PartialEq + Send + Sync + 'static {
+    type Episode: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
+    type Config: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
+    type Result: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
+    fn episode_id(e: &Self::Episode) -> &str;
+    /// The episode's target, in words.
+    fn episode_target(e: &Self::Episode) -> String;
+    /// The policy the configuration runs, in words.
+    fn policy(c: &Self::Config) -> String;
+    /// The camera's width and height in pixels (frames are checked against it).
+    fn camera_size(c: &Self::Config) -> (u32, u32);
+}
 
 pub const SCHEMA_HEADER: &str = "histnav.EpisodeHeader/1";
 pub const SCHEMA_OBSERVATION: &str = "histnav.Observation/1";
@@ -18,14 +39,15 @@ pub const SCHEMA_BLOB: &str = "histnav.Blob/1";
 pub const SCHEMA_FOOTER: &str = "histnav.EpisodeFooter/1";
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Header {
+#[serde(bound = "")]
+pub struct Header<M: RunMeta> {
     pub format: String,
     pub format_version: u32,
     pub key_schema: u32,
     pub histnav_version: String,
     pub git_revision: String,
-    pub episode: EpisodeSpec,
-    pub config: RunConfig,
+    pub episode: M::Episode,
+    pub config: M::Config,
     pub prompts: Prompts,
     /// Seeds of every seeded component, by name.
     pub seeds: BTreeMap<String, u64>,
@@ -50,13 +72,13 @@ pub struct ObservationMsg {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActionMsg {
     pub step: u32,
-    pub action: crate::task::action::Action,
+    pub action: crate::task::Action,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OracleMsg {
     pub step: u32,
-    pub oracle: String,
+    pub oracle: OracleKind,
     /// The request key (hex sha256 of the canonical request fields).
     pub key: String,
     /// The canonical request fields (what the key hashes).
@@ -79,11 +101,12 @@ pub struct BlobMsg {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Footer {
+#[serde(bound = "")]
+pub struct Footer<M: RunMeta> {
     pub complete: bool,
     pub steps: u32,
     pub final_hash: String,
-    pub result: Option<EpisodeResult>,
+    pub result: Option<M::Result>,
     pub measures: Option<EpisodeMeasures>,
     pub error: Option<String>,
 }

@@ -65,7 +65,7 @@ fn werr(path: &Path, e: impl std::fmt::Display) -> TraceError {
 
 impl TraceWriter {
     /// Creates the file and writes the header, the prompt attachments and the metadata.
-    pub fn create(path: &Path, header: &Header) -> Result<TraceWriter, TraceError> {
+    pub fn create<M: RunMeta>(path: &Path, header: &Header<M>) -> Result<TraceWriter, TraceError> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| werr(path, e))?;
         }
@@ -124,8 +124,8 @@ impl TraceWriter {
         let mut meta = BTreeMap::new();
         meta.insert("histnav_version".to_string(), header.histnav_version.clone());
         meta.insert("git_revision".to_string(), header.git_revision.clone());
-        meta.insert("episode".to_string(), header.episode.id.clone());
-        meta.insert("policy".to_string(), header.config.agent.policy.to_string());
+        meta.insert("episode".to_string(), M::episode_id(&header.episode).to_string());
+        meta.insert("policy".to_string(), M::policy(&header.config));
         w.write_metadata(&mcap::records::Metadata { name: "histnav".into(), metadata: meta }).map_err(|e| werr(path, e))?;
         Ok(tw)
     }
@@ -205,7 +205,7 @@ impl TraceWriter {
         self.message(TOPIC_OBSERVATION, msg.step as u64, msg)
     }
 
-    pub fn action(&mut self, step: u32, action: crate::task::action::Action) -> Result<(), TraceError> {
+    pub fn action(&mut self, step: u32, action: crate::task::Action) -> Result<(), TraceError> {
         self.message(TOPIC_ACTION, step as u64, &ActionMsg { step, action })
     }
 
@@ -218,7 +218,7 @@ impl TraceWriter {
     }
 
     /// Writes the footer and the summary section.
-    pub fn finish(mut self, footer: &Footer) -> Result<(), TraceError> {
+    pub fn finish<M: RunMeta>(mut self, footer: &Footer<M>) -> Result<(), TraceError> {
         self.message(TOPIC_FOOTER, footer.steps as u64, footer)?;
         self.drain()?;
         let path = self.path.clone();

@@ -5,8 +5,9 @@
 //! `png` crate. Pictures are for people; nothing here feeds a decision or a hash.
 
 use crate::eval::episodes::EpisodeSpec;
-use crate::eval::runner::{Artifacts, EpisodeResult};
+use crate::eval::results::EpisodeResult;
 use crate::math::Pose2;
+use crate::run::Artifacts;
 use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Material};
 use std::path::Path;
@@ -214,8 +215,9 @@ pub fn draw_house(house: &House, scale: f64) -> (Canvas, View) {
 
 /// Draws an episode: the house dimmed, the agent's obstacle map, explored area tinted by
 /// the value map, frontier cells, the true path, start, end, and every target instance.
-pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Canvas {
-    let house = &art.scene.house;
+pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, String> {
+    let scene = art.scene.as_ref().ok_or("this world has no house to draw (pictures need the builtin world)")?;
+    let house = &scene.house;
     let scale = 50.0;
     let (mut c, v) = draw_house(house, scale);
     // Dim the house so the agent's view stands out.
@@ -293,5 +295,5 @@ pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts)
         c.text(lx + 18, ly, name, [0, 0, 0], 1);
         ly += 12;
     }
-    c
+    Ok(c)
 }

@@ -1,7 +1,7 @@
 //! Charts for `histnav eval plot`: SR and SPL per run with 95 % bootstrap error bars, and
 //! success rate against the geodesic start distance.
 
-use crate::eval::runner::RunResults;
+use crate::eval::results::RunResults;
 use crate::eval::table::bootstrap_ci;
 use crate::viz::Canvas;
 

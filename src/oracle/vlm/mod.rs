@@ -1,13 +1,11 @@
 //! The VLM boundary: one request (image + rendered prompt + sampling parameters) in, one
 //! reply text out.
 //!
-//! Implementations: [`sim::SimulatedVlm`] (`--vlm sim`, **simulated**); the live
-//! OpenAI-compatible HTTP client and the trace replayer implement the same trait.
+//! Implementations: the live OpenAI-compatible HTTP client ([`http`]), the **simulated**
+//! VLM ([`crate::sim::oracles::vlm`], `--vlm sim`) and the trace replayer.
 
 pub mod http;
 pub mod parse;
-pub mod prompt;
-pub mod sim;
 
 use crate::oracle::env::Frame;
 use crate::task::action::Action;
@@ -66,7 +64,7 @@ pub enum VlmError {
     Failed { endpoint: String, message: String },
     /// Replay: the trace holds no answer to this request.
     #[error("{0}")]
-    Divergence(Box<crate::trace::Divergence>),
+    Divergence(Box<crate::oracle::Divergence>),
     /// Replay: the recorded call failed; this is its message, exactly as recorded.
     #[error("{0}")]
     Recorded(String),

@@ -22,8 +22,8 @@
 
 use crate::math::normal;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, VlmTask};
-use crate::sim::category::{Category, ObjectClass, RoomType, Semantic};
-use crate::task::action::Action;
+use crate::sim::category::{ObjectClass, RoomType, Semantic};
+use crate::task::{Action, Category};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};

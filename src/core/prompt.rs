@@ -1,5 +1,6 @@
-//! Prompt templates: plain text in `prompts/`, embedded in the binary as defaults and
-//! overridable with `--prompts DIR`. A template's sha256 (of its exact bytes) is part of
+//! Prompt templates and their rendering, on the agent's side of the boundary: plain text
+//! in `prompts/`, embedded in the binary as defaults and overridable with `--prompts DIR`
+//! (read by [`crate::run::prompts`]; the core reads no file). A template's sha256 (of its exact bytes) is part of
 //! every request made with it, so editing a prompt changes every request key.
 //!
 //! Syntax: `{target}` is the target's prompt name (the paper's "couch" for `sofa`),
@@ -11,10 +12,9 @@ use crate::core::history::ActionHistory;
 use crate::math::sha256_hex;
 use crate::task::Category;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
-pub const ACTION_SCORES_DEFAULT: &str = include_str!("../../../prompts/action_scores.txt");
-pub const VERIFY_DEFAULT: &str = include_str!("../../../prompts/verify.txt");
+pub const ACTION_SCORES_DEFAULT: &str = include_str!("../../prompts/action_scores.txt");
+pub const VERIFY_DEFAULT: &str = include_str!("../../prompts/verify.txt");
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Template {
@@ -57,14 +57,6 @@ pub struct Prompts {
     pub verify: Template,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum PromptError {
-    #[error("cannot read prompt template {path}: {source}")]
-    Read { path: String, source: std::io::Error },
-    #[error("prompt directory {0} holds neither action_scores.txt nor verify.txt")]
-    Empty(String),
-}
-
 impl Default for Prompts {
     fn default() -> Self {
         Prompts { action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT), verify: Template::new("verify", VERIFY_DEFAULT) }
@@ -72,28 +64,6 @@ impl Default for Prompts {
 }
 
 impl Prompts {
-    /// Loads `action_scores.txt` and `verify.txt` from `dir`; a missing file keeps the
-    /// embedded default.
-    pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
-        let mut p = Prompts::default();
-        let mut found = false;
-        for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify)] {
-            let path = dir.join(format!("{name}.txt"));
-            match std::fs::read_to_string(&path) {
-                Ok(text) => {
-                    *slot = Template::new(name, &text);
-                    found = true;
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(source) => return Err(PromptError::Read { path: path.display().to_string(), source }),
-            }
-        }
-        if !found {
-            return Err(PromptError::Empty(dir.display().to_string()));
-        }
-        Ok(p)
-    }
-
     pub fn render_action_scores(&self, target: Category, history: Option<(&ActionHistory, usize)>) -> String {
         let h = history.map(|(h, n)| h.render(n));
         self.action_scores.render(target, h.as_deref())

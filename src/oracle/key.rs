@@ -1,13 +1,17 @@
-//! Request keys (DESIGN.md §3): the sha256 of the canonical encoding — msgpack with maps
+//! Request keys (docs/ARCHITECTURE.md, "Request keys"): the sha256 of the canonical encoding — msgpack with maps
 //! in sorted key order — of everything that determines an answer: oracle kind and version,
 //! model id, rendered prompt, template hash, sha256 of the raw pixels, every sampling
 //! parameter (defaults made explicit), the structured task, the key-schema version. Never
 //! secrets, endpoints or timestamps.
 
+use crate::oracle::divergence::FieldDiff;
 use crate::oracle::env::Frame;
 use crate::oracle::vlm::VlmRequest;
-use crate::trace::{FieldDiff, KEY_SCHEMA};
+use crate::oracle::OracleKind;
 use serde_json::{json, Map, Value};
+
+/// The request-key derivation's version (part of every key).
+pub const KEY_SCHEMA: u32 = 1;
 
 /// Oracle versions: bump when an oracle's answers to the same request change meaning.
 pub const VLM_ORACLE_VERSION: u32 = 1;
@@ -22,7 +26,7 @@ pub fn vlm_fields(req: &VlmRequest) -> Value {
         "key_schema": KEY_SCHEMA,
         "max_tokens": req.params.max_tokens,
         "model": req.model,
-        "oracle": "vlm",
+        "oracle": OracleKind::Vlm,
         "oracle_version": VLM_ORACLE_VERSION,
         "prompt": req.prompt,
         "seed": req.params.seed,
@@ -38,7 +42,7 @@ pub fn detector_fields(model: &str, frame: &Frame) -> Value {
         "image_sha256": frame.rgb_sha256_hex(),
         "key_schema": KEY_SCHEMA,
         "model": model,
-        "oracle": "detector",
+        "oracle": OracleKind::Detector,
         "oracle_version": DETECTOR_ORACLE_VERSION,
     })
 }
@@ -49,7 +53,7 @@ pub fn segmenter_fields(model: &str, frame: &Frame, bbox: [f32; 4]) -> Value {
         "image_sha256": frame.rgb_sha256_hex(),
         "key_schema": KEY_SCHEMA,
         "model": model,
-        "oracle": "segmenter",
+        "oracle": OracleKind::Segmenter,
         "oracle_version": SEGMENTER_ORACLE_VERSION,
     })
 }
@@ -64,7 +68,7 @@ pub fn pointnav_fields(model: &str, req: &crate::oracle::pointnav::PointNavReque
         "key_schema": KEY_SCHEMA,
         "model": model,
         "not_done": req.not_done,
-        "oracle": "pointnav",
+        "oracle": OracleKind::PointNav,
         "oracle_version": POINTNAV_ORACLE_VERSION,
         "prev_action": req.prev_action,
     })

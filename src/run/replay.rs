@@ -1,29 +1,37 @@
-//! Replay: the oracle traits implemented by lookup in a trace, the replay driver that
-//! verifies every step's state hash, and the record/fill driver.
+//! Replay: the trace's answers as a [`Layer`], the recorded environment, and the driver
+//! that replays one trace verifying every step's state hash (and the fill driver, which
+//! records a new trace from an old one).
 //!
-//! Request matching: an oracle request is answered when its key (see [`super::key`])
-//! equals a recorded request's key — exact match on every determining field, nothing
-//! else. The environment is matched by position: the observation of step i, and the
-//! action executed at step i must be the one the agent asks for now.
+//! Request matching: an oracle request is answered when its key (see
+//! [`crate::oracle::key`]) equals a recorded request's key — exact match on every
+//! determining field, nothing else. The environment is matched by position: the
+//! observation of step i, and the action executed at step i must be the one the agent
+//! asks for now.
 
-use crate::core::agent::StepRecord;
-use crate::eval::episodes::EpisodeSpec;
-use crate::eval::runner::{builtin_env, component_seed, drive, Artifacts, EpisodeResult, RunConfig, RunError, SimOracles};
+use crate::core::agent::{Policy, StepRecord};
+use crate::core::prompt::Prompts;
+use crate::eval::config::{RunConfig, VlmSpec};
+use crate::eval::metrics::summarize;
+use crate::eval::results::{metrics_of, EpisodeResult, RunResults};
 use crate::math::Pose2;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::key::{diff, KEY_SCHEMA};
+use crate::oracle::layer::{Exchange, Layer, LayeredOracles, Request};
 use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
-use crate::oracle::vlm::prompt::Prompts;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
-use crate::oracle::{OracleError, Oracles};
-use crate::task::action::Action;
-use crate::trace::key::{detector_fields, diff, key_of, pointnav_fields, segmenter_fields, vlm_fields};
-use crate::trace::reader::{FrameCursor, Trace};
-use crate::trace::record::{Recorder, RecordingDetector, RecordingEnv, RecordingPointNav, RecordingSegmenter, RecordingVlm};
-use crate::trace::schema::{Footer, Header, ObservationMsg, OracleMsg};
-use crate::trace::writer::TraceWriter;
-use crate::trace::{Divergence, TraceError, FORMAT_VERSION, KEY_SCHEMA};
+use crate::oracle::{Divergence, DivergenceKind, EpisodeDivergence, OracleError, OracleKind, Oracles};
+use crate::run::builtin::builtin_env;
+use crate::run::drive::drive;
+use crate::run::oracles::OracleSet;
+use crate::run::record::record_episode;
+use crate::run::{Meta, RunError, Trace};
+use crate::sim::oracles::{SIM_DETECTOR_ID, SIM_SEGMENTER_ID, SIM_VLM_MODEL};
+use crate::task::Action;
+use crate::trace::reader::FrameCursor;
+use crate::trace::schema::{ObservationMsg, OracleMsg};
+use crate::trace::TraceError;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -50,9 +58,9 @@ impl<'t> Answers<'t> {
         Answers { trace, by_key, served: Default::default(), step }
     }
 
-    /// The recorded answer's payload, or the recorded failure.
-    fn lookup(&self, fields: &Value) -> Option<Result<&'t [u8], String>> {
-        let (&key, exchanges) = self.by_key.get_key_value(key_of(fields).as_str())?;
+    /// The recorded answer's payload for a request key, or the recorded failure.
+    fn lookup(&self, key: &str) -> Option<Result<&'t [u8], String>> {
+        let (&key, exchanges) = self.by_key.get_key_value(key)?;
         let mut served = self.served.lock().unwrap_or_else(|p| p.into_inner());
         let n = served.entry(key).or_insert(0);
         let m = exchanges[(*n).min(exchanges.len() - 1)];
@@ -63,32 +71,9 @@ impl<'t> Answers<'t> {
         })
     }
 
-    /// A detector or segmenter answer: the recorded payload decoded, the recorded failure,
-    /// the live call (fill mode, counted as a miss), or a divergence.
-    fn serve<T: serde::de::DeserializeOwned>(
-        &self,
-        oracle: &str,
-        fields: Value,
-        misses: &mut u32,
-        live: Option<impl FnOnce() -> Result<T, OracleError>>,
-    ) -> Result<T, OracleError> {
-        match self.lookup(&fields) {
-            Some(Ok(bytes)) => rmp_serde::from_slice(bytes)
-                .map_err(|e| OracleError::Failed { oracle: format!("{oracle} (replayed)"), message: e.to_string() }),
-            Some(Err(e)) => Err(OracleError::Failed { oracle: format!("{oracle} (recorded)"), message: e }),
-            None => match live {
-                Some(call) => {
-                    *misses += 1;
-                    call()
-                }
-                None => Err(OracleError::Divergence(self.miss(oracle, fields))),
-            },
-        }
-    }
-
     /// The report for a request the trace does not hold: against the closest recorded
     /// request of the same oracle (same step first, then the nearest step).
-    fn miss(&self, oracle: &str, fields: Value) -> Box<Divergence> {
+    fn miss(&self, oracle: OracleKind, fields: Value) -> Box<Divergence> {
         let step = self.step.load(Ordering::Relaxed);
         let closest = self
             .trace
@@ -103,11 +88,137 @@ impl<'t> Answers<'t> {
         Box::new(Divergence {
             episode: self.trace.header.episode.id.clone(),
             step,
-            kind: oracle.into(),
+            kind: DivergenceKind::Oracle(oracle),
             recorded,
             now: fields,
             differing_fields,
         })
+    }
+}
+
+/// Replay as a [`Layer`]: a request the trace holds is answered from it (its recorded
+/// failure too); any other is a divergence — or, in fill mode, goes to the inner oracle
+/// and is counted as a miss.
+pub struct ReplayLayer<'t> {
+    answers: Answers<'t>,
+    fill: bool,
+    misses: AtomicU32,
+}
+
+impl<'t> ReplayLayer<'t> {
+    /// Never calls through: a miss is a divergence.
+    pub fn replay(answers: Answers<'t>) -> Self {
+        ReplayLayer { answers, fill: false, misses: AtomicU32::new(0) }
+    }
+    /// Calls through for what the trace lacks (fill mode).
+    pub fn fill(answers: Answers<'t>) -> Self {
+        ReplayLayer { answers, fill: true, misses: AtomicU32::new(0) }
+    }
+    /// Requests answered by the inner oracles (fill mode).
+    pub fn misses(&self) -> u32 {
+        self.misses.load(Ordering::Relaxed)
+    }
+}
+
+impl Layer for ReplayLayer<'_> {
+    fn around<X: Exchange>(&self, req: &Request, call: impl FnOnce() -> Result<X::Answer, X::Error>) -> Result<X::Answer, X::Error> {
+        match self.answers.lookup(&req.key) {
+            Some(Ok(bytes)) => X::decode(bytes),
+            Some(Err(e)) => Err(X::recorded_failure(e)),
+            None if self.fill => {
+                self.misses.fetch_add(1, Ordering::Relaxed);
+                call()
+            }
+            None => Err(X::diverged(self.answers.miss(X::KIND, req.fields.clone()))),
+        }
+    }
+}
+
+/// An oracle of a pure replay: it answers to the id the trace recorded (request keys name
+/// it) and is never called — the replay layer answers everything or diverges.
+struct Stand {
+    id: String,
+}
+
+fn not_called() -> OracleError {
+    OracleError::Unavailable("a replay calls no oracle".into())
+}
+
+impl Vlm for Stand {
+    fn model(&self) -> &str {
+        &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        true
+    }
+    fn query(&mut self, _: &VlmRequest) -> Result<VlmReply, VlmError> {
+        Err(VlmError::Recorded(not_called().to_string()))
+    }
+}
+
+impl Detector for Stand {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        true
+    }
+    fn detect(&mut self, _: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
+        Err(not_called())
+    }
+}
+
+impl Segmenter for Stand {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        true
+    }
+    fn segment(&mut self, _: &Arc<Frame>, _: [f32; 4]) -> Result<Mask, OracleError> {
+        Err(not_called())
+    }
+}
+
+impl PointNavPolicy for Stand {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn is_simulated(&self) -> bool {
+        true
+    }
+    fn act(&mut self, _: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
+        Err(not_called())
+    }
+}
+
+/// The stand-in oracles of a pure replay, under the trace's recorded ids.
+struct RecordedIds {
+    vlm: Stand,
+    detector: Stand,
+    segmenter: Stand,
+    pointnav: Stand,
+}
+
+impl RecordedIds {
+    fn of(trace: &Trace) -> Self {
+        let id = |kind, fallback: &str| Stand { id: recorded_model(trace, kind, fallback) };
+        RecordedIds {
+            vlm: id(OracleKind::Vlm, SIM_VLM_MODEL),
+            detector: id(OracleKind::Detector, SIM_DETECTOR_ID),
+            segmenter: id(OracleKind::Segmenter, SIM_SEGMENTER_ID),
+            pointnav: id(OracleKind::PointNav, "none-recorded"),
+        }
+    }
+
+    /// As the recording's configuration had them (no VLM for a policy that uses none).
+    fn oracles(&mut self, cfg: &RunConfig) -> Oracles<'_> {
+        Oracles {
+            vlm: if cfg.agent.policy.uses_vlm() { Some(&mut self.vlm) } else { None },
+            detector: &mut self.detector,
+            segmenter: &mut self.segmenter,
+            pointnav: if cfg.agent.learned_pointnav { Some(&mut self.pointnav) } else { None },
+        }
     }
 }
 
@@ -118,7 +229,7 @@ pub struct ReplayEnv<'t> {
     trace: &'t Trace,
     step: &'t AtomicU32,
     cam: CameraSpec,
-    frames: FrameCursor<'t>,
+    frames: FrameCursor<'t, Meta>,
     /// The last observation served (a stop repeats it).
     last: Option<Observation>,
     ahead: Option<std::sync::mpsc::Receiver<Prefetched>>,
@@ -161,7 +272,7 @@ impl<'t> ReplayEnv<'t> {
             EnvError::Divergence(Box::new(Divergence {
                 episode: t.header.episode.id.clone(),
                 step,
-                kind: "length".into(),
+                kind: DivergenceKind::Episode(EpisodeDivergence::Length),
                 recorded: Value::from(format!("the trace ends after step {}", t.observations.len().saturating_sub(1))),
                 now: Value::from(format!("the agent asks for step {step}")),
                 differing_fields: Vec::new(),
@@ -193,7 +304,7 @@ impl Env for ReplayEnv<'_> {
             return Err(EnvError::Divergence(Box::new(Divergence {
                 episode: self.trace.header.episode.id.clone(),
                 step,
-                kind: "action".into(),
+                kind: DivergenceKind::Episode(EpisodeDivergence::Action),
                 recorded: serde_json::to_value(recorded).unwrap_or(Value::Null),
                 now: serde_json::to_value(action).unwrap_or(Value::Null),
                 differing_fields: Vec::new(),
@@ -221,106 +332,12 @@ impl Env for ReplayEnv<'_> {
     }
 }
 
-/// Replayed VLM; with `live`, misses go to the live VLM (fill mode).
-pub struct ReplayVlm<'t, 'l> {
-    pub answers: &'t Answers<'t>,
-    pub live: Option<&'l mut dyn Vlm>,
-    pub model: String,
-    pub misses: u32,
-}
-
-impl Vlm for ReplayVlm<'_, '_> {
-    fn model(&self) -> &str {
-        &self.model
-    }
-    fn is_simulated(&self) -> bool {
-        self.live.as_ref().is_none_or(|l| l.is_simulated())
-    }
-    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
-        let fields = vlm_fields(req);
-        match self.answers.lookup(&fields) {
-            Some(Ok(bytes)) => Ok(VlmReply { text: String::from_utf8_lossy(bytes).into_owned() }),
-            Some(Err(e)) => Err(VlmError::Recorded(e)),
-            None => match self.live.as_deref_mut() {
-                Some(live) => {
-                    self.misses += 1;
-                    live.query(req)
-                }
-                None => Err(VlmError::Divergence(self.answers.miss("vlm", fields))),
-            },
-        }
-    }
-}
-
-pub struct ReplayDetector<'t, 'l> {
-    pub answers: &'t Answers<'t>,
-    pub live: Option<&'l mut dyn Detector>,
-    pub id: String,
-    pub misses: u32,
-}
-
-impl Detector for ReplayDetector<'_, '_> {
-    fn id(&self) -> &str {
-        &self.id
-    }
-    fn is_simulated(&self) -> bool {
-        self.live.as_ref().is_none_or(|l| l.is_simulated())
-    }
-    fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let fields = detector_fields(&self.id, frame);
-        let live = self.live.as_deref_mut().map(|l| move || l.detect(frame));
-        self.answers.serve("detector", fields, &mut self.misses, live)
-    }
-}
-
-pub struct ReplaySegmenter<'t, 'l> {
-    pub answers: &'t Answers<'t>,
-    pub live: Option<&'l mut dyn Segmenter>,
-    pub id: String,
-    pub misses: u32,
-}
-
-impl Segmenter for ReplaySegmenter<'_, '_> {
-    fn id(&self) -> &str {
-        &self.id
-    }
-    fn is_simulated(&self) -> bool {
-        self.live.as_ref().is_none_or(|l| l.is_simulated())
-    }
-    fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
-        let fields = segmenter_fields(&self.id, frame, bbox);
-        let live = self.live.as_deref_mut().map(|l| move || l.segment(frame, bbox));
-        self.answers.serve("segmenter", fields, &mut self.misses, live)
-    }
-}
-
-pub struct ReplayPointNav<'t, 'l> {
-    pub answers: &'t Answers<'t>,
-    pub live: Option<&'l mut dyn PointNavPolicy>,
-    pub id: String,
-    pub misses: u32,
-}
-
-impl PointNavPolicy for ReplayPointNav<'_, '_> {
-    fn id(&self) -> &str {
-        &self.id
-    }
-    fn is_simulated(&self) -> bool {
-        self.live.as_ref().is_none_or(|l| l.is_simulated())
-    }
-    fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
-        let fields = pointnav_fields(&self.id, req);
-        let live = self.live.as_deref_mut().map(|l| move || l.act(req));
-        self.answers.serve("pointnav", fields, &mut self.misses, live)
-    }
-}
-
 /// What replaying one trace showed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReplayOutcome {
     pub path: String,
     pub id: String,
-    pub policy: crate::core::agent::Policy,
+    pub policy: Policy,
     pub steps: u32,
     pub final_hash: String,
     pub recorded_hash: String,
@@ -332,7 +349,7 @@ pub struct ReplayOutcome {
 }
 
 /// The model ids the trace's oracles answered as (from its requests).
-fn recorded_model(trace: &Trace, oracle: &str, fallback: &str) -> String {
+fn recorded_model(trace: &Trace, oracle: OracleKind, fallback: &str) -> String {
     trace
         .oracles
         .iter()
@@ -354,7 +371,7 @@ fn step_divergence(id: &str, now: &StepRecord, recorded: Option<&StepRecord>) ->
     Box::new(Divergence {
         episode: id.into(),
         step: now.step,
-        kind: if recorded.is_some() { "state_hash".into() } else { "length".into() },
+        kind: DivergenceKind::Episode(if recorded.is_some() { EpisodeDivergence::StateHash } else { EpisodeDivergence::Length }),
         recorded: rec_v,
         now: now_v,
         differing_fields: fields,
@@ -404,7 +421,7 @@ fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
 }
 
 /// The frame of a recorded observation (RGB and depth; no semantics), size-checked.
-fn load_frame(t: &Trace, frames: &mut FrameCursor<'_>, o: &ObservationMsg) -> Result<Frame, String> {
+fn load_frame(t: &Trace, frames: &mut FrameCursor<'_, Meta>, o: &ObservationMsg) -> Result<Frame, String> {
     let rgb = frames.fetch(&o.rgb).map_err(|e| e.to_string())?;
     let depth = frames.fetch_with(&o.depth, f32_le).map_err(|e| e.to_string())?;
     let n = o.width as usize * o.height as usize;
@@ -449,32 +466,13 @@ fn replay_with(
     let cfg: &RunConfig = &trace.header.config;
     let spec = &trace.header.episode;
     let prompts = prompts.unwrap_or_else(|| Arc::new(trace.header.prompts.clone()));
-    let answers = Answers::new(trace, step);
-    let mut vlm =
-        ReplayVlm { answers: &answers, live: None, model: recorded_model(trace, "vlm", crate::oracle::vlm::sim::SIM_VLM_MODEL), misses: 0 };
-    let mut det = ReplayDetector {
-        answers: &answers,
-        live: None,
-        id: recorded_model(trace, "detector", crate::oracle::detector::SIM_DETECTOR_ID),
-        misses: 0,
-    };
-    let mut seg = ReplaySegmenter {
-        answers: &answers,
-        live: None,
-        id: recorded_model(trace, "segmenter", crate::oracle::segmenter::SIM_SEGMENTER_ID),
-        misses: 0,
-    };
-    let mut pn = ReplayPointNav { answers: &answers, live: None, id: recorded_model(trace, "pointnav", "none-recorded"), misses: 0 };
+    let layer = ReplayLayer::replay(Answers::new(trace, step));
+    let mut ids = RecordedIds::of(trace);
     let recorded_hash = trace.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default();
     let mut i = 0usize;
     let mut last_hash = String::new();
-    let oracles = Oracles {
-        vlm: if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None },
-        detector: &mut det,
-        segmenter: &mut seg,
-        pointnav: if cfg.agent.learned_pointnav { Some(&mut pn) } else { None },
-    };
-    let r = drive(cfg, &prompts, spec, &mut env, oracles, |rec, _| {
+    let mut replayed = LayeredOracles::new(&layer, ids.oracles(cfg));
+    let r = drive(cfg, &prompts, spec, &mut env, replayed.oracles(), |rec, _| {
         let recorded = trace.steps.get(i);
         i += 1;
         last_hash = rec.hash.clone();
@@ -501,7 +499,7 @@ fn replay_with(
                 let d = Divergence {
                     episode: spec.id.clone(),
                     step: i as u32,
-                    kind: "length".into(),
+                    kind: DivergenceKind::Episode(EpisodeDivergence::Length),
                     recorded: Value::from(format!("{} steps", trace.steps.len())),
                     now: Value::from(format!("the agent stopped after {i} steps")),
                     differing_fields: Vec::new(),
@@ -517,127 +515,10 @@ fn replay_with(
     }
 }
 
-/// Seeds of the simulated components of an episode, for the header.
-fn seeds(cfg: &RunConfig, spec: &EpisodeSpec) -> BTreeMap<String, u64> {
-    let mut s = BTreeMap::new();
-    s.insert("run".into(), cfg.seed);
-    s.insert("scene".into(), spec.scene_seed);
-    for c in ["vlm", "detector", "segmenter"] {
-        s.insert(c.into(), component_seed(cfg, &spec.id, c));
-    }
-    s
-}
-
-pub fn header(cfg: &RunConfig, prompts: &Prompts, spec: &EpisodeSpec) -> Header {
-    Header {
-        format: "histnav-trace".into(),
-        format_version: FORMAT_VERSION,
-        key_schema: KEY_SCHEMA,
-        histnav_version: env!("CARGO_PKG_VERSION").into(),
-        git_revision: option_env!("HISTNAV_GIT_REVISION").unwrap_or("unknown").into(),
-        episode: spec.clone(),
-        config: cfg.clone(),
-        prompts: prompts.clone(),
-        seeds: seeds(cfg, spec),
-    }
-}
-
-/// Records one builtin episode into `path`. With `old`, this is fill mode: answers the old
-/// trace holds are served from it, only misses call the (simulated) oracles; the new trace
-/// holds both. Returns the result and how many requests went live.
-pub fn record_builtin(
-    cfg: &RunConfig,
-    prompts: &Arc<Prompts>,
-    spec: &EpisodeSpec,
-    path: &Path,
-    old: Option<&Trace>,
-) -> Result<(EpisodeResult, Artifacts, u32), RunError> {
-    let writer = TraceWriter::create(path, &header(cfg, prompts, spec))?;
-    let rec = Recorder::new(writer);
-    let (env, scene) = builtin_env(cfg, spec);
-    let mut true_path = vec![spec.start];
-    let mut env = RecordingEnv { inner: env, rec: &rec };
-    let mut o = SimOracles::new(cfg, &spec.id)?;
-    let step = AtomicU32::new(0);
-    let answers = old.map(|t| Answers::new(t, &step));
-    // Fill mode serves recorded answers first; plain recording calls live directly.
-    let (mut fv, mut fd, mut fs, mut fp) = (None, None, None, None);
-    let (vlm_inner, det_inner, seg_inner, pn_inner): (
-        &mut dyn Vlm,
-        &mut dyn Detector,
-        &mut dyn Segmenter,
-        Option<&mut dyn PointNavPolicy>,
-    ) = match &answers {
-        Some(a) => {
-            let (vlm_model, det_id, seg_id) = (o.vlm.model().to_string(), o.detector.id().to_string(), o.segmenter.id().to_string());
-            let pn = o.pointnav.as_deref_mut().map(|live| {
-                let id = live.id().to_string();
-                fp.insert(ReplayPointNav { answers: a, live: Some(live), id, misses: 0 }) as &mut dyn PointNavPolicy
-            });
-            (
-                fv.insert(ReplayVlm { answers: a, live: Some(o.vlm.as_mut()), model: vlm_model, misses: 0 }),
-                fd.insert(ReplayDetector { answers: a, live: Some(o.detector.as_mut()), id: det_id, misses: 0 }),
-                fs.insert(ReplaySegmenter { answers: a, live: Some(o.segmenter.as_mut()), id: seg_id, misses: 0 }),
-                pn,
-            )
-        }
-        None => {
-            (o.vlm.as_mut(), o.detector.as_mut(), o.segmenter.as_mut(), o.pointnav.as_deref_mut().map(|p| p as &mut dyn PointNavPolicy))
-        }
-    };
-    let mut vlm = RecordingVlm { inner: vlm_inner, rec: &rec };
-    let mut det = RecordingDetector { inner: det_inner, rec: &rec };
-    let mut seg = RecordingSegmenter { inner: seg_inner, rec: &rec };
-    let mut pn = pn_inner.map(|inner| RecordingPointNav { inner, rec: &rec });
-    let oracles = Oracles {
-        vlm: if cfg.agent.policy.uses_vlm() { Some(&mut vlm) } else { None },
-        detector: &mut det,
-        segmenter: &mut seg,
-        pointnav: pn.as_mut().map(|p| p as &mut dyn PointNavPolicy),
-    };
-    let r = drive(cfg, prompts, spec, &mut env, oracles, |s, p| {
-        true_path.push(p);
-        rec.write(|w| w.step_record(s));
-        Ok(())
-    });
-    let measures = env.measures();
-    true_path.push(env.true_pose());
-    drop((vlm, det, seg, pn, env));
-    let misses = fv.as_ref().map_or(0, |v| v.misses)
-        + fd.as_ref().map_or(0, |v| v.misses)
-        + fs.as_ref().map_or(0, |v| v.misses)
-        + fp.as_ref().map_or(0, |v| v.misses);
-    let (writer, write_error) = rec.into_writer();
-    let footer = match &r {
-        Ok((result, agent)) => Footer {
-            complete: write_error.is_none(),
-            steps: result.steps,
-            final_hash: agent.hash_hex(),
-            result: Some(result.clone()),
-            measures: Some(measures),
-            error: write_error.as_ref().map(|e| e.to_string()),
-        },
-        Err(e) => Footer {
-            complete: false,
-            steps: measures.steps,
-            final_hash: String::new(),
-            result: None,
-            measures: None,
-            error: Some(e.to_string()),
-        },
-    };
-    writer.finish(&footer)?;
-    if let Some(e) = write_error {
-        return Err(e.into());
-    }
-    let (result, agent) = r?;
-    Ok((result, Artifacts { true_path, agent, scene, start: spec.start }, misses))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trace::reader::read_trace;
+    use crate::run::read_trace;
 
     fn shipped() -> Trace {
         read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0010.full.mcap"))).unwrap()
@@ -648,18 +529,18 @@ mod tests {
         // A call that failed and was asked again (the memo keeps only answers): the first
         // ask gets the failure, every later one the answer, as in the recording.
         let mut t = shipped();
-        let i = t.oracles.iter().position(|m| m.oracle == "vlm" && m.response.is_some()).unwrap();
+        let i = t.oracles.iter().position(|m| m.oracle == OracleKind::Vlm && m.response.is_some()).unwrap();
         let mut failed = t.oracles[i].clone();
         failed.response = None;
         failed.error = Some("VLM at http://x: timed out".into());
         t.oracles.insert(i, failed);
         let step = AtomicU32::new(0);
         let answers = Answers::new(&t, &step);
-        let fields = t.oracles[i].request.clone();
-        assert_eq!(answers.lookup(&fields).unwrap().unwrap_err(), "VLM at http://x: timed out");
-        let reply = answers.lookup(&fields).unwrap().unwrap();
+        let key = t.oracles[i].key.clone();
+        assert_eq!(answers.lookup(&key).unwrap().unwrap_err(), "VLM at http://x: timed out");
+        let reply = answers.lookup(&key).unwrap().unwrap();
         assert_eq!(Some(reply), t.blob(t.oracles[i + 1].response.as_ref().unwrap()));
-        assert!(answers.lookup(&fields).unwrap().is_ok());
+        assert!(answers.lookup(&key).unwrap().is_ok());
     }
 
     #[test]
@@ -707,4 +588,50 @@ mod tests {
             assert!(ahead.ahead.is_some(), "in step order the read-ahead serves every frame");
         });
     }
+}
+
+/// Fill mode for one builtin trace: serves what `t` holds, asks the configured oracles
+/// (simulated, or `vlm` instead of the recorded VLM) only for the rest, and writes the new
+/// trace to `dest`. The outcome counts the new answers.
+pub fn fill_trace(t: &Trace, prompts: Option<Arc<Prompts>>, vlm: Option<&VlmSpec>, dest: &Path) -> Result<(ReplayOutcome, u32), RunError> {
+    let prompts = prompts.unwrap_or_else(|| Arc::new(t.header.prompts.clone()));
+    let mut cfg = t.header.config.clone();
+    if let Some(v) = vlm {
+        cfg.vlm = v.clone();
+    }
+    let spec = &t.header.episode;
+    let mut o = OracleSet::new(&cfg, &spec.id)?;
+    let (env, _) = builtin_env(&cfg, spec);
+    let rec = record_episode(&cfg, &prompts, spec, env, o.borrow(&cfg), dest, Some(t))?;
+    let outcome = ReplayOutcome {
+        path: dest.display().to_string(),
+        id: spec.id.clone(),
+        policy: cfg.agent.policy,
+        steps: rec.result.steps,
+        final_hash: rec.result.final_hash.clone(),
+        recorded_hash: t.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default(),
+        reproduced: true,
+        result: Some(rec.result),
+        divergence: None,
+        config: cfg,
+    };
+    Ok((outcome, rec.misses))
+}
+
+/// The replayed results as `run` reports them: one [`RunResults`] per policy (in policy
+/// order), each with the configuration its traces were recorded with. Outcomes without a
+/// result (diverged) are not in them.
+pub fn results_by_policy(outcomes: &[ReplayOutcome]) -> Vec<RunResults> {
+    let mut policies: Vec<Policy> = outcomes.iter().filter(|o| o.result.is_some()).map(|o| o.policy).collect();
+    policies.sort();
+    policies.dedup();
+    policies
+        .into_iter()
+        .filter_map(|p| {
+            let eps: Vec<EpisodeResult> = outcomes.iter().filter_map(|o| o.result.clone()).filter(|r| r.policy == p).collect();
+            let items: Vec<_> = eps.iter().map(|r| (r.target, metrics_of(r))).collect();
+            let cfg = outcomes.iter().find(|o| o.policy == p)?.config.clone();
+            Some(RunResults { summary: summarize(&items), episodes: eps, config: cfg, episode_set: "replay".into() })
+        })
+        .collect()
 }

@@ -1,0 +1,57 @@
+//! What a run produced: each episode's result and a run's results with their summary.
+
+use crate::core::agent::Policy;
+use crate::eval::config::RunConfig;
+use crate::eval::metrics::{EpisodeMetrics, Summary};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct ParseCounts {
+    pub ok: u32,
+    pub partial: u32,
+    pub unparseable: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    pub id: String,
+    pub scene_seed: u64,
+    pub target: crate::task::Category,
+    pub policy: Policy,
+    pub success: bool,
+    pub spl: f64,
+    pub soft_spl: f64,
+    pub steps: u32,
+    pub path_length: f64,
+    pub distance_to_goal: f64,
+    pub geodesic_distance: f64,
+    pub called_stop: bool,
+    pub vlm_queries: u32,
+    pub vlm_parse: ParseCounts,
+    pub verifications_rejected: u32,
+    pub fallbacks: u32,
+    pub collisions: u32,
+    pub final_hash: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunResults {
+    pub summary: Summary,
+    pub episodes: Vec<EpisodeResult>,
+    pub config: RunConfig,
+    pub episode_set: String,
+}
+
+/// The metrics of an episode result.
+pub fn metrics_of(e: &EpisodeResult) -> EpisodeMetrics {
+    EpisodeMetrics {
+        success: e.success,
+        spl: e.spl,
+        soft_spl: e.soft_spl,
+        distance_to_goal: e.distance_to_goal,
+        path_length: e.path_length,
+        steps: e.steps,
+        geodesic_distance: e.geodesic_distance,
+        called_stop: e.called_stop,
+    }
+}

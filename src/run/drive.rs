@@ -1,0 +1,140 @@
+//! One episode: the loop that connects an environment, the oracles (behind the
+//! episode's memo) and the agent, and counts what the result reports.
+
+use crate::core::agent::{Agent, AgentError, StepRecord};
+use crate::core::prompt::Prompts;
+use crate::eval::config::RunConfig;
+use crate::eval::episodes::EpisodeSpec;
+use crate::eval::metrics::EpisodeMetrics;
+use crate::eval::results::{EpisodeResult, ParseCounts};
+use crate::math::Pose2;
+use crate::oracle::env::{Env, EnvError};
+use crate::oracle::layer::LayeredOracles;
+use crate::oracle::memo::Memo;
+use crate::oracle::vlm::parse::ParseStatus;
+use crate::oracle::vlm::VlmError;
+use crate::oracle::{Divergence, OracleError, Oracles};
+use crate::sim::Scene;
+use crate::task::Action;
+use std::sync::Arc;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("episode {id}: {source}")]
+    Agent { id: String, source: AgentError },
+    #[error("episode {id}: {source}")]
+    Env { id: String, source: EnvError },
+    #[error("episode {id}: cannot write its picture: {message}")]
+    Render { id: String, message: String },
+    #[error("{0}")]
+    Diverged(Box<Divergence>),
+    #[error(transparent)]
+    Trace(#[from] crate::trace::TraceError),
+}
+
+impl RunError {
+    /// The divergence behind this error, however deep it is wrapped.
+    pub fn divergence(&self) -> Option<&Divergence> {
+        match self {
+            RunError::Diverged(d) => Some(d),
+            RunError::Env { source: EnvError::Divergence(d), .. } => Some(d),
+            RunError::Agent { source: AgentError::Oracle { source, .. }, .. } => match source {
+                OracleError::Divergence(d) | OracleError::Vlm(VlmError::Divergence(d)) => Some(d),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+}
+
+/// What an episode leaves behind besides its result: for pictures.
+pub struct Artifacts {
+    pub true_path: Vec<Pose2>,
+    pub agent: Agent,
+    /// The house, when the world has one to draw (the builtin world).
+    pub scene: Option<Arc<Scene>>,
+    pub start: Pose2,
+}
+
+/// Runs one episode through any environment and oracles; `on_step` sees every record.
+pub fn drive(
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    spec: &EpisodeSpec,
+    env: &mut dyn Env,
+    oracles: Oracles<'_>,
+    mut on_step: impl FnMut(&StepRecord, Pose2) -> Result<(), RunError>,
+) -> Result<(EpisodeResult, Agent), RunError> {
+    let id = spec.id.clone();
+    // A request answered once in the episode is answered again from the memo, live or not.
+    let memo = Memo::default();
+    let mut memo_oracles = LayeredOracles::new(&memo, oracles);
+    let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
+    let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
+    let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
+    loop {
+        let rec = agent.step(&obs, &mut memo_oracles.oracles()).map_err(|source| RunError::Agent { id: id.clone(), source })?;
+        for x in &rec.vlm {
+            queries += 1;
+            match x.status {
+                Some(ParseStatus::Ok) => parse.ok += 1,
+                Some(ParseStatus::Partial) => parse.partial += 1,
+                Some(ParseStatus::Unparseable) => parse.unparseable += 1,
+                None => {
+                    if x.answer == Some(false) {
+                        rejected += 1;
+                    }
+                }
+            }
+        }
+        fallbacks += rec.fallback.is_some() as u32;
+        collisions += rec.collided as u32;
+        on_step(&rec, env.true_pose())?;
+        obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
+        if rec.action == Action::Stop || obs.step >= cfg.max_steps {
+            break;
+        }
+    }
+    let [v, d, s, p] = memo.hits();
+    tracing::debug!(episode = %id, vlm = v, detector = d, segmenter = s, pointnav = p, "requests answered from the episode's memo (no call)");
+    let m = EpisodeMetrics::from_measures(&env.measures());
+    let result = EpisodeResult {
+        id,
+        scene_seed: spec.scene_seed,
+        target: spec.target,
+        policy: cfg.agent.policy,
+        success: m.success,
+        spl: m.spl,
+        soft_spl: m.soft_spl,
+        steps: m.steps,
+        path_length: m.path_length,
+        distance_to_goal: m.distance_to_goal,
+        geodesic_distance: m.geodesic_distance,
+        called_stop: m.called_stop,
+        vlm_queries: queries,
+        vlm_parse: parse,
+        verifications_rejected: rejected,
+        fallbacks,
+        collisions,
+        final_hash: agent.hash_hex(),
+    };
+    Ok((result, agent))
+}
+
+/// One episode through any environment and oracles, with the agent's true path (the
+/// start, the pose before every step, the last pose) for pictures.
+pub fn run_episode(
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    spec: &EpisodeSpec,
+    env: &mut dyn Env,
+    oracles: Oracles<'_>,
+) -> Result<(EpisodeResult, Agent, Vec<Pose2>), RunError> {
+    let mut path = vec![spec.start];
+    let (result, agent) = drive(cfg, prompts, spec, env, oracles, |_, p| {
+        path.push(p);
+        Ok(())
+    })?;
+    path.push(env.true_pose());
+    Ok((result, agent, path))
+}

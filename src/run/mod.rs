@@ -1,0 +1,81 @@
+//! Driving episodes: the one layer that runs the agent against an environment and its
+//! oracles — live, recorded into a trace, replayed from one, or filled.
+//!
+//! Roles, and how they call each other:
+//! - [`drive::drive`] runs one episode: it steps the [`crate::core::Agent`] against any
+//!   [`crate::oracle::env::Env`] and an [`crate::oracle::Oracles`] bundle, behind the
+//!   episode's memo layer, until the agent stops or the step limit.
+//! - [`oracles::OracleSet`] builds the oracles a [`RunConfig`] names (simulated, HTTP,
+//!   ONNX); [`builtin`] is the one constructor that names the builtin world.
+//! - [`record::record_episode`] wraps the env in a [`record::RecordingEnv`] and the
+//!   oracles in the [`record::Recorder`] layer, then drives; with an old trace, a
+//!   [`replay::ReplayLayer`] in fill mode sits inside the recorder.
+//! - [`replay::replay_trace`] drives against a [`replay::ReplayEnv`] and the replay layer,
+//!   checking every step's hash link against the trace.
+//! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]); [`queue`]
+//!   shares a list of jobs, largest first, among worker threads (replaying a folder).
+//!
+//! Results are collected in episode (or file) order, so nothing here depends on the
+//! thread count. Per-episode seeds come from the run seed and the episode id
+//! ([`oracles::component_seed`]), never from execution order.
+
+pub mod builtin;
+pub mod drive;
+pub mod oracles;
+pub mod prompts;
+pub mod queue;
+pub mod record;
+pub mod replay;
+pub mod set;
+
+pub use drive::{drive, Artifacts, RunError};
+
+use crate::eval::config::RunConfig;
+use crate::eval::episodes::EpisodeSpec;
+use crate::eval::results::EpisodeResult;
+use crate::trace::schema::RunMeta;
+use crate::trace::TraceError;
+use std::path::Path;
+
+/// What histnav's traces say about their run: the episode, the run configuration and the
+/// episode's result (the trace format is generic over it).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Meta {}
+
+impl RunMeta for Meta {
+    type Episode = EpisodeSpec;
+    type Config = RunConfig;
+    type Result = EpisodeResult;
+    fn episode_id(e: &EpisodeSpec) -> &str {
+        &e.id
+    }
+    fn episode_target(e: &EpisodeSpec) -> String {
+        e.target.to_string()
+    }
+    fn policy(c: &RunConfig) -> String {
+        c.agent.policy.to_string()
+    }
+    fn camera_size(c: &RunConfig) -> (u32, u32) {
+        (c.camera.width, c.camera.height)
+    }
+}
+
+/// A histnav trace as read.
+pub type Trace = crate::trace::reader::Trace<Meta>;
+pub type Header = crate::trace::schema::Header<Meta>;
+pub type Footer = crate::trace::schema::Footer<Meta>;
+
+/// Reads a trace as a replay needs it.
+pub fn read_trace(path: &Path) -> Result<Trace, TraceError> {
+    crate::trace::reader::read_trace::<Meta>(path)
+}
+
+/// Reads a trace hashing every blob, frames included (`histnav inspect`).
+pub fn read_trace_verified(path: &Path) -> Result<Trace, TraceError> {
+    crate::trace::reader::read_trace_verified::<Meta>(path)
+}
+
+/// Reads a trace as `options` say.
+pub fn read_trace_with(path: &Path, options: crate::trace::reader::ReadOptions) -> Result<Trace, TraceError> {
+    crate::trace::reader::read_trace_with::<Meta>(path, options)
+}

@@ -1,0 +1,35 @@
+//! Prompt templates read from a directory (`--prompts DIR`): the file-reading half of
+//! [`crate::core::prompt`], which renders them.
+
+use crate::core::prompt::{Prompts, Template};
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PromptError {
+    #[error("cannot read prompt template {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("prompt directory {0} holds neither action_scores.txt nor verify.txt")]
+    Empty(String),
+}
+
+/// Loads `action_scores.txt` and `verify.txt` from `dir`; a missing file keeps the
+/// embedded default.
+pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
+    let mut p = Prompts::default();
+    let mut found = false;
+    for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify)] {
+        let path = dir.join(format!("{name}.txt"));
+        match std::fs::read_to_string(&path) {
+            Ok(text) => {
+                *slot = Template::new(name, &text);
+                found = true;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(PromptError::Read { path: path.display().to_string(), source }),
+        }
+    }
+    if !found {
+        return Err(PromptError::Empty(dir.display().to_string()));
+    }
+    Ok(p)
+}

@@ -1,0 +1,78 @@
+//! Episode sets: every episode of a set run (or recorded) in parallel, in any world,
+//! results in episode order.
+
+use crate::core::prompt::Prompts;
+use crate::eval::config::RunConfig;
+use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
+use crate::eval::metrics::summarize;
+use crate::eval::results::{metrics_of, EpisodeResult, RunResults};
+use crate::oracle::env::Env;
+use crate::run::drive::run_episode;
+use crate::run::oracles::OracleSet;
+use crate::run::record::record_episode;
+use crate::run::{Artifacts, RunError};
+use crate::sim::Scene;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Where a set's episodes run: it opens each episode's environment.
+pub trait World: Sync {
+    type Env: Env;
+    /// The episode's environment, and the house to draw pictures on when the world has one.
+    fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(Self::Env, Option<Arc<Scene>>), RunError>;
+}
+
+/// The trace file of an episode: `<episode id>.<policy>.mcap`.
+pub fn trace_file_name(id: &str, policy: crate::core::agent::Policy) -> String {
+    format!("{id}.{policy}.mcap")
+}
+
+/// One episode in `world` with the configured oracles; recorded into `record` (a
+/// directory) when given.
+pub fn run_one<W: World>(
+    world: &W,
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    spec: &EpisodeSpec,
+    record: Option<&Path>,
+) -> Result<(EpisodeResult, Artifacts), RunError> {
+    let mut o = OracleSet::new(cfg, &spec.id)?;
+    let (mut env, scene) = world.open(cfg, spec)?;
+    let (result, agent, true_path) = match record {
+        Some(dir) => {
+            let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
+            let r = record_episode(cfg, prompts, spec, env, o.borrow(cfg), &path, None)?;
+            (r.result, r.agent, r.true_path)
+        }
+        None => run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?,
+    };
+    Ok((result, Artifacts { true_path, agent, scene, start: spec.start }))
+}
+
+/// Runs a set in parallel on `threads` workers; results in episode order. `on_done` sees
+/// each episode as it finishes (progress, pictures).
+pub fn run_set<W: World>(
+    world: &W,
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    set: &EpisodeSet,
+    threads: usize,
+    record: Option<&Path>,
+    on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
+) -> Result<RunResults, RunError> {
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().expect("a thread pool of the requested size");
+    let results: Vec<Result<EpisodeResult, RunError>> = pool.install(|| {
+        set.episodes
+            .par_iter()
+            .map(|spec| {
+                let (r, art) = run_one(world, cfg, prompts, spec, record)?;
+                on_done(&r, art)?;
+                Ok(r)
+            })
+            .collect()
+    });
+    let episodes = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let items: Vec<_> = episodes.iter().map(|e| (e.target, metrics_of(e))).collect();
+    Ok(RunResults { summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
+}
