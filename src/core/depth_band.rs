@@ -13,6 +13,8 @@
 //! projects them (row by row, left to right). So it may run ahead of the agent on another
 //! thread (a replay's read-ahead does), and the map update is the same either way.
 
+use crate::oracle::env::Frame;
+
 /// Everything the pass depends on besides the depth pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BandSpec {
@@ -35,6 +37,18 @@ pub struct BandPixels {
     col_range: Vec<f32>,
     /// Per column, the depth of its last in-band pixel so far (scratch).
     col_last: Vec<f32>,
+}
+
+/// Runs the band pass over `frame`'s depth ahead of the agent (a replay's read-ahead
+/// thread does, so the agent's thread need not); the obstacle map uses it when its own
+/// spec is `spec`.
+pub fn prepare(frame: &Frame, spec: BandSpec) {
+    frame.prepare_ahead(|f| {
+        let mut b = BandPixels::default();
+        b.compute(&f.depth, spec);
+        b.shrink();
+        b
+    });
 }
 
 impl BandPixels {

@@ -197,7 +197,7 @@ impl ObstacleMap {
         }
         let spec = band_spec(frame.width, frame.height, cam, &self.cfg);
         let mut own = std::mem::take(&mut self.band);
-        let band = match frame.band_ahead() {
+        let band = match frame.ahead::<BandPixels>() {
             Some(b) if b.spec() == Some(spec) => b,
             _ => {
                 own.compute(&frame.depth, spec);
@@ -458,9 +458,9 @@ mod tests {
             let pose = Pose2::new(x, 0.3, yaw);
             let plain = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth.clone(), None);
             let ahead = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth.clone(), None);
-            ahead.prepare_band(band_spec(32, 24, &cam, &ObstacleConfig::default()));
+            crate::core::depth_band::prepare(&ahead, band_spec(32, 24, &cam, &ObstacleConfig::default()));
             let other = Frame::new(32, 24, vec![0; 32 * 24 * 3], depth, None);
-            other.prepare_band(BandSpec { min_height: 0.5, ..band_spec(32, 24, &cam, &ObstacleConfig::default()) });
+            crate::core::depth_band::prepare(&other, BandSpec { min_height: 0.5, ..band_spec(32, 24, &cam, &ObstacleConfig::default()) });
             let mut logs = Vec::new();
             for f in [&plain, &ahead, &other] {
                 let mut m = ObstacleMap::new(geo, ObstacleConfig::default());

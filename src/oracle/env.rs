@@ -6,10 +6,10 @@
 //! never from the agent. The builtin simulator, a Habitat bridge and a trace replayer all
 //! implement this trait; the agent cannot tell them apart.
 
-use crate::core::depth_band::{BandPixels, BandSpec};
 use crate::math::Pose2;
 use crate::task::action::Action;
 use serde::{Deserialize, Serialize};
+use std::any::Any;
 use std::sync::{Arc, OnceLock};
 
 /// A pinhole RGB-D camera (Habitat HM3D defaults).
@@ -66,9 +66,11 @@ pub struct Frame {
     rgb_sha: OnceLock<[u8; 32]>,
     #[serde(skip)]
     depth_sha: OnceLock<[u8; 32]>,
-    /// The obstacle band pass over the depth, when computed ahead of the agent.
+    /// Work derived from these pixels ahead of their use, by whoever reads the frame
+    /// (a replay's read-ahead thread runs the obstacle map's depth pass here). The
+    /// boundary does not know its type: one slot, taken by type.
     #[serde(skip)]
-    band: OnceLock<BandPixels>,
+    ahead: OnceLock<Arc<dyn Any + Send + Sync>>,
 }
 
 /// The image hash of request keys: sha256 of width and height (u32 little-endian) and the
@@ -84,7 +86,7 @@ pub fn image_sha256(width: u32, height: u32, rgb: &[u8]) -> [u8; 32] {
 
 impl Frame {
     pub fn new(width: u32, height: u32, rgb: Vec<u8>, depth: Vec<f32>, semantic: Option<Vec<u32>>) -> Self {
-        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new(), band: OnceLock::new() }
+        Frame { width, height, rgb, depth, semantic, rgb_sha: OnceLock::new(), depth_sha: OnceLock::new(), ahead: OnceLock::new() }
     }
     pub fn blank(width: u32, height: u32) -> Self {
         let n = width as usize * height as usize;
@@ -123,22 +125,17 @@ impl Frame {
     pub fn invalidate(&mut self) {
         self.rgb_sha = OnceLock::new();
         self.depth_sha = OnceLock::new();
-        self.band = OnceLock::new();
+        self.ahead = OnceLock::new();
     }
-    /// Runs the obstacle band pass over this frame's depth now, ahead of the agent (a
-    /// replay's read-ahead thread does, so the agent's thread need not): a pure function
-    /// of the depth and `spec`, which the obstacle map uses when its own spec is the same.
-    pub fn prepare_band(&self, spec: BandSpec) {
-        self.band.get_or_init(|| {
-            let mut b = BandPixels::default();
-            b.compute(&self.depth, spec);
-            b.shrink();
-            b
-        });
+    /// Runs `work` on this frame now, ahead of its use, and keeps the result (once: a
+    /// frame that holds a result already keeps it). `work` must be a pure function of the
+    /// frame, so a result computed ahead equals the one its user would compute.
+    pub fn prepare_ahead<T: Any + Send + Sync>(&self, work: impl FnOnce(&Frame) -> T) {
+        self.ahead.get_or_init(|| Arc::new(work(self)));
     }
-    /// The band pass computed ahead, if any.
-    pub fn band_ahead(&self) -> Option<&BandPixels> {
-        self.band.get()
+    /// The result computed ahead, if it is a `T`.
+    pub fn ahead<T: Any>(&self) -> Option<&T> {
+        self.ahead.get()?.downcast_ref::<T>()
     }
 }
 

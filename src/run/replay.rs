@@ -411,7 +411,7 @@ fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Prefetched>) {
         let band = crate::core::obstacle_map::band_spec(o.width, o.height, &cfg.camera, &cfg.agent.obstacle);
         let frame = load_frame(trace, &mut cursor, o).map(|f| {
             f.rgb_sha256();
-            f.prepare_band(band);
+            crate::core::depth_band::prepare(&f, band);
             Arc::new(f)
         });
         if tx.send((o.step, frame)).is_err() {
