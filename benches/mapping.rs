@@ -9,8 +9,8 @@
 
 use histnav::core::frontier::{FrontierConfig, Frontiers};
 use histnav::core::grid::{ChangeLog, MapGeometry};
-use histnav::core::navigator::Planner;
 use histnav::core::obstacle_map::{ObstacleConfig, ObstacleMap};
+use histnav::core::planner::Planner;
 use histnav::core::value_map::{ValueMap, ValueMapConfig};
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Frame};

@@ -9,8 +9,8 @@
 use histnav::core::agent::{Agent, Policy};
 use histnav::core::frontier::Frontiers;
 use histnav::core::grid::ChangeLog;
-use histnav::core::navigator::Planner;
 use histnav::core::obstacle_map::ObstacleMap;
+use histnav::core::planner::Planner;
 use histnav::core::prompt::Prompts;
 use histnav::core::value_map::ValueMap;
 use histnav::eval::config::RunConfig;

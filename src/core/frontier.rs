@@ -187,7 +187,7 @@ pub fn value_key(value: Option<f32>, tie: f32) -> i64 {
 /// the same choice lazily, a value bucket at a time, with [`Planner::nearest`] (checked
 /// step by step on real episodes by `the_lazy_choice_is_the_reference_ranking`).
 ///
-/// [`Planner::nearest`]: crate::core::navigator::Planner::nearest
+/// [`Planner::nearest`]: crate::core::planner::Planner::nearest
 pub fn rank(c: &[Candidate], tie: f32) -> Option<usize> {
     let key = |x: &Candidate| value_key(x.value, tie);
     (0..c.len()).min_by(|&a, &b| key(&c[b]).cmp(&key(&c[a])).then(c[a].cost.total_cmp(&c[b].cost)).then(c[a].cell.cmp(&c[b].cell)))

@@ -10,6 +10,7 @@ pub mod grid;
 pub mod history;
 pub mod navigator;
 pub mod obstacle_map;
+pub mod planner;
 pub mod prompt;
 pub mod value_map;
 

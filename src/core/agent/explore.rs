@@ -1,0 +1,196 @@
+//! Exploration (paper §II-B, §II-C): the VLM's direction scores projected onto the value
+//! map (Eq. 1–3), the frontier choice by value then distance, the paper's action-history
+//! fallback, and the flip-flop commitment (ours, not the paper's).
+
+use super::{dist2, Agent, AgentError, FallbackEvent, Phase, VlmExchange};
+use crate::core::frontier;
+use crate::core::history;
+use crate::core::navigator::NavOutcome;
+use crate::math::{cos, sin, PI};
+use crate::oracle::env::Frame;
+use crate::oracle::pointnav::PointNavPolicy;
+use crate::oracle::vlm::parse::{parse_scores, Scores};
+use crate::oracle::vlm::{VlmRequest, VlmTask};
+use crate::oracle::{OracleError, Oracles};
+use crate::task::Action;
+use std::sync::Arc;
+
+impl Agent {
+    /// Stage 3: while initializing or exploring, the VLM's four direction scores for this
+    /// frame (the prompt carries the last N actions unless the policy drops history),
+    /// projected onto the value map.
+    pub(super) fn score_directions(
+        &mut self,
+        frame: &Arc<Frame>,
+        oracles: &mut Oracles<'_>,
+        step: u32,
+        vlm_log: &mut Vec<VlmExchange>,
+    ) -> Result<(), AgentError> {
+        let policy = self.cfg.policy;
+        if policy.uses_vlm() && matches!(self.phase, Phase::Initialization | Phase::Exploration) {
+            if let Some(vlm) = oracles.vlm.as_deref_mut() {
+                let with_history = policy.uses_history();
+                let n = self.cfg.history_len;
+                let prompt = self.prompts.render_action_scores(self.target, with_history.then_some((&self.history, n)));
+                let task = VlmTask::ActionScores {
+                    target: self.target,
+                    history: if with_history { self.history.last(n).iter().map(|r| r.action).collect() } else { Vec::new() },
+                };
+                let req = VlmRequest {
+                    model: vlm.model().to_string(),
+                    task,
+                    prompt,
+                    template_sha256: self.prompts.action_scores.sha256.clone(),
+                    image: Arc::clone(frame),
+                    params: self.cfg.sampling,
+                };
+                match self.vlm_answer(vlm.query(&req), step)? {
+                    Ok(reply) => {
+                        let parsed = parse_scores(&reply.text);
+                        tracing::debug!(target: "histnav::agent", step, status = ?parsed.status, reply = %reply.text.replace('\n', " | "), "vlm action scores");
+                        self.project_scores(&parsed.scores);
+                        vlm_log.push(VlmExchange {
+                            task: "action_scores".into(),
+                            reply: reply.text,
+                            status: Some(parsed.status),
+                            scores: Some(parsed.scores),
+                            answer: None,
+                            error: None,
+                        });
+                    }
+                    // --on-vlm-error skip: this step goes on without VLM guidance.
+                    Err(error) => vlm_log.push(VlmExchange {
+                        task: "action_scores".into(),
+                        reply: String::new(),
+                        status: None,
+                        scores: None,
+                        answer: None,
+                        error: Some(error),
+                    }),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn project_scores(&mut self, s: &Scores) {
+        let (x, y, yaw) = (self.pose.x, self.pose.y, self.pose.yaw);
+        let fov = crate::math::deg(self.cam.hfov_deg) as f32;
+        if let Some(v) = s.go_forward {
+            self.values.project_cone(&self.map.cone, fov, v as f32, &mut self.log);
+        }
+        for (score, offset) in [(s.go_backward, PI), (s.turn_left, PI / 2.0), (s.turn_right, -PI / 2.0)] {
+            if let Some(v) = score {
+                self.values.project_sector(x, y, yaw, offset, v as f32, &mut self.log);
+            }
+        }
+    }
+
+    /// Whether repeating a forward move is still valid here: the last action did not
+    /// collide, and the next 0.3 m ahead are free of obstacles and the agent-radius margin
+    /// ends within the first 0.1 m (the agent may stand in it, but must be leaving it).
+    pub(super) fn forward_is_valid(&self) -> bool {
+        if self.history.records.last().is_some_and(|r| r.collided) {
+            return false;
+        }
+        let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
+        [0.1, 0.2, 0.3].iter().all(|&d| {
+            self.map
+                .geo
+                .cell(self.pose.x + c * d, self.pose.y + s * d)
+                .is_some_and(|i| !self.map.is_obstacle(i) && (d < 0.15 || !self.map.is_inflated(i)))
+        })
+    }
+
+    /// The best reachable frontier for the policy ([`frontier::rank`]'s order); None when
+    /// exploration is over. Values come first: the frontiers are grouped by value bucket,
+    /// best first, and the planner is asked for the nearest reachable frontier of a group
+    /// — so the search stops at the best group's nearest member instead of settling every
+    /// frontier.
+    pub(super) fn choose_frontier(&mut self) -> Option<(u32, (f64, f64))> {
+        let uses_vlm = self.cfg.policy.uses_vlm();
+        let tie = self.cfg.value_tie;
+        // Scratch buffers kept between steps: ranking allocates nothing.
+        let mut ranked = std::mem::take(&mut self.candidates);
+        let mut group = std::mem::take(&mut self.targets);
+        ranked.clear();
+        ranked.extend(self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).map(|f| {
+            let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
+            (std::cmp::Reverse(frontier::value_key(value, tie)), f.cell)
+        }));
+        ranked.sort_unstable();
+        let mut choice = None;
+        for run in ranked.chunk_by(|a, b| a.0 == b.0) {
+            group.clear();
+            group.extend(run.iter().map(|&(_, cell)| cell));
+            if let Some(cell) = self.planner.nearest(&group) {
+                choice = self.frontiers.list.iter().find(|f| f.cell == cell).map(|f| (f.cell, (f.x, f.y)));
+                break;
+            }
+        }
+        self.candidates = ranked;
+        self.targets = group;
+        choice
+    }
+
+    pub(super) fn explore_action(
+        &mut self,
+        step: u32,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
+        goal: &mut Option<[f64; 2]>,
+        frontier: &mut Option<u32>,
+        fallback: &mut Option<FallbackEvent>,
+    ) -> Result<Action, OracleError> {
+        for _attempt in 0..4 {
+            let mut choice = self.choose_frontier();
+            // Commitment after a flip-flop: keep the current target while it exists.
+            if step < self.commit_until {
+                if let Some(cur) = self.current {
+                    if let Some(f) = self.frontiers.list.iter().find(|f| f.cell == cur) {
+                        if self.planner.cost_m(f.cell as usize, self.map.geo.cell_m).is_some() {
+                            choice = Some((f.cell, (f.x, f.y)));
+                        }
+                    }
+                }
+            }
+            let Some((cell, (gx, gy))) = choice else {
+                return Ok(Action::Stop);
+            };
+            let flip_flop = self.cfg.policy.uses_history() && self.flip.observe(cell);
+            if flip_flop {
+                self.commit_until = step + self.cfg.flip_flop_commit_steps;
+            }
+            self.current = Some(cell);
+            *goal = Some([gx, gy]);
+            *frontier = Some(cell);
+            let nav = self.navigate(frame, pn, (gx, gy))?;
+            let action = match nav {
+                NavOutcome::Act { action } => action,
+                NavOutcome::Reached | NavOutcome::Unreachable => {
+                    // Standing on a frontier that does not go away: never pick it again.
+                    self.exhausted.push((gx, gy));
+                    continue;
+                }
+            };
+            if self.cfg.policy.uses_history() {
+                let check = history::check(&self.history.records[self.explore_from.min(self.history.records.len())..]);
+                let (rule, reason) = if flip_flop {
+                    (Some("frontier_flip_flop"), "the exploration target alternated between two frontiers (A, B, A, B)".to_string())
+                } else if check.oscillating {
+                    (Some("action_history"), check.reason.clone())
+                } else {
+                    (None, String::new())
+                };
+                if let Some(rule) = rule {
+                    if check.fallback == Some(Action::MoveForward) && action != Action::MoveForward && self.forward_is_valid() {
+                        *fallback = Some(FallbackEvent { rule: rule.into(), reason, replaced: action });
+                        return Ok(Action::MoveForward);
+                    }
+                }
+            }
+            return Ok(action);
+        }
+        Ok(Action::TurnLeft)
+    }
+}

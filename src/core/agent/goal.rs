@@ -1,0 +1,168 @@
+//! The goal approach (paper §II-D): a target detection verified by the VLM, segmented,
+//! back-projected onto the map, and approached through k-means waypoints; objects the VLM
+//! rejected, or could not judge, are remembered.
+
+use super::{centroid, dist2, Agent, AgentError, Phase, VlmExchange};
+use crate::core::approach;
+use crate::core::navigator::NavOutcome;
+use crate::oracle::detector::Detection;
+use crate::oracle::env::Frame;
+use crate::oracle::pointnav::PointNavPolicy;
+use crate::oracle::vlm::parse::parse_verify;
+use crate::oracle::vlm::{VlmRequest, VlmTask};
+use crate::oracle::{OracleError, Oracles};
+use crate::task::Action;
+use std::sync::Arc;
+
+/// Steps before an object whose verification was unparseable is asked about again.
+const UNSURE_RETRY_STEPS: u32 = 10;
+
+pub(super) struct ApproachState {
+    pub points: Vec<(f64, f64)>,
+    pub centroid: (f64, f64),
+    pub waypoints: Vec<(f64, f64)>,
+    pub next: usize,
+    pub started: u32,
+}
+
+impl Agent {
+    /// Stage 4: outside the approach, the best target detection in this frame — unless it
+    /// is an object already rejected or not yet due again — is verified (VLM policies),
+    /// segmented and turned into waypoints; a verified one starts the approach.
+    pub(super) fn check_detections(
+        &mut self,
+        frame: &Arc<Frame>,
+        oracles: &mut Oracles<'_>,
+        step: u32,
+        vlm_log: &mut Vec<VlmExchange>,
+    ) -> Result<Option<Detection>, AgentError> {
+        let oerr = |source: OracleError| AgentError::Oracle { step, source };
+        let policy = self.cfg.policy;
+        let mut detection = None;
+        if self.phase != Phase::GoalNavigation {
+            let dets = oracles.detector.detect(frame).map_err(oerr)?;
+            let best = dets
+                .iter()
+                .filter(|d| d.category == self.target && d.confidence > self.cfg.approach.detection_threshold)
+                .max_by(|a, b| a.confidence.total_cmp(&b.confidence).then(b.bbox[0].total_cmp(&a.bbox[0])))
+                .copied();
+            if let Some(det) = best {
+                let rough =
+                    approach::backproject(frame, &self.cam, &self.pose, &approach::box_mask(frame.width, frame.height, det.bbox), 200);
+                let centroid = centroid(&rough);
+                let known_bad = centroid.is_none_or(|c| {
+                    self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75)
+                        || self.unsure.iter().any(|&(u, until)| step < until && dist2(u, c) < 0.75 * 0.75)
+                });
+                if !known_bad {
+                    let centroid = centroid.expect("checked above");
+                    detection = Some(det);
+                    let verified = match (policy.uses_vlm(), oracles.vlm.as_deref_mut()) {
+                        (true, Some(vlm)) => {
+                            let prompt = self.prompts.verify.render(self.target, None);
+                            let req = VlmRequest {
+                                model: vlm.model().to_string(),
+                                task: VlmTask::Verify { target: self.target, bbox: det.bbox },
+                                prompt,
+                                template_sha256: self.prompts.verify.sha256.clone(),
+                                image: Arc::clone(frame),
+                                params: self.cfg.sampling,
+                            };
+                            match self.vlm_answer(vlm.query(&req), step)? {
+                                Ok(reply) => {
+                                    let answer = parse_verify(&reply.text).answer;
+                                    tracing::debug!(target: "histnav::agent", step, ?answer, reply = %reply.text.replace('\n', " | "), "vlm verify");
+                                    vlm_log.push(VlmExchange {
+                                        task: "verify".into(),
+                                        reply: reply.text,
+                                        status: None,
+                                        scores: None,
+                                        answer,
+                                        error: None,
+                                    });
+                                    answer
+                                }
+                                // Skipped: no answer, so the object is asked about again later.
+                                Err(error) => {
+                                    vlm_log.push(VlmExchange {
+                                        task: "verify".into(),
+                                        reply: String::new(),
+                                        status: None,
+                                        scores: None,
+                                        answer: None,
+                                        error: Some(error),
+                                    });
+                                    None
+                                }
+                            }
+                        }
+                        _ => Some(true),
+                    };
+                    if verified == Some(true) {
+                        let mask = if policy.uses_vlm() {
+                            oracles.segmenter.segment(frame, det.bbox).map_err(oerr)?
+                        } else {
+                            approach::box_mask(frame.width, frame.height, det.bbox)
+                        };
+                        let mut points = approach::backproject(frame, &self.cam, &self.pose, &mask, 400);
+                        if points.is_empty() {
+                            points = rough;
+                        }
+                        let (wps, _) = approach::waypoints(&points, &self.map, &self.values, &self.cfg.approach);
+                        self.object_points = points.clone();
+                        self.approach = Some(ApproachState { points, centroid, waypoints: wps, next: 0, started: step });
+                        self.phase = Phase::GoalNavigation;
+                    } else if verified == Some(false) {
+                        self.rejected.push(centroid);
+                    } else {
+                        // No yes/no in the reply: not a rejection; ask again after a while.
+                        self.unsure.push((centroid, step + UNSURE_RETRY_STEPS));
+                    }
+                }
+            }
+        }
+        Ok(detection)
+    }
+
+    /// The approach action, or None to give up on this object.
+    pub(super) fn approach_action(
+        &mut self,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
+        goal: &mut Option<[f64; 2]>,
+    ) -> Result<Option<Action>, OracleError> {
+        let step = self.step;
+        let cfg = self.cfg.approach;
+        let (x, y) = (self.pose.x, self.pose.y);
+        let Some(st) = self.approach.as_mut() else { return Ok(None) };
+        let d = approach::distance_to(&st.points, x, y);
+        if d <= cfg.stop_m {
+            return Ok(Some(Action::Stop));
+        }
+        let give_up = |agent: &mut Agent| {
+            if let Some(st) = agent.approach.take() {
+                agent.rejected.push(st.centroid);
+            }
+            None
+        };
+        if step.saturating_sub(st.started) > cfg.max_steps {
+            return Ok(give_up(self));
+        }
+        loop {
+            let Some(st) = self.approach.as_mut() else { return Ok(None) };
+            let Some(&wp) = st.waypoints.get(st.next) else {
+                // Every waypoint visited: inside the success radius by our estimate → stop.
+                return Ok(if d <= 1.0 { Some(Action::Stop) } else { give_up(self) });
+            };
+            *goal = Some([wp.0, wp.1]);
+            match self.navigate(frame, pn, wp)? {
+                NavOutcome::Act { action } => return Ok(Some(action)),
+                NavOutcome::Reached | NavOutcome::Unreachable => {
+                    if let Some(st) = self.approach.as_mut() {
+                        st.next += 1;
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,407 @@
+//! The agent: phases initialization (360° turn) → exploration → goal navigation → stop.
+//!
+//! [`Agent::step`] is the whole per-step decision: fed one observation and the oracles'
+//! answers, it updates the maps, asks the VLM for direction scores (paper §II-B), projects
+//! them onto the value map, checks detections (§II-D), picks a frontier or a waypoint,
+//! asks the point navigator for an action, applies the history fallback (§II-C), and
+//! returns a [`StepRecord`] with the state hash. It performs no I/O of its own, reads no
+//! clock and no environment variable, and uses portable math: given the same observations
+//! and oracle answers it makes the same decisions, bit for bit, on any machine.
+//!
+//! Policies: `full` (the paper), `no-history` (history removed from the prompt, fallback
+//! and flip-flop commitment disabled: the paper's ablation), `fbe` (frontier-based
+//! exploration: nearest frontier, no VLM, detections approached without verification).
+//!
+//! Files by the paper's stages: `config` (policies and parameters), `record` (the
+//! step record and the hash link), `explore` (direction scores → value map, frontier
+//! choice, the history fallback and the flip-flop commitment), `goal` (detection,
+//! verification, segmentation, the approach), `learned` (navigation by the geometric
+//! navigator or the learned PointNav oracle). [`Agent::step`] calls them in order.
+
+mod config;
+mod explore;
+mod goal;
+mod learned;
+mod record;
+
+pub use config::{AgentConfig, OnVlmError, Policy};
+pub use record::{FallbackEvent, Phase, StepRecord, VlmExchange};
+
+use crate::core::frontier::Frontiers;
+use crate::core::grid::ChangeLog;
+use crate::core::history::{ActionHistory, FlipFlop};
+use crate::core::navigator::GeometricNavigator;
+use crate::core::obstacle_map::ObstacleMap;
+use crate::core::planner::Planner;
+use crate::core::prompt::Prompts;
+use crate::core::value_map::ValueMap;
+use crate::math::{cos, sin, Pose2};
+use crate::oracle::detector::Detection;
+use crate::oracle::env::{CameraSpec, Frame, Observation};
+use crate::oracle::vlm::{VlmError, VlmReply};
+use crate::oracle::{OracleError, Oracles};
+use crate::task::{Action, Category};
+use goal::ApproachState;
+use learned::LearnedNavState;
+use record::{HashLink, StepDigest};
+use std::sync::Arc;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error("step {step}: {source}")]
+    Oracle { step: u32, source: OracleError },
+    #[error("the agent was stepped after it stopped")]
+    Finished,
+}
+
+pub struct Agent {
+    pub cfg: AgentConfig,
+    pub target: Category,
+    pub cam: CameraSpec,
+    prompts: Arc<Prompts>,
+    pub map: ObstacleMap,
+    pub frontiers: Frontiers,
+    pub values: ValueMap,
+    planner: Planner,
+    navigator: GeometricNavigator,
+    pub history: ActionHistory,
+    flip: FlipFlop,
+    commit_until: u32,
+    current: Option<u32>,
+    phase: Phase,
+    init_left: u32,
+    explore_from: usize,
+    pose: Pose2,
+    last: Option<(Action, Pose2)>,
+    rejected: Vec<(f64, f64)>,
+    /// Objects whose verification reply had no yes/no, with the step to ask again.
+    unsure: Vec<((f64, f64), u32)>,
+    exhausted: Vec<(f64, f64)>,
+    approach: Option<ApproachState>,
+    learned: LearnedNavState,
+    /// Scratch buffers kept between steps (the plan's targets, the ranked candidates), so
+    /// the per-step decision allocates no map-sized work.
+    targets: Vec<u32>,
+    candidates: Vec<(std::cmp::Reverse<i64>, u32)>,
+    log: ChangeLog,
+    link: HashLink,
+    step: u32,
+    /// The object points of the current approach, kept for pictures.
+    pub object_points: Vec<(f64, f64)>,
+}
+
+/// What stage 6 decided: the action, and what the record says about why.
+struct Decision {
+    action: Action,
+    goal: Option<[f64; 2]>,
+    frontier: Option<u32>,
+    fallback: Option<FallbackEvent>,
+}
+
+impl Agent {
+    pub fn new(cfg: AgentConfig, target: Category, cam: CameraSpec, prompts: Arc<Prompts>) -> Agent {
+        let geo = cfg.map;
+        let link = HashLink::start(&(&cfg, target, cam));
+        Agent {
+            map: ObstacleMap::new(geo, cfg.obstacle),
+            frontiers: Frontiers::new(geo, cfg.frontier),
+            values: ValueMap::new(geo, cfg.value_map),
+            planner: Planner::new(geo.cells()),
+            navigator: GeometricNavigator { cfg: cfg.navigator },
+            init_left: cfg.init_turns,
+            cfg,
+            target,
+            cam,
+            prompts,
+            history: ActionHistory::default(),
+            flip: FlipFlop::default(),
+            commit_until: 0,
+            current: None,
+            phase: Phase::Initialization,
+            explore_from: 0,
+            pose: Pose2::default(),
+            last: None,
+            rejected: Vec::new(),
+            unsure: Vec::new(),
+            exhausted: Vec::new(),
+            approach: None,
+            learned: LearnedNavState::default(),
+            targets: Vec::new(),
+            candidates: Vec::new(),
+            log: ChangeLog::default(),
+            link,
+            step: 0,
+            object_points: Vec::new(),
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn hash_hex(&self) -> String {
+        self.link.hex()
+    }
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// One decision, as a sequence of the paper's stages. Oracle failures surface as
+    /// errors; nothing is half-applied to the hash chain.
+    pub fn step(&mut self, obs: &Observation, oracles: &mut Oracles<'_>) -> Result<StepRecord, AgentError> {
+        if self.phase == Phase::Done {
+            return Err(AgentError::Finished);
+        }
+        let step = self.step;
+        let oerr = |source: OracleError| AgentError::Oracle { step, source };
+        self.pose = obs.odometry;
+        let frame = &obs.frame;
+        // 1. What the last action did.
+        let collided = self.observe_last_action();
+        // 2. Maps (§II-A): obstacles, frontiers.
+        self.update_maps(frame);
+        // 3. VLM direction scores → value map (§II-B, Eq. 1–3).
+        let mut vlm_log = Vec::new();
+        self.score_directions(frame, oracles, step, &mut vlm_log)?;
+        // 4. Detection → verification → segmentation → waypoints (§II-D).
+        let detection = self.check_detections(frame, oracles, step, &mut vlm_log)?;
+        // 5. One plan from here for everything below.
+        self.plan();
+        // 6. Act by phase: explore (with the history fallback, §II-C) or approach.
+        let decision = self.act(step, frame, &mut oracles.pointnav).map_err(oerr)?;
+        // 7. Record and hash.
+        Ok(self.finish_step(step, collided, detection, vlm_log, decision))
+    }
+
+    /// Stage 1: whether the last action collided; a forward move that did not move marks
+    /// what is just ahead as blocked. Pushes the last action into the history.
+    fn observe_last_action(&mut self) -> bool {
+        let mut collided = false;
+        if let Some((a, before)) = self.last {
+            if a == Action::MoveForward {
+                let moved = before.dist(&self.pose);
+                collided = moved < 0.2;
+                // Stuck, or sliding along something three forward moves running: whatever
+                // is just ahead blocks the way, even if depth did not show it.
+                let recent_slides =
+                    self.history.records.iter().rev().take(4).filter(|r| r.action == Action::MoveForward && r.collided).count();
+                if moved < 0.05 || (collided && recent_slides >= 2) {
+                    self.mark_blocked_ahead();
+                }
+            }
+            self.history.push(a, collided);
+        } else {
+            self.map.mark_free_disc(self.pose.x, self.pose.y, self.cfg.obstacle.agent_radius, &mut self.log);
+        }
+        collided
+    }
+
+    /// Stage 2: the obstacle map from this frame's depth, then the frontiers it changed.
+    fn update_maps(&mut self, frame: &Arc<Frame>) {
+        self.map.update(frame, &self.cam, &self.pose, &mut self.log);
+        let dirty = self.map.dirty.unwrap_or_else(|| self.map.geo.rect_around(self.pose.x, self.pose.y, 1.0));
+        self.frontiers.update(&self.map, dirty);
+    }
+
+    /// Stage 5: plan from here, once, for everything below: to every frontier while
+    /// exploring, to the waypoints while approaching (the search stops when all of them
+    /// are settled). The initial turn needs no plan.
+    fn plan(&mut self) {
+        let init_turning = self.phase == Phase::Initialization && self.init_left > 0;
+        if let (false, Some(s)) = (init_turning, self.map.geo.cell(self.pose.x, self.pose.y)) {
+            let mut targets = std::mem::take(&mut self.targets);
+            targets.clear();
+            targets.extend(self.frontiers.list.iter().map(|f| f.cell));
+            if let Some(st) = &self.approach {
+                targets.extend(st.waypoints.iter().filter_map(|&(x, y)| self.map.geo.cell(x, y)).map(|c| c as u32));
+            }
+            self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells, &targets);
+            self.targets = targets;
+        }
+    }
+
+    /// Stage 6: the action by phase — the initial turn, exploration, or the approach
+    /// (which gives up into exploration).
+    fn act(
+        &mut self,
+        step: u32,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn crate::oracle::pointnav::PointNavPolicy>,
+    ) -> Result<Decision, OracleError> {
+        let mut goal = None;
+        let mut frontier = None;
+        let mut fallback = None;
+        if self.phase == Phase::Initialization {
+            if self.init_left > 0 {
+                self.init_left -= 1;
+            } else {
+                self.enter_exploration();
+            }
+        }
+        let action = match self.phase {
+            Phase::Initialization => Action::TurnLeft,
+            Phase::GoalNavigation => match self.approach_action(frame, pn, &mut goal)? {
+                Some(a) => a,
+                None => {
+                    self.enter_exploration();
+                    self.explore_action(step, frame, pn, &mut goal, &mut frontier, &mut fallback)?
+                }
+            },
+            Phase::Exploration => self.explore_action(step, frame, pn, &mut goal, &mut frontier, &mut fallback)?,
+            Phase::Done => Action::Stop,
+        };
+        if action == Action::Stop {
+            self.phase = Phase::Done;
+        }
+        Ok(Decision { action, goal, frontier, fallback })
+    }
+
+    /// Stage 7: the step's record, linked into the hash chain with the maps' changes.
+    fn finish_step(
+        &mut self,
+        step: u32,
+        collided: bool,
+        detection: Option<Detection>,
+        vlm_log: Vec<VlmExchange>,
+        d: Decision,
+    ) -> StepRecord {
+        let Decision { action, goal, frontier, fallback } = d;
+        let record_phase = self.phase;
+        let frontiers = self.frontiers.list.len() as u32;
+        let digest = StepDigest {
+            action,
+            collided,
+            detection: &detection,
+            fallback: &fallback,
+            frontier,
+            frontiers,
+            goal,
+            phase: record_phase,
+            pose: [self.pose.x, self.pose.y, self.pose.yaw],
+            step,
+            vlm: &vlm_log,
+        };
+        self.link.link(&digest, &self.log.bytes);
+        self.log.clear();
+        self.last = Some((action, self.pose));
+        self.step += 1;
+        tracing::debug!(target: "histnav::agent", step, ?action, phase = ?record_phase, ?frontier, ?goal, fallback = fallback.is_some(), "step");
+        StepRecord {
+            step,
+            phase: record_phase,
+            action,
+            collided,
+            goal,
+            frontier,
+            frontiers,
+            vlm: vlm_log,
+            detection,
+            fallback,
+            hash: self.hash_hex(),
+        }
+    }
+
+    /// A VLM result under the error policy: Ok(Ok(reply)), Ok(Err(message)) when the
+    /// failure is skipped, Err when it stops the episode. A replay divergence always stops.
+    fn vlm_answer(&self, r: Result<VlmReply, VlmError>, step: u32) -> Result<Result<VlmReply, String>, AgentError> {
+        match r {
+            Ok(reply) => Ok(Ok(reply)),
+            Err(e @ VlmError::Divergence(_)) => Err(AgentError::Oracle { step, source: e.into() }),
+            Err(e) if self.cfg.on_vlm_error == OnVlmError::Skip => {
+                tracing::warn!(target: "histnav::agent", step, "VLM failed, step continues without it: {e}");
+                Ok(Err(e.to_string()))
+            }
+            Err(e) => Err(AgentError::Oracle { step, source: e.into() }),
+        }
+    }
+
+    fn enter_exploration(&mut self) {
+        self.phase = Phase::Exploration;
+        self.explore_from = self.history.records.len();
+        self.approach = None;
+    }
+
+    /// A forward move that did not move: the cells just ahead are blocked.
+    fn mark_blocked_ahead(&mut self) {
+        let (s, c) = (sin(self.pose.yaw), cos(self.pose.yaw));
+        let ahead = self.cfg.obstacle.agent_radius + 0.07;
+        for k in -2..=2 {
+            let lat = k as f64 * 0.05;
+            let (x, y) = (self.pose.x + c * ahead - s * lat, self.pose.y + s * ahead + c * lat);
+            if let Some(idx) = self.map.geo.cell(x, y) {
+                self.map.add_obstacle(idx, &mut self.log);
+            }
+        }
+    }
+}
+
+pub(super) fn dist2(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0) * (a.0 - b.0) + (a.1 - b.1) * (a.1 - b.1)
+}
+
+pub(super) fn centroid(p: &[(f64, f64)]) -> Option<(f64, f64)> {
+    if p.is_empty() {
+        return None;
+    }
+    let n = p.len() as f64;
+    Some((p.iter().map(|q| q.0).sum::<f64>() / n, p.iter().map(|q| q.1).sum::<f64>() / n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::frontier;
+    use crate::eval::config::RunConfig;
+    use crate::eval::episodes::generate;
+    use crate::oracle::env::Env;
+    use crate::run::builtin::builtin_env;
+    use crate::run::oracles::OracleSet;
+
+    /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
+    /// the reference order's [`frontier::rank`] over every reachable frontier with its
+    /// finished-search cost, step after step of real episodes.
+    #[test]
+    fn the_lazy_choice_is_the_reference_ranking() {
+        let prompts = Arc::new(Prompts::default());
+        let mut compared = 0;
+        for policy in [Policy::Full, Policy::Fbe] {
+            let mut cfg = RunConfig::new(policy, CameraSpec::with_resolution(96, 72), &prompts, 0);
+            cfg.agent.map.size = 400;
+            for spec in generate(3, 7).episodes {
+                let (mut env, _) = builtin_env(&cfg, &spec);
+                let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
+                let mut oracles = o.borrow(&cfg);
+                let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                let mut obs = env.reset().unwrap();
+                for _ in 0..150 {
+                    let rec = agent.step(&obs, &mut oracles).unwrap();
+                    if agent.phase == Phase::Exploration && agent.planner.region.is_some() {
+                        let lazy = agent.choose_frontier().map(|c| c.0);
+                        let uses_vlm = agent.cfg.policy.uses_vlm();
+                        let frontiers: Vec<_> = agent
+                            .frontiers
+                            .list
+                            .iter()
+                            .filter(|f| !agent.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+                            .map(|f| (f.cell, uses_vlm.then(|| agent.values.value_around(f.x, f.y))))
+                            .collect();
+                        let cell_m = agent.map.geo.cell_m;
+                        let candidates: Vec<_> = frontiers
+                            .into_iter()
+                            .filter_map(|(cell, value)| {
+                                agent.planner.cost_m(cell as usize, cell_m).map(|cost| frontier::Candidate { cell, value, cost })
+                            })
+                            .collect();
+                        let reference = frontier::rank(&candidates, agent.cfg.value_tie).map(|i| candidates[i].cell);
+                        assert_eq!(lazy, reference, "{} ({policy}) at step {}", spec.id, rec.step);
+                        compared += 1;
+                    }
+                    if rec.action == Action::Stop {
+                        break;
+                    }
+                    obs = env.step(rec.action).unwrap();
+                }
+            }
+        }
+        assert!(compared > 100, "only {compared} choices compared");
+    }
+}

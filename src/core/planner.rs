@@ -1,0 +1,440 @@
+//! The planner: shortest paths over the obstacle map from the agent's cell, for the
+//! navigator (which path to follow) and for exploration (which frontier is nearest, which
+//! goal is reachable). Dijkstra from the agent's cell over the obstacle map, restricted to
+//! the known area grown by a margin, with integer costs (5 straight, 7 diagonal — √2 to
+//! 1 %), a penalty for cells in the inflated margin (the agent may start inside it, and
+//! narrow doorways pass through it) and obstacles impassable. Unexplored cells are
+//! passable (optimistic planning; what is hidden is seen before it is reached).
+//!
+//! Dial's bucket queue keeps planning O(cells in the region) with no floating point and no
+//! heap. The region is copied into a local grid with a one-cell obstacle border, so the
+//! search needs no bounds tests; its buffers keep the largest region's size, so a plan
+//! allocates nothing.
+//!
+//! The search is lazy: a plan names its targets (every frontier, the approach waypoints)
+//! and then advances only as far as the questions asked of it need — "the nearest of
+//! these frontiers" stops once the nearest is settled. Pausing happens between pops, so
+//! the pops are the same, in the same order, as in a search run to its end, and every
+//! answer is that search's answer (property-tested); what changes is only how much of the
+//! region is searched when the best frontier is near.
+
+use crate::core::grid::CellRect;
+use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
+
+const STRAIGHT: u32 = 5;
+const DIAGONAL: u32 = 7;
+const INFLATED_PENALTY: u32 = 30;
+const BUCKETS: usize = 64;
+
+pub struct Planner {
+    map_size: usize,
+    /// The plan's region copied into a local grid with a one-cell border of obstacles, so
+    /// the search needs no bounds test: per cell its class ([`FREE`], [`INFLATED`],
+    /// [`OBSTACLE`]) in the low bits, and the flags [`TARGET_BIT`], [`SETTLED_BIT`] and
+    /// [`QUERY_BIT`].
+    cls: Vec<u8>,
+    /// Distance in cost units per local cell; `u32::MAX` where the search did not reach.
+    dist: Vec<u32>,
+    /// Local grid width (region width + 2).
+    stride: usize,
+    buckets: Vec<Vec<u32>>,
+    pub region: Option<CellRect>,
+    pub start: Option<usize>,
+    path: Vec<u32>,
+    search: Search,
+}
+
+/// Where a paused search stands; resuming continues the exact sequence of pops an
+/// uninterrupted search makes.
+#[derive(Debug, Clone, Copy, Default)]
+struct Search {
+    /// The distance of the bucket being emptied.
+    d: u32,
+    /// Queue entries not yet popped (stale ones included).
+    pending: usize,
+    /// Targets not yet settled, plus one when a target lies outside the region.
+    remaining: usize,
+    remaining_outside: usize,
+    /// Every target in the region is settled: the search is over (it stops there, as an
+    /// eager search would, so cells beyond keep tentative costs).
+    finished: bool,
+}
+
+impl Search {
+    fn over(&self) -> bool {
+        self.finished || self.pending == 0
+    }
+}
+
+/// When [`Planner::advance`] pauses (besides the search being over).
+#[derive(Debug, Clone, Copy)]
+enum Until {
+    /// After expanding the first settled cell that carries [`QUERY_BIT`].
+    Query,
+    /// Once every cell at distance ≤ the bound is settled.
+    Past(u32),
+    /// Only when the search is over.
+    Over,
+}
+
+const CLASS: u8 = 0x0f;
+const TARGET_BIT: u8 = 0x80;
+const SETTLED_BIT: u8 = 0x40;
+const QUERY_BIT: u8 = 0x20;
+const UNREACHED: u32 = u32::MAX;
+
+impl Planner {
+    pub fn new(cells: usize) -> Self {
+        let map_size = (cells as f64).sqrt().round() as usize;
+        // Room for the largest region (the whole map plus its border) up front, so a plan
+        // never reallocates; pages the search never touches are never made resident.
+        let most = (map_size + 2) * (map_size + 2);
+        Planner {
+            map_size,
+            cls: Vec::with_capacity(most),
+            dist: Vec::with_capacity(most),
+            stride: 0,
+            buckets: vec![Vec::new(); BUCKETS],
+            region: None,
+            start: None,
+            path: Vec::new(),
+            search: Search { finished: true, ..Search::default() },
+        }
+    }
+
+    /// The local index of a map cell, when it lies in the plan's region.
+    #[inline]
+    fn local(&self, idx: usize) -> Option<usize> {
+        let r = self.region?;
+        let (i, j) = (idx % self.map_size, idx / self.map_size);
+        (i >= r.i0 && i <= r.i1 && j >= r.j0 && j <= r.j1).then(|| (j - r.j0 + 1) * self.stride + (i - r.i0 + 1))
+    }
+
+    /// The map cell of a local index inside the region.
+    #[inline]
+    fn global(&self, l: usize) -> usize {
+        let r = self.region.expect("a plan exists");
+        (r.j0 + l / self.stride - 1) * self.map_size + r.i0 + l % self.stride - 1
+    }
+
+    /// Starts a plan from `start` over the known area + margin. The search runs lazily:
+    /// each question ([`Planner::cost_m`], [`Planner::nearest`], [`Planner::path_to`])
+    /// advances it only as far as its answer needs, and the answer is the one a search run
+    /// to its end gives. That end: with `targets`, once every target cell is settled (their
+    /// costs and paths are then exact; other cells may hold tentative costs); without, the
+    /// whole region. [`Planner::finish`] runs it to that end at once.
+    pub fn plan(&mut self, map: &ObstacleMap, start: usize, margin: usize, targets: &[u32]) {
+        let n = map.geo.size;
+        self.map_size = n;
+        let (si, sj) = (start % n, start / n);
+        let base = map.known.unwrap_or(CellRect { i0: si, j0: sj, i1: si, j1: sj });
+        let region = base.union(&CellRect { i0: si, j0: sj, i1: si, j1: sj }).grow(margin, n);
+        self.region = Some(region);
+        self.start = Some(start);
+        let (rw, rh) = (region.i1 - region.i0 + 1, region.j1 - region.j0 + 1);
+        let stride = rw + 2;
+        self.stride = stride;
+        let cells = stride * (rh + 2);
+        // Fill the local grid (capacity is kept between plans: no allocation once the
+        // largest region has been seen).
+        self.cls.clear();
+        self.cls.resize(cells, OBSTACLE);
+        self.dist.clear();
+        self.dist.resize(cells, UNREACHED);
+        let class = map.classes();
+        for j in 0..rh {
+            let src = (region.j0 + j) * n + region.i0;
+            let dst = (j + 1) * stride + 1;
+            self.cls[dst..dst + rw].copy_from_slice(&class[src..src + rw]);
+        }
+        // Targets outside the region are never settled: the search then covers it all.
+        let mut remaining = 0usize;
+        let mut outside = false;
+        for &t in targets {
+            match self.local(t as usize) {
+                Some(l) if self.cls[l] & TARGET_BIT == 0 => {
+                    self.cls[l] |= TARGET_BIT;
+                    remaining += 1;
+                }
+                Some(_) => {}
+                None => outside = true,
+            }
+        }
+        let remaining_outside = outside as usize;
+        for b in &mut self.buckets {
+            b.clear();
+        }
+        let s0 = (sj - region.j0 + 1) * stride + (si - region.i0 + 1);
+        self.dist[s0] = 0;
+        self.buckets[0].push(s0 as u32);
+        self.search = Search { d: 0, pending: 1, remaining: remaining + remaining_outside, remaining_outside, finished: false };
+    }
+
+    /// Runs the search to its end (see [`Planner::plan`]).
+    pub fn finish(&mut self) {
+        self.advance(Until::Over);
+    }
+
+    /// Dijkstra over Dial's buckets, from where the search stands until `until` or its
+    /// end. Pausing happens only between pops, so the pops are the same in the same order
+    /// however often the search pauses.
+    fn advance(&mut self, until: Until) {
+        let Planner { cls, dist, buckets, stride, search, .. } = self;
+        let stride = *stride;
+        let Search { mut d, mut pending, mut remaining, remaining_outside, mut finished } = *search;
+        // Relaxes the move from the cell being expanded (at distance `d`) to `k` at step
+        // cost `w`: obstacles (and the border) are impassable, the inflated margin costs
+        // extra.
+        macro_rules! relax {
+            ($k:expr, $w:expr) => {{
+                let k: usize = $k;
+                let c = cls[k] & CLASS;
+                if c != OBSTACLE {
+                    let nd = d + $w + if c != FREE { INFLATED_PENALTY } else { 0 };
+                    if nd < dist[k] {
+                        dist[k] = nd;
+                        buckets[nd as usize % BUCKETS].push(k as u32);
+                        pending += 1;
+                    }
+                }
+            }};
+        }
+        'search: while !finished && pending > 0 {
+            if let Until::Past(bound) = until {
+                if d > bound {
+                    break;
+                }
+            }
+            let slot = d as usize % BUCKETS;
+            while let Some(c) = buckets[slot].pop() {
+                pending -= 1;
+                let c = c as usize;
+                if dist[c] != d {
+                    continue;
+                }
+                cls[c] |= SETTLED_BIT;
+                let flags = cls[c];
+                if remaining > remaining_outside && flags & TARGET_BIT != 0 {
+                    remaining -= 1;
+                    if remaining == 0 {
+                        finished = true;
+                        break 'search;
+                    }
+                }
+                // The moves in a fixed order (it decides which of equal-distance cells is
+                // expanded first); a diagonal move may not cut an obstacle's corner.
+                let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
+                let blocked = |k: usize| cls[k] & CLASS == OBSTACLE;
+                let (be, bw, bs, bn) = (blocked(e), blocked(w), blocked(s), blocked(no));
+                relax!(e, STRAIGHT);
+                relax!(w, STRAIGHT);
+                relax!(s, STRAIGHT);
+                relax!(no, STRAIGHT);
+                if !(be || bs) {
+                    relax!(s + 1, DIAGONAL);
+                }
+                if !(be || bn) {
+                    relax!(no + 1, DIAGONAL);
+                }
+                if !(bw || bs) {
+                    relax!(s - 1, DIAGONAL);
+                }
+                if !(bw || bn) {
+                    relax!(no - 1, DIAGONAL);
+                }
+                if flags & QUERY_BIT != 0 && matches!(until, Until::Query) {
+                    break 'search;
+                }
+            }
+            d += 1;
+        }
+        *search = Search { d, pending, remaining, remaining_outside, finished };
+    }
+
+    /// Advances the search until local cell `l` has the cost the finished search gives it:
+    /// a target until it is settled, any other cell until the search is over.
+    fn resolve(&mut self, l: usize) {
+        if self.cls[l] & SETTLED_BIT != 0 || self.search.over() {
+            return;
+        }
+        if self.cls[l] & TARGET_BIT != 0 {
+            self.cls[l] |= QUERY_BIT;
+            self.advance(Until::Query);
+            self.cls[l] &= !QUERY_BIT;
+        } else {
+            self.advance(Until::Over);
+        }
+    }
+
+    /// Planned cost to a cell, in metres-equivalent (cost units / 5 × cell size).
+    pub fn cost_m(&mut self, idx: usize, cell_m: f64) -> Option<f64> {
+        let l = self.local(idx)?;
+        self.resolve(l);
+        (self.dist[l] != UNREACHED).then(|| self.dist[l] as f64 / STRAIGHT as f64 * cell_m)
+    }
+
+    /// The reachable cell of `cells` with the least planned cost (ties → lower map index),
+    /// or None when none is reachable: what ranking every cell by [`Planner::cost_m`]
+    /// gives, found by searching only until the nearest of them is settled (and every
+    /// cell at its distance, for the tie).
+    pub fn nearest(&mut self, cells: &[u32]) -> Option<u32> {
+        if cells.is_empty() {
+            return None;
+        }
+        let mut all_targets = true;
+        for &c in cells {
+            match self.local(c as usize) {
+                Some(l) if self.cls[l] & TARGET_BIT != 0 => {}
+                _ => all_targets = false,
+            }
+        }
+        if !all_targets {
+            // Only targets are settled early; rank the finished search's costs instead.
+            self.finish();
+            let key = |p: &Planner, c: u32| p.local(c as usize).map(|l| p.dist[l]).filter(|&d| d != UNREACHED);
+            return cells.iter().copied().filter_map(|c| key(self, c).map(|d| (d, c))).min().map(|(_, c)| c);
+        }
+        let least_settled = |p: &Planner| {
+            cells.iter().filter_map(|&c| p.local(c as usize)).filter(|&l| p.cls[l] & SETTLED_BIT != 0).map(|l| p.dist[l]).min()
+        };
+        let mut bound = least_settled(self);
+        if bound.is_none() {
+            self.mark(cells, true);
+            self.advance(Until::Query);
+            self.mark(cells, false);
+            bound = least_settled(self);
+        }
+        // Unsettled cells cost at least the distance the search stands at, so every cell
+        // at the least settled cost is settled once the search is past it.
+        let bound = bound?;
+        self.advance(Until::Past(bound));
+        cells
+            .iter()
+            .copied()
+            .filter(|&c| self.local(c as usize).is_some_and(|l| self.cls[l] & SETTLED_BIT != 0 && self.dist[l] == bound))
+            .min()
+    }
+
+    fn mark(&mut self, cells: &[u32], on: bool) {
+        for &c in cells {
+            if let Some(l) = self.local(c as usize) {
+                if on {
+                    self.cls[l] |= QUERY_BIT;
+                } else {
+                    self.cls[l] &= !QUERY_BIT;
+                }
+            }
+        }
+    }
+
+    /// The path from the start to `goal` (start first), by steepest descent of the
+    /// distance field; empty when unreachable.
+    pub fn path_to(&mut self, goal: usize) -> &[u32] {
+        self.path.clear();
+        let Some(mut c) = self.local(goal) else {
+            return &self.path;
+        };
+        self.resolve(c);
+        if self.dist[c] == UNREACHED {
+            return &self.path;
+        }
+        self.path.push(self.global(c) as u32);
+        let stride = self.stride;
+        while self.dist[c] > 0 {
+            // Neighbours in row-major order, so ties go to the lower map index, as the
+            // local grid keeps the map's order.
+            let mut best = c;
+            for k in [c - stride - 1, c - stride, c - stride + 1, c - 1, c + 1, c + stride - 1, c + stride, c + stride + 1] {
+                if (self.dist[k], k) < (self.dist[best], best) {
+                    best = k;
+                }
+            }
+            if best == c {
+                break;
+            }
+            c = best;
+            self.path.push(self.global(c) as u32);
+        }
+        self.path.reverse();
+        &self.path
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::grid::{ChangeLog, MapGeometry};
+    use crate::core::obstacle_map::ObstacleConfig;
+    use proptest::prelude::*;
+
+    fn map(obstacles: &[(usize, usize)]) -> ObstacleMap {
+        let geo = MapGeometry { size: 48, cell_m: 0.05 };
+        let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+        let mut log = ChangeLog::default();
+        m.mark_free_disc(0.0, 0.0, 0.8, &mut log);
+        for &(i, j) in obstacles {
+            m.add_obstacle(j * geo.size + i, &mut log);
+        }
+        m
+    }
+
+    proptest! {
+        // A lazily advanced search answers every question as the search run to its end
+        // does: costs of targets and of other cells, the nearest of a group, paths.
+        #[test]
+        fn lazy_answers_equal_finished_ones(
+            obstacles in proptest::collection::vec((8usize..40, 8usize..40), 0..120),
+            targets in proptest::collection::vec((6usize..42, 6usize..42), 1..12),
+            groups in proptest::collection::vec(proptest::collection::vec(0usize..12, 1..5), 1..4),
+            probe in (0usize..48, 0usize..48),
+        ) {
+            let m = map(&obstacles);
+            let n = m.geo.size;
+            let start = m.geo.cell(0.0, 0.0).unwrap();
+            let targets: Vec<u32> = targets.iter().map(|&(i, j)| (j * n + i) as u32).collect();
+            let mut eager = Planner::new(m.geo.cells());
+            eager.plan(&m, start, 3, &targets);
+            eager.finish();
+            let mut lazy = Planner::new(m.geo.cells());
+            lazy.plan(&m, start, 3, &targets);
+            for g in &groups {
+                let cells: Vec<u32> = g.iter().map(|&k| targets[k % targets.len()]).collect();
+                let want = cells.iter().copied().filter_map(|c| eager.cost_m(c as usize, 1.0).map(|d| (d, c))).min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))).map(|x| x.1);
+                prop_assert_eq!(lazy.nearest(&cells), want);
+                if let Some(c) = want {
+                    prop_assert_eq!(lazy.path_to(c as usize).to_vec(), eager.path_to(c as usize).to_vec());
+                }
+            }
+            for &t in &targets {
+                prop_assert_eq!(lazy.cost_m(t as usize, 0.05), eager.cost_m(t as usize, 0.05));
+            }
+            let p = probe.1 * n + probe.0;
+            prop_assert_eq!(lazy.cost_m(p, 0.05), eager.cost_m(p, 0.05));
+            prop_assert_eq!(lazy.path_to(p).to_vec(), eager.path_to(p).to_vec());
+            // A group with a cell that is not a target is ranked on the finished search.
+            let mixed = [targets[0], p as u32];
+            let want = mixed.iter().copied().filter_map(|c| eager.cost_m(c as usize, 1.0).map(|d| (d, c))).min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))).map(|x| x.1);
+            let mut fresh = Planner::new(m.geo.cells());
+            fresh.plan(&m, start, 3, &targets);
+            prop_assert_eq!(fresh.nearest(&mixed), want);
+        }
+    }
+
+    #[test]
+    fn a_question_about_one_target_stops_the_search_early() {
+        let m = map(&[]);
+        let n = m.geo.size;
+        let start = m.geo.cell(0.0, 0.0).unwrap();
+        let near = start + 2;
+        let far = start + 14 * n;
+        let mut p = Planner::new(m.geo.cells());
+        p.plan(&m, start, 3, &[near as u32, far as u32]);
+        assert_eq!(p.nearest(&[]), None);
+        assert_eq!(p.search.d, 0, "an empty question searches nothing");
+        assert_eq!(p.nearest(&[near as u32]), Some(near as u32));
+        assert!(!p.search.over(), "the far target is not settled yet");
+        assert_eq!(p.cls[p.local(far).unwrap()] & SETTLED_BIT, 0);
+        assert!(p.cost_m(far, 0.05).is_some());
+        assert!(p.search.over(), "the last target ends the search");
+    }
+}
