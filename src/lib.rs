@@ -1,18 +1,24 @@
-//! histnav — zero-shot Object-Goal Navigation with a history-augmented VLM, built as a
-//! deterministic record/replay research framework.
+//! histnav — zero-shot Object-Goal Navigation with a history-augmented VLM (Habibpour &
+//! Afghah, *History-Augmented Vision-Language Models for Frontier-Based Zero-Shot Object
+//! Navigation*), built as a deterministic record/replay research framework.
 //!
-//! The crate is laid out after the paper (`../shared/paper/`) and DESIGN.md:
+//! The roles, and how they call each other (docs/ARCHITECTURE.md has the layer table,
+//! enforced by `tests/layers.rs`):
 //!
-//! - [`core`] — the agent, pure: obstacle map, frontiers, value map (Eq. 1–3), action
-//!   history and the oscillation fallback, goal approach, navigator, and the phase
-//!   machine that ties them together. No I/O, no clocks, no threads, no platform libm.
-//! - [`oracle`] — the boundary every nondeterministic answer crosses: the environment,
-//!   the VLM, the detector and the segmenter, as traits, with their simulated
-//!   implementations and the VLM reply parser.
-//! - [`sim`] — the builtin, **simulated** procedural house world (RGB-D + semantics).
-//! - [`eval`] — episode sets, ObjectNav metrics, the episode runner and result tables.
-//! - [`trace`] — MCAP recording, bit-exact replay and divergence reports.
-//! - [`viz`] — top-down pictures of houses and episodes.
+//! - [`run`] drives episodes. [`run::drive()`] steps a [`core::Agent`] against any
+//!   [`oracle::env::Env`] and an [`oracle::Oracles`] bundle; recording, replay and fill
+//!   are the same drive with other [`oracle::layer::Layer`]s around the oracles and
+//!   another env ([`run::record`], [`run::replay`]); [`run::set`] runs a set in parallel.
+//! - [`core`] is the agent, pure: each [`core::Agent::step`] takes one observation and
+//!   asks the oracles it is lent, in the paper's stages (maps, VLM direction scores onto
+//!   the value map, detection and verification, planning, exploration with the history
+//!   fallback or the approach), and returns a [`core::StepRecord`] with its hash link.
+//! - [`oracle`] is the boundary every nondeterministic answer crosses: the traits, the
+//!   request keys and divergences, the layer middleware, the live HTTP VLM and ONNX
+//!   models. [`sim`] is the builtin **simulated** world and the **simulated** oracles.
+//! - [`trace`] is the MCAP format (writer, reader by tier, inspect, diff); [`eval`] holds
+//!   the data a run is configured with and produces (episode sets, results, metrics,
+//!   tables); [`viz`] draws houses and episodes. [`task`] and [`math`] lie below all.
 //!
 //! Everything a test needs is reachable from here; the binary is a thin clap front end.
 

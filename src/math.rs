@@ -1,7 +1,7 @@
 //! Portable math for everything whose bits reach a decision, a trace or a hash.
 //!
-//! DESIGN.md §2: transcendental functions go through the pure-Rust `libm` crate, never
-//! through the platform libm (whose last bits differ between libc versions). `sqrt`,
+//! docs/ARCHITECTURE.md, "Determinism": transcendental functions go through the
+//! pure-Rust `libm` crate, never through the platform libm (whose last bits differ between libc versions). `sqrt`,
 //! `+ − × ÷` are IEEE-exact and used directly. No `mul_add`.
 
 use serde::{Deserialize, Serialize};

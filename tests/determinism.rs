@@ -1,4 +1,4 @@
-//! Determinism as a tested property (DESIGN.md §2): the same episode twice gives the same
+//! Determinism as a tested property (docs/ARCHITECTURE.md, "Determinism"): the same episode twice gives the same
 //! per-step hash chain; a set gives the same results whatever the thread count.
 
 use histnav::core::agent::Policy;

@@ -108,7 +108,7 @@ impl CellRect {
 }
 
 /// Everything the maps changed during one step, in a canonical byte form, for the state
-/// hash (DESIGN.md §2). Hashing the change rather than the whole map keeps the hash chain
+/// hash (docs/ARCHITECTURE.md, "Determinism"). Hashing the change rather than the whole map keeps the hash chain
 /// O(cells touched) per step; by induction over the chain each link still commits to the
 /// complete map state, since every map starts empty.
 #[derive(Debug, Default, Clone)]

@@ -1,6 +1,7 @@
-//! The agent core, pure (DESIGN.md §1–2): no I/O, no clocks, no threads, no OS
-//! randomness, no hash-ordered containers, transcendental math through `libm` only.
-//! One paper concept per module.
+//! The agent core, pure (docs/ARCHITECTURE.md, "The call model" and "Determinism"): no
+//! I/O, no clocks, no threads, no OS randomness, no hash-ordered containers,
+//! transcendental math through `libm` only (`tests/layers.rs` checks the names). One
+//! paper concept per module.
 
 pub mod agent;
 pub mod approach;

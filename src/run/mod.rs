@@ -2,7 +2,7 @@
 //! oracles — live, recorded into a trace, replayed from one, or filled.
 //!
 //! Roles, and how they call each other:
-//! - [`drive::drive`] runs one episode: it steps the [`crate::core::Agent`] against any
+//! - [`drive::drive()`] runs one episode: it steps the [`crate::core::Agent`] against any
 //!   [`crate::oracle::env::Env`] and an [`crate::oracle::Oracles`] bundle, behind the
 //!   episode's memo layer, until the agent stops or the step limit.
 //! - [`oracles::OracleSet`] builds the oracles a [`RunConfig`] names (simulated, HTTP,

@@ -1,11 +1,13 @@
 //! MCAP traces: content-addressed recording, bit-exact replay, divergence reports.
 //!
 //! One MCAP file per episode (see `docs/trace-format.md` for the channels and schemas).
-//! Recording wraps live implementations of the oracle traits ([`record`]); replay
-//! implements the same traits by looking answers up in a trace ([`replay`]). Requests are
-//! matched by their key ([`key`]): the sha256 of the canonical encoding of everything that
-//! determines an answer. A request the trace does not hold, an action the trace did not
-//! execute, or a per-step state hash that differs stops the episode with a [`Divergence`].
+//! This layer owns the format only: [`writer`] writes a trace, [`reader`] reads one back
+//! (tier by tier), [`inspect`] reports on and diffs traces. Recording and replay are
+//! layers of the run ([`crate::run::record`], [`crate::run::replay`]); requests are matched
+//! by their key ([`crate::oracle::key`]): the sha256 of the canonical encoding of
+//! everything that determines an answer. A request the trace does not hold, an action the
+//! trace did not execute, or a per-step state hash that differs stops the episode with a
+//! [`Divergence`].
 //!
 //! Record modes, as users of VCR-style recorders expect:
 //! - `record` (`run --record DIR`): call live, write everything;
@@ -16,7 +18,6 @@
 pub mod chunks;
 pub mod inspect;
 pub mod reader;
-
 pub mod schema;
 pub mod writer;
 

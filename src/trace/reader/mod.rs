@@ -25,9 +25,9 @@
 //! one whatever the thread count.
 
 //!
-//! Tiers, one file each, each calling the one before: [`layout`] walks the file's
-//! top-level records; [`decode`] unpacks and decodes one chunk; [`assemble`] takes the
-//! chunks in order into a [`Trace`]; [`cursor`] reads frames back from the file on demand.
+//! Tiers, one file each, each calling the one before: `layout` walks the file's top-level
+//! records; `decode` unpacks and decodes one chunk; `assemble` takes the chunks in order
+//! into a [`Trace`]; `cursor` ([`FrameCursor`]) reads frames back from the file on demand.
 
 mod assemble;
 mod cursor;
