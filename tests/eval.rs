@@ -1,16 +1,12 @@
 //! Sharded evaluation and comparison tables.
 
-use std::process::Command;
+mod common;
 
-fn run(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_histnav")).args(args).output().unwrap()
-}
+use common::run;
 
 #[test]
 fn shards_merged_equal_the_unsharded_run() {
-    let d = std::env::temp_dir().join(format!("histnav-eval-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
+    let d = common::tmp("eval", "shards");
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
     let base = ["run", "--episodes", "builtin:5@3", "--policy", "fbe", "--resolution", "64x48", "--map-size", "400"];
     assert!(run(&[&base[..], &["--out", &p("all.json")]].concat()).status.success());

@@ -6,59 +6,13 @@ use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest, VlmTask};
 use histnav::task::Category;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+mod common;
+
+use common::server::Server;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
 
 const KEY: &str = "sk-loopback-test-key-7781";
-
-/// A loopback server answering each request with `reply(n, body)` → (status, body, delay).
-struct Server {
-    url: String,
-    hits: Arc<AtomicUsize>,
-    bodies: Arc<Mutex<Vec<(String, Option<String>)>>>,
-    server: Arc<tiny_http::Server>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Server {
-    fn start(reply: impl Fn(usize, &str) -> (u16, String, u64) + Send + 'static) -> Server {
-        let server = Arc::new(tiny_http::Server::http("127.0.0.1:0").unwrap());
-        let port = server.server_addr().to_ip().unwrap().port();
-        let hits = Arc::new(AtomicUsize::new(0));
-        let bodies = Arc::new(Mutex::new(Vec::new()));
-        let (s, h, b) = (server.clone(), hits.clone(), bodies.clone());
-        let thread = std::thread::spawn(move || {
-            // Bounded: the test server stops by itself after 2000 requests or when unblocked.
-            for _ in 0..2000 {
-                let Ok(mut req) = s.recv() else { break };
-                let n = h.fetch_add(1, Ordering::SeqCst);
-                let mut body = String::new();
-                let _ = req.as_reader().read_to_string(&mut body);
-                let auth = req.headers().iter().find(|x| x.field.equiv("Authorization")).map(|x| x.value.to_string());
-                b.lock().unwrap().push((body.clone(), auth));
-                let (status, text, delay) = reply(n, &body);
-                if delay > 0 {
-                    std::thread::sleep(Duration::from_millis(delay));
-                }
-                let resp = tiny_http::Response::from_string(text)
-                    .with_status_code(status)
-                    .with_header("Content-Type: application/json".parse::<tiny_http::Header>().unwrap());
-                let _ = req.respond(resp);
-            }
-        });
-        Server { url: format!("http://127.0.0.1:{port}/v1"), hits, bodies, server, thread: Some(thread) }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        self.server.unblock();
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
 
 fn ok(content: &str) -> String {
     serde_json::json!({"id": "x", "choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}).to_string()
@@ -174,12 +128,11 @@ fn invalid_json_empty_choices_and_401_fail_clearly_without_the_key() {
 
 #[test]
 fn a_run_recorded_against_the_server_replays_offline() {
-    let dir = std::env::temp_dir().join(format!("histnav-http-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::tmp("http", "offline");
     let traces = dir.join("traces");
     let s = Server::start(llava_like);
     let out = dir.join("run.json");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+    let o = common::bin()
         .args(["run", "--episodes", "builtin:2@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "60"])
         .args(["--vlm", &s.url, "--vlm-model", "test-llava", "--record", traces.to_str().unwrap(), "--out", out.to_str().unwrap()])
         .env("HISTNAV_API_KEY", KEY)
@@ -193,15 +146,14 @@ fn a_run_recorded_against_the_server_replays_offline() {
         assert!(!bytes.windows(KEY.len()).any(|w| w == KEY.as_bytes()), "the API key is in a trace");
     }
     // Offline: the server is gone.
-    let o =
-        std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", traces.to_str().unwrap(), "--json"]).output().unwrap();
+    let o = common::bin().args(["replay", traces.to_str().unwrap(), "--json"]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rec: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(rep["summary"], rec["summary"]);
     // inspect shows the live model and real latencies.
     let f = std::fs::read_dir(&traces).unwrap().next().unwrap().unwrap().path();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["inspect", f.to_str().unwrap()]).output().unwrap();
+    let o = common::bin().args(["inspect", f.to_str().unwrap()]).output().unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("test-llava") && text.contains("latency     vlm"), "{text}");
 
@@ -214,7 +166,7 @@ fn a_run_recorded_against_the_server_replays_offline() {
     let verify = std::fs::read_to_string(root.join("verify.txt")).unwrap();
     std::fs::write(prompts.join("verify.txt"), verify.replace("really", "truly")).unwrap();
     let fill = |url: Option<&str>, out: &std::path::Path| {
-        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"));
+        let mut c = common::bin();
         c.args(["replay", traces.to_str().unwrap(), "--mode", "fill", "--prompts", prompts.to_str().unwrap()]);
         c.args(["--out", out.to_str().unwrap(), "--vlm-connect-timeout-s", "1", "--vlm-retries", "0"]);
         if let Some(u) = url {
@@ -234,28 +186,22 @@ fn a_run_recorded_against_the_server_replays_offline() {
     let verifies = s.bodies.lock().unwrap().iter().filter(|(b, _)| b.contains("truly")).count();
     assert!(hits > 0 && verifies == hits, "fill sent {hits} requests, {verifies} of them verifications: only misses may go live");
     drop(s);
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
-        .args(["replay", filled.to_str().unwrap(), "--prompts", prompts.to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
+    let o = common::bin().args(["replay", filled.to_str().unwrap(), "--prompts", prompts.to_str().unwrap(), "--json"]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "the filled traces replay offline: {}", String::from_utf8_lossy(&o.stdout));
     // --vlm belongs to fill mode only.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
-        .args(["replay", traces.to_str().unwrap(), "--vlm", "http://127.0.0.1:9/v1", "--vlm-model", "m"])
-        .output()
-        .unwrap();
+    let o =
+        common::bin().args(["replay", traces.to_str().unwrap(), "--vlm", "http://127.0.0.1:9/v1", "--vlm-model", "m"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
 
 #[test]
 fn vlm_failures_stop_the_episode_or_are_skipped() {
-    let dir = std::env::temp_dir().join(format!("histnav-http-fail-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::tmp("http", "fail");
     // Every request from the 15th on fails: by default the episode stops with the endpoint
     // and the cause, and the trace keeps every completed step (marked incomplete).
     let s = Server::start(|n, _| if n >= 14 { (503, "down for maintenance".into(), 0) } else { (200, ok("- Go forward: 0.6"), 0) });
     let stop = dir.join("stop");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+    let o = common::bin()
         .args([
             "run",
             "--episodes",
@@ -286,7 +232,7 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
     // reproduces the run exactly.
     let s = Server::start(|n, _| if n % 3 == 2 { (500, "flaky".into(), 0) } else { (200, ok("- Go forward: 0.6\n- Turn left: 0.2"), 0) });
     let skip = dir.join("skip");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+    let o = common::bin()
         .args(["run", "--episodes", "builtin:1@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "60"])
         .args([
             "--vlm",
@@ -308,15 +254,13 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
     let t = histnav::run::read_trace(&f).unwrap();
     assert!(t.is_complete());
     assert!(t.oracles.iter().any(|m| m.oracle.as_str() == "vlm" && m.error.as_deref().is_some_and(|e| e.contains("500"))));
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav")).args(["replay", skip.to_str().unwrap()]).output().unwrap();
+    let o = common::bin().args(["replay", skip.to_str().unwrap()]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
 }
 
 #[test]
 fn vlm_concurrency_does_not_change_results() {
-    let dir = std::env::temp_dir().join(format!("histnav-http-conc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::tmp("http", "concurrency");
     // Replies depend on the request only (its length), never on arrival order.
     let s = Server::start(|_, body| {
         let f = (body.len() % 7) as f64 / 10.0 + 0.2;
@@ -325,7 +269,7 @@ fn vlm_concurrency_does_not_change_results() {
     let mut outs = Vec::new();
     for conc in ["1", "3"] {
         let out = dir.join(format!("c{conc}.json"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_histnav"))
+        let o = common::bin()
             .args([
                 "run",
                 "--episodes",

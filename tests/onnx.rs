@@ -5,6 +5,8 @@
 //! ONNX Runtime comes from the `onnxruntime` wheel (`ORT_DYLIB_PATH`). Without it the test
 //! says so and skips — unless `HISTNAV_REQUIRE_ORT=1` (set by `.ci/run`), where it fails.
 
+mod common;
+
 use histnav::oracle::detector::Detector;
 use histnav::oracle::env::Frame;
 use histnav::oracle::onnx::segmenter::{PIXEL_MEAN, PIXEL_STD};
@@ -14,7 +16,6 @@ use histnav::oracle::segmenter::Segmenter;
 use histnav::task::action::Action;
 use histnav::task::Category;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 fn model(name: &str) -> PathBuf {
@@ -154,9 +155,7 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
     if !runtime_available() {
         return;
     }
-    let d = std::env::temp_dir().join(format!("histnav-onnx-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
+    let d = common::tmp("onnx", "episode");
     let m = |n: &str| model(n).display().to_string();
     let record = d.join("rec");
     // Two episodes: the first of builtin:30@3 and its first sofa episode, where the test
@@ -166,7 +165,7 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
     set.episodes = vec![set.episodes[0].clone(), sofa];
     let episodes = d.join("episodes.json");
     std::fs::write(&episodes, serde_json::to_string(&set).unwrap()).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_histnav"))
+    let o = common::bin()
         .args(["run", "--episodes", episodes.to_str().unwrap(), "--resolution", "64x48", "--map-size", "300", "--max-steps", "60"])
         .args(["--threads", "2"])
         .args(["--detector", &format!("onnx:{}", m("yolo_test.onnx"))])
@@ -178,7 +177,7 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let run: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("run.json")).unwrap()).unwrap();
     // The trace holds policy answers (the learned navigator really drove the agent).
-    let inspect = Command::new(env!("CARGO_BIN_EXE_histnav")).args(["inspect", "--json"]).arg(&record).output().unwrap();
+    let inspect = common::bin().args(["inspect", "--json"]).arg(&record).output().unwrap();
     let text = String::from_utf8_lossy(&inspect.stdout);
     for oracle in ["\"pointnav\"", "\"segmenter\"", "onnx-detector/", "onnx-mobile-sam/", "onnx-pointnav/"] {
         assert!(
@@ -187,15 +186,12 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
         );
     }
     // A file that is not the model the flag names is a usage error before any episode.
-    let o = Command::new(env!("CARGO_BIN_EXE_histnav"))
-        .args(["run", "--episodes", "builtin:1@1", "--pointnav", &format!("onnx:{}", m("yolo_test.onnx"))])
-        .output()
-        .unwrap();
+    let o =
+        common::bin().args(["run", "--episodes", "builtin:1@1", "--pointnav", &format!("onnx:{}", m("yolo_test.onnx"))]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no tensor input `depth`"), "{}", String::from_utf8_lossy(&o.stderr));
     // Replay with no ONNX Runtime anywhere: every answer comes from the traces.
-    let o =
-        Command::new(env!("CARGO_BIN_EXE_histnav")).env_remove("ORT_DYLIB_PATH").args(["replay", "--json"]).arg(&record).output().unwrap();
+    let o = common::bin().env_remove("ORT_DYLIB_PATH").args(["replay", "--json"]).arg(&record).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(rep["summary"], run["summary"]);

@@ -1,20 +1,17 @@
 //! Record/replay end to end: bit-exact replay, deterministic recordings, divergence
 //! reports, damaged traces, and secrets.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_histnav"))
-}
+use common::{bin, json};
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("histnav-trace-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::tmp("trace", name)
 }
 
+/// The binary with an API key in its environment (a recording must never keep it).
 fn run(args: &[&str]) -> Output {
     bin().args(args).env("HISTNAV_API_KEY", "sk-histnav-test-secret-42").output().unwrap()
 }
@@ -35,10 +32,6 @@ fn record(dir: &Path, out: &Path) -> Output {
         "--out",
         out.to_str().unwrap(),
     ])
-}
-
-fn json(o: &Output) -> serde_json::Value {
-    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&o.stdout)))
 }
 
 #[test]

@@ -205,8 +205,9 @@ fn qi(v: f64, cell: f64) -> i64 {
     }
 }
 
+/// Eight inputs, one per quantity of the shading model (scene, surface, hit point, ray
+/// direction, range): bundling them would only name them twice.
 #[allow(clippy::too_many_arguments)]
-
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
     let atten = 1.0 / (1.0 + 0.05 * r);
     let (sem, base, light, tex) = match surf {
