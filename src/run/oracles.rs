@@ -8,14 +8,15 @@ use crate::oracle::pointnav::PointNavPolicy;
 use crate::oracle::segmenter::Segmenter;
 use crate::oracle::vlm::http::{HttpVlm, InFlight};
 use crate::oracle::vlm::Vlm;
-use crate::oracle::{OracleError, Oracles};
+use crate::oracle::{OracleError, OracleKind, Oracles};
 use crate::run::RunError;
 use crate::sim::oracles::{SimDetectorConfig, SimVlmConfig, SimulatedDetector, SimulatedSegmenter, SimulatedVlm};
 use std::path::Path;
 use std::sync::Arc;
 
 /// The seed of one seeded component of an episode, derived from the run seed and the
-/// episode id (never from execution order).
+/// episode id (never from execution order). The simulated oracles' labels are their
+/// [`OracleKind`] names; changing a label changes every recording.
 pub fn component_seed(cfg: &RunConfig, episode_id: &str, label: &str) -> u64 {
     use rand::RngCore;
     crate::math::derived_rng(cfg.seed, &format!("{episode_id}/{label}")).next_u64()
@@ -40,18 +41,18 @@ impl OracleSet {
         let seed = |label: &str| component_seed(cfg, episode_id, label);
         let fail = |e: OracleError| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } };
         let vlm: Box<dyn Vlm> = match &cfg.vlm {
-            VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed("vlm"), ..*vcfg })),
+            VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed(OracleKind::Vlm.as_str()), ..*vcfg })),
             VlmSpec::Http(h) => {
                 let key = std::env::var(crate::oracle::vlm::http::API_KEY_ENV).ok().filter(|k| !k.is_empty());
                 Box::new(HttpVlm::new(h.clone(), key, seed("vlm-retry"), in_flight()).map_err(|e| fail(e.into()))?)
             }
         };
         let detector: Box<dyn Detector> = match &cfg.detector_model {
-            None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed("detector"), ..cfg.detector } }),
+            None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed(OracleKind::Detector.as_str()), ..cfg.detector } }),
             Some(path) => Box::new(crate::oracle::onnx::OnnxDetector::load(Path::new(path)).map_err(fail)?),
         };
         let segmenter: Box<dyn Segmenter> = match &cfg.segmenter_model {
-            None => Box::new(SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed("segmenter") }),
+            None => Box::new(SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed(OracleKind::Segmenter.as_str()) }),
             Some([enc, dec]) => Box::new(crate::oracle::onnx::OnnxSegmenter::load(Path::new(enc), Path::new(dec)).map_err(fail)?),
         };
         let pointnav: Option<Box<dyn PointNavPolicy>> = match &cfg.pointnav_model {

@@ -131,8 +131,8 @@ fn seeds(cfg: &RunConfig, spec: &EpisodeSpec) -> BTreeMap<String, u64> {
     let mut s = BTreeMap::new();
     s.insert("run".into(), cfg.seed);
     s.insert("scene".into(), spec.scene_seed);
-    for c in ["vlm", "detector", "segmenter"] {
-        s.insert(c.into(), component_seed(cfg, &spec.id, c));
+    for c in [OracleKind::Vlm, OracleKind::Detector, OracleKind::Segmenter] {
+        s.insert(c.as_str().into(), component_seed(cfg, &spec.id, c.as_str()));
     }
     s
 }
