@@ -117,21 +117,76 @@ fn a_changed_prompt_is_a_divergence_naming_the_prompt() {
     assert_eq!(o.status.code(), Some(1));
     let v = json(&o);
     let d0 = &v["divergences"][0];
-    assert_eq!(d0["kind"], "vlm");
+    assert_eq!(d0["kind"], "prompt");
     assert_eq!(d0["step"], 0);
     let fields: Vec<&str> = d0["differing_fields"].as_array().unwrap().iter().map(|f| f["field"].as_str().unwrap()).collect();
-    assert_eq!(fields, vec!["prompt", "template_sha256"]);
-    // The text report says the same in words.
+    assert_eq!(fields.len(), 1, "{fields:?}");
+    assert!(fields[0].starts_with("prompts/action_scores.txt, line "), "{fields:?}");
+    assert!(d0["differing_fields"][0]["now"].as_str().unwrap().contains("looking for"));
+    // The text report shows the changed line, names the file, and the review the outcome.
     let o = run(&["replay", a.to_str().unwrap(), "--prompts", p.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("field `prompt` differs"));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("field `prompts/action_scores.txt, line") && text.contains("looking for"), "{text}");
+    assert!(text.contains("diverged at step 0 (prompt: prompts/action_scores.txt, line"), "{text}");
+    assert!(text.contains(".full.mcap") && text.contains(" → "), "{text}");
+    // --as-recorded with today's templates: the first request that carries the prompt is
+    // where the replay parts, naming the prompt.
+    let o = run(&["replay", a.to_str().unwrap(), "--prompts", p.to_str().unwrap(), "--as-recorded", "--json"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(json(&o)["divergences"][0]["kind"], "prompt");
+    let t = histnav::run::read_trace(&std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap()).unwrap();
+    let changed = std::sync::Arc::new(histnav::run::prompts::load(&p).unwrap());
+    let vlm = histnav::run::replay::replay_trace(&t, Some(changed)).unwrap().divergence.unwrap();
+    let fields: Vec<&str> = vlm.differing_fields.iter().map(|f| f.field.as_str()).collect();
+    assert_eq!((vlm.kind.to_string().as_str(), fields), ("vlm", vec!["prompt", "template_sha256"]));
     // Fill mode re-records with the new prompt: the new trace then replays cleanly with it.
     let filled = d.join("filled");
     let o = run(&["replay", a.to_str().unwrap(), "--prompts", p.to_str().unwrap(), "--mode", "fill", "--out", filled.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("answered live"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("requests answered by the oracles"), "{}", String::from_utf8_lossy(&o.stdout));
     let o = run(&["replay", filled.to_str().unwrap(), "--prompts", p.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+}
+
+#[test]
+fn a_changed_default_is_a_divergence_naming_the_field_and_the_episode_goes_on() {
+    let d = tmp("default");
+    let a = d.join("t");
+    assert!(record(&a, &d.join("r.json")).status.success());
+    let f = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap();
+    // As if the trace had been recorded when λ defaulted to 0.3 (its recorded options do
+    // not name λ, so today's default, 0.2, applies now).
+    let edited = d.join("edited");
+    std::fs::create_dir_all(&edited).unwrap();
+    let g = edited.join(f.file_name().unwrap());
+    assert!(rewrite_with(&f, &g, |schema, data| {
+        if !schema.starts_with("histnav.EpisodeHeader") {
+            return false;
+        }
+        let mut h: histnav::run::Header = rmp_serde::from_slice(data).unwrap();
+        assert_eq!(h.config.agent.value_map.lambda, 0.2);
+        assert!(h.options.as_ref().is_some_and(|o| o.lambda.is_none()), "{:?}", h.options);
+        h.config.agent.value_map.lambda = 0.3;
+        *data = rmp_serde::to_vec_named(&h).unwrap();
+        true
+    }));
+    let o = run(&["replay", edited.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("config.agent.value_map.lambda: recorded 0.3, now 0.2"), "{text}");
+    // The review says what became of the episode with today's code, and the table keeps it.
+    assert!(text.contains("diverged at step 0 (config: config.agent.value_map.lambda)"), "{text}");
+    assert!(text.contains("1 diverged episodes are in the table with today's outcome"), "{text}");
+    let v = json(&run(&["replay", edited.to_str().unwrap(), "--json"]));
+    assert!(v["episodes"][0]["continued"]["steps"].as_u64().is_some(), "{v}");
+    // The untouched trace reproduces, today and as recorded.
+    for how in [None, Some("--as-recorded")] {
+        let mut args = vec!["replay", a.to_str().unwrap()];
+        args.extend(how);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    }
 }
 
 #[test]

@@ -70,9 +70,9 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
-pub fn dispatch(cli: Cli) -> CliResult {
+pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
     match cli.cmd {
-        Command::Run(a) => run::run(a),
+        Command::Run(a) => run::run(a, matches.subcommand_matches("run").unwrap_or(matches)),
         Command::Episodes { spec } => {
             let set = histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
             println!("{}", serde_json::to_string_pretty(&set).map_err(CliError::failure)?);

@@ -4,12 +4,11 @@
 
 use super::{CliError, CliResult};
 use clap::{Args, ValueEnum};
-use histnav::core::prompt::Prompts;
 use histnav::eval::config::VlmSpec;
 use histnav::eval::metrics::summarize;
 use histnav::eval::results::metrics_of;
 use histnav::eval::table::results_table;
-use histnav::run::replay::{fill_trace, replay_trace, results_by_policy, ReplayOutcome};
+use histnav::run::replay::{fill_trace, results_by_policy, review_trace, Basis, ReplayOutcome, Replaying, Review};
 use histnav::run::{read_trace, Trace};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -28,7 +27,7 @@ pub struct ReplayArgs {
     /// Trace files or directories of them (*.mcap).
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
-    /// Print JSON ({"episodes","summary","divergences"}) instead of the table.
+    /// Print JSON ({"episodes","summary","divergences","review"}) instead of the table.
     #[arg(long)]
     pub json: bool,
     #[arg(long, value_enum, default_value_t = Mode::Replay)]
@@ -36,15 +35,31 @@ pub struct ReplayArgs {
     /// Where fill mode writes its new traces.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Replay with these prompt templates instead of the recorded ones.
+    /// Today's prompt templates from DIR (action_scores.txt, verify.txt) instead of the
+    /// binary's (or the directory the trace was recorded with).
     #[arg(long)]
     pub prompts: Option<PathBuf>,
+    /// Replay with the configuration and prompts the trace recorded (auditing an old
+    /// trace), not with today's defaults and prompts.
+    #[arg(long)]
+    pub as_recorded: bool,
+    /// Continue diverged episodes recorded with live oracles against those oracles (a
+    /// live VLM server must be up; the key comes from HISTNAV_API_KEY). Without it, only
+    /// episodes recorded with simulated oracles are continued.
+    #[arg(long)]
+    pub continue_live: bool,
     /// Fill mode: where the VLM answers the requests the trace lacks.
     #[command(flatten)]
     pub server: super::run::VlmServerArgs,
     /// Worker threads (episodes replay in parallel; output does not depend on this).
     #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, |n| n.get()))]
     pub threads: usize,
+}
+
+/// Replay's verdict on one file, or why the file could not be replayed.
+enum Done {
+    Reviewed(Box<Review>),
+    Filled { outcome: ReplayOutcome, misses: u32 },
 }
 
 pub fn run(a: ReplayArgs) -> CliResult {
@@ -59,6 +74,11 @@ pub fn run(a: ReplayArgs) -> CliResult {
     if a.mode == Mode::Replay && (a.server.vlm.is_some() || a.server.vlm_model.is_some()) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm and --vlm-model are for --mode fill: replay never calls a live VLM")));
     }
+    let how = match (a.as_recorded, &prompts) {
+        (true, p) => Replaying::AsRecorded(p.clone()),
+        (false, Some(p)) => Replaying::TodayWith(p.clone()),
+        (false, None) => Replaying::Today,
+    };
     // None: each trace's own VLM; Some(spec): this one for every trace.
     let vlm_override = match &a.server.vlm {
         None => None,
@@ -67,61 +87,103 @@ pub fn run(a: ReplayArgs) -> CliResult {
             None => VlmSpec::Simulated(Default::default()),
         }),
     };
+    let prompts_dir = a.prompts.as_ref().map(|d| d.display().to_string());
     let out = a.out.as_deref();
     let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
-    let outcomes = histnav::run::queue::largest_first(&sizes, a.threads, |i| {
+    let done = histnav::run::queue::largest_first(&sizes, a.threads, |i| {
         let f = &files[i];
         let t = read_trace(f).map_err(|e| e.to_string())?;
         match (a.mode, out) {
-            (Mode::Fill, Some(out)) => fill(&t, prompts.clone(), vlm_override.as_ref(), out, f),
-            _ => replay_trace(&t, prompts.clone()).map_err(|e| e.to_string()),
+            (Mode::Fill, Some(out)) => {
+                let (outcome, misses) = fill(&t, &how.basis(&t), vlm_override.as_ref(), prompts_dir.clone(), out, f)?;
+                Ok(Done::Filled { outcome, misses })
+            }
+            _ => review_trace(&t, &how, a.continue_live).map(|r| Done::Reviewed(Box::new(r))).map_err(|e| e.to_string()),
         }
     });
-    let outcomes = outcomes
-        .into_iter()
-        .enumerate()
-        .map(|(i, o)| o.unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display()))));
     let mut unreadable = false;
-    let mut good = Vec::new();
-    for o in outcomes {
-        match o {
-            Ok(o) => good.push(o),
+    let (mut reviews, mut filled) = (Vec::new(), Vec::new());
+    for (i, d) in done.into_iter().enumerate() {
+        match d.unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display()))) {
+            Ok(Done::Reviewed(r)) => reviews.push(*r),
+            Ok(Done::Filled { outcome, misses }) => filled.push((outcome, misses)),
             Err(e) => {
                 eprintln!("error: {e}");
                 unreadable = true;
             }
         }
     }
-    let divergences: Vec<_> = good.iter().filter_map(|o| o.divergence.clone()).collect();
-    let results: Vec<_> = good.iter().filter_map(|o| o.result.clone()).collect();
+    if a.mode == Mode::Fill {
+        return report_fill(&filled, a.json, out.unwrap_or(Path::new(".")), unreadable);
+    }
+    report_review(&reviews, a.json, unreadable)
+}
+
+/// The review: the results table with today's outcomes, a line per episode, the reports.
+fn report_review(reviews: &[Review], json: bool, unreadable: bool) -> CliResult {
+    let outcomes: Vec<ReplayOutcome> = reviews.iter().map(|r| r.outcome.clone()).collect();
+    let divergences: Vec<_> = outcomes.iter().filter_map(|o| o.divergence.clone()).collect();
+    // Today's results: the reproduced ones, and the diverged episodes as continued.
+    let mut today = outcomes.clone();
+    for (o, r) in today.iter_mut().zip(reviews) {
+        if o.result.is_none() {
+            o.result = r.continued.clone();
+        }
+    }
+    let left_out: Vec<&Review> = reviews.iter().filter(|r| r.outcome.result.is_none() && r.continued.is_none()).collect();
+    let continued = reviews.iter().filter(|r| r.continued.is_some()).count();
+    let results: Vec<_> = today.iter().filter_map(|o| o.result.clone()).collect();
     let items: Vec<_> = results.iter().map(|r| (r.target, metrics_of(r))).collect();
     let summary = summarize(&items);
-    if a.json {
-        let episodes: Vec<serde_json::Value> = good
+    let lines: Vec<String> = reviews.iter().map(Review::line).collect();
+    if json {
+        let episodes: Vec<serde_json::Value> = reviews
             .iter()
-            .map(|o| {
+            .map(|rv| {
+                let o = &rv.outcome;
                 let r = o.result.as_ref();
                 serde_json::json!({
-                    "id": o.id, "policy": o.policy, "steps": o.steps, "final_hash": o.final_hash,
+                    "id": o.id, "policy": o.policy, "path": o.path, "steps": o.steps, "final_hash": o.final_hash,
                     "recorded_hash": o.recorded_hash, "reproduced": o.reproduced,
                     "success": r.map(|r| r.success), "spl": r.map(|r| r.spl), "soft_spl": r.map(|r| r.soft_spl),
                     "distance_to_goal": r.map(|r| r.distance_to_goal), "path_length": r.map(|r| r.path_length),
                     "target": r.map(|r| r.target),
+                    "diverged_at": o.divergence.as_ref().map(|d| d.step),
+                    "divergence_kind": o.divergence.as_ref().map(|d| d.kind),
+                    "recorded": rv.recorded.as_ref().map(|r| serde_json::json!({"success": r.success, "steps": r.steps, "spl": r.spl})),
+                    "continued": rv.continued.as_ref().map(|r| serde_json::json!({"success": r.success, "steps": r.steps, "spl": r.spl})),
+                    "not_continued": rv.not_continued,
+                    "basis": rv.basis,
                 })
             })
             .collect();
-        let v = serde_json::json!({"episodes": episodes, "summary": summary, "divergences": divergences});
+        let v = serde_json::json!({"episodes": episodes, "summary": summary, "divergences": divergences, "review": lines});
         println!("{}", serde_json::to_string_pretty(&v).map_err(CliError::failure)?);
     } else {
-        // The same table as `run`, one block per policy.
-        let runs = results_by_policy(&good);
+        // The same table as `run`, one block per policy, with today's outcomes.
+        let runs = results_by_policy(&today);
         if !runs.is_empty() {
             print!("{}", results_table(&runs.iter().collect::<Vec<_>>()));
         }
-        let ok = good.iter().filter(|o| o.reproduced).count();
-        println!("\nreplayed {} traces: {ok} reproduced bit-exactly, {} diverged", good.len(), divergences.len());
-        for d in &divergences {
-            print!("\n{d}");
+        if continued > 0 {
+            println!("({continued} diverged episodes are in the table with today's outcome, continued from their divergence)");
+        }
+        if !left_out.is_empty() {
+            println!("({} diverged episodes are left out of the table: not continued)", left_out.len());
+        }
+        for o in &outcomes {
+            if let Some(d) = &o.divergence {
+                print!("\n[{} {}, {}] {d}", o.id, o.policy, o.path);
+            }
+        }
+        let ok = outcomes.iter().filter(|o| o.reproduced).count();
+        println!("\nreview: {} traces replayed, {ok} reproduced bit-exactly, {} diverged", outcomes.len(), divergences.len());
+        let notes: Vec<String> = reviews.iter().filter_map(|r| r.basis.as_ref().map(|b| format!("{}: {b}", r.outcome.path))).collect();
+        for l in lines.iter().filter(|l| reviews.len() <= 20 || !l.contains(": reproduced")) {
+            println!("  {l}");
+        }
+        for n in notes.iter().filter(|n| !n.ends_with(": as recorded")) {
+            println!("  note: {n}");
         }
     }
     if unreadable {
@@ -130,13 +192,43 @@ pub fn run(a: ReplayArgs) -> CliResult {
     if !divergences.is_empty() {
         return Err(CliError {
             code: 1,
-            error: anyhow::anyhow!("{} of {} episodes diverged from their traces", divergences.len(), good.len()),
+            error: anyhow::anyhow!("{} of {} episodes diverged from their traces", divergences.len(), outcomes.len()),
         });
     }
     Ok(())
 }
 
-fn fill(t: &Trace, prompts: Option<Arc<Prompts>>, vlm: Option<&VlmSpec>, out: &Path, file: &Path) -> Result<ReplayOutcome, String> {
+/// Fill mode's summary: the new traces, and how many requests the oracles answered.
+fn report_fill(filled: &[(ReplayOutcome, u32)], json: bool, out: &Path, unreadable: bool) -> CliResult {
+    let asked: u32 = filled.iter().map(|(_, m)| m).sum();
+    let untouched = filled.iter().filter(|(_, m)| *m == 0).count();
+    if json {
+        let v: Vec<_> = filled
+            .iter()
+            .map(|(o, m)| serde_json::json!({"id": o.id, "policy": o.policy, "path": o.path, "new_answers": m, "steps": o.steps, "final_hash": o.final_hash}))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"filled": v, "new_answers": asked})).map_err(CliError::failure)?);
+    } else {
+        println!(
+            "filled {} traces into {}: {asked} requests answered by the oracles, the rest from the traces ({untouched} traces needed no new answer)",
+            filled.len(),
+            out.display()
+        );
+    }
+    if unreadable {
+        return Err(CliError::usage(anyhow::anyhow!("some traces could not be filled (see above)")));
+    }
+    Ok(())
+}
+
+fn fill(
+    t: &Trace,
+    basis: &Basis,
+    vlm: Option<&VlmSpec>,
+    prompts_dir: Option<String>,
+    out: &Path,
+    file: &Path,
+) -> Result<(ReplayOutcome, u32), String> {
     if !t.header.config.is_builtin() {
         return Err(format!("{}: fill mode needs the live oracles this trace was recorded with ({})", t.path, t.header.config.sim));
     }
@@ -144,7 +236,7 @@ fn fill(t: &Trace, prompts: Option<Arc<Prompts>>, vlm: Option<&VlmSpec>, out: &P
     if dest.exists() && std::fs::canonicalize(&dest).ok() == std::fs::canonicalize(file).ok() {
         return Err(format!("{}: --out would overwrite the trace being filled; give another directory", t.path));
     }
-    let (outcome, misses) = fill_trace(t, prompts, vlm, &dest).map_err(|e| e.to_string())?;
-    eprintln!("{}: {misses} requests answered live, the rest from the trace → {}", t.path, dest.display());
-    Ok(outcome)
+    let (outcome, misses) = fill_trace(t, basis, vlm, prompts_dir, &dest).map_err(|e| e.to_string())?;
+    eprintln!("{}: {misses} requests answered by the oracles, the rest from the trace → {}", t.path, dest.display());
+    Ok((outcome, misses))
 }

@@ -2,16 +2,20 @@
 //! prints the results table, writes results JSON, traces (`--record`) and pictures.
 
 use super::{CliError, CliResult};
-use clap::Args;
-use histnav::core::agent::Policy;
+use clap::parser::ValueSource;
+use clap::{ArgMatches, Args};
+use histnav::core::agent::{AgentConfig, OnVlmError, Policy};
 use histnav::core::prompt::Prompts;
-use histnav::eval::config::{RunConfig, VlmSpec};
+use histnav::eval::config::RunOptions;
 use histnav::eval::episodes::EpisodeSet;
 use histnav::eval::results::{EpisodeResult, RunResults};
 use histnav::eval::table::results_table;
 use histnav::oracle::env::CameraSpec;
+use histnav::oracle::vlm::http::HttpVlmConfig;
+use histnav::oracle::vlm::SamplingParams;
 use histnav::run::set::run_set;
 use histnav::run::{Artifacts, RunError};
+use histnav::sim::oracles::SimVlmConfig;
 use histnav::sim::OdometryNoise;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -29,22 +33,22 @@ pub struct RunArgs {
     #[arg(long, default_value = "full", value_delimiter = ',')]
     pub policy: Vec<Policy>,
     /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
-    #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
-    pub resolution: (u32, u32),
+    #[arg(long, default_value_t = Resolution::default(), value_parser = parse_resolution)]
+    pub resolution: Resolution,
     #[command(flatten)]
     pub server: VlmServerArgs,
     /// Sampling temperature (part of every request key).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = SamplingParams::default().temperature)]
     pub vlm_temperature: f32,
     /// Maximum tokens per reply (part of every request key).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = SamplingParams::default().max_tokens)]
     pub vlm_max_tokens: u32,
     /// When a VLM call fails after its retries: stop the episode (its trace stays valid up
     /// to the last completed step) or skip that query and go on without VLM guidance.
-    #[arg(long, value_enum, default_value_t = OnVlmErrorArg::Stop)]
+    #[arg(long, value_enum, default_value_t = OnVlmErrorArg::from(AgentConfig::default().on_vlm_error))]
     pub on_vlm_error: OnVlmErrorArg,
     /// Fraction of simulated-VLM replies that are malformed.
-    #[arg(long, default_value_t = 0.15)]
+    #[arg(long, default_value_t = SimVlmConfig::default().malformed_rate)]
     pub vlm_malformed_rate: f64,
     /// The detector: `sim` (the simulated detector) or `onnx:PATH` (a YOLO-family COCO export
     /// with input `images` [1,3,S,S] and output `output` [1,N,85]; needs ORT_DYLIB_PATH).
@@ -82,25 +86,25 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Odometry noise: standard deviation per motion, metres (yaw: a tenth of it, radians).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = OdometryNoise::default().xy_m)]
     pub odometry_noise: f64,
     /// Agent map size in cells per side (5 cm cells).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = AgentConfig::default().map.size)]
     pub map_size: usize,
     /// λ of Eq. (1): confidence decay per metre of distance.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = AgentConfig::default().value_map.lambda)]
     pub lambda: f32,
     /// Radius of the go-backward / turn-left / turn-right sectors on the value map, metres.
-    #[arg(long, default_value_t = 2.5)]
+    #[arg(long, default_value_t = AgentConfig::default().value_map.sector_radius_m)]
     pub sector_radius: f64,
     /// Full angular width of those sectors, degrees.
-    #[arg(long, default_value_t = 90.0)]
+    #[arg(long, default_value_t = AgentConfig::default().value_map.sector_width_deg)]
     pub sector_width: f64,
     /// N: how many past actions go into each prompt.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = AgentConfig::default().history_len)]
     pub history_len: usize,
     /// Step limit.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = histnav::task::MAX_STEPS)]
     pub max_steps: u32,
 }
 
@@ -117,22 +121,22 @@ pub struct VlmServerArgs {
     #[arg(long)]
     pub vlm_model: Option<String>,
     /// Total time allowed per VLM request, seconds.
-    #[arg(long, default_value_t = 120.0)]
+    #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_TIMEOUT_MS as f64 / 1000.0)]
     pub vlm_timeout_s: f64,
     /// Time allowed to connect, seconds.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_CONNECT_TIMEOUT_MS as f64 / 1000.0)]
     pub vlm_connect_timeout_s: f64,
     /// Retries after a 429, a 5xx, a timeout or a connection error.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_RETRIES)]
     pub vlm_retries: u32,
     /// Most VLM requests in flight at once, across all episodes.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_CONCURRENCY)]
     pub vlm_concurrency: usize,
 }
 
 impl VlmServerArgs {
     /// The HTTP client configuration, None for `sim`, or a usage error.
-    pub fn http(&self) -> Result<Option<histnav::oracle::vlm::http::HttpVlmConfig>, CliError> {
+    pub fn http(&self) -> Result<Option<HttpVlmConfig>, CliError> {
         let url = self.vlm.as_deref().unwrap_or("sim");
         if url == "sim" {
             return Ok(None);
@@ -151,7 +155,7 @@ impl VlmServerArgs {
                 "--vlm-timeout-s, --vlm-connect-timeout-s and --vlm-concurrency must be positive"
             )));
         }
-        let mut h = histnav::oracle::vlm::http::HttpVlmConfig::new(url, &model);
+        let mut h = HttpVlmConfig::new(url, &model);
         h.timeout_ms = (self.vlm_timeout_s * 1000.0) as u64;
         h.connect_timeout_ms = (self.vlm_connect_timeout_s * 1000.0) as u64;
         h.retries = self.vlm_retries;
@@ -189,21 +193,94 @@ pub enum OnVlmErrorArg {
     Skip,
 }
 
+impl From<OnVlmError> for OnVlmErrorArg {
+    fn from(e: OnVlmError) -> Self {
+        match e {
+            OnVlmError::Stop => OnVlmErrorArg::Stop,
+            OnVlmError::Skip => OnVlmErrorArg::Skip,
+        }
+    }
+}
+
+impl From<OnVlmErrorArg> for OnVlmError {
+    fn from(e: OnVlmErrorArg) -> Self {
+        match e {
+            OnVlmErrorArg::Stop => OnVlmError::Stop,
+            OnVlmErrorArg::Skip => OnVlmError::Skip,
+        }
+    }
+}
+
+/// A camera resolution, `WxH`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub struct Resolution(pub u32, pub u32);
+
+impl Default for Resolution {
+    /// The library's camera (Habitat's HM3D sensor).
+    fn default() -> Self {
+        let c = CameraSpec::default();
+        Resolution(c.width, c.height)
+    }
+}
+
+impl std::fmt::Display for Resolution {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.0, self.1)
+    }
+}
+
 fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
+pub fn parse_resolution(s: &str) -> Result<Resolution, String> {
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}` is not WxH (e.g. 640x480)"))?;
     let w: u32 = w.trim().parse().map_err(|_| format!("`{s}`: width is not a number"))?;
     let h: u32 = h.trim().parse().map_err(|_| format!("`{s}`: height is not a number"))?;
     if !(16..=4096).contains(&w) || !(12..=4096).contains(&h) {
         return Err(format!("`{s}`: width must be 16–4096 and height 12–4096 pixels"));
     }
-    Ok((w, h))
+    Ok(Resolution(w, h))
 }
 
-pub fn run(a: RunArgs) -> CliResult {
+/// The options given on the command line (not left at their defaults), as the library
+/// records them: a replay rebuilds the configuration from these over today's defaults.
+fn explicit_options(a: &RunArgs, m: &ArgMatches, http: Option<HttpVlmConfig>, models: Models) -> RunOptions {
+    options_where(a, |id| matches!(m.value_source(id), Some(ValueSource::CommandLine | ValueSource::EnvVariable)), http, models)
+}
+
+/// The options `pick` names, with their values in `a`.
+fn options_where(a: &RunArgs, pick: impl Fn(&str) -> bool, http: Option<HttpVlmConfig>, models: Models) -> RunOptions {
+    RunOptions {
+        resolution: pick("resolution").then_some([a.resolution.0, a.resolution.1]),
+        seed: pick("seed").then_some(a.seed),
+        max_steps: pick("max_steps").then_some(a.max_steps),
+        map_size: pick("map_size").then_some(a.map_size),
+        lambda: pick("lambda").then_some(a.lambda),
+        sector_radius: pick("sector_radius").then_some(a.sector_radius),
+        sector_width: pick("sector_width").then_some(a.sector_width),
+        history_len: pick("history_len").then_some(a.history_len),
+        odometry_noise: pick("odometry_noise").then_some(a.odometry_noise),
+        vlm_temperature: pick("vlm_temperature").then_some(a.vlm_temperature),
+        vlm_max_tokens: pick("vlm_max_tokens").then_some(a.vlm_max_tokens),
+        vlm_malformed_rate: pick("vlm_malformed_rate").then_some(a.vlm_malformed_rate),
+        on_vlm_error: pick("on_vlm_error").then_some(a.on_vlm_error.into()),
+        vlm: http,
+        detector_model: models.detector,
+        segmenter_model: models.segmenter,
+        pointnav_model: models.pointnav,
+        prompts_dir: a.prompts.as_ref().map(|d| d.display().to_string()),
+    }
+}
+
+/// The ONNX model files given (`onnx:` options).
+struct Models {
+    detector: Option<String>,
+    segmenter: Option<[String; 2]>,
+    pointnav: Option<String>,
+}
+
+pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if a.sim != "builtin" {
         return Err(CliError::usage(anyhow::anyhow!("unknown --sim `{}`: only `builtin` (the simulated houses) is available", a.sim)));
     }
@@ -259,32 +336,10 @@ pub fn run(a: RunArgs) -> CliResult {
         std::fs::create_dir_all(dir)
             .map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --render directory {}: {e}", dir.display())))?;
     }
-    let camera = CameraSpec::with_resolution(a.resolution.0, a.resolution.1);
+    let options = explicit_options(&a, m, http, Models { detector: detector_model, segmenter: segmenter_model, pointnav: pointnav_model });
     let mut all: Vec<RunResults> = Vec::new();
     for &policy in &a.policy {
-        let mut cfg = RunConfig::new(policy, camera, &prompts, a.seed);
-        cfg.agent.map.size = a.map_size;
-        cfg.max_steps = a.max_steps;
-        cfg.odometry_noise = OdometryNoise { xy_m: a.odometry_noise, yaw_rad: a.odometry_noise / 10.0 };
-        match (&http, &mut cfg.vlm) {
-            (Some(h), vlm) => *vlm = VlmSpec::Http(h.clone()),
-            (None, VlmSpec::Simulated(v)) => v.malformed_rate = a.vlm_malformed_rate,
-            (None, VlmSpec::Http(_)) => unreachable!("the default is the simulated VLM"),
-        }
-        cfg.detector_model = detector_model.clone();
-        cfg.segmenter_model = segmenter_model.clone();
-        cfg.agent.learned_pointnav = pointnav_model.is_some();
-        cfg.pointnav_model = pointnav_model.clone();
-        cfg.agent.value_map.lambda = a.lambda;
-        cfg.agent.value_map.sector_radius_m = a.sector_radius;
-        cfg.agent.value_map.sector_width_deg = a.sector_width;
-        cfg.agent.history_len = a.history_len;
-        cfg.agent.sampling.temperature = a.vlm_temperature;
-        cfg.agent.sampling.max_tokens = a.vlm_max_tokens;
-        cfg.agent.on_vlm_error = match a.on_vlm_error {
-            OnVlmErrorArg::Stop => histnav::core::agent::OnVlmError::Stop,
-            OnVlmErrorArg::Skip => histnav::core::agent::OnVlmError::Skip,
-        };
+        let cfg = options.config(policy, &prompts);
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}")
@@ -306,7 +361,7 @@ pub fn run(a: RunArgs) -> CliResult {
             bar.set_message(if r.success { "last: success" } else { "last: failure" });
             Ok(())
         };
-        let res = run_set(&histnav::run::builtin::Builtin, &cfg, &prompts, &set, a.threads, a.record.as_deref(), &on_done)
+        let res = run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, a.record.as_deref(), &on_done)
             .map_err(CliError::failure)?;
         bar.finish_and_clear();
         all.push(res);
@@ -336,4 +391,49 @@ pub fn run(a: RunArgs) -> CliResult {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::{CommandFactory, FromArgMatches};
+
+    fn parse(args: &[&str]) -> (RunArgs, ArgMatches) {
+        let m = crate::cli::Cli::command().try_get_matches_from(args).unwrap();
+        let sub = m.subcommand_matches("run").unwrap().clone();
+        match crate::cli::Cli::from_arg_matches(&m).unwrap().cmd {
+            crate::cli::Command::Run(a) => (a, sub),
+            _ => unreachable!(),
+        }
+    }
+
+    fn none() -> Models {
+        Models { detector: None, segmenter: None, pointnav: None }
+    }
+
+    #[test]
+    fn every_default_the_cli_shows_is_the_librarys() {
+        // Taking every option at the value clap defaults it to gives the configuration the
+        // library builds with no option at all: one source for every default.
+        let (a, m) = parse(&["histnav", "run"]);
+        let prompts = Prompts::default();
+        let all = options_where(&a, |_| true, None, none());
+        let given = explicit_options(&a, &m, None, none());
+        assert_eq!(given, RunOptions::default(), "no option was given");
+        for policy in [Policy::Full, Policy::NoHistory, Policy::Fbe] {
+            assert_eq!(all.config(policy, &prompts), RunOptions::default().config(policy, &prompts), "{policy}");
+        }
+        let server = HttpVlmConfig::new("http://x/v1", "m");
+        let h = a.server.clone();
+        assert_eq!((h.vlm_timeout_s * 1000.0) as u64, server.timeout_ms);
+        assert_eq!((h.vlm_connect_timeout_s * 1000.0) as u64, server.connect_timeout_ms);
+        assert_eq!((h.vlm_retries, h.vlm_concurrency), (server.retries, server.concurrency));
+    }
+
+    #[test]
+    fn only_the_options_given_are_recorded() {
+        let (a, m) = parse(&["histnav", "run", "--lambda", "0.25", "--resolution", "160x120", "--seed", "0"]);
+        let o = explicit_options(&a, &m, None, none());
+        assert_eq!(o, RunOptions { lambda: Some(0.25), resolution: Some([160, 120]), seed: Some(0), ..RunOptions::default() });
+    }
 }

@@ -1,7 +1,7 @@
 //! The run configuration: everything that determines a run's results, recorded in every
 //! trace's header and every results file.
 
-use crate::core::agent::{AgentConfig, Policy};
+use crate::core::agent::{AgentConfig, OnVlmError, Policy};
 use crate::core::prompt::Prompts;
 use crate::oracle::env::CameraSpec;
 use crate::oracle::vlm::http::HttpVlmConfig;
@@ -76,5 +76,108 @@ impl RunConfig {
     /// Whether this configuration runs in the builtin simulated world.
     pub fn is_builtin(&self) -> bool {
         self.sim == BUILTIN_SIM
+    }
+}
+
+/// The options a run was given explicitly (`histnav run --lambda 0.25 …`), as opposed to
+/// those left at their defaults. Recorded in every trace beside the resolved
+/// [`RunConfig`], so a replay can rebuild the configuration the same command gives with
+/// today's code: the explicit options over today's defaults ([`RunOptions::config`]).
+/// Every default lives in the library; the CLI shows and takes them from here.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunOptions {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resolution: Option<[u32; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_steps: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_size: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sector_radius: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sector_width: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub history_len: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry_noise: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vlm_temperature: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vlm_max_tokens: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vlm_malformed_rate: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on_vlm_error: Option<OnVlmError>,
+    /// `--vlm URL` and the server options with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vlm: Option<HttpVlmConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector_model: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segmenter_model: Option<[String; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pointnav_model: Option<String>,
+    /// `--prompts DIR`: the templates are read from it again when a replay rebuilds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prompts_dir: Option<String>,
+}
+
+impl RunOptions {
+    /// The configuration these options give for `policy` with today's defaults.
+    pub fn config(&self, policy: Policy, prompts: &Prompts) -> RunConfig {
+        let camera = match self.resolution {
+            Some([w, h]) => CameraSpec::with_resolution(w, h),
+            None => CameraSpec::default(),
+        };
+        let mut cfg = RunConfig::new(policy, camera, prompts, self.seed.unwrap_or(0));
+        let a = &mut cfg.agent;
+        if let Some(v) = self.map_size {
+            a.map.size = v;
+        }
+        if let Some(v) = self.lambda {
+            a.value_map.lambda = v;
+        }
+        if let Some(v) = self.sector_radius {
+            a.value_map.sector_radius_m = v;
+        }
+        if let Some(v) = self.sector_width {
+            a.value_map.sector_width_deg = v;
+        }
+        if let Some(v) = self.history_len {
+            a.history_len = v;
+        }
+        if let Some(v) = self.vlm_temperature {
+            a.sampling.temperature = v;
+        }
+        if let Some(v) = self.vlm_max_tokens {
+            a.sampling.max_tokens = v;
+        }
+        if let Some(v) = self.on_vlm_error {
+            a.on_vlm_error = v;
+        }
+        a.learned_pointnav = self.pointnav_model.is_some();
+        if let Some(v) = self.max_steps {
+            cfg.max_steps = v;
+        }
+        if let Some(v) = self.odometry_noise {
+            cfg.odometry_noise = OdometryNoise { xy_m: v, yaw_rad: v / 10.0 };
+        }
+        match (&self.vlm, &mut cfg.vlm) {
+            (Some(h), vlm) => *vlm = VlmSpec::Http(h.clone()),
+            (None, VlmSpec::Simulated(v)) => {
+                if let Some(rate) = self.vlm_malformed_rate {
+                    v.malformed_rate = rate;
+                }
+            }
+            (None, VlmSpec::Http(_)) => {}
+        }
+        cfg.detector_model = self.detector_model.clone();
+        cfg.segmenter_model = self.segmenter_model.clone();
+        cfg.pointnav_model = self.pointnav_model.clone();
+        cfg
     }
 }

@@ -6,7 +6,7 @@ use crate::oracle::OracleKind;
 use serde::{Deserialize, Serialize};
 
 /// What diverged. Serialized as one word (`vlm`, `detector`, `segmenter`, `pointnav`,
-/// `action`, `state_hash`, `length`), as traces' reports always named it.
+/// `action`, `state_hash`, `length`, `config`, `prompt`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum DivergenceKind {
@@ -25,6 +25,11 @@ pub enum EpisodeDivergence {
     StateHash,
     /// The trace ends, or goes on, where the episode does not.
     Length,
+    /// Today's configuration (the recorded options over today's defaults) is not the
+    /// recorded one.
+    Config,
+    /// Today's prompt templates are not the recorded ones.
+    Prompt,
 }
 
 impl DivergenceKind {
@@ -34,6 +39,8 @@ impl DivergenceKind {
             DivergenceKind::Episode(EpisodeDivergence::Action) => "action",
             DivergenceKind::Episode(EpisodeDivergence::StateHash) => "state_hash",
             DivergenceKind::Episode(EpisodeDivergence::Length) => "length",
+            DivergenceKind::Episode(EpisodeDivergence::Config) => "config",
+            DivergenceKind::Episode(EpisodeDivergence::Prompt) => "prompt",
         }
     }
 }
@@ -71,11 +78,56 @@ impl std::fmt::Display for Divergence {
             writeln!(f, "  now:      {}", short(&self.now))?;
         }
         for d in &self.differing_fields {
+            let (r, n) = match (&d.recorded, &d.now) {
+                // Two long texts (a prompt): the part around where they first differ.
+                (serde_json::Value::String(a), serde_json::Value::String(b)) if a.len().max(b.len()) > 120 => around_difference(a, b),
+                _ => (shown(&d.recorded), shown(&d.now)),
+            };
+            if r.len() + n.len() <= 80 && !r.contains('\n') && !n.contains('\n') {
+                writeln!(f, "  {}: recorded {r}, now {n}", d.field)?;
+                continue;
+            }
             writeln!(f, "  field `{}` differs:", d.field)?;
-            writeln!(f, "    recorded: {}", short(&d.recorded))?;
-            writeln!(f, "    now:      {}", short(&d.now))?;
+            for (side, text) in [("recorded", r), ("now     ", n)] {
+                let mut lines = text.lines();
+                writeln!(f, "    {side}: {}", lines.next().unwrap_or(""))?;
+                for l in lines {
+                    writeln!(f, "              {l}")?;
+                }
+            }
         }
         Ok(())
+    }
+}
+
+/// A value as a report shows it: text as it is (a prompt's lines keep their breaks), the
+/// rest as JSON; either cut at 300 characters.
+fn shown(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::String(s) if s.contains('\n') => cut(s),
+        _ => short(v),
+    }
+}
+
+/// Two texts shown from a little before their first difference: `…` stands for the
+/// common beginning left out, and each side runs on for a while after it.
+fn around_difference(a: &str, b: &str) -> (String, String) {
+    let (ca, cb): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
+    let first = ca.iter().zip(&cb).position(|(x, y)| x != y).unwrap_or(ca.len().min(cb.len()));
+    let from = first.saturating_sub(60);
+    let snip = |c: &[char]| {
+        let to = (first + 120).min(c.len());
+        let body: String = c[from.min(c.len())..to].iter().collect();
+        format!("{}{body}{}", if from > 0 { "…" } else { "" }, if to < c.len() { "…" } else { "" })
+    };
+    (format!("{:?}", snip(&ca)), format!("{:?}", snip(&cb)))
+}
+
+fn cut(s: &str) -> String {
+    if s.chars().count() > 300 {
+        format!("{}… ({} chars)", s.chars().take(300).collect::<String>(), s.len())
+    } else {
+        s.to_string()
     }
 }
 
@@ -110,5 +162,29 @@ mod tests {
         })
         .collect();
         assert_eq!(words, ["vlm", "pointnav", "action", "state_hash", "length"]);
+    }
+
+    #[test]
+    fn a_long_text_is_shown_where_it_first_differs() {
+        let base = "You are a robot in search of a couch. ".repeat(20);
+        let changed = format!("{base}Think step by step. Go forward.");
+        let (r, n) = around_difference(&format!("{base}Go forward."), &changed);
+        assert!(r.starts_with("\"…") && r.contains("Go forward."), "{r}");
+        assert!(n.contains("Think step by step"), "{n}");
+        // The whole report names the field and shows the change, well inside 300 characters.
+        let d = Divergence {
+            episode: "e".into(),
+            step: 3,
+            kind: DivergenceKind::Oracle(OracleKind::Vlm),
+            recorded: serde_json::Value::Null,
+            now: serde_json::Value::Null,
+            differing_fields: vec![FieldDiff {
+                field: "prompt".into(),
+                recorded: format!("{base}Go forward.").into(),
+                now: changed.into(),
+            }],
+        };
+        let text = d.to_string();
+        assert!(text.contains("field `prompt` differs") && text.contains("Think step by step"), "{text}");
     }
 }

@@ -44,12 +44,13 @@ impl World for Builtin {
 /// One builtin episode with the configured oracles (simulated unless the configuration
 /// names live ones).
 pub fn run_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec) -> Result<(EpisodeResult, Artifacts), RunError> {
-    run_one(&Builtin, cfg, prompts, spec, None)
+    run_one(&Builtin, cfg, None, prompts, spec, None)
 }
 
-/// Records one builtin episode into the trace file `path`.
+/// Records one builtin episode into the trace file `path` (a configuration built in code:
+/// the trace names no options, and replays as recorded).
 pub fn record_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec, path: &Path) -> Result<Recorded, RunError> {
     let mut o = OracleSet::new(cfg, &spec.id)?;
     let (env, _) = builtin_env(cfg, spec);
-    record_episode(cfg, prompts, spec, env, o.borrow(cfg), path, None)
+    record_episode(cfg, None, prompts, spec, env, o.borrow(cfg), path, None)
 }

@@ -30,7 +30,7 @@ pub mod set;
 
 pub use drive::{drive, Artifacts, RunError};
 
-use crate::eval::config::RunConfig;
+use crate::eval::config::{RunConfig, RunOptions};
 use crate::eval::episodes::EpisodeSpec;
 use crate::eval::results::EpisodeResult;
 use crate::trace::schema::RunMeta;
@@ -46,6 +46,7 @@ impl RunMeta for Meta {
     type Episode = EpisodeSpec;
     type Config = RunConfig;
     type Result = EpisodeResult;
+    type Options = RunOptions;
     fn episode_id(e: &EpisodeSpec) -> &str {
         &e.id
     }

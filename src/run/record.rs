@@ -9,7 +9,7 @@
 
 use crate::core::agent::Agent;
 use crate::core::prompt::Prompts;
-use crate::eval::config::RunConfig;
+use crate::eval::config::{RunConfig, RunOptions};
 use crate::eval::episodes::EpisodeSpec;
 use crate::eval::results::EpisodeResult;
 use crate::math::Pose2;
@@ -137,7 +137,7 @@ fn seeds(cfg: &RunConfig, spec: &EpisodeSpec) -> BTreeMap<String, u64> {
     s
 }
 
-pub fn header(cfg: &RunConfig, prompts: &Prompts, spec: &EpisodeSpec) -> Header {
+pub fn header(cfg: &RunConfig, options: Option<&RunOptions>, prompts: &Prompts, spec: &EpisodeSpec) -> Header {
     Header {
         format: "histnav-trace".into(),
         format_version: FORMAT_VERSION,
@@ -148,6 +148,7 @@ pub fn header(cfg: &RunConfig, prompts: &Prompts, spec: &EpisodeSpec) -> Header 
         config: cfg.clone(),
         prompts: prompts.clone(),
         seeds: seeds(cfg, spec),
+        options: options.cloned(),
     }
 }
 
@@ -161,11 +162,14 @@ pub struct Recorded {
     pub misses: u32,
 }
 
-/// Records one episode through `env` and `oracles` into `path`. With `old`, this is fill
-/// mode: answers the old trace holds are served from it, only misses call `oracles`; the
+/// Records one episode through `env` and `oracles` into `path`, its header naming the
+/// explicit `options` the configuration came from (None: a configuration built in code,
+/// replayed as recorded). With `old`, this is fill mode: answers the old trace holds are served from it, only misses call `oracles`; the
 /// new trace holds both.
+#[allow(clippy::too_many_arguments)]
 pub fn record_episode<E: Env>(
     cfg: &RunConfig,
+    options: Option<&RunOptions>,
     prompts: &Arc<Prompts>,
     spec: &EpisodeSpec,
     env: E,
@@ -173,7 +177,7 @@ pub fn record_episode<E: Env>(
     path: &Path,
     old: Option<&Trace>,
 ) -> Result<Recorded, RunError> {
-    let writer = TraceWriter::create(path, &header(cfg, prompts, spec))?;
+    let writer = TraceWriter::create(path, &header(cfg, options, prompts, spec))?;
     let rec = Recorder::new(writer);
     let mut true_path = vec![spec.start];
     let (r, measures, misses) = {

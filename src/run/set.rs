@@ -2,7 +2,7 @@
 //! results in episode order.
 
 use crate::core::prompt::Prompts;
-use crate::eval::config::RunConfig;
+use crate::eval::config::{RunConfig, RunOptions};
 use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::eval::metrics::summarize;
 use crate::eval::results::{metrics_of, EpisodeResult, RunResults};
@@ -28,10 +28,11 @@ pub fn trace_file_name(id: &str, policy: crate::core::agent::Policy) -> String {
 }
 
 /// One episode in `world` with the configured oracles; recorded into `record` (a
-/// directory) when given.
+/// directory) when given, the trace naming the explicit `options` behind `cfg`.
 pub fn run_one<W: World>(
     world: &W,
     cfg: &RunConfig,
+    options: Option<&RunOptions>,
     prompts: &Arc<Prompts>,
     spec: &EpisodeSpec,
     record: Option<&Path>,
@@ -41,7 +42,7 @@ pub fn run_one<W: World>(
     let (result, agent, true_path) = match record {
         Some(dir) => {
             let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
-            let r = record_episode(cfg, prompts, spec, env, o.borrow(cfg), &path, None)?;
+            let r = record_episode(cfg, options, prompts, spec, env, o.borrow(cfg), &path, None)?;
             (r.result, r.agent, r.true_path)
         }
         None => run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?,
@@ -51,9 +52,11 @@ pub fn run_one<W: World>(
 
 /// Runs a set in parallel on `threads` workers; results in episode order. `on_done` sees
 /// each episode as it finishes (progress, pictures).
+#[allow(clippy::too_many_arguments)]
 pub fn run_set<W: World>(
     world: &W,
     cfg: &RunConfig,
+    options: Option<&RunOptions>,
     prompts: &Arc<Prompts>,
     set: &EpisodeSet,
     threads: usize,
@@ -66,7 +69,7 @@ pub fn run_set<W: World>(
         set.episodes
             .par_iter()
             .map(|spec| {
-                let (r, art) = run_one(world, cfg, prompts, spec, record)?;
+                let (r, art) = run_one(world, cfg, options, prompts, spec, record)?;
                 on_done(&r, art)?;
                 Ok(r)
             })

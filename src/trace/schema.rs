@@ -21,6 +21,8 @@ pub trait RunMeta: Clone + Debug + PartialEq + Send + Sync + 'static {
     type Episode: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
     type Config: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
     type Result: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
+    /// The options the run was given explicitly (what rebuilds its configuration).
+    type Options: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
     fn episode_id(e: &Self::Episode) -> &str;
     /// The episode's target, in words.
     fn episode_target(e: &Self::Episode) -> String;
@@ -51,6 +53,10 @@ pub struct Header<M: RunMeta> {
     pub prompts: Prompts,
     /// Seeds of every seeded component, by name.
     pub seeds: BTreeMap<String, u64>,
+    /// The options the run was given explicitly (absent in traces recorded before they
+    /// were kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub options: Option<M::Options>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -38,16 +38,22 @@ pub struct HttpVlmConfig {
 }
 
 impl HttpVlmConfig {
+    /// The defaults (the CLI's `--vlm-*` options take theirs from here).
+    pub const DEFAULT_CONNECT_TIMEOUT_MS: u64 = 5_000;
+    pub const DEFAULT_TIMEOUT_MS: u64 = 120_000;
+    pub const DEFAULT_RETRIES: u32 = 4;
+    pub const DEFAULT_CONCURRENCY: usize = 4;
+
     pub fn new(base_url: &str, model: &str) -> Self {
         HttpVlmConfig {
             base_url: base_url.trim_end_matches('/').to_string(),
             model: model.to_string(),
-            connect_timeout_ms: 5_000,
-            timeout_ms: 120_000,
-            retries: 4,
+            connect_timeout_ms: Self::DEFAULT_CONNECT_TIMEOUT_MS,
+            timeout_ms: Self::DEFAULT_TIMEOUT_MS,
+            retries: Self::DEFAULT_RETRIES,
             backoff_base_ms: 500,
             backoff_max_ms: 20_000,
-            concurrency: 4,
+            concurrency: Self::DEFAULT_CONCURRENCY,
         }
     }
 }
