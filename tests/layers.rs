@@ -1,8 +1,8 @@
 //! The layer rules of docs/ARCHITECTURE.md, enforced on the source: every `crate::` path a
 //! top-level module names must be one its row of the table allows (so there is no import
 //! circle), and the agent core names no I/O, clock, thread, environment, hash-ordered
-//! container or RNG. Unit tests at the end of a file (`#[cfg(test)]` onward) may use any
-//! layer, as integration tests do.
+//! container or RNG. Unit tests (`#[cfg(test)]` items, and files that open with
+//! `#![cfg(test)]`) may use any layer, as integration tests do.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -156,6 +156,10 @@ fn violations(src: &Path) -> Vec<String> {
 }
 
 fn check_file(layer: &str, allowed: &BTreeMap<&str, &[&str]>, shown: &str, text: &str) -> Vec<String> {
+    // A file that is a test module as a whole (`#![cfg(test)]` first) is test code.
+    if text.lines().map(str::trim).find(|l| !l.is_empty()).is_some_and(|l| l.starts_with("#![cfg(test)]")) {
+        return Vec::new();
+    }
     let code = code_of(text);
     let mut out = Vec::new();
     for name in crate_paths(&code) {

@@ -15,7 +15,11 @@ use crate::task::Action;
 use std::sync::Arc;
 
 /// Steps before an object whose verification was unparseable is asked about again.
-const UNSURE_RETRY_STEPS: u32 = 10;
+pub(super) const UNSURE_RETRY_STEPS: u32 = 10;
+
+/// A detection whose rough centroid lies within this of an object the VLM rejected (or
+/// could not judge, until it is due again) is the same object: it is not asked about.
+pub(super) const SAME_OBJECT_M: f64 = 0.75;
 
 pub(super) struct ApproachState {
     pub points: Vec<(f64, f64)>,
@@ -51,8 +55,8 @@ impl Agent {
                     approach::backproject(frame, &self.cam, &self.pose, &approach::box_mask(frame.width, frame.height, det.bbox), 200);
                 let centroid = centroid(&rough);
                 let known_bad = centroid.is_none_or(|c| {
-                    self.rejected.iter().any(|r| dist2(*r, c) < 0.75 * 0.75)
-                        || self.unsure.iter().any(|&(u, until)| step < until && dist2(u, c) < 0.75 * 0.75)
+                    self.rejected.iter().any(|r| dist2(*r, c) < SAME_OBJECT_M * SAME_OBJECT_M)
+                        || self.unsure.iter().any(|&(u, until)| step < until && dist2(u, c) < SAME_OBJECT_M * SAME_OBJECT_M)
                 });
                 if !known_bad {
                     let centroid = centroid.expect("checked above");

@@ -22,6 +22,8 @@ mod config;
 mod explore;
 mod goal;
 mod learned;
+#[cfg(test)]
+mod mechanisms;
 mod record;
 
 pub use config::{AgentConfig, OnVlmError, Policy};
