@@ -1,5 +1,14 @@
-//! Records the git revision the binary was built from (for trace headers).
+//! Records the git revision the binary was built from (for trace headers). An explicit
+//! `HISTNAV_GIT_REVISION` wins (scripts/record-traces.sh names the commit the shipped
+//! traces were recorded on, not a `-dirty` working tree).
 fn main() {
+    println!("cargo:rerun-if-env-changed=HISTNAV_GIT_REVISION");
+    if let Ok(rev) = std::env::var("HISTNAV_GIT_REVISION") {
+        if !rev.is_empty() {
+            println!("cargo:rustc-env=HISTNAV_GIT_REVISION={rev}");
+            return;
+        }
+    }
     let rev = std::process::Command::new("git")
         .args(["describe", "--always", "--dirty", "--abbrev=12"])
         .output()

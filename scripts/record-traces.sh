@@ -1,16 +1,47 @@
 #!/usr/bin/env bash
 # Re-records the shipped traces in traces/ (builtin simulated world, simulated oracles,
-# 160x120). Run after a deliberate behaviour change, then review the snapshot diffs:
-#   scripts/record-traces.sh && cargo insta test && cargo insta review
-# The episodes were selected from builtin:40@2024 to cover a success with an oscillation
-# fallback, a rejected verification, failures (a wrong stop, a failure with fallbacks), the
-# no-history ablation and the FBE baseline.
+# 160x120) after a deliberate behaviour change. The workflow (README, "The research
+# workflow"): change → cargo test → histnav replay traces → this script → review the
+# snapshot diffs (cargo insta review, or cargo insta pending-snapshots then accept).
+#
+# Safe: it builds first, records into a temporary directory, and replaces traces/*.mcap
+# only when every episode recorded; a trace whose recorded content did not change (the
+# git revision aside: `histnav inspect` reports its content_sha256) keeps its bytes.
+# The episode lists are traces/episodes.{full,no-history,fbe}.json, selected from
+# builtin:40@2024 so the set covers what tests/golden.rs asserts: an action-history
+# fallback (0014), a flip-flop commitment (0013), rejected verifications and unparseable
+# replies (0010), wrong stops (0010 fbe, 0023, 0032), the no-history ablation and FBE.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The revision the traces were recorded on (the commit this change builds on).
+HISTNAV_GIT_REVISION="$(git rev-parse --short=12 HEAD 2>/dev/null || echo unknown)"
+export HISTNAV_GIT_REVISION
 cargo build --release --locked
-rm -f traces/*.mcap
+bin="${CARGO_TARGET_DIR:-target}/release/histnav"
+[ -x "$bin" ] || { echo "record-traces: no binary at $bin" >&2; exit 1; }
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+mkdir "$work/new" "$work/old"
 for policy in full no-history fbe; do
-  ./target/release/histnav run --episodes "traces/episodes.$policy.json" --policy "$policy" \
-    --resolution 160x120 --record traces --threads 2 > /dev/null
+  "$bin" run --episodes "traces/episodes.$policy.json" --policy "$policy" \
+    --resolution 160x120 --record "$work/new" --threads 2 > /dev/null
 done
-ls -l traces/*.mcap
+content() { "$bin" inspect --json "$1" | sed -n 's/.*"content_sha256": "\([0-9a-f]*\)".*/\1/p'; }
+changed=0
+for f in "$work"/new/*.mcap; do
+  name="$(basename "$f")"
+  if [ -f "traces/$name" ] && [ -n "$(content "$f")" ] && [ "$(content "traces/$name")" = "$(content "$f")" ]; then
+    cp -p "traces/$name" "$f"
+  else
+    echo "re-recorded: traces/$name"
+    changed=$((changed + 1))
+  fi
+done
+# Every episode recorded: swap the sets (the old one is kept until the new one is in).
+mv traces/*.mcap "$work/old/" 2>/dev/null || true
+if ! cp "$work"/new/*.mcap traces/; then
+  cp "$work"/old/*.mcap traces/
+  echo "record-traces: could not write traces/, the old traces are back" >&2
+  exit 1
+fi
+echo "$changed of $(ls "$work"/new/*.mcap | wc -l) traces changed"

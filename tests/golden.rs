@@ -73,36 +73,151 @@ fn oscillation_sequences() {
     settings("history").bind(|| insta::assert_yaml_snapshot!("oscillation", rows));
 }
 
-#[test]
-fn shipped_trace_summaries() {
+/// The shipped traces, in file order.
+fn shipped() -> Vec<std::path::PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("traces");
     let mut files: Vec<_> =
         std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "mcap")).collect();
     files.sort();
-    assert_eq!(files.len(), 6, "six shipped traces");
-    for f in files {
+    files
+}
+
+fn action_word(a: Action) -> &'static str {
+    match a {
+        Action::MoveForward => "forward",
+        Action::TurnLeft => "left",
+        Action::TurnRight => "right",
+        Action::Stop => "STOP",
+    }
+}
+
+/// A trace as a reviewer reads it: the outcome, then one line per step — phase, action,
+/// frontier, and what the VLM said (scores rounded, verifications), any fallback and the
+/// detection — so a behaviour change shows as a few changed lines in the snapshot diff.
+fn review_text(t: &histnav::run::Trace, r: &histnav::eval::results::EpisodeResult, final_hash: &str) -> String {
+    use std::fmt::Write;
+    let h = &t.header;
+    let mut o = String::new();
+    let _ = writeln!(o, "episode {} · policy {} · target {}", h.episode.id, h.config.agent.policy, h.episode.target);
+    let outcome = if r.success { format!("success in {} steps", r.steps) } else { format!("failure at {} steps", r.steps) };
+    let _ = writeln!(
+        o,
+        "outcome {outcome} · stop called {} · SPL {:.4} · SoftSPL {:.4} · DTG {:.3} m · path {:.3} m",
+        r.called_stop, r.spl, r.soft_spl, r.distance_to_goal, r.path_length
+    );
+    let _ = writeln!(
+        o,
+        "counts  vlm queries {} (ok {}, partial {}, unparseable {}) · rejected {} · fallbacks {} · collisions {}",
+        r.vlm_queries, r.vlm_parse.ok, r.vlm_parse.partial, r.vlm_parse.unparseable, r.verifications_rejected, r.fallbacks, r.collisions
+    );
+    let _ = writeln!(o, "final   {final_hash}");
+    let _ = writeln!(o, "step phase        action  frontier  notes");
+    for s in &t.steps {
+        let phase = format!("{:?}", s.phase).to_lowercase();
+        let frontier = s.frontier.map(|f| f.to_string()).unwrap_or_else(|| "-".into());
+        let mut notes = Vec::new();
+        if s.collided {
+            notes.push("collided".to_string());
+        }
+        for x in &s.vlm {
+            if let Some(e) = &x.error {
+                notes.push(format!("{} failed: {e}", x.task));
+            } else if let Some(sc) = &x.scores {
+                let v = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+                let status = x.status.map(|st| format!("{st:?}").to_lowercase()).unwrap_or_default();
+                notes.push(format!(
+                    "scores F {} L {} R {} B {} ({status})",
+                    v(sc.go_forward),
+                    v(sc.turn_left),
+                    v(sc.turn_right),
+                    v(sc.go_backward)
+                ));
+            } else {
+                let verdict = match x.answer {
+                    Some(true) => "yes",
+                    Some(false) => "NO",
+                    None => "unsure",
+                };
+                notes.push(format!("verify {verdict}"));
+            }
+        }
+        if let Some(d) = &s.detection {
+            notes.push(format!("sees {} {:.2}", d.category, d.confidence));
+        }
+        if let Some(f) = &s.fallback {
+            notes.push(format!("FALLBACK {} (replaced {})", f.rule, action_word(f.replaced)));
+        }
+        let _ = writeln!(o, "{:>4} {phase:<13} {:<7} {frontier:<9} {}", s.step, action_word(s.action), notes.join(" · ")).map(|_| ());
+    }
+    o.lines().map(str::trim_end).collect::<Vec<_>>().join("\n") + "\n"
+}
+
+/// Every shipped trace replays, and its step-by-step summary is the reviewed one. Every
+/// trace is checked before the test fails, and the failure names each that changed.
+#[test]
+fn shipped_trace_summaries() {
+    let mut problems = Vec::new();
+    for f in shipped() {
+        let name = f.file_stem().unwrap().to_string_lossy().to_string();
         let t = read_trace(&f).unwrap();
         let o = replay_trace(&t, None).unwrap();
-        assert!(o.reproduced, "{}: {:?}", f.display(), o.divergence);
-        let r = o.result.unwrap();
-        let letters: String = t
-            .actions
-            .iter()
-            .map(|a| match a.action {
-                Action::MoveForward => 'F',
-                Action::TurnLeft => 'L',
-                Action::TurnRight => 'R',
-                Action::Stop => 'S',
-            })
-            .collect();
-        let summary = json!({
-            "episode": r.id, "policy": r.policy, "target": r.target,
-            "actions": letters, "steps": r.steps, "final_hash": o.final_hash,
-            "success": r.success, "spl": format!("{:.4}", r.spl), "soft_spl": format!("{:.4}", r.soft_spl),
-            "distance_to_goal": format!("{:.3}", r.distance_to_goal), "path_length": format!("{:.3}", r.path_length),
-            "fallbacks": r.fallbacks, "verifications_rejected": r.verifications_rejected, "vlm_queries": r.vlm_queries,
-        });
-        let name = f.file_stem().unwrap().to_string_lossy().to_string();
-        settings("traces").bind(|| insta::assert_yaml_snapshot!(name, summary));
+        if let Some(d) = &o.divergence {
+            problems.push(format!("{name}: does not replay — {d}"));
+            continue;
+        }
+        let text = review_text(&t, o.result.as_ref().unwrap(), &o.final_hash);
+        let checked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            settings("traces").bind(|| insta::assert_snapshot!(name.clone(), text));
+        }));
+        if checked.is_err() {
+            problems.push(format!("{name}: its summary changed (see golden/traces/{name}.snap.new)"));
+        }
     }
+    assert!(problems.is_empty(), "{} of the shipped traces changed:\n{}", problems.len(), problems.join("\n"));
+}
+
+/// The shipped set holds at least one episode of each mechanism the snapshots claim to
+/// cover, so a re-recording that loses one fails here.
+#[test]
+fn shipped_traces_cover_every_mechanism() {
+    let mut seen: std::collections::BTreeMap<&str, Vec<String>> = std::collections::BTreeMap::new();
+    for f in shipped() {
+        let t = read_trace(&f).unwrap();
+        let name = f.file_stem().unwrap().to_string_lossy().to_string();
+        let mut mark = |what: &'static str| {
+            let v = seen.entry(what).or_default();
+            if !v.contains(&name) {
+                v.push(name.clone());
+            }
+        };
+        for s in &t.steps {
+            match s.fallback.as_ref().map(|f| f.rule.as_str()) {
+                Some("action_history") => mark("the paper's action-history fallback"),
+                Some("frontier_flip_flop") => mark("the flip-flop commitment"),
+                _ => {}
+            }
+            for x in &s.vlm {
+                if x.task == "verify" && x.answer == Some(false) {
+                    mark("a rejected verification");
+                }
+                if x.status == Some(histnav::oracle::vlm::parse::ParseStatus::Unparseable) {
+                    mark("an unparseable reply");
+                }
+            }
+        }
+        if let Some(r) = t.footer.as_ref().and_then(|f| f.result.as_ref()) {
+            if r.called_stop && !r.success {
+                mark("a wrong stop");
+            }
+        }
+    }
+    let want = [
+        "the paper's action-history fallback",
+        "the flip-flop commitment",
+        "a rejected verification",
+        "an unparseable reply",
+        "a wrong stop",
+    ];
+    let missing: Vec<&str> = want.iter().copied().filter(|w| !seen.contains_key(w)).collect();
+    assert!(missing.is_empty(), "the shipped traces no longer cover: {missing:?} (covered: {seen:?})");
 }

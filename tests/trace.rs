@@ -246,8 +246,10 @@ fn shipped_traces_replay_bit_exactly() {
     assert_eq!(o.status.code(), Some(0), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     let v = json(&o);
     let eps = v["episodes"].as_array().unwrap();
-    assert_eq!(eps.len(), 6);
+    assert_eq!(eps.len(), 7);
     assert!(eps.iter().any(|e| e["success"] == true) && eps.iter().any(|e| e["success"] == false));
+    // Recorded with their options, they replay against today's configuration (no note).
+    assert!(eps.iter().all(|e| e["reproduced"] == true && e["basis"].is_null()), "{v}");
 }
 
 /// The ids of every RGB, depth and semantic frame of every observation.

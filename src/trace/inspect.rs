@@ -28,6 +28,9 @@ pub struct Report {
     /// Oracle latency in microseconds: (calls, median, max).
     pub latency_us: BTreeMap<String, (usize, u64, u64)>,
     pub result: Option<Value>,
+    /// sha256 over everything the trace records but the git revision it was made at
+    /// ([`content_sha256`]): equal for two recordings of the same content.
+    pub content_sha256: Option<String>,
 }
 
 pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
@@ -76,7 +79,31 @@ pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
         prompt_sha256,
         latency_us,
         result: t.footer.as_ref().and_then(|f| f.result.as_ref()).map(|r| serde_json::to_value(r).unwrap_or(Value::Null)),
+        content_sha256: std::fs::read(&t.path).ok().and_then(|b| content_sha256::<M>(&b).ok()),
     }
+}
+
+/// sha256 over every message of a trace file in order (topic, log time, payload), the
+/// header's git revision left out: the recorded content, whatever commit recorded it.
+/// (Attachments and metadata repeat what the header holds.) Two traces with the same
+/// content have the same digest, so re-recording can keep an unchanged trace's bytes.
+pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, String> {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    for m in mcap::MessageStream::new(file).map_err(|e| e.to_string())? {
+        let m = m.map_err(|e| e.to_string())?;
+        let data = if m.channel.topic == crate::trace::TOPIC_HEADER {
+            let mut header: crate::trace::schema::Header<M> = rmp_serde::from_slice(&m.data).map_err(|e| e.to_string())?;
+            header.git_revision.clear();
+            rmp_serde::to_vec_named(&header).map_err(|e| e.to_string())?
+        } else {
+            m.data.to_vec()
+        };
+        for part in [m.channel.topic.as_bytes(), &m.log_time.to_le_bytes(), &(data.len() as u64).to_le_bytes(), &data] {
+            h.update(part);
+        }
+    }
+    Ok(hex::encode(h.finalize()))
 }
 
 pub fn render_report(r: &Report) -> String {
@@ -101,6 +128,9 @@ pub fn render_report(r: &Report) -> String {
     let _ = writeln!(o, "  prompts     {}", r.prompt_sha256.iter().cloned().collect::<Vec<_>>().join(", "));
     for (k, (n, med, max)) in &r.latency_us {
         let _ = writeln!(o, "  latency     {k}: {n} calls, median {med} µs, max {max} µs");
+    }
+    if let Some(c) = &r.content_sha256 {
+        let _ = writeln!(o, "  content     {c} (sha256 of everything recorded but the git revision)");
     }
     match &r.result {
         Some(res) => {
