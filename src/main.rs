@@ -26,7 +26,9 @@ fn main() -> ExitCode {
     match cli::dispatch(args, &matches) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", cli::describe(&e.error));
+            if !e.error.is::<cli::Quiet>() {
+                eprintln!("error: {}", cli::describe(&e.error));
+            }
             ExitCode::from(e.code)
         }
     }

@@ -102,6 +102,24 @@ fn record_replay_is_bit_exact_and_deterministic() {
     let o = run(&["diff", files[0].to_str().unwrap(), files[1].to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stdout).contains("first difference at step 0"));
+    // A difference is an answer, not an error.
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("error"), "{}", String::from_utf8_lossy(&o.stderr));
+    // Two folders are paired by file name; the changed subfield is named by its path.
+    let o = run(&["diff", a.to_str().unwrap(), b.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    let c = tmp("diff-folders");
+    for f in &files[..2] {
+        std::fs::copy(f, c.join(f.file_name().unwrap())).unwrap();
+    }
+    std::fs::copy(&files[1], c.join(files[0].file_name().unwrap())).unwrap();
+    let o = run(&["diff", a.to_str().unwrap(), c.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(1));
+    let v = json(&o);
+    assert_eq!(v["pairs"].as_array().unwrap().len(), 2);
+    assert_eq!(v["only_in_a"].as_array().unwrap().len(), files.len() - 2);
+    let rows = v["pairs"][0]["rows"].as_array().unwrap();
+    assert!(rows.iter().any(|r| r[0] == "episode.id"), "{rows:?}");
+    assert!(v["pairs"][1]["rows"].is_null(), "the second pair is the same file");
 }
 
 #[test]

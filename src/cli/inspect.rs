@@ -55,17 +55,64 @@ pub fn run(a: InspectArgs) -> CliResult {
 
 #[derive(Args, Debug)]
 pub struct DiffArgs {
+    /// A trace, or a directory of traces (paired with B's by file name).
     pub a: PathBuf,
+    /// A trace, or a directory of traces.
     pub b: PathBuf,
+    /// Print JSON ({"pairs": [{"a","b","step","rows"}], "only_in_a", "only_in_b"}).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The traces of a directory by file name.
+fn by_name(dir: &std::path::Path) -> Result<std::collections::BTreeMap<String, PathBuf>, CliError> {
+    Ok(super::trace_files(&[dir.to_path_buf()])?
+        .into_iter()
+        .map(|p| (p.file_name().unwrap_or_default().to_string_lossy().to_string(), p))
+        .collect())
 }
 
 pub fn run_diff(a: DiffArgs) -> CliResult {
-    let ta = read_trace(&a.a).map_err(CliError::usage)?;
-    let tb = read_trace(&a.b).map_err(CliError::usage)?;
-    let d = diff(&ta, &tb);
-    print!("{}", render_diff(&a.a.display().to_string(), &a.b.display().to_string(), &d));
-    if d.is_some() {
-        return Err(CliError { code: 1, error: anyhow::anyhow!("the traces differ") });
+    let (pairs, only_a, only_b) = match (a.a.is_dir(), a.b.is_dir()) {
+        (true, true) => {
+            let (x, y) = (by_name(&a.a)?, by_name(&a.b)?);
+            let pairs: Vec<(PathBuf, PathBuf)> = x.iter().filter_map(|(n, p)| y.get(n).map(|q| (p.clone(), q.clone()))).collect();
+            let only_a: Vec<String> = x.keys().filter(|n| !y.contains_key(*n)).cloned().collect();
+            let only_b: Vec<String> = y.keys().filter(|n| !x.contains_key(*n)).cloned().collect();
+            (pairs, only_a, only_b)
+        }
+        (false, false) => (vec![(a.a.clone(), a.b.clone())], Vec::new(), Vec::new()),
+        _ => return Err(CliError::usage(anyhow::anyhow!("give two trace files or two directories of traces"))),
+    };
+    let mut differ = !only_a.is_empty() || !only_b.is_empty();
+    let mut json_pairs = Vec::new();
+    for (x, y) in &pairs {
+        let tx = read_trace(x).map_err(CliError::usage)?;
+        let ty = read_trace(y).map_err(CliError::usage)?;
+        let d = diff(&tx, &ty);
+        differ |= d.is_some();
+        if a.json {
+            json_pairs.push(
+                serde_json::json!({"a": x, "b": y, "step": d.as_ref().and_then(|d| d.step), "rows": d.as_ref().map(|d| d.rows.clone())}),
+            );
+        } else if pairs.len() == 1 || d.is_some() {
+            print!("{}", render_diff(&x.display().to_string(), &y.display().to_string(), &d));
+        }
+    }
+    if a.json {
+        let v = serde_json::json!({"pairs": json_pairs, "only_in_a": only_a, "only_in_b": only_b});
+        println!("{}", serde_json::to_string_pretty(&v).map_err(CliError::failure)?);
+    } else if pairs.len() != 1 || !only_a.is_empty() || !only_b.is_empty() {
+        for n in &only_a {
+            println!("only in {}: {n}", a.a.display());
+        }
+        for n in &only_b {
+            println!("only in {}: {n}", a.b.display());
+        }
+        println!("{} pairs compared by file name (differing pairs shown above)", pairs.len());
+    }
+    if differ {
+        return Err(CliError::quiet(1));
     }
     Ok(())
 }

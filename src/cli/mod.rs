@@ -68,6 +68,26 @@ impl CliError {
     }
 }
 
+/// An exit status that is an answer, not an error (`diff` found differences): nothing is
+/// printed as "error:".
+#[derive(Debug)]
+pub struct Quiet;
+
+impl std::fmt::Display for Quiet {
+    fn fmt(&self, _: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        Ok(())
+    }
+}
+
+impl std::error::Error for Quiet {}
+
+impl CliError {
+    /// Exit with `code`, printing nothing more.
+    pub fn quiet(code: u8) -> Self {
+        CliError { code, error: anyhow::Error::new(Quiet) }
+    }
+}
+
 pub type CliResult = Result<(), CliError>;
 
 pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {

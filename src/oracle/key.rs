@@ -98,9 +98,57 @@ pub fn diff(recorded: &Value, now: &Value) -> Vec<FieldDiff> {
         .collect()
 }
 
+/// Leaf-by-leaf differences of two field maps, named by their dotted path under `path`
+/// (`config.agent.value_map.lambda`, `vlm.0.scores.go_forward`; arrays of different
+/// lengths compared whole).
+pub fn leaf_diff(path: &str, a: &Value, b: &Value, out: &mut Vec<FieldDiff>) {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                let (va, vb) = (x.get(k).unwrap_or(&Value::Null), y.get(k).unwrap_or(&Value::Null));
+                leaf_diff(&format!("{path}.{k}"), va, vb, out);
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (k, (va, vb)) in x.iter().zip(y).enumerate() {
+                leaf_diff(&format!("{path}.{k}"), va, vb, out);
+            }
+        }
+        _ if a != b => out.push(FieldDiff { field: path.to_string(), recorded: readable(a), now: readable(b) }),
+        _ => {}
+    }
+}
+
+/// A number that is exactly an `f32` written as the `f32` is (`0.2`, not
+/// `0.20000000298023224`); anything else as it is.
+pub fn readable(v: &Value) -> Value {
+    match v.as_f64() {
+        Some(x) if v.is_f64() && (x as f32) as f64 == x => {
+            format!("{}", x as f32).parse::<f64>().ok().and_then(serde_json::Number::from_f64).map(Value::Number).unwrap_or(v.clone())
+        }
+        _ => v.clone(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_f32_reads_as_written_and_nested_fields_are_named_by_path() {
+        let a = serde_json::json!({"agent": {"value_map": {"lambda": 0.2f32 as f64, "x": 1}}, "y": [1, 2]});
+        let b = serde_json::json!({"agent": {"value_map": {"lambda": 0.25f32 as f64, "x": 1}}, "y": [1, 3, 4]});
+        let mut d = Vec::new();
+        leaf_diff("config", &a, &b, &mut d);
+        let shown: Vec<String> = d.iter().map(|f| format!("{}: {} → {}", f.field, f.recorded, f.now)).collect();
+        assert_eq!(shown, ["config.agent.value_map.lambda: 0.2 → 0.25", "config.y: [1,2] → [1,3,4]"]);
+        let mut d = Vec::new();
+        leaf_diff("", &serde_json::json!({"vlm": [{"s": 1}, {"s": 2}]}), &serde_json::json!({"vlm": [{"s": 1}, {"s": 3}]}), &mut d);
+        assert_eq!(d.iter().map(|f| f.field.as_str()).collect::<Vec<_>>(), [".vlm.1.s"]);
+    }
 
     #[test]
     fn keys_are_order_independent_and_field_sensitive() {

@@ -196,26 +196,36 @@ pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<usize, TraceError
 #[derive(Debug, Clone, Serialize)]
 pub struct TraceDiff {
     pub step: Option<u32>,
+    /// (field, left, right); step fields are named by their path (`vlm.0.scores.go_forward`).
     pub rows: Vec<(String, String, String)>,
+}
+
+/// A field's value as a row shows it.
+fn cell(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
 }
 
 pub fn diff<M: RunMeta>(a: &Trace<M>, b: &Trace<M>) -> Option<TraceDiff> {
     let mut rows = Vec::new();
+    let mut fields = Vec::new();
     let ha = serde_json::to_value(&a.header.config).unwrap_or(Value::Null);
     let hb = serde_json::to_value(&b.header.config).unwrap_or(Value::Null);
-    for d in crate::oracle::key::diff(&ha, &hb) {
-        rows.push((format!("config.{}", d.field), d.recorded.to_string(), d.now.to_string()));
+    crate::oracle::key::leaf_diff("config", &ha, &hb, &mut fields);
+    let ea = serde_json::to_value(&a.header.episode).unwrap_or(Value::Null);
+    let eb = serde_json::to_value(&b.header.episode).unwrap_or(Value::Null);
+    crate::oracle::key::leaf_diff("episode", &ea, &eb, &mut fields);
+    for d in fields {
+        rows.push((d.field, cell(&d.recorded), cell(&d.now)));
     }
     if a.header.prompts != b.header.prompts {
         rows.push(("prompts".into(), a.header.prompts.action_scores.sha256.clone(), b.header.prompts.action_scores.sha256.clone()));
     }
-    if a.header.episode != b.header.episode {
-        rows.push((
-            "episode".into(),
-            serde_json::to_string(&a.header.episode).unwrap_or_default(),
-            serde_json::to_string(&b.header.episode).unwrap_or_default(),
-        ));
-    }
+    // The hash chain starts from the configuration: when the headers differ every link
+    // does, so a step differs only where something besides its hash does.
+    let headers_differ = !rows.is_empty();
     let n = a.steps.len().max(b.steps.len());
     for i in 0..n {
         let (sa, sb) = (a.steps.get(i), b.steps.get(i));
@@ -224,8 +234,8 @@ pub fn diff<M: RunMeta>(a: &Trace<M>, b: &Trace<M>) -> Option<TraceDiff> {
             t.observations.iter().find(|o| o.step == step).map(|o| {
                 format!(
                     "rgb {} depth {} pose ({:.3}, {:.3}, {:.3})",
-                    &o.rgb[..12],
-                    &o.depth[..12],
+                    o.rgb.get(..12).unwrap_or(&o.rgb),
+                    o.depth.get(..12).unwrap_or(&o.depth),
                     o.odometry.x,
                     o.odometry.y,
                     o.odometry.yaw
@@ -236,7 +246,7 @@ pub fn diff<M: RunMeta>(a: &Trace<M>, b: &Trace<M>) -> Option<TraceDiff> {
             t.oracles
                 .iter()
                 .filter(|m| m.step == step)
-                .map(|m| format!("{}:{}", m.oracle, m.response.as_deref().map_or("error", |r| &r[..12])))
+                .map(|m| format!("{}:{}", m.oracle, m.response.as_deref().map_or("error", |r| r.get(..12).unwrap_or(r))))
                 .collect::<Vec<_>>()
                 .join(" ")
         };
@@ -252,8 +262,13 @@ pub fn diff<M: RunMeta>(a: &Trace<M>, b: &Trace<M>) -> Option<TraceDiff> {
         match (sa, sb) {
             (Some(x), Some(y)) if x.hash != y.hash => {
                 let (vx, vy) = (serde_json::to_value(x).unwrap_or(Value::Null), serde_json::to_value(y).unwrap_or(Value::Null));
-                for d in crate::oracle::key::diff(&vx, &vy) {
-                    step_rows.push((d.field, d.recorded.to_string(), d.now.to_string()));
+                let mut fields = Vec::new();
+                crate::oracle::key::leaf_diff("", &vx, &vy, &mut fields);
+                for d in fields.into_iter().filter(|d| d.field != ".hash") {
+                    step_rows.push((d.field.trim_start_matches('.').to_string(), cell(&d.recorded), cell(&d.now)));
+                }
+                if step_rows.is_empty() && !headers_differ {
+                    step_rows.push(("hash".into(), x.hash.clone(), y.hash.clone()));
                 }
             }
             (Some(_), None) => step_rows.push(("step".into(), "present".into(), "trace ended".into())),
@@ -280,16 +295,51 @@ pub fn render_diff(a: &str, b: &str, d: &Option<TraceDiff>) -> String {
                     let _ = writeln!(o, "first difference at step {s}");
                 }
                 None => {
-                    let _ = writeln!(o, "the headers differ; every step is identical");
+                    let _ = writeln!(o, "the headers differ; every step's decisions are identical");
                 }
             }
-            let _ = writeln!(o, "{:<18} | {:<50} | {}", "field", a, b);
+            let fw = d.rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0).max(5);
+            let _ = writeln!(o, "{:<fw$} | {:<50} | {}", "field", a, b);
             for (f, x, y) in &d.rows {
-                let cut =
-                    |s: &str| if s.chars().count() > 50 { format!("{}…", s.chars().take(49).collect::<String>()) } else { s.to_string() };
-                let _ = writeln!(o, "{:<18} | {:<50} | {}", f, cut(x), cut(y));
+                // One line a row: line breaks inside a value (a reply) shown as ⏎.
+                let (x, y) = shown_pair(&x.replace('\n', "⏎"), &y.replace('\n', "⏎"), 50);
+                let _ = writeln!(o, "{f:<fw$} | {:<50} | {}", x, y);
             }
         }
     }
     o
+}
+
+/// Two values cut to `width` characters each so that the part where they first differ
+/// shows on both sides (a common beginning becomes `…`).
+fn shown_pair(a: &str, b: &str, width: usize) -> (String, String) {
+    let (ca, cb): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
+    if ca.len() <= width && cb.len() <= width {
+        return (a.to_string(), b.to_string());
+    }
+    let first = ca.iter().zip(&cb).position(|(x, y)| x != y).unwrap_or(ca.len().min(cb.len()));
+    let from = first.saturating_sub(width / 3);
+    let cut = |c: &[char]| {
+        let start = from.min(c.len());
+        let body: String = c[start..].iter().take(width - 2).collect();
+        let more = c.len() > start + width - 2;
+        format!("{}{body}{}", if start > 0 { "…" } else { "" }, if more { "…" } else { "" })
+    };
+    (cut(&ca), cut(&cb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_sides_show_where_they_differ() {
+        let a = format!("{}A-then-more-text", "x".repeat(80));
+        let b = format!("{}B-then-more-text", "x".repeat(80));
+        let (x, y) = shown_pair(&a, &b, 50);
+        assert_ne!(x, y);
+        assert!(x.contains("A-then") && y.contains("B-then"), "{x} | {y}");
+        assert!(x.chars().count() <= 50 && y.chars().count() <= 50);
+        assert_eq!(shown_pair("short", "other", 50), ("short".to_string(), "other".to_string()));
+    }
 }

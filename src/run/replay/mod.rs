@@ -258,7 +258,17 @@ fn recorded_model(trace: &Trace, oracle: OracleKind, fallback: &str) -> String {
 fn step_divergence(id: &str, now: &StepRecord, recorded: Option<&StepRecord>) -> Box<Divergence> {
     let now_v = serde_json::to_value(now).unwrap_or(Value::Null);
     let rec_v = recorded.map(|r| serde_json::to_value(r).unwrap_or(Value::Null)).unwrap_or(Value::Null);
-    let mut fields = diff(&rec_v, &now_v);
+    // Each differing leaf by its path (`vlm.0.scores.go_forward`), when a step was recorded.
+    let mut fields = Vec::new();
+    match recorded {
+        Some(_) => {
+            crate::oracle::key::leaf_diff("", &rec_v, &now_v, &mut fields);
+            for f in &mut fields {
+                f.field = f.field.trim_start_matches('.').to_string();
+            }
+        }
+        None => fields = diff(&rec_v, &now_v),
+    }
     // The hash differs whenever anything does; name it only when nothing else differs.
     if fields.len() > 1 {
         fields.retain(|f| f.field != "hash");

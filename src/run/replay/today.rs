@@ -82,7 +82,7 @@ pub fn changes(t: &Trace, basis: &Basis) -> Option<Box<Divergence>> {
     let mut fields = Vec::new();
     let (rec, now) =
         (serde_json::to_value(&t.header.config).unwrap_or(Value::Null), serde_json::to_value(&basis.cfg).unwrap_or(Value::Null));
-    flat_diff("config", &rec, &now, &mut fields);
+    crate::oracle::key::leaf_diff("config", &rec, &now, &mut fields);
     // The templates' hashes follow the templates, which are compared line by line below.
     fields.retain(|f| !f.field.starts_with("config.prompt_sha256"));
     let kind = if !fields.is_empty() { EpisodeDivergence::Config } else { EpisodeDivergence::Prompt };
@@ -102,34 +102,6 @@ pub fn changes(t: &Trace, basis: &Basis) -> Option<Box<Divergence>> {
         now: Value::from("today's, from the recorded options over today's defaults"),
         differing_fields: fields,
     }))
-}
-
-/// Leaf-by-leaf differences of two JSON values under `path` (arrays compared whole).
-fn flat_diff(path: &str, a: &Value, b: &Value, out: &mut Vec<FieldDiff>) {
-    match (a, b) {
-        (Value::Object(x), Value::Object(y)) => {
-            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
-            keys.sort();
-            keys.dedup();
-            for k in keys {
-                let (va, vb) = (x.get(k).unwrap_or(&Value::Null), y.get(k).unwrap_or(&Value::Null));
-                flat_diff(&format!("{path}.{k}"), va, vb, out);
-            }
-        }
-        _ if a != b => out.push(FieldDiff { field: path.to_string(), recorded: readable(a), now: readable(b) }),
-        _ => {}
-    }
-}
-
-/// A number that is exactly an `f32` written as the `f32` is (`0.2`, not
-/// `0.20000000298023224`); anything else as it is.
-fn readable(v: &Value) -> Value {
-    match v.as_f64() {
-        Some(x) if v.is_f64() && (x as f32) as f64 == x => {
-            format!("{}", x as f32).parse::<f64>().ok().and_then(serde_json::Number::from_f64).map(Value::Number).unwrap_or(v.clone())
-        }
-        _ => v.clone(),
-    }
 }
 
 /// A changed template: its first differing line, with a line of context either side.
@@ -152,16 +124,6 @@ fn prompt_diff(a: &Template, b: &Template) -> FieldDiff {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn an_f32_reads_as_written_and_nested_fields_are_named_by_path() {
-        let a = serde_json::json!({"agent": {"value_map": {"lambda": 0.2f32 as f64, "x": 1}}, "y": [1, 2]});
-        let b = serde_json::json!({"agent": {"value_map": {"lambda": 0.25f32 as f64, "x": 1}}, "y": [1, 3]});
-        let mut d = Vec::new();
-        flat_diff("config", &a, &b, &mut d);
-        let shown: Vec<String> = d.iter().map(|f| format!("{}: {} → {}", f.field, f.recorded, f.now)).collect();
-        assert_eq!(shown, ["config.agent.value_map.lambda: 0.2 → 0.25", "config.y: [1,2] → [1,3]"]);
-    }
 
     #[test]
     fn a_changed_prompt_names_its_first_differing_line() {
