@@ -1,7 +1,7 @@
 //! Replay: the trace's answers as a [`Layer`], the recorded environment ([`ReplayEnv`],
-//! in `env`), and the driver
-//! that replays one trace verifying every step's state hash (and the fill driver, which
-//! records a new trace from an old one).
+//! in `env`), the driver that replays one trace verifying every step's state hash, the
+//! review that checks it against today's configuration ([`today`]) and continues a
+//! diverged episode, and the fill driver, which records a new trace from an old one.
 //!
 //! Request matching: an oracle request is answered when its key (see
 //! [`crate::oracle::key`]) equals a recorded request's key — exact match on every
