@@ -22,6 +22,9 @@ fn fbe_run_succeeds_and_is_byte_identical_across_runs_and_threads() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("fbe") && table.contains("SPL"), "{table}");
+    // Its stderr is no terminal here (as in a batch job): progress comes as plain lines.
+    let progress = String::from_utf8_lossy(&o.stderr);
+    assert!(progress.contains("fbe: 2/12 episodes") && progress.contains("fbe: 12/12 episodes"), "{progress}");
     let o = run(&[&common[..], &["--out", b.to_str().unwrap(), "--threads", "1"]].concat());
     assert!(o.status.success());
     let (ja, jb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
@@ -95,6 +98,9 @@ fn bad_input_exits_2_with_a_clear_message() {
         (vec!["run", "--pointnav", "ver"], "`geometric` or `onnx:PATH`"),
         (vec!["run", "--detector", "onnx:/nonexistent/y.onnx"], "no such file"),
         (vec!["replay", "traces", "--vlm", "http://127.0.0.1:9/v1"], "--mode fill"),
+        (vec!["run", "--threads", "0"], "from 1 to 1024"),
+        (vec!["run", "--threads", "100000"], "from 1 to 1024"),
+        (vec!["replay", "traces", "--threads", "0"], "from 1 to 1024"),
     ];
     for (args, needle) in cases {
         let o = run(&args);

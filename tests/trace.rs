@@ -226,8 +226,21 @@ fn damaged_traces_are_reported_never_passed() {
     let o = run(&["inspect", cut.to_str().unwrap(), "--recover", rec.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"));
     assert!(String::from_utf8_lossy(&o.stderr).contains("recovered"));
+    assert_eq!(o.status.code(), Some(2), "a partial trace is reported with exit 2");
     let o = run(&["inspect", rec.to_str().unwrap()]);
-    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "a recovered trace never claims to be complete");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "a recovered trace never claims to be complete");
+    // --recover never overwrites the trace it reads, by its own name or through a link.
+    let before = std::fs::read(&rec).unwrap();
+    let link = d.join("link.mcap");
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(&rec, &link).unwrap();
+    for out in [&rec, &link] {
+        let o = run(&["inspect", rec.to_str().unwrap(), "--recover", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("is the trace being read"));
+    }
+    assert_eq!(std::fs::read(&rec).unwrap(), before);
     // A flipped byte inside a chunk fails its CRC.
     let mut flipped = bytes.clone();
     let at = bytes.len() / 3;
@@ -403,6 +416,17 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     assert!(record(&a, &d.join("r.json")).status.success());
     let f = std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().path()).min().unwrap();
     assert!(replay_trace(&read_trace(&f).unwrap(), None).unwrap().reproduced);
+    // An observation naming a blob id shorter than `diff` shows: a difference, no panic.
+    let short = d.join("short.mcap");
+    assert!(rewrite_with(&f, &short, |schema, data| schema.starts_with("histnav.Observation") && {
+        let mut o: histnav::trace::schema::ObservationMsg = rmp_serde::from_slice(data).unwrap();
+        o.rgb = "ab".into();
+        *data = rmp_serde::to_vec_named(&o).unwrap();
+        true
+    }));
+    let o = run(&["diff", f.to_str().unwrap(), short.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("rgb ab "), "{}", String::from_utf8_lossy(&o.stdout));
     // A changed answer (a VLM reply): every read hashes answers, so replay refuses it.
     let reply = d.join("reply.mcap");
     assert!(rewrite(&f, &reply, |b| b.kind == "vlm_reply_utf8" && {
@@ -436,6 +460,7 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     assert!(v.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("does not hash to its id")), "{:?}", v.damage);
     let o = run(&["inspect", rgb.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("PARTIAL"), "{}", String::from_utf8_lossy(&o.stdout));
+    assert_eq!(o.status.code(), Some(2), "a trace that fails verification exits 2");
     // A recorded image hash that is not its frame's: the replay's request keys then miss
     // (a divergence naming the image), and a verified read names the observation.
     let image = d.join("image.mcap");

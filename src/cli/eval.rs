@@ -15,21 +15,27 @@ pub enum EvalCmd {
     /// `histnav run --episodes builtin:1000@1 --shard $SLURM_ARRAY_TASK_ID/8 --out r.$SLURM_ARRAY_TASK_ID.json`,
     /// and afterwards `histnav eval merge r.*.json --out results.json`.
     Merge {
+        /// The shard results files (`run --shard I/N --out …`), every shard once.
         files: Vec<PathBuf>,
+        /// Where the merged results JSON goes.
         #[arg(long)]
         out: PathBuf,
     },
     /// Policies side by side: SR, SPL (with 95 % bootstrap intervals), SoftSPL, DTG, per
     /// category; Markdown, or CSV with --csv.
     Table {
+        /// Results files of `histnav run` (one per policy), compared on their episodes.
         files: Vec<PathBuf>,
+        /// CSV instead of Markdown.
         #[arg(long)]
         csv: bool,
     },
     /// PNG charts: SR/SPL per run with error bars (`metrics.png`) and success rate vs
     /// geodesic start distance (`distance.png`), written into --out DIR.
     Plot {
+        /// Results files of `histnav run` (one per policy).
         files: Vec<PathBuf>,
+        /// The directory the PNGs are written into.
         #[arg(long, default_value = "plots")]
         out: PathBuf,
     },

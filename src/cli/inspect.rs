@@ -25,7 +25,16 @@ pub fn run(a: InspectArgs) -> CliResult {
     if a.recover.is_some() && files.len() != 1 {
         return Err(CliError::usage(anyhow::anyhow!("--recover takes exactly one trace")));
     }
-    let mut bad = false;
+    if let Some(out) = &a.recover {
+        // The copy never replaces what it is made from (a symlink to it included).
+        let same = |x: &std::path::Path, y: &std::path::Path| {
+            std::fs::canonicalize(x).ok().zip(std::fs::canonicalize(y).ok()).is_some_and(|(x, y)| x == y)
+        };
+        if files.iter().any(|f| same(f, out)) {
+            return Err(CliError::usage(anyhow::anyhow!("--recover {} is the trace being read: give another file", out.display())));
+        }
+    }
+    let (mut bad, mut incomplete) = (false, false);
     for f in &files {
         // Inspecting checks everything: every blob, frames included, against its id.
         let t = match read_trace_verified(f) {
@@ -36,6 +45,7 @@ pub fn run(a: InspectArgs) -> CliResult {
                 continue;
             }
         };
+        incomplete |= t.incompleteness().is_some();
         let r = report(&t);
         if a.json {
             println!("{}", serde_json::to_string_pretty(&r).map_err(CliError::failure)?);
@@ -49,6 +59,10 @@ pub fn run(a: InspectArgs) -> CliResult {
     }
     if bad {
         return Err(CliError::usage(anyhow::anyhow!("some traces could not be read")));
+    }
+    // Exit 2 for a damaged or partial trace (the report above says which and why).
+    if incomplete {
+        return Err(CliError::quiet(2));
     }
     Ok(())
 }

@@ -44,6 +44,9 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// What a trace holds (steps, channels, blobs, bytes per step, models, prompts, result),
     /// every blob, frames included, checked against its content address.
+    ///
+    /// Exit 0 when every trace is complete and verified, 2 when one is damaged, partial or
+    /// unreadable.
     Inspect(inspect::InspectArgs),
     /// The first step where two traces differ, side by side (exit 1 when they differ).
     Diff(inspect::DiffArgs),

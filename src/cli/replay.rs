@@ -51,8 +51,8 @@ pub struct ReplayArgs {
     /// Fill mode: where the VLM answers the requests the trace lacks.
     #[command(flatten)]
     pub server: super::run::VlmServerArgs,
-    /// Worker threads (episodes replay in parallel; output does not depend on this).
-    #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, |n| n.get()))]
+    /// Worker threads, 1–1024 (episodes replay in parallel; output does not depend on this).
+    #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
     pub threads: usize,
 }
 

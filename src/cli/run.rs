@@ -79,8 +79,8 @@ pub struct RunArgs {
     /// Record every episode into DIR as an MCAP trace (`<id>.<policy>.mcap`).
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// Worker threads (episodes run in parallel; results do not depend on this).
-    #[arg(long, default_value_t = default_threads())]
+    /// Worker threads, 1–1024 (episodes run in parallel; results do not depend on this).
+    #[arg(long, default_value_t = default_threads(), value_parser = parse_threads)]
     pub threads: usize,
     /// Run seed (simulated oracles, odometry noise).
     #[arg(long, default_value_t = 0)]
@@ -229,8 +229,19 @@ impl std::fmt::Display for Resolution {
     }
 }
 
-fn default_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS)
+}
+
+/// More worker threads than this is a mistake, not a machine.
+pub const MAX_THREADS: usize = 1024;
+
+/// `--threads`: 1 to [`MAX_THREADS`].
+pub fn parse_threads(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_THREADS).contains(&n) => Ok(n),
+        _ => Err(format!("`{s}`: give a number of threads from 1 to {MAX_THREADS}")),
+    }
 }
 
 pub fn parse_resolution(s: &str) -> Result<Resolution, String> {
@@ -349,6 +360,9 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         bar.set_prefix(policy.as_str());
         let render = a.render.clone();
         let specs = set.episodes.clone();
+        let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let started = std::time::Instant::now();
         let on_done = |r: &EpisodeResult, art: Artifacts| {
             if let Some(dir) = &render {
                 let spec = specs.iter().find(|s| s.id == r.id).expect("the result belongs to the set");
@@ -359,6 +373,14 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             }
             bar.inc(1);
             bar.set_message(if r.success { "last: success" } else { "last: failure" });
+            // No terminal (a batch job's log): a plain line every tenth of the set.
+            if !terminal {
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                let total = specs.len();
+                if n == total || n % total.div_ceil(10).max(1) == 0 {
+                    eprintln!("{policy}: {n}/{total} episodes ({} s)", started.elapsed().as_secs());
+                }
+            }
             Ok(())
         };
         let res = run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, a.record.as_deref(), &on_done)

@@ -9,16 +9,18 @@ pub fn results_table(runs: &[&RunResults]) -> String {
     let _ = writeln!(out, "{:<12} {:>8} {:>7} {:>7} {:>8} {:>7} {:>7}", "policy", "episodes", "SR", "SPL", "SoftSPL", "DTG(m)", "steps");
     for r in runs {
         let s = &r.summary;
+        // No episode: no rate to state (never "0.000" or "-0.0").
+        let v = |x: f64, prec: usize| if s.episodes == 0 { "n/a".to_string() } else { format!("{:.*}", prec, x + 0.0) };
         let _ = writeln!(
             out,
-            "{:<12} {:>8} {:>7.3} {:>7.3} {:>8.3} {:>7.2} {:>7.1}",
+            "{:<12} {:>8} {:>7} {:>7} {:>8} {:>7} {:>7}",
             r.config.agent.policy.as_str(),
             s.episodes,
-            s.success_rate,
-            s.spl,
-            s.soft_spl,
-            s.distance_to_goal,
-            s.mean_steps
+            v(s.success_rate, 3),
+            v(s.spl, 3),
+            v(s.soft_spl, 3),
+            v(s.distance_to_goal, 2),
+            v(s.mean_steps, 1)
         );
     }
     let _ = writeln!(out);
@@ -111,4 +113,20 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::config::RunConfig;
+    use crate::eval::metrics::summarize;
+
+    #[test]
+    fn an_empty_run_reads_n_a_not_zero() {
+        let cfg = RunConfig::new(crate::core::agent::Policy::Full, Default::default(), &Default::default(), 0);
+        let r = RunResults { summary: summarize(&[]), episodes: Vec::new(), config: cfg, episode_set: "empty".into() };
+        let t = results_table(&[&r]);
+        let row = t.lines().nth(1).unwrap();
+        assert!(row.contains("n/a") && !row.contains("0.000") && !row.contains("-0"), "{row}");
+    }
 }
