@@ -126,6 +126,56 @@ fn invalid_json_empty_choices_and_401_fail_clearly_without_the_key() {
     assert_eq!(s.hits.load(Ordering::SeqCst), 1, "a 401 is not retried");
 }
 
+/// A server that echoes the request's Authorization header back in its error bodies (as
+/// some proxies and debugging servers do): 500s first, then a 401.
+fn echoing(n: usize, _: &str, auth: Option<&str>) -> (u16, String, u64) {
+    let body = format!(r#"{{"error": "bad request", "headers": {{"authorization": "{}"}}}}"#, auth.unwrap_or(""));
+    (if n < 3 { 500 } else { 401 }, body, 0)
+}
+
+#[test]
+fn a_key_a_server_echoes_back_reaches_no_error_log_trace_or_results() {
+    let dir = common::tmp("http", "echo");
+    let traces = dir.join("traces");
+    let s = Server::start_with_auth(echoing);
+    let out = dir.join("run.json");
+    let o = common::bin()
+        .args(["run", "--episodes", "builtin:1@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "20"])
+        .args(["--vlm", &s.url, "--vlm-model", "m", "--vlm-retries", "1", "--on-vlm-error", "skip"])
+        .args(["--record", traces.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .env("HISTNAV_API_KEY", KEY)
+        .env("RUST_LOG", "histnav=debug")
+        .output()
+        .unwrap();
+    assert!(s.hits.load(Ordering::SeqCst) >= 3, "the server was asked");
+    assert!(s.bodies.lock().unwrap().iter().any(|(_, a)| a.as_deref() == Some(&format!("Bearer {KEY}"))), "the key was sent");
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(stderr.contains("[redacted]"), "the echo is in the log, scrubbed: {stderr}");
+    assert!(!stderr.contains(KEY) && !stdout.contains(KEY), "the key leaked to the output: {stderr}");
+    let results = std::fs::read_to_string(&out).unwrap();
+    assert!(!results.contains(KEY));
+    let mut checked = 0;
+    for f in std::fs::read_dir(&traces).unwrap() {
+        let f = f.unwrap().path();
+        assert_eq!(common::found_in_trace(&f, KEY), Vec::<String>::new(), "the key is in {}", f.display());
+        assert!(!common::found_in_trace(&f, "[redacted]").is_empty(), "the recorded errors hold the scrubbed echo");
+        checked += 1;
+    }
+    assert_eq!(checked, 1);
+}
+
+#[test]
+fn a_url_with_credentials_is_refused_without_echoing_them() {
+    let o = common::bin().args(["run", "--vlm", "http://user:s3cr3t-pass@127.0.0.1:9/v1", "--vlm-model", "m"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("credentials") && err.contains("HISTNAV_API_KEY"), "{err}");
+    assert!(!err.contains("s3cr3t-pass"), "{err}");
+    let cfg = HttpVlmConfig::new("http://user:s3cr3t-pass@127.0.0.1:9/v1", "m");
+    let e = HttpVlm::new(cfg, None, 0, Arc::new(InFlight::default())).err().unwrap().to_string();
+    assert!(e.contains("credentials") && !e.contains("s3cr3t-pass"), "{e}");
+}
+
 #[test]
 fn a_run_recorded_against_the_server_replays_offline() {
     let dir = common::tmp("http", "offline");
@@ -142,8 +192,8 @@ fn a_run_recorded_against_the_server_replays_offline() {
     assert!(s.hits.load(Ordering::SeqCst) > 10);
     drop(s);
     for f in std::fs::read_dir(&traces).unwrap() {
-        let bytes = std::fs::read(f.unwrap().path()).unwrap();
-        assert!(!bytes.windows(KEY.len()).any(|w| w == KEY.as_bytes()), "the API key is in a trace");
+        let f = f.unwrap().path();
+        assert_eq!(common::found_in_trace(&f, KEY), Vec::<String>::new(), "the API key is in {}", f.display());
     }
     // Offline: the server is gone.
     let o = common::bin().args(["replay", traces.to_str().unwrap(), "--json"]).output().unwrap();

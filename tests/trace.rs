@@ -81,13 +81,10 @@ fn record_replay_is_bit_exact_and_deterministic() {
         assert_eq!(std::fs::read(f).unwrap(), std::fs::read(&other).unwrap(), "{} differs between recordings", f.display());
     }
     // The API key in the environment never reaches a trace.
+    // The key in the environment is in no message, attachment or metadata record (decoded;
+    // the simulated VLM never sends it — tests/http_vlm.rs checks a live server echoing it).
     for f in &files {
-        let bytes = std::fs::read(f).unwrap();
-        assert!(
-            !bytes.windows(26).any(|w| w == b"sk-histnav-test-secret-42".as_slice() || w.starts_with(b"sk-histnav-test-secret")),
-            "secret found in {}",
-            f.display()
-        );
+        assert_eq!(common::found_in_trace(f, "sk-histnav-test-secret-42"), Vec::<String>::new(), "secret found in {}", f.display());
     }
     // inspect names what is inside.
     let o = run(&["inspect", files[0].to_str().unwrap()]);

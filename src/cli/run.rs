@@ -141,6 +141,12 @@ impl VlmServerArgs {
         if url == "sim" {
             return Ok(None);
         }
+        if histnav::oracle::vlm::http::has_credentials(url) {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--vlm: the URL carries credentials; remove them and put the key in {} (it is sent as a header and never recorded)",
+                histnav::oracle::vlm::http::API_KEY_ENV
+            )));
+        }
         if !(url.starts_with("http://") || url.starts_with("https://")) {
             return Err(CliError::usage(anyhow::anyhow!(
                 "--vlm `{url}`: give `sim` (the simulated VLM) or an http(s):// base URL of an OpenAI-compatible server"

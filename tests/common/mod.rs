@@ -38,3 +38,33 @@ pub fn with_stdin(args: &[&str], input: &str) -> Output {
 pub fn json(o: &Output) -> serde_json::Value {
     serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&o.stdout)))
 }
+
+/// Where `needle` occurs in what a trace file holds, decoded: every message's payload
+/// (decompressed from its chunk), every attachment, every metadata record. The raw file
+/// bytes are zstd chunks, so a scan of them cannot find a secret; this can.
+pub fn found_in_trace(path: &std::path::Path, needle: &str) -> Vec<String> {
+    let buf = std::fs::read(path).unwrap();
+    let n = needle.as_bytes();
+    let has = |b: &[u8]| b.windows(n.len()).any(|w| w == n);
+    let mut found = Vec::new();
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        if has(&m.data) {
+            found.push(format!("message {} on {}", m.sequence, m.channel.topic));
+        }
+    }
+    let summary = mcap::Summary::read(&buf).unwrap().expect("a summary");
+    for a in &summary.attachment_indexes {
+        let att = mcap::read::attachment(&buf, a).unwrap();
+        if has(&att.data) || att.name.contains(needle) {
+            found.push(format!("attachment {}", att.name));
+        }
+    }
+    for md in &summary.metadata_indexes {
+        let meta = mcap::read::metadata(&buf, md).unwrap();
+        if meta.metadata.iter().any(|(k, v)| k.contains(needle) || v.contains(needle)) {
+            found.push(format!("metadata {}", meta.name));
+        }
+    }
+    found
+}

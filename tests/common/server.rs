@@ -17,6 +17,11 @@ pub struct Server {
 
 impl Server {
     pub fn start(reply: impl Fn(usize, &str) -> (u16, String, u64) + Send + 'static) -> Server {
+        Server::start_with_auth(move |n, body, _| reply(n, body))
+    }
+
+    /// As [`Server::start`], the reply also seeing the request's Authorization header.
+    pub fn start_with_auth(reply: impl Fn(usize, &str, Option<&str>) -> (u16, String, u64) + Send + 'static) -> Server {
         let server = Arc::new(tiny_http::Server::http("127.0.0.1:0").unwrap());
         let port = server.server_addr().to_ip().unwrap().port();
         let hits = Arc::new(AtomicUsize::new(0));
@@ -30,8 +35,8 @@ impl Server {
                 let mut body = String::new();
                 let _ = req.as_reader().read_to_string(&mut body);
                 let auth = req.headers().iter().find(|x| x.field.equiv("Authorization")).map(|x| x.value.to_string());
-                b.lock().unwrap().push((body.clone(), auth));
-                let (status, text, delay) = reply(n, &body);
+                b.lock().unwrap().push((body.clone(), auth.clone()));
+                let (status, text, delay) = reply(n, &body, auth.as_deref());
                 if delay > 0 {
                     std::thread::sleep(Duration::from_millis(delay));
                 }

@@ -107,8 +107,21 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, Strin
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
 }
 
+/// Whether a base URL carries credentials (`http://user:secret@host/…`): refused, so a
+/// secret can never reach a trace header or a results file; the key belongs in
+/// `HISTNAV_API_KEY`, sent as a header.
+pub fn has_credentials(url: &str) -> bool {
+    reqwest::Url::parse(url).is_ok_and(|u| !u.username().is_empty() || u.password().is_some())
+}
+
 impl HttpVlm {
     pub fn new(cfg: HttpVlmConfig, key: Option<String>, seed: u64, in_flight: Arc<InFlight>) -> Result<Self, VlmError> {
+        if has_credentials(&cfg.base_url) {
+            return Err(VlmError::Failed {
+                endpoint: "the configured VLM URL".into(),
+                message: format!("the URL carries credentials: remove them and put the key in {API_KEY_ENV}"),
+            });
+        }
         let client = reqwest::blocking::Client::builder()
             .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
             .timeout(Duration::from_millis(cfg.timeout_ms))
@@ -147,8 +160,23 @@ impl HttpVlm {
         Duration::from_millis(self.rng.random_range(base / 2..=base.max(1)))
     }
 
-    /// One attempt: Ok(reply), Err((retryable, message)).
+    /// `text` with every occurrence of the API key replaced: a server may echo the request's
+    /// headers back (in an error body, or even a reply), and nothing it says may carry the
+    /// key into a log, an error, a trace or a results file.
+    fn scrub(&self, text: String) -> String {
+        match self.key.as_deref().filter(|k| !k.is_empty()) {
+            Some(k) if text.contains(k) => text.replace(k, "[redacted]"),
+            _ => text,
+        }
+    }
+
+    /// One attempt, its messages and reply scrubbed of the key.
     fn attempt(&self, body: &serde_json::Value) -> Result<String, (bool, String)> {
+        self.attempt_raw(body).map(|t| self.scrub(t)).map_err(|(retry, m)| (retry, self.scrub(m)))
+    }
+
+    /// One attempt: Ok(reply), Err((retryable, message)).
+    fn attempt_raw(&self, body: &serde_json::Value) -> Result<String, (bool, String)> {
         let mut rb = self.client.post(self.endpoint()).json(body);
         if let Some(k) = &self.key {
             rb = rb.bearer_auth(k);
