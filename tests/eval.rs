@@ -49,6 +49,38 @@ fn shards_merged_equal_the_unsharded_run() {
     }
 }
 
+/// Merged shards are the unsharded run's bytes: three shards of an odd-sized set (floats
+/// read back exactly — serde_json's `float_roundtrip`), and more shards than episodes
+/// (empty shards), each for two policies.
+#[test]
+fn merging_is_byte_exact_for_uneven_and_empty_shards() {
+    let d = common::tmp("eval", "exact");
+    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
+    for (set, shards) in [("builtin:7@1", 3usize), ("builtin:2@4", 4)] {
+        let base = ["run", "--episodes", set, "--policy", "fbe,full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "120"];
+        assert!(run(&[&base[..], &["--out", &p("all.json")]].concat()).status.success());
+        let mut files = Vec::new();
+        for i in 0..shards {
+            let out = p(&format!("s{i}.json"));
+            let o = run(&[&base[..], &["--out", &out, "--shard", &format!("{i}/{shards}")]].concat());
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            files.push(out);
+        }
+        for policy in ["fbe", "full"] {
+            let mut args = vec!["eval".to_string(), "merge".to_string()];
+            args.extend(files.iter().rev().map(|f| f.replace(".json", &format!(".{policy}.json"))));
+            args.extend(["--out".to_string(), p("merged.json")]);
+            let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            assert_eq!(
+                std::fs::read(p(&format!("all.{policy}.json"))).unwrap(),
+                std::fs::read(p("merged.json")).unwrap(),
+                "{set} in {shards} shards, {policy}: merged differs from the unsharded run"
+            );
+        }
+    }
+}
+
 #[test]
 fn bootstrap_is_seeded_and_sensible() {
     use histnav::eval::table::bootstrap_ci;
