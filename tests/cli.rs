@@ -99,6 +99,8 @@ fn bad_input_exits_2_with_a_clear_message() {
         (vec!["run", "--detector", "onnx:/nonexistent/y.onnx"], "no such file"),
         (vec!["replay", "traces", "--vlm", "http://127.0.0.1:9/v1"], "--mode fill"),
         (vec!["run", "--threads", "0"], "from 1 to 1024"),
+        (vec!["run", "--episodes", "/dev/zero"], "larger than"),
+        (vec!["run", "--out", "/nonexistent/dir/r.json"], "does not exist"),
         (vec!["run", "--threads", "100000"], "from 1 to 1024"),
         (vec!["replay", "traces", "--threads", "0"], "from 1 to 1024"),
     ];
@@ -108,6 +110,41 @@ fn bad_input_exits_2_with_a_clear_message() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: stderr lacks `{needle}`: {err}");
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}
+
+#[test]
+fn inputs_are_bounded_and_ids_cannot_leave_their_directory() {
+    let d = tmp("bounds");
+    // Episode ids that would name files outside --record, and duplicates.
+    let set = run(&["episodes", "builtin:2@7"]);
+    let v: serde_json::Value = serde_json::from_slice(&set.stdout).unwrap();
+    for (ids, needle) in
+        [(["../../escape", "ok"], "it names files"), (["/abs/x", "ok"], "it names files"), (["same", "same"], "given twice")]
+    {
+        let mut v = v.clone();
+        for (e, id) in v["episodes"].as_array_mut().unwrap().iter_mut().zip(ids) {
+            e["id"] = id.into();
+        }
+        let f = d.join("set.json");
+        std::fs::write(&f, v.to_string()).unwrap();
+        let o = run(&["run", "--episodes", f.to_str().unwrap(), "--record", d.join("rec").to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{ids:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{ids:?}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(!d.join("rec").exists() && !d.parent().unwrap().join("escape.full.mcap").exists());
+    // A prompt template past its cap; stdin past its cap.
+    let p = d.join("prompts");
+    std::fs::create_dir_all(&p).unwrap();
+    std::fs::write(p.join("verify.txt"), "x".repeat(200_000)).unwrap();
+    let o = run(&["run", "--prompts", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("larger than"), "{}", String::from_utf8_lossy(&o.stderr));
+    let big = "- Go forward: 0.5\n".repeat(100_000);
+    for verb in [["parse", "scores"], ["history", "check"]] {
+        let o = with_stdin(&verb, &big);
+        assert_eq!(o.status.code(), Some(2), "{verb:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("more than 1 MB"), "{verb:?}");
     }
 }
 

@@ -111,6 +111,14 @@ fn connection_refused_says_so() {
 }
 
 #[test]
+fn a_reply_larger_than_the_cap_is_refused_unread() {
+    let s = Server::start(|_, _| (200, format!(r#"{{"choices": [{{"message": {{"content": "{}"}}}}]}}"#, "x".repeat(2 << 20)), 0));
+    let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();
+    assert!(e.contains("larger than 1 MB"), "{e}");
+    assert_eq!(s.hits.load(Ordering::SeqCst), 1, "not retried");
+}
+
+#[test]
 fn invalid_json_empty_choices_and_401_fail_clearly_without_the_key() {
     let s = Server::start(|_, _| (200, "<html>not json</html>".into(), 0));
     let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();

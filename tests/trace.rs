@@ -238,6 +238,11 @@ fn damaged_traces_are_reported_never_passed() {
         assert!(String::from_utf8_lossy(&o.stderr).contains("is the trace being read"));
     }
     assert_eq!(std::fs::read(&rec).unwrap(), before);
+    // Fill mode refuses a partial trace unless told.
+    let o = run(&["replay", cut.to_str().unwrap(), "--mode", "fill", "--out", d.join("filled").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--fill-partial"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!d.join("filled").join(cut.file_name().unwrap()).exists());
     // A flipped byte inside a chunk fails its CRC.
     let mut flipped = bytes.clone();
     let at = bytes.len() / 3;

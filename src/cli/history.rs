@@ -3,7 +3,6 @@
 use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::core::history::{check, ActionRecord, ActionRecordInput};
-use std::io::Read;
 
 #[derive(Subcommand, Debug)]
 pub enum HistoryCmd {
@@ -16,8 +15,7 @@ pub enum HistoryCmd {
 
 pub fn run(cmd: HistoryCmd) -> CliResult {
     let HistoryCmd::Check = cmd;
-    let mut text = String::new();
-    std::io::stdin().read_to_string(&mut text).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    let text = String::from_utf8(super::read_stdin()?).map_err(|_| CliError::usage(anyhow::anyhow!("stdin is not UTF-8 text")))?;
     let items: Vec<ActionRecordInput> = serde_json::from_str(&text).map_err(|e| {
         CliError::usage(anyhow::anyhow!(
             "stdin is not a JSON array of actions (\"move_forward\", \"turn_left\", \"turn_right\" or {{\"action\": ..., \"collided\": bool}}): {e}"

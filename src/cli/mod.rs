@@ -148,3 +148,20 @@ pub fn trace_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
     }
     Ok(out)
 }
+
+/// The most bytes a verb reads from its standard input (a reply, a list of actions).
+pub const MAX_STDIN_BYTES: u64 = 1 << 20;
+
+/// Standard input, at most [`MAX_STDIN_BYTES`] (more is a usage error, not a memory hog).
+pub fn read_stdin() -> Result<Vec<u8>, CliError> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::io::stdin()
+        .take(MAX_STDIN_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    if bytes.len() as u64 > MAX_STDIN_BYTES {
+        return Err(CliError::usage(anyhow::anyhow!("stdin holds more than {} MB: give one reply or one list", MAX_STDIN_BYTES >> 20)));
+    }
+    Ok(bytes)
+}

@@ -3,7 +3,6 @@
 use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::oracle::vlm::parse::{parse_scores, parse_verify};
-use std::io::Read;
 
 #[derive(Subcommand, Debug)]
 pub enum ParseCmd {
@@ -14,8 +13,7 @@ pub enum ParseCmd {
 }
 
 pub fn run(cmd: ParseCmd) -> CliResult {
-    let mut bytes = Vec::new();
-    std::io::stdin().read_to_end(&mut bytes).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    let bytes = super::read_stdin()?;
     // Replies are text; invalid UTF-8 is read lossily rather than refused.
     let text = String::from_utf8_lossy(&bytes);
     let line = match cmd {

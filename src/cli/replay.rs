@@ -48,6 +48,11 @@ pub struct ReplayArgs {
     /// episodes recorded with simulated oracles are continued.
     #[arg(long)]
     pub continue_live: bool,
+    /// Fill mode: fill a partial trace too (its recorded answers serve the steps it holds;
+    /// the rest of the episode is asked of the oracles). Without it a partial trace is
+    /// refused.
+    #[arg(long)]
+    pub fill_partial: bool,
     /// Fill mode: where the VLM answers the requests the trace lacks.
     #[command(flatten)]
     pub server: super::run::VlmServerArgs,
@@ -95,6 +100,9 @@ pub fn run(a: ReplayArgs) -> CliResult {
         let t = read_trace(f).map_err(|e| e.to_string())?;
         match (a.mode, out) {
             (Mode::Fill, Some(out)) => {
+                if let (Some(why), false) = (t.incompleteness(), a.fill_partial) {
+                    return Err(format!("{}: not filled, the trace is partial ({why}); pass --fill-partial to fill it anyway", t.path));
+                }
                 let (outcome, misses) = fill(&t, &how.basis(&t), vlm_override.as_ref(), prompts_dir.clone(), out, f)?;
                 Ok(Done::Filled { outcome, misses })
             }

@@ -235,6 +235,18 @@ impl std::fmt::Display for Resolution {
     }
 }
 
+/// That `dir` exists and takes a new file (a probe written and removed), else a usage
+/// error naming `flag`.
+pub fn writable_dir(dir: &std::path::Path, flag: &str) -> Result<(), CliError> {
+    if !dir.is_dir() {
+        return Err(CliError::usage(anyhow::anyhow!("{flag}: directory {} does not exist", dir.display())));
+    }
+    let probe = dir.join(format!(".histnav-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| CliError::usage(anyhow::anyhow!("{flag}: cannot write into {}: {e}", dir.display())))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS)
 }
@@ -338,6 +350,10 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     if let Some(p) = &pointnav_model {
         OnnxPointNav::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--pointnav: {e}")))?;
+    }
+    // Preflight: the results file's directory takes a file now, not after the whole run.
+    if let Some(out) = &a.out {
+        writable_dir(out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")), "--out")?;
     }
     let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
     let positions: Vec<usize> = match a.shard {

@@ -64,9 +64,28 @@ impl EpisodeSet {
     }
 }
 
+/// Episode files larger than this are refused (a set of 100 000 episodes is about 20 MB).
+pub const MAX_EPISODE_FILE_BYTES: u64 = 64 << 20;
+
+/// The longest episode id: ids name trace and picture files.
+pub const MAX_ID_LEN: usize = 128;
+
+/// Why `id` cannot name an episode, if it cannot: ids become file names
+/// (`<id>.<policy>.mcap`), so they are 1–128 characters of `A–Z a–z 0–9 . _ -`, not
+/// starting with `.` — nothing that can leave a directory or make one.
+pub fn id_problem(id: &str) -> Option<String> {
+    if id.is_empty() || id.len() > MAX_ID_LEN {
+        return Some(format!("an id is 1–{MAX_ID_LEN} characters long"));
+    }
+    if let Some(c) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))) {
+        return Some(format!("an id holds only A–Z, a–z, 0–9, `.`, `_` and `-` (it names files), not {c:?}"));
+    }
+    id.starts_with('.').then(|| "an id may not start with `.` (it names files)".into())
+}
+
 fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| EpisodeError::Read { path: p.clone(), source })?;
+    let text = read_capped(path, MAX_EPISODE_FILE_BYTES).map_err(|source| EpisodeError::Read { path: p.clone(), source })?;
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| EpisodeError::Parse { path: p.clone(), message: e.to_string() })?;
     #[derive(Deserialize)]
@@ -76,7 +95,18 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
     let episodes: Vec<EpisodeSpec> =
         if value.is_array() { serde_json::from_value(value) } else { serde_json::from_value::<SetShape>(value).map(|s| s.episodes) }
             .map_err(|e| EpisodeError::Parse { path: p.clone(), message: e.to_string() })?;
+    let mut ids = std::collections::BTreeSet::new();
     for e in &episodes {
+        if let Some(why) = id_problem(&e.id) {
+            return Err(EpisodeError::Invalid { path: p.clone(), id: e.id.escape_debug().to_string(), message: why });
+        }
+        if !ids.insert(e.id.as_str()) {
+            return Err(EpisodeError::Invalid {
+                path: p.clone(),
+                id: e.id.clone(),
+                message: "the id is given twice (each names its own trace)".into(),
+            });
+        }
         if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite()) {
             return Err(EpisodeError::Invalid { path: p.clone(), id: e.id.clone(), message: "start pose is not finite".into() });
         }
@@ -97,6 +127,18 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
         }
     }
     Ok(EpisodeSet { source: p, episodes })
+}
+
+/// A text file of at most `cap` bytes (a larger one, or an endless one such as
+/// `/dev/zero`, is an error before it is read into memory).
+pub fn read_capped(path: &Path, cap: u64) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)?.take(cap + 1).read_to_string(&mut text)?;
+    if text.len() as u64 > cap {
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, format!("larger than {} MB", cap >> 20)));
+    }
+    Ok(text)
 }
 
 /// Generates `builtin:N@SEED`.
@@ -137,6 +179,17 @@ pub fn generate(n: usize, seed: u64) -> EpisodeSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ids_that_could_leave_a_directory_are_refused() {
+        for bad in ["../../escape", "/abs/path", "sub/dir/ep", "", ".hidden", "a b", "x\\y", "tab\tid", &"a".repeat(129)] {
+            assert!(id_problem(bad).is_some(), "{bad:?} accepted");
+        }
+        for good in ["builtin-2024-0010", "hm3d_val.ep-17", "A.b_c-9"] {
+            assert_eq!(id_problem(good), None, "{good}");
+        }
+        assert!(generate(5, 3).episodes.iter().all(|e| id_problem(&e.id).is_none()));
+    }
 
     #[test]
     fn generation_is_deterministic() {

@@ -12,6 +12,9 @@ pub enum PromptError {
     Empty(String),
 }
 
+/// A template larger than this is refused (ours are about 1 KB; every request carries one).
+pub const MAX_TEMPLATE_BYTES: u64 = 64 << 10;
+
 /// Loads `action_scores.txt` and `verify.txt` from `dir`; a missing file keeps the
 /// embedded default.
 pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
@@ -19,7 +22,7 @@ pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
     let mut found = false;
     for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify)] {
         let path = dir.join(format!("{name}.txt"));
-        match std::fs::read_to_string(&path) {
+        match crate::eval::episodes::read_capped(&path, MAX_TEMPLATE_BYTES) {
             Ok(text) => {
                 *slot = Template::new(name, &text);
                 found = true;

@@ -30,7 +30,8 @@ pub fn run(args: &[&str]) -> Output {
 /// Runs the binary with `args`, `input` on its standard input.
 pub fn with_stdin(args: &[&str], input: &str) -> Output {
     let mut child = bin().args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+    // A child that stops reading (an input past its cap) closes the pipe: not a test error.
+    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
     child.wait_with_output().unwrap()
 }
 

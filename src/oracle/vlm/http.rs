@@ -107,6 +107,9 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, Strin
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
 }
 
+/// The largest response body read from a server (a reply is a few hundred bytes).
+pub const MAX_REPLY_BYTES: u64 = 1 << 20;
+
 /// Whether a base URL carries credentials (`http://user:secret@host/…`): refused, so a
 /// secret can never reach a trace header or a results file; the key belongs in
 /// `HISTNAV_API_KEY`, sent as a header.
@@ -186,7 +189,17 @@ impl HttpVlm {
             Err(e) => return Err((true, describe_transport(&e, &self.cfg))),
         };
         let status = resp.status();
-        let text = resp.text().map_err(|e| (true, format!("reading the response failed: {}", describe_transport(&e, &self.cfg))))?;
+        // At most MAX_REPLY_BYTES: a reply larger than any answer is refused unread.
+        let mut raw = Vec::new();
+        {
+            use std::io::Read;
+            let mut limited = resp.take(MAX_REPLY_BYTES + 1);
+            limited.read_to_end(&mut raw).map_err(|e| (true, format!("reading the response failed: {e}")))?;
+        }
+        if raw.len() as u64 > MAX_REPLY_BYTES {
+            return Err((false, format!("HTTP {status}: the response is larger than {} MB (not read further)", MAX_REPLY_BYTES >> 20)));
+        }
+        let text = String::from_utf8_lossy(&raw).into_owned();
         if status.as_u16() == 429 || status.is_server_error() {
             return Err((true, format!("HTTP {status}: {}", snippet(&text))));
         }
