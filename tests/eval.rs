@@ -27,6 +27,22 @@ fn shards_merged_equal_the_unsharded_run() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
     let o = run(&["eval", "merge", &p("all.json"), "--out", &p("x.json")]);
     assert_eq!(o.status.code(), Some(2));
+    // Shard files edited by hand: a shard index past the count, positions that are not
+    // the shard's, an episode dropped — each refused by name, never a panic.
+    let s0: serde_json::Value = serde_json::from_slice(&std::fs::read(p("s0.json")).unwrap()).unwrap();
+    for (what, edit) in [
+        ("index", Box::new(|v: &mut serde_json::Value| v["shard"]["index"] = 7.into()) as Box<dyn Fn(&mut serde_json::Value)>),
+        ("positions", Box::new(|v: &mut serde_json::Value| v["positions"][0] = 99.into())),
+        ("episodes", Box::new(|v: &mut serde_json::Value| v["results"]["episodes"].as_array_mut().unwrap().truncate(1))),
+    ] {
+        let mut v = s0.clone();
+        edit(&mut v);
+        std::fs::write(p("tampered.json"), v.to_string()).unwrap();
+        let o = run(&["eval", "merge", &p("tampered.json"), &p("s1.json"), "--out", &p("x.json")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert!(err.contains("was the file edited") && !err.contains("panicked"), "{what}: {err}");
+    }
     for bad in ["2/2", "x/3", "1/0"] {
         let o = run(&[&base[..], &["--shard", bad]].concat());
         assert_eq!(o.status.code(), Some(2), "{bad}");

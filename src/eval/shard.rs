@@ -56,6 +56,8 @@ pub enum MergeError {
     Missing(usize, usize),
     #[error("shard {0}/{1} is given twice")]
     Duplicate(usize, usize),
+    #[error("{0}: not what `run --shard` writes ({1}); was the file edited?")]
+    Inconsistent(String, String),
 }
 
 /// Merges shards into the unsharded run's results.
@@ -76,6 +78,17 @@ pub fn merge(shards: &[(String, ShardResults)]) -> Result<RunResults, MergeError
         }
         if s.results.episode_set != first.results.episode_set {
             return Err(mism("the episode set", first.results.episode_set.clone(), s.results.episode_set.clone()));
+        }
+        // What a shard file says about itself must hold together, or it was edited.
+        let bad = |what: String| MergeError::Inconsistent(name.clone(), what);
+        if s.shard.index >= n {
+            return Err(bad(format!("shard {} of {n}", s.shard.index)));
+        }
+        if s.positions != s.shard.positions(s.total) {
+            return Err(bad(format!("its positions are not those of shard {}/{n} of {} episodes", s.shard.index, s.total)));
+        }
+        if s.positions.len() != s.results.episodes.len() {
+            return Err(bad(format!("{} positions for {} episodes", s.positions.len(), s.results.episodes.len())));
         }
         if std::mem::replace(&mut seen[s.shard.index], true) {
             return Err(MergeError::Duplicate(s.shard.index, n));

@@ -333,11 +333,15 @@ mod tests {
     }
 
     fn ask(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64) -> String {
+        ask_with(f, target, history, malformed, "p")
+    }
+
+    fn ask_with(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64, prompt: &str) -> String {
         let mut vlm = SimulatedVlm::new(SimVlmConfig { malformed_rate: malformed, noise: 0.0, ..Default::default() });
         let req = VlmRequest {
             model: SIM_VLM_MODEL.into(),
             task: VlmTask::ActionScores { target, history },
-            prompt: "p".into(),
+            prompt: prompt.into(),
             template_sha256: "t".into(),
             image: f,
             params: SamplingParams::default(),
@@ -370,9 +374,25 @@ mod tests {
     fn malformed_replies_come_at_the_configured_rate() {
         let hall = Semantic::Wall { room: RoomType::Hallway };
         let f = frame_with(hall, hall, hall);
-        let text = ask(f, Category::Bed, vec![], 1.0);
+        let text = ask(f.clone(), Category::Bed, vec![], 1.0);
         assert_ne!(text, template([0.0; 4]));
         // Always a reply, never an error, and the parser takes it.
         let _ = parse_scores(&text);
+        // The rate, measured: over 2000 requests (the noise stream is seeded per request,
+        // so each prompt draws afresh) the share of replies that are not the well-formed
+        // one is 0.15 ± 0.03 (σ ≈ 0.008), and exactly 0 at rate 0.
+        let share = |rate: f64| {
+            let n = 2000;
+            let off = (0..n)
+                .filter(|i| {
+                    let prompt = format!("p{i}");
+                    ask_with(f.clone(), Category::Bed, vec![], rate, &prompt) != ask_with(f.clone(), Category::Bed, vec![], 0.0, &prompt)
+                })
+                .count();
+            off as f64 / n as f64
+        };
+        let at = share(0.15);
+        assert!((0.12..=0.18).contains(&at), "measured {at} at rate 0.15");
+        assert_eq!(share(0.0), 0.0);
     }
 }
