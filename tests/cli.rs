@@ -149,6 +149,53 @@ fn inputs_are_bounded_and_ids_cannot_leave_their_directory() {
 }
 
 #[test]
+fn preflight_refuses_a_dead_vlm_and_replacing_traces_before_any_episode() {
+    let port = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        l.local_addr().unwrap().port()
+    };
+    let t = std::time::Instant::now();
+    let o = run(&["run", "--episodes", "builtin:1@5", "--vlm", &format!("http://127.0.0.1:{port}/v1"), "--vlm-model", "m"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("connection refused") && err.contains("is the VLM server running"), "{err}");
+    assert!(t.elapsed() < std::time::Duration::from_secs(5), "no retries before the first episode: {:?}", t.elapsed());
+    // A second recording into the same directory would replace the first's traces.
+    let d = tmp("record-twice");
+    let rec = d.join("rec");
+    let args = [
+        "run",
+        "--episodes",
+        "builtin:2@5",
+        "--policy",
+        "fbe",
+        "--resolution",
+        "64x48",
+        "--map-size",
+        "400",
+        "--record",
+        rec.to_str().unwrap(),
+    ];
+    assert!(run(&args).status.success());
+    let before: Vec<Vec<u8>> = {
+        let mut f: Vec<_> = std::fs::read_dir(&rec).unwrap().map(|e| e.unwrap().path()).collect();
+        f.sort();
+        f.iter().map(|p| std::fs::read(p).unwrap()).collect()
+    };
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut f: Vec<_> = std::fs::read_dir(&rec).unwrap().map(|e| e.unwrap().path()).collect();
+    f.sort();
+    assert_eq!(f.iter().map(|p| std::fs::read(p).unwrap()).collect::<Vec<_>>(), before, "nothing was touched");
+    assert!(run(&[&args[..], &["--force"]].concat()).status.success());
+    // Another policy into the same directory writes other files: no --force needed.
+    let mut other = args.to_vec();
+    other[4] = "full";
+    assert!(run(&other).status.success());
+}
+
+#[test]
 fn parse_tools_read_stdin() {
     let o = with_stdin(&["parse", "scores"], "- Go forward: 70%\n- Turn left: [Score]\n");
     assert_eq!(o.status.code(), Some(0));

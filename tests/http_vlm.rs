@@ -111,6 +111,23 @@ fn connection_refused_says_so() {
 }
 
 #[test]
+fn a_429s_retry_after_is_honoured() {
+    // The server asks for 2 s; our own first backoff is at most 0.5 s.
+    let s = Server::start_with_headers(|n, _, _| {
+        if n == 0 {
+            (429, "slow down".into(), 0, vec![("Retry-After", "2".into())])
+        } else {
+            (200, ok("- Go forward: 0.5"), 0, Vec::new())
+        }
+    });
+    let t = std::time::Instant::now();
+    assert!(client(&s.url, 5000, 2).query(&request()).is_ok());
+    let waited = t.elapsed();
+    assert!(waited >= std::time::Duration::from_millis(1900), "retried after {waited:?}");
+    assert!(waited < std::time::Duration::from_secs(10), "{waited:?}");
+}
+
+#[test]
 fn a_reply_larger_than_the_cap_is_refused_unread() {
     let s = Server::start(|_, _| (200, format!(r#"{{"choices": [{{"message": {{"content": "{}"}}}}]}}"#, "x".repeat(2 << 20)), 0));
     let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();

@@ -76,9 +76,13 @@ pub struct RunArgs {
     /// file then records where its episodes belong; `histnav eval merge` joins shards.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<histnav::eval::shard::Shard>,
-    /// Record every episode into DIR as an MCAP trace (`<id>.<policy>.mcap`).
+    /// Record every episode into DIR as an MCAP trace (`<id>.<policy>.mcap`). A trace of
+    /// this run that is there already is not replaced unless --force.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Replace traces of this run already in the --record directory.
+    #[arg(long)]
+    pub force: bool,
     /// Worker threads, 1–1024 (episodes run in parallel; results do not depend on this).
     #[arg(long, default_value_t = default_threads(), value_parser = parse_threads)]
     pub threads: usize,
@@ -351,6 +355,12 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if let Some(p) = &pointnav_model {
         OnnxPointNav::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--pointnav: {e}")))?;
     }
+    // Preflight: a live VLM answers before any episode starts.
+    if let Some(h) = &http {
+        let key = std::env::var(histnav::oracle::vlm::http::API_KEY_ENV).ok().filter(|k| !k.is_empty());
+        let client = histnav::oracle::vlm::http::HttpVlm::new(h.clone(), key, 0, Default::default()).map_err(CliError::usage)?;
+        client.preflight().map_err(|e| CliError::usage(anyhow::anyhow!("--vlm: {e}")))?;
+    }
     // Preflight: the results file's directory takes a file now, not after the whole run.
     if let Some(out) = &a.out {
         writable_dir(out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")), "--out")?;
@@ -361,6 +371,22 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         None => (0..full_set.episodes.len()).collect(),
     };
     let set = EpisodeSet { source: full_set.source.clone(), episodes: positions.iter().map(|&i| full_set.episodes[i].clone()).collect() };
+    // Preflight: --record never replaces a trace this run would write, unless --force.
+    if let (Some(dir), false) = (&a.record, a.force) {
+        let existing: Vec<String> = a
+            .policy
+            .iter()
+            .flat_map(|&p| set.episodes.iter().map(move |e| histnav::run::set::trace_file_name(&e.id, p)))
+            .filter(|name| dir.join(name).exists())
+            .collect();
+        if let Some(first) = existing.first() {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--record {}: {} of this run's traces are there already ({first}, …); give another directory, or --force to replace them",
+                dir.display(),
+                existing.len()
+            )));
+        }
+    }
     let prompts = Arc::new(match &a.prompts {
         Some(dir) => histnav::run::prompts::load(dir).map_err(CliError::usage)?,
         None => Prompts::default(),

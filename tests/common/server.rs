@@ -22,6 +22,16 @@ impl Server {
 
     /// As [`Server::start`], the reply also seeing the request's Authorization header.
     pub fn start_with_auth(reply: impl Fn(usize, &str, Option<&str>) -> (u16, String, u64) + Send + 'static) -> Server {
+        Server::start_with_headers(move |n, body, auth| {
+            let (status, text, delay) = reply(n, body, auth);
+            (status, text, delay, Vec::new())
+        })
+    }
+
+    /// As [`Server::start_with_auth`], the reply also naming response headers.
+    pub fn start_with_headers(
+        reply: impl Fn(usize, &str, Option<&str>) -> (u16, String, u64, Vec<(&'static str, String)>) + Send + 'static,
+    ) -> Server {
         let server = Arc::new(tiny_http::Server::http("127.0.0.1:0").unwrap());
         let port = server.server_addr().to_ip().unwrap().port();
         let hits = Arc::new(AtomicUsize::new(0));
@@ -36,13 +46,16 @@ impl Server {
                 let _ = req.as_reader().read_to_string(&mut body);
                 let auth = req.headers().iter().find(|x| x.field.equiv("Authorization")).map(|x| x.value.to_string());
                 b.lock().unwrap().push((body.clone(), auth.clone()));
-                let (status, text, delay) = reply(n, &body, auth.as_deref());
+                let (status, text, delay, headers) = reply(n, &body, auth.as_deref());
                 if delay > 0 {
                     std::thread::sleep(Duration::from_millis(delay));
                 }
-                let resp = tiny_http::Response::from_string(text)
+                let mut resp = tiny_http::Response::from_string(text)
                     .with_status_code(status)
                     .with_header("Content-Type: application/json".parse::<tiny_http::Header>().unwrap());
+                for (name, value) in headers {
+                    resp.add_header(tiny_http::Header::from_bytes(name.as_bytes(), value.as_bytes()).unwrap());
+                }
                 let _ = req.respond(resp);
             }
         });

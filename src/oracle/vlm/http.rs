@@ -92,6 +92,8 @@ pub struct HttpVlm {
     client: reqwest::blocking::Client,
     rng: ChaCha8Rng,
     in_flight: Arc<InFlight>,
+    /// The wait a 429 or 503 asked for (`Retry-After`, in seconds), for the next retry.
+    retry_after: std::cell::Cell<Option<Duration>>,
 }
 
 /// Deterministic PNG of a frame's RGB pixels.
@@ -106,6 +108,9 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, Strin
     }
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
 }
+
+/// The longest `Retry-After` a server's 429 or 503 is granted.
+pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 
 /// The largest response body read from a server (a reply is a few hundred bytes).
 pub const MAX_REPLY_BYTES: u64 = 1 << 20;
@@ -130,7 +135,21 @@ impl HttpVlm {
             .timeout(Duration::from_millis(cfg.timeout_ms))
             .build()
             .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })?;
-        Ok(HttpVlm { cfg, key, client, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6874_7470), in_flight })
+        Ok(HttpVlm { cfg, key, client, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6874_7470), in_flight, retry_after: Default::default() })
+    }
+
+    /// One cheap request before any episode (`GET {base}/models`): the server is there
+    /// if it answers at all (any status; some servers have no `/models`). A transport
+    /// failure — nothing listening, a timeout — is the error, scrubbed of the key.
+    pub fn preflight(&self) -> Result<(), VlmError> {
+        let mut rb = self.client.get(format!("{}/models", self.cfg.base_url));
+        if let Some(k) = &self.key {
+            rb = rb.bearer_auth(k);
+        }
+        match rb.send() {
+            Ok(_) => Ok(()),
+            Err(e) => Err(VlmError::Failed { endpoint: self.cfg.base_url.clone(), message: self.scrub(describe_transport(&e, &self.cfg)) }),
+        }
     }
 
     fn endpoint(&self) -> String {
@@ -189,6 +208,9 @@ impl HttpVlm {
             Err(e) => return Err((true, describe_transport(&e, &self.cfg))),
         };
         let status = resp.status();
+        let asked =
+            resp.headers().get(reqwest::header::RETRY_AFTER).and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<u64>().ok());
+        self.retry_after.set(asked.filter(|_| status.as_u16() == 429 || status.as_u16() == 503).map(Duration::from_secs));
         // At most MAX_REPLY_BYTES: a reply larger than any answer is refused unread.
         let mut raw = Vec::new();
         {
@@ -275,7 +297,10 @@ impl Vlm for HttpVlm {
                     tracing::warn!(target: "histnav::vlm", endpoint = %self.endpoint(), attempt, "retrying: {m}");
                     last = m;
                     if attempt < self.cfg.retries {
-                        std::thread::sleep(self.backoff(attempt));
+                        // The server's Retry-After, when it gave one (capped), and never less
+                        // than our own backoff.
+                        let wait = self.backoff(attempt).max(self.retry_after.take().unwrap_or_default().min(MAX_RETRY_AFTER));
+                        std::thread::sleep(wait);
                     }
                 }
             }
