@@ -13,6 +13,14 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // SIGINT and SIGTERM (Ctrl-C, a scheduler's preemption): episode sets start no new
+    // episode, those running finish and are journaled; a second signal ends at once.
+    #[cfg(unix)]
+    // SAFETY: installing async-signal-safe handlers (an atomic store, `_exit`) at start-up.
+    unsafe {
+        libc::signal(libc::SIGINT, on_stop as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_stop as *const () as libc::sighandler_t);
+    }
     // The matches too: `run` records which options were given, not left at their defaults.
     let matches = cli::Cli::command().get_matches();
     let args = cli::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
@@ -31,5 +39,13 @@ fn main() -> ExitCode {
             }
             ExitCode::from(e.code)
         }
+    }
+}
+
+#[cfg(unix)]
+extern "C" fn on_stop(_: libc::c_int) {
+    if histnav::run::journal::STOP.swap(true, std::sync::atomic::Ordering::SeqCst) {
+        // SAFETY: `_exit` is async-signal-safe.
+        unsafe { libc::_exit(130) }
     }
 }

@@ -54,9 +54,9 @@ fn thread_count_does_not_change_results() {
     cfg.agent.map.size = 400;
     cfg.max_steps = 80;
     let set = generate(4, 77);
-    let one = run_set(&Builtin, &cfg, None, &prompts, &set, 1, None, &|_, _| Ok(())).unwrap();
-    let two = run_set(&Builtin, &cfg, None, &prompts, &set, 2, None, &|_, _| Ok(())).unwrap();
-    let three = run_set(&Builtin, &cfg, None, &prompts, &set, 3, None, &|_, _| Ok(())).unwrap();
+    let one = run_set(&Builtin, &cfg, None, &prompts, &set, 1, Default::default(), &|_, _| Ok(())).unwrap();
+    let two = run_set(&Builtin, &cfg, None, &prompts, &set, 2, Default::default(), &|_, _| Ok(())).unwrap();
+    let three = run_set(&Builtin, &cfg, None, &prompts, &set, 3, Default::default(), &|_, _| Ok(())).unwrap();
     let j = |r: &histnav::eval::results::RunResults| serde_json::to_string(r).unwrap();
     assert_eq!(j(&one), j(&two));
     assert_eq!(j(&one), j(&three));

@@ -83,6 +83,12 @@ pub struct RunArgs {
     /// Replace traces of this run already in the --record directory.
     #[arg(long)]
     pub force: bool,
+    /// Continue an interrupted run (the same command, with --resume): the episodes its
+    /// journal (`<out>.journal`, beside --out) holds — with a complete trace, when
+    /// recording — are not run again. The results are the bytes an uninterrupted run
+    /// writes. Needs --out.
+    #[arg(long)]
+    pub resume: bool,
     /// Worker threads, 1–1024 (episodes run in parallel; results do not depend on this).
     #[arg(long, default_value_t = default_threads(), value_parser = parse_threads)]
     pub threads: usize,
@@ -372,7 +378,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     };
     let set = EpisodeSet { source: full_set.source.clone(), episodes: positions.iter().map(|&i| full_set.episodes[i].clone()).collect() };
     // Preflight: --record never replaces a trace this run would write, unless --force.
-    if let (Some(dir), false) = (&a.record, a.force) {
+    if let (Some(dir), false) = (&a.record, a.force || a.resume) {
         let existing: Vec<String> = a
             .policy
             .iter()
@@ -396,9 +402,44 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             .map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --render directory {}: {e}", dir.display())))?;
     }
     let options = explicit_options(&a, m, http, Models { detector: detector_model, segmenter: segmenter_model, pointnav: pointnav_model });
+    if a.resume && a.out.is_none() {
+        return Err(CliError::usage(anyhow::anyhow!("--resume continues the run whose results go to --out: give the same --out")));
+    }
+    // The results file of each policy (one policy: --out itself).
+    let results_path = |policy: Policy| {
+        a.out.as_ref().map(|out| {
+            if a.policy.len() == 1 {
+                out.clone()
+            } else {
+                let stem = out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
+                out.with_file_name(format!("{stem}.{policy}.json"))
+            }
+        })
+    };
     let mut all: Vec<RunResults> = Vec::new();
+    let mut journals = Vec::new();
     for &policy in &a.policy {
         let cfg = options.config(policy, &prompts);
+        // Every finished episode is journaled beside its results file as it finishes.
+        let journal = match results_path(policy) {
+            None => None,
+            Some(path) => {
+                let jp = histnav::run::journal::Journal::path_for(&path);
+                Some(if a.resume {
+                    if !jp.exists() {
+                        return Err(CliError::usage(anyhow::anyhow!(
+                            "--resume: no journal at {} (was this run started with this --out?)",
+                            jp.display()
+                        )));
+                    }
+                    let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source).map_err(CliError::usage)?;
+                    eprintln!("{policy}: resuming, {} of {} episodes finished already", j.finished(), set.episodes.len());
+                    j
+                } else {
+                    histnav::run::journal::Journal::create(&jp, &cfg, &set.source).map_err(CliError::usage)?
+                })
+            }
+        };
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} episodes {elapsed_precise} eta {eta} {msg}")
@@ -431,21 +472,26 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             }
             Ok(())
         };
-        let res = run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, a.record.as_deref(), &on_done)
-            .map_err(CliError::failure)?;
+        let outputs = histnav::run::set::Outputs { record: a.record.as_deref(), journal: journal.as_ref() };
+        let res = match run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done) {
+            Ok(r) => r,
+            Err(RunError::Stopped { done, total }) => {
+                bar.finish_and_clear();
+                let kept = journal.as_ref().map(|j| format!(", journaled in {}", j.path().display())).unwrap_or_default();
+                eprintln!("stopped: {policy}: {done} of {total} episodes finished{kept}; run the same command with --resume to finish");
+                return Err(CliError::quiet(130));
+            }
+            Err(e) => return Err(CliError::failure(e)),
+        };
         bar.finish_and_clear();
         all.push(res);
+        journals.extend(journal.map(|j| j.path().to_path_buf()));
     }
     let refs: Vec<&RunResults> = all.iter().collect();
     print!("{}", results_table(&refs));
-    if let Some(out) = &a.out {
+    if a.out.is_some() {
         for r in &all {
-            let path = if all.len() == 1 {
-                out.clone()
-            } else {
-                let stem = out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
-                out.with_file_name(format!("{stem}.{}.json", r.config.agent.policy))
-            };
+            let path = results_path(r.config.agent.policy).expect("--out is given");
             let json = match a.shard {
                 Some(shard) => serde_json::to_string_pretty(&histnav::eval::shard::ShardResults {
                     shard,
@@ -458,6 +504,10 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             .map_err(CliError::failure)?;
             std::fs::write(&path, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display())))?;
             eprintln!("wrote {}", path.display());
+        }
+        // The results are written: the journals have done their job.
+        for j in journals {
+            let _ = std::fs::remove_file(j);
         }
     }
     Ok(())

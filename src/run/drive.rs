@@ -30,6 +30,11 @@ pub enum RunError {
     Diverged(Box<Divergence>),
     #[error(transparent)]
     Trace(#[from] crate::trace::TraceError),
+    #[error(transparent)]
+    Journal(#[from] crate::run::journal::JournalError),
+    /// A stop was asked for (SIGINT, SIGTERM): `done` of `total` episodes finished.
+    #[error("stopped: {done} of {total} episodes finished")]
+    Stopped { done: usize, total: usize },
 }
 
 impl RunError {

@@ -21,6 +21,7 @@
 
 pub mod builtin;
 pub mod drive;
+pub mod journal;
 pub mod oracles;
 pub mod prompts;
 pub mod queue;

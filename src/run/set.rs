@@ -8,6 +8,7 @@ use crate::eval::metrics::summarize;
 use crate::eval::results::{metrics_of, EpisodeResult, RunResults};
 use crate::oracle::env::Env;
 use crate::run::drive::run_episode;
+use crate::run::journal::Journal;
 use crate::run::oracles::OracleSet;
 use crate::run::record::record_episode;
 use crate::run::{Artifacts, RunError};
@@ -50,8 +51,25 @@ pub fn run_one<W: World>(
     Ok((result, Artifacts { true_path, agent, scene, start: spec.start }))
 }
 
+/// Where a set's episodes go besides its results.
+#[derive(Clone, Copy, Default)]
+pub struct Outputs<'a> {
+    /// Record each episode into this directory.
+    pub record: Option<&'a Path>,
+    /// Journal each finished episode here; episodes it holds already are not run again
+    /// (when recording, only if their trace is complete).
+    pub journal: Option<&'a Journal>,
+}
+
+/// Whether the trace at `path` is there and complete.
+fn complete_trace(path: &Path) -> bool {
+    crate::run::read_trace(path).is_ok_and(|t| t.is_complete())
+}
+
 /// Runs a set in parallel on `threads` workers; results in episode order. `on_done` sees
-/// each episode as it finishes (progress, pictures).
+/// each episode as it finishes (progress, pictures). After a stop was asked for
+/// ([`crate::run::journal::STOP`]) no episode starts; the set then ends with
+/// [`RunError::Stopped`], every finished episode journaled.
 #[allow(clippy::too_many_arguments)]
 pub fn run_set<W: World>(
     world: &W,
@@ -60,22 +78,40 @@ pub fn run_set<W: World>(
     prompts: &Arc<Prompts>,
     set: &EpisodeSet,
     threads: usize,
-    record: Option<&Path>,
+    out: Outputs<'_>,
     on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
     use rayon::prelude::*;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().expect("a thread pool of the requested size");
-    let results: Vec<Result<EpisodeResult, RunError>> = pool.install(|| {
+    let results: Vec<Result<Option<EpisodeResult>, RunError>> = pool.install(|| {
         set.episodes
             .par_iter()
-            .map(|spec| {
-                let (r, art) = run_one(world, cfg, options, prompts, spec, record)?;
+            .enumerate()
+            .map(|(i, spec)| {
+                if let Some(r) = out.journal.and_then(|j| j.done(i)) {
+                    let trace = out.record.map(|d| d.join(trace_file_name(&spec.id, cfg.agent.policy)));
+                    if trace.as_deref().is_none_or(complete_trace) {
+                        return Ok(Some(r.clone()));
+                    }
+                }
+                if crate::run::journal::stopping() {
+                    return Ok(None);
+                }
+                let (r, art) = run_one(world, cfg, options, prompts, spec, out.record)?;
                 on_done(&r, art)?;
-                Ok(r)
+                if let Some(j) = out.journal {
+                    j.append(i, &r)?;
+                }
+                Ok(Some(r))
             })
             .collect()
     });
-    let episodes = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let results = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let done = results.iter().filter(|r| r.is_some()).count();
+    if done < results.len() {
+        return Err(RunError::Stopped { done, total: results.len() });
+    }
+    let episodes: Vec<EpisodeResult> = results.into_iter().flatten().collect();
     let items: Vec<_> = episodes.iter().map(|e| (e.target, metrics_of(e))).collect();
     Ok(RunResults { summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
 }
