@@ -324,10 +324,16 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The skipped failures are counted in the result and announced loudly.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("WARNING: full:") && err.contains("VLM queries failed and were skipped"), "{err}");
     drop(s);
     let f = std::fs::read_dir(&skip).unwrap().next().unwrap().unwrap().path();
     let t = histnav::run::read_trace(&f).unwrap();
     assert!(t.is_complete());
+    let errors = t.footer.as_ref().and_then(|f| f.result.as_ref()).map(|r| r.vlm_errors).unwrap();
+    let failed = t.steps.iter().flat_map(|s| &s.vlm).filter(|x| x.error.is_some()).count() as u32;
+    assert!(errors > 0 && errors == failed, "vlm_errors {errors}, failed exchanges {failed}");
     assert!(t.oracles.iter().any(|m| m.oracle.as_str() == "vlm" && m.error.as_deref().is_some_and(|e| e.contains("500"))));
     let o = common::bin().args(["replay", skip.to_str().unwrap()]).output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));

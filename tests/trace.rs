@@ -243,6 +243,17 @@ fn damaged_traces_are_reported_never_passed() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--fill-partial"), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!d.join("filled").join(cut.file_name().unwrap()).exists());
+    // A flipped byte in the summary section (indexes, statistics) fails the footer's CRC:
+    // damaged, as the official reader says, never "complete".
+    let summary_start = u64::from_le_bytes(bytes[bytes.len() - 8 - 20..bytes.len() - 8 - 12].try_into().unwrap()) as usize;
+    let mut summary = bytes.clone();
+    summary[summary_start + 12] ^= 0x01;
+    let sm = d.join("summary.mcap");
+    std::fs::write(&sm, &summary).unwrap();
+    let o = run(&["inspect", sm.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert!(text.contains("PARTIAL") && text.contains("summary section fails its CRC"), "{text}");
     // A flipped byte inside a chunk fails its CRC.
     let mut flipped = bytes.clone();
     let at = bytes.len() / 3;

@@ -489,6 +489,18 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     let refs: Vec<&RunResults> = all.iter().collect();
     print!("{}", results_table(&refs));
+    // Skipped VLM failures change what the rates measure: say so, loudly.
+    for r in &all {
+        let (errors, episodes) =
+            (r.episodes.iter().map(|e| e.vlm_errors).sum::<u32>(), r.episodes.iter().filter(|e| e.vlm_errors > 0).count());
+        if errors > 0 {
+            eprintln!(
+                "WARNING: {}: {errors} VLM queries failed and were skipped in {episodes} of {} episodes (--on-vlm-error skip): those steps had no VLM guidance",
+                r.config.agent.policy,
+                r.episodes.len()
+            );
+        }
+    }
     if a.out.is_some() {
         for r in &all {
             let path = results_path(r.config.agent.policy).expect("--out is given");

@@ -31,6 +31,10 @@ pub struct EpisodeResult {
     pub verifications_rejected: u32,
     pub fallbacks: u32,
     pub collisions: u32,
+    /// VLM queries that failed and were skipped (`--on-vlm-error skip`): the episode went
+    /// on without their guidance.
+    #[serde(default)]
+    pub vlm_errors: u32,
     pub final_hash: String,
 }
 

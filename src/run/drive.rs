@@ -77,6 +77,7 @@ pub fn drive(
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
+    let mut vlm_errors = 0u32;
     loop {
         let rec = agent.step(&obs, &mut memo_oracles.oracles()).map_err(|source| RunError::Agent { id: id.clone(), source })?;
         for x in &rec.vlm {
@@ -94,6 +95,7 @@ pub fn drive(
         }
         fallbacks += rec.fallback.is_some() as u32;
         collisions += rec.collided as u32;
+        vlm_errors += rec.vlm.iter().filter(|x| x.error.is_some()).count() as u32;
         on_step(&rec, env.true_pose())?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == Action::Stop || obs.step >= cfg.max_steps {
@@ -121,6 +123,7 @@ pub fn drive(
         verifications_rejected: rejected,
         fallbacks,
         collisions,
+        vlm_errors,
         final_hash: agent.hash_hex(),
     };
     Ok((result, agent))

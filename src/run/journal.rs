@@ -160,6 +160,7 @@ mod tests {
             verifications_rejected: 0,
             fallbacks: 0,
             collisions: 0,
+            vlm_errors: 0,
             final_hash: "h".into(),
         };
         let j = Journal::create(&p, &cfg, "set").unwrap();

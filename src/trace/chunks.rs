@@ -41,6 +41,8 @@ pub enum ChunkError {
     WrongSize { at: usize, found: usize, size: u64 },
     #[error("the chunk at byte {at} fails its CRC (stored {saved:#010x}, computed {calculated:#010x}): the file is corrupt")]
     BadChunkCrc { at: usize, saved: u32, calculated: u32 },
+    #[error("the summary section fails its CRC (stored {saved:#010x}, computed {calculated:#010x}): the file is corrupt")]
+    BadSummaryCrc { saved: u32, calculated: u32 },
     #[error("cannot start zstd: {0}")]
     Zstd(String),
 }
@@ -301,4 +303,19 @@ mod tests {
         }
         assert!(Records::file(b"not mcap").is_err());
     }
+}
+
+/// Whether the summary section (from its start through the footer's `summary_offset_start`
+/// field, as the MCAP spec defines the footer's CRC) matches the CRC the footer stores.
+/// None when the file stores no summary or no CRC.
+pub fn summary_intact(buf: &[u8], footer: RawRecord<'_>) -> Option<Result<(), ChunkError>> {
+    let b = footer.body;
+    let start = u64::from_le_bytes(b.get(..8)?.try_into().ok()?) as usize;
+    let saved = u32::from_le_bytes(b.get(16..20)?.try_into().ok()?);
+    let end = footer.offset + 1 + 8 + 16;
+    if start == 0 || saved == 0 || start > end || end > buf.len() {
+        return None;
+    }
+    let calculated = crc32fast::hash(&buf[start..end]);
+    Some(if calculated == saved { Ok(()) } else { Err(ChunkError::BadSummaryCrc { saved, calculated }) })
 }

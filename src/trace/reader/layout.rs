@@ -78,6 +78,11 @@ pub(super) fn walk(buf: &[u8]) -> Result<Layout, ChunkError> {
                 in_summary = true;
                 l.intact = chunks::data_section_intact(buf, r);
             }
+            op::FOOTER => {
+                if let Some(Err(e)) = chunks::summary_intact(buf, r) {
+                    l.damage.get_or_insert(e);
+                }
+            }
             _ => {}
         }
     }
