@@ -7,19 +7,21 @@ simple known function of all of its inputs, so pre- and post-processing are chec
 numerically (the comments above each model give the function).
 
 yolo_test.onnx: the YOLO-family export signature, input `images` float32 [1,3,64,64],
-output `output` float32 [1,4,85] (cx, cy, w, h, objectness, 80 COCO class scores, in the
-64x64 letterboxed frame). The output is constant + 0 * sum(images), so the input is really
-consumed and the rows are known:
+output `output` float32 [1,5,85] (cx, cy, w, h, objectness, 80 COCO class scores, in the
+64x64 letterboxed frame). Rows 0-3 are constant; row 4's objectness is the RED channel of
+the centre pixel, images[0, 0, 32, 32], so a swapped channel order or a missing /255 shows
+in the detections (1.0 for a pure red frame read as RGB in [0, 1]):
   0: couch (57) box centre (32,32) size 20x10, objectness 0.9
   1: couch, the same box one pixel to the right, objectness 0.8 (NMS removes it)
   2: person (0) at (10,10) 8x8, objectness 0.95 (not a target category)
   3: chair (56) objectness 0.1 (below the confidence threshold)
+  4: tv (62) box centre (20,30) size 8x8, objectness 0.9 x red
 """
 import numpy as np
 import onnx
 from onnx import TensorProto, helper
 
-rows = np.zeros((1, 4, 85), dtype=np.float32)
+rows = np.zeros((1, 5, 85), dtype=np.float32)
 def row(i, cx, cy, w, h, obj, cls):
     rows[0, i, :5] = [cx, cy, w, h, obj]
     rows[0, i, 5 + cls] = 1.0
@@ -27,16 +29,24 @@ row(0, 32, 32, 20, 10, 0.9, 57)
 row(1, 33, 32, 20, 10, 0.8, 57)
 row(2, 10, 10, 8, 8, 0.95, 0)
 row(3, 50, 50, 6, 6, 0.1, 56)
+row(4, 20, 30, 8, 8, 0.0, 62)
 
+# Row 4's objectness: a mask scaled by the centre pixel's red value.
+red_mask = np.zeros((1, 5, 85), dtype=np.float32)
+red_mask[0, 4, 4] = 0.9
 const = helper.make_node("Constant", [], ["rows"], value=helper.make_tensor("rows_v", TensorProto.FLOAT, rows.shape, rows.flatten()))
-zero = helper.make_node("Constant", [], ["zero"], value=helper.make_tensor("zero_v", TensorProto.FLOAT, [], [0.0]))
-total = helper.make_node("ReduceSum", ["images"], ["total"], keepdims=0)
-scaled = helper.make_node("Mul", ["total", "zero"], ["scaled"])
+mask = helper.make_node("Constant", [], ["mask"], value=helper.make_tensor("mask_v", TensorProto.FLOAT, red_mask.shape, red_mask.flatten()))
+starts = helper.make_node("Constant", [], ["starts"], value=helper.make_tensor("starts_v", TensorProto.INT64, [4], [0, 0, 32, 32]))
+ends = helper.make_node("Constant", [], ["ends"], value=helper.make_tensor("ends_v", TensorProto.INT64, [4], [1, 1, 33, 33]))
+one = helper.make_node("Constant", [], ["one"], value=helper.make_tensor("one_v", TensorProto.INT64, [1], [1]))
+pixel = helper.make_node("Slice", ["images", "starts", "ends"], ["pixel4"])
+flat = helper.make_node("Reshape", ["pixel4", "one"], ["red"])
+scaled = helper.make_node("Mul", ["mask", "red"], ["scaled"])
 out = helper.make_node("Add", ["rows", "scaled"], ["output"])
 graph = helper.make_graph(
-    [const, zero, total, scaled, out], "yolo_test",
+    [const, mask, starts, ends, one, pixel, flat, scaled, out], "yolo_test",
     [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
-    [helper.make_tensor_value_info("output", TensorProto.FLOAT, [1, 4, 85])],
+    [helper.make_tensor_value_info("output", TensorProto.FLOAT, [1, 5, 85])],
 )
 yolo = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], producer_name="histnav")
 

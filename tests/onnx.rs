@@ -43,7 +43,15 @@ fn yolo_detector_through_onnxruntime() {
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/yolo_test.onnx");
     let mut det = OnnxDetector::load(&model).expect("the test model loads");
     assert!(det.id().starts_with("onnx-detector/"));
-    // A 128×64 frame: letterboxed into 64×64 with 16 px bars above and below.
+    // A 128×64 frame: letterboxed into 64×64 with 16 px bars above and below. The test
+    // model's tv row has the red channel of the letterboxed centre pixel as objectness, so
+    // a pure red frame read as RGB in [0, 1] gives 0.9; blue (or red read as BGR) none.
+    let coloured = |rgb: [u8; 3]| {
+        let mut f = Frame::blank(128, 64);
+        f.rgb = rgb.iter().copied().cycle().take(128 * 64 * 3).collect();
+        f.invalidate();
+        Arc::new(f)
+    };
     let frame = Arc::new(Frame::blank(128, 64));
     let d = det.detect(&frame).unwrap();
     // Row 0 survives (couch → sofa); row 1 is its NMS duplicate; row 2 is a person (not a
@@ -54,6 +62,12 @@ fn yolo_detector_through_onnxruntime() {
     assert_eq!(d[0].bbox, [44.0, 22.0, 84.0, 42.0]);
     // Deterministic: the same frame, the same answer.
     assert_eq!(det.detect(&frame).unwrap(), d);
+    // The pixels reach the model in RGB order, scaled to [0, 1].
+    let mut tv = |rgb: [u8; 3]| det.detect(&coloured(rgb)).unwrap().into_iter().find(|d| d.category == Category::TvMonitor);
+    assert!((tv([255, 0, 0]).expect("red: the tv row fires").confidence - 0.9).abs() < 1e-5);
+    assert!(tv([0, 0, 255]).is_none(), "blue has no red: a BGR swap would detect here");
+    let half = tv([128, 0, 0]).expect("half red");
+    assert!((half.confidence - 0.9 * 128.0 / 255.0).abs() < 1e-4, "not scaled by 1/255: {half:?}");
     // A missing model is a clear error, not a panic.
     let e = OnnxDetector::load(Path::new("/nonexistent/model.onnx")).err().expect("fails");
     assert!(e.to_string().contains("/nonexistent/model.onnx"), "{e}");
