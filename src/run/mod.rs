@@ -12,8 +12,11 @@
 //!   [`replay::ReplayLayer`] in fill mode sits inside the recorder.
 //! - [`replay::replay_trace`] drives against a [`replay::ReplayEnv`] and the replay layer,
 //!   checking every step's hash link against the trace.
-//! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]); [`queue`]
-//!   shares a list of jobs, largest first, among worker threads (replaying a folder).
+//! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]), journaling
+//!   each finished episode ([`journal`]) so an interrupted run resumes; [`queue`] shares a
+//!   list of jobs, largest first, among worker threads (replaying a folder).
+//! - [`replay::review_trace`] checks a trace against today's configuration
+//!   ([`replay::today`]) and continues a diverged episode.
 //!
 //! Results are collected in episode (or file) order, so nothing here depends on the
 //! thread count. Per-episode seeds come from the run seed and the episode id
