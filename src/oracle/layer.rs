@@ -2,8 +2,8 @@
 //! oracle — the episode's memo, recording into a trace, replay (and fill) from one.
 //!
 //! Roles: a [`Layer`] has one hook, [`Layer::around`], which sees every call as a
-//! [`Request`] (its kind, canonical key fields and key) and decides whether and how to make
-//! the inner call. A [`Layered`] adapter implements each oracle trait over any layer, and
+//! [`Request`] (its canonical key fields and key; the oracle is the `Exchange`'s kind)
+//! and decides whether and how to make the inner call. A [`Layered`] adapter implements each oracle trait over any layer, and
 //! [`LayeredOracles`] puts a layer around a whole [`Oracles`] bundle, which it lends on as
 //! an `Oracles` again — so layers stack (memo over recording over replay over live). An
 //! oracle's [`Exchange`] says how its answers are encoded for a trace and how recorded
@@ -22,10 +22,9 @@ use crate::oracle::{Divergence, OracleError, OracleKind, Oracles};
 use serde_json::Value;
 use std::sync::Arc;
 
-/// One call crossing a layer.
+/// One call crossing a layer (its oracle is the layer's [`Exchange::KIND`]).
 #[derive(Debug, Clone)]
 pub struct Request {
-    pub kind: OracleKind,
     /// The canonical fields that determine the answer ([`crate::oracle::key`]).
     pub fields: Value,
     /// sha256 of `fields`' canonical encoding.
@@ -35,8 +34,8 @@ pub struct Request {
 }
 
 impl Request {
-    pub fn new(kind: OracleKind, fields: Value, simulated: bool) -> Self {
-        Request { kind, key: key_of(&fields), fields, simulated }
+    pub fn new(fields: Value, simulated: bool) -> Self {
+        Request { key: key_of(&fields), fields, simulated }
     }
 }
 
@@ -131,7 +130,7 @@ impl<'a, L: Layer> Vlm for Layered<'a, L, dyn Vlm + 'a> {
         self.inner.is_simulated()
     }
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
-        let r = Request::new(OracleKind::Vlm, vlm_fields(req), self.inner.is_simulated());
+        let r = Request::new(vlm_fields(req), self.inner.is_simulated());
         let inner = &mut *self.inner;
         self.layer.around::<VlmCalls>(&r, || inner.query(req))
     }
@@ -145,7 +144,7 @@ impl<'a, L: Layer> Detector for Layered<'a, L, dyn Detector + 'a> {
         self.inner.is_simulated()
     }
     fn detect(&mut self, frame: &Arc<Frame>) -> Result<Vec<Detection>, OracleError> {
-        let r = Request::new(OracleKind::Detector, detector_fields(self.inner.id(), frame), self.inner.is_simulated());
+        let r = Request::new(detector_fields(self.inner.id(), frame), self.inner.is_simulated());
         let inner = &mut *self.inner;
         self.layer.around::<DetectorCalls>(&r, || inner.detect(frame))
     }
@@ -159,7 +158,7 @@ impl<'a, L: Layer> Segmenter for Layered<'a, L, dyn Segmenter + 'a> {
         self.inner.is_simulated()
     }
     fn segment(&mut self, frame: &Arc<Frame>, bbox: [f32; 4]) -> Result<Mask, OracleError> {
-        let r = Request::new(OracleKind::Segmenter, segmenter_fields(self.inner.id(), frame, bbox), self.inner.is_simulated());
+        let r = Request::new(segmenter_fields(self.inner.id(), frame, bbox), self.inner.is_simulated());
         let inner = &mut *self.inner;
         self.layer.around::<SegmenterCalls>(&r, || inner.segment(frame, bbox))
     }
@@ -173,7 +172,7 @@ impl<'a, L: Layer> PointNavPolicy for Layered<'a, L, dyn PointNavPolicy + 'a> {
         self.inner.is_simulated()
     }
     fn act(&mut self, req: &PointNavRequest<'_>) -> Result<PointNavAnswer, OracleError> {
-        let r = Request::new(OracleKind::PointNav, pointnav_fields(self.inner.id(), req), self.inner.is_simulated());
+        let r = Request::new(pointnav_fields(self.inner.id(), req), self.inner.is_simulated());
         let inner = &mut *self.inner;
         self.layer.around::<PointNavCalls>(&r, || inner.act(req))
     }
