@@ -79,7 +79,9 @@ pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
         prompt_sha256,
         latency_us,
         result: t.footer.as_ref().and_then(|f| f.result.as_ref()).map(|r| serde_json::to_value(r).unwrap_or(Value::Null)),
-        content_sha256: std::fs::read(&t.path).ok().and_then(|b| content_sha256::<M>(&b).ok()),
+        // Only for a file a verified read found intact: the mcap crate's message stream is not
+        // made for damaged input (a fuzzed file aborted it).
+        content_sha256: (t.options.verify_frames && t.damage.is_none()).then(|| content_sha256::<M>(t.file_bytes()).ok()).flatten(),
     }
 }
 

@@ -163,6 +163,11 @@ impl<M: RunMeta> Trace<M> {
         self.blobs.get(id)?.bytes.as_deref()
     }
 
+    /// The file's bytes, as read (compressed, as on disk).
+    pub fn file_bytes(&self) -> &[u8] {
+        &self.file.0
+    }
+
     /// The trace format version its header states.
     pub fn format_version(&self) -> u32 {
         self.header.format_version
