@@ -23,7 +23,7 @@ for path in files:
             n += 1
             topics[channel.topic] = topics.get(channel.topic, 0) + 1
         attachments = list(r.iter_attachments())
-        ok = n == stats.message_count and stats.channel_count == len(summary.channels) and len(attachments) == 2
+        ok = n == stats.message_count and stats.channel_count == len(summary.channels) and len(attachments) == 3
         ok = ok and "/histnav/header" in topics and "/histnav/footer" in topics
         # Format 2: a chunk holding frames holds nothing else (RGB with depth, semantics
         # alone), as the chunk indexes say.

@@ -7,10 +7,11 @@
 # Safe: it builds first, records into a temporary directory, and replaces traces/*.mcap
 # only when every episode recorded; a trace whose recorded content did not change (the
 # git revision aside: `histnav inspect` reports its content_sha256) keeps its bytes.
-# The episode lists are traces/episodes.{full,no-history,fbe}.json, selected from
-# builtin:40@2024 so the set covers what tests/golden.rs asserts: an action-history
-# fallback (0014), a flip-flop commitment (0013), rejected verifications and unparseable
-# replies (0010), wrong stops (0010 fbe, 0023, 0032), the no-history ablation and FBE.
+# The episode lists are traces/episodes.<set>.json, selected from builtin:40@2024 so the
+# set covers what tests/golden.rs asserts: the paper's action-history fallback (0005), a
+# rejected verification (0019), unparseable replies, wrong stops (0023; 0019 for fbe and
+# vlfm), the no-history ablation, FBE, VLFM's policy (0019, 0001) and, recorded with
+# --flip-flop on, the flip-flop commitment (0021). One episode (0019) under every policy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # The revision the traces were recorded on (the commit this change builds on).
@@ -22,10 +23,18 @@ bin="${CARGO_TARGET_DIR:-target}/release/histnav"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 mkdir "$work/new" "$work/old"
-for policy in full no-history fbe; do
-  "$bin" run --episodes "traces/episodes.$policy.json" --policy "$policy" \
+# <set>: the policy, then the switches that set records with.
+while read -r set policy switches; do
+  # shellcheck disable=SC2086 # the switches are words
+  "$bin" run --episodes "traces/episodes.$set.json" --policy "$policy" $switches \
     --resolution 160x120 --record "$work/new" --threads 2 > /dev/null
-done
+done <<'SETS'
+full full
+no-history no-history
+fbe fbe
+vlfm vlfm
+full+flip-flop full --flip-flop on
+SETS
 content() { "$bin" inspect --json "$1" | sed -n 's/.*"content_sha256": "\([0-9a-f]*\)".*/\1/p'; }
 changed=0
 for f in "$work"/new/*.mcap; do

@@ -14,7 +14,7 @@ use histnav::core::planner::Planner;
 use histnav::core::prompt::Prompts;
 use histnav::core::value_map::ValueMap;
 use histnav::eval::config::RunConfig;
-use histnav::eval::episodes::generate;
+use histnav::eval::episodes::generate_with;
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Env, Observation};
 use histnav::run::builtin::builtin_env;
@@ -87,7 +87,9 @@ impl<E: Env> Env for Keep<E> {
 /// The observations of one `full` episode (the agent's own path through a builtin house).
 fn episode_frames(cfg: &RunConfig) -> Vec<Observation> {
     let prompts = Arc::new(Prompts::default());
-    let spec = generate(1, 2024).episodes[0].clone();
+    // The house without out-of-place objects: the episode the allocation bounds were
+    // measured on (a longer exploration grows the scratch buffers more times).
+    let spec = generate_with(1, 2024, Some(0.0)).episodes[0].clone();
     let (env, _) = builtin_env(cfg, &spec);
     let mut env = Keep { inner: env, seen: Vec::new() };
     let mut o = OracleSet::new(cfg, &spec.id).unwrap();
@@ -161,7 +163,7 @@ fn whole_agent_step_allocations_are_counted() {
     cfg.agent.map.size = 500;
     cfg.max_steps = 200;
     let frames = episode_frames(&cfg);
-    let spec = generate(1, 2024).episodes[0].clone();
+    let spec = generate_with(1, 2024, Some(0.0)).episodes[0].clone();
     let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
     let mut oracles = o.borrow(&cfg);
@@ -169,11 +171,13 @@ fn whole_agent_step_allocations_are_counted() {
     let mut total = 0;
     for (k, obs) in frames.iter().enumerate() {
         let t = allocs();
-        let rec = agent.step(obs, &mut oracles).unwrap();
+        let rec = agent.step(obs, &mut oracles).unwrap_or_else(|e| panic!("step {k} of {}: {e}", frames.len()));
         if k >= warm {
             total += allocs() - t;
         }
-        drop(rec);
+        if rec.action == histnav::task::action::Action::Stop {
+            break;
+        }
     }
     let per_step = total as f64 / (frames.len() - warm) as f64;
     println!("whole agent step (simulated oracles included): {per_step:.1} allocations per step");

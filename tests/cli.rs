@@ -204,6 +204,9 @@ fn parse_tools_read_stdin() {
     assert_eq!(v["scores"]["go_forward"], 0.7);
     assert!(v["scores"]["turn_left"].is_null());
     assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 1);
+    // A value on a stated 0–10 scale is scaled, not clamped.
+    let o = with_stdin(&["parse", "scores"], "- Go forward: 7/10\n");
+    assert_eq!(common::json(&o)["scores"]["go_forward"], 0.7);
     // Any reply exits 0, even binary garbage.
     let o = with_stdin(&["parse", "scores"], "\u{0}\u{1}garbage\u{7f}");
     assert_eq!(o.status.code(), Some(0));
@@ -285,4 +288,50 @@ fn a_closed_pipe_ends_output_quietly() {
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{err}");
+}
+
+#[test]
+fn ablation_switches_are_checked_recorded_and_named() {
+    // A switch of a policy that has none, a skill outside [0, 1]: usage errors.
+    for args in [
+        vec!["run", "--episodes", "builtin:1@5", "--policy", "fbe", "--flip-flop", "on"],
+        vec!["run", "--episodes", "builtin:1@5", "--vlm-skill", "1.5"],
+        vec!["run", "--episodes", "builtin:1@5", "--verify-image", "circle"],
+        vec!["run", "--episodes", "builtin:1@5,misplaced=3"],
+    ] {
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    // Given, they are in the results' configuration and named in the table.
+    let d = common::tmp("cli", "switches");
+    let out = d.join("r.json");
+    let o = run(&[
+        "run",
+        "--episodes",
+        "builtin:1@5",
+        "--resolution",
+        "64x48",
+        "--max-steps",
+        "30",
+        "--policy",
+        "full",
+        "--flip-flop",
+        "on",
+        "--paper-fallback",
+        "off",
+        "--verify-image",
+        "crop",
+        "--vlm-skill",
+        "0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let a = &r["config"]["agent"];
+    assert_eq!(a["mechanisms"], serde_json::json!({"prompt_history": true, "paper_fallback": false, "flip_flop": true}));
+    assert_eq!(a["verify_image"], "crop");
+    assert_eq!(r["config"]["vlm"]["skill"], 0.5);
+    let t = run(&["eval", "table", out.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&t.stdout).contains("| full-fallback+flip-flop |"), "{}", String::from_utf8_lossy(&t.stdout));
 }

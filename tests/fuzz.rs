@@ -103,7 +103,7 @@ fn the_episode_file_parser_takes_any_bytes() {
 
 #[test]
 fn the_trace_reader_takes_any_bytes_and_any_damage() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("traces/builtin-2024-0010.fbe.mcap");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("traces/builtin-2024-0019.fbe.mcap");
     let valid = std::fs::read(&path).unwrap();
     let n = valid.len();
     let damage = (proptest::collection::vec((0..n, any::<u8>()), 0..6), 0..=n, any::<bool>());

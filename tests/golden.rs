@@ -203,6 +203,9 @@ fn shipped_traces_cover_every_mechanism() {
                 if x.status == Some(histnav::oracle::vlm::parse::ParseStatus::Unparseable) {
                     mark("an unparseable reply");
                 }
+                if x.task == "similarity" && x.scores.is_some_and(|s| s.go_forward.is_some()) {
+                    mark("a VLFM similarity score");
+                }
             }
         }
         if let Some(r) = t.footer.as_ref().and_then(|f| f.result.as_ref()) {
@@ -217,6 +220,7 @@ fn shipped_traces_cover_every_mechanism() {
         "a rejected verification",
         "an unparseable reply",
         "a wrong stop",
+        "a VLFM similarity score",
     ];
     let missing: Vec<&str> = want.iter().copied().filter(|w| !seen.contains_key(w)).collect();
     assert!(missing.is_empty(), "the shipped traces no longer cover: {missing:?} (covered: {seen:?})");

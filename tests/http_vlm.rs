@@ -4,8 +4,7 @@
 
 use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
-use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest, VlmTask};
-use histnav::task::Category;
+use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
 mod common;
 
 use common::server::Server;
@@ -39,10 +38,9 @@ fn request() -> VlmRequest {
     f.rgb.iter_mut().enumerate().for_each(|(i, p)| *p = (i * 7) as u8);
     VlmRequest {
         model: "test-llava".into(),
-        task: VlmTask::ActionScores { target: Category::Sofa, history: vec![] },
         prompt: "You are a robot navigating an indoor environment in search of a couch.".into(),
         template_sha256: "t".into(),
-        image: Arc::new(f),
+        images: vec![Arc::new(f)],
         params: SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 64, seed: 9 },
     }
 }
@@ -60,13 +58,40 @@ fn well_formed_reply_and_request_shape() {
     assert_eq!(v["max_tokens"], 64);
     assert_eq!(v["seed"], 9);
     assert_eq!(v["messages"][0]["role"], "user");
-    assert_eq!(v["messages"][0]["content"][0]["type"], "text");
-    let url = v["messages"][0]["content"][1]["image_url"]["url"].as_str().unwrap();
+    // The image goes first, then the text (LLaVA-1.6's order), and nothing else.
+    assert_eq!(v["messages"][0]["content"].as_array().unwrap().len(), 2);
+    assert_eq!(v["messages"][0]["content"][1]["type"], "text");
+    assert_eq!(v["messages"][0]["content"][1]["text"], request().prompt);
+    let url = v["messages"][0]["content"][0]["image_url"]["url"].as_str().unwrap();
     assert!(url.starts_with("data:image/png;base64,"));
     // The PNG is deterministic: the same frame gives the same data URL.
     let _ = client(&s.url, 5000, 0).query(&request()).unwrap();
     let again = s.bodies.lock().unwrap()[1].0.clone();
     assert_eq!(body, again);
+}
+
+#[test]
+fn a_verification_sends_every_image_in_order_and_its_key_covers_them() {
+    use histnav::core::verify_view::{images, VerifyImage};
+    let s = Server::start(|_, _| (200, ok("Yes."), 0));
+    let mut req = request();
+    let mut frame = histnav::oracle::env::Frame::blank(60, 40);
+    frame.rgb.iter_mut().enumerate().for_each(|(i, p)| *p = (i * 7) as u8);
+    req.images = images(&frame, [20.0, 10.0, 30.0, 20.0], VerifyImage::Both);
+    client(&s.url, 5000, 0).query(&req).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&s.bodies.lock().unwrap()[0].0).unwrap();
+    let parts = v["messages"][0]["content"].as_array().unwrap();
+    let kinds: Vec<&str> = parts.iter().map(|p| p["type"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["image_url", "image_url", "text"]);
+    // The boxed frame, then the crop: two different images, both keyed, in order.
+    assert_ne!(parts[0]["image_url"]["url"], parts[1]["image_url"]["url"]);
+    let key = |r: &VlmRequest| histnav::oracle::key::key_of(&histnav::oracle::key::vlm_fields(r));
+    let mut swapped = req.clone();
+    swapped.images.reverse();
+    assert_ne!(key(&req), key(&swapped));
+    let mut one = req.clone();
+    one.images.truncate(1);
+    assert_ne!(key(&req), key(&one));
 }
 
 #[test]

@@ -34,7 +34,7 @@ const EXPECTED: &[(&str, ParseStatus, Option<f64>)] = {
         ("10_reasoning_then_final", Ok, Some(0.7)),
         ("11_snake_case_one_line", Ok, Some(0.72)),
         ("12_refusal", Unparseable, None),
-        ("13_ten_scale", Ok, Some(1.0)),
+        ("13_ten_scale", Ok, Some(0.7)),
         ("14_negative", Ok, Some(0.9)),
         ("15_above_one", Ok, Some(1.0)),
         ("16_trailing_punct", Ok, Some(0.8)),
@@ -68,6 +68,7 @@ const EXPECTED: &[(&str, ParseStatus, Option<f64>)] = {
         ("44_mixed_percent_decimal", Ok, Some(0.7)),
         ("45_label_without_value", Unparseable, None),
         ("46_unicode_noise", Ok, Some(0.8)),
+        ("47_out_of_ten", Ok, Some(0.7)),
     ]
 };
 

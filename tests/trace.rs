@@ -290,7 +290,7 @@ fn shipped_traces_replay_bit_exactly() {
     assert_eq!(o.status.code(), Some(0), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     let v = json(&o);
     let eps = v["episodes"].as_array().unwrap();
-    assert_eq!(eps.len(), 7);
+    assert_eq!(eps.len(), 8);
     assert!(eps.iter().any(|e| e["success"] == true) && eps.iter().any(|e| e["success"] == false));
     // Recorded with their options, they replay against today's configuration (no note).
     assert!(eps.iter().all(|e| e["reproduced"] == true && e["basis"].is_null()), "{v}");
@@ -365,7 +365,7 @@ fn version_1_traces_still_replay() {
     use histnav::run::{read_trace, read_trace_with};
     use histnav::trace::reader::ReadOptions;
     // Recorded before format 2 (frames among the answer blobs, mixed chunks, no recorded
-    // image hashes); the same episode as the shipped traces/builtin-2024-0010.fbe.mcap.
+    // image hashes); a format-2 trace of the same policy is traces/builtin-2024-0019.fbe.mcap.
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let v1 = root.join("tests/fixtures/v1/builtin-2024-0010.fbe.mcap");
     let t = read_trace(&v1).unwrap();
@@ -374,11 +374,13 @@ fn version_1_traces_still_replay() {
     assert!(!t.streams_frames(), "a small version-1 trace keeps its frames");
     let streamed = read_trace_with(&v1, ReadOptions { frame_budget: 0, ..ReadOptions::default() }).unwrap();
     assert!(streamed.streams_frames());
-    let now = read_trace(&root.join("traces/builtin-2024-0010.fbe.mcap")).unwrap();
+    let now = read_trace(&root.join("traces/builtin-2024-0019.fbe.mcap")).unwrap();
     assert_eq!(now.format_version(), histnav::trace::FORMAT_VERSION);
     let outcomes: Vec<_> = [&t, &streamed, &now].iter().map(|t| histnav::run::replay::replay_trace(t, None).unwrap()).collect();
     assert!(outcomes.iter().all(|o| o.reproduced), "{:?}", outcomes.iter().map(|o| &o.divergence).collect::<Vec<_>>());
-    assert!(outcomes.iter().all(|o| o.final_hash == outcomes[0].final_hash), "format 1 and 2 recordings of one episode differ");
+    // Read whole or streamed, the version-1 trace replays to the same end. (Its episode is
+    // not re-recorded today: the builtin houses have changed since.)
+    assert_eq!(outcomes[0].final_hash, outcomes[1].final_hash, "the two reads of one trace differ");
     let o = run(&["inspect", v1.to_str().unwrap()]);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("complete"));
 }
@@ -485,7 +487,7 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     }));
     let out = replay_trace(&read_trace(&image).unwrap(), None).unwrap();
     let div = out.divergence.expect("a wrong image hash cannot replay");
-    assert!(div.differing_fields.iter().any(|f| f.field.contains("image_sha256")), "{div}");
+    assert!(div.differing_fields.iter().any(|f| f.field.contains("image")), "{div}");
     let v = read_trace_verified(&image).unwrap();
     assert!(v.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("image hash")), "{:?}", v.damage);
 }

@@ -6,6 +6,7 @@ use clap::parser::ValueSource;
 use clap::{ArgMatches, Args};
 use histnav::core::agent::{AgentConfig, OnVlmError, Policy};
 use histnav::core::prompt::Prompts;
+use histnav::core::verify_view::VerifyImage;
 use histnav::eval::config::RunOptions;
 use histnav::eval::episodes::EpisodeSet;
 use histnav::eval::results::{EpisodeResult, RunResults};
@@ -28,8 +29,9 @@ pub struct RunArgs {
     /// builtin:N@SEED (N generated episodes) or a path to an episode JSON file.
     #[arg(long, default_value = "builtin:20@7")]
     pub episodes: String,
-    /// full (the paper), no-history (the ablation), fbe (frontier baseline). Give several,
-    /// comma separated, to compare them side by side on the same episodes.
+    /// full (the paper), no-history (its ablation), fbe (frontier baseline), vlfm (VLFM's
+    /// policy in this world). Give several, comma separated, to compare them side by side
+    /// on the same episodes.
     #[arg(long, default_value = "full", value_delimiter = ',')]
     pub policy: Vec<Policy>,
     /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
@@ -50,6 +52,14 @@ pub struct RunArgs {
     /// Fraction of simulated-VLM replies that are malformed.
     #[arg(long, default_value_t = SimVlmConfig::default().malformed_rate)]
     pub vlm_malformed_rate: f64,
+    /// The simulated VLM's semantic skill, 0–1: 1 scores from what it sees, 0 gives
+    /// uninformative scores (every action 0.5 before noise), in between the blend.
+    #[arg(long, default_value_t = SimVlmConfig::default().skill)]
+    pub vlm_skill: f64,
+    /// What a verification request shows the VLM: the frame with the detection's box drawn
+    /// in red (boxed), the box and a margin cut out (crop), or both images (both).
+    #[arg(long, value_enum, default_value_t = VerifyImageArg::Boxed)]
+    pub verify_image: VerifyImageArg,
     /// The detector: `sim` (the simulated detector) or `onnx:PATH` (a YOLO-family COCO export
     /// with input `images` [1,3,S,S] and output `output` [1,N,85]; needs ORT_DYLIB_PATH).
     #[arg(long, default_value = "sim")]
@@ -113,6 +123,18 @@ pub struct RunArgs {
     /// N: how many past actions go into each prompt.
     #[arg(long, default_value_t = AgentConfig::default().history_len)]
     pub history_len: usize,
+    /// Ablation switch: the last N actions and the paper's history instructions in the
+    /// action-score prompt (preset: on for full, off for no-history).
+    #[arg(long, value_enum, value_name = "on|off")]
+    pub prompt_history: Option<Switch>,
+    /// Ablation switch: the paper's oscillation fallback, §II-C (preset: on for full, off
+    /// for no-history).
+    #[arg(long, value_enum, value_name = "on|off")]
+    pub paper_fallback: Option<Switch>,
+    /// Ablation switch: the flip-flop commitment — ours, not the paper's: keep the current
+    /// frontier after an A, B, A, B alternation (preset: off).
+    #[arg(long, value_enum, value_name = "on|off")]
+    pub flip_flop: Option<Switch>,
     /// Step limit.
     #[arg(long, default_value_t = histnav::task::MAX_STEPS)]
     pub max_steps: u32,
@@ -201,6 +223,37 @@ pub fn onnx_models(flag: &str, value: &str, default: &str, n: usize) -> Result<O
     }
     histnav::oracle::onnx::environment().map_err(CliError::usage)?;
     Ok(Some(paths))
+}
+
+/// `--verify-image`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum VerifyImageArg {
+    Boxed,
+    Crop,
+    Both,
+}
+
+impl From<VerifyImageArg> for VerifyImage {
+    fn from(v: VerifyImageArg) -> Self {
+        match v {
+            VerifyImageArg::Boxed => VerifyImage::Boxed,
+            VerifyImageArg::Crop => VerifyImage::Crop,
+            VerifyImageArg::Both => VerifyImage::Both,
+        }
+    }
+}
+
+/// A component switch.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    On,
+    Off,
+}
+
+impl Switch {
+    fn on(self) -> bool {
+        self == Switch::On
+    }
 }
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -303,7 +356,12 @@ fn options_where(a: &RunArgs, pick: impl Fn(&str) -> bool, http: Option<HttpVlmC
         vlm_temperature: pick("vlm_temperature").then_some(a.vlm_temperature),
         vlm_max_tokens: pick("vlm_max_tokens").then_some(a.vlm_max_tokens),
         vlm_malformed_rate: pick("vlm_malformed_rate").then_some(a.vlm_malformed_rate),
+        vlm_skill: pick("vlm_skill").then_some(a.vlm_skill),
+        verify_image: pick("verify_image").then_some(a.verify_image.into()),
         on_vlm_error: pick("on_vlm_error").then_some(a.on_vlm_error.into()),
+        prompt_history: a.prompt_history.map(Switch::on),
+        paper_fallback: a.paper_fallback.map(Switch::on),
+        flip_flop: a.flip_flop.map(Switch::on),
         vlm: http,
         detector_model: models.detector,
         segmenter_model: models.segmenter,
@@ -327,6 +385,14 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
     }
+    if !(0.0..=1.0).contains(&a.vlm_skill) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--vlm-skill must be within [0, 1] (1: the simulated VLM's full skill, 0: uninformative scores)"
+        )));
+    }
+    if http.is_some() && m.value_source("vlm_skill") == Some(ValueSource::CommandLine) {
+        return Err(CliError::usage(anyhow::anyhow!("--vlm-skill degrades the simulated VLM; it means nothing with a live --vlm server")));
+    }
     if !(100..=4000).contains(&a.map_size) {
         return Err(CliError::usage(anyhow::anyhow!("--map-size must be 100–4000 cells")));
     }
@@ -341,6 +407,12 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     if a.history_len == 0 || a.history_len > 100 {
         return Err(CliError::usage(anyhow::anyhow!("--history-len must be 1–100")));
+    }
+    if (a.prompt_history.is_some() || a.paper_fallback.is_some() || a.flip_flop.is_some()) && !a.policy.iter().any(|p| p.has_switches()) {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--prompt-history, --paper-fallback and --flip-flop switch mechanisms of the VLM-prompting policies (full, no-history); --policy {} has none",
+            a.policy.iter().map(|p| p.as_str()).collect::<Vec<_>>().join(",")
+        )));
     }
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));

@@ -14,5 +14,6 @@ pub mod obstacle_map;
 pub mod planner;
 pub mod prompt;
 pub mod value_map;
+pub mod verify_view;
 
 pub use agent::{Agent, AgentConfig, Phase, Policy, StepRecord};

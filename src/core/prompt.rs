@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 pub const ACTION_SCORES_DEFAULT: &str = include_str!("../../prompts/action_scores.txt");
 pub const VERIFY_DEFAULT: &str = include_str!("../../prompts/verify.txt");
+pub const SIMILARITY_DEFAULT: &str = include_str!("../../prompts/similarity.txt");
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Template {
@@ -55,15 +56,32 @@ impl Template {
 pub struct Prompts {
     pub action_scores: Template,
     pub verify: Template,
+    /// The `vlfm` baseline's one question per frame: how well VLFM's caption ("Seems like
+    /// there is a {target} ahead.") describes the view (absent in older traces).
+    #[serde(default = "default_similarity")]
+    pub similarity: Template,
+}
+
+fn default_similarity() -> Template {
+    Template::new("similarity", SIMILARITY_DEFAULT)
 }
 
 impl Default for Prompts {
     fn default() -> Self {
-        Prompts { action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT), verify: Template::new("verify", VERIFY_DEFAULT) }
+        Prompts {
+            action_scores: Template::new("action_scores", ACTION_SCORES_DEFAULT),
+            verify: Template::new("verify", VERIFY_DEFAULT),
+            similarity: default_similarity(),
+        }
     }
 }
 
 impl Prompts {
+    /// The templates, in the order traces attach them.
+    pub fn all(&self) -> [&Template; 3] {
+        [&self.action_scores, &self.verify, &self.similarity]
+    }
+
     pub fn render_action_scores(&self, target: Category, history: Option<(&ActionHistory, usize)>) -> String {
         let h = history.map(|(h, n)| h.render(n));
         self.action_scores.render(target, h.as_deref())

@@ -35,9 +35,6 @@ impl Default for ValueMapConfig {
     }
 }
 
-/// Eq. (1): confidence of a point at distance `d` (m) and angle `theta` (rad) from the
-/// axis of a view of full width `fov` (rad). Zero outside the view.
-#[inline]
 /// The cells to visit for a sector (apex `(x, y)`, radius `r`, axis angle `axis`, half
 /// width `half`): the bounding box of the apex, the arc's ends and the arc's extreme points
 /// in x and y, grown by one cell, within the disc's box. Every cell centre inside the
@@ -68,6 +65,9 @@ fn sector_rect(geo: MapGeometry, x: f64, y: f64, r: f64, axis: f64, half: f64) -
     CellRect { i0: lo.i0.max(disc.i0), j0: lo.j0.max(disc.j0), i1: hi.i1.min(disc.i1), j1: hi.j1.min(disc.j1) }
 }
 
+/// Eq. (1): confidence of a point at distance `d` (m) and angle `theta` (rad) from the
+/// axis of a view of full width `fov` (rad). Zero outside the view.
+#[inline]
 pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
     let half = fov * 0.5;
     if theta.abs() > half {
@@ -75,6 +75,19 @@ pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
     }
     let a = crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2);
     crate::math::expf(-lambda * d) * a * a
+}
+
+/// VLFM's confidence (Yokoyama et al., ICRA 2024, and its code) for the `vlfm` baseline: highest
+/// on the optical axis and falling to a floor at the edge of the view,
+/// `0.25 + 0.75 · cos²(θ / (θ_fov/2) · π/2)`, with no distance term. Zero outside the view.
+#[inline]
+pub fn vlfm_confidence(theta: f32, fov: f32) -> f32 {
+    let half = fov * 0.5;
+    if theta.abs() > half {
+        return 0.0;
+    }
+    let a = crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2);
+    0.25 + 0.75 * a * a
 }
 
 /// Eq. (2)–(3): confidence-weighted fusion of a new observation into a cell.
@@ -140,6 +153,25 @@ impl ValueMap {
         }
     }
 
+    /// The `vlfm` baseline: one target-similarity score onto the view cone's cells, with
+    /// VLFM's confidence ([`vlfm_confidence`]) and the same fusion.
+    pub fn project_cone_vlfm(&mut self, cone: &[ConeCell], hfov_rad: f32, score: f32, log: &mut ChangeLog) {
+        for cell in cone {
+            let c = vlfm_confidence(cell.angle, hfov_rad);
+            self.fuse_cell(cell.idx as usize, score, c, log);
+        }
+    }
+
+    /// VLFM's frontier value: the value at the frontier's midpoint — its cell's, or, when
+    /// that cell was never in view (midpoints lie on the edge of what was seen), the mean
+    /// of the observed cells within 0.15 m of it.
+    pub fn value_at(&self, x: f64, y: f64) -> f32 {
+        match self.geo.cell(x, y) {
+            Some(i) if self.conf[i] > 0.0 => self.value[i],
+            _ => self.mean_observed_within(x, y, 0.15),
+        }
+    }
+
     /// Projects a score onto the sector centred at `yaw + offset` around (x, y).
     pub fn project_sector(&mut self, x: f64, y: f64, yaw: f64, offset: f64, score: f32, log: &mut ChangeLog) {
         let half = crate::math::deg(self.cfg.sector_width_deg) / 2.0;
@@ -180,7 +212,10 @@ impl ValueMap {
     /// Mean value of observed cells (confidence > 0) within the frontier radius of (x, y);
     /// 0 when none was observed.
     pub fn value_around(&self, x: f64, y: f64) -> f32 {
-        let r = self.cfg.frontier_radius_m;
+        self.mean_observed_within(x, y, self.cfg.frontier_radius_m)
+    }
+
+    fn mean_observed_within(&self, x: f64, y: f64, r: f64) -> f32 {
         let rect = self.geo.rect_around(x, y, r);
         let (mut sum, mut n) = (0.0f64, 0u32);
         for j in rect.j0..=rect.j1 {
@@ -237,6 +272,15 @@ mod tests {
         // At the edge and beyond: 0.
         assert!(confidence(1.0, fov / 2.0, fov, 0.2) < 1e-6);
         assert_eq!(confidence(1.0, fov, fov, 0.2), 0.0);
+    }
+
+    #[test]
+    fn vlfm_confidence_has_a_floor_and_no_distance_term() {
+        let fov = 79f32.to_radians();
+        assert_eq!(vlfm_confidence(0.0, fov), 1.0);
+        assert!((vlfm_confidence(fov / 4.0, fov) - 0.625).abs() < 1e-6);
+        assert!((vlfm_confidence(fov / 2.0, fov) - 0.25).abs() < 1e-6);
+        assert_eq!(vlfm_confidence(fov, fov), 0.0);
     }
 
     #[test]

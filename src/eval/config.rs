@@ -3,6 +3,7 @@
 
 use crate::core::agent::{AgentConfig, OnVlmError, Policy};
 use crate::core::prompt::Prompts;
+use crate::core::verify_view::VerifyImage;
 use crate::oracle::env::CameraSpec;
 use crate::oracle::vlm::http::HttpVlmConfig;
 use crate::sim::oracles::{SimDetectorConfig, SimVlmConfig};
@@ -54,10 +55,11 @@ impl RunConfig {
         let mut sha = std::collections::BTreeMap::new();
         sha.insert("action_scores".to_string(), prompts.action_scores.sha256.clone());
         sha.insert("verify".to_string(), prompts.verify.sha256.clone());
+        sha.insert("similarity".to_string(), prompts.similarity.sha256.clone());
         RunConfig {
             sim: BUILTIN_SIM.into(),
             camera,
-            agent: AgentConfig { policy, ..Default::default() },
+            agent: AgentConfig::for_policy(policy),
             vlm: VlmSpec::Simulated(SimVlmConfig::default()),
             detector: SimDetectorConfig::default(),
             detector_model: None,
@@ -112,6 +114,18 @@ pub struct RunOptions {
     pub vlm_malformed_rate: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on_vlm_error: Option<OnVlmError>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vlm_skill: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verify_image: Option<VerifyImage>,
+    /// The ablation switches (`--prompt-history`, `--paper-fallback`, `--flip-flop`), over
+    /// the policy's preset; ignored by policies without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prompt_history: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_fallback: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flip_flop: Option<bool>,
     /// `--vlm URL` and the server options with it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vlm: Option<HttpVlmConfig>,
@@ -159,6 +173,16 @@ impl RunOptions {
         if let Some(v) = self.on_vlm_error {
             a.on_vlm_error = v;
         }
+        if let Some(v) = self.verify_image {
+            a.verify_image = v;
+        }
+        if policy.has_switches() {
+            let mut m = policy.mechanisms();
+            m.prompt_history = self.prompt_history.unwrap_or(m.prompt_history);
+            m.paper_fallback = self.paper_fallback.unwrap_or(m.paper_fallback);
+            m.flip_flop = self.flip_flop.unwrap_or(m.flip_flop);
+            a.mechanisms = Some(m);
+        }
         a.learned_pointnav = self.pointnav_model.is_some();
         if let Some(v) = self.max_steps {
             cfg.max_steps = v;
@@ -171,6 +195,9 @@ impl RunOptions {
             (None, VlmSpec::Simulated(v)) => {
                 if let Some(rate) = self.vlm_malformed_rate {
                     v.malformed_rate = rate;
+                }
+                if let Some(skill) = self.vlm_skill {
+                    v.skill = skill;
                 }
             }
             (None, VlmSpec::Http(_)) => {}

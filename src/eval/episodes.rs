@@ -24,6 +24,16 @@ pub struct EpisodeSpec {
     /// Geodesic start → success-region distance (ℓ of SPL), metres.
     #[serde(default)]
     pub geodesic_distance: f64,
+    /// The builtin house's out-of-place share (`sim::house`); absent: the default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misplaced: Option<f64>,
+}
+
+impl EpisodeSpec {
+    /// The builtin scene of this episode.
+    pub fn scene(&self) -> Scene {
+        Scene::new(crate::sim::House::generate_with(self.scene_seed, self.misplaced.unwrap_or(crate::sim::house::MISPLACED_SHARE)))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,7 +45,7 @@ pub struct EpisodeSet {
 
 #[derive(Debug, thiserror::Error)]
 pub enum EpisodeError {
-    #[error("bad episode set `{0}`: expected builtin:N@SEED (e.g. builtin:20@7) or a path to a .json file")]
+    #[error("bad episode set `{0}`: expected builtin:N@SEED[,misplaced=F] (e.g. builtin:20@7, builtin:20@7,misplaced=0.3; F in [0, 1]) or a path to a .json file")]
     BadSpec(String),
     #[error("cannot read episode file {path}: {source}")]
     Read { path: String, source: std::io::Error },
@@ -49,13 +59,25 @@ impl EpisodeSet {
     /// Parses `builtin:N@SEED` or reads a JSON file (a set object or a bare array).
     pub fn from_arg(arg: &str) -> Result<EpisodeSet, EpisodeError> {
         if let Some(rest) = arg.strip_prefix("builtin:") {
+            // builtin:N@SEED[,misplaced=F]
+            let (rest, misplaced) = match rest.split_once(',') {
+                Some((r, opt)) => {
+                    let f = opt
+                        .strip_prefix("misplaced=")
+                        .and_then(|v| v.parse::<f64>().ok())
+                        .filter(|v| (0.0..=1.0).contains(v))
+                        .ok_or_else(|| EpisodeError::BadSpec(arg.into()))?;
+                    (r, Some(f))
+                }
+                None => (rest, None),
+            };
             let (n, seed) = rest.split_once('@').ok_or_else(|| EpisodeError::BadSpec(arg.into()))?;
             let n: usize = n.parse().map_err(|_| EpisodeError::BadSpec(arg.into()))?;
             let seed: u64 = seed.parse().map_err(|_| EpisodeError::BadSpec(arg.into()))?;
             if n == 0 || n > 100_000 {
                 return Err(EpisodeError::BadSpec(arg.into()));
             }
-            return Ok(generate(n, seed));
+            return Ok(generate_with(n, seed, misplaced));
         }
         if !arg.ends_with(".json") && !Path::new(arg).exists() {
             return Err(EpisodeError::BadSpec(arg.into()));
@@ -110,7 +132,7 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
         if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite()) {
             return Err(EpisodeError::Invalid { path: p.clone(), id: e.id.clone(), message: "start pose is not finite".into() });
         }
-        let scene = Scene::generate(e.scene_seed);
+        let scene = e.scene();
         if scene.house.objects_of(ObjectClass::of(e.target)).next().is_none() {
             return Err(EpisodeError::Invalid {
                 path: p.clone(),
@@ -143,11 +165,16 @@ pub fn read_capped(path: &Path, cap: u64) -> std::io::Result<String> {
 
 /// Generates `builtin:N@SEED`.
 pub fn generate(n: usize, seed: u64) -> EpisodeSet {
+    generate_with(n, seed, None)
+}
+
+/// Generates `builtin:N@SEED,misplaced=F` (None: the default share).
+pub fn generate_with(n: usize, seed: u64, misplaced: Option<f64>) -> EpisodeSet {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut episodes = Vec::with_capacity(n);
     while episodes.len() < n {
         let scene_seed: u64 = rng.random();
-        let scene = Scene::generate(scene_seed);
+        let scene = Scene::new(crate::sim::House::generate_with(scene_seed, misplaced.unwrap_or(crate::sim::house::MISPLACED_SHARE)));
         let present: Vec<Category> =
             Category::ALL.into_iter().filter(|c| scene.house.objects_of(ObjectClass::of(*c)).next().is_some()).collect();
         if present.is_empty() {
@@ -171,9 +198,14 @@ pub fn generate(n: usize, seed: u64) -> EpisodeSet {
             target,
             start: Pose2::new((x * 1000.0).round() / 1000.0, (y * 1000.0).round() / 1000.0, yaw),
             geodesic_distance: (field.dist[c] * 1000.0).round() / 1000.0,
+            misplaced,
         });
     }
-    EpisodeSet { source: format!("builtin:{n}@{seed}"), episodes }
+    let source = match misplaced {
+        Some(f) => format!("builtin:{n}@{seed},misplaced={f}"),
+        None => format!("builtin:{n}@{seed}"),
+    };
+    EpisodeSet { source, episodes }
 }
 
 #[cfg(test)]
@@ -189,6 +221,13 @@ mod tests {
             assert_eq!(id_problem(good), None, "{good}");
         }
         assert!(generate(5, 3).episodes.iter().all(|e| id_problem(&e.id).is_none()));
+        // The out-of-place share is part of the set and of each episode.
+        let m = EpisodeSet::from_arg("builtin:3@3,misplaced=0").unwrap();
+        assert_eq!(m.source, "builtin:3@3,misplaced=0");
+        assert!(m.episodes.iter().all(|e| e.misplaced == Some(0.0)));
+        for bad in ["builtin:3@3,misplaced=2", "builtin:3@3,misplaced=x", "builtin:3@3,other=1"] {
+            assert!(EpisodeSet::from_arg(bad).is_err(), "{bad}");
+        }
     }
 
     #[test]

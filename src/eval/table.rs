@@ -14,7 +14,7 @@ pub fn results_table(runs: &[&RunResults]) -> String {
         let _ = writeln!(
             out,
             "{:<12} {:>8} {:>7} {:>7} {:>8} {:>7} {:>7}",
-            r.config.agent.policy.as_str(),
+            &r.config.agent.label(),
             s.episodes,
             v(s.success_rate, 3),
             v(s.spl, 3),
@@ -92,7 +92,7 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
             let dtg = mean(&eps.iter().map(|e| e.distance_to_goal).collect::<Vec<_>>());
             let (a, b) = bootstrap_ci(&sr, 1000, 7);
             let (c, d) = bootstrap_ci(&spl, 1000, 7);
-            let p = r.config.agent.policy.as_str();
+            let p = r.config.agent.label();
             if csv {
                 let _ = writeln!(
                     out,

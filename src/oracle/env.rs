@@ -73,6 +73,11 @@ pub struct Frame {
     ahead: OnceLock<Arc<dyn Any + Send + Sync>>,
 }
 
+/// The semantic code of pixels drawn onto an image by whoever sends it (the red box of a
+/// verification request): the perception stand-in of a mark, so that a simulated oracle
+/// sees the mark exactly where the live model sees it. Every other code is the world's.
+pub const SEMANTIC_MARK: u32 = 6 << 24;
+
 /// The image hash of request keys: sha256 of width and height (u32 little-endian) and the
 /// row-major RGB pixels.
 pub fn image_sha256(width: u32, height: u32, rgb: &[u8]) -> [u8; 32] {

@@ -1,8 +1,8 @@
 //! Request keys (docs/ARCHITECTURE.md, "Request keys"): the sha256 of the canonical encoding — msgpack with maps
 //! in sorted key order — of everything that determines an answer: oracle kind and version,
-//! model id, rendered prompt, template hash, sha256 of the raw pixels, every sampling
-//! parameter (defaults made explicit), the structured task, the key-schema version. Never
-//! secrets, endpoints or timestamps.
+//! model id, rendered prompt, template hash, sha256 of the raw pixels (of every image of a
+//! VLM request, in order), every sampling parameter (defaults made explicit), the
+//! key-schema version. Never secrets, endpoints or timestamps.
 
 use crate::oracle::divergence::FieldDiff;
 use crate::oracle::env::Frame;
@@ -14,7 +14,9 @@ use serde_json::{json, Map, Value};
 pub const KEY_SCHEMA: u32 = 1;
 
 /// Oracle versions: bump when an oracle's answers to the same request change meaning.
-pub const VLM_ORACLE_VERSION: u32 = 1;
+/// VLM 2: the request carries only what the wire does (no structured task), several
+/// images, and the images go before the text.
+pub const VLM_ORACLE_VERSION: u32 = 2;
 pub const DETECTOR_ORACLE_VERSION: u32 = 1;
 pub const SEGMENTER_ORACLE_VERSION: u32 = 1;
 pub const POINTNAV_ORACLE_VERSION: u32 = 1;
@@ -22,7 +24,7 @@ pub const POINTNAV_ORACLE_VERSION: u32 = 1;
 /// The request's determining fields as a sorted map.
 pub fn vlm_fields(req: &VlmRequest) -> Value {
     json!({
-        "image_sha256": req.image.rgb_sha256_hex(),
+        "images_sha256": req.images.iter().map(|f| f.rgb_sha256_hex()).collect::<Vec<_>>(),
         "key_schema": KEY_SCHEMA,
         "max_tokens": req.params.max_tokens,
         "model": req.model,
@@ -30,7 +32,6 @@ pub fn vlm_fields(req: &VlmRequest) -> Value {
         "oracle_version": VLM_ORACLE_VERSION,
         "prompt": req.prompt,
         "seed": req.params.seed,
-        "task": serde_json::to_value(&req.task).unwrap_or(Value::Null),
         "temperature": req.params.temperature,
         "template_sha256": req.template_sha256,
         "top_p": req.params.top_p,

@@ -56,9 +56,8 @@ mod tests {
     use crate::oracle::env::Frame;
     use crate::oracle::layer::LayeredOracles;
     use crate::oracle::segmenter::{Mask, Segmenter};
-    use crate::oracle::vlm::{SamplingParams, Vlm, VlmError, VlmReply, VlmRequest, VlmTask};
+    use crate::oracle::vlm::{SamplingParams, Vlm, VlmError, VlmReply, VlmRequest};
     use crate::oracle::{OracleError, Oracles};
-    use crate::task::Category;
     use std::sync::Arc;
 
     /// A live VLM that never repeats itself and fails its first call.
@@ -101,10 +100,9 @@ mod tests {
     fn request(prompt: &str) -> VlmRequest {
         VlmRequest {
             model: "fickle".into(),
-            task: VlmTask::Verify { target: Category::Chair, bbox: [0.0, 0.0, 1.0, 1.0] },
             prompt: prompt.into(),
             template_sha256: "t".into(),
-            image: Arc::new(Frame::blank(4, 3)),
+            images: vec![Arc::new(Frame::blank(4, 3))],
             params: SamplingParams::default(),
         }
     }

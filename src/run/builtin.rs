@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 /// Builds the builtin environment of an episode, and its house (for pictures).
 pub fn builtin_env(cfg: &RunConfig, spec: &EpisodeSpec) -> (BuiltinEnv, Arc<Scene>) {
-    let scene = Arc::new(Scene::generate(spec.scene_seed));
+    let scene = Arc::new(spec.scene());
     let field = Arc::new(scene.goal_field(spec.target));
     let mut env = BuiltinEnv::new(
         scene.clone(),

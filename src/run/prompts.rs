@@ -8,19 +8,19 @@ use std::path::Path;
 pub enum PromptError {
     #[error("cannot read prompt template {path}: {source}")]
     Read { path: String, source: std::io::Error },
-    #[error("prompt directory {0} holds neither action_scores.txt nor verify.txt")]
+    #[error("prompt directory {0} holds none of action_scores.txt, verify.txt, similarity.txt")]
     Empty(String),
 }
 
 /// A template larger than this is refused (ours are about 1 KB; every request carries one).
 pub const MAX_TEMPLATE_BYTES: u64 = 64 << 10;
 
-/// Loads `action_scores.txt` and `verify.txt` from `dir`; a missing file keeps the
-/// embedded default.
+/// Loads `action_scores.txt`, `verify.txt` and `similarity.txt` from `dir`; a missing file
+/// keeps the embedded default.
 pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
     let mut p = Prompts::default();
     let mut found = false;
-    for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify)] {
+    for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify), ("similarity", &mut p.similarity)] {
         let path = dir.join(format!("{name}.txt"));
         match crate::eval::episodes::read_capped(&path, MAX_TEMPLATE_BYTES) {
             Ok(text) => {

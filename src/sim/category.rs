@@ -188,11 +188,21 @@ pub enum FloorPattern {
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum Semantic {
     Void,
-    Object { class: ObjectClass, instance: u16 },
-    Floor { room: RoomType },
-    Wall { room: RoomType },
+    Object {
+        class: ObjectClass,
+        instance: u16,
+    },
+    Floor {
+        room: RoomType,
+    },
+    Wall {
+        room: RoomType,
+    },
     DoorFrame,
     Ceiling,
+    /// A mark drawn onto the image ([`crate::oracle::env::SEMANTIC_MARK`]: the box of a
+    /// verification request), not part of the world.
+    Mark,
 }
 
 impl Semantic {
@@ -204,6 +214,7 @@ impl Semantic {
             Semantic::Wall { room } => (3 << 24) | ((room.code() as u32) << 16),
             Semantic::DoorFrame => 4 << 24,
             Semantic::Ceiling => 5 << 24,
+            Semantic::Mark => crate::oracle::env::SEMANTIC_MARK,
         }
     }
     pub fn decode(v: u32) -> Semantic {
@@ -219,6 +230,7 @@ impl Semantic {
             3 => RoomType::from_code(class).map_or(Semantic::Void, |room| Semantic::Wall { room }),
             4 => Semantic::DoorFrame,
             5 => Semantic::Ceiling,
+            6 => Semantic::Mark,
             _ => Semantic::Void,
         }
     }
@@ -236,6 +248,7 @@ mod tests {
             Semantic::Wall { room: RoomType::Office },
             Semantic::DoorFrame,
             Semantic::Ceiling,
+            Semantic::Mark,
         ] {
             assert_eq!(Semantic::decode(s.encode()), s);
         }

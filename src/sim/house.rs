@@ -7,6 +7,14 @@
 //! inner doorway as well. Objects of the six target categories and of distractor classes
 //! are placed by room-type priors with real extents and heights.
 //!
+//! Out of place: real homes break the rules (a TV in a bedroom, a plant in a bathroom, a
+//! chair in the hallway), so after furnishing, each target object is moved, with
+//! probability [`MISPLACED_SHARE`] (15 %; `builtin:N@SEED,misplaced=F` sets it), against a
+//! wall of a random room where the generator would not put it; one that does not fit
+//! there stays. About 13 % of target objects end up out of place at the default (measured
+//! in the tests). The move draws from a stream of its own: share 0 gives exactly the
+//! houses without it.
+//!
 //! Promise: `House::generate(seed)` is a pure function of `seed` (ChaCha8 stream, no
 //! floating-point transcendental functions), identical on every platform.
 
@@ -115,9 +123,21 @@ pub struct House {
     pub prisms: Vec<Prism>,
 }
 
+/// The default probability that a target object is moved out of its usual rooms.
+pub const MISPLACED_SHARE: f64 = 0.15;
+
 impl House {
     pub fn generate(seed: u64) -> House {
-        Generator::new(seed).run()
+        House::generate_with(seed, MISPLACED_SHARE)
+    }
+
+    /// The house with target objects moved out of place with probability `misplaced`.
+    pub fn generate_with(seed: u64, misplaced: f64) -> House {
+        let mut house = Generator::new(seed).run();
+        if misplaced > 0.0 {
+            misplace(&mut house, seed, misplaced);
+        }
+        house
     }
 
     /// The room containing a floor point, if any (rooms tile the footprint).
@@ -293,19 +313,7 @@ impl Generator {
     }
 
     fn furnish(&mut self, house: &mut House) {
-        // Keep-out zones: in front of and behind each doorway, so rooms stay connected.
-        let keep_out: Vec<Rect> = house
-            .doorways
-            .iter()
-            .map(|d| {
-                let r = d.rect;
-                if r.width() > r.depth() {
-                    Rect::new(r.x0 - 0.25, r.y0 - 1.1, r.x1 + 0.25, r.y1 + 1.1)
-                } else {
-                    Rect::new(r.x0 - 1.1, r.y0 - 0.25, r.x1 + 1.1, r.y1 + 0.25)
-                }
-            })
-            .collect();
+        let keep_out = keep_out_zones(house);
         let rooms = house.rooms.clone();
         let mut placed: Vec<Object> = Vec::new();
         for room in &rooms {
@@ -320,6 +328,77 @@ impl Generator {
         }
         house.objects = placed;
     }
+}
+
+/// Where the generator puts each target class (`Placer::furnish_room`).
+fn usual_room(class: ObjectClass, room: RoomType) -> bool {
+    use ObjectClass as O;
+    use RoomType as R;
+    match class {
+        O::Chair => matches!(room, R::LivingRoom | R::Kitchen | R::Bedroom | R::Office | R::DiningRoom),
+        O::Bed => room == R::Bedroom,
+        O::Plant => room != R::Bathroom,
+        O::Toilet => room == R::Bathroom,
+        O::TvMonitor | O::Sofa => room == R::LivingRoom,
+        _ => true,
+    }
+}
+
+/// Moves each target object, with probability `share`, against a wall of a random room
+/// that does not usually hold its class (see the module doc).
+fn misplace(house: &mut House, seed: u64, share: f64) {
+    let mut g = Generator { rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6d69_7370_6c61_6365), seed };
+    let keep_out = keep_out_zones(house);
+    let rooms = house.rooms.clone();
+    let mut objects = std::mem::take(&mut house.objects);
+    let n = objects.len();
+    for i in 0..n {
+        let o = objects[i].clone();
+        if !crate::task::Category::ALL.iter().any(|&c| ObjectClass::of(c) == o.class) || !g.chance(share) {
+            continue;
+        }
+        let unusual: Vec<&Room> = rooms.iter().filter(|r| !usual_room(o.class, r.kind)).collect();
+        if unusual.is_empty() {
+            continue;
+        }
+        let room = unusual[g.rng.random_range(0..unusual.len())];
+        let (w, d) = (f64::max(o.rect.width(), o.rect.depth()), f64::min(o.rect.width(), o.rect.depth()));
+        // Placed among the others except itself; the new object is appended, the old one
+        // marked gone (class kept, zero size) and dropped below.
+        let mut others: Vec<Object> = objects.iter().enumerate().filter(|&(k, _)| k != i).map(|(_, x)| x.clone()).collect();
+        let before = others.len();
+        let mut p = Placer { g: &mut g, room, keep_out: &keep_out, placed: &mut others };
+        if p.against_wall(o.class, w, d, o.z1 - o.z0).is_some() {
+            let mut moved = others[before].clone();
+            moved.z0 = o.z0;
+            moved.z1 = o.z1;
+            objects[i] = moved;
+        }
+    }
+    for (k, o) in objects.iter_mut().enumerate() {
+        o.id = (k + 1) as u16;
+    }
+    house.prisms.retain(|p| !matches!(p.material, Material::Object(_)));
+    for o in &objects {
+        house.prisms.push(Prism { rect: o.rect, z0: o.z0, z1: o.z1, material: Material::Object(o.id) });
+    }
+    house.objects = objects;
+}
+
+/// In front of and behind each doorway: kept free so rooms stay connected.
+fn keep_out_zones(house: &House) -> Vec<Rect> {
+    house
+        .doorways
+        .iter()
+        .map(|d| {
+            let r = d.rect;
+            if r.width() > r.depth() {
+                Rect::new(r.x0 - 0.25, r.y0 - 1.1, r.x1 + 0.25, r.y1 + 1.1)
+            } else {
+                Rect::new(r.x0 - 1.1, r.y0 - 0.25, r.x1 + 1.1, r.y1 + 0.25)
+            }
+        })
+        .collect()
 }
 
 /// Splits a wall line into wall-thick rectangles around the given gaps.
@@ -542,6 +621,28 @@ mod tests {
         assert_eq!(a, b);
         let c = serde_json::to_string(&House::generate(43)).unwrap();
         assert_ne!(a, c);
+    }
+
+    #[test]
+    fn a_share_of_targets_is_out_of_place_and_share_zero_is_the_plain_generator() {
+        let (mut targets, mut out) = (0, 0);
+        for seed in 0..200 {
+            let h = House::generate(seed);
+            for o in h.objects.iter().filter(|o| Category::ALL.iter().any(|&c| ObjectClass::of(c) == o.class)) {
+                targets += 1;
+                out += !usual_room(o.class, h.rooms[o.room as usize].kind) as usize;
+            }
+            // Object ids still index the objects, and every object has its prism.
+            for (k, o) in h.objects.iter().enumerate() {
+                assert_eq!(o.id as usize, k + 1);
+                assert!(h.prisms.iter().any(|p| p.material == Material::Object(o.id) && p.rect == o.rect));
+            }
+        }
+        let share = out as f64 / targets as f64;
+        assert!((0.08..=0.15).contains(&share), "{out} of {targets} targets out of place ({share:.3})");
+        let plain = House::generate_with(3, 0.0);
+        assert!(plain.objects.iter().all(|o| usual_room(o.class, plain.rooms[o.room as usize].kind)));
+        assert_eq!(House::generate_with(3, 0.0).objects.len(), House::generate(3).objects.len());
     }
 
     #[test]

@@ -111,7 +111,7 @@ impl TraceWriter {
         tw.message(TOPIC_HEADER, 0, header)?;
         tw.drain()?;
         let w = tw.w.as_mut().expect("open");
-        for t in [&header.prompts.action_scores, &header.prompts.verify] {
+        for t in header.prompts.all() {
             w.attach(&mcap::Attachment {
                 log_time: 0,
                 create_time: 0,

@@ -5,7 +5,19 @@ use crate::eval::results::RunResults;
 use crate::eval::table::bootstrap_ci;
 use crate::viz::Canvas;
 
-const COLORS: [[u8; 3]; 6] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]];
+/// Ten distinct colours (a run past ten repeats one).
+const COLORS: [[u8; 3]; 10] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [188, 189, 34],
+    [23, 190, 207],
+];
 
 fn legend(c: &mut Canvas, x: i64, y: i64, col: [u8; 3], label: &str) {
     c.rect(x, y, x + 12, y + 10, col);
@@ -46,7 +58,7 @@ pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Canvas {
             c.line(bx + 12, py(hi), bx + 28, py(hi), [0, 0, 0], 1);
             c.text(bx, py(mean) - 12, &format!("{mean:.2}"), [0, 0, 0], 1);
             if m == 0 {
-                legend(&mut c, x0, 330 + 16 * k as i64, COLORS[k % COLORS.len()], &format!("{} ({})", name, r.config.agent.policy));
+                legend(&mut c, x0, 330 + 16 * k as i64, COLORS[k % COLORS.len()], &format!("{} ({})", name, r.config.agent.label()));
             }
         }
     }
@@ -83,7 +95,7 @@ pub fn distance_chart(runs: &[(String, &RunResults)]) -> Canvas {
             }
             prev = Some((x, y));
         }
-        legend(&mut c, x0, 340 + 16 * k as i64, col, &format!("{} ({})", name, r.config.agent.policy));
+        legend(&mut c, x0, 340 + 16 * k as i64, col, &format!("{} ({})", name, r.config.agent.label()));
     }
     c
 }

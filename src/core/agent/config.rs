@@ -7,6 +7,7 @@ use crate::core::grid::MapGeometry;
 use crate::core::navigator::NavigatorConfig;
 use crate::core::obstacle_map::ObstacleConfig;
 use crate::core::value_map::ValueMapConfig;
+use crate::core::verify_view::VerifyImage;
 use crate::oracle::vlm::SamplingParams;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -18,6 +19,10 @@ pub enum Policy {
     Full,
     NoHistory,
     Fbe,
+    /// VLFM's policy (Yokoyama et al., ICRA 2024) in our world: one target-similarity
+    /// score per frame on the forward cone with VLFM's confidence, its fusion and frontier
+    /// value, detections approached without verification.
+    Vlfm,
 }
 
 impl Policy {
@@ -26,13 +31,72 @@ impl Policy {
             Policy::Full => "full",
             Policy::NoHistory => "no-history",
             Policy::Fbe => "fbe",
+            Policy::Vlfm => "vlfm",
         }
     }
     pub fn uses_vlm(self) -> bool {
         !matches!(self, Policy::Fbe)
     }
-    pub fn uses_history(self) -> bool {
-        matches!(self, Policy::Full)
+    /// Whether a detection is verified by the VLM before it is approached (the paper's
+    /// §II-D); `fbe` and `vlfm` approach what the detector reports.
+    pub fn verifies(self) -> bool {
+        matches!(self, Policy::Full | Policy::NoHistory)
+    }
+    /// The preset's mechanisms. `full` is the paper: the action history in the prompt and
+    /// the paper's oscillation fallback (§II-C); the flip-flop commitment is ours, not the
+    /// paper's, and is off unless asked for (`--flip-flop on`). `no-history` is the paper's
+    /// ablation "w/o action history": no history in the prompt and no fallback. `fbe` has
+    /// neither (it asks no VLM).
+    pub fn mechanisms(self) -> Mechanisms {
+        match self {
+            Policy::Full => Mechanisms { prompt_history: true, paper_fallback: true, flip_flop: false },
+            Policy::NoHistory | Policy::Fbe | Policy::Vlfm => Mechanisms { prompt_history: false, paper_fallback: false, flip_flop: false },
+        }
+    }
+    /// What a configuration recorded before the switches existed meant (its trace has no
+    /// `mechanisms`): `full` had all three on, the others none.
+    fn legacy_mechanisms(self) -> Mechanisms {
+        let on = matches!(self, Policy::Full);
+        Mechanisms { prompt_history: on, paper_fallback: on, flip_flop: on }
+    }
+    /// Whether the component switches (`--prompt-history`, `--paper-fallback`,
+    /// `--flip-flop`) mean anything for this policy: only for the VLM-prompting ones.
+    pub fn has_switches(self) -> bool {
+        matches!(self, Policy::Full | Policy::NoHistory)
+    }
+}
+
+/// The component switches an ablation turns on and off one by one, each recorded in the
+/// configuration (and so in every trace header and results file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Mechanisms {
+    /// The last N actions and the paper's two instructions in the action-score prompt.
+    pub prompt_history: bool,
+    /// The paper's fallback (§II-C): on a persistent oscillation of the actions, repeat the
+    /// last valid non-turn action.
+    pub paper_fallback: bool,
+    /// Ours, not the paper's: when the exploration target alternates between two
+    /// frontiers (A, B, A, B), keep the current one for `flip_flop_commit_steps` and
+    /// apply the same fallback.
+    pub flip_flop: bool,
+}
+
+impl Mechanisms {
+    /// `+flip-flop`, `-fallback` … : how these differ from `policy`'s preset ("" when not).
+    pub fn suffix(self, policy: Policy) -> String {
+        let p = policy.mechanisms();
+        let mut out = String::new();
+        for (name, on, preset) in [
+            ("prompt-history", self.prompt_history, p.prompt_history),
+            ("fallback", self.paper_fallback, p.paper_fallback),
+            ("flip-flop", self.flip_flop, p.flip_flop),
+        ] {
+            if on != preset {
+                out.push(if on { '+' } else { '-' });
+                out.push_str(name);
+            }
+        }
+        out
     }
 }
 
@@ -49,7 +113,8 @@ impl FromStr for Policy {
             "full" => Ok(Policy::Full),
             "no-history" => Ok(Policy::NoHistory),
             "fbe" => Ok(Policy::Fbe),
-            _ => Err(format!("unknown policy `{s}` (expected full, no-history or fbe)")),
+            "vlfm" => Ok(Policy::Vlfm),
+            _ => Err(format!("unknown policy `{s}` (expected full, no-history, fbe or vlfm)")),
         }
     }
 }
@@ -63,8 +128,16 @@ pub struct AgentConfig {
     pub value_map: ValueMapConfig,
     pub navigator: NavigatorConfig,
     pub approach: ApproachConfig,
+    /// The component switches; `None` only in configurations recorded before they
+    /// existed (read through [`AgentConfig::mechanisms`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mechanisms: Option<Mechanisms>,
     /// N: actions in each prompt.
     pub history_len: usize,
+    /// What a verification request shows (`--verify-image`; absent in older configs:
+    /// boxed).
+    #[serde(default, skip_serializing_if = "VerifyImage::is_boxed")]
+    pub verify_image: VerifyImage,
     /// Turns of the initial 360° rotation (12 × 30°).
     pub init_turns: u32,
     /// Steps the agent keeps its target after a frontier flip-flop.
@@ -95,10 +168,30 @@ impl OnVlmError {
     }
 }
 
+impl AgentConfig {
+    /// The configuration of `policy` with every other parameter at its default.
+    pub fn for_policy(policy: Policy) -> AgentConfig {
+        AgentConfig { policy, mechanisms: Some(policy.mechanisms()), ..Default::default() }
+    }
+    /// The mechanisms in force.
+    pub fn mechanisms(&self) -> Mechanisms {
+        if !self.policy.has_switches() {
+            return self.policy.mechanisms();
+        }
+        self.mechanisms.unwrap_or_else(|| self.policy.legacy_mechanisms())
+    }
+    /// The policy with how its mechanisms differ from the preset: `full`, `full+flip-flop`,
+    /// `full-fallback-prompt-history` …
+    pub fn label(&self) -> String {
+        format!("{}{}", self.policy, self.mechanisms().suffix(self.policy))
+    }
+}
+
 impl Default for AgentConfig {
     fn default() -> Self {
         AgentConfig {
             policy: Policy::Full,
+            mechanisms: Some(Policy::Full.mechanisms()),
             map: MapGeometry::default(),
             obstacle: ObstacleConfig::default(),
             frontier: FrontierConfig::default(),
@@ -106,6 +199,7 @@ impl Default for AgentConfig {
             navigator: NavigatorConfig::default(),
             approach: ApproachConfig::default(),
             history_len: 10,
+            verify_image: VerifyImage::Boxed,
             init_turns: 12,
             flip_flop_commit_steps: 10,
             value_tie: 0.02,

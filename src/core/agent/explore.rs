@@ -2,15 +2,15 @@
 //! map (Eq. 1–3), the frontier choice by value then distance, the paper's action-history
 //! fallback, and the flip-flop commitment (ours, not the paper's).
 
-use super::{dist2, Agent, AgentError, FallbackEvent, Phase, VlmExchange};
+use super::{dist2, Agent, AgentError, FallbackEvent, Phase, Policy, VlmExchange};
 use crate::core::frontier;
 use crate::core::history;
 use crate::core::navigator::NavOutcome;
 use crate::math::{cos, sin, PI};
 use crate::oracle::env::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
-use crate::oracle::vlm::parse::{parse_scores, Scores};
-use crate::oracle::vlm::{VlmRequest, VlmTask};
+use crate::oracle::vlm::parse::{parse_scores, parse_similarity, ParseStatus, Scores};
+use crate::oracle::vlm::{Vlm, VlmRequest};
 use crate::oracle::{OracleError, Oracles};
 use crate::task::Action;
 use std::sync::Arc;
@@ -27,21 +27,22 @@ impl Agent {
         vlm_log: &mut Vec<VlmExchange>,
     ) -> Result<(), AgentError> {
         let policy = self.cfg.policy;
+        if policy == Policy::Vlfm && matches!(self.phase, Phase::Initialization | Phase::Exploration) {
+            if let Some(vlm) = oracles.vlm.as_deref_mut() {
+                self.score_similarity(frame, vlm, step, vlm_log)?;
+            }
+            return Ok(());
+        }
         if policy.uses_vlm() && matches!(self.phase, Phase::Initialization | Phase::Exploration) {
             if let Some(vlm) = oracles.vlm.as_deref_mut() {
-                let with_history = policy.uses_history();
+                let with_history = self.cfg.mechanisms().prompt_history;
                 let n = self.cfg.history_len;
                 let prompt = self.prompts.render_action_scores(self.target, with_history.then_some((&self.history, n)));
-                let task = VlmTask::ActionScores {
-                    target: self.target,
-                    history: if with_history { self.history.last(n).iter().map(|r| r.action).collect() } else { Vec::new() },
-                };
                 let req = VlmRequest {
                     model: vlm.model().to_string(),
-                    task,
                     prompt,
                     template_sha256: self.prompts.action_scores.sha256.clone(),
-                    image: Arc::clone(frame),
+                    images: vec![Arc::clone(frame)],
                     params: self.cfg.sampling,
                 };
                 match self.vlm_answer(vlm.query(&req), step)? {
@@ -70,6 +71,52 @@ impl Agent {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// The `vlfm` baseline's stage 3: one target-similarity score for the frame (VLFM asks
+    /// BLIP-2's image-text matching about the caption "Seems like there is a {target}
+    /// ahead."; here the VLM is asked how well that caption fits), onto the view cone only.
+    fn score_similarity(
+        &mut self,
+        frame: &Arc<Frame>,
+        vlm: &mut dyn Vlm,
+        step: u32,
+        vlm_log: &mut Vec<VlmExchange>,
+    ) -> Result<(), AgentError> {
+        let req = VlmRequest {
+            model: vlm.model().to_string(),
+            prompt: self.prompts.similarity.render(self.target, None),
+            template_sha256: self.prompts.similarity.sha256.clone(),
+            images: vec![Arc::clone(frame)],
+            params: self.cfg.sampling,
+        };
+        let entry = match self.vlm_answer(vlm.query(&req), step)? {
+            Ok(reply) => {
+                let score = parse_similarity(&reply.text);
+                if let Some(v) = score {
+                    let fov = crate::math::deg(self.cam.hfov_deg) as f32;
+                    self.values.project_cone_vlfm(&self.map.cone, fov, v as f32, &mut self.log);
+                }
+                VlmExchange {
+                    task: "similarity".into(),
+                    reply: reply.text,
+                    status: Some(if score.is_some() { ParseStatus::Ok } else { ParseStatus::Unparseable }),
+                    scores: Some(Scores { go_forward: score, ..Default::default() }),
+                    answer: None,
+                    error: None,
+                }
+            }
+            Err(error) => VlmExchange {
+                task: "similarity".into(),
+                reply: String::new(),
+                status: None,
+                scores: None,
+                answer: None,
+                error: Some(error),
+            },
+        };
+        vlm_log.push(entry);
         Ok(())
     }
 
@@ -109,13 +156,14 @@ impl Agent {
     /// frontier.
     pub(super) fn choose_frontier(&mut self) -> Option<(u32, (f64, f64))> {
         let uses_vlm = self.cfg.policy.uses_vlm();
+        let vlfm = self.cfg.policy == Policy::Vlfm;
         let tie = self.cfg.value_tie;
         // Scratch buffers kept between steps: ranking allocates nothing.
         let mut ranked = std::mem::take(&mut self.candidates);
         let mut group = std::mem::take(&mut self.targets);
         ranked.clear();
         ranked.extend(self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).map(|f| {
-            let value = uses_vlm.then(|| self.values.value_around(f.x, f.y));
+            let value = uses_vlm.then(|| if vlfm { self.values.value_at(f.x, f.y) } else { self.values.value_around(f.x, f.y) });
             (std::cmp::Reverse(frontier::value_key(value, tie)), f.cell)
         }));
         ranked.sort_unstable();
@@ -157,7 +205,8 @@ impl Agent {
             let Some((cell, (gx, gy))) = choice else {
                 return Ok(Action::Stop);
             };
-            let flip_flop = self.cfg.policy.uses_history() && self.flip.observe(cell);
+            let mechanisms = self.cfg.mechanisms();
+            let flip_flop = mechanisms.flip_flop && self.flip.observe(cell);
             if flip_flop {
                 self.commit_until = step + self.cfg.flip_flop_commit_steps;
             }
@@ -173,11 +222,11 @@ impl Agent {
                     continue;
                 }
             };
-            if self.cfg.policy.uses_history() {
+            if mechanisms.paper_fallback || mechanisms.flip_flop {
                 let check = history::check(&self.history.records[self.explore_from.min(self.history.records.len())..]);
                 let (rule, reason) = if flip_flop {
                     (Some("frontier_flip_flop"), "the exploration target alternated between two frontiers (A, B, A, B)".to_string())
-                } else if check.oscillating {
+                } else if mechanisms.paper_fallback && check.oscillating {
                     (Some("action_history"), check.reason.clone())
                 } else {
                     (None, String::new())

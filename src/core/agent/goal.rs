@@ -5,11 +5,12 @@
 use super::{centroid, dist2, Agent, AgentError, Phase, VlmExchange};
 use crate::core::approach;
 use crate::core::navigator::NavOutcome;
+use crate::core::verify_view;
 use crate::oracle::detector::Detection;
 use crate::oracle::env::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
 use crate::oracle::vlm::parse::parse_verify;
-use crate::oracle::vlm::{VlmRequest, VlmTask};
+use crate::oracle::vlm::VlmRequest;
 use crate::oracle::{OracleError, Oracles};
 use crate::task::Action;
 use std::sync::Arc;
@@ -61,15 +62,15 @@ impl Agent {
                 if !known_bad {
                     let centroid = centroid.expect("checked above");
                     detection = Some(det);
-                    let verified = match (policy.uses_vlm(), oracles.vlm.as_deref_mut()) {
+                    let verified = match (policy.verifies(), oracles.vlm.as_deref_mut()) {
                         (true, Some(vlm)) => {
                             let prompt = self.prompts.verify.render(self.target, None);
+                            // The request shows which object to judge (core::verify_view).
                             let req = VlmRequest {
                                 model: vlm.model().to_string(),
-                                task: VlmTask::Verify { target: self.target, bbox: det.bbox },
                                 prompt,
                                 template_sha256: self.prompts.verify.sha256.clone(),
-                                image: Arc::clone(frame),
+                                images: verify_view::images(frame, det.bbox, self.cfg.verify_image),
                                 params: self.cfg.sampling,
                             };
                             match self.vlm_answer(vlm.query(&req), step)? {

@@ -11,7 +11,7 @@ use crate::core::history;
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::generate;
 use crate::oracle::vlm::parse::parse_verify;
-use crate::oracle::vlm::{Vlm, VlmTask};
+use crate::oracle::vlm::Vlm;
 use crate::run::builtin::builtin_env;
 use crate::run::oracles::OracleSet;
 use crate::sim::oracles::{SimVlmConfig, SimulatedVlm};
@@ -30,9 +30,11 @@ impl Vlm for FixedVerdict {
         true
     }
     fn query(&mut self, req: &crate::oracle::vlm::VlmRequest) -> Result<VlmReply, VlmError> {
-        match req.task {
-            VlmTask::Verify { .. } => Ok(VlmReply { text: self.verify_reply.into() }),
-            _ => self.inner.query(req),
+        // A verification is the request asking yes or no (it says so in its text).
+        if req.prompt.to_ascii_lowercase().contains("yes or no") {
+            Ok(VlmReply { text: self.verify_reply.into() })
+        } else {
+            self.inner.query(req)
         }
     }
 }
@@ -41,6 +43,18 @@ impl Vlm for FixedVerdict {
 /// `verify_reply` is given), calling `each(agent before, agent after, observation, record)`.
 fn episodes(
     policy: Policy,
+    n: usize,
+    seed: u64,
+    verify_reply: Option<&'static str>,
+    each: impl FnMut(&mut Agent, &Observation, &StepRecord),
+) {
+    episodes_with(policy, None, n, seed, verify_reply, each)
+}
+
+/// [`episodes`] with the component switches set to `mechanisms` (the preset's when None).
+fn episodes_with(
+    policy: Policy,
+    mechanisms: Option<Mechanisms>,
     episodes: usize,
     seed: u64,
     verify_reply: Option<&'static str>,
@@ -50,6 +64,9 @@ fn episodes(
     let mut cfg = RunConfig::new(policy, CameraSpec::with_resolution(96, 72), &prompts, 0);
     cfg.agent.map.size = 400;
     cfg.max_steps = 250;
+    if mechanisms.is_some() {
+        cfg.agent.mechanisms = mechanisms;
+    }
     for spec in generate(episodes, seed).episodes {
         let (mut env, _) = builtin_env(&cfg, &spec);
         let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
@@ -94,7 +111,8 @@ fn on_oscillation_the_agent_moves_forward_instead_of_the_turn() {
 fn the_flip_flop_commitment_holds_its_frontier_for_the_stated_steps() {
     let (mut windows, mut held) = (0, 0);
     let mut before: Option<(u32, Option<u32>)> = None; // (commit_until, current) before the step
-    episodes(Policy::Full, 10, 2024, None, |agent, _, rec| {
+    let flip_flop = Mechanisms { flip_flop: true, ..Policy::Full.mechanisms() };
+    episodes_with(Policy::Full, Some(flip_flop), 10, 2024, None, |agent, _, rec| {
         if rec.step == 0 {
             before = None;
         }
@@ -114,6 +132,28 @@ fn the_flip_flop_commitment_holds_its_frontier_for_the_stated_steps() {
         before = Some((agent.commit_until, agent.current));
     });
     assert!(windows > 0 && held > 0, "{windows} commitment windows, {held} steps held: the test checks nothing");
+}
+
+#[test]
+fn each_switch_turns_its_own_mechanism_off() {
+    let full = Policy::Full.mechanisms();
+    let rules = |m: Mechanisms| {
+        let mut seen = std::collections::BTreeSet::new();
+        episodes_with(Policy::Full, Some(m), 10, 2024, None, |_, _, rec| {
+            if let Some(f) = &rec.fallback {
+                seen.insert(f.rule.clone());
+            }
+        });
+        seen
+    };
+    // The preset `full` is the paper: its fallback fires, the flip-flop rule (ours) never.
+    let preset = rules(full);
+    assert!(preset.contains("action_history") && !preset.contains("frontier_flip_flop"), "{preset:?}");
+    let both = rules(Mechanisms { flip_flop: true, ..full });
+    assert!(both.contains("frontier_flip_flop"), "{both:?}");
+    assert!(rules(Mechanisms { paper_fallback: false, ..full }).is_empty());
+    let only_flip = rules(Mechanisms { paper_fallback: false, flip_flop: true, ..full });
+    assert!(!only_flip.contains("action_history") && only_flip.contains("frontier_flip_flop"), "{only_flip:?}");
 }
 
 #[test]

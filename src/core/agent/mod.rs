@@ -8,9 +8,11 @@
 //! clock and no environment variable, and uses portable math: given the same observations
 //! and oracle answers it makes the same decisions, bit for bit, on any machine.
 //!
-//! Policies: `full` (the paper), `no-history` (history removed from the prompt, fallback
-//! and flip-flop commitment disabled: the paper's ablation), `fbe` (frontier-based
+//! Policies: `full` (the paper: history in the prompt and the paper's oscillation
+//! fallback), `no-history` (both removed: the paper's ablation), `fbe` (frontier-based
 //! exploration: nearest frontier, no VLM, detections approached without verification).
+//! Each mechanism is also a switch of its own ([`Mechanisms`]): the history in the prompt,
+//! the paper's fallback, and the flip-flop commitment (ours, off in every preset).
 //!
 //! Files by the paper's stages: `config` (policies and parameters), `record` (the
 //! step record and the hash link), `explore` (direction scores → value map, frontier
@@ -26,7 +28,7 @@ mod learned;
 mod mechanisms;
 mod record;
 
-pub use config::{AgentConfig, OnVlmError, Policy};
+pub use config::{AgentConfig, Mechanisms, OnVlmError, Policy};
 pub use record::{FallbackEvent, Phase, StepRecord, VlmExchange};
 
 use crate::core::frontier::Frontiers;

@@ -2,8 +2,8 @@
 //! server and Ollama's `/v1` all serve LLaVA-1.6 this way).
 //!
 //! One request per query: `POST {base}/chat/completions` with one user message holding the
-//! prompt text and the frame as a `data:image/png;base64,…` URL (a deterministic PNG of the
-//! raw pixels), and every sampling parameter explicit. The API key comes from
+//! request's images, each a `data:image/png;base64,…` URL (a deterministic PNG of the raw
+//! pixels), then the prompt text, and every sampling parameter explicit. The API key comes from
 //! `HISTNAV_API_KEY` and is sent as `Authorization: Bearer …`; it is never written to a
 //! trace, a log, an error or a result (errors name the endpoint, never the key).
 //!
@@ -156,15 +156,19 @@ impl HttpVlm {
         format!("{}/chat/completions", self.cfg.base_url)
     }
 
+    /// The chat-completions body: built from [`VlmRequest::wire`] alone. The images come
+    /// before the text, the order LLaVA-1.6's chat template puts them in.
     fn body(&self, req: &VlmRequest) -> Result<serde_json::Value, VlmError> {
-        let f = &req.image;
-        let url = png_data_url(f.width, f.height, &f.rgb).map_err(|e| self.fail(format!("cannot encode the frame: {e}")))?;
+        let req = req.wire();
+        let mut content = Vec::with_capacity(req.images.len() + 1);
+        for f in req.images {
+            let url = png_data_url(f.width, f.height, &f.rgb).map_err(|e| self.fail(format!("cannot encode the image: {e}")))?;
+            content.push(serde_json::json!({"type": "image_url", "image_url": {"url": url}}));
+        }
+        content.push(serde_json::json!({"type": "text", "text": req.prompt}));
         Ok(serde_json::json!({
             "model": req.model,
-            "messages": [{"role": "user", "content": [
-                {"type": "text", "text": req.prompt},
-                {"type": "image_url", "image_url": {"url": url}},
-            ]}],
+            "messages": [{"role": "user", "content": content}],
             "temperature": req.params.temperature,
             "top_p": req.params.top_p,
             "max_tokens": req.params.max_tokens,

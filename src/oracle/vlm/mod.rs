@@ -8,8 +8,6 @@ pub mod http;
 pub mod parse;
 
 use crate::oracle::env::Frame;
-use crate::task::action::Action;
-use crate::task::Category;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -28,27 +26,42 @@ impl Default for SamplingParams {
     }
 }
 
-/// What the request asks, in structured form (the prompt text says the same in words).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "task")]
-pub enum VlmTask {
-    /// Listing 1: four direction scores. `history` is what was rendered into the prompt
-    /// (empty for the no-history ablation).
-    ActionScores { target: Category, history: Vec<Action> },
-    /// Is the detection in `bbox` (pixels, x0 y0 x1 y1) really a `target`?
-    Verify { target: Category, bbox: [f32; 4] },
-}
-
+/// One VLM request: exactly what a live server is sent (model, prompt text, images,
+/// sampling parameters; [`VlmRequest::wire`]) and the template's hash for the request key.
+///
+/// **Information parity** (docs/ARCHITECTURE.md, "The oracle boundary"): nothing
+/// structured rides along. The target, the action history and the object to verify are
+/// in the prompt text and the pixels, as the live model gets them; a simulated VLM reads
+/// them from there (its only extra is the world's semantic stand-in for exactly the pixels
+/// sent, in each image's `semantic`).
 #[derive(Debug, Clone)]
 pub struct VlmRequest {
     pub model: String,
-    pub task: VlmTask,
     /// The rendered prompt text.
     pub prompt: String,
     /// sha256 of the template the prompt was rendered from.
     pub template_sha256: String,
-    pub image: Arc<Frame>,
+    /// The images, in the order they are sent: the camera frame for action scores; for a
+    /// verification the frame with the detection's box drawn on it and/or the crop around
+    /// it (`--verify-image`). A VLM reads only their RGB.
+    pub images: Vec<Arc<Frame>>,
     pub params: SamplingParams,
+}
+
+/// What goes over the wire to a live VLM: the HTTP client serializes exactly this, and
+/// the simulated VLM answers from exactly this.
+#[derive(Debug, Clone, Copy)]
+pub struct WireRequest<'a> {
+    pub model: &'a str,
+    pub prompt: &'a str,
+    pub images: &'a [Arc<Frame>],
+    pub params: &'a SamplingParams,
+}
+
+impl VlmRequest {
+    pub fn wire(&self) -> WireRequest<'_> {
+        WireRequest { model: &self.model, prompt: &self.prompt, images: &self.images, params: &self.params }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,6 +73,8 @@ pub struct VlmReply {
 pub enum VlmError {
     #[error("the simulated VLM needs the frame's semantic image, which this environment does not provide")]
     NoSemantics,
+    #[error("the VLM request carries no image")]
+    NoImage,
     #[error("VLM at {endpoint}: {message}")]
     Failed { endpoint: String, message: String },
     /// Replay: the trace holds no answer to this request.

@@ -11,8 +11,11 @@
 //!   forward; go/move backward, go back, backward, turn around; turn/rotate right, right;
 //!   turn/rotate left, left. The longest label at a position wins ("turn left" over "left").
 //! - `0.7`, `.7`, `1`, `70%`, `70 %` (→ 0.70) are numbers; trailing `.` `,` `;` are
-//!   punctuation. A value above 1 that is not a percentage clamps to 1, a negative one to
-//!   0, each with a warning (a percentage above 100 clamps too).
+//!   punctuation. A value on a stated scale — `7/10`, `7 / 10`, `7 out of 10` (any
+//!   positive whole denominator) — is divided by it (→ 0.70): LLaVA sometimes answers on
+//!   a 0–10 scale, and clamping those to 1 would make every action certain. A value above
+//!   1 that is neither a percentage nor on a scale clamps to 1, a negative one to 0, each
+//!   with a warning (a percentage above 100, or 12/10, clamps too).
 //! - The last occurrence of a label wins (the final answer follows the reasoning).
 //! - Placeholders like `[Score]` and words like `high` are not scores.
 //! - Status: `ok` = four scores, `partial` = one to three, `unparseable` = none.
@@ -97,7 +100,13 @@ fn verify_regex() -> &'static Regex {
 }
 
 enum Value {
-    Number { v: f64, percent: bool, negative: bool },
+    /// `scale`: the stated denominator (`7/10`, `7 out of 10`), if any.
+    Number {
+        v: f64,
+        percent: bool,
+        scale: Option<u32>,
+        negative: bool,
+    },
     Placeholder,
     NotANumber,
 }
@@ -148,7 +157,33 @@ fn read_value(rest: &str) -> Value {
         j += 1;
     }
     let percent = j < b.len() && b[j] == b'%';
-    Value::Number { v, percent, negative }
+    let scale = if percent { None } else { read_scale(&rest[j..]) };
+    Value::Number { v, percent, scale, negative }
+}
+
+/// A stated denominator right after a number: `/10`, `/ 10`, `out of 10` (case-insensitive).
+fn read_scale(rest: &str) -> Option<u32> {
+    let after = if let Some(r) = rest.strip_prefix('/') {
+        r
+    } else {
+        let lower = rest.get(..6).map(str::to_ascii_lowercase)?;
+        if lower != "out of" {
+            return None;
+        }
+        &rest[6..]
+    };
+    let after = after.trim_start_matches([' ', '\t']);
+    let digits = after.bytes().take_while(u8::is_ascii_digit).count();
+    // `7/10.5` or `7/10th` is not a scale; `7/10.` and `7/10,` are (punctuation).
+    let tail = after.as_bytes().get(digits).copied();
+    if digits == 0
+        || digits > 6
+        || tail
+            .is_some_and(|c| c.is_ascii_alphanumeric() || (c == b'.' && after.as_bytes().get(digits + 1).is_some_and(u8::is_ascii_digit)))
+    {
+        return None;
+    }
+    after[..digits].parse::<u32>().ok().filter(|&d| d > 0)
 }
 
 /// Parses an action-score reply. Never fails and never panics.
@@ -173,14 +208,26 @@ pub fn parse_scores(reply: &str) -> ScoreParse {
             };
             let k = slot as usize;
             match read_value(&line[m.end()..]) {
-                Value::Number { v, percent, negative } => {
-                    let mut v = if percent { v / 100.0 } else { v };
-                    let shown = if percent { format!("{}%", fmt_num(v * 100.0)) } else { fmt_num(v) };
+                Value::Number { v, percent, scale, negative } => {
+                    let shown = match (percent, scale) {
+                        (true, _) => format!("{}%", fmt_num(v)),
+                        (false, Some(d)) => format!("{}/{d}", fmt_num(v)),
+                        (false, None) => fmt_num(v),
+                    };
+                    let mut v = match (percent, scale) {
+                        (true, _) => v / 100.0,
+                        (false, Some(d)) => v / d as f64,
+                        (false, None) => v,
+                    };
                     if negative {
                         warnings.push(format!("{}: negative score -{shown} clamped to 0", slot.name()));
                         v = 0.0;
                     } else if v > 1.0 {
-                        let what = if percent { "percentage above 100" } else { "score above 1" };
+                        let what = match (percent, scale) {
+                            (true, _) => "percentage above 100",
+                            (false, Some(_)) => "score above its scale",
+                            (false, None) => "score above 1",
+                        };
                         warnings.push(format!("{}: {what} ({shown}) clamped to 1", slot.name()));
                         v = 1.0;
                     }
@@ -221,6 +268,31 @@ fn fmt_num(v: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
+/// Parses a similarity reply (the `vlfm` baseline's one number): the first number in the
+/// text, read like a score (`0.7`, `.7`, `70%`, `7/10`), clamped to [0, 1]; None when the
+/// reply holds none.
+pub fn parse_similarity(reply: &str) -> Option<f64> {
+    let b = reply.as_bytes();
+    let mut i = 0;
+    while i < b.len() {
+        let starts = b[i].is_ascii_digit() || (b[i] == b'.' && b.get(i + 1).is_some_and(u8::is_ascii_digit));
+        // A digit inside a word ("LLaVA-1.6", "v2") is not the answer.
+        let in_word = i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'-' || b[i - 1] == b'.');
+        if starts && !in_word {
+            if let Value::Number { v, percent, scale, .. } = read_value(&reply[i..]) {
+                let v = match (percent, scale) {
+                    (true, _) => v / 100.0,
+                    (false, Some(d)) => v / d as f64,
+                    (false, None) => v,
+                };
+                return Some(v.clamp(0.0, 1.0));
+            }
+        }
+        i += 1;
+    }
+    None
+}
+
 /// Parses a yes/no verification reply.
 pub fn parse_verify(reply: &str) -> VerifyParse {
     let answer = verify_regex().find(reply).map(|m| m.as_str().eq_ignore_ascii_case("yes"));
@@ -256,6 +328,22 @@ mod tests {
     }
 
     #[test]
+    fn a_stated_scale_divides_the_value() {
+        let p = s("- Go forward: 7/10\n- Go backward: 1 / 10\n- Turn right: 3 out of 10.\n- Turn left: 4/5");
+        assert_eq!(p.status, ParseStatus::Ok);
+        assert_eq!(p.scores, Scores { go_forward: Some(0.7), go_backward: Some(0.1), turn_right: Some(0.3), turn_left: Some(0.8) });
+        assert!(p.warnings.is_empty(), "{:?}", p.warnings);
+        // Above its scale clamps with a warning; a fraction or a word after `/` is no scale.
+        let p = s("Go forward: 12/10\nGo backward: 7/10.5\nTurn left: 7/tenths\nTurn right: 0.5 Out Of 1");
+        assert_eq!(p.scores.go_forward, Some(1.0));
+        assert!(p.warnings.iter().any(|w| w.contains("above its scale (12/10)")), "{:?}", p.warnings);
+        assert_eq!(p.scores.go_backward, Some(1.0));
+        assert_eq!(p.scores.turn_left, Some(1.0));
+        assert_eq!(p.scores.turn_right, Some(0.5));
+        assert_eq!(s("Go forward: 7/0").scores.go_forward, Some(1.0), "a zero denominator is no scale");
+    }
+
+    #[test]
     fn placeholders_and_words_are_not_scores() {
         let p = s("- Go forward: [Score]\n- Turn left: high");
         assert_eq!(p.status, ParseStatus::Unparseable);
@@ -270,6 +358,16 @@ mod tests {
         assert_eq!(p.scores.turn_left, Some(0.1));
         assert_eq!(p.scores.turn_right, Some(0.3));
         assert_eq!(p.scores.go_backward, Some(0.05));
+    }
+
+    #[test]
+    fn a_similarity_is_the_first_number() {
+        assert_eq!(parse_similarity("0.62"), Some(0.62));
+        assert_eq!(parse_similarity("I would say 7/10."), Some(0.7));
+        assert_eq!(parse_similarity("About 40% — the room looks like a bedroom."), Some(0.4));
+        assert_eq!(parse_similarity("LLaVA-1.6 says: .3"), Some(0.3));
+        assert_eq!(parse_similarity("3"), Some(1.0));
+        assert_eq!(parse_similarity("I cannot tell."), None);
     }
 
     #[test]

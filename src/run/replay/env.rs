@@ -195,7 +195,7 @@ mod tests {
     use std::path::Path;
 
     fn shipped() -> Trace {
-        read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0010.full.mcap"))).unwrap()
+        read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0019.full.mcap"))).unwrap()
     }
 
     #[test]

@@ -543,7 +543,7 @@ mod tests {
     use crate::run::read_trace;
 
     fn shipped() -> Trace {
-        read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0010.full.mcap"))).unwrap()
+        read_trace(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/traces/builtin-2024-0019.full.mcap"))).unwrap()
     }
 
     #[test]

@@ -86,7 +86,7 @@ pub fn changes(t: &Trace, basis: &Basis) -> Option<Box<Divergence>> {
     // The templates' hashes follow the templates, which are compared line by line below.
     fields.retain(|f| !f.field.starts_with("config.prompt_sha256"));
     let kind = if !fields.is_empty() { EpisodeDivergence::Config } else { EpisodeDivergence::Prompt };
-    for (a, b) in [(&t.header.prompts.action_scores, &basis.prompts.action_scores), (&t.header.prompts.verify, &basis.prompts.verify)] {
+    for (a, b) in t.header.prompts.all().into_iter().zip(basis.prompts.all()) {
         if a.text != b.text {
             fields.push(prompt_diff(a, b));
         }

@@ -1,27 +1,39 @@
 //! The **simulated** VLM (`--vlm sim`). Not LLaVA, and never presented as one.
 //!
-//! It looks only at what a VLM would see: the current frame's pixels and that frame's
-//! semantic image (what is visible in it), plus the fixed co-occurrence table
-//! [`PRIORS`]. It never reads hidden scene state or geodesic distances. It answers in text,
-//! in the paper's template, with seeded noise and a configurable rate of realistic
-//! malformed replies (prose around the scores, percentages, a missing line, an echoed
-//! `[Score]`, markdown, a reasoning draft before the final answer, a 0–10 scale, a refusal),
-//! so the reply parser is exercised on every run.
+//! Information parity (docs/ARCHITECTURE.md): it answers from exactly what a live VLM is
+//! sent ([`VlmRequest::wire`]) — the prompt text and the images — plus the world's
+//! perception stand-in for exactly those pixels (each image's semantic image, drawn on
+//! and cut the same way as its pixels). What it is asked, the target and the action
+//! history it reads from the prompt text ([`read_prompt`]); the object to verify from the
+//! red box drawn on the image. It never reads a structured field, depth, hidden scene
+//! state or geodesic distances.
+//!
+//! Its common sense is the table [`PRIORS`]: where people expect the six targets, written
+//! from everyday experience and independent of the house generator's rules (which also
+//! put a share of objects out of their usual room, `sim::house`). `skill` (`--vlm-skill`)
+//! blends its scores towards uninformative ones (0 = every action 0.5 before noise), so
+//! the value map's contribution can be measured as a curve. It answers in text, in the
+//! paper's template, with seeded noise and a configurable rate of realistic malformed
+//! replies (prose around the scores, percentages, a missing line, an echoed `[Score]`,
+//! markdown, a reasoning draft before the final answer, a 0–10 scale, a refusal), so the
+//! reply parser is exercised on every run.
 //!
 //! Scoring: the image is cut into left, centre and right thirds. A third's evidence is the
 //! strongest `prior(target, thing) × salience(fraction of the third it covers)` over what
 //! it shows (objects, the room type of floors and walls, door frames); the target itself
-//! has prior 1. `go forward` follows the centre (and, weaker, the sides), `turn left/right`
-//! their thirds, `go backward` rises when the view ahead is closed and nothing relevant is
-//! seen. When the prompt carries history (the structured `history` of the request) it
-//! follows the prompt's instructions: after alternating turns it favours going forward, and
-//! it lowers a turn repeated many times — what the paper asks of LLaVA.
+//! has prior 1. `go forward` follows the centre (and, weaker, the sides) and how open the
+//! view ahead looks (floor and door frames in the centre third), `turn left/right` their
+//! thirds, `go backward` rises when the view ahead is closed and nothing relevant is seen.
+//! When the prompt lists past actions it follows the prompt's instructions: after
+//! alternating turns it favours going forward, and it lowers a turn repeated many times —
+//! what the paper asks of LLaVA.
 //!
-//! Determinism: the noise stream is seeded from the run seed and the request (pixel hash,
-//! prompt, task), so the same request always gets the same reply.
+//! Determinism: the noise stream is seeded from the run seed and the wire request (the
+//! images' pixel hashes and the prompt), so the same request always gets the same reply.
 
 use crate::math::normal;
-use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, VlmTask};
+use crate::oracle::env::SEMANTIC_MARK;
+use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, WireRequest};
 use crate::sim::category::{ObjectClass, RoomType, Semantic};
 use crate::task::{Action, Category};
 use rand::{Rng, SeedableRng};
@@ -39,11 +51,23 @@ pub struct SimVlmConfig {
     /// Probability of a wrong verification answer.
     pub verify_error: f64,
     pub seed: u64,
+    /// Semantic skill in [0, 1] (`--vlm-skill`): 1 scores from what it sees, 0 gives every
+    /// action 0.5 (before noise), in between the blend.
+    #[serde(default = "full_skill", skip_serializing_if = "is_full_skill")]
+    pub skill: f64,
+}
+
+fn full_skill() -> f64 {
+    1.0
+}
+
+fn is_full_skill(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl Default for SimVlmConfig {
     fn default() -> Self {
-        SimVlmConfig { malformed_rate: 0.15, noise: 0.07, verify_error: 0.05, seed: 0 }
+        SimVlmConfig { malformed_rate: 0.15, noise: 0.07, verify_error: 0.05, seed: 0, skill: 1.0 }
     }
 }
 
@@ -52,51 +76,66 @@ impl Default for SimVlmConfig {
 pub enum Thing {
     Object(ObjectClass),
     Room(RoomType),
-    DoorFrame,
 }
 
-/// The documented co-occurrence priors: (target, thing, prior in [0, 1]).
+/// The simulated VLM's common sense: (target, thing seen, prior in [0, 1]) — how strongly
+/// seeing the thing suggests the target is near. Written as a person would rate the
+/// pairs, not read off the house generator: beds are expected in bedrooms but chairs,
+/// plants and TVs in several rooms, a TV near a bed or a plant in a bathroom are
+/// plausible, and the generator both breaks these expectations (its out-of-place share)
+/// and furnishes rooms with things this table ignores (bookshelves, cabinets).
 pub const PRIORS: &[(Category, Thing, f64)] = {
     use Category as C;
     use ObjectClass as O;
     use RoomType as R;
     use Thing::*;
     &[
-        (C::Chair, Object(O::Table), 0.75),
-        (C::Chair, Object(O::Desk), 0.75),
-        (C::Chair, Room(R::DiningRoom), 0.7),
-        (C::Chair, Room(R::Kitchen), 0.6),
+        (C::Chair, Room(R::DiningRoom), 0.75),
         (C::Chair, Room(R::Office), 0.7),
-        (C::Chair, Room(R::LivingRoom), 0.35),
-        (C::Chair, Object(O::Counter), 0.4),
+        (C::Chair, Room(R::Kitchen), 0.55),
+        (C::Chair, Room(R::LivingRoom), 0.5),
+        (C::Chair, Room(R::Bedroom), 0.3),
+        (C::Chair, Object(O::Table), 0.7),
+        (C::Chair, Object(O::Desk), 0.75),
+        (C::Chair, Object(O::Counter), 0.35),
         (C::Bed, Room(R::Bedroom), 0.9),
-        (C::Bed, Object(O::Wardrobe), 0.7),
-        (C::Plant, Room(R::LivingRoom), 0.45),
+        (C::Bed, Object(O::Wardrobe), 0.6),
+        (C::Bed, Room(R::LivingRoom), 0.1),
+        (C::Plant, Room(R::LivingRoom), 0.5),
         (C::Plant, Room(R::Office), 0.4),
         (C::Plant, Room(R::DiningRoom), 0.4),
-        (C::Plant, Room(R::Hallway), 0.3),
+        (C::Plant, Room(R::Kitchen), 0.35),
         (C::Plant, Room(R::Bedroom), 0.3),
-        (C::Plant, Object(O::Sofa), 0.35),
-        (C::Toilet, Room(R::Bathroom), 0.95),
-        (C::Toilet, Object(O::Sink), 0.7),
-        (C::Toilet, Object(O::Bathtub), 0.8),
+        (C::Plant, Room(R::Bathroom), 0.25),
+        (C::Plant, Room(R::Hallway), 0.3),
+        (C::Plant, Object(O::Sofa), 0.3),
+        (C::Toilet, Room(R::Bathroom), 0.9),
+        (C::Toilet, Object(O::Sink), 0.55),
+        (C::Toilet, Object(O::Bathtub), 0.75),
         (C::TvMonitor, Room(R::LivingRoom), 0.7),
-        (C::TvMonitor, Object(O::Sofa), 0.75),
-        (C::TvMonitor, Room(R::Bedroom), 0.25),
+        (C::TvMonitor, Room(R::Bedroom), 0.4),
+        (C::TvMonitor, Room(R::Office), 0.35),
+        (C::TvMonitor, Room(R::Kitchen), 0.15),
+        (C::TvMonitor, Object(O::Sofa), 0.7),
+        (C::TvMonitor, Object(O::Desk), 0.4),
+        (C::TvMonitor, Object(O::Bed), 0.3),
         (C::Sofa, Room(R::LivingRoom), 0.85),
-        (C::Sofa, Object(O::TvMonitor), 0.75),
+        (C::Sofa, Room(R::Office), 0.2),
+        (C::Sofa, Room(R::Bedroom), 0.15),
+        (C::Sofa, Object(O::TvMonitor), 0.7),
         (C::Sofa, Object(O::Table), 0.3),
     ]
 };
 
-/// Door frames and corridors lead somewhere: a weak prior for every target.
+/// Door frames lead somewhere: a weak prior for every target; so do corridors.
 const EXIT_PRIOR: f64 = 0.35;
+const HALLWAY_PRIOR: f64 = 0.3;
 
 pub fn prior(target: Category, sem: Semantic) -> f64 {
     let base = match sem {
         Semantic::Object { class, .. } if class == ObjectClass::of(target) => return 1.0,
         Semantic::DoorFrame => EXIT_PRIOR,
-        Semantic::Floor { room: RoomType::Hallway } | Semantic::Wall { room: RoomType::Hallway } => 0.3,
+        Semantic::Floor { room: RoomType::Hallway } | Semantic::Wall { room: RoomType::Hallway } => HALLWAY_PRIOR,
         _ => 0.0,
     };
     PRIORS
@@ -105,11 +144,67 @@ pub fn prior(target: Category, sem: Semantic) -> f64 {
         .filter(|(_, th, _)| match (th, sem) {
             (Thing::Object(c), Semantic::Object { class, .. }) => *c == class,
             (Thing::Room(r), Semantic::Floor { room } | Semantic::Wall { room }) => *r == room,
-            (Thing::DoorFrame, Semantic::DoorFrame) => true,
             _ => false,
         })
         .map(|(_, _, p)| *p)
         .fold(base, f64::max)
+}
+
+/// What the simulated VLM reads in a prompt, as a reader of the text would.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PromptReading {
+    pub asks: Asks,
+    /// The first target name the text mentions (a category's prompt name, a whole word).
+    pub target: Option<Category>,
+    /// The past actions the text lists (`move_forward`, `turn_left`, … in their order).
+    pub history: Vec<Action>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Asks {
+    /// It asks for scores of the four actions (it names "go forward").
+    ActionScores,
+    /// It asks a yes-or-no question.
+    YesNo,
+    /// It asks how well VLFM's caption ("seems like there is a … ahead") fits the image.
+    Similarity,
+    Unknown,
+}
+
+fn word_at(text: &str, i: usize, len: usize) -> bool {
+    let b = text.as_bytes();
+    let before = i == 0 || !b[i - 1].is_ascii_alphanumeric();
+    let after = i + len >= b.len() || !(b[i + len].is_ascii_alphanumeric() || b[i + len] == b'_');
+    before && after
+}
+
+/// Reads a prompt's text: what it asks, the target, the listed past actions.
+pub fn read_prompt(prompt: &str) -> PromptReading {
+    let lower = prompt.to_ascii_lowercase();
+    let asks = if lower.contains("yes or no") {
+        Asks::YesNo
+    } else if lower.contains("seems like there is a") {
+        Asks::Similarity
+    } else if lower.contains("go forward") {
+        Asks::ActionScores
+    } else {
+        Asks::Unknown
+    };
+    let target = Category::ALL
+        .into_iter()
+        .filter_map(|c| {
+            let name = c.prompt_name();
+            lower.match_indices(name).find(|(i, _)| word_at(&lower, *i, name.len())).map(|(i, _)| (i, c))
+        })
+        .min_by_key(|&(i, _)| i)
+        .map(|(_, c)| c);
+    let mut history: Vec<(usize, Action)> = Vec::new();
+    for a in [Action::MoveForward, Action::TurnLeft, Action::TurnRight] {
+        let name = a.as_str();
+        history.extend(lower.match_indices(name).filter(|(i, _)| word_at(&lower, *i, name.len())).map(|(i, _)| (i, a)));
+    }
+    history.sort_by_key(|&(i, _)| i);
+    PromptReading { asks, target, history: history.into_iter().map(|(_, a)| a).collect() }
 }
 
 pub struct SimulatedVlm {
@@ -121,112 +216,38 @@ impl SimulatedVlm {
         SimulatedVlm { cfg }
     }
 
-    fn rng_for(&self, req: &VlmRequest) -> ChaCha8Rng {
+    fn rng_for(&self, req: &WireRequest<'_>) -> ChaCha8Rng {
         use sha2::Digest;
         let mut h = sha2::Sha256::new();
         h.update(self.cfg.seed.to_le_bytes());
-        h.update(req.image.rgb_sha256());
+        for image in req.images {
+            h.update(image.rgb_sha256());
+        }
         h.update(req.prompt.as_bytes());
-        h.update(serde_json::to_vec(&req.task).unwrap_or_default());
         ChaCha8Rng::from_seed(h.finalize().into())
     }
-}
 
-/// Evidence of the left, centre and right thirds for a target.
-fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
-    let mut out = [0.0; 3];
-    // Per third: pixel counts per distinct semantic value (small sorted vec, no hashing).
-    for (t, slot) in out.iter_mut().enumerate() {
-        let (u0, u1) = (t * w / 3, (t + 1) * w / 3);
-        let mut counts: Vec<(u32, u32)> = Vec::new();
-        for v in 0..h {
-            for u in u0..u1 {
-                let code = sem[v * w + u];
-                // Instances of one class count together.
-                let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
-                match counts.binary_search_by_key(&key, |c| c.0) {
-                    Ok(i) => counts[i].1 += 1,
-                    Err(i) => counts.insert(i, (key, 1)),
-                }
-            }
-        }
-        let total = ((u1 - u0) * h).max(1) as f64;
-        for (code, n) in counts {
-            let s = Semantic::decode(code);
-            let p = prior(target, s);
-            if p <= 0.0 {
-                continue;
-            }
-            let frac = n as f64 / total;
-            // The target itself is salient when small; context needs more of the view.
-            let full = if p >= 1.0 { 0.01 } else { 0.06 };
-            let salience = (frac / full).min(1.0).sqrt();
-            *slot = f64::max(*slot, p * salience);
-        }
-    }
-    out
-}
-
-/// True when the target class makes up at least 30 % of the object pixels in the box.
-fn box_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass, b: [f32; 4]) -> bool {
-    let (u0, v0) = (b[0].max(0.0) as usize, b[1].max(0.0) as usize);
-    let (u1, v1) = ((b[2].max(0.0) as usize).min(w.saturating_sub(1)), (b[3].max(0.0) as usize).min(h.saturating_sub(1)));
-    let (mut hit, mut objects) = (0usize, 0usize);
-    for v in v0..=v1.max(v0).min(h.saturating_sub(1)) {
-        for u in u0..=u1.max(u0).min(w.saturating_sub(1)) {
-            if let Semantic::Object { class: c, .. } = Semantic::decode(sem[v * w + u]) {
-                objects += 1;
-                if c == class {
-                    hit += 1;
-                }
-            }
-        }
-    }
-    hit >= 4 && hit * 10 >= objects * 3
-}
-
-fn alternating_turns(h: &[Action]) -> bool {
-    h.len() >= 4 && h[h.len() - 4..].windows(2).all(|p| p[0].is_turn() && p[1].is_turn() && p[0] != p[1])
-}
-
-impl Vlm for SimulatedVlm {
-    fn model(&self) -> &str {
-        SIM_VLM_MODEL
-    }
-    fn is_simulated(&self) -> bool {
-        true
-    }
-
-    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
-        let frame = &req.image;
-        let sem = frame.semantic.as_ref().ok_or(VlmError::NoSemantics)?;
-        let (w, h) = (frame.width as usize, frame.height as usize);
+    /// The answer to what a live VLM would be sent — and to nothing else.
+    pub fn answer(&self, req: &WireRequest<'_>) -> Result<VlmReply, VlmError> {
+        let image = req.images.first().ok_or(VlmError::NoImage)?;
+        let sem = image.semantic.as_ref().ok_or(VlmError::NoSemantics)?;
+        let (w, h) = (image.width as usize, image.height as usize);
+        let reading = read_prompt(req.prompt);
         let mut rng = self.rng_for(req);
-        let text = match &req.task {
-            VlmTask::Verify { target, bbox } => {
-                let truth = box_shows(sem, w, h, ObjectClass::of(*target), *bbox);
+        let text = match (reading.asks, reading.target) {
+            (Asks::YesNo, Some(target)) => {
+                let truth = marked_region_shows(sem, w, h, ObjectClass::of(target));
                 let answer = if rng.random::<f64>() < self.cfg.verify_error { !truth } else { truth };
-                verify_text(answer, *target, &mut rng, self.cfg.malformed_rate)
+                verify_text(answer, target, &mut rng, self.cfg.malformed_rate)
             }
-            VlmTask::ActionScores { target, history } => {
-                let [l, c, r] = evidence(sem, w, h, *target);
-                // Openness ahead: share of the central column band farther than 2 m.
-                let (u0, u1) = (w / 3, 2 * w / 3);
-                let mut open = 0usize;
-                let mut tot = 0usize;
-                for v in 0..h {
-                    for u in u0..u1 {
-                        tot += 1;
-                        if frame.depth[v * w + u] >= 2.0 {
-                            open += 1;
-                        }
-                    }
-                }
-                let openness = open as f64 / tot.max(1) as f64;
+            (Asks::ActionScores, Some(target)) => {
+                let [l, c, r] = evidence(sem, w, h, target);
+                let openness = openness(sem, w, h);
                 let mut fwd = 0.15 + 0.8 * c.max(0.7 * l.max(r)) + 0.1 * openness;
                 let mut left = 0.1 + 0.8 * l;
                 let mut right = 0.1 + 0.8 * r;
                 let back = 0.1 + 0.4 * (1.0 - openness) + if l.max(c).max(r) < 0.3 { 0.15 } else { 0.0 };
+                let history = &reading.history;
                 if !history.is_empty() {
                     if alternating_turns(history) {
                         fwd += 0.25;
@@ -241,12 +262,129 @@ impl Vlm for SimulatedVlm {
                         right -= 0.15;
                     }
                 }
-                let mut noisy = |v: f64| ((v + self.cfg.noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round() / 100.0;
+                let skill = self.cfg.skill.clamp(0.0, 1.0);
+                let noise = self.cfg.noise;
+                let mut noisy = |v: f64| {
+                    let v = skill * v + (1.0 - skill) * 0.5;
+                    ((v + noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round() / 100.0
+                };
                 let s = [noisy(fwd), noisy(back), noisy(right), noisy(left)];
-                scores_text(s, &mut rng, self.cfg.malformed_rate, *target)
+                scores_text(s, &mut rng, self.cfg.malformed_rate, target)
             }
+            (Asks::Similarity, Some(target)) => {
+                // The whole image at once, as an image-text matcher sees it.
+                let e = evidence_of(sem, w, h, 0, w, target);
+                let skill = self.cfg.skill.clamp(0.0, 1.0);
+                let v = skill * (0.05 + 0.9 * e) + (1.0 - skill) * 0.5;
+                let v = ((v + self.cfg.noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round() / 100.0;
+                similarity_text(v, &mut rng, self.cfg.malformed_rate)
+            }
+            _ => "I'm not sure what you are asking me to look for in this image.".into(),
         };
         Ok(VlmReply { text })
+    }
+}
+
+/// Evidence of the left, centre and right thirds for a target.
+fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
+    [0, 1, 2].map(|t| evidence_of(sem, w, h, t * w / 3, (t + 1) * w / 3, target))
+}
+
+/// Evidence of the columns `u0..u1` for a target.
+fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Category) -> f64 {
+    let mut slot = 0.0f64;
+    // Pixel counts per distinct semantic value (small sorted vec, no hashing).
+    let mut counts: Vec<(u32, u32)> = Vec::new();
+    for v in 0..h {
+        for u in u0..u1 {
+            let code = sem[v * w + u];
+            // Instances of one class count together.
+            let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
+            match counts.binary_search_by_key(&key, |c| c.0) {
+                Ok(i) => counts[i].1 += 1,
+                Err(i) => counts.insert(i, (key, 1)),
+            }
+        }
+    }
+    let total = ((u1 - u0) * h).max(1) as f64;
+    for (code, n) in counts {
+        let s = Semantic::decode(code);
+        let p = prior(target, s);
+        if p <= 0.0 {
+            continue;
+        }
+        let frac = n as f64 / total;
+        // The target itself is salient when small; context needs more of the view.
+        let full = if p >= 1.0 { 0.01 } else { 0.06 };
+        let salience = (frac / full).min(1.0).sqrt();
+        slot = f64::max(slot, p * salience);
+    }
+    slot
+}
+
+/// How open the view ahead looks: the share of the centre third that is floor or door
+/// frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the camera at 0.88 m
+/// sees no floor at all).
+fn openness(sem: &[u32], w: usize, h: usize) -> f64 {
+    let (u0, u1) = (w / 3, 2 * w / 3);
+    let (mut open, mut total) = (0usize, 0usize);
+    for v in 0..h {
+        for u in u0..u1 {
+            total += 1;
+            if matches!(Semantic::decode(sem[v * w + u]), Semantic::Floor { .. } | Semantic::DoorFrame) {
+                open += 1;
+            }
+        }
+    }
+    (open as f64 / total.max(1) as f64 / 0.4).min(1.0)
+}
+
+/// Whether the region the image marks — inside the drawn box, or the whole image when
+/// nothing is drawn — shows the class: at least 4 of its pixels and 30 % of the object
+/// pixels there.
+fn marked_region_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass) -> bool {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
+    for v in 0..h {
+        for u in 0..w {
+            if sem[v * w + u] == SEMANTIC_MARK {
+                (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u), y1.max(v));
+            }
+        }
+    }
+    let (hit, objects) =
+        if x0 == usize::MAX { count_class(sem, w, 0..h, 0..w, class) } else { count_class(sem, w, y0..y1 + 1, x0..x1 + 1, class) };
+    hit >= 4 && hit * 10 >= objects * 3
+}
+
+/// (pixels of `class`, object pixels) in a region, marks excluded.
+fn count_class(sem: &[u32], w: usize, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>, class: ObjectClass) -> (usize, usize) {
+    let (mut hit, mut objects) = (0usize, 0usize);
+    for v in rows {
+        for u in cols.clone() {
+            if let Semantic::Object { class: c, .. } = Semantic::decode(sem[v * w + u]) {
+                objects += 1;
+                if c == class {
+                    hit += 1;
+                }
+            }
+        }
+    }
+    (hit, objects)
+}
+
+fn alternating_turns(h: &[Action]) -> bool {
+    h.len() >= 4 && h[h.len() - 4..].windows(2).all(|p| p[0].is_turn() && p[1].is_turn() && p[0] != p[1])
+}
+
+impl Vlm for SimulatedVlm {
+    fn model(&self) -> &str {
+        SIM_VLM_MODEL
+    }
+    fn is_simulated(&self) -> bool {
+        true
+    }
+    fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
+        self.answer(&req.wire())
     }
 }
 
@@ -280,6 +418,20 @@ fn scores_text(s: [f64; 4], rng: &mut ChaCha8Rng, malformed_rate: f64, target: C
         6 => format!("go_forward = {:.2}, go_backward = {:.2}, turn_right = {:.2}, turn_left = {:.2}", s[0], s[1], s[2], s[3]),
         7 => format!("I'm sorry, but I cannot determine from this image which direction leads to the {name}."),
         _ => (0..4).map(|k| format!("{}: {}/10", LABELS[k], (s[k] * 10.0).round() as i64)).collect::<Vec<_>>().join("\n"),
+    }
+}
+
+/// A similarity reply: the number, or (at the malformed rate) prose, a percentage, a 0–10
+/// scale or a refusal.
+fn similarity_text(v: f64, rng: &mut ChaCha8Rng, malformed_rate: f64) -> String {
+    if rng.random::<f64>() >= malformed_rate {
+        return format!("{v:.2}");
+    }
+    match rng.random_range(0..4) {
+        0 => format!("The caption fits the image to some degree. Score: {v:.2}"),
+        1 => format!("{}%", (v * 100.0).round() as i64),
+        2 => format!("{}/10", (v * 10.0).round() as i64),
+        _ => "I cannot say how well the caption fits this image.".into(),
     }
 }
 
@@ -333,20 +485,112 @@ mod tests {
     }
 
     fn ask(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64) -> String {
-        ask_with(f, target, history, malformed, "p")
+        ask_with(f, target, history, malformed, "")
     }
 
-    fn ask_with(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64, prompt: &str) -> String {
+    /// The action-score prompt as the agent renders it (history block when `history` is
+    /// not empty), with `extra` appended.
+    fn prompt_for(target: Category, history: &[Action], extra: &str) -> String {
+        let p = crate::core::prompt::Prompts::default();
+        let mut h = crate::core::history::ActionHistory::default();
+        for &a in history {
+            h.push(a, false);
+        }
+        p.render_action_scores(target, (!history.is_empty()).then_some((&h, 10))) + extra
+    }
+
+    fn request(images: Vec<Arc<Frame>>, prompt: String) -> VlmRequest {
+        VlmRequest { model: SIM_VLM_MODEL.into(), prompt, template_sha256: "t".into(), images, params: SamplingParams::default() }
+    }
+
+    fn ask_with(f: Arc<Frame>, target: Category, history: Vec<Action>, malformed: f64, extra: &str) -> String {
         let mut vlm = SimulatedVlm::new(SimVlmConfig { malformed_rate: malformed, noise: 0.0, ..Default::default() });
-        let req = VlmRequest {
-            model: SIM_VLM_MODEL.into(),
-            task: VlmTask::ActionScores { target, history },
-            prompt: prompt.into(),
-            template_sha256: "t".into(),
-            image: f,
-            params: SamplingParams::default(),
+        vlm.query(&request(vec![f], prompt_for(target, &history, extra))).unwrap().text
+    }
+
+    #[test]
+    fn the_prompt_is_read_as_text() {
+        use Action::*;
+        let r = read_prompt(&prompt_for(Category::Sofa, &[TurnLeft, MoveForward, TurnRight], ""));
+        assert_eq!(
+            r,
+            PromptReading { asks: Asks::ActionScores, target: Some(Category::Sofa), history: vec![TurnLeft, MoveForward, TurnRight] }
+        );
+        let r = read_prompt(&crate::core::prompt::Prompts::default().verify.render(Category::TvMonitor, None));
+        assert_eq!((r.asks, r.target), (Asks::YesNo, Some(Category::TvMonitor)));
+        assert!(r.history.is_empty());
+        // Whole words only: "tvs" and "move_forwards" are not read.
+        let r = read_prompt("Find the tvs; move_forwards. Go forward?");
+        assert_eq!((r.target, r.history.len()), (None, 0));
+    }
+
+    #[test]
+    fn a_field_the_live_request_lacks_cannot_change_a_simulated_answer() {
+        // The one field of a request that is not sent (the template's hash, for the key)
+        // changes nothing; what is sent (the prompt text) does.
+        let hall = Semantic::Wall { room: RoomType::Hallway };
+        let f = frame_with(hall, hall, hall);
+        use Action::*;
+        let vlm = SimulatedVlm::new(SimVlmConfig { noise: 0.0, malformed_rate: 0.0, ..Default::default() });
+        let prompt = prompt_for(Category::Bed, &[TurnLeft, TurnRight, TurnLeft, TurnRight], "");
+        let a = request(vec![f.clone()], prompt.clone());
+        let mut b = a.clone();
+        b.template_sha256 = "another template".into();
+        assert_eq!(vlm.answer(&a.wire()).unwrap(), vlm.answer(&b.wire()).unwrap());
+        // The history is read from the text: the same prompt without its list of actions
+        // answers differently.
+        let c = request(vec![f], prompt.replace("turn_left, turn_right, turn_left, turn_right", "none yet"));
+        assert_ne!(vlm.answer(&a.wire()).unwrap(), vlm.answer(&c.wire()).unwrap());
+    }
+
+    #[test]
+    fn verification_judges_only_what_is_inside_the_drawn_box() {
+        // A couch on the left, a chair on the right: the question is about the box.
+        let sofa = Semantic::Object { class: ObjectClass::Sofa, instance: 1 };
+        let chair = Semantic::Object { class: ObjectClass::Chair, instance: 2 };
+        let wall = Semantic::Wall { room: RoomType::LivingRoom };
+        let f = frame_with(sofa, wall, chair);
+        let vlm = SimulatedVlm::new(SimVlmConfig { verify_error: 0.0, malformed_rate: 0.0, ..Default::default() });
+        let verify = |bbox: [f32; 4], mode| {
+            let prompt = crate::core::prompt::Prompts::default().verify.render(Category::Sofa, None);
+            let images = crate::core::verify_view::images(&f, bbox, mode);
+            crate::oracle::vlm::parse::parse_verify(&vlm.answer(&request(images, prompt).wire()).unwrap().text).answer
         };
-        vlm.query(&req).unwrap().text
+        use crate::core::verify_view::VerifyImage::*;
+        for mode in [Boxed, Crop, Both] {
+            assert_eq!(verify([1.0, 1.0, 8.0, 10.0], mode), Some(true), "{mode:?}: the box around the couch");
+            assert_eq!(verify([21.0, 1.0, 28.0, 10.0], mode), Some(false), "{mode:?}: the box around the chair");
+        }
+    }
+
+    #[test]
+    fn similarity_follows_the_target_and_its_context() {
+        let vlm = SimulatedVlm::new(SimVlmConfig { noise: 0.0, malformed_rate: 0.0, ..Default::default() });
+        let sim = |f: Arc<Frame>| {
+            let prompt = crate::core::prompt::Prompts::default().similarity.render(Category::Toilet, None);
+            crate::oracle::vlm::parse::parse_similarity(&vlm.answer(&request(vec![f], prompt).wire()).unwrap().text).unwrap()
+        };
+        let bath = Semantic::Floor { room: RoomType::Bathroom };
+        let kitchen = Semantic::Floor { room: RoomType::Kitchen };
+        let toilet = Semantic::Object { class: ObjectClass::Toilet, instance: 3 };
+        let (a, b, c) =
+            (sim(frame_with(kitchen, kitchen, kitchen)), sim(frame_with(bath, bath, bath)), sim(frame_with(bath, toilet, bath)));
+        assert!(a < b && b < c, "kitchen {a}, bathroom {b}, toilet {c}");
+    }
+
+    #[test]
+    fn no_skill_gives_uninformative_scores() {
+        let bath = Semantic::Floor { room: RoomType::Bathroom };
+        let hall = Semantic::Wall { room: RoomType::Hallway };
+        let f = frame_with(bath, hall, hall);
+        let at = |skill: f64| {
+            let vlm = SimulatedVlm::new(SimVlmConfig { noise: 0.0, malformed_rate: 0.0, skill, ..Default::default() });
+            parse_scores(&vlm.answer(&request(vec![f.clone()], prompt_for(Category::Toilet, &[], "")).wire()).unwrap().text).scores
+        };
+        let s = at(0.0);
+        assert_eq!([s.go_forward, s.go_backward, s.turn_right, s.turn_left], [Some(0.5); 4]);
+        let (half, full) = (at(0.5), at(1.0));
+        assert!(full.turn_left.unwrap() > half.turn_left.unwrap() && half.turn_left.unwrap() > 0.5, "{half:?} {full:?}");
     }
 
     #[test]
@@ -385,7 +629,7 @@ mod tests {
             let n = 2000;
             let off = (0..n)
                 .filter(|i| {
-                    let prompt = format!("p{i}");
+                    let prompt = format!("\n(request {i})");
                     ask_with(f.clone(), Category::Bed, vec![], rate, &prompt) != ask_with(f.clone(), Category::Bed, vec![], 0.0, &prompt)
                 })
                 .count();
