@@ -10,6 +10,10 @@ from mcap.reader import make_reader
 files = sorted(glob.glob(sys.argv[1] + "/*.mcap" if len(sys.argv) > 1 else "traces/*.mcap"))
 if not files:
     sys.exit("no traces found")
+# Every trace attaches its prompt templates (the third, similarity.txt, since the vlfm
+# policy; format-1 traces have the first two).
+PROMPTS_V1 = ["prompts/action_scores.txt", "prompts/verify.txt"]
+PROMPTS = sorted(PROMPTS_V1 + ["prompts/similarity.txt"])
 bad = 0
 for path in files:
     with open(path, "rb") as f:
@@ -23,7 +27,7 @@ for path in files:
             n += 1
             topics[channel.topic] = topics.get(channel.topic, 0) + 1
         attachments = list(r.iter_attachments())
-        ok = n == stats.message_count and stats.channel_count == len(summary.channels) and len(attachments) == 3
+        ok = n == stats.message_count and stats.channel_count == len(summary.channels) and sorted(a.name for a in attachments) in (PROMPTS, PROMPTS_V1)
         ok = ok and "/histnav/header" in topics and "/histnav/footer" in topics
         # Format 2: a chunk holding frames holds nothing else (RGB with depth, semantics
         # alone), as the chunk indexes say.
