@@ -26,6 +26,7 @@ pub mod core;
 pub mod eval;
 pub mod math;
 pub mod oracle;
+pub mod protocol;
 pub mod run;
 pub mod sim;
 pub mod task;

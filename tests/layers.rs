@@ -17,7 +17,8 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("sim", &["math", "task", "oracle"]),
     ("eval", &["math", "task", "oracle", "core", "sim"]),
     ("trace", &["math", "task", "oracle", "core"]),
-    ("run", &["math", "task", "oracle", "core", "sim", "eval", "trace"]),
+    ("protocol", &["math", "task", "oracle"]),
+    ("run", &["math", "task", "oracle", "core", "sim", "eval", "trace", "protocol"]),
     ("viz", &["math", "task", "oracle", "core", "sim", "eval", "run"]),
 ];
 

@@ -7,6 +7,7 @@ mod parse;
 mod render_scene;
 mod replay;
 mod run;
+mod sim_server;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -53,6 +54,9 @@ pub enum Command {
     /// Evaluation tools: merge shards, compare runs.
     #[command(subcommand)]
     Eval(eval::EvalCmd),
+    /// Serve the builtin simulated world over the environment protocol on stdin/stdout
+    /// (docs/env-protocol.md), for `run --sim exec:"histnav sim-server"`.
+    SimServer(sim_server::SimServerArgs),
 }
 
 pub struct CliError {
@@ -96,6 +100,7 @@ pub type CliResult = Result<(), CliError>;
 pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
     match cli.cmd {
         Command::Run(a) => run::run(a, matches.subcommand_matches("run").unwrap_or(matches)),
+        Command::SimServer(a) => sim_server::run(a),
         Command::Episodes { spec } => {
             let set = histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
             println!("{}", serde_json::to_string_pretty(&set).map_err(CliError::failure)?);

@@ -23,12 +23,23 @@ use std::sync::Arc;
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// The environment. Only `builtin` (the simulated procedural houses) exists here.
+    /// The environment: `builtin` (the simulated procedural houses) or `exec:"CMD ARGS"`, a
+    /// program speaking the environment protocol on stdin/stdout (docs/env-protocol.md),
+    /// e.g. exec:"histnav sim-server" or exec:"python -m histnav_env.reference".
     #[arg(long, default_value = "builtin")]
     pub sim: String,
-    /// builtin:N@SEED (N generated episodes) or a path to an episode JSON file.
+    /// builtin:N@SEED[,misplaced=F] (N generated episodes), a path to an episode JSON file,
+    /// or — with --sim exec: — `sim` (the env's own episodes) or `sim:N` (its first N).
     #[arg(long, default_value = "builtin:20@7")]
     pub episodes: String,
+    /// With --sim exec: how long the env may take to answer one request, seconds.
+    #[arg(long, default_value_t = histnav::run::exec::DEFAULT_TIMEOUT.as_secs_f64())]
+    pub env_timeout_s: f64,
+    /// With --sim exec: when the env fails in an episode (it exits, hangs, sends a
+    /// malformed message), stop the run, or record the episode as failed with the cause
+    /// and go on.
+    #[arg(long, value_enum, default_value_t = OnEnvErrorArg::Stop)]
+    pub on_env_error: OnEnvErrorArg,
     /// full (the paper), no-history (its ablation), fbe (frontier baseline), vlfm (VLFM's
     /// policy in this world). Give several, comma separated, to compare them side by side
     /// on the same episodes.
@@ -225,6 +236,13 @@ pub fn onnx_models(flag: &str, value: &str, default: &str, n: usize) -> Result<O
     Ok(Some(paths))
 }
 
+/// `--on-env-error`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnEnvErrorArg {
+    Stop,
+    Skip,
+}
+
 /// `--verify-image`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum VerifyImageArg {
@@ -367,6 +385,9 @@ fn options_where(a: &RunArgs, pick: impl Fn(&str) -> bool, http: Option<HttpVlmC
         segmenter_model: models.segmenter,
         pointnav_model: models.pointnav,
         prompts_dir: a.prompts.as_ref().map(|d| d.display().to_string()),
+        sim: None,
+        camera: None,
+        obstacle_band_m: None,
     }
 }
 
@@ -378,9 +399,36 @@ struct Models {
 }
 
 pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
-    if a.sim != "builtin" {
-        return Err(CliError::usage(anyhow::anyhow!("unknown --sim `{}`: only `builtin` (the simulated houses) is available", a.sim)));
+    let exec = match a.sim.as_str() {
+        "builtin" => None,
+        s if s.starts_with("exec:") => {
+            if !(a.env_timeout_s > 0.0 && a.env_timeout_s <= 86_400.0) {
+                return Err(CliError::usage(anyhow::anyhow!("--env-timeout-s must be within (0, 86400]")));
+            }
+            let spec = histnav::run::exec::ExecSpec::parse(&s[5..], std::time::Duration::from_secs_f64(a.env_timeout_s))
+                .map_err(|e| CliError::usage(anyhow::anyhow!("--sim {s}: {e}")))?;
+            Some(spec)
+        }
+        s => {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "unknown --sim `{s}`: give `builtin` (the simulated houses) or exec:\"CMD ARGS\" (an env speaking docs/env-protocol.md)"
+            )))
+        }
+    };
+    // An env in another process: writing to one that has exited must be an error to
+    // report, not the end of histnav (main.rs restores SIGPIPE's default for `| head`).
+    #[cfg(unix)]
+    if exec.is_some() {
+        // SAFETY: setting a signal's disposition before this run starts any thread.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_IGN);
+        }
     }
+    // An env in another process: it is asked what it is before any episode.
+    let probed = match &exec {
+        Some(spec) => Some(histnav::run::exec::probe(spec).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?),
+        None => None,
+    };
     let http = a.server.http()?;
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
@@ -443,7 +491,24 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if let Some(out) = &a.out {
         writable_dir(out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")), "--out")?;
     }
-    let full_set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
+    let full_set = match (&exec, a.episodes.as_str()) {
+        (Some(spec), e) if e == "sim" || e.starts_with("sim:") => {
+            let first = match e.strip_prefix("sim:") {
+                Some(n) => Some(
+                    n.parse::<usize>()
+                        .ok()
+                        .filter(|&n| n > 0)
+                        .ok_or_else(|| CliError::usage(anyhow::anyhow!("--episodes {e}: give sim or sim:N with N ≥ 1")))?,
+                ),
+                None => None,
+            };
+            histnav::run::exec::episode_set(spec, first).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?
+        }
+        (None, e) if e == "sim" || e.starts_with("sim:") => {
+            return Err(CliError::usage(anyhow::anyhow!("--episodes {e} takes the episodes of an env: it needs --sim exec:\"CMD\"")))
+        }
+        _ => EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?,
+    };
     let positions: Vec<usize> = match a.shard {
         Some(s) => s.positions(full_set.episodes.len()),
         None => (0..full_set.episodes.len()).collect(),
@@ -473,7 +538,23 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         std::fs::create_dir_all(dir)
             .map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --render directory {}: {e}", dir.display())))?;
     }
-    let options = explicit_options(&a, m, http, Models { detector: detector_model, segmenter: segmenter_model, pointnav: pointnav_model });
+    let mut options =
+        explicit_options(&a, m, http, Models { detector: detector_model, segmenter: segmenter_model, pointnav: pointnav_model });
+    if let Some([lo, hi]) = probed.as_ref().and_then(|(h, _)| h.obstacle_band_m) {
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi && hi <= 5.0) {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "--sim {}: the env asks for the obstacle band {lo}–{hi} m, which is not a band",
+                a.sim
+            )));
+        }
+    }
+    if let (Some(spec), Some((hello, _))) = (&exec, &probed) {
+        // The env's camera is the run's; its name is the run's sim.
+        options.sim = Some(format!("{} {} (exec: {})", hello.name, hello.version, spec.display()));
+        options.camera = Some(hello.camera);
+        options.resolution = None;
+        options.obstacle_band_m = hello.obstacle_band_m;
+    }
     if a.resume && a.out.is_none() {
         return Err(CliError::usage(anyhow::anyhow!("--resume continues the run whose results go to --out: give the same --out")));
     }
@@ -545,7 +626,14 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             Ok(())
         };
         let outputs = histnav::run::set::Outputs { record: a.record.as_deref(), journal: journal.as_ref() };
-        let res = match run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done) {
+        let ran = match &exec {
+            None => run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done),
+            Some(spec) => {
+                let world = histnav::run::exec::ExecWorld { spec: spec.clone(), keep_going: a.on_env_error == OnEnvErrorArg::Skip };
+                run_set(&world, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done)
+            }
+        };
+        let res = match ran {
             Ok(r) => r,
             Err(RunError::Stopped { done, total }) => {
                 bar.finish_and_clear();

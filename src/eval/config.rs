@@ -135,6 +135,14 @@ pub struct RunOptions {
     pub segmenter_model: Option<[String; 2]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pointnav_model: Option<String>,
+    /// `--sim exec:…`: the env's name, version and command, and its camera.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraSpec>,
+    /// The obstacle band an env asks for (its hello's `obstacle_band_m`), metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_band_m: Option<[f64; 2]>,
     /// `--prompts DIR`: the templates are read from it again when a replay rebuilds.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prompts_dir: Option<String>,
@@ -147,8 +155,15 @@ impl RunOptions {
             Some([w, h]) => CameraSpec::with_resolution(w, h),
             None => CameraSpec::default(),
         };
-        let mut cfg = RunConfig::new(policy, camera, prompts, self.seed.unwrap_or(0));
+        let mut cfg = RunConfig::new(policy, self.camera.unwrap_or(camera), prompts, self.seed.unwrap_or(0));
+        if let Some(sim) = &self.sim {
+            cfg.sim = sim.clone();
+        }
         let a = &mut cfg.agent;
+        if let Some([lo, hi]) = self.obstacle_band_m {
+            a.obstacle.min_obstacle_height = lo;
+            a.obstacle.max_obstacle_height = hi;
+        }
         if let Some(v) = self.map_size {
             a.map.size = v;
         }

@@ -35,6 +35,14 @@ pub struct EpisodeResult {
     /// on without their guidance.
     #[serde(default)]
     pub vlm_errors: u32,
+    /// The environment's own metrics (`--sim exec:`: e.g. Habitat's success, spl,
+    /// distance_to_goal), beside histnav's; empty for the builtin world.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub env_metrics: std::collections::BTreeMap<String, f64>,
+    /// Why the environment failed in this episode (`--on-env-error skip`): it counts as a
+    /// failure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_error: Option<String>,
     pub final_hash: String,
 }
 
@@ -44,6 +52,35 @@ pub struct RunResults {
     pub episodes: Vec<EpisodeResult>,
     pub config: RunConfig,
     pub episode_set: String,
+}
+
+impl EpisodeResult {
+    /// A failed episode: the environment failed (`cause`) before it ended.
+    pub fn env_failure(spec: &crate::eval::episodes::EpisodeSpec, policy: Policy, cause: String) -> EpisodeResult {
+        EpisodeResult {
+            id: spec.id.clone(),
+            scene_seed: spec.scene_seed,
+            target: spec.target,
+            policy,
+            success: false,
+            spl: 0.0,
+            soft_spl: 0.0,
+            steps: 0,
+            path_length: 0.0,
+            distance_to_goal: spec.geodesic_distance,
+            geodesic_distance: spec.geodesic_distance,
+            called_stop: false,
+            vlm_queries: 0,
+            vlm_parse: ParseCounts::default(),
+            verifications_rejected: 0,
+            fallbacks: 0,
+            collisions: 0,
+            vlm_errors: 0,
+            env_metrics: Default::default(),
+            env_error: Some(cause),
+            final_hash: String::new(),
+        }
+    }
 }
 
 /// The metrics of an episode result.

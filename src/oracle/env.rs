@@ -187,4 +187,9 @@ pub trait Env {
     fn measures(&self) -> EpisodeMeasures;
     /// True world pose, for pictures and evaluation only; the agent never sees it.
     fn true_pose(&self) -> Pose2;
+    /// The environment's own metrics at the episode's end (a Habitat bridge's success,
+    /// spl, distance_to_goal), reported beside histnav's; none for the builtin world.
+    fn env_metrics(&self) -> std::collections::BTreeMap<String, f64> {
+        std::collections::BTreeMap::new()
+    }
 }

@@ -54,3 +54,60 @@ pub fn record_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpe
     let (env, _) = builtin_env(cfg, spec);
     record_episode(cfg, None, prompts, spec, env, o.borrow(cfg), path, None)
 }
+
+/// The builtin world served over the environment protocol (`histnav sim-server`): the
+/// episodes of `set`, each opened with `cfg`'s camera, odometry noise, seed and step limit.
+pub struct ServedBuiltin {
+    pub cfg: RunConfig,
+    pub set: crate::eval::episodes::EpisodeSet,
+}
+
+impl crate::protocol::serve::Served for ServedBuiltin {
+    fn hello(&self) -> crate::protocol::Hello {
+        use crate::task::action::{Action, FORWARD_STEP_M, TURN_DEG};
+        crate::protocol::Hello {
+            protocol: crate::protocol::PROTOCOL_VERSION,
+            name: "histnav-builtin (simulated)".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            camera: self.cfg.camera,
+            depth_units: "metres".into(),
+            actions: vec![Action::MoveForward, Action::TurnLeft, Action::TurnRight, Action::Stop],
+            forward_step_m: FORWARD_STEP_M,
+            turn_deg: TURN_DEG,
+            success_distance_m: crate::sim::scene::SUCCESS_RADIUS,
+            obstacle_band_m: None,
+        }
+    }
+    fn episodes(&self) -> Vec<crate::protocol::EpisodeInfo> {
+        self.set
+            .episodes
+            .iter()
+            .map(|e| {
+                let mut extra = std::collections::BTreeMap::new();
+                extra.insert("scene_seed".to_string(), e.scene_seed.to_string());
+                if let Some(m) = e.misplaced {
+                    extra.insert("misplaced".to_string(), m.to_string());
+                }
+                crate::protocol::EpisodeInfo {
+                    id: e.id.clone(),
+                    target: e.target,
+                    start: crate::protocol::PoseMsg { x: e.start.x, y: e.start.y, yaw: e.start.yaw },
+                    geodesic_distance: e.geodesic_distance,
+                    extra,
+                }
+            })
+            .collect()
+    }
+    fn open(&mut self, episode_id: &str) -> Result<Box<dyn crate::oracle::env::Env>, String> {
+        let spec = self
+            .set
+            .episodes
+            .iter()
+            .find(|e| e.id == episode_id)
+            .ok_or_else(|| format!("no episode `{episode_id}` in {}", self.set.source))?;
+        Ok(Box::new(builtin_env(&self.cfg, spec).0))
+    }
+    fn max_steps(&self) -> u32 {
+        self.cfg.max_steps
+    }
+}

@@ -124,6 +124,8 @@ pub fn drive(
         fallbacks,
         collisions,
         vlm_errors,
+        env_metrics: env.env_metrics(),
+        env_error: None,
         final_hash: agent.hash_hex(),
     };
     Ok((result, agent))

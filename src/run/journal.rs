@@ -161,6 +161,8 @@ mod tests {
             fallbacks: 0,
             collisions: 0,
             vlm_errors: 0,
+            env_metrics: Default::default(),
+            env_error: None,
             final_hash: "h".into(),
         };
         let j = Journal::create(&p, &cfg, "set").unwrap();

@@ -24,6 +24,7 @@
 
 pub mod builtin;
 pub mod drive;
+pub mod exec;
 pub mod journal;
 pub mod oracles;
 pub mod prompts;

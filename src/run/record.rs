@@ -124,6 +124,9 @@ impl<E: Env> Env for RecordingEnv<'_, E> {
     fn true_pose(&self) -> Pose2 {
         self.inner.true_pose()
     }
+    fn env_metrics(&self) -> BTreeMap<String, f64> {
+        self.inner.env_metrics()
+    }
 }
 
 /// Seeds of the simulated components of an episode, for the header.

@@ -21,6 +21,11 @@ pub trait World: Sync {
     type Env: Env;
     /// The episode's environment, and the house to draw pictures on when the world has one.
     fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(Self::Env, Option<Arc<Scene>>), RunError>;
+    /// Whether an episode the environment fails in becomes a failed result (with the
+    /// cause) and the set goes on, instead of ending the set.
+    fn keep_going(&self) -> bool {
+        false
+    }
 }
 
 /// The trace file of an episode: `<episode id>.<policy>.mcap`.
@@ -97,7 +102,16 @@ pub fn run_set<W: World>(
                 if crate::run::journal::stopping() {
                     return Ok(None);
                 }
-                let (r, art) = run_one(world, cfg, options, prompts, spec, out.record)?;
+                let (r, art) = match run_one(world, cfg, options, prompts, spec, out.record) {
+                    Ok(x) => x,
+                    Err(e @ RunError::Env { .. }) if world.keep_going() => {
+                        tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
+                        let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                        let art = Artifacts { true_path: vec![spec.start], agent, scene: None, start: spec.start };
+                        (EpisodeResult::env_failure(spec, cfg.agent.policy, e.to_string()), art)
+                    }
+                    Err(e) => return Err(e),
+                };
                 on_done(&r, art)?;
                 if let Some(j) = out.journal {
                     j.append(i, &r)?;

@@ -124,6 +124,10 @@ impl Env for ReplayEnv<'_> {
     fn true_pose(&self) -> Pose2 {
         Pose2::default()
     }
+    /// The recorded result's: they crossed the boundary when the trace was recorded.
+    fn env_metrics(&self) -> std::collections::BTreeMap<String, f64> {
+        self.trace.footer.as_ref().and_then(|f| f.result.as_ref()).map(|r| r.env_metrics.clone()).unwrap_or_default()
+    }
 }
 
 /// How many frames the prefetching thread may run ahead.

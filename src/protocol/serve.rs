@@ -1,0 +1,102 @@
+//! The server side: answers the protocol's requests from an [`Env`] per episode. Any
+//! world that can open an episode by id serves through it (`histnav sim-server` serves the
+//! builtin houses).
+
+use crate::oracle::env::{Env, Observation};
+use crate::protocol::framing::{read_message, write_message, FrameError};
+use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::task::Action;
+use std::io::{Read, Write};
+
+/// A world the server answers from.
+pub trait Served {
+    fn hello(&self) -> Hello;
+    fn episodes(&self) -> Vec<EpisodeInfo>;
+    /// The environment of one episode, ready to reset; an error in words.
+    fn open(&mut self, episode_id: &str) -> Result<Box<dyn Env>, String>;
+    /// The step limit the env ends episodes at.
+    fn max_steps(&self) -> u32;
+}
+
+/// The observation as the protocol carries it.
+pub fn observation_msg(obs: &Observation, done: bool, env: &dyn Env) -> ObservationMsg {
+    let f = &obs.frame;
+    let mut depth = Vec::with_capacity(f.depth.len() * 4);
+    for d in &f.depth {
+        depth.extend_from_slice(&d.to_le_bytes());
+    }
+    let mut semantic = Vec::new();
+    if let Some(s) = &f.semantic {
+        semantic.reserve(s.len() * 4);
+        for c in s {
+            semantic.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    ObservationMsg {
+        step: obs.step,
+        width: f.width,
+        height: f.height,
+        rgb: f.rgb.clone(),
+        depth,
+        pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
+        semantic,
+        collided: false,
+        done,
+        measures: done.then(|| env.measures()),
+        metrics: if done { env.env_metrics() } else { Default::default() },
+    }
+}
+
+/// Serves requests from `input` until `close` or the end of the stream; replies on
+/// `output`. Everything that goes wrong with one request is an `error` reply; only a
+/// broken stream ends the loop with an error.
+pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Write) -> Result<(), FrameError> {
+    let mut env: Option<Box<dyn Env>> = None;
+    let mut over = false;
+    loop {
+        let req: Request = match read_message(&mut input) {
+            Ok(r) => r,
+            Err(FrameError::Closed { at_boundary: true, .. }) => return Ok(()),
+            Err(FrameError::Decode(e)) => {
+                write_message(&mut output, &Reply::Error { message: format!("not a request of protocol {PROTOCOL_VERSION}: {e}") })?;
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let reply = match req {
+            Request::Hello { protocol } if protocol != PROTOCOL_VERSION => {
+                Reply::Error { message: format!("this env speaks protocol {PROTOCOL_VERSION}, the client {protocol}") }
+            }
+            Request::Hello { .. } => Reply::Hello(world.hello()),
+            Request::Episodes => Reply::Episodes { episodes: world.episodes() },
+            Request::Reset { episode_id } => match world.open(&episode_id) {
+                Ok(mut e) => match e.reset() {
+                    Ok(obs) => {
+                        over = false;
+                        let msg = observation_msg(&obs, false, e.as_ref());
+                        env = Some(e);
+                        Reply::Observation(Box::new(msg))
+                    }
+                    Err(err) => Reply::Error { message: format!("reset {episode_id}: {err}") },
+                },
+                Err(message) => Reply::Error { message },
+            },
+            Request::Step { action } => match env.as_mut() {
+                None => Reply::Error { message: "step before reset".into() },
+                Some(_) if over => Reply::Error { message: "the episode is over".into() },
+                Some(e) => match e.step(action) {
+                    Ok(obs) => {
+                        over = action == Action::Stop || obs.step >= world.max_steps();
+                        Reply::Observation(Box::new(observation_msg(&obs, over, e.as_ref())))
+                    }
+                    Err(err) => Reply::Error { message: err.to_string() },
+                },
+            },
+            Request::Close => {
+                write_message(&mut output, &Reply::Bye)?;
+                return Ok(());
+            }
+        };
+        write_message(&mut output, &reply)?;
+    }
+}

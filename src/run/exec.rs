@@ -1,0 +1,401 @@
+//! `--sim exec:"CMD ARGS"`: an environment in another process, over the environment
+//! protocol ([`crate::protocol`], docs/env-protocol.md). One child per episode: spawned,
+//! greeted (its protocol version checked), reset to the episode by id, stepped, closed.
+//! Its stderr passes through as the env's log.
+//!
+//! Failure is never silent and never a panic: a malformed message, a child that exits,
+//! one that hangs past the timeout or speaks another protocol version is an
+//! [`EnvError::Failed`] naming the env, the command and what it said; the episode ends
+//! there (its trace keeps every completed step) and the run goes on or stops as
+//! `--on-env-error` says.
+
+use crate::eval::config::RunConfig;
+use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
+use crate::math::Pose2;
+use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
+use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::run::set::World;
+use crate::run::RunError;
+use crate::sim::Scene;
+use crate::task::Action;
+use std::collections::BTreeMap;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// How long an env may take to answer one request (a Habitat scene load takes seconds).
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// A command line that starts an env: the program and its arguments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExecSpec {
+    pub argv: Vec<String>,
+    pub timeout: Duration,
+}
+
+impl ExecSpec {
+    /// `CMD ARGS` split as a POSIX shell would (quotes, escapes), without running a shell.
+    pub fn parse(command: &str, timeout: Duration) -> Result<ExecSpec, String> {
+        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
+        if argv.is_empty() {
+            return Err("exec: give the command that starts the env, e.g. exec:\"python -m histnav_env.reference\"".into());
+        }
+        Ok(ExecSpec { argv, timeout })
+    }
+    pub fn display(&self) -> String {
+        self.argv.join(" ")
+    }
+}
+
+/// A running env child: requests go to its stdin, whole replies come from a reader thread.
+struct Session {
+    spec: ExecSpec,
+    name: String,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    replies: Receiver<Result<Vec<u8>, FrameError>>,
+}
+
+impl Session {
+    fn start(spec: &ExecSpec) -> Result<Session, String> {
+        let mut child = Command::new(&spec.argv[0])
+            .args(&spec.argv[1..])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("cannot start `{}`: {e}", spec.display()))?;
+        let mut stdout = child.stdout.take().ok_or("no stdout")?;
+        grow_pipe(&stdout);
+        let stdin = child.stdin.take();
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        std::thread::spawn(move || loop {
+            let r = read_frame(&mut stdout, MAX_MESSAGE_BYTES);
+            let end = r.is_err();
+            if tx.send(r).is_err() || end {
+                return;
+            }
+        });
+        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx })
+    }
+
+    fn fail(&mut self, what: String) -> String {
+        let _ = self.child.kill();
+        let status = self.child.wait().ok().map(|s| format!(" (it exited: {s})")).unwrap_or_default();
+        let cmd = self.spec.display();
+        if self.name == cmd {
+            format!("env `{cmd}`: {what}{status}")
+        } else {
+            format!("env `{}` (`{cmd}`): {what}{status}", self.name)
+        }
+    }
+
+    /// One request, one reply; an `error` reply comes back as its text.
+    fn ask(&mut self, req: &Request) -> Result<Reply, String> {
+        let bytes = self.exchange(req)?;
+        self.decode(req, &bytes)
+    }
+
+    fn decode(&mut self, req: &Request, bytes: &[u8]) -> Result<Reply, String> {
+        match rmp_serde::from_slice::<Reply>(bytes) {
+            Ok(Reply::Error { message }) => Err(format!("env `{}` says: {message}", self.name)),
+            Ok(r) => Ok(r),
+            Err(e) => Err(self.fail(format!("a reply to {} that is not protocol {PROTOCOL_VERSION}: {e}", op(req)))),
+        }
+    }
+
+    /// An observation reply, decoded straight into its struct: a whole frame does not go
+    /// through serde's buffering of internally tagged enums (a copy of every byte).
+    fn ask_observation(&mut self, req: &Request) -> Result<ObservationMsg, String> {
+        #[derive(serde::Deserialize)]
+        struct Kind {
+            #[serde(rename = "type")]
+            kind: String,
+        }
+        let bytes = self.exchange(req)?;
+        match rmp_serde::from_slice::<Kind>(&bytes) {
+            Ok(k) if k.kind == "observation" => rmp_serde::from_slice::<ObservationMsg>(&bytes)
+                .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req)))),
+            _ => {
+                let other = self.decode(req, &bytes)?;
+                Err(self.fail(format!("answered {} with {}", op(req), kind(&other))))
+            }
+        }
+    }
+
+    /// Sends one request and waits for the bytes of one reply.
+    fn exchange(&mut self, req: &Request) -> Result<Vec<u8>, String> {
+        let sent = match self.stdin.as_mut() {
+            Some(w) => write_message(w, req).map_err(|e| e.to_string()),
+            None => Err("its stdin is closed".into()),
+        };
+        // A child that exited may still have answered before it went: its reply is read
+        // even when the request could not be sent.
+        let unsent = sent.err();
+        match self.replies.recv_timeout(self.spec.timeout) {
+            Ok(Ok(b)) => Ok(b),
+            Ok(Err(FrameError::Closed { at_boundary: true, .. })) | Err(RecvTimeoutError::Disconnected) => {
+                let how = unsent.map(|e| format!(" (sending it: {e})")).unwrap_or_default();
+                Err(self.fail(format!("it closed its stdout instead of answering {}{how}", op(req))))
+            }
+            Ok(Err(e)) => Err(self.fail(format!("a malformed reply to {}: {e}", op(req)))),
+            Err(RecvTimeoutError::Timeout) => {
+                Err(self.fail(format!("no answer to {} within {:.0} s (--env-timeout-s)", op(req), self.spec.timeout.as_secs_f64())))
+            }
+        }
+    }
+
+    fn hello(&mut self) -> Result<Hello, String> {
+        match self.ask(&Request::Hello { protocol: PROTOCOL_VERSION })? {
+            Reply::Hello(h) if h.protocol == PROTOCOL_VERSION => {
+                self.name = format!("{} {}", h.name, h.version);
+                Ok(h)
+            }
+            Reply::Hello(h) => Err(self.fail(format!("it speaks protocol {}, histnav {PROTOCOL_VERSION}", h.protocol))),
+            other => Err(self.fail(format!("answered hello with {}", kind(&other)))),
+        }
+    }
+
+    fn close(&mut self) {
+        if !self.child.try_wait().is_ok_and(|s| s.is_some()) {
+            let _ = self.ask(&Request::Close);
+        }
+        self.stdin = None;
+        // A child that does not exit after `close` is ended.
+        for _ in 0..50 {
+            if self.child.try_wait().is_ok_and(|s| s.is_some()) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+/// Frames are megabytes: a 1 MB pipe (Linux's default limit for unprivileged processes)
+/// instead of 64 KB wakes the reader 16 times less often. Best effort: a failure changes
+/// only speed.
+fn grow_pipe(pipe: &std::process::ChildStdout) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        // SAFETY: fcntl on a file descriptor this process owns, with an integer argument.
+        unsafe {
+            libc::fcntl(pipe.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20);
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = pipe;
+}
+
+fn op(r: &Request) -> &'static str {
+    match r {
+        Request::Hello { .. } => "hello",
+        Request::Episodes => "episodes",
+        Request::Reset { .. } => "reset",
+        Request::Step { .. } => "step",
+        Request::Close => "close",
+    }
+}
+
+fn kind(r: &Reply) -> &'static str {
+    match r {
+        Reply::Hello(_) => "hello",
+        Reply::Episodes { .. } => "episodes",
+        Reply::Observation(_) => "an observation",
+        Reply::Bye => "bye",
+        Reply::Error { .. } => "an error",
+    }
+}
+
+/// What an env says about itself and its episodes (one short session).
+pub fn probe(spec: &ExecSpec) -> Result<(Hello, Vec<EpisodeInfo>), String> {
+    let mut s = Session::start(spec)?;
+    let hello = s.hello()?;
+    match s.ask(&Request::Episodes)? {
+        Reply::Episodes { episodes } => Ok((hello, episodes)),
+        other => Err(s.fail(format!("answered episodes with {}", kind(&other)))),
+    }
+}
+
+/// The env's own episodes as a set (`--episodes sim` or `sim:N`, the first N).
+pub fn episode_set(spec: &ExecSpec, first: Option<usize>) -> Result<EpisodeSet, String> {
+    let (hello, episodes) = probe(spec)?;
+    let n = first.unwrap_or(episodes.len()).min(episodes.len());
+    // Ids name trace files: an env's ids are checked as an episode file's are.
+    let mut seen = std::collections::BTreeSet::new();
+    for e in &episodes[..n] {
+        if let Some(why) = crate::eval::episodes::id_problem(&e.id) {
+            return Err(format!(
+                "env `{} {}` lists an episode id `{}` that cannot name a file: {why}",
+                hello.name,
+                hello.version,
+                e.id.escape_debug()
+            ));
+        }
+        if !seen.insert(e.id.as_str()) {
+            return Err(format!("env `{} {}` lists the episode id `{}` twice", hello.name, hello.version, e.id));
+        }
+        if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite() && e.geodesic_distance.is_finite()) {
+            return Err(format!(
+                "env `{} {}`: episode `{}` has a start pose or distance that is not finite",
+                hello.name, hello.version, e.id
+            ));
+        }
+    }
+    let episodes = episodes[..n]
+        .iter()
+        .map(|e| EpisodeSpec {
+            id: e.id.clone(),
+            scene_seed: e.extra.get("scene_seed").and_then(|s| s.parse().ok()).unwrap_or(0),
+            target: e.target,
+            start: Pose2::new(e.start.x, e.start.y, e.start.yaw),
+            geodesic_distance: e.geodesic_distance,
+            misplaced: e.extra.get("misplaced").and_then(|s| s.parse().ok()),
+        })
+        .collect();
+    let source = match first {
+        Some(n) => format!("sim:{n} ({} {})", hello.name, hello.version),
+        None => format!("sim ({} {})", hello.name, hello.version),
+    };
+    Ok(EpisodeSet { source, episodes })
+}
+
+/// One episode in an env child.
+pub struct ExecEnv {
+    session: Session,
+    hello: Hello,
+    episode: String,
+    last: Option<ObservationMsg>,
+}
+
+impl ExecEnv {
+    pub fn open(spec: &ExecSpec, episode: &str) -> Result<ExecEnv, String> {
+        let mut session = Session::start(spec)?;
+        let hello = session.hello()?;
+        Ok(ExecEnv { session, hello, episode: episode.to_string(), last: None })
+    }
+    pub fn hello(&self) -> &Hello {
+        &self.hello
+    }
+
+    fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
+        let mut msg = self.session.ask_observation(&req).map_err(EnvError::Failed)?;
+        let obs = to_observation(&mut msg).map_err(|e| EnvError::Failed(self.session.fail(e)))?;
+        self.last = Some(msg);
+        Ok(obs)
+    }
+}
+
+/// An observation message as histnav's observation, its sizes checked; the pixels move
+/// out of the message (its metadata stays).
+pub fn to_observation(m: &mut ObservationMsg) -> Result<Observation, String> {
+    let n = m.width as usize * m.height as usize;
+    if m.width == 0
+        || m.height == 0
+        || m.rgb.len() != 3 * n
+        || m.depth.len() != 4 * n
+        || !(m.semantic.is_empty() || m.semantic.len() == 4 * n)
+    {
+        return Err(format!(
+            "an observation of {}×{} with {} RGB, {} depth and {} semantic bytes (expected {}, {} and 0 or {})",
+            m.width,
+            m.height,
+            m.rgb.len(),
+            m.depth.len(),
+            m.semantic.len(),
+            3 * n,
+            4 * n,
+            4 * n
+        ));
+    }
+    if !(m.pose.x.is_finite() && m.pose.y.is_finite() && m.pose.yaw.is_finite()) {
+        return Err("an observation whose pose is not finite".into());
+    }
+    let depth = m.depth.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let semantic =
+        (!m.semantic.is_empty()).then(|| m.semantic.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect());
+    let rgb = std::mem::take(&mut m.rgb);
+    (m.depth, m.semantic) = (Vec::new(), Vec::new());
+    Ok(Observation {
+        step: m.step,
+        frame: Arc::new(Frame::new(m.width, m.height, rgb, depth, semantic)),
+        odometry: Pose2::new(m.pose.x, m.pose.y, m.pose.yaw),
+    })
+}
+
+impl Env for ExecEnv {
+    fn camera(&self) -> CameraSpec {
+        self.hello.camera
+    }
+    fn reset(&mut self) -> Result<Observation, EnvError> {
+        self.observe(Request::Reset { episode_id: self.episode.clone() })
+    }
+    fn step(&mut self, action: Action) -> Result<Observation, EnvError> {
+        if self.last.as_ref().is_some_and(|m| m.done) {
+            return Err(EnvError::EpisodeOver);
+        }
+        self.observe(Request::Step { action })
+    }
+    fn measures(&self) -> EpisodeMeasures {
+        let steps = self.last.as_ref().map_or(0, |m| m.step);
+        self.last.as_ref().and_then(|m| m.measures).unwrap_or(EpisodeMeasures {
+            success: false,
+            called_stop: false,
+            steps,
+            path_length: 0.0,
+            geodesic_start: 0.0,
+            distance_to_goal: f64::NAN,
+            euclidean_to_goal: f64::NAN,
+        })
+    }
+    fn true_pose(&self) -> Pose2 {
+        self.last.as_ref().map_or(Pose2::default(), |m| Pose2::new(m.pose.x, m.pose.y, m.pose.yaw))
+    }
+    fn env_metrics(&self) -> BTreeMap<String, f64> {
+        self.last.as_ref().map(|m| m.metrics.clone()).unwrap_or_default()
+    }
+}
+
+/// The env command as an episode set's [`World`].
+pub struct ExecWorld {
+    pub spec: ExecSpec,
+    /// `--on-env-error skip`: an episode the env fails in is a failed result, and the run
+    /// goes on.
+    pub keep_going: bool,
+}
+
+impl World for ExecWorld {
+    type Env = ExecEnv;
+    fn keep_going(&self) -> bool {
+        self.keep_going
+    }
+    fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(ExecEnv, Option<Arc<Scene>>), RunError> {
+        let env = ExecEnv::open(&self.spec, &spec.id).map_err(|m| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(m) })?;
+        if env.hello.camera != cfg.camera {
+            return Err(RunError::Env {
+                id: spec.id.clone(),
+                source: EnvError::Failed(format!(
+                    "env `{}` serves a {}×{} camera (HFOV {}°), the run is configured for {}×{} (HFOV {}°)",
+                    env.session.name,
+                    env.hello.camera.width,
+                    env.hello.camera.height,
+                    env.hello.camera.hfov_deg,
+                    cfg.camera.width,
+                    cfg.camera.height,
+                    cfg.camera.hfov_deg
+                )),
+            });
+        }
+        Ok((env, None))
+    }
+}

@@ -1,0 +1,206 @@
+//! The environment protocol end to end: `histnav sim-server` behind `--sim exec:` gives the
+//! in-process run's results; a trace recorded through an env replays with no env; an env
+//! that fails says so, and its episode's trace is kept.
+
+mod common;
+use common::{json, run, tmp};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_histnav")
+}
+
+fn server(set: &str, res: &str) -> String {
+    format!("exec:{} sim-server --episodes {set} --resolution {res}", bin())
+}
+
+fn read(p: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+#[test]
+fn the_builtin_world_over_the_protocol_gives_the_in_process_results() {
+    let d = tmp("envp", "same");
+    let (a, b) = (d.join("inproc.json"), d.join("exec.json"));
+    let set = "builtin:3@2024";
+    let base = ["run", "--episodes", set, "--policy", "full,fbe", "--resolution", "160x120", "--threads", "2", "--out"];
+    let o = run(&[&base[..], &[a.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sim = server(set, "160x120");
+    let o = run(&[&base[..], &[b.to_str().unwrap(), "--sim", &sim]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for policy in ["full", "fbe"] {
+        let (mut x, mut y) = (read(&d.join(format!("inproc.{policy}.json"))), read(&d.join(format!("exec.{policy}.json"))));
+        assert_eq!(x["config"]["sim"], "builtin (simulated)");
+        assert!(y["config"]["sim"].as_str().unwrap().starts_with("histnav-builtin (simulated)"), "{}", y["config"]["sim"]);
+        x["config"]["sim"] = serde_json::Value::Null;
+        y["config"]["sim"] = serde_json::Value::Null;
+        // Same episodes, actions and final state hashes: the whole results file.
+        assert_eq!(x, y, "{policy}");
+    }
+}
+
+#[test]
+fn the_envs_own_episodes_and_a_trace_that_replays_with_no_env() {
+    let d = tmp("envp", "sim-episodes");
+    let rec = d.join("traces");
+    std::fs::create_dir_all(&rec).unwrap();
+    let out = d.join("r.json");
+    let sim = server("builtin:3@5", "64x48");
+    let o = run(&[
+        "run",
+        "--sim",
+        &sim,
+        "--episodes",
+        "sim:2",
+        "--policy",
+        "full",
+        "--record",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = read(&out);
+    let ids: Vec<&str> = r["episodes"].as_array().unwrap().iter().map(|e| e["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["builtin-5-0000", "builtin-5-0001"]);
+    assert!(r["episode_set"].as_str().unwrap().starts_with("sim:2 (histnav-builtin"));
+    // The env is gone: the replay needs none.
+    let o = run(&["replay", rec.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = json(&o);
+    let replayed: Vec<&str> = v["episodes"].as_array().unwrap().iter().map(|e| e["final_hash"].as_str().unwrap()).collect();
+    let recorded: Vec<&str> = r["episodes"].as_array().unwrap().iter().map(|e| e["final_hash"].as_str().unwrap()).collect();
+    assert_eq!(replayed, recorded);
+}
+
+#[test]
+fn an_env_that_fails_is_named_with_what_it_did() {
+    for (sim, extra, says) in [
+        ("exec:sh -c 'exit 3'", None, "closed its stdout instead of answering hello"),
+        ("exec:sleep 30", Some("1"), "no answer to hello within 1 s"),
+        ("exec:sh -c 'printf xxxxxxxx; sleep 5'", None, "a malformed reply to hello"),
+        ("exec:/nonexistent/env", None, "cannot start `/nonexistent/env`"),
+        ("exec:", None, "give the command that starts the env"),
+        ("exec:'unbalanced", None, "unbalanced quotes"),
+    ] {
+        let mut args = vec!["run", "--sim", sim, "--episodes", "sim"];
+        if let Some(t) = extra {
+            args.extend(["--env-timeout-s", t]);
+        }
+        let started = std::time::Instant::now();
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{sim}: {err}");
+        assert!(err.contains(says), "{sim}: {err}");
+        if sim.contains("exit 3") {
+            assert!(err.contains("it exited: exit status: 3"), "{err}");
+        }
+        assert!(started.elapsed().as_secs() < 10, "{sim} took {:?}", started.elapsed());
+    }
+    let o = run(&["run", "--episodes", "sim"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("needs --sim exec"));
+}
+
+#[test]
+fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
+    let d = tmp("envp", "dies");
+    let rec = d.join("traces");
+    std::fs::create_dir_all(&rec).unwrap();
+    // The server's replies are cut after about six 64×48 observations; the shell keeps the
+    // pipe open, so the client sees a reply cut short or none at all (the timeout).
+    let sim = format!("exec:sh -c '{} sim-server --episodes builtin:2@5 --resolution 64x48 | dd bs=1 count=200000 status=none'", bin());
+    let out = d.join("r.json");
+    let args = [
+        "run",
+        "--sim",
+        &sim,
+        "--episodes",
+        "builtin:2@5",
+        "--resolution",
+        "64x48",
+        "--policy",
+        "fbe",
+        "--record",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--env-timeout-s",
+        "2",
+    ];
+    // Default: the run stops with the cause.
+    let o = run(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("sim-server")
+            && ["malformed reply", "closed its stdout", "no answer to step within 2 s"].iter().any(|m| err.contains(m)),
+        "{err}"
+    );
+    // --on-env-error skip: each episode is a failure with its cause, the run finishes.
+    let o = run(&[&args[..], &["--on-env-error", "skip", "--force"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = read(&out);
+    let eps = r["episodes"].as_array().unwrap();
+    assert_eq!(eps.len(), 2);
+    // The first episode outlives the cut; the second (4 steps) ends before it.
+    assert_eq!(eps[0]["success"], false);
+    assert!(eps[0]["env_error"].as_str().is_some_and(|m| m.contains("sim-server")), "{}", eps[0]);
+    assert!(eps[1]["env_error"].is_null(), "{}", eps[1]);
+    // Every step the env answered is in the trace, which says it is incomplete.
+    let trace = rec.join("builtin-5-0000.fbe.mcap");
+    let o = run(&["inspect", trace.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("PARTIAL") || text.contains("incomplete"), "{text}");
+}
+
+/// An env that answers with canned replies whatever it is asked (`cat` of a file).
+fn canned(d: &std::path::Path, replies: &[histnav::protocol::Reply]) -> String {
+    let f = d.join("replies.bin");
+    let mut buf = Vec::new();
+    for r in replies {
+        histnav::protocol::write_message(&mut buf, r).unwrap();
+    }
+    std::fs::write(&f, buf).unwrap();
+    format!("exec:cat {}", f.display())
+}
+
+fn hello(protocol: u32) -> histnav::protocol::Reply {
+    histnav::protocol::Reply::Hello(histnav::protocol::Hello {
+        protocol,
+        name: "canned".into(),
+        version: "0".into(),
+        camera: histnav::oracle::env::CameraSpec::with_resolution(32, 24),
+        depth_units: "metres".into(),
+        actions: vec![],
+        forward_step_m: 0.25,
+        turn_deg: 30.0,
+        success_distance_m: 1.0,
+        obstacle_band_m: None,
+    })
+}
+
+#[test]
+fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
+    use histnav::protocol::{EpisodeInfo, PoseMsg, Reply};
+    let d = tmp("envp", "canned");
+    let o = run(&["run", "--sim", &canned(&d, &[hello(2)]), "--episodes", "sim"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("it speaks protocol 2, histnav 1"), "{err}");
+    let ep = |id: &str| EpisodeInfo {
+        id: id.into(),
+        target: histnav::task::Category::Bed,
+        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        geodesic_distance: 1.0,
+        extra: Default::default(),
+    };
+    for (ids, says) in [(vec!["../../outside"], "cannot name a file"), (vec!["a", "a"], "twice")] {
+        let sim = canned(&d, &[hello(1), Reply::Episodes { episodes: ids.iter().map(|i| ep(i)).collect() }]);
+        let o = run(&["run", "--sim", &sim, "--episodes", "sim", "--record", d.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(says), "{err}");
+    }
+    assert!(!d.parent().unwrap().join("outside.full.mcap").exists());
+}
