@@ -423,6 +423,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         unsafe {
             libc::signal(libc::SIGPIPE, libc::SIG_IGN);
         }
+        histnav::protocol::keep_large_buffers();
     }
     // An env in another process: it is asked what it is before any episode.
     let probed = match &exec {

@@ -39,6 +39,7 @@ pub fn run(a: SimServerArgs) -> CliResult {
         ..Default::default()
     };
     let cfg = options.config(histnav::core::agent::Policy::Fbe, &Default::default());
+    histnav::protocol::keep_large_buffers();
     let mut world = histnav::run::builtin::ServedBuiltin { cfg, set };
     let stdin = std::io::stdin().lock();
     let stdout = std::io::stdout().lock();

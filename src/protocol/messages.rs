@@ -78,6 +78,63 @@ pub struct EpisodeInfo {
     pub extra: BTreeMap<String, String>,
 }
 
+/// A little-endian byte view of f32 or u32 pixels: borrowed on little-endian machines (no
+/// copy of a frame), converted elsewhere.
+pub fn le_bytes<T: Copy + LeBytes>(v: &[T]) -> std::borrow::Cow<'_, [u8]> {
+    #[cfg(target_endian = "little")]
+    {
+        // SAFETY: T is f32 or u32 (the only LeBytes types): 4 bytes, no padding, any bit
+        // pattern is a valid u8; the view lives as long as `v`.
+        std::borrow::Cow::Borrowed(unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), std::mem::size_of_val(v)) })
+    }
+    #[cfg(not(target_endian = "little"))]
+    {
+        std::borrow::Cow::Owned(v.iter().flat_map(|x| x.le()).collect())
+    }
+}
+
+/// The pixel types a frame holds besides RGB.
+pub trait LeBytes {
+    fn le(self) -> [u8; 4];
+}
+impl LeBytes for f32 {
+    fn le(self) -> [u8; 4] {
+        self.to_le_bytes()
+    }
+}
+impl LeBytes for u32 {
+    fn le(self) -> [u8; 4] {
+        self.to_le_bytes()
+    }
+}
+
+/// An observation as the server writes it and the client reads it: the pixels borrowed
+/// (from the frame, or from the received bytes), so a frame is not copied on the way.
+/// The same fields, on the wire, as [`ObservationMsg`] with `type: "observation"`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ObservationRef<'a> {
+    #[serde(rename = "type")]
+    pub kind: std::borrow::Cow<'a, str>,
+    pub step: u32,
+    pub width: u32,
+    pub height: u32,
+    #[serde(with = "serde_bytes", borrow)]
+    pub rgb: std::borrow::Cow<'a, [u8]>,
+    #[serde(with = "serde_bytes", borrow)]
+    pub depth: std::borrow::Cow<'a, [u8]>,
+    pub pose: PoseMsg,
+    #[serde(default, with = "serde_bytes", borrow, skip_serializing_if = "<[u8]>::is_empty")]
+    pub semantic: std::borrow::Cow<'a, [u8]>,
+    #[serde(default)]
+    pub collided: bool,
+    #[serde(default)]
+    pub done: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measures: Option<EpisodeMeasures>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub metrics: BTreeMap<String, f64>,
+}
+
 /// An observation: after `reset` (step 0) and after every `step`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObservationMsg {
@@ -109,4 +166,39 @@ pub struct ObservationMsg {
     /// reported in results beside histnav's.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub metrics: BTreeMap<String, f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_borrowed_observation_is_the_owned_one_on_the_wire() {
+        let depth = [0.5f32, 1.25, 5.0, 0.0];
+        let sem = [0u32, 1 << 24, 2 << 24, 7];
+        let r = ObservationRef {
+            kind: "observation".into(),
+            step: 3,
+            width: 2,
+            height: 2,
+            rgb: std::borrow::Cow::Owned((0..12).collect()),
+            depth: le_bytes(&depth),
+            pose: PoseMsg { x: 1.0, y: -0.5, yaw: 0.25 },
+            semantic: le_bytes(&sem),
+            collided: true,
+            done: false,
+            measures: None,
+            metrics: Default::default(),
+        };
+        let bytes = rmp_serde::to_vec_named(&r).unwrap();
+        let Reply::Observation(m) = rmp_serde::from_slice::<Reply>(&bytes).unwrap() else { panic!("not an observation") };
+        assert_eq!((m.step, m.width, m.height, m.collided), (3, 2, 2, true));
+        assert_eq!(m.rgb, (0..12).collect::<Vec<u8>>());
+        assert_eq!(m.depth, depth.iter().flat_map(|d| d.to_le_bytes()).collect::<Vec<u8>>());
+        assert_eq!(m.semantic, sem.iter().flat_map(|d| d.to_le_bytes()).collect::<Vec<u8>>());
+        // And the borrowed reader borrows from the received bytes.
+        let back: ObservationRef<'_> = rmp_serde::from_slice(&bytes).unwrap();
+        assert!(matches!(back.rgb, std::borrow::Cow::Borrowed(_)));
+        assert_eq!(back.depth.as_ref(), m.depth.as_slice());
+    }
 }

@@ -4,7 +4,7 @@
 
 use crate::oracle::env::{Env, Observation};
 use crate::protocol::framing::{read_message, write_message, FrameError};
-use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, ObservationMsg, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
 use crate::task::Action;
 use std::io::{Read, Write};
 
@@ -18,7 +18,26 @@ pub trait Served {
     fn max_steps(&self) -> u32;
 }
 
-/// The observation as the protocol carries it.
+/// The observation as the protocol carries it, its pixels borrowed from the frame.
+pub fn observation_ref<'a>(obs: &'a Observation, done: bool, env: &dyn Env) -> ObservationRef<'a> {
+    let f = &obs.frame;
+    ObservationRef {
+        kind: "observation".into(),
+        step: obs.step,
+        width: f.width,
+        height: f.height,
+        rgb: std::borrow::Cow::Borrowed(&f.rgb),
+        depth: le_bytes(&f.depth),
+        pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
+        semantic: f.semantic.as_deref().map(le_bytes).unwrap_or_default(),
+        collided: false,
+        done,
+        measures: done.then(|| env.measures()),
+        metrics: if done { env.env_metrics() } else { Default::default() },
+    }
+}
+
+/// The observation as an owned message (copies the pixels).
 pub fn observation_msg(obs: &Observation, done: bool, env: &dyn Env) -> ObservationMsg {
     let f = &obs.frame;
     let mut depth = Vec::with_capacity(f.depth.len() * 4);
@@ -73,9 +92,9 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                 Ok(mut e) => match e.reset() {
                     Ok(obs) => {
                         over = false;
-                        let msg = observation_msg(&obs, false, e.as_ref());
+                        write_message(&mut output, &observation_ref(&obs, false, e.as_ref()))?;
                         env = Some(e);
-                        Reply::Observation(Box::new(msg))
+                        continue;
                     }
                     Err(err) => Reply::Error { message: format!("reset {episode_id}: {err}") },
                 },
@@ -87,7 +106,8 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                 Some(e) => match e.step(action) {
                     Ok(obs) => {
                         over = action == Action::Stop || obs.step >= world.max_steps();
-                        Reply::Observation(Box::new(observation_msg(&obs, over, e.as_ref())))
+                        write_message(&mut output, &observation_ref(&obs, over, e.as_ref()))?;
+                        continue;
                     }
                     Err(err) => Reply::Error { message: err.to_string() },
                 },

@@ -14,7 +14,7 @@ use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::math::Pose2;
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
-use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, ObservationRef, Reply, Request, PROTOCOL_VERSION};
 use crate::run::set::World;
 use crate::run::RunError;
 use crate::sim::Scene;
@@ -108,7 +108,7 @@ impl Session {
 
     /// An observation reply, decoded straight into its struct: a whole frame does not go
     /// through serde's buffering of internally tagged enums (a copy of every byte).
-    fn ask_observation(&mut self, req: &Request) -> Result<ObservationMsg, String> {
+    fn ask_observation(&mut self, req: &Request) -> Result<(Observation, ObservationMsg), String> {
         #[derive(serde::Deserialize)]
         struct Kind {
             #[serde(rename = "type")]
@@ -116,8 +116,25 @@ impl Session {
         }
         let bytes = self.exchange(req)?;
         match rmp_serde::from_slice::<Kind>(&bytes) {
-            Ok(k) if k.kind == "observation" => rmp_serde::from_slice::<ObservationMsg>(&bytes)
-                .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req)))),
+            Ok(k) if k.kind == "observation" => {
+                let m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
+                    .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
+                let obs = to_observation(&m).map_err(|e| self.fail(e))?;
+                let meta = ObservationMsg {
+                    step: m.step,
+                    width: m.width,
+                    height: m.height,
+                    rgb: Vec::new(),
+                    depth: Vec::new(),
+                    pose: m.pose,
+                    semantic: Vec::new(),
+                    collided: m.collided,
+                    done: m.done,
+                    measures: m.measures,
+                    metrics: m.metrics,
+                };
+                Ok((obs, meta))
+            }
             _ => {
                 let other = self.decode(req, &bytes)?;
                 Err(self.fail(format!("answered {} with {}", op(req), kind(&other))))
@@ -289,16 +306,15 @@ impl ExecEnv {
     }
 
     fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
-        let mut msg = self.session.ask_observation(&req).map_err(EnvError::Failed)?;
-        let obs = to_observation(&mut msg).map_err(|e| EnvError::Failed(self.session.fail(e)))?;
-        self.last = Some(msg);
+        let (obs, meta) = self.session.ask_observation(&req).map_err(EnvError::Failed)?;
+        self.last = Some(meta);
         Ok(obs)
     }
 }
 
-/// An observation message as histnav's observation, its sizes checked; the pixels move
-/// out of the message (its metadata stays).
-pub fn to_observation(m: &mut ObservationMsg) -> Result<Observation, String> {
+/// A received observation as histnav's observation, its sizes checked (the pixels are
+/// copied once, out of the received bytes).
+pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
     let n = m.width as usize * m.height as usize;
     if m.width == 0
         || m.height == 0
@@ -324,8 +340,7 @@ pub fn to_observation(m: &mut ObservationMsg) -> Result<Observation, String> {
     let depth = m.depth.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
     let semantic =
         (!m.semantic.is_empty()).then(|| m.semantic.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect());
-    let rgb = std::mem::take(&mut m.rgb);
-    (m.depth, m.semantic) = (Vec::new(), Vec::new());
+    let rgb = m.rgb.to_vec();
     Ok(Observation {
         step: m.step,
         frame: Arc::new(Frame::new(m.width, m.height, rgb, depth, semantic)),
