@@ -4,7 +4,7 @@
 
 use crate::oracle::env::{Env, Observation};
 use crate::protocol::framing::{read_message, write_message, FrameError};
-use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, ObservationMsg, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
 use crate::task::Action;
 use std::io::{Read, Write};
 
@@ -30,35 +30,6 @@ pub fn observation_ref<'a>(obs: &'a Observation, done: bool, env: &dyn Env) -> O
         depth: le_bytes(&f.depth),
         pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
         semantic: f.semantic.as_deref().map(le_bytes).unwrap_or_default(),
-        collided: false,
-        done,
-        measures: done.then(|| env.measures()),
-        metrics: if done { env.env_metrics() } else { Default::default() },
-    }
-}
-
-/// The observation as an owned message (copies the pixels).
-pub fn observation_msg(obs: &Observation, done: bool, env: &dyn Env) -> ObservationMsg {
-    let f = &obs.frame;
-    let mut depth = Vec::with_capacity(f.depth.len() * 4);
-    for d in &f.depth {
-        depth.extend_from_slice(&d.to_le_bytes());
-    }
-    let mut semantic = Vec::new();
-    if let Some(s) = &f.semantic {
-        semantic.reserve(s.len() * 4);
-        for c in s {
-            semantic.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    ObservationMsg {
-        step: obs.step,
-        width: f.width,
-        height: f.height,
-        rgb: f.rgb.clone(),
-        depth,
-        pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
-        semantic,
         collided: false,
         done,
         measures: done.then(|| env.measures()),

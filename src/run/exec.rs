@@ -14,7 +14,7 @@ use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::math::Pose2;
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
-use crate::protocol::messages::{EpisodeInfo, Hello, ObservationMsg, ObservationRef, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{EpisodeInfo, Hello, ObservationRef, Reply, Request, PROTOCOL_VERSION};
 use crate::run::set::World;
 use crate::run::RunError;
 use crate::sim::Scene;
@@ -108,7 +108,7 @@ impl Session {
 
     /// An observation reply, decoded straight into its struct: a whole frame does not go
     /// through serde's buffering of internally tagged enums (a copy of every byte).
-    fn ask_observation(&mut self, req: &Request) -> Result<(Observation, ObservationMsg), String> {
+    fn ask_observation(&mut self, req: &Request) -> Result<(Observation, Latest), String> {
         #[derive(serde::Deserialize)]
         struct Kind {
             #[serde(rename = "type")]
@@ -120,20 +120,7 @@ impl Session {
                 let m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
                     .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
                 let obs = to_observation(&m).map_err(|e| self.fail(e))?;
-                let meta = ObservationMsg {
-                    step: m.step,
-                    width: m.width,
-                    height: m.height,
-                    rgb: Vec::new(),
-                    depth: Vec::new(),
-                    pose: m.pose,
-                    semantic: Vec::new(),
-                    collided: m.collided,
-                    done: m.done,
-                    measures: m.measures,
-                    metrics: m.metrics,
-                };
-                Ok((obs, meta))
+                Ok((obs, Latest { done: m.done, measures: m.measures, metrics: m.metrics }))
             }
             _ => {
                 let other = self.decode(req, &bytes)?;
@@ -287,19 +274,29 @@ pub fn episode_set(spec: &ExecSpec, first: Option<usize>) -> Result<EpisodeSet, 
     Ok(EpisodeSet { source, episodes })
 }
 
+/// What the env said last besides the frame: whether the episode is over and, at its end,
+/// the measures and the env's metrics.
+struct Latest {
+    done: bool,
+    measures: Option<EpisodeMeasures>,
+    metrics: BTreeMap<String, f64>,
+}
+
 /// One episode in an env child.
 pub struct ExecEnv {
     session: Session,
     hello: Hello,
     episode: String,
-    last: Option<ObservationMsg>,
+    last: Option<Latest>,
+    /// The last observation's step and pose (what `measures` and `true_pose` fall back on).
+    at: (u32, Pose2),
 }
 
 impl ExecEnv {
     pub fn open(spec: &ExecSpec, episode: &str) -> Result<ExecEnv, String> {
         let mut session = Session::start(spec)?;
         let hello = session.hello()?;
-        Ok(ExecEnv { session, hello, episode: episode.to_string(), last: None })
+        Ok(ExecEnv { session, hello, episode: episode.to_string(), last: None, at: (0, Pose2::default()) })
     }
     pub fn hello(&self) -> &Hello {
         &self.hello
@@ -308,6 +305,7 @@ impl ExecEnv {
     fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
         let (obs, meta) = self.session.ask_observation(&req).map_err(EnvError::Failed)?;
         self.last = Some(meta);
+        self.at = (obs.step, obs.odometry);
         Ok(obs)
     }
 }
@@ -362,11 +360,10 @@ impl Env for ExecEnv {
         self.observe(Request::Step { action })
     }
     fn measures(&self) -> EpisodeMeasures {
-        let steps = self.last.as_ref().map_or(0, |m| m.step);
         self.last.as_ref().and_then(|m| m.measures).unwrap_or(EpisodeMeasures {
             success: false,
             called_stop: false,
-            steps,
+            steps: self.at.0,
             path_length: 0.0,
             geodesic_start: 0.0,
             distance_to_goal: f64::NAN,
@@ -374,7 +371,7 @@ impl Env for ExecEnv {
         })
     }
     fn true_pose(&self) -> Pose2 {
-        self.last.as_ref().map_or(Pose2::default(), |m| Pose2::new(m.pose.x, m.pose.y, m.pose.yaw))
+        self.at.1
     }
     fn env_metrics(&self) -> BTreeMap<String, f64> {
         self.last.as_ref().map(|m| m.metrics.clone()).unwrap_or_default()
