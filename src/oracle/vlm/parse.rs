@@ -161,6 +161,16 @@ fn read_value(rest: &str) -> Value {
     Value::Number { v, percent, scale, negative }
 }
 
+/// The value a number stands for: a percentage over 100, a value on a stated scale over
+/// its denominator, anything else as written.
+fn fraction(v: f64, percent: bool, scale: Option<u32>) -> f64 {
+    match (percent, scale) {
+        (true, _) => v / 100.0,
+        (false, Some(d)) => v / d as f64,
+        (false, None) => v,
+    }
+}
+
 /// A stated denominator right after a number: `/10`, `/ 10`, `out of 10` (case-insensitive).
 fn read_scale(rest: &str) -> Option<u32> {
     let after = if let Some(r) = rest.strip_prefix('/') {
@@ -214,11 +224,7 @@ pub fn parse_scores(reply: &str) -> ScoreParse {
                         (false, Some(d)) => format!("{}/{d}", fmt_num(v)),
                         (false, None) => fmt_num(v),
                     };
-                    let mut v = match (percent, scale) {
-                        (true, _) => v / 100.0,
-                        (false, Some(d)) => v / d as f64,
-                        (false, None) => v,
-                    };
+                    let mut v = fraction(v, percent, scale);
                     if negative {
                         warnings.push(format!("{}: negative score -{shown} clamped to 0", slot.name()));
                         v = 0.0;
@@ -280,12 +286,7 @@ pub fn parse_similarity(reply: &str) -> Option<f64> {
         let in_word = i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'-' || b[i - 1] == b'.');
         if starts && !in_word {
             if let Value::Number { v, percent, scale, .. } = read_value(&reply[i..]) {
-                let v = match (percent, scale) {
-                    (true, _) => v / 100.0,
-                    (false, Some(d)) => v / d as f64,
-                    (false, None) => v,
-                };
-                return Some(v.clamp(0.0, 1.0));
+                return Some(fraction(v, percent, scale).clamp(0.0, 1.0));
             }
         }
         i += 1;
