@@ -32,8 +32,13 @@ pub struct EpisodeSpec {
 impl EpisodeSpec {
     /// The builtin scene of this episode.
     pub fn scene(&self) -> Scene {
-        Scene::new(crate::sim::House::generate_with(self.scene_seed, self.misplaced.unwrap_or(crate::sim::house::MISPLACED_SHARE)))
+        builtin_scene(self.scene_seed, self.misplaced)
     }
+}
+
+/// The builtin scene of a house seed with an out-of-place share (None: the default).
+fn builtin_scene(seed: u64, misplaced: Option<f64>) -> Scene {
+    Scene::new(crate::sim::House::generate_with(seed, misplaced.unwrap_or(crate::sim::house::MISPLACED_SHARE)))
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -174,7 +179,7 @@ pub fn generate_with(n: usize, seed: u64, misplaced: Option<f64>) -> EpisodeSet 
     let mut episodes = Vec::with_capacity(n);
     while episodes.len() < n {
         let scene_seed: u64 = rng.random();
-        let scene = Scene::new(crate::sim::House::generate_with(scene_seed, misplaced.unwrap_or(crate::sim::house::MISPLACED_SHARE)));
+        let scene = builtin_scene(scene_seed, misplaced);
         let present: Vec<Category> =
             Category::ALL.into_iter().filter(|c| scene.house.objects_of(ObjectClass::of(*c)).next().is_some()).collect();
         if present.is_empty() {
