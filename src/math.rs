@@ -135,6 +135,16 @@ pub fn normal(rng: &mut impl rand::Rng) -> f64 {
     (-2.0 * ln(u1)).sqrt() * cos(TAU * u2)
 }
 
+/// A byte count as people write it: `64 KiB`, `1 MiB`, `1000 bytes`.
+pub fn human_bytes(n: u64) -> String {
+    match n {
+        n if n >= 1 << 30 && n % (1 << 30) == 0 => format!("{} GiB", n >> 30),
+        n if n >= 1 << 20 && n % (1 << 20) == 0 => format!("{} MiB", n >> 20),
+        n if n >= 1 << 10 && n % (1 << 10) == 0 => format!("{} KiB", n >> 10),
+        n => format!("{n} bytes"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -140,11 +140,54 @@ fn inputs_are_bounded_and_ids_cannot_leave_their_directory() {
     let o = run(&["run", "--prompts", p.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("larger than"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-template-bytes raises it"), "{}", String::from_utf8_lossy(&o.stderr));
     let big = "- Go forward: 0.5\n".repeat(100_000);
     for verb in [["parse", "scores"], ["history", "check"]] {
         let o = with_stdin(&verb, &big);
         assert_eq!(o.status.code(), Some(2), "{verb:?}");
-        assert!(String::from_utf8_lossy(&o.stderr).contains("more than 1 MB"), "{verb:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("more than 1 MiB") && err.contains("--max-stdin-bytes"), "{verb:?}: {err}");
+    }
+}
+
+#[test]
+fn every_size_cap_is_an_option() {
+    let d = tmp("caps");
+    // Lowered: stdin, an episode file, a template, each refused past the cap given.
+    let o = with_stdin(&["parse", "scores", "--max-stdin-bytes", "16"], "- Go forward: 0.5 and more words");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("more than 16 bytes"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = with_stdin(&["history", "check", "--max-stdin-bytes", "1K"], &format!("[{}\"turn_left\"]", "\"turn_left\",".repeat(100)));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("more than 1 KiB"));
+    let set = d.join("set.json");
+    std::fs::write(&set, run(&["episodes", "builtin:2@5"]).stdout).unwrap();
+    for verb in [vec!["episodes", set.to_str().unwrap()], vec!["run", "--episodes", set.to_str().unwrap()]] {
+        let mut args = verb.clone();
+        args.extend(["--max-episode-file-bytes", "100"]);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{verb:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("larger than the 100 bytes cap (--max-episode-file-bytes raises it)"), "{verb:?}: {err}");
+    }
+    let p = d.join("prompts");
+    std::fs::create_dir_all(&p).unwrap();
+    std::fs::write(p.join("verify.txt"), "Is there a {target} inside the red box? Answer yes or no.\n").unwrap();
+    let o = run(&["run", "--episodes", "builtin:1@5", "--max-steps", "3", "--prompts", p.to_str().unwrap(), "--max-template-bytes", "8"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("larger than the 8 bytes cap"));
+    // Raised: what the default refuses is read.
+    let big = "- Go forward: 0.5\n".repeat(70_000);
+    let o = with_stdin(&["parse", "scores", "--max-stdin-bytes", "2M"], &big);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    // Sizes are bytes or K/M/G; nonsense and zero are usage errors.
+    for bad in ["0", "1T", "-5", "lots", "99999999999G"] {
+        let o = with_stdin(&["parse", "scores", "--max-stdin-bytes", bad], "x");
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+    }
+    for good in ["4096", "64K", "64KiB", "1MB", "1g"] {
+        let o = with_stdin(&["parse", "scores", "--max-stdin-bytes", good], "- Go forward: 0.5");
+        assert_eq!(o.status.code(), Some(0), "{good}: {}", String::from_utf8_lossy(&o.stderr));
     }
 }
 

@@ -156,8 +156,17 @@ fn a_429s_retry_after_is_honoured() {
 fn a_reply_larger_than_the_cap_is_refused_unread() {
     let s = Server::start(|_, _| (200, format!(r#"{{"choices": [{{"message": {{"content": "{}"}}}}]}}"#, "x".repeat(2 << 20)), 0));
     let e = client(&s.url, 5000, 3).query(&request()).unwrap_err().to_string();
-    assert!(e.contains("larger than 1 MB"), "{e}");
+    assert!(e.contains("larger than 1 MiB") && e.contains("--vlm-max-reply-bytes"), "{e}");
     assert_eq!(s.hits.load(Ordering::SeqCst), 1, "not retried");
+    // The cap is the config's: raised, the same reply is read; lowered, a small one is refused.
+    let mut cfg = HttpVlmConfig::new(&s.url, "m");
+    cfg.max_reply_bytes = 4 << 20;
+    assert!(HttpVlm::new(cfg, None, 0, Default::default()).unwrap().query(&request()).is_ok());
+    let small = Server::start(|_, _| (200, ok("- Go forward: 0.5"), 0));
+    let mut cfg = HttpVlmConfig::new(&small.url, "m");
+    cfg.max_reply_bytes = 20;
+    let e = HttpVlm::new(cfg, None, 0, Default::default()).unwrap().query(&request()).unwrap_err().to_string();
+    assert!(e.contains("larger than 20 bytes"), "{e}");
 }
 
 #[test]

@@ -30,6 +30,9 @@ pub enum Command {
     Episodes {
         /// builtin:N@SEED or a path to an episode JSON file.
         spec: String,
+        /// The largest episode file read (e.g. 64M, 512K, 1000000).
+        #[arg(long, default_value_t = ByteSize(histnav::eval::episodes::MAX_EPISODE_FILE_BYTES), value_parser = parse_bytes)]
+        max_episode_file_bytes: ByteSize,
     },
     /// Draw a builtin house top-down (rooms, doorways, objects by category, a legend).
     RenderScene(render_scene::RenderSceneArgs),
@@ -101,8 +104,8 @@ pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
     match cli.cmd {
         Command::Run(a) => run::run(a, matches.subcommand_matches("run").unwrap_or(matches)),
         Command::SimServer(a) => sim_server::run(a),
-        Command::Episodes { spec } => {
-            let set = histnav::eval::episodes::EpisodeSet::from_arg(&spec).map_err(CliError::usage)?;
+        Command::Episodes { spec, max_episode_file_bytes } => {
+            let set = histnav::eval::episodes::EpisodeSet::from_arg_capped(&spec, max_episode_file_bytes.0).map_err(CliError::usage)?;
             println!("{}", serde_json::to_string_pretty(&set).map_err(CliError::failure)?);
             Ok(())
         }
@@ -154,19 +157,66 @@ pub fn trace_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
     Ok(out)
 }
 
-/// The most bytes a verb reads from its standard input (a reply, a list of actions).
+/// The most bytes a verb reads from its standard input by default (a reply, a list of
+/// actions; `--max-stdin-bytes` sets another cap).
 pub const MAX_STDIN_BYTES: u64 = 1 << 20;
 
-/// Standard input, at most [`MAX_STDIN_BYTES`] (more is a usage error, not a memory hog).
-pub fn read_stdin() -> Result<Vec<u8>, CliError> {
+/// A size cap given on the command line: bytes, or with a binary suffix (`64K`, `1M`,
+/// `2G`; `KiB`/`MiB`/`GiB` and `KB`/`MB`/`GB` read the same).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ByteSize(pub u64);
+
+impl std::fmt::Display for ByteSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.0;
+        match n {
+            n if n >= 1 << 30 && n % (1 << 30) == 0 => write!(f, "{}G", n >> 30),
+            n if n >= 1 << 20 && n % (1 << 20) == 0 => write!(f, "{}M", n >> 20),
+            n if n >= 1 << 10 && n % (1 << 10) == 0 => write!(f, "{}K", n >> 10),
+            n => write!(f, "{n}"),
+        }
+    }
+}
+
+/// The most any cap may be set to (a cap is there to bound memory).
+pub const MAX_CAP_BYTES: u64 = 16 << 30;
+
+pub fn parse_bytes(s: &str) -> Result<ByteSize, String> {
+    let t = s.trim();
+    let digits = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(digits);
+    let shift = match unit.trim().to_ascii_uppercase().as_str() {
+        "" | "B" => 0,
+        "K" | "KB" | "KIB" => 10,
+        "M" | "MB" | "MIB" => 20,
+        "G" | "GB" | "GIB" => 30,
+        _ => return Err(format!("`{s}`: give a size such as 1048576, 64K, 1M or 2G")),
+    };
+    let n: u64 = num.parse().map_err(|_| format!("`{s}`: give a size such as 1048576, 64K, 1M or 2G"))?;
+    match n.checked_shl(shift).filter(|v| v >> shift == n) {
+        Some(v) if (1..=MAX_CAP_BYTES).contains(&v) => Ok(ByteSize(v)),
+        _ => Err(format!("`{s}`: a cap is 1 byte to 16G")),
+    }
+}
+
+/// Standard input, at most `cap` bytes (more is a usage error, not a memory hog).
+pub fn read_stdin(cap: u64) -> Result<Vec<u8>, CliError> {
     use std::io::Read;
     let mut bytes = Vec::new();
-    std::io::stdin()
-        .take(MAX_STDIN_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
-    if bytes.len() as u64 > MAX_STDIN_BYTES {
-        return Err(CliError::usage(anyhow::anyhow!("stdin holds more than {} MB: give one reply or one list", MAX_STDIN_BYTES >> 20)));
+    std::io::stdin().take(cap + 1).read_to_end(&mut bytes).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
+    if bytes.len() as u64 > cap {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "stdin holds more than {}: give one reply or one list (--max-stdin-bytes raises the cap)",
+            histnav::math::human_bytes(cap)
+        )));
     }
     Ok(bytes)
+}
+
+/// `--max-stdin-bytes`, for the verbs that read standard input.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StdinArgs {
+    /// The most bytes read from stdin (e.g. 1M, 64K, 4096).
+    #[arg(long, default_value_t = ByteSize(MAX_STDIN_BYTES), value_parser = parse_bytes)]
+    pub max_stdin_bytes: ByteSize,
 }

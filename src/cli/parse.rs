@@ -7,18 +7,19 @@ use histnav::oracle::vlm::parse::{parse_scores, parse_verify};
 #[derive(Subcommand, Debug)]
 pub enum ParseCmd {
     /// An action-score reply → {"status","scores","warnings"}.
-    Scores,
+    Scores(super::StdinArgs),
     /// A verification reply → {"answer": true|false|null}.
-    Verify,
+    Verify(super::StdinArgs),
 }
 
 pub fn run(cmd: ParseCmd) -> CliResult {
-    let bytes = super::read_stdin()?;
+    let (ParseCmd::Scores(s) | ParseCmd::Verify(s)) = &cmd;
+    let bytes = super::read_stdin(s.max_stdin_bytes.0)?;
     // Replies are text; invalid UTF-8 is read lossily rather than refused.
     let text = String::from_utf8_lossy(&bytes);
     let line = match cmd {
-        ParseCmd::Scores => serde_json::to_string(&parse_scores(&text)),
-        ParseCmd::Verify => serde_json::to_string(&parse_verify(&text)),
+        ParseCmd::Scores(_) => serde_json::to_string(&parse_scores(&text)),
+        ParseCmd::Verify(_) => serde_json::to_string(&parse_verify(&text)),
     }
     .map_err(CliError::failure)?;
     println!("{line}");

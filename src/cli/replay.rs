@@ -39,6 +39,9 @@ pub struct ReplayArgs {
     /// binary's (or the directory the trace was recorded with).
     #[arg(long)]
     pub prompts: Option<PathBuf>,
+    /// The largest prompt template read from --prompts.
+    #[arg(long, default_value_t = super::ByteSize(histnav::run::prompts::MAX_TEMPLATE_BYTES), value_parser = super::parse_bytes)]
+    pub max_template_bytes: super::ByteSize,
     /// Replay with the configuration and prompts the trace recorded (auditing an old
     /// trace), not with today's defaults and prompts.
     #[arg(long)]
@@ -70,7 +73,7 @@ enum Done {
 pub fn run(a: ReplayArgs) -> CliResult {
     let files = super::trace_files(&a.paths)?;
     let prompts = match &a.prompts {
-        Some(dir) => Some(Arc::new(histnav::run::prompts::load(dir).map_err(CliError::usage)?)),
+        Some(dir) => Some(Arc::new(histnav::run::prompts::load_capped(dir, a.max_template_bytes.0).map_err(CliError::usage)?)),
         None => None,
     };
     if a.mode == Mode::Fill && a.out.is_none() {

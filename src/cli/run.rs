@@ -1,7 +1,7 @@
 //! `histnav run`: runs an episode set with one or more policies in the builtin world,
 //! prints the results table, writes results JSON, traces (`--record`) and pictures.
 
-use super::{CliError, CliResult};
+use super::{parse_bytes, ByteSize, CliError, CliResult};
 use clap::parser::ValueSource;
 use clap::{ArgMatches, Args};
 use histnav::core::agent::{AgentConfig, OnVlmError, Policy};
@@ -149,6 +149,12 @@ pub struct RunArgs {
     /// Step limit.
     #[arg(long, default_value_t = histnav::task::MAX_STEPS)]
     pub max_steps: u32,
+    /// The largest episode file read (e.g. 64M, 512K).
+    #[arg(long, default_value_t = ByteSize(histnav::eval::episodes::MAX_EPISODE_FILE_BYTES), value_parser = parse_bytes)]
+    pub max_episode_file_bytes: ByteSize,
+    /// The largest prompt template read from --prompts (each request carries it).
+    #[arg(long, default_value_t = ByteSize(histnav::run::prompts::MAX_TEMPLATE_BYTES), value_parser = parse_bytes)]
+    pub max_template_bytes: ByteSize,
 }
 
 /// Where the VLM answers: the simulated one or a live server (shared by `run` and
@@ -175,6 +181,9 @@ pub struct VlmServerArgs {
     /// Most VLM requests in flight at once, across all episodes.
     #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_CONCURRENCY)]
     pub vlm_concurrency: usize,
+    /// The largest response body read from the server (a reply is a few hundred bytes).
+    #[arg(long, default_value_t = ByteSize(histnav::oracle::vlm::http::MAX_REPLY_BYTES), value_parser = parse_bytes)]
+    pub vlm_max_reply_bytes: ByteSize,
 }
 
 impl VlmServerArgs {
@@ -209,6 +218,7 @@ impl VlmServerArgs {
         h.connect_timeout_ms = (self.vlm_connect_timeout_s * 1000.0) as u64;
         h.retries = self.vlm_retries;
         h.concurrency = self.vlm_concurrency;
+        h.max_reply_bytes = self.vlm_max_reply_bytes.0;
         Ok(Some(h))
     }
 }
@@ -508,7 +518,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         (None, e) if e == "sim" || e.starts_with("sim:") => {
             return Err(CliError::usage(anyhow::anyhow!("--episodes {e} takes the episodes of an env: it needs --sim exec:\"CMD\"")))
         }
-        _ => EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?,
+        _ => EpisodeSet::from_arg_capped(&a.episodes, a.max_episode_file_bytes.0).map_err(CliError::usage)?,
     };
     let positions: Vec<usize> = match a.shard {
         Some(s) => s.positions(full_set.episodes.len()),
@@ -532,7 +542,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         }
     }
     let prompts = Arc::new(match &a.prompts {
-        Some(dir) => histnav::run::prompts::load(dir).map_err(CliError::usage)?,
+        Some(dir) => histnav::run::prompts::load_capped(dir, a.max_template_bytes.0).map_err(CliError::usage)?,
         None => Prompts::default(),
     });
     if let Some(dir) = &a.render {

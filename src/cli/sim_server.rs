@@ -24,10 +24,13 @@ pub struct SimServerArgs {
     /// The step limit it ends episodes at.
     #[arg(long, default_value_t = histnav::task::MAX_STEPS)]
     pub max_steps: u32,
+    /// The largest episode file read (e.g. 64M, 512K).
+    #[arg(long, default_value_t = super::ByteSize(histnav::eval::episodes::MAX_EPISODE_FILE_BYTES), value_parser = super::parse_bytes)]
+    pub max_episode_file_bytes: super::ByteSize,
 }
 
 pub fn run(a: SimServerArgs) -> CliResult {
-    let set = EpisodeSet::from_arg(&a.episodes).map_err(CliError::usage)?;
+    let set = EpisodeSet::from_arg_capped(&a.episodes, a.max_episode_file_bytes.0).map_err(CliError::usage)?;
     if !(0.0..=1.0).contains(&a.odometry_noise) || a.max_steps == 0 {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] and --max-steps positive")));
     }

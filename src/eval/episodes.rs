@@ -61,8 +61,14 @@ pub enum EpisodeError {
 }
 
 impl EpisodeSet {
-    /// Parses `builtin:N@SEED` or reads a JSON file (a set object or a bare array).
+    /// Parses `builtin:N@SEED` or reads a JSON file (a set object or a bare array) of at
+    /// most [`MAX_EPISODE_FILE_BYTES`].
     pub fn from_arg(arg: &str) -> Result<EpisodeSet, EpisodeError> {
+        Self::from_arg_capped(arg, MAX_EPISODE_FILE_BYTES)
+    }
+
+    /// [`EpisodeSet::from_arg`] with a file of at most `max_file_bytes`.
+    pub fn from_arg_capped(arg: &str, max_file_bytes: u64) -> Result<EpisodeSet, EpisodeError> {
         if let Some(rest) = arg.strip_prefix("builtin:") {
             // builtin:N@SEED[,misplaced=F]
             let (rest, misplaced) = match rest.split_once(',') {
@@ -87,11 +93,12 @@ impl EpisodeSet {
         if !arg.ends_with(".json") && !Path::new(arg).exists() {
             return Err(EpisodeError::BadSpec(arg.into()));
         }
-        read_file(Path::new(arg))
+        read_file(Path::new(arg), max_file_bytes)
     }
 }
 
-/// Episode files larger than this are refused (a set of 100 000 episodes is about 20 MB).
+/// Episode files larger than this are refused by default (a set of 100 000 episodes is
+/// about 20 MB; `--max-episode-file-bytes` sets another cap).
 pub const MAX_EPISODE_FILE_BYTES: u64 = 64 << 20;
 
 /// The longest episode id: ids name trace and picture files.
@@ -110,9 +117,9 @@ pub fn id_problem(id: &str) -> Option<String> {
     id.starts_with('.').then(|| "an id may not start with `.` (it names files)".into())
 }
 
-fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
+fn read_file(path: &Path, cap: u64) -> Result<EpisodeSet, EpisodeError> {
     let p = path.display().to_string();
-    let text = read_capped(path, MAX_EPISODE_FILE_BYTES).map_err(|source| EpisodeError::Read { path: p.clone(), source })?;
+    let text = read_capped(path, cap, "--max-episode-file-bytes").map_err(|source| EpisodeError::Read { path: p.clone(), source })?;
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| EpisodeError::Parse { path: p.clone(), message: e.to_string() })?;
     #[derive(Deserialize)]
@@ -157,13 +164,17 @@ fn read_file(path: &Path) -> Result<EpisodeSet, EpisodeError> {
 }
 
 /// A text file of at most `cap` bytes (a larger one, or an endless one such as
-/// `/dev/zero`, is an error before it is read into memory).
-pub fn read_capped(path: &Path, cap: u64) -> std::io::Result<String> {
+/// `/dev/zero`, is an error before it is read into memory; the error names `option`, which
+/// raises the cap).
+pub fn read_capped(path: &Path, cap: u64, option: &str) -> std::io::Result<String> {
     use std::io::Read;
     let mut text = String::new();
     std::fs::File::open(path)?.take(cap + 1).read_to_string(&mut text)?;
     if text.len() as u64 > cap {
-        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, format!("larger than {} MB", cap >> 20)));
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than the {} cap ({option} raises it)", crate::math::human_bytes(cap)),
+        ));
     }
     Ok(text)
 }

@@ -12,17 +12,23 @@ pub enum PromptError {
     Empty(String),
 }
 
-/// A template larger than this is refused (ours are about 1 KB; every request carries one).
+/// A template larger than this is refused by default (ours are about 1 KB; every request
+/// carries one; `--max-template-bytes` sets another cap).
 pub const MAX_TEMPLATE_BYTES: u64 = 64 << 10;
 
 /// Loads `action_scores.txt`, `verify.txt` and `similarity.txt` from `dir`; a missing file
 /// keeps the embedded default.
 pub fn load(dir: &Path) -> Result<Prompts, PromptError> {
+    load_capped(dir, MAX_TEMPLATE_BYTES)
+}
+
+/// [`load`] with templates of at most `cap` bytes each.
+pub fn load_capped(dir: &Path, cap: u64) -> Result<Prompts, PromptError> {
     let mut p = Prompts::default();
     let mut found = false;
     for (name, slot) in [("action_scores", &mut p.action_scores), ("verify", &mut p.verify), ("similarity", &mut p.similarity)] {
         let path = dir.join(format!("{name}.txt"));
-        match crate::eval::episodes::read_capped(&path, MAX_TEMPLATE_BYTES) {
+        match crate::eval::episodes::read_capped(&path, cap, "--max-template-bytes") {
             Ok(text) => {
                 *slot = Template::new(name, &text);
                 found = true;

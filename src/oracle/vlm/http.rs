@@ -35,6 +35,18 @@ pub struct HttpVlmConfig {
     pub backoff_base_ms: u64,
     pub backoff_max_ms: u64,
     pub concurrency: usize,
+    /// The largest response body read (an operational limit: recorded only when it is not
+    /// the default, so it never changes a configuration's bytes).
+    #[serde(default = "default_max_reply_bytes", skip_serializing_if = "is_default_max_reply_bytes")]
+    pub max_reply_bytes: u64,
+}
+
+fn default_max_reply_bytes() -> u64 {
+    MAX_REPLY_BYTES
+}
+
+fn is_default_max_reply_bytes(n: &u64) -> bool {
+    *n == MAX_REPLY_BYTES
 }
 
 impl HttpVlmConfig {
@@ -54,6 +66,7 @@ impl HttpVlmConfig {
             backoff_base_ms: 500,
             backoff_max_ms: 20_000,
             concurrency: Self::DEFAULT_CONCURRENCY,
+            max_reply_bytes: MAX_REPLY_BYTES,
         }
     }
 }
@@ -112,7 +125,8 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, Strin
 /// The longest `Retry-After` a server's 429 or 503 is granted.
 pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 
-/// The largest response body read from a server (a reply is a few hundred bytes).
+/// The largest response body read from a server by default (a reply is a few hundred
+/// bytes; `--vlm-max-reply-bytes` sets another cap).
 pub const MAX_REPLY_BYTES: u64 = 1 << 20;
 
 /// Whether a base URL carries credentials (`http://user:secret@host/…`): refused, so a
@@ -215,15 +229,22 @@ impl HttpVlm {
         let asked =
             resp.headers().get(reqwest::header::RETRY_AFTER).and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<u64>().ok());
         self.retry_after.set(asked.filter(|_| status.as_u16() == 429 || status.as_u16() == 503).map(Duration::from_secs));
-        // At most MAX_REPLY_BYTES: a reply larger than any answer is refused unread.
+        // At most the cap: a reply larger than any answer is refused unread.
+        let cap = self.cfg.max_reply_bytes;
         let mut raw = Vec::new();
         {
             use std::io::Read;
-            let mut limited = resp.take(MAX_REPLY_BYTES + 1);
+            let mut limited = resp.take(cap + 1);
             limited.read_to_end(&mut raw).map_err(|e| (true, format!("reading the response failed: {e}")))?;
         }
-        if raw.len() as u64 > MAX_REPLY_BYTES {
-            return Err((false, format!("HTTP {status}: the response is larger than {} MB (not read further)", MAX_REPLY_BYTES >> 20)));
+        if raw.len() as u64 > cap {
+            return Err((
+                false,
+                format!(
+                    "HTTP {status}: the response is larger than {} (not read further; --vlm-max-reply-bytes raises the cap)",
+                    crate::math::human_bytes(cap)
+                ),
+            ));
         }
         let text = String::from_utf8_lossy(&raw).into_owned();
         if status.as_u16() == 429 || status.is_server_error() {
