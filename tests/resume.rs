@@ -100,3 +100,41 @@ fn a_killed_run_resumes_to_the_same_bytes() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("belongs to another run (the configuration differs)"));
 }
+
+#[test]
+fn a_run_of_two_policies_killed_during_the_first_resumes_both_to_the_same_bytes() {
+    let d = common::tmp("resume", "policies");
+    let two = |out: &Path| {
+        let mut v = args(out);
+        v[4] = "full,fbe".into();
+        v
+    };
+    let o = common::bin().args(two(&d.join("whole.json"))).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cut = d.join("cut.json");
+    let mut child = common::bin().args(two(&cut)).stderr(std::process::Stdio::null()).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let journal = d.join("cut.full.json.journal");
+    let t = Instant::now();
+    while std::fs::read_to_string(&journal).map_or(0, |s| s.lines().count().saturating_sub(1)) < 2 {
+        assert!(t.elapsed() < Duration::from_secs(60), "the first policy's journal never reached 2 episodes");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    assert!(!d.join("cut.fbe.json.journal").exists(), "killed before the second policy started");
+    let o = common::bin().args(two(&cut)).arg("--resume").output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("full: resuming, ") && err.contains("fbe: resuming, not started before"), "{err}");
+    for p in ["full", "fbe"] {
+        assert_eq!(
+            std::fs::read(d.join(format!("cut.{p}.json"))).unwrap(),
+            std::fs::read(d.join(format!("whole.{p}.json"))).unwrap(),
+            "{p}: resumed results differ from the uninterrupted run's"
+        );
+    }
+    // With no journal of any policy, --resume is refused.
+    let o = common::bin().args(two(&d.join("never.json"))).arg("--resume").output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume: no journal at"));
+}

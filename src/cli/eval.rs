@@ -11,9 +11,10 @@ use std::path::PathBuf;
 pub enum EvalCmd {
     /// Merge `run --shard I/N` results into exactly what the unsharded run writes.
     ///
-    /// Slurm: `#SBATCH --array=0-7` then
-    /// `histnav run --episodes builtin:1000@1 --shard $SLURM_ARRAY_TASK_ID/8 --out r.$SLURM_ARRAY_TASK_ID.json`,
-    /// and afterwards `histnav eval merge r.*.json --out results.json`.
+    /// Slurm: `sbatch --wait scripts/shards.sbatch` runs
+    /// `histnav run … --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT --out r.$SLURM_ARRAY_TASK_ID.json`
+    /// in every array task, and afterwards `histnav eval merge r.*.json --out results.json`
+    /// (one policy at a time: `r.*.full.json` for `--policy full,fbe`).
     Merge {
         /// The shard results files (`run --shard I/N --out …`), every shard once.
         files: Vec<PathBuf>,

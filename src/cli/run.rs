@@ -580,6 +580,13 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             }
         })
     };
+    // Policies run one after another, each journaled: a run stopped during one policy has
+    // no journal yet for the later ones, which --resume then starts afresh.
+    let journal_of = |policy: Policy| results_path(policy).map(|p| histnav::run::journal::Journal::path_for(&p));
+    if a.resume && !a.policy.iter().any(|&p| journal_of(p).is_some_and(|j| j.exists())) {
+        let jp = journal_of(a.policy[0]).unwrap_or_default();
+        return Err(CliError::usage(anyhow::anyhow!("--resume: no journal at {} (was this run started with this --out?)", jp.display())));
+    }
     let mut all: Vec<RunResults> = Vec::new();
     let mut journals = Vec::new();
     for &policy in &a.policy {
@@ -589,17 +596,14 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             None => None,
             Some(path) => {
                 let jp = histnav::run::journal::Journal::path_for(&path);
-                Some(if a.resume {
-                    if !jp.exists() {
-                        return Err(CliError::usage(anyhow::anyhow!(
-                            "--resume: no journal at {} (was this run started with this --out?)",
-                            jp.display()
-                        )));
-                    }
+                Some(if a.resume && jp.exists() {
                     let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source).map_err(CliError::usage)?;
                     eprintln!("{policy}: resuming, {} of {} episodes finished already", j.finished(), set.episodes.len());
                     j
                 } else {
+                    if a.resume {
+                        eprintln!("{policy}: resuming, not started before: all {} episodes to run", set.episodes.len());
+                    }
                     histnav::run::journal::Journal::create(&jp, &cfg, &set.source).map_err(CliError::usage)?
                 })
             }
