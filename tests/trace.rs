@@ -491,3 +491,117 @@ fn blobs_that_do_not_hash_to_their_id_are_found() {
     let v = read_trace_verified(&image).unwrap();
     assert!(v.damage.as_ref().map(|d| d.to_string()).is_some_and(|d| d.contains("image hash")), "{:?}", v.damage);
 }
+
+/// A shipped trace's chunks: where each one's compressed bytes lie, and the topics it holds.
+fn chunk_map(bytes: &[u8]) -> Vec<(std::ops::Range<usize>, Vec<String>)> {
+    use histnav::trace::chunks::{self, Chunk, Records};
+    use mcap::records::op;
+    let (mut chunks, mut topics, mut in_summary) = (Vec::new(), std::collections::BTreeMap::new(), false);
+    for r in Records::file(bytes).unwrap() {
+        let r = r.unwrap();
+        match r.op {
+            op::CHUNK => {
+                let c = Chunk::parse(r).unwrap();
+                let at = c.compressed.as_ptr() as usize - bytes.as_ptr() as usize;
+                chunks.push((at..at + c.compressed.len(), Vec::new()));
+            }
+            op::MESSAGE_INDEX if !in_summary => {
+                if let (Some(c), Some((id, _))) = (chunks.last_mut(), chunks::message_index(r)) {
+                    c.1.push(id);
+                }
+            }
+            op::DATA_END => in_summary = true,
+            op::CHANNEL if in_summary => {
+                let (id, topic) = chunks::channel(r).unwrap();
+                topics.insert(id, topic);
+            }
+            _ => {}
+        }
+    }
+    chunks.into_iter().map(|(range, ids)| (range, ids.iter().map(|id| topics[id].clone()).collect())).collect()
+}
+
+#[test]
+fn recovery_reads_past_a_damaged_chunk_and_keeps_a_readable_footers_result() {
+    let d = tmp("salvage");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("traces/builtin-2024-0005.full.mcap");
+    let bytes = std::fs::read(&src).unwrap();
+    let original = histnav::run::read_trace_verified(&src).unwrap();
+    let n = original.steps.len();
+    let chunks = chunk_map(&bytes);
+    let damaged = |range: &std::ops::Range<usize>, name: &str| {
+        let mut b = bytes.clone();
+        b[(range.start + range.end) / 2] ^= 0x5a;
+        let p = d.join(format!("{name}.mcap"));
+        std::fs::write(&p, &b).unwrap();
+        let out = d.join(format!("{name}.recovered.mcap"));
+        let o = run(&["inspect", p.to_str().unwrap(), "--recover", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "a damaged trace is reported with exit 2");
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!err.contains("panicked"), "{err}");
+        (out, err)
+    };
+    // One flipped byte in a chunk of semantic frames: every step is recovered (only the
+    // semantic frames of that chunk are lost), with the footer's result, and the copy's
+    // steps are the original's, hash for hash.
+    let (semantic, _) = chunks.iter().find(|(_, t)| t.iter().all(|t| t == "/histnav/frame/semantic")).expect("a semantic chunk");
+    let (out, err) = damaged(semantic, "semantic");
+    assert!(err.contains(&format!("recovered {n} of {n} steps")), "{err}");
+    assert!(err.contains(&format!("1 of {} chunks damaged", chunks.len())) && err.contains("semantic frames were lost"), "{err}");
+    assert!(err.contains("the footer's result is kept"), "{err}");
+    let copy = histnav::run::read_trace_verified(&out).unwrap();
+    assert!(copy.damage.is_none() && !copy.is_complete(), "a valid file that says it is a recovered copy");
+    let hashes = |t: &histnav::run::Trace| t.steps.iter().map(|s| s.hash.clone()).collect::<Vec<_>>();
+    assert_eq!(hashes(&copy), hashes(&original));
+    let (f, g) = (copy.footer.as_ref().unwrap(), original.footer.as_ref().unwrap());
+    assert_eq!(serde_json::to_value(&f.result).unwrap(), serde_json::to_value(&g.result).unwrap());
+    assert!(f.result.is_some() && f.error.as_deref().unwrap().contains("the result is the original recording's"));
+    // …and it replays: the fill of a partial trace serves every step from the copy and
+    // reaches the original's final hash without asking an oracle.
+    let filled = d.join("filled");
+    let o = run(&["replay", out.to_str().unwrap(), "--mode", "fill", "--fill-partial", "--out", filled.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(" 0 requests answered by the oracles"), "{}", String::from_utf8_lossy(&o.stderr));
+    // One flipped byte in a chunk of RGB and depth frames: the copy ends before the first
+    // step whose frame was in it, and says so.
+    let mid = chunks.iter().filter(|(_, t)| t.iter().any(|t| t == "/histnav/frame/rgb")).nth(3).expect("a fourth frame chunk");
+    let (out, err) = damaged(&mid.0, "frames");
+    let copy = histnav::run::read_trace_verified(&out).unwrap();
+    assert!(copy.steps.len() > 0 && copy.steps.len() < n, "{err}");
+    assert!(err.contains("a frame of step") && err.contains("was lost"), "{err}");
+    assert_eq!(hashes(&copy)[..], hashes(&original)[..copy.steps.len()]);
+    // Every chunk damaged in turn: a valid copy, a prefix of the original's steps with
+    // every oracle exchange and action of those steps, never a panic.
+    let upto = |t: &histnav::run::Trace, k: usize| {
+        let last = t.steps.get(k.wrapping_sub(1)).map_or(-1, |s| s.step as i64);
+        let o: Vec<_> = t.oracles.iter().filter(|m| (m.step as i64) <= last).map(|m| serde_json::to_value(m).unwrap()).collect();
+        let a: Vec<_> = t.actions.iter().filter(|m| (m.step as i64) <= last).map(|m| serde_json::to_value(m).unwrap()).collect();
+        (o, a)
+    };
+    for (i, (range, _)) in chunks.iter().enumerate() {
+        let (out, err) = damaged(range, &format!("chunk{i}"));
+        if let Ok(copy) = histnav::run::read_trace_verified(&out) {
+            assert!(copy.damage.is_none(), "chunk {i}: {err}");
+            assert_eq!(hashes(&copy)[..], hashes(&original)[..copy.steps.len()], "chunk {i}");
+            assert!(
+                upto(&copy, copy.steps.len()) == upto(&original, copy.steps.len()),
+                "chunk {i}: an exchange of a recovered step is missing"
+            );
+        } else {
+            assert!(i == 0, "only the header's chunk can leave nothing to recover: chunk {i}: {err}");
+        }
+    }
+    // Our writer ends chunks between steps, so a lost chunk takes whole steps; a step that
+    // lost only some of its messages (a gap in one topic's sequence numbers) is left out.
+    let mut holed = histnav::run::read_trace_with(&src, histnav::trace::reader::ReadOptions::salvage()).unwrap();
+    let j = holed.oracles.len() / 2;
+    let k = holed.oracles[j].step;
+    holed.oracles.remove(j);
+    holed.salvage.as_mut().unwrap().unbroken.insert("/histnav/oracle".into(), j);
+    let out = d.join("holed.recovered.mcap");
+    let r = histnav::trace::inspect::recover(&holed, &out).unwrap();
+    let copy = histnav::run::read_trace_verified(&out).unwrap();
+    assert!(r.steps <= k as usize && r.steps > 0, "{r:?}, the hole at step {k}");
+    assert!(upto(&copy, r.steps) == upto(&original, r.steps), "{r:?}");
+    assert!(r.stopped.unwrap().contains("lost in a damaged chunk"));
+}

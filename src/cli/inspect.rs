@@ -12,7 +12,9 @@ pub struct InspectArgs {
     /// Trace files or directories.
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
-    /// Write what a damaged or unfinished trace still holds into a new valid file.
+    /// Write what a damaged or unfinished trace still holds into a new valid file: every
+    /// step up to the first that lost something a replay needs (a damaged chunk costs only
+    /// what it held), and a readable footer's result.
     #[arg(long, value_name = "OUT")]
     pub recover: Option<PathBuf>,
     /// Print JSON instead of text.
@@ -53,8 +55,25 @@ pub fn run(a: InspectArgs) -> CliResult {
             print!("{}", render_report(&r));
         }
         if let Some(out) = &a.recover {
-            let n = recover(&t, out).map_err(CliError::failure)?;
-            eprintln!("recovered {n} complete steps into {} (marked incomplete)", out.display());
+            // Read again, on past damaged chunks: each costs only what it held.
+            let s = histnav::run::read_trace_with(f, histnav::trace::reader::ReadOptions::salvage()).map_err(CliError::failure)?;
+            let r = recover(&s, out).map_err(CliError::failure)?;
+            let of = r.of.map(|n| format!(" of {n}")).unwrap_or_default();
+            eprintln!("recovered {}{of} steps into {} (marked incomplete)", r.steps, out.display());
+            if let Some(sv) = &s.salvage {
+                if sv.damaged_chunks > 0 {
+                    eprintln!("  {} of {} chunks damaged; every other chunk was read", sv.damaged_chunks, sv.chunks);
+                }
+            }
+            if let Some(why) = &r.stopped {
+                eprintln!("  the copy ends there: {why}");
+            }
+            if r.semantic_left_out > 0 {
+                eprintln!("  {} semantic frames were lost and are left out (a replay does not read them)", r.semantic_left_out);
+            }
+            if r.result_kept {
+                eprintln!("  the footer's result is kept");
+            }
         }
     }
     if bad {

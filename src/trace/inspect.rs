@@ -152,28 +152,113 @@ pub fn render_report(r: &Report) -> String {
     o
 }
 
-/// Writes what a damaged trace still holds into a new, valid file. The copy says it is
-/// incomplete (its footer is `complete: false`), so replay reports it as partial.
-pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<usize, TraceError> {
+/// What [`recover`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// Steps written: the longest run from the first step in which every step has its
+    /// record, its observation's RGB and depth frames and every oracle answer.
+    pub steps: usize,
+    /// Steps the trace says it had (its footer), if it says.
+    pub of: Option<u32>,
+    /// Why the copy ends where it ends, when steps were readable beyond it.
+    pub stopped: Option<String>,
+    /// Semantic frames left out (damaged): only simulated oracles read them.
+    pub semantic_left_out: usize,
+    /// Whether the footer's result was readable and kept.
+    pub result_kept: bool,
+}
+
+/// Writes what a damaged or unfinished trace still holds into a new, valid file. Read it
+/// with [`ReadOptions::salvage`](crate::trace::reader::ReadOptions::salvage), so a damaged
+/// chunk costs only what it held: the copy keeps every step up to the first one that lost
+/// something a replay needs (a step record, an RGB or depth frame, an oracle's answer, or a
+/// message of the step's topics the sequence numbers show missing). A semantic frame that
+/// was lost is left out of its observation. A readable footer's result and measures are
+/// kept; the copy still says it is incomplete (`complete: false`, the reason in `error`), so
+/// replay reports it as partial.
+pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<Recovered, TraceError> {
+    use crate::trace::{TOPIC_ACTION, TOPIC_OBSERVATION, TOPIC_ORACLE, TOPIC_STEP};
+    let unbroken = |topic: &str| t.salvage.as_ref().and_then(|s| s.unbroken.get(topic).copied());
+    // Messages of a topic after its first missing one are not trusted: the step before the
+    // last trusted message of a topic is the last step it is known to hold whole.
+    let trusted = |topic: &str, len: usize| unbroken(topic).map_or(len, |n| n.min(len));
+    let observations = &t.observations[..trusted(TOPIC_OBSERVATION, t.observations.len())];
+    let oracles = &t.oracles[..trusted(TOPIC_ORACLE, t.oracles.len())];
+    let actions = &t.actions[..trusted(TOPIC_ACTION, t.actions.len())];
+    let steps = &t.steps[..trusted(TOPIC_STEP, t.steps.len())];
+    let mut whole_before = u32::MAX;
+    for (topic, last) in [
+        (TOPIC_OBSERVATION, observations.last().map(|o| o.step)),
+        (TOPIC_ORACLE, oracles.last().map(|m| m.step)),
+        (TOPIC_ACTION, actions.last().map(|a| a.step)),
+    ] {
+        if unbroken(topic).is_some() {
+            whole_before = whole_before.min(last.unwrap_or(0));
+        }
+    }
     let mut w = TraceWriter::create(out, &t.header)?;
     let mut frames = FrameCursor::new(t, true)?;
-    let mut obs = t.observations.iter().peekable();
-    let mut acts = t.actions.iter().peekable();
-    let mut ors = t.oracles.iter().peekable();
-    for s in &t.steps {
-        while let Some(o) = obs.next_if(|o| o.step <= s.step) {
-            let frames_of = [("rgb_u8", Some(&o.rgb)), ("depth_f32le", Some(&o.depth)), ("semantic_u32le", o.semantic.as_ref())];
-            for (kind, id) in frames_of.into_iter().filter_map(|(k, id)| Some((k, id?))) {
-                // A frame the damage took (or that failed verification) is left out.
-                if let Ok(bytes) = frames.fetch(id) {
-                    w.blob(o.step, kind, bytes)?;
-                }
-            }
-            w.observation_msg(o)?;
+    let mut obs = observations.iter().peekable();
+    let mut acts = actions.iter().peekable();
+    let mut ors = oracles.iter().peekable();
+    let (mut written, mut stopped, mut semantic_left_out) = (0usize, None, 0usize);
+    'steps: for (i, s) in steps.iter().enumerate() {
+        if s.step >= whole_before {
+            stopped = Some(format!("messages of step {} and later were lost in a damaged chunk", s.step));
+            break;
         }
+        if i > 0 && s.step != steps[i - 1].step + 1 {
+            stopped = Some(format!("the record of step {} was lost", steps[i - 1].step + 1));
+            break;
+        }
+        // Everything the step needs, fetched before any of it is written.
+        let mut pending_obs = Vec::new();
+        while let Some(o) = obs.next_if(|o| o.step <= s.step) {
+            let rgb = frames.fetch(&o.rgb);
+            let depth = frames.fetch(&o.depth);
+            let (Ok(rgb), Ok(depth)) = (rgb, depth) else {
+                stopped = Some(format!("a frame of step {} was lost", o.step));
+                break 'steps;
+            };
+            let semantic = match o.semantic.as_ref().map(|id| frames.fetch(id)) {
+                Some(Ok(b)) => Some(b),
+                Some(Err(_)) => {
+                    semantic_left_out += 1;
+                    None
+                }
+                None => None,
+            };
+            pending_obs.push((o, rgb, depth, semantic));
+        }
+        let mut pending_oracles = Vec::new();
         while let Some(m) = ors.next_if(|m| m.step <= s.step) {
-            if let Some((id, b)) = m.response.as_ref().and_then(|id| Some((id, t.blobs.get(id)?))) {
-                w.blob(m.step, &b.kind, frames.fetch(id)?)?;
+            let answer = match &m.response {
+                None => None,
+                Some(id) => match t.blobs.get(id).map(|b| (b.kind.clone(), frames.fetch(id))) {
+                    Some((kind, Ok(bytes))) => Some((kind, bytes)),
+                    _ => {
+                        stopped = Some(format!("an oracle answer of step {} was lost", m.step));
+                        break 'steps;
+                    }
+                },
+            };
+            pending_oracles.push((m, answer));
+        }
+        for (o, rgb, depth, semantic) in pending_obs {
+            w.blob(o.step, "rgb_u8", rgb)?;
+            w.blob(o.step, "depth_f32le", depth)?;
+            let mut msg = o.clone();
+            match semantic {
+                Some(b) => {
+                    w.blob(o.step, "semantic_u32le", b)?;
+                }
+                None => msg.semantic = None,
+            }
+            w.observation_msg(&msg)?;
+        }
+        for (m, answer) in pending_oracles {
+            if let Some((kind, bytes)) = answer {
+                w.blob(m.step, &kind, bytes)?;
             }
             w.oracle(m)?;
         }
@@ -181,17 +266,27 @@ pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<usize, TraceError
         if let Some(a) = acts.next_if(|a| a.step <= s.step) {
             w.action(a.step, a.action)?;
         }
+        written += 1;
     }
     let why = t.incompleteness().unwrap_or_else(|| "recovered copy".into());
+    let of = t.footer.as_ref().map(|f| f.steps);
+    let result_kept = t.footer.as_ref().is_some_and(|f| f.result.is_some());
+    let mut error = format!("recovered {written} steps");
+    if let Some(n) = of {
+        error.push_str(&format!(" of {n}"));
+    }
+    if result_kept {
+        error.push_str("; the result is the original recording's");
+    }
     w.finish(&Footer::<M> {
         complete: false,
-        steps: t.steps.len() as u32,
-        final_hash: t.steps.last().map(|s| s.hash.clone()).unwrap_or_default(),
-        result: None,
-        measures: None,
-        error: Some(format!("recovered: {why}")),
+        steps: written as u32,
+        final_hash: steps.get(written.wrapping_sub(1)).map(|s| s.hash.clone()).unwrap_or_default(),
+        result: t.footer.as_ref().and_then(|f| f.result.clone()),
+        measures: t.footer.as_ref().and_then(|f| f.measures.clone()),
+        error: Some(format!("{error}: {why}")),
     })?;
-    Ok(t.steps.len())
+    Ok(Recovered { steps: written, of, stopped, semantic_left_out, result_kept })
 }
 
 /// The first step where two traces differ, field by field.

@@ -41,7 +41,7 @@ pub fn parse_trace_with<M: RunMeta>(p: &str, buf: Vec<u8>, options: ReadOptions)
     // hashes RGB frames as request keys do, with the header's camera size.
     let (mut scratch, mut z) = (Vec::new(), Unpacker::default());
     let mut next = 0;
-    while next < layout.chunks.len() && r.header.is_none() && r.damage.is_none() {
+    while next < layout.chunks.len() && r.header.is_none() && (r.damage.is_none() || options.salvage) {
         if !skip(&mut r, next) {
             let items = decode_chunk::<M>(buf, &layout.chunks[next], &r.decoding(layout.intact), &mut scratch, &mut z);
             r.apply(items);
@@ -51,7 +51,7 @@ pub fn parse_trace_with<M: RunMeta>(p: &str, buf: Vec<u8>, options: ReadOptions)
     // Then the other chunks unpacked and their blobs checked in parallel, each into its
     // list of items, which are taken in file order: the result is the sequential one.
     let todo: Vec<usize> = (next..layout.chunks.len()).filter(|&i| !skip(&mut r, i)).collect();
-    if r.damage.is_none() {
+    if r.damage.is_none() || options.salvage {
         let ctx = r.decoding(layout.intact);
         let parts: Vec<Vec<Item>> = todo
             .par_iter()
@@ -59,7 +59,7 @@ pub fn parse_trace_with<M: RunMeta>(p: &str, buf: Vec<u8>, options: ReadOptions)
             .collect();
         for items in parts {
             r.apply(items);
-            if r.damage.is_some() {
+            if r.damage.is_some() && !options.salvage {
                 break;
             }
         }
@@ -91,6 +91,11 @@ pub fn parse_trace_with<M: RunMeta>(p: &str, buf: Vec<u8>, options: ReadOptions)
         blobs: r.blobs,
         footer: r.footer,
         damage: r.damage,
+        salvage: options.salvage.then(|| super::Salvage {
+            damaged_chunks: r.damaged_chunks,
+            chunks: layout.chunks.len(),
+            unbroken: r.unbroken.into_iter().filter_map(|(t, (n, broken))| broken.then_some((t, n))).collect(),
+        }),
         channel_counts: r.channel_counts,
         file_bytes: buf.len() as u64,
         options,
@@ -119,6 +124,11 @@ struct Read<M: RunMeta> {
     channel_counts: BTreeMap<String, u64>,
     /// A verified read: the image hash of every RGB frame, by blob id.
     image_sha256: BTreeMap<String, String>,
+    /// Chunks that could not be unpacked (a salvage read goes on past them).
+    damaged_chunks: usize,
+    /// Per message topic: how many messages came in sequence from 1, and whether one is
+    /// missing after them.
+    unbroken: BTreeMap<String, (usize, bool)>,
 }
 
 impl<M: RunMeta> Default for Read<M> {
@@ -138,6 +148,8 @@ impl<M: RunMeta> Default for Read<M> {
             first_failure: None,
             channel_counts: BTreeMap::new(),
             image_sha256: BTreeMap::new(),
+            damaged_chunks: 0,
+            unbroken: BTreeMap::new(),
         }
     }
 }
@@ -181,7 +193,8 @@ impl<M: RunMeta> Read<M> {
                 }
                 Item::Fail(e) => self.fail(e),
                 Item::Damage(e) => {
-                    self.damage = Some(e.into());
+                    self.damaged_chunks += 1;
+                    self.damage.get_or_insert(e.into());
                     return;
                 }
             }
@@ -206,6 +219,16 @@ impl<M: RunMeta> Read<M> {
         };
         *self.channel_counts.entry(topic.clone()).or_insert(0) += 1;
         let sequence = m.sequence;
+        // Sequence numbers run 1, 2, … per topic in file order: the first one skipped marks
+        // messages lost in a damaged chunk.
+        let (n, broken) = self.unbroken.entry(topic.clone()).or_insert((0, false));
+        if !*broken {
+            if sequence as usize == *n + 1 {
+                *n += 1;
+            } else {
+                *broken = true;
+            }
+        }
         let what = |what: &'static str, e: &dyn std::fmt::Display| ReadError::Corrupt {
             sequence,
             topic: topic.clone(),

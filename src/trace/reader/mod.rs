@@ -84,12 +84,15 @@ pub struct ReadOptions {
     pub verify_frames: bool,
     /// Frames of a version-1 trace are kept when its chunks unpack to at most this.
     pub frame_budget: usize,
+    /// Read on past a damaged chunk (a recovery): every chunk that passes its CRC is read,
+    /// and [`Trace::salvage`] says what was lost where.
+    pub salvage: bool,
 }
 
 impl Default for ReadOptions {
     /// What a replay needs: answers verified, frames left in the file.
     fn default() -> Self {
-        ReadOptions { verify_frames: false, frame_budget: FRAME_BUDGET_BYTES }
+        ReadOptions { verify_frames: false, frame_budget: FRAME_BUDGET_BYTES, salvage: false }
     }
 }
 
@@ -97,6 +100,11 @@ impl ReadOptions {
     /// Every blob hashed against its id, every chunk unpacked (`histnav inspect`).
     pub fn verified() -> Self {
         ReadOptions { verify_frames: true, ..Self::default() }
+    }
+
+    /// A verified read that goes on past damaged chunks (`histnav inspect --recover`).
+    pub fn salvage() -> Self {
+        ReadOptions { salvage: true, ..Self::verified() }
     }
 }
 
@@ -131,8 +139,11 @@ pub struct Trace<M: RunMeta> {
     /// and the frames of every chunk the read unpacked.
     pub blobs: BTreeMap<String, Blob>,
     pub footer: Option<Footer<M>>,
-    /// Why reading stopped early (truncation, CRC failure), if it did.
+    /// Why reading stopped early (truncation, CRC failure), if it did; in a salvage read,
+    /// the first damage found.
     pub damage: Option<ReadError>,
+    /// A salvage read: what was lost.
+    pub salvage: Option<Salvage>,
     /// Messages per topic (of chunks left packed, as their index counts them).
     pub channel_counts: BTreeMap<String, u64>,
     pub file_bytes: u64,
@@ -187,6 +198,18 @@ impl<M: RunMeta> Trace<M> {
             _ => None,
         }
     }
+}
+
+/// What a salvage read ([`ReadOptions::salvage`]) lost.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Salvage {
+    /// Chunks that failed to unpack or their CRC, of all the chunks found.
+    pub damaged_chunks: usize,
+    pub chunks: usize,
+    /// Per message topic whose sequence numbers break off: how many of its messages came
+    /// before the first missing one (those are the trustworthy ones; every message of a
+    /// topic is numbered in the order written).
+    pub unbroken: BTreeMap<String, usize>,
 }
 
 /// Reads a trace as a replay needs it ([`ReadOptions::default`]).
