@@ -1,7 +1,9 @@
 //! A fuzz harness on stable Rust (proptest, bounded for CI time): the reply parser, the
 //! action-history checker, the episode-file parser and the trace reader take arbitrary
-//! and mutated input without panicking. Each property runs a fixed number of cases
-//! (printed), from a fixed seed so a failure reproduces.
+//! and mutated input without panicking, and without allocating beyond a bound per case
+//! (a counting allocator measures each case's peak of live heap bytes above where it
+//! started). Each property runs a fixed number of cases (printed, with the largest peak
+//! seen), from a fixed seed so a failure reproduces.
 
 use histnav::core::history::{check, ActionRecord, ActionRecordInput};
 use histnav::eval::episodes::EpisodeSet;
@@ -13,19 +15,85 @@ use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 mod common;
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Live heap bytes and their peak, over every thread (the trace reader unpacks chunks on
+/// rayon's threads): the properties take turns ([`TURN`]) so one's peak is its own.
+struct Peak;
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn grew(n: usize) {
+    let live = LIVE.fetch_add(n, Ordering::Relaxed) + n;
+    PEAK.fetch_max(live, Ordering::Relaxed);
+}
+
+// SAFETY: forwards every call to the system allocator; only counts bytes.
+unsafe impl GlobalAlloc for Peak {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        grew(l.size());
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        grew(l.size());
+        unsafe { System.alloc_zeroed(l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if n >= l.size() {
+            grew(n - l.size());
+        } else {
+            LIVE.fetch_sub(l.size() - n, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Peak = Peak;
+
+/// `f`'s peak of live heap bytes above what was live when it started.
+fn peak_of<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let base = LIVE.load(Ordering::Relaxed);
+    PEAK.store(base, Ordering::Relaxed);
+    let out = f();
+    (out, PEAK.load(Ordering::Relaxed).saturating_sub(base))
+}
+
 fn runner(cases: u32) -> TestRunner {
     let config = Config { cases, failure_persistence: None, ..Config::default() };
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]))
 }
 
-/// Runs `cases` cases of `strategy` through `test`, and says how many ran.
-fn fuzz<S: Strategy>(name: &str, cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>)
-where
-    S::Value: std::fmt::Debug,
+/// Runs `cases` cases of `strategy` through `test`, each allowed at most `bound(case)`
+/// heap bytes above where it started, and says how many ran and the largest peak.
+fn fuzz<S: Strategy>(
+    name: &str,
+    cases: u32,
+    strategy: S,
+    bound: impl Fn(&S::Value) -> usize,
+    test: impl Fn(S::Value) -> Result<(), TestCaseError>,
+) where
+    S::Value: std::fmt::Debug + Clone,
 {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    let most = std::cell::Cell::new(0usize);
     let mut r = runner(cases);
-    r.run(&strategy, test).unwrap_or_else(|e| panic!("{name}: {e}"));
-    eprintln!("fuzz {name}: {cases} cases, no panic");
+    r.run(&strategy, |v| {
+        let limit = bound(&v);
+        let (out, peak) = peak_of(|| test(v));
+        most.set(most.get().max(peak));
+        out?;
+        prop_assert!(peak <= limit, "{name}: a case took {peak} heap bytes at its peak, over its bound of {limit}");
+        Ok(())
+    })
+    .unwrap_or_else(|e| panic!("{name}: {e}"));
+    eprintln!("fuzz {name}: {cases} cases, no panic, largest heap peak {} KiB", most.get() >> 10);
 }
 
 /// Replies built from the words and numbers a VLM writes, shuffled, and raw noise.
@@ -52,30 +120,50 @@ fn reply() -> impl Strategy<Value = String> {
 
 #[test]
 fn the_reply_parser_takes_any_text() {
-    fuzz("reply parser", 3000, reply(), |text| {
-        let s = parse_scores(&text);
-        for v in [s.scores.go_forward, s.scores.go_backward, s.scores.turn_left, s.scores.turn_right].into_iter().flatten() {
-            prop_assert!((0.0..=1.0).contains(&v), "score {v} from {text:?}");
-        }
-        let _ = parse_verify(&text);
-        Ok(())
-    });
+    // A reply is capped at the HTTP boundary (1 MiB by default); parsing one may take 1 MiB
+    // plus 64 bytes per byte of reply.
+    fuzz(
+        "reply parser",
+        3000,
+        reply(),
+        |t| (1 << 20) + 64 * t.len(),
+        |text| {
+            let s = parse_scores(&text);
+            for v in [s.scores.go_forward, s.scores.go_backward, s.scores.turn_left, s.scores.turn_right].into_iter().flatten() {
+                prop_assert!((0.0..=1.0).contains(&v), "score {v} from {text:?}");
+            }
+            let _ = parse_verify(&text);
+            Ok(())
+        },
+    );
 }
 
 #[test]
 fn the_history_checker_takes_any_history_and_any_json() {
     let action = prop_oneof![Just(Action::MoveForward), Just(Action::TurnLeft), Just(Action::TurnRight), Just(Action::Stop)];
     let record = (action, any::<bool>()).prop_map(|(action, collided)| ActionRecord { action, collided });
-    fuzz("history check", 3000, proptest::collection::vec(record, 0..60), |h| {
-        let c = check(&h);
-        // The fallback is a successful forward move of the history, or none.
-        prop_assert!(c.fallback.is_none() || h.iter().any(|r| r.action == Action::MoveForward && !r.collided));
-        Ok(())
-    });
-    fuzz("history JSON", 2000, "\\PC{0,200}", |text| {
-        let _ = serde_json::from_str::<Vec<ActionRecordInput>>(&text);
-        Ok(())
-    });
+    fuzz(
+        "history check",
+        3000,
+        proptest::collection::vec(record, 0..60),
+        |h| (64 << 10) + 64 * h.len(),
+        |h| {
+            let c = check(&h);
+            // The fallback is a successful forward move of the history, or none.
+            prop_assert!(c.fallback.is_none() || h.iter().any(|r| r.action == Action::MoveForward && !r.collided));
+            Ok(())
+        },
+    );
+    fuzz(
+        "history JSON",
+        2000,
+        "\\PC{0,200}",
+        |t| (64 << 10) + 64 * t.len(),
+        |text| {
+            let _ = serde_json::from_str::<Vec<ActionRecordInput>>(&text);
+            Ok(())
+        },
+    );
 }
 
 #[test]
@@ -84,21 +172,36 @@ fn the_episode_file_parser_takes_any_bytes() {
     let valid = serde_json::to_vec(&histnav::eval::episodes::generate(2, 3)).unwrap();
     let f = d.join("set.json");
     let mutated = (proptest::collection::vec((0..valid.len(), any::<u8>()), 1..8), 0..=valid.len());
-    fuzz("episode file (mutated)", 300, mutated, |(flips, cut)| {
-        let mut b = valid.clone();
-        for (at, v) in flips {
-            b[at] = v;
-        }
-        b.truncate(cut);
-        std::fs::write(&f, &b).unwrap();
-        let _ = EpisodeSet::from_arg(f.to_str().unwrap());
-        Ok(())
-    });
-    fuzz("episode file (noise)", 300, proptest::collection::vec(any::<u8>(), 0..600), |b| {
-        std::fs::write(&f, &b).unwrap();
-        let _ = EpisodeSet::from_arg(f.to_str().unwrap());
-        Ok(())
-    });
+    // An episode file is capped (64 MiB by default); checking one builds each episode's
+    // house: 8 MiB plus 64 bytes per byte of file.
+    let file_bound = |len: usize| (8 << 20) + 64 * len;
+    fuzz(
+        "episode file (mutated)",
+        300,
+        mutated,
+        |_| file_bound(valid.len()),
+        |(flips, cut)| {
+            let mut b = valid.clone();
+            for (at, v) in flips {
+                b[at] = v;
+            }
+            b.truncate(cut);
+            std::fs::write(&f, &b).unwrap();
+            let _ = EpisodeSet::from_arg(f.to_str().unwrap());
+            Ok(())
+        },
+    );
+    fuzz(
+        "episode file (noise)",
+        300,
+        proptest::collection::vec(any::<u8>(), 0..600),
+        |b| file_bound(b.len()),
+        |b| {
+            std::fs::write(&f, &b).unwrap();
+            let _ = EpisodeSet::from_arg(f.to_str().unwrap());
+            Ok(())
+        },
+    );
 }
 
 #[test]
@@ -106,25 +209,79 @@ fn the_trace_reader_takes_any_bytes_and_any_damage() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("traces/builtin-2024-0019.fbe.mcap");
     let valid = std::fs::read(&path).unwrap();
     let n = valid.len();
+    // Where each chunk's stated unpacked size lies (after the record's opcode and length,
+    // and the chunk's start and end times), and what the chunks really unpack to.
+    let (mut size_fields, mut unpacked) = (Vec::new(), 0usize);
+    for r in histnav::trace::chunks::Records::file(&valid).unwrap() {
+        let r = r.unwrap();
+        if r.op == mcap::records::op::CHUNK {
+            let c = histnav::trace::chunks::Chunk::parse(r).unwrap();
+            size_fields.push(r.offset + 1 + 8 + 16);
+            unpacked += c.header.uncompressed_size as usize;
+        }
+    }
+    // What a read may hold: the file twice (the case's copy and the read's), everything
+    // unpacked twice (kept frames, a recovery's copy), and 32 MiB for the buffers in flight.
+    let bound = 2 * n + 2 * unpacked + (32 << 20);
+    eprintln!("trace {n} bytes, {} chunks unpacking to {unpacked} bytes: heap bound per case {} KiB", size_fields.len(), bound >> 10);
     let damage = (proptest::collection::vec((0..n, any::<u8>()), 0..6), 0..=n, any::<bool>());
-    fuzz("trace reader (mutated shipped trace)", 250, damage, |(flips, cut, replay)| {
-        let mut b = valid.clone();
-        for (at, v) in flips {
-            b[at] = v;
-        }
-        b.truncate(cut);
-        if let Ok(t) = histnav::trace::reader::parse_trace::<Meta>("fuzzed.mcap", b) {
-            let _ = histnav::trace::inspect::report(&t);
-            if replay && t.is_complete() {
-                let _ = histnav::run::replay::replay_trace(&t, None);
+    let d = common::tmp("fuzz", "trace");
+    let copy = d.join("recovered.mcap");
+    // A damaged size field asks for up to 1 GiB: the reader may believe it only as far as
+    // the compressed bytes can hold.
+    let sizes = (0..size_fields.len(), prop_oneof![0u64..(1 << 30), (1u64 << 30) - (1 << 20)..=(1 << 30)]);
+    fuzz(
+        "trace reader (a chunk's stated size damaged)",
+        60,
+        sizes,
+        |_| bound,
+        |(chunk, size)| {
+            let mut b = valid.clone();
+            let at = size_fields[chunk];
+            b[at..at + 8].copy_from_slice(&size.to_le_bytes());
+            if let Ok(t) = histnav::trace::reader::parse_trace_with::<Meta>("sized.mcap", b, histnav::trace::reader::ReadOptions::salvage())
+            {
+                let _ = histnav::trace::inspect::recover(&t, &copy);
             }
-        }
-        Ok(())
-    });
-    fuzz("trace reader (noise after the magic)", 500, proptest::collection::vec(any::<u8>(), 0..2000), |noise| {
-        let mut b = mcap::MAGIC.to_vec();
-        b.extend(noise);
-        let _ = histnav::trace::reader::parse_trace::<Meta>("noise.mcap", b);
-        Ok(())
-    });
+            Ok(())
+        },
+    );
+    fuzz(
+        "trace reader (mutated shipped trace)",
+        250,
+        damage,
+        |_| bound,
+        |(flips, cut, replay)| {
+            let mut b = valid.clone();
+            for (at, v) in flips {
+                b[at] = v;
+            }
+            b.truncate(cut);
+            if let Ok(t) = histnav::trace::reader::parse_trace::<Meta>("fuzzed.mcap", b.clone()) {
+                let _ = histnav::trace::inspect::report(&t);
+                if replay && t.is_complete() {
+                    let _ = histnav::run::replay::replay_trace(&t, None);
+                }
+            }
+            // A recovery reads on past damage and writes what it can.
+            if let Ok(t) =
+                histnav::trace::reader::parse_trace_with::<Meta>("fuzzed.mcap", b, histnav::trace::reader::ReadOptions::salvage())
+            {
+                let _ = histnav::trace::inspect::recover(&t, &copy);
+            }
+            Ok(())
+        },
+    );
+    fuzz(
+        "trace reader (noise after the magic)",
+        500,
+        proptest::collection::vec(any::<u8>(), 0..2000),
+        |v| (1 << 20) + 64 * v.len(),
+        |noise| {
+            let mut b = mcap::MAGIC.to_vec();
+            b.extend(noise);
+            let _ = histnav::trace::reader::parse_trace::<Meta>("noise.mcap", b);
+            Ok(())
+        },
+    );
 }

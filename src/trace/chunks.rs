@@ -148,13 +148,22 @@ impl<'a> Chunk<'a> {
             return Err(ChunkError::OversizedChunk { at: self.offset, size });
         }
         out.clear();
-        out.reserve(size as usize);
+        let decompress = |e: std::io::Error| ChunkError::Decompress { at: self.offset, message: e.to_string() };
         match self.header.compression.as_str() {
             "" => out.extend_from_slice(self.compressed),
+            // The stated size is believed up to what the compressed bytes can plausibly
+            // hold: then one allocation of that size and one decompression into it.
+            "zstd" if size <= plausible_unpacked(self.compressed.len()) => {
+                out.reserve(size as usize);
+                zstd.ctx()?.decompress_to_buffer(self.compressed, out).map_err(decompress)?;
+            }
+            // Beyond (a damaged size field, or data that compresses extraordinarily well):
+            // streamed, so memory grows only with what the bytes really unpack to, up to
+            // the stated size and one byte more (to tell a wrong size).
             "zstd" => {
-                zstd.ctx()?
-                    .decompress_to_buffer(self.compressed, out)
-                    .map_err(|e| ChunkError::Decompress { at: self.offset, message: e.to_string() })?;
+                use std::io::Read;
+                let d = zstd::stream::read::Decoder::with_buffer(self.compressed).map_err(decompress)?;
+                d.take(size + 1).read_to_end(out).map_err(decompress)?;
             }
             other => return Err(ChunkError::UnknownCompression { at: self.offset, compression: other.to_string() }),
         }
@@ -175,6 +184,12 @@ impl<'a> Chunk<'a> {
 /// Chunks larger than this when unpacked are refused as corrupt (ours are a few MB), so a
 /// damaged header cannot ask for an allocation of gigabytes.
 const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The most a chunk's stated unpacked size is believed before anything is unpacked: 16 MiB
+/// (ours at 640×480 are 1–3 MB), or 64 times its compressed size (our frames compress 3–30×).
+fn plausible_unpacked(compressed: usize) -> u64 {
+    (16u64 << 20).max(64 * compressed as u64)
+}
 
 /// A reusable zstd decompression context, made on first use.
 #[derive(Default)]
@@ -302,6 +317,35 @@ mod tests {
             }
         }
         assert!(Records::file(b"not mcap").is_err());
+    }
+
+    #[test]
+    fn a_chunk_that_compresses_beyond_belief_is_streamed_and_a_wrong_size_refused() {
+        // 20 MiB of one byte: a few hundred bytes compressed, past what is believed up front.
+        let data = vec![7u8; 20 << 20];
+        let compressed = zstd::bulk::compress(&data, 3).unwrap();
+        assert!(20 << 20 > plausible_unpacked(compressed.len()));
+        let chunk = |size: u64| Chunk {
+            offset: 0,
+            header: mcap::records::ChunkHeader {
+                message_start_time: 0,
+                message_end_time: 0,
+                uncompressed_size: size,
+                uncompressed_crc: crc32fast::hash(&data),
+                compression: "zstd".into(),
+                compressed_size: compressed.len() as u64,
+            },
+            compressed: &compressed,
+        };
+        let (mut out, mut z) = (Vec::new(), Unpacker::default());
+        chunk(20 << 20).unpack(&mut out, &mut z, true).unwrap();
+        assert!(out == data);
+        // A stated size that is not the real one fails either way, allocating only what
+        // the bytes unpack to (and a byte).
+        for size in [(20 << 20) - 1, (20 << 20) + 1, 1 << 29] {
+            assert!(matches!(chunk(size).unpack(&mut out, &mut z, true), Err(ChunkError::WrongSize { .. })), "{size}");
+            assert!(out.capacity() < 64 << 20, "{size}: {} bytes reserved", out.capacity());
+        }
     }
 }
 
