@@ -26,16 +26,31 @@ fn the_builtin_world_over_the_protocol_gives_the_in_process_results() {
     let o = run(&[&base[..], &[a.to_str().unwrap()]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sim = server(set, "160x120");
-    let o = run(&[&base[..], &[b.to_str().unwrap(), "--sim", &sim]].concat());
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for policy in ["full", "fbe"] {
-        let (mut x, mut y) = (read(&d.join(format!("inproc.{policy}.json"))), read(&d.join(format!("exec.{policy}.json"))));
-        assert_eq!(x["config"]["sim"], "builtin (simulated)");
-        assert!(y["config"]["sim"].as_str().unwrap().starts_with("histnav-builtin (simulated)"), "{}", y["config"]["sim"]);
-        x["config"]["sim"] = serde_json::Value::Null;
-        y["config"]["sim"] = serde_json::Value::Null;
-        // Same episodes, actions and final state hashes: the whole results file.
-        assert_eq!(x, y, "{policy}");
+    // Frames through the shared file (the default) and inside the messages.
+    for (frames, stem) in [("shared", "exec"), ("pipe", "piped")] {
+        let out = d.join(format!("{stem}.json"));
+        let o = common::bin()
+            .args([&base[..], &[out.to_str().unwrap(), "--sim", &sim, "--env-frames", frames]].concat())
+            .env("RUST_LOG", "histnav::run::exec=debug")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{err}");
+        assert_eq!(err.contains("sends frames through a shared file"), frames == "shared", "{frames}: {err}");
+        // Each file's name is gone once its env has it.
+        for line in err.lines().filter(|l| l.contains("sends frames through a shared file")) {
+            let path = line.rsplit(", ").next().unwrap().trim_end_matches(')');
+            assert!(path.contains("histnav-frames-") && !std::path::Path::new(path).exists(), "{line}");
+        }
+        for policy in ["full", "fbe"] {
+            let (mut x, mut y) = (read(&d.join(format!("inproc.{policy}.json"))), read(&d.join(format!("{stem}.{policy}.json"))));
+            assert_eq!(x["config"]["sim"], "builtin (simulated)");
+            assert!(y["config"]["sim"].as_str().unwrap().starts_with("histnav-builtin (simulated)"), "{}", y["config"]["sim"]);
+            x["config"]["sim"] = serde_json::Value::Null;
+            y["config"]["sim"] = serde_json::Value::Null;
+            // Same episodes, actions and final state hashes: the whole results file.
+            assert_eq!(x, y, "{policy}, frames {frames}");
+        }
     }
 }
 
@@ -107,8 +122,9 @@ fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
     let d = tmp("envp", "dies");
     let rec = d.join("traces");
     std::fs::create_dir_all(&rec).unwrap();
-    // The server's replies are cut after about six 64×48 observations; the shell keeps the
-    // pipe open, so the client sees a reply cut short or none at all (the timeout).
+    // The server's replies are cut after about six 64×48 observations (frames in the
+    // messages: `--env-frames pipe`); the shell keeps the pipe open, so the client sees a
+    // reply cut short or none at all (the timeout).
     let sim = format!("exec:sh -c '{} sim-server --episodes builtin:2@5 --resolution 64x48 | dd bs=1 count=200000 status=none'", bin());
     let out = d.join("r.json");
     let args = [
@@ -127,6 +143,8 @@ fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
         out.to_str().unwrap(),
         "--env-timeout-s",
         "2",
+        "--env-frames",
+        "pipe",
     ];
     // Default: the run stops with the cause.
     let o = run(&args);
@@ -166,6 +184,10 @@ fn canned(d: &std::path::Path, replies: &[histnav::protocol::Reply]) -> String {
 }
 
 fn hello(protocol: u32) -> histnav::protocol::Reply {
+    hello_with(protocol, false)
+}
+
+fn hello_with(protocol: u32, shared_frames: bool) -> histnav::protocol::Reply {
     histnav::protocol::Reply::Hello(histnav::protocol::Hello {
         protocol,
         name: "canned".into(),
@@ -177,6 +199,7 @@ fn hello(protocol: u32) -> histnav::protocol::Reply {
         turn_deg: 30.0,
         success_distance_m: 1.0,
         obstacle_band_m: None,
+        shared_frames,
     })
 }
 
@@ -203,4 +226,61 @@ fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
         assert!(err.contains(says), "{err}");
     }
     assert!(!d.parent().unwrap().join("outside.full.mcap").exists());
+}
+
+#[test]
+fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
+    use histnav::protocol::{EpisodeInfo, ObservationMsg, PoseMsg, Reply};
+    let d = tmp("envp", "shared");
+    let write = |name: &str, replies: &[Reply]| {
+        let mut buf = Vec::new();
+        for r in replies {
+            histnav::protocol::write_message(&mut buf, r).unwrap();
+        }
+        std::fs::write(d.join(name), buf).unwrap();
+    };
+    let ep = EpisodeInfo {
+        id: "e1".into(),
+        target: histnav::task::Category::Bed,
+        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        geodesic_distance: 1.0,
+        extra: Default::default(),
+    };
+    let obs = |shared| ObservationMsg {
+        step: 0,
+        width: 32,
+        height: 24,
+        rgb: Vec::new(),
+        depth: Vec::new(),
+        pose: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        semantic: Vec::new(),
+        collided: false,
+        done: false,
+        measures: None,
+        metrics: Default::default(),
+        shared,
+    };
+    // The sessions before the episode (what the env is, its episodes) read `probe.bin`,
+    // the episode's reads `episode.bin`: the env refuses the file, then sends an
+    // observation "in" it.
+    write("probe.bin", &[hello_with(1, true), Reply::Episodes { episodes: vec![ep] }]);
+    let shared = Some(histnav::protocol::shared::SharedFrames { semantic: false });
+    write(
+        "episode.bin",
+        &[hello_with(1, true), Reply::Error { message: "no shared memory here".into() }, Reply::Observation(Box::new(obs(shared)))],
+    );
+    let dir = d.display();
+    let sim = format!(
+        "exec:sh -c 'n=$(cat {dir}/sessions 2>/dev/null || echo 0); echo $((n + 1)) > {dir}/sessions; if [ $n -ge 2 ]; then cat {dir}/episode.bin; else cat {dir}/probe.bin; fi'"
+    );
+    let o = run(&["run", "--sim", &sim, "--episodes", "sim"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && !err.contains("panicked"), "{err}");
+    assert!(err.contains("an observation in a shared frames file it was never given"), "{err}");
+    // Answering `frames` with anything but ready or an error is named too.
+    std::fs::remove_file(d.join("sessions")).unwrap();
+    write("episode.bin", &[hello_with(1, true), Reply::Observation(Box::new(obs(None)))]);
+    let o = run(&["run", "--sim", &sim, "--episodes", "sim"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("answered frames with an observation"), "{err}");
 }

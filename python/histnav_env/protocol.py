@@ -1,10 +1,12 @@
 """Framing and messages of histnav's environment protocol, and the server loop.
 
 Each message is a 4-byte little-endian length, then that many bytes of msgpack: a map
-with named fields. Requests carry `op` (hello, episodes, reset, step, close); replies
-carry `type` (hello, episodes, observation, bye, error). See docs/env-protocol.md.
+with named fields. Requests carry `op` (hello, episodes, reset, step, frames, close);
+replies carry `type` (hello, episodes, observation, ready, bye, error). See
+docs/env-protocol.md.
 """
 
+import mmap
 import struct
 import sys
 import traceback
@@ -115,12 +117,43 @@ class Env:
         raise NotImplementedError
 
 
+class SharedFrames:
+    """The shared frames file the client offered (`frames`): each observation's pixels are
+    written into it instead of the message. Layout for n = width * height: RGB at 0 (3n
+    bytes), f32 depth at 3n (4n), u32 semantics at 7n (4n)."""
+
+    def __init__(self, path, size):
+        with open(path, "r+b") as f:
+            f.seek(0, 2)
+            if f.tell() < size:
+                raise ValueError(f"the file holds {f.tell()} bytes, not {size}")
+            self.map = mmap.mmap(f.fileno(), size)
+
+    def move(self, msg):
+        """Moves an observation's pixels into the file; the message says so (`shared`)."""
+        n = int(msg["width"]) * int(msg["height"])
+        rgb, depth, sem = msg.pop("rgb"), msg.pop("depth"), msg.pop("semantic", None)
+        if len(rgb) != 3 * n or len(depth) != 4 * n or (sem is not None and len(sem) != 4 * n):
+            raise ValueError("an observation whose pixel sizes do not match its width and height")
+        if 11 * n > len(self.map):
+            raise ValueError(f"a {msg['width']}x{msg['height']} frame does not fit the shared file")
+        self.map[0:3 * n] = rgb
+        self.map[3 * n:7 * n] = depth
+        if sem is not None:
+            self.map[7 * n:11 * n] = sem
+        msg["rgb"], msg["depth"] = b"", b""
+        msg["shared"] = {"semantic": sem is not None}
+        return msg
+
+
 def serve(env, inp=None, out=None, log=None):
     """Answers requests from `inp` on `out` until close or the end of the stream. An
-    exception inside the env is an `error` reply (its text), never a dead server."""
+    exception inside the env is an `error` reply (its text), never a dead server. Frames
+    go through a shared file when the client offers one (`frames`)."""
     inp = inp if inp is not None else sys.stdin.buffer
     out = out if out is not None else sys.stdout.buffer
     log = log if log is not None else sys.stderr
+    shared = None
     while True:
         try:
             req = read_message(inp)
@@ -135,7 +168,10 @@ def serve(env, inp=None, out=None, log=None):
                 if req.get("protocol") != PROTOCOL_VERSION:
                     reply = {"type": "error", "message": f"this env speaks protocol {PROTOCOL_VERSION}, the client {req.get('protocol')}"}
                 else:
-                    reply = dict(env.hello(), type="hello", protocol=PROTOCOL_VERSION)
+                    reply = dict(env.hello(), type="hello", protocol=PROTOCOL_VERSION, shared_frames=True)
+            elif op == "frames":
+                shared = SharedFrames(str(req["path"]), int(req["bytes"]))
+                reply = {"type": "ready"}
             elif op == "episodes":
                 reply = {"type": "episodes", "episodes": list(env.episodes())}
             elif op == "reset":
@@ -149,6 +185,8 @@ def serve(env, inp=None, out=None, log=None):
                 return
             else:
                 reply = {"type": "error", "message": f"unknown op {op!r}"}
+            if shared is not None and isinstance(reply, dict) and reply.get("type") == "observation":
+                reply = shared.move(reply)
         except Exception as e:  # the env's failure is the client's information
             traceback.print_exc(file=log)
             reply = {"type": "error", "message": f"{type(e).__name__}: {e}"}

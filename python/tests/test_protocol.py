@@ -60,6 +60,37 @@ def test_a_session_hello_episodes_reset_step_close():
     assert bye == {"type": "bye"}
 
 
+def test_frames_go_through_the_shared_file_when_the_client_offers_one(tmp_path):
+    w, h = 32, 24
+    n = w * h
+    path = tmp_path / "frames"
+    path.write_bytes(b"\0" * (11 * n))
+    session = lambda *extra: requests({"op": "hello", "protocol": PROTOCOL_VERSION}, *extra,
+                                      {"op": "reset", "episode_id": "ref-living-bed"}, {"op": "close"})
+    # Without the offer, the pixels are in the message.
+    out = io.BytesIO()
+    serve(ReferenceEnv(w, h), session(), out, io.StringIO())
+    hello, plain, _ = replies(out)
+    assert hello["shared_frames"] is True and "shared" not in plain
+    # With it, in the file, laid out RGB, depth, semantics; the message keeps the rest.
+    out = io.BytesIO()
+    serve(ReferenceEnv(w, h), session({"op": "frames", "path": str(path), "bytes": 11 * n}), out, io.StringIO())
+    _, ready, obs, _ = replies(out)
+    assert ready == {"type": "ready"}
+    assert obs["shared"] == {"semantic": True} and obs["rgb"] == b"" and obs["depth"] == b"" and "semantic" not in obs
+    data = path.read_bytes()
+    assert data[:3 * n] == plain["rgb"] and data[3 * n:7 * n] == plain["depth"] and data[7 * n:] == plain["semantic"]
+    assert {k: v for k, v in obs.items() if k not in ("rgb", "depth", "shared")} == \
+        {k: v for k, v in plain.items() if k not in ("rgb", "depth", "semantic")}
+    # A file too small is an error reply, and the frames stay in the messages.
+    small = tmp_path / "small"
+    small.write_bytes(b"\0" * 10)
+    out = io.BytesIO()
+    serve(ReferenceEnv(w, h), session({"op": "frames", "path": str(small), "bytes": 11 * n}), out, io.StringIO())
+    _, refused, obs, _ = replies(out)
+    assert refused["type"] == "error" and "not" in refused["message"] and len(obs["rgb"]) == 3 * n
+
+
 def test_errors_are_replies_with_text_and_the_server_goes_on():
     out, log = io.BytesIO(), io.StringIO()
     serve(ReferenceEnv(16, 12), requests({"op": "hello", "protocol": 99}, {"op": "step", "action": "move_forward"},

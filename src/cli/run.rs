@@ -40,6 +40,11 @@ pub struct RunArgs {
     /// and go on.
     #[arg(long, value_enum, default_value_t = OnEnvErrorArg::Stop)]
     pub on_env_error: OnEnvErrorArg,
+    /// With --sim exec: how frames cross from the env: through a shared-memory file when
+    /// the env offers it (shared; one copy per side, no trips through the kernel), or
+    /// inside the messages on the pipe (pipe). Results are the same either way.
+    #[arg(long, value_enum, default_value_t = EnvFramesArg::Shared)]
+    pub env_frames: EnvFramesArg,
     /// full (the paper), no-history (its ablation), fbe (frontier baseline), vlfm (VLFM's
     /// policy in this world). Give several, comma separated, to compare them side by side
     /// on the same episodes.
@@ -246,6 +251,13 @@ pub fn onnx_models(flag: &str, value: &str, default: &str, n: usize) -> Result<O
     Ok(Some(paths))
 }
 
+/// `--env-frames`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EnvFramesArg {
+    Shared,
+    Pipe,
+}
+
 /// `--on-env-error`.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum OnEnvErrorArg {
@@ -415,8 +427,9 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             if !(a.env_timeout_s > 0.0 && a.env_timeout_s <= 86_400.0) {
                 return Err(CliError::usage(anyhow::anyhow!("--env-timeout-s must be within (0, 86400]")));
             }
-            let spec = histnav::run::exec::ExecSpec::parse(&s[5..], std::time::Duration::from_secs_f64(a.env_timeout_s))
+            let mut spec = histnav::run::exec::ExecSpec::parse(&s[5..], std::time::Duration::from_secs_f64(a.env_timeout_s))
                 .map_err(|e| CliError::usage(anyhow::anyhow!("--sim {s}: {e}")))?;
+            spec.shared_frames = a.env_frames == EnvFramesArg::Shared;
             Some(spec)
         }
         s => {

@@ -12,10 +12,22 @@ pub const PROTOCOL_VERSION: u32 = 1;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
 pub enum Request {
-    Hello { protocol: u32 },
+    Hello {
+        protocol: u32,
+    },
     Episodes,
-    Reset { episode_id: String },
-    Step { action: Action },
+    Reset {
+        episode_id: String,
+    },
+    Step {
+        action: Action,
+    },
+    /// Offers the env a file to write frames into (docs/env-protocol.md, "Frames through
+    /// shared memory"); only to an env whose hello says `shared_frames`.
+    Frames {
+        path: String,
+        bytes: u64,
+    },
     Close,
 }
 
@@ -27,6 +39,8 @@ pub enum Reply {
         episodes: Vec<EpisodeInfo>,
     },
     Observation(Box<ObservationMsg>),
+    /// The env has mapped the frames file.
+    Ready,
     Bye,
     /// Anything the env could not do, in words.
     Error {
@@ -55,6 +69,9 @@ pub struct Hello {
     /// opinion (VLFM uses 0.61–0.88 m for HM3D).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub obstacle_band_m: Option<[f64; 2]>,
+    /// The env can write frames into a shared file (`frames`) instead of the messages.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub shared_frames: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -80,12 +97,10 @@ pub struct EpisodeInfo {
 
 /// A little-endian byte view of f32 or u32 pixels: borrowed on little-endian machines (no
 /// copy of a frame), converted elsewhere.
-pub fn le_bytes<T: Copy + LeBytes>(v: &[T]) -> std::borrow::Cow<'_, [u8]> {
+pub fn le_bytes<T: LeBytes>(v: &[T]) -> std::borrow::Cow<'_, [u8]> {
     #[cfg(target_endian = "little")]
     {
-        // SAFETY: T is f32 or u32 (the only LeBytes types): 4 bytes, no padding, any bit
-        // pattern is a valid u8; the view lives as long as `v`.
-        std::borrow::Cow::Borrowed(unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), std::mem::size_of_val(v)) })
+        std::borrow::Cow::Borrowed(bytemuck::cast_slice(v))
     }
     #[cfg(not(target_endian = "little"))]
     {
@@ -93,18 +108,48 @@ pub fn le_bytes<T: Copy + LeBytes>(v: &[T]) -> std::borrow::Cow<'_, [u8]> {
     }
 }
 
+/// f32 or u32 pixels from their little-endian bytes (a whole number of pixels): one copy
+/// of the bytes on little-endian machines, converted elsewhere.
+pub fn from_le_bytes<T: LeBytes>(bytes: &[u8]) -> Vec<T> {
+    const { assert!(std::mem::size_of::<T>() == 4) };
+    let n = bytes.len() / 4;
+    #[cfg(target_endian = "little")]
+    {
+        // Not zeroed first: a frame is megabytes, and every byte is written right away.
+        let mut v: Vec<T> = Vec::with_capacity(n);
+        // SAFETY: T is Pod and 4 bytes wide (f32, u32): any 4·n bytes are n valid values;
+        // the capacity holds n of them, all written before the length is set.
+        unsafe {
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), v.as_mut_ptr().cast::<u8>(), 4 * n);
+            v.set_len(n);
+        }
+        v
+    }
+    #[cfg(not(target_endian = "little"))]
+    {
+        bytes.chunks_exact(4).map(|c| T::from_le([c[0], c[1], c[2], c[3]])).collect()
+    }
+}
+
 /// The pixel types a frame holds besides RGB.
-pub trait LeBytes {
+pub trait LeBytes: bytemuck::Pod {
     fn le(self) -> [u8; 4];
+    fn from_le(b: [u8; 4]) -> Self;
 }
 impl LeBytes for f32 {
     fn le(self) -> [u8; 4] {
         self.to_le_bytes()
     }
+    fn from_le(b: [u8; 4]) -> Self {
+        f32::from_le_bytes(b)
+    }
 }
 impl LeBytes for u32 {
     fn le(self) -> [u8; 4] {
         self.to_le_bytes()
+    }
+    fn from_le(b: [u8; 4]) -> Self {
+        u32::from_le_bytes(b)
     }
 }
 
@@ -133,6 +178,9 @@ pub struct ObservationRef<'a> {
     pub measures: Option<EpisodeMeasures>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub metrics: BTreeMap<String, f64>,
+    /// The pixels lie in the shared frames file, not in this message.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared: Option<super::shared::SharedFrames>,
 }
 
 /// An observation: after `reset` (step 0) and after every `step`.
@@ -166,6 +214,9 @@ pub struct ObservationMsg {
     /// reported in results beside histnav's.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub metrics: BTreeMap<String, f64>,
+    /// Set when the pixels lie in the shared frames file (the pixel fields are then empty).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared: Option<super::shared::SharedFrames>,
 }
 
 #[cfg(test)]
@@ -189,6 +240,7 @@ mod tests {
             done: false,
             measures: None,
             metrics: Default::default(),
+            shared: None,
         };
         let bytes = rmp_serde::to_vec_named(&r).unwrap();
         let Reply::Observation(m) = rmp_serde::from_slice::<Reply>(&bytes).unwrap() else { panic!("not an observation") };

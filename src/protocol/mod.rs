@@ -11,6 +11,7 @@
 pub mod framing;
 pub mod messages;
 pub mod serve;
+pub mod shared;
 
 pub use framing::{read_message, write_message, FrameError, MAX_MESSAGE_BYTES};
 

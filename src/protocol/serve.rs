@@ -5,6 +5,7 @@
 use crate::oracle::env::{Env, Observation};
 use crate::protocol::framing::{read_message, write_message, FrameError};
 use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::shared::FrameFile;
 use crate::task::Action;
 use std::io::{Read, Write};
 
@@ -18,10 +19,34 @@ pub trait Served {
     fn max_steps(&self) -> u32;
 }
 
-/// The observation as the protocol carries it, its pixels borrowed from the frame.
-pub fn observation_ref<'a>(obs: &'a Observation, done: bool, env: &dyn Env) -> ObservationRef<'a> {
+/// The observation as the protocol carries it, its pixels borrowed from the frame — or
+/// written into the shared frames file, when the client gave one.
+pub fn observation_ref<'a>(
+    obs: &'a Observation,
+    done: bool,
+    env: &dyn Env,
+    frames: Option<&mut FrameFile>,
+) -> Result<ObservationRef<'a>, String> {
     let f = &obs.frame;
-    ObservationRef {
+    if let Some(file) = frames {
+        let shared = file.write(f)?;
+        return Ok(ObservationRef {
+            kind: "observation".into(),
+            step: obs.step,
+            width: f.width,
+            height: f.height,
+            rgb: Default::default(),
+            depth: Default::default(),
+            pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
+            semantic: Default::default(),
+            collided: false,
+            done,
+            measures: done.then(|| env.measures()),
+            metrics: if done { env.env_metrics() } else { Default::default() },
+            shared: Some(shared),
+        });
+    }
+    Ok(ObservationRef {
         kind: "observation".into(),
         step: obs.step,
         width: f.width,
@@ -34,7 +59,8 @@ pub fn observation_ref<'a>(obs: &'a Observation, done: bool, env: &dyn Env) -> O
         done,
         measures: done.then(|| env.measures()),
         metrics: if done { env.env_metrics() } else { Default::default() },
-    }
+        shared: None,
+    })
 }
 
 /// Serves requests from `input` until `close` or the end of the stream; replies on
@@ -43,6 +69,7 @@ pub fn observation_ref<'a>(obs: &'a Observation, done: bool, env: &dyn Env) -> O
 pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Write) -> Result<(), FrameError> {
     let mut env: Option<Box<dyn Env>> = None;
     let mut over = false;
+    let mut frames: Option<FrameFile> = None;
     loop {
         let req: Request = match read_message(&mut input) {
             Ok(r) => r,
@@ -57,16 +84,27 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
             Request::Hello { protocol } if protocol != PROTOCOL_VERSION => {
                 Reply::Error { message: format!("this env speaks protocol {PROTOCOL_VERSION}, the client {protocol}") }
             }
-            Request::Hello { .. } => Reply::Hello(world.hello()),
+            // This loop writes frames into a shared file when the client offers one.
+            Request::Hello { .. } => Reply::Hello(Hello { shared_frames: true, ..world.hello() }),
+            Request::Frames { path, bytes } => match FrameFile::open(std::path::Path::new(&path), bytes) {
+                Ok(f) => {
+                    frames = Some(f);
+                    Reply::Ready
+                }
+                Err(e) => Reply::Error { message: format!("cannot map the frames file {path}: {e}") },
+            },
             Request::Episodes => Reply::Episodes { episodes: world.episodes() },
             Request::Reset { episode_id } => match world.open(&episode_id) {
                 Ok(mut e) => match e.reset() {
-                    Ok(obs) => {
-                        over = false;
-                        write_message(&mut output, &observation_ref(&obs, false, e.as_ref()))?;
-                        env = Some(e);
-                        continue;
-                    }
+                    Ok(obs) => match observation_ref(&obs, false, e.as_ref(), frames.as_mut()) {
+                        Ok(o) => {
+                            over = false;
+                            write_message(&mut output, &o)?;
+                            env = Some(e);
+                            continue;
+                        }
+                        Err(message) => Reply::Error { message },
+                    },
                     Err(err) => Reply::Error { message: format!("reset {episode_id}: {err}") },
                 },
                 Err(message) => Reply::Error { message },
@@ -77,8 +115,13 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                 Some(e) => match e.step(action) {
                     Ok(obs) => {
                         over = action == Action::Stop || obs.step >= world.max_steps();
-                        write_message(&mut output, &observation_ref(&obs, over, e.as_ref()))?;
-                        continue;
+                        match observation_ref(&obs, over, e.as_ref(), frames.as_mut()) {
+                            Ok(o) => {
+                                write_message(&mut output, &o)?;
+                                continue;
+                            }
+                            Err(message) => Reply::Error { message },
+                        }
                     }
                     Err(err) => Reply::Error { message: err.to_string() },
                 },

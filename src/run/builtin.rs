@@ -76,6 +76,8 @@ impl crate::protocol::serve::Served for ServedBuiltin {
             turn_deg: TURN_DEG,
             success_distance_m: crate::sim::scene::SUCCESS_RADIUS,
             obstacle_band_m: None,
+            // `serve` says it for itself: it is the loop that writes shared frames.
+            shared_frames: false,
         }
     }
     fn episodes(&self) -> Vec<crate::protocol::EpisodeInfo> {

@@ -15,6 +15,7 @@ use crate::math::Pose2;
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
 use crate::protocol::messages::{EpisodeInfo, Hello, ObservationRef, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::shared::{file_bytes, FrameFile};
 use crate::run::set::World;
 use crate::run::RunError;
 use crate::sim::Scene;
@@ -33,6 +34,9 @@ pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(120);
 pub struct ExecSpec {
     pub argv: Vec<String>,
     pub timeout: Duration,
+    /// Take frames through a shared file when the env offers to (`--env-frames shared`,
+    /// the default); false keeps them in the messages (`pipe`).
+    pub shared_frames: bool,
 }
 
 impl ExecSpec {
@@ -42,7 +46,7 @@ impl ExecSpec {
         if argv.is_empty() {
             return Err("exec: give the command that starts the env, e.g. exec:\"python -m histnav_env.reference\"".into());
         }
-        Ok(ExecSpec { argv, timeout })
+        Ok(ExecSpec { argv, timeout, shared_frames: true })
     }
     pub fn display(&self) -> String {
         self.argv.join(" ")
@@ -56,6 +60,8 @@ struct Session {
     child: Child,
     stdin: Option<ChildStdin>,
     replies: Receiver<Result<Vec<u8>, FrameError>>,
+    /// The shared frames file, once the env has mapped it.
+    frames: Option<FrameFile>,
 }
 
 impl Session {
@@ -78,7 +84,7 @@ impl Session {
                 return;
             }
         });
-        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx })
+        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None })
     }
 
     fn fail(&mut self, what: String) -> String {
@@ -117,10 +123,25 @@ impl Session {
         let bytes = self.exchange(req)?;
         match rmp_serde::from_slice::<Kind>(&bytes) {
             Ok(k) if k.kind == "observation" => {
-                let m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
+                let mut m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
                     .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
-                let obs = to_observation(&m).map_err(|e| self.fail(e))?;
-                Ok((obs, Latest { done: m.done, measures: m.measures, metrics: m.metrics }))
+                let obs = match (m.shared, self.frames.as_ref()) {
+                    (None, _) => to_observation(&m),
+                    // The pixels lie in the shared file: read them from there.
+                    (Some(shared), Some(file)) => file.read(m.width, m.height, shared).and_then(|(rgb, depth, semantic)| {
+                        if !(m.rgb.is_empty() && m.depth.is_empty() && m.semantic.is_empty()) {
+                            return Err("an observation with its pixels both in the message and in the shared file".to_string());
+                        }
+                        m.rgb = std::borrow::Cow::Borrowed(rgb);
+                        m.depth = std::borrow::Cow::Borrowed(depth);
+                        m.semantic = std::borrow::Cow::Borrowed(semantic);
+                        to_observation(&m)
+                    }),
+                    (Some(_), None) => Err("an observation in a shared frames file it was never given".to_string()),
+                };
+                let latest = Latest { done: m.done, measures: m.measures, metrics: m.metrics };
+                let obs = obs.map_err(|e| self.fail(e))?;
+                Ok((obs, latest))
             }
             _ => {
                 let other = self.decode(req, &bytes)?;
@@ -151,15 +172,45 @@ impl Session {
         }
     }
 
-    fn hello(&mut self) -> Result<Hello, String> {
+    /// Greets the env; with `share`, takes frames through a shared file if it offers to.
+    fn hello(&mut self, share: bool) -> Result<Hello, String> {
         match self.ask(&Request::Hello { protocol: PROTOCOL_VERSION })? {
             Reply::Hello(h) if h.protocol == PROTOCOL_VERSION => {
                 self.name = format!("{} {}", h.name, h.version);
+                if share && h.shared_frames && self.spec.shared_frames {
+                    self.share_frames(&h.camera)?;
+                }
                 Ok(h)
             }
             Reply::Hello(h) => Err(self.fail(format!("it speaks protocol {}, histnav {PROTOCOL_VERSION}", h.protocol))),
             other => Err(self.fail(format!("answered hello with {}", kind(&other)))),
         }
+    }
+
+    /// Offers the env a shared frames file for its camera. A file that cannot be made
+    /// here keeps the frames in the messages; an env that cannot map it says why, and the
+    /// frames stay in the messages too.
+    fn share_frames(&mut self, camera: &CameraSpec) -> Result<(), String> {
+        let bytes = file_bytes(camera.width, camera.height);
+        let Ok((file, path)) = FrameFile::create(bytes) else {
+            return Ok(());
+        };
+        let answer = self.exchange(&Request::Frames { path: path.display().to_string(), bytes });
+        // Both sides have it open now (or never will): its name is no longer needed.
+        let _ = std::fs::remove_file(&path);
+        let req = Request::Frames { path: String::new(), bytes };
+        match answer.and_then(|b| match rmp_serde::from_slice::<Reply>(&b) {
+            Ok(r) => Ok(r),
+            Err(e) => Err(self.fail(format!("a reply to frames that is not protocol {PROTOCOL_VERSION}: {e}"))),
+        })? {
+            Reply::Ready => {
+                tracing::debug!("env `{}` sends frames through a shared file ({bytes} bytes, {})", self.name, path.display());
+                self.frames = Some(file)
+            }
+            Reply::Error { message } => tracing::debug!("env `{}` keeps frames in its messages: {message}", self.name),
+            other => return Err(self.fail(format!("answered {} with {}", op(&req), kind(&other)))),
+        }
+        Ok(())
     }
 
     fn close(&mut self) {
@@ -204,6 +255,7 @@ fn grow_pipe(pipe: &std::process::ChildStdout) {
 fn op(r: &Request) -> &'static str {
     match r {
         Request::Hello { .. } => "hello",
+        Request::Frames { .. } => "frames",
         Request::Episodes => "episodes",
         Request::Reset { .. } => "reset",
         Request::Step { .. } => "step",
@@ -216,6 +268,7 @@ fn kind(r: &Reply) -> &'static str {
         Reply::Hello(_) => "hello",
         Reply::Episodes { .. } => "episodes",
         Reply::Observation(_) => "an observation",
+        Reply::Ready => "ready",
         Reply::Bye => "bye",
         Reply::Error { .. } => "an error",
     }
@@ -224,7 +277,7 @@ fn kind(r: &Reply) -> &'static str {
 /// What an env says about itself and its episodes (one short session).
 pub fn probe(spec: &ExecSpec) -> Result<(Hello, Vec<EpisodeInfo>), String> {
     let mut s = Session::start(spec)?;
-    let hello = s.hello()?;
+    let hello = s.hello(false)?;
     match s.ask(&Request::Episodes)? {
         Reply::Episodes { episodes } => Ok((hello, episodes)),
         other => Err(s.fail(format!("answered episodes with {}", kind(&other)))),
@@ -295,7 +348,7 @@ pub struct ExecEnv {
 impl ExecEnv {
     pub fn open(spec: &ExecSpec, episode: &str) -> Result<ExecEnv, String> {
         let mut session = Session::start(spec)?;
-        let hello = session.hello()?;
+        let hello = session.hello(true)?;
         Ok(ExecEnv { session, hello, episode: episode.to_string(), last: None, at: (0, Pose2::default()) })
     }
     pub fn hello(&self) -> &Hello {
@@ -335,9 +388,8 @@ pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
     if !(m.pose.x.is_finite() && m.pose.y.is_finite() && m.pose.yaw.is_finite()) {
         return Err("an observation whose pose is not finite".into());
     }
-    let depth = m.depth.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-    let semantic =
-        (!m.semantic.is_empty()).then(|| m.semantic.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect());
+    let depth = crate::protocol::messages::from_le_bytes::<f32>(&m.depth);
+    let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::messages::from_le_bytes::<u32>(&m.semantic));
     let rgb = m.rgb.to_vec();
     Ok(Observation {
         step: m.step,
