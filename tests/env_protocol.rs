@@ -37,6 +37,12 @@ fn the_builtin_world_over_the_protocol_gives_the_in_process_results() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "{err}");
         assert_eq!(err.contains("sends frames through a shared file"), frames == "shared", "{frames}: {err}");
+        // An env process serves one episode after another: at most one per worker thread
+        // and policy (2 × 2 here) for the 6 episodes.
+        if frames == "shared" {
+            let started = err.matches("sends frames through a shared file").count();
+            assert!((2..=4).contains(&started), "{started} env processes for 6 episodes on 2 threads");
+        }
         // Each file's name is gone once its env has it.
         for line in err.lines().filter(|l| l.contains("sends frames through a shared file")) {
             let path = line.rsplit(", ").next().unwrap().trim_end_matches(')');

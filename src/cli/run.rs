@@ -657,7 +657,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         let ran = match &exec {
             None => run_set(&histnav::run::builtin::Builtin, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done),
             Some(spec) => {
-                let world = histnav::run::exec::ExecWorld { spec: spec.clone(), keep_going: a.on_env_error == OnEnvErrorArg::Skip };
+                let world = histnav::run::exec::ExecWorld::new(spec.clone(), a.on_env_error == OnEnvErrorArg::Skip);
                 run_set(&world, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done)
             }
         };

@@ -1,6 +1,8 @@
 //! `--sim exec:"CMD ARGS"`: an environment in another process, over the environment
-//! protocol ([`crate::protocol`], docs/env-protocol.md). One child per episode: spawned,
-//! greeted (its protocol version checked), reset to the episode by id, stepped, closed.
+//! protocol ([`crate::protocol`], docs/env-protocol.md). A child is spawned, greeted (its
+//! protocol version checked, shared frames set up when it offers them), then reset to one
+//! episode after another by id and stepped; at most one child per worker thread runs, and
+//! one that failed is ended and never used again. At the end of the run each is closed.
 //! Its stderr passes through as the env's log.
 //!
 //! Failure is never silent and never a panic: a malformed message, a child that exits,
@@ -62,6 +64,8 @@ struct Session {
     replies: Receiver<Result<Vec<u8>, FrameError>>,
     /// The shared frames file, once the env has mapped it.
     frames: Option<FrameFile>,
+    /// It failed (and was ended): never used again.
+    broken: bool,
 }
 
 impl Session {
@@ -84,10 +88,16 @@ impl Session {
                 return;
             }
         });
-        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None })
+        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None, broken: false })
+    }
+
+    /// Whether it can serve another episode: it never failed and it is still running.
+    fn healthy(&mut self) -> bool {
+        !self.broken && self.stdin.is_some() && self.child.try_wait().is_ok_and(|s| s.is_none())
     }
 
     fn fail(&mut self, what: String) -> String {
+        self.broken = true;
         let _ = self.child.kill();
         let status = self.child.wait().ok().map(|s| format!(" (it exited: {s})")).unwrap_or_default();
         let cmd = self.spec.display();
@@ -335,9 +345,15 @@ struct Latest {
     metrics: BTreeMap<String, f64>,
 }
 
+/// Env processes that finished an episode, waiting for the next one (each serves one
+/// episode at a time; `reset` starts the next).
+type Idle = Arc<std::sync::Mutex<Vec<(Session, Hello)>>>;
+
 /// One episode in an env child.
 pub struct ExecEnv {
-    session: Session,
+    /// Taken back into the pool it came from when the episode is done with.
+    session: Option<Session>,
+    pool: Option<Idle>,
     hello: Hello,
     episode: String,
     last: Option<Latest>,
@@ -346,17 +362,41 @@ pub struct ExecEnv {
 }
 
 impl ExecEnv {
+    /// An episode in a new env process, ended with the episode.
     pub fn open(spec: &ExecSpec, episode: &str) -> Result<ExecEnv, String> {
         let mut session = Session::start(spec)?;
         let hello = session.hello(true)?;
-        Ok(ExecEnv { session, hello, episode: episode.to_string(), last: None, at: (0, Pose2::default()) })
+        Ok(ExecEnv { session: Some(session), pool: None, hello, episode: episode.to_string(), last: None, at: (0, Pose2::default()) })
+    }
+
+    /// An episode in an idle env process of `pool`, or a new one; the process goes back to
+    /// the pool after the episode unless it failed.
+    fn open_pooled(spec: &ExecSpec, episode: &str, pool: &Idle) -> Result<ExecEnv, String> {
+        let idle = pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        let (session, hello) = match idle {
+            Some(s) => s,
+            None => {
+                let mut session = Session::start(spec)?;
+                let hello = session.hello(true)?;
+                (session, hello)
+            }
+        };
+        Ok(ExecEnv {
+            session: Some(session),
+            pool: Some(pool.clone()),
+            hello,
+            episode: episode.to_string(),
+            last: None,
+            at: (0, Pose2::default()),
+        })
     }
     pub fn hello(&self) -> &Hello {
         &self.hello
     }
 
     fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
-        let (obs, meta) = self.session.ask_observation(&req).map_err(EnvError::Failed)?;
+        let session = self.session.as_mut().ok_or_else(|| EnvError::Failed("the env process is gone".into()))?;
+        let (obs, meta) = session.ask_observation(&req).map_err(EnvError::Failed)?;
         self.last = Some(meta);
         self.at = (obs.step, obs.odometry);
         Ok(obs)
@@ -398,6 +438,16 @@ pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
     })
 }
 
+impl Drop for ExecEnv {
+    fn drop(&mut self) {
+        if let (Some(mut s), Some(pool)) = (self.session.take(), self.pool.as_ref()) {
+            if s.healthy() {
+                pool.lock().unwrap_or_else(|e| e.into_inner()).push((s, self.hello.clone()));
+            }
+        }
+    }
+}
+
 impl Env for ExecEnv {
     fn camera(&self) -> CameraSpec {
         self.hello.camera
@@ -430,12 +480,21 @@ impl Env for ExecEnv {
     }
 }
 
-/// The env command as an episode set's [`World`].
+/// The env command as an episode set's [`World`]. An env process serves one episode after
+/// another (`reset` starts the next): at most one per worker thread is started, and one
+/// that failed is never used again.
 pub struct ExecWorld {
-    pub spec: ExecSpec,
+    spec: ExecSpec,
     /// `--on-env-error skip`: an episode the env fails in is a failed result, and the run
     /// goes on.
-    pub keep_going: bool,
+    keep_going: bool,
+    idle: Idle,
+}
+
+impl ExecWorld {
+    pub fn new(spec: ExecSpec, keep_going: bool) -> Self {
+        ExecWorld { spec, keep_going, idle: Default::default() }
+    }
 }
 
 impl World for ExecWorld {
@@ -444,13 +503,14 @@ impl World for ExecWorld {
         self.keep_going
     }
     fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(ExecEnv, Option<Arc<Scene>>), RunError> {
-        let env = ExecEnv::open(&self.spec, &spec.id).map_err(|m| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(m) })?;
+        let env = ExecEnv::open_pooled(&self.spec, &spec.id, &self.idle)
+            .map_err(|m| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(m) })?;
         if env.hello.camera != cfg.camera {
             return Err(RunError::Env {
                 id: spec.id.clone(),
                 source: EnvError::Failed(format!(
                     "env `{}` serves a {}×{} camera (HFOV {}°), the run is configured for {}×{} (HFOV {}°)",
-                    env.session.name,
+                    env.session.as_ref().map_or("", |s| s.name.as_str()),
                     env.hello.camera.width,
                     env.hello.camera.height,
                     env.hello.camera.hfov_deg,
