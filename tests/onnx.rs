@@ -211,3 +211,60 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
     assert_eq!(rep["summary"], run["summary"]);
     assert!(rep["episodes"].as_array().unwrap().iter().all(|e| e["reproduced"] == true));
 }
+
+#[test]
+fn models_load_once_per_worker_thread_and_their_options_are_honoured() {
+    if !runtime_available() {
+        return;
+    }
+    let d = common::tmp("onnx", "once");
+    let m = |n: &str| model(n).display().to_string();
+    let run = |threads: &str, extra: &[&str], out: &str| {
+        common::bin()
+            .env("RUST_LOG", "histnav::oracle::onnx=debug")
+            .args([
+                "run",
+                "--episodes",
+                "builtin:3@3",
+                "--resolution",
+                "64x48",
+                "--map-size",
+                "300",
+                "--max-steps",
+                "30",
+                "--threads",
+                threads,
+            ])
+            .args(["--detector", &format!("onnx:{}", m("yolo_test.onnx"))])
+            .args(["--segmenter", &format!("onnx:{},{}", m("sam_encoder_test.onnx"), m("sam_decoder_test.onnx"))])
+            .args(["--pointnav", &format!("onnx:{}", m("pointnav_test.onnx"))])
+            .args(extra)
+            .args(["--out", d.join(out).to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    // One worker thread: each of the four model files loaded once (the check before the
+    // first episode), not once per episode.
+    let o = run("1", &[], "one.json");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.matches("loaded an ONNX model").count(), 4, "{err}");
+    // Two worker threads: at most two of each, and the same results.
+    let o = run("2", &[], "two.json");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!((4..=8).contains(&err.matches("loaded an ONNX model").count()), "{err}");
+    let summary = |f: &str| serde_json::from_slice::<serde_json::Value>(&std::fs::read(d.join(f)).unwrap()).unwrap()["episodes"].clone();
+    assert_eq!(summary("one.json"), summary("two.json"));
+    // Intra-op threads are the sessions' option.
+    let o = run("1", &["--onnx-threads", "2"], "intra.json");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("threads=2"), "{err}");
+    // CUDA on a CPU-only ONNX Runtime is a usage error naming what is missing.
+    let o = run("1", &["--onnx-provider", "cuda"], "cuda.json");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("CUDA execution provider is not available") && err.contains("onnxruntime-gpu"), "{err}");
+    let o = run("1", &["--onnx-threads", "0"], "zero.json");
+    assert_eq!(o.status.code(), Some(2));
+}

@@ -89,6 +89,14 @@ pub struct RunArgs {
     /// rnn_hidden_out; see docs/live.md).
     #[arg(long, default_value = "geometric")]
     pub pointnav: String,
+    /// Intra-op threads of each ONNX model session, 1–64 (1: episodes in parallel do not
+    /// oversubscribe the cores).
+    #[arg(long, default_value_t = histnav::oracle::onnx::OnnxOptions::default().intra_threads)]
+    pub onnx_threads: usize,
+    /// Where the ONNX models run: cpu, or cuda (needs ONNX Runtime with CUDA: the
+    /// onnxruntime-gpu wheel's library in ORT_DYLIB_PATH; see docs/live.md).
+    #[arg(long, value_enum, default_value_t = OnnxProviderArg::Cpu)]
+    pub onnx_provider: OnnxProviderArg,
     /// Override the prompt templates with DIR/action_scores.txt and DIR/verify.txt.
     #[arg(long)]
     pub prompts: Option<PathBuf>,
@@ -249,6 +257,13 @@ pub fn onnx_models(flag: &str, value: &str, default: &str, n: usize) -> Result<O
     }
     histnav::oracle::onnx::environment().map_err(CliError::usage)?;
     Ok(Some(paths))
+}
+
+/// `--onnx-provider`.
+#[derive(Copy, Clone, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnnxProviderArg {
+    Cpu,
+    Cuda,
 }
 
 /// `--env-frames`.
@@ -489,21 +504,31 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if !(0.0..=1.0).contains(&a.odometry_noise) {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] metres")));
     }
+    if !(1..=64).contains(&a.onnx_threads) {
+        return Err(CliError::usage(anyhow::anyhow!("--onnx-threads must be 1–64")));
+    }
+    histnav::oracle::onnx::set_options(histnav::oracle::onnx::OnnxOptions {
+        intra_threads: a.onnx_threads,
+        provider: match a.onnx_provider {
+            OnnxProviderArg::Cpu => histnav::oracle::onnx::Provider::Cpu,
+            OnnxProviderArg::Cuda => histnav::oracle::onnx::Provider::Cuda,
+        },
+    });
     let detector_model = onnx_models("--detector", &a.detector, "sim", 1)?.map(|mut p| p.remove(0));
     let segmenter_model = onnx_models("--segmenter", &a.segmenter, "sim", 2)?.map(|p| [p[0].clone(), p[1].clone()]);
     let pointnav_model = onnx_models("--pointnav", &a.pointnav, "geometric", 1)?.map(|mut p| p.remove(0));
-    // Load each model once now, so a file that is not the model it should be is a usage
-    // error before any episode starts.
-    use histnav::oracle::onnx::{OnnxDetector, OnnxPointNav, OnnxSegmenter};
+    // Load each model now, so a file that is not the model it should be is a usage error
+    // before any episode starts; the loaded model waits in its pool for the first episode.
+    use histnav::oracle::onnx::pool;
     if let Some(p) = &detector_model {
-        OnnxDetector::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--detector: {e}")))?;
+        pool::detector(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--detector: {e}")))?;
     }
     if let Some([enc, dec]) = &segmenter_model {
-        OnnxSegmenter::load(std::path::Path::new(enc), std::path::Path::new(dec))
+        pool::segmenter(std::path::Path::new(enc), std::path::Path::new(dec))
             .map_err(|e| CliError::usage(anyhow::anyhow!("--segmenter: {e}")))?;
     }
     if let Some(p) = &pointnav_model {
-        OnnxPointNav::load(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--pointnav: {e}")))?;
+        pool::pointnav(std::path::Path::new(p)).map_err(|e| CliError::usage(anyhow::anyhow!("--pointnav: {e}")))?;
     }
     // Preflight: a live VLM answers before any episode starts.
     if let Some(h) = &http {

@@ -49,15 +49,15 @@ impl OracleSet {
         };
         let detector: Box<dyn Detector> = match &cfg.detector_model {
             None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed(OracleKind::Detector.as_str()), ..cfg.detector } }),
-            Some(path) => Box::new(crate::oracle::onnx::OnnxDetector::load(Path::new(path)).map_err(fail)?),
+            Some(path) => Box::new(crate::oracle::onnx::pool::detector(Path::new(path)).map_err(fail)?),
         };
         let segmenter: Box<dyn Segmenter> = match &cfg.segmenter_model {
             None => Box::new(SimulatedSegmenter { boundary_flip: cfg.segmenter_boundary_flip, seed: seed(OracleKind::Segmenter.as_str()) }),
-            Some([enc, dec]) => Box::new(crate::oracle::onnx::OnnxSegmenter::load(Path::new(enc), Path::new(dec)).map_err(fail)?),
+            Some([enc, dec]) => Box::new(crate::oracle::onnx::pool::segmenter(Path::new(enc), Path::new(dec)).map_err(fail)?),
         };
         let pointnav: Option<Box<dyn PointNavPolicy>> = match &cfg.pointnav_model {
             None => None,
-            Some(path) => Some(Box::new(crate::oracle::onnx::OnnxPointNav::load(Path::new(path)).map_err(fail)?)),
+            Some(path) => Some(Box::new(crate::oracle::onnx::pool::pointnav(Path::new(path)).map_err(fail)?)),
         };
         Ok(OracleSet { vlm, detector, segmenter, pointnav })
     }
