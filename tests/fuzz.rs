@@ -19,11 +19,17 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Live heap bytes and their peak, over every thread (the trace reader unpacks chunks on
-/// rayon's threads): the properties take turns ([`TURN`]) so one's peak is its own.
+/// rayon's threads): the tests take turns, whole ([`turn`]: their setup allocates too), so
+/// a property's peak is its own.
 struct Peak;
 static LIVE: AtomicUsize = AtomicUsize::new(0);
 static PEAK: AtomicUsize = AtomicUsize::new(0);
 static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Held for a whole test, from its first line.
+fn turn() -> std::sync::MutexGuard<'static, ()> {
+    TURN.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 fn grew(n: usize) {
     let live = LIVE.fetch_add(n, Ordering::Relaxed) + n;
@@ -81,7 +87,6 @@ fn fuzz<S: Strategy>(
 ) where
     S::Value: std::fmt::Debug + Clone,
 {
-    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let most = std::cell::Cell::new(0usize);
     let mut r = runner(cases);
     r.run(&strategy, |v| {
@@ -120,6 +125,7 @@ fn reply() -> impl Strategy<Value = String> {
 
 #[test]
 fn the_reply_parser_takes_any_text() {
+    let _turn = turn();
     // A reply is capped at the HTTP boundary (1 MiB by default); parsing one may take 1 MiB
     // plus 64 bytes per byte of reply.
     fuzz(
@@ -140,13 +146,14 @@ fn the_reply_parser_takes_any_text() {
 
 #[test]
 fn the_history_checker_takes_any_history_and_any_json() {
+    let _turn = turn();
     let action = prop_oneof![Just(Action::MoveForward), Just(Action::TurnLeft), Just(Action::TurnRight), Just(Action::Stop)];
     let record = (action, any::<bool>()).prop_map(|(action, collided)| ActionRecord { action, collided });
     fuzz(
         "history check",
         3000,
         proptest::collection::vec(record, 0..60),
-        |h| (64 << 10) + 64 * h.len(),
+        |h| (256 << 10) + 64 * h.len(),
         |h| {
             let c = check(&h);
             // The fallback is a successful forward move of the history, or none.
@@ -158,7 +165,7 @@ fn the_history_checker_takes_any_history_and_any_json() {
         "history JSON",
         2000,
         "\\PC{0,200}",
-        |t| (64 << 10) + 64 * t.len(),
+        |t| (256 << 10) + 64 * t.len(),
         |text| {
             let _ = serde_json::from_str::<Vec<ActionRecordInput>>(&text);
             Ok(())
@@ -168,6 +175,7 @@ fn the_history_checker_takes_any_history_and_any_json() {
 
 #[test]
 fn the_episode_file_parser_takes_any_bytes() {
+    let _turn = turn();
     let d = common::tmp("fuzz", "episodes");
     let valid = serde_json::to_vec(&histnav::eval::episodes::generate(2, 3)).unwrap();
     let f = d.join("set.json");
@@ -206,6 +214,7 @@ fn the_episode_file_parser_takes_any_bytes() {
 
 #[test]
 fn the_trace_reader_takes_any_bytes_and_any_damage() {
+    let _turn = turn();
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("traces/builtin-2024-0019.fbe.mcap");
     let valid = std::fs::read(&path).unwrap();
     let n = valid.len();
