@@ -630,21 +630,18 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     for &policy in &a.policy {
         let cfg = options.config(policy, &prompts);
         // Every finished episode is journaled beside its results file as it finishes.
-        let journal = match results_path(policy) {
+        let journal = match journal_of(policy) {
             None => None,
-            Some(path) => {
-                let jp = histnav::run::journal::Journal::path_for(&path);
-                Some(if a.resume && jp.exists() {
-                    let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source).map_err(CliError::usage)?;
-                    eprintln!("{policy}: resuming, {} of {} episodes finished already", j.finished(), set.episodes.len());
-                    j
-                } else {
-                    if a.resume {
-                        eprintln!("{policy}: resuming, not started before: all {} episodes to run", set.episodes.len());
-                    }
-                    histnav::run::journal::Journal::create(&jp, &cfg, &set.source).map_err(CliError::usage)?
-                })
-            }
+            Some(jp) => Some(if a.resume && jp.exists() {
+                let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source).map_err(CliError::usage)?;
+                eprintln!("{policy}: resuming, {} of {} episodes finished already", j.finished(), set.episodes.len());
+                j
+            } else {
+                if a.resume {
+                    eprintln!("{policy}: resuming, not started before: all {} episodes to run", set.episodes.len());
+                }
+                histnav::run::journal::Journal::create(&jp, &cfg, &set.source).map_err(CliError::usage)?
+            }),
         };
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
         bar.set_style(

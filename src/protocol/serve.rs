@@ -28,25 +28,7 @@ pub fn observation_ref<'a>(
     frames: Option<&mut FrameFile>,
 ) -> Result<ObservationRef<'a>, String> {
     let f = &obs.frame;
-    if let Some(file) = frames {
-        let shared = file.write(f)?;
-        return Ok(ObservationRef {
-            kind: "observation".into(),
-            step: obs.step,
-            width: f.width,
-            height: f.height,
-            rgb: Default::default(),
-            depth: Default::default(),
-            pose: PoseMsg { x: obs.odometry.x, y: obs.odometry.y, yaw: obs.odometry.yaw },
-            semantic: Default::default(),
-            collided: false,
-            done,
-            measures: done.then(|| env.measures()),
-            metrics: if done { env.env_metrics() } else { Default::default() },
-            shared: Some(shared),
-        });
-    }
-    Ok(ObservationRef {
+    let mut o = ObservationRef {
         kind: "observation".into(),
         step: obs.step,
         width: f.width,
@@ -60,7 +42,12 @@ pub fn observation_ref<'a>(
         measures: done.then(|| env.measures()),
         metrics: if done { env.env_metrics() } else { Default::default() },
         shared: None,
-    })
+    };
+    if let Some(file) = frames {
+        o.shared = Some(file.write(f)?);
+        (o.rgb, o.depth, o.semantic) = Default::default();
+    }
+    Ok(o)
 }
 
 /// Serves requests from `input` until `close` or the end of the stream; replies on

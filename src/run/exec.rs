@@ -205,10 +205,10 @@ impl Session {
         let Ok((file, path)) = FrameFile::create(bytes) else {
             return Ok(());
         };
-        let answer = self.exchange(&Request::Frames { path: path.display().to_string(), bytes });
+        let req = Request::Frames { path: path.display().to_string(), bytes };
+        let answer = self.exchange(&req);
         // Both sides have it open now (or never will): its name is no longer needed.
         let _ = std::fs::remove_file(&path);
-        let req = Request::Frames { path: String::new(), bytes };
         match answer.and_then(|b| match rmp_serde::from_slice::<Reply>(&b) {
             Ok(r) => Ok(r),
             Err(e) => Err(self.fail(format!("a reply to frames that is not protocol {PROTOCOL_VERSION}: {e}"))),
@@ -353,7 +353,7 @@ type Idle = Arc<std::sync::Mutex<Vec<(Session, Hello)>>>;
 pub struct ExecEnv {
     /// Taken back into the pool it came from when the episode is done with.
     session: Option<Session>,
-    pool: Option<Idle>,
+    pool: Idle,
     hello: Hello,
     episode: String,
     last: Option<Latest>,
@@ -362,16 +362,9 @@ pub struct ExecEnv {
 }
 
 impl ExecEnv {
-    /// An episode in a new env process, ended with the episode.
-    pub fn open(spec: &ExecSpec, episode: &str) -> Result<ExecEnv, String> {
-        let mut session = Session::start(spec)?;
-        let hello = session.hello(true)?;
-        Ok(ExecEnv { session: Some(session), pool: None, hello, episode: episode.to_string(), last: None, at: (0, Pose2::default()) })
-    }
-
     /// An episode in an idle env process of `pool`, or a new one; the process goes back to
     /// the pool after the episode unless it failed.
-    fn open_pooled(spec: &ExecSpec, episode: &str, pool: &Idle) -> Result<ExecEnv, String> {
+    fn open(spec: &ExecSpec, episode: &str, pool: &Idle) -> Result<ExecEnv, String> {
         let idle = pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let (session, hello) = match idle {
             Some(s) => s,
@@ -383,7 +376,7 @@ impl ExecEnv {
         };
         Ok(ExecEnv {
             session: Some(session),
-            pool: Some(pool.clone()),
+            pool: pool.clone(),
             hello,
             episode: episode.to_string(),
             last: None,
@@ -440,9 +433,9 @@ pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
 
 impl Drop for ExecEnv {
     fn drop(&mut self) {
-        if let (Some(mut s), Some(pool)) = (self.session.take(), self.pool.as_ref()) {
+        if let Some(mut s) = self.session.take() {
             if s.healthy() {
-                pool.lock().unwrap_or_else(|e| e.into_inner()).push((s, self.hello.clone()));
+                self.pool.lock().unwrap_or_else(|e| e.into_inner()).push((s, self.hello.clone()));
             }
         }
     }
@@ -503,7 +496,7 @@ impl World for ExecWorld {
         self.keep_going
     }
     fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(ExecEnv, Option<Arc<Scene>>), RunError> {
-        let env = ExecEnv::open_pooled(&self.spec, &spec.id, &self.idle)
+        let env = ExecEnv::open(&self.spec, &spec.id, &self.idle)
             .map_err(|m| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(m) })?;
         if env.hello.camera != cfg.camera {
             return Err(RunError::Env {

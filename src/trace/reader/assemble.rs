@@ -220,13 +220,15 @@ impl<M: RunMeta> Read<M> {
         *self.channel_counts.entry(topic.clone()).or_insert(0) += 1;
         let sequence = m.sequence;
         // Sequence numbers run 1, 2, … per topic in file order: the first one skipped marks
-        // messages lost in a damaged chunk.
-        let (n, broken) = self.unbroken.entry(topic.clone()).or_insert((0, false));
-        if !*broken {
-            if sequence as usize == *n + 1 {
-                *n += 1;
-            } else {
-                *broken = true;
+        // messages lost in a damaged chunk (only a salvage read reads past one).
+        if self.options.salvage {
+            let (n, broken) = self.unbroken.entry(topic.clone()).or_insert((0, false));
+            if !*broken {
+                if sequence as usize == *n + 1 {
+                    *n += 1;
+                } else {
+                    *broken = true;
+                }
             }
         }
         let what = |what: &'static str, e: &dyn std::fmt::Display| ReadError::Corrupt {
