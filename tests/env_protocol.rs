@@ -20,7 +20,7 @@ fn read(p: &std::path::Path) -> serde_json::Value {
 #[test]
 fn the_builtin_world_over_the_protocol_gives_the_in_process_results() {
     let d = tmp("envp", "same");
-    let (a, b) = (d.join("inproc.json"), d.join("exec.json"));
+    let a = d.join("inproc.json");
     let set = "builtin:3@2024";
     let base = ["run", "--episodes", set, "--policy", "full,fbe", "--resolution", "160x120", "--threads", "2", "--out"];
     let o = run(&[&base[..], &[a.to_str().unwrap()]].concat());

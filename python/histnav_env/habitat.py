@@ -156,6 +156,9 @@ class HabitatEnv(Env):  # pragma: no cover - not run here (needs habitat-sim and
             m = self.env.get_metrics()
             metrics = habitat_metrics(m)
             euclid = self.euclid()
+            # No `target_first_seen`: this glue configures no semantic sensor, so it cannot
+            # say whether target pixels were in a frame; histnav then reports the cause of
+            # a timeout as plain `timeout` (docs/metrics.md).
             measures = {"success": paper_success(self.stopped, euclid), "called_stop": self.stopped, "steps": step,
                         "path_length": float(self.path), "geodesic_start": float(self.geodesic_start),
                         "distance_to_goal": float(m.get("distance_to_goal", float("nan"))), "euclidean_to_goal": float(euclid)}

@@ -194,6 +194,7 @@ class ReferenceEnv(Env):
         self.start = (x, y, yaw)
         self.pose = [x, y, yaw]
         self.steps, self.path, self.stopped = 0, 0.0, False
+        self.first_seen = None
         self.geodesic_start = max(self._goal_distance(self.world, target, x, y) - SUCCESS_M, 0)
         self.ep = eid
         return self._observe(False, False)
@@ -223,6 +224,12 @@ class ReferenceEnv(Env):
     def _observe(self, collided, done):
         x, y, yaw = self.pose
         rgb, depth, sem = self.world.render(x, y, yaw, self.w, self.h)
+        if self.first_seen is None:
+            # Ground truth for histnav's failure causes: target pixels in the frame, at
+            # least one in a thousand (docs/metrics.md).
+            shown = int(np.count_nonzero((sem >> 16) == ((OBJECT << 8) | CLASSES[self.target])))
+            if shown > 0 and shown >= 0.001 * sem.size:
+                self.first_seen = self.steps
         sx, sy, syaw = self.start
         c, s = math.cos(-syaw), math.sin(-syaw)
         rel = pose(c * (x - sx) - s * (y - sy), s * (x - sx) + c * (y - sy), wrap(yaw - syaw))
@@ -232,7 +239,8 @@ class ReferenceEnv(Env):
             success = self.stopped and dist <= SUCCESS_M
             dtg = max(dist - SUCCESS_M, 0.0)
             measures = {"success": bool(success), "called_stop": bool(self.stopped), "steps": self.steps, "path_length": self.path,
-                        "geodesic_start": self.geodesic_start, "distance_to_goal": dtg, "euclidean_to_goal": dist}
+                        "geodesic_start": self.geodesic_start, "distance_to_goal": dtg, "euclidean_to_goal": dist,
+                        "target_first_seen": self.first_seen}
             spl = (self.geodesic_start / max(self.path, self.geodesic_start, 1e-9)) if success else 0.0
             metrics = {"success": float(success), "spl": spl, "distance_to_goal": dtg}
         return observation(self.steps, rgb, depth, rel, semantic=sem, collided=collided, done=done, measures=measures, metrics=metrics)

@@ -56,3 +56,20 @@ def test_moves_turns_collisions_and_the_relative_pose():
     assert abs(o["pose"]["yaw"] + math.pi / 2) < 1e-9
     o = env.step("stop")
     assert o["done"] and o["measures"]["steps"] == 13 and o["measures"]["called_stop"]
+
+
+def test_the_measures_say_when_the_target_was_first_in_view():
+    env = ReferenceEnv(64, 48)
+    _, _, sem = arrays(env.reset("ref-kitchen-chair"))
+    first = 0 if np.count_nonzero((sem >> 16) == ((1 << 8) | CLASSES["chair"])) >= max(1, 0.001 * sem.size) else None
+    for k in range(12):
+        _, _, sem = arrays(env.step("turn_left"))
+        shown = np.count_nonzero((sem >> 16) == ((1 << 8) | CLASSES["chair"]))
+        if first is None and shown >= max(1, 0.001 * sem.size):
+            first = k + 1
+    o = env.step("stop")
+    assert first is not None and o["measures"]["target_first_seen"] == first
+    # Never in view: reported as None (not left out: the env can tell).
+    env.reset("ref-kitchen-chair")
+    o = env.step("stop")
+    assert "target_first_seen" in o["measures"]

@@ -4,7 +4,7 @@ use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::eval::results::RunResults;
 use histnav::eval::shard::{merge, ShardResults};
-use histnav::eval::table::comparison_table;
+use histnav::eval::table::{comparison_table, failure_table};
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -23,13 +23,17 @@ pub enum EvalCmd {
         out: PathBuf,
     },
     /// Policies side by side: SR, SPL (with 95 % bootstrap intervals), SoftSPL, DTG, per
-    /// category; Markdown, or CSV with --csv.
+    /// category, then the failure causes (count and share per policy, docs/metrics.md);
+    /// Markdown, or CSV with --csv (the metrics only; the causes with --causes).
     Table {
         /// Results files of `histnav run` (one per policy), compared on their episodes.
         files: Vec<PathBuf>,
         /// CSV instead of Markdown.
         #[arg(long)]
         csv: bool,
+        /// Only the failure-cause table.
+        #[arg(long)]
+        causes: bool,
     },
     /// PNG charts: SR/SPL per run with error bars (`metrics.png`) and success rate vs
     /// geodesic start distance (`distance.png`), written into --out DIR.
@@ -43,7 +47,7 @@ pub enum EvalCmd {
 }
 
 /// Results files of `histnav run` (a shard file's results are read too).
-fn load_runs(files: &[PathBuf]) -> Result<Vec<(String, RunResults)>, CliError> {
+pub(super) fn load_runs(files: &[PathBuf]) -> Result<Vec<(String, RunResults)>, CliError> {
     if files.is_empty() {
         return Err(CliError::usage(anyhow::anyhow!("give one or more results files")));
     }
@@ -78,10 +82,16 @@ pub fn run(cmd: EvalCmd) -> CliResult {
             eprintln!("merged {} shards ({} episodes) into {}", shards.len(), merged.episodes.len(), out.display());
             Ok(())
         }
-        EvalCmd::Table { files, csv } => {
+        EvalCmd::Table { files, csv, causes } => {
             let runs = load_runs(&files)?;
             let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
-            print!("{}", comparison_table(&refs, csv));
+            if causes {
+                print!("{}", failure_table(&refs, csv));
+            } else if csv {
+                print!("{}", comparison_table(&refs, true));
+            } else {
+                print!("{}\n{}", comparison_table(&refs, false), failure_table(&refs, false));
+            }
             Ok(())
         }
         EvalCmd::Plot { files, out } => {

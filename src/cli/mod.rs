@@ -1,11 +1,13 @@
 //! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
 
 mod eval;
+mod export;
 mod history;
 mod inspect;
 mod parse;
 mod render_scene;
 mod replay;
+mod report;
 mod run;
 mod sim_server;
 
@@ -57,6 +59,13 @@ pub enum Command {
     /// Evaluation tools: merge shards, compare runs.
     #[command(subcommand)]
     Eval(eval::EvalCmd),
+    /// Export traces for other tools.
+    #[command(subcommand)]
+    Export(export::ExportCmd),
+    /// One self-contained HTML page of results files: the summary with 95 % intervals,
+    /// the failure causes, the charts, and a row per episode linking its picture and
+    /// animation (drawn from --traces, or copied from --pictures).
+    Report(report::ReportArgs),
     /// Serve the builtin simulated world over the environment protocol on stdin/stdout
     /// (docs/env-protocol.md), for `run --sim exec:"histnav sim-server"`.
     SimServer(sim_server::SimServerArgs),
@@ -116,6 +125,8 @@ pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
         Command::Inspect(a) => inspect::run(a),
         Command::Diff(a) => inspect::run_diff(a),
         Command::Eval(c) => eval::run(c),
+        Command::Report(a) => report::run(a),
+        Command::Export(c) => export::run(c),
     }
 }
 

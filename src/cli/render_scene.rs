@@ -22,7 +22,7 @@ pub fn run(a: RenderSceneArgs) -> CliResult {
         return Err(CliError::usage(anyhow::anyhow!("--scale must be between 5 and 400 pixels per metre")));
     }
     let house = histnav::sim::House::generate(a.seed);
-    let (canvas, _) = histnav::viz::draw_house(&house, a.scale);
+    let canvas = histnav::viz::house_picture(&house, a.scale);
     canvas.save_png(&a.out).map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", a.out.display())))?;
     eprintln!("wrote {} ({} rooms, {} objects; builtin simulated house)", a.out.display(), house.rooms.len(), house.objects.len());
     Ok(())

@@ -59,6 +59,18 @@ pub struct ReplayArgs {
     /// Fill mode: where the VLM answers the requests the trace lacks.
     #[command(flatten)]
     pub server: super::run::VlmServerArgs,
+    /// Draw each replayed episode into DIR (`<id>.<policy>.png`: the agent's maps over the
+    /// house, path, start and stop, legend, value-map colour scale, outcome and failure
+    /// cause), from the trace alone: nothing is re-run, so live recordings draw too.
+    #[arg(long, value_name = "DIR")]
+    pub render: Option<PathBuf>,
+    /// With --render: also an animated GIF per episode (`<id>.<policy>.gif`: the RGB frame
+    /// with the pursued detection beside the top-down map of that step).
+    #[arg(long, requires = "render")]
+    pub animate: bool,
+    /// With --animate: every N-th step is a frame (the last step always is), 1–500.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=500), requires = "animate")]
+    pub animate_stride: u32,
     /// Worker threads, 1–1024 (episodes replay in parallel; output does not depend on this).
     #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
     pub threads: usize,
@@ -66,7 +78,7 @@ pub struct ReplayArgs {
 
 /// Replay's verdict on one file, or why the file could not be replayed.
 enum Done {
-    Reviewed(Box<Review>),
+    Reviewed(Box<Review>, Option<Result<histnav::viz::replayed::Rendered, String>>),
     Filled { outcome: ReplayOutcome, misses: u32 },
 }
 
@@ -95,6 +107,14 @@ pub fn run(a: ReplayArgs) -> CliResult {
             None => VlmSpec::Simulated(Default::default()),
         }),
     };
+    if let Some(dir) = &a.render {
+        if a.mode == Mode::Fill {
+            return Err(CliError::usage(anyhow::anyhow!("--render draws replayed episodes: it is not for --mode fill")));
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --render directory {}: {e}", dir.display())))?;
+    }
+    let render_opts = histnav::viz::replayed::RenderOptions { animate: a.animate, stride: a.animate_stride, ..Default::default() };
     let prompts_dir = a.prompts.as_ref().map(|d| d.display().to_string());
     let out = a.out.as_deref();
     let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
@@ -109,14 +129,31 @@ pub fn run(a: ReplayArgs) -> CliResult {
                 let (outcome, misses) = fill(&t, &how.basis(&t), vlm_override.as_ref(), prompts_dir.clone(), out, f)?;
                 Ok(Done::Filled { outcome, misses })
             }
-            _ => review_trace(&t, &how, a.continue_live).map(|r| Done::Reviewed(Box::new(r))).map_err(|e| e.to_string()),
+            _ => {
+                let review = review_trace(&t, &how, a.continue_live).map_err(|e| e.to_string())?;
+                let rendered = a.render.as_deref().map(|dir| histnav::viz::replayed::render_trace(&t, dir, &render_opts));
+                Ok(Done::Reviewed(Box::new(review), rendered))
+            }
         }
     });
     let mut unreadable = false;
-    let (mut reviews, mut filled) = (Vec::new(), Vec::new());
+    let (mut reviews, mut filled, mut unrendered) = (Vec::new(), Vec::new(), 0usize);
     for (i, d) in done.into_iter().enumerate() {
         match d.unwrap_or_else(|| Err(format!("{}: not replayed (a worker failed)", files[i].display()))) {
-            Ok(Done::Reviewed(r)) => reviews.push(*r),
+            Ok(Done::Reviewed(r, rendered)) => {
+                match rendered {
+                    Some(Ok(p)) => match &p.animation {
+                        Some(g) => eprintln!("wrote {} and {} ({} frames)", p.picture.display(), g.display(), p.frames),
+                        None => eprintln!("wrote {}", p.picture.display()),
+                    },
+                    Some(Err(e)) => {
+                        eprintln!("error: not drawn: {e}");
+                        unrendered += 1;
+                    }
+                    None => {}
+                }
+                reviews.push(*r)
+            }
             Ok(Done::Filled { outcome, misses }) => filled.push((outcome, misses)),
             Err(e) => {
                 eprintln!("error: {e}");
@@ -127,7 +164,11 @@ pub fn run(a: ReplayArgs) -> CliResult {
     if a.mode == Mode::Fill {
         return report_fill(&filled, a.json, out.unwrap_or(Path::new(".")), unreadable);
     }
-    report_review(&reviews, a.json, unreadable)
+    report_review(&reviews, a.json, unreadable)?;
+    if unrendered > 0 {
+        return Err(CliError { code: 1, error: anyhow::anyhow!("{unrendered} episodes could not be drawn (see above)") });
+    }
+    Ok(())
 }
 
 /// The review: the results table with today's outcomes, a line per episode, the reports.

@@ -129,6 +129,7 @@ mod tests {
             geodesic_start: shortest,
             distance_to_goal: dtg,
             euclidean_to_goal: dtg,
+            target_first_seen: None,
         })
     }
 

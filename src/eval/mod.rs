@@ -2,6 +2,7 @@
 
 pub mod config;
 pub mod episodes;
+pub mod failure;
 pub mod metrics;
 pub mod results;
 pub mod shard;

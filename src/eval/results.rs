@@ -43,6 +43,20 @@ pub struct EpisodeResult {
     /// failure.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub env_error: Option<String>,
+    /// Steps at which the action history oscillated (core::history's rules).
+    #[serde(default)]
+    pub oscillating_steps: u32,
+    /// Whether target pixels were ever in a frame (the env's ground truth); absent when
+    /// the env does not report it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saw_target: Option<bool>,
+    /// Why the episode failed (docs/metrics.md, "Failure causes"); absent for a success.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure_cause: Option<crate::eval::failure::FailureCause>,
+    /// For a failed stop, what the world showed in the box the agent last approached:
+    /// "chair #3" (the env's semantics of that frame), or why it cannot say.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub taken_for: Option<String>,
     pub final_hash: String,
 }
 
@@ -78,8 +92,17 @@ impl EpisodeResult {
             vlm_errors: 0,
             env_metrics: Default::default(),
             env_error: Some(cause),
+            oscillating_steps: 0,
+            saw_target: None,
+            failure_cause: Some(crate::eval::failure::FailureCause::EnvError),
+            taken_for: None,
             final_hash: String::new(),
         }
+    }
+    /// The result with its failure cause named by the rules of docs/metrics.md.
+    pub fn with_failure_cause(mut self) -> EpisodeResult {
+        self.failure_cause = crate::eval::failure::classify(&crate::eval::failure::Evidence::of(&self));
+        self
     }
 }
 

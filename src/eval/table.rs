@@ -1,5 +1,6 @@
 //! Plain-text result tables: one run, or several policies side by side.
 
+use crate::eval::failure::{breakdown, Breakdown, FailureCause};
 use crate::eval::results::RunResults;
 use std::fmt::Write;
 
@@ -44,6 +45,71 @@ pub fn results_table(runs: &[&RunResults]) -> String {
             }
         }
         let _ = writeln!(out);
+    }
+    let named: Vec<(String, &RunResults)> = runs.iter().map(|r| (String::new(), *r)).collect();
+    let _ = writeln!(out);
+    out.push_str(&causes_columns(&named));
+    out
+}
+
+/// Failure causes, one row per cause, one column per run: "count (share of episodes)".
+fn causes_columns(runs: &[(String, &RunResults)]) -> String {
+    let mut out = String::new();
+    let b: Vec<Breakdown> = runs.iter().map(|(_, r)| breakdown(&r.episodes)).collect();
+    let _ = write!(out, "{:<28}", "failure cause");
+    for (_, r) in runs {
+        let _ = write!(out, " {:>13}", short(r.config.agent.policy.as_str()));
+    }
+    let _ = writeln!(out);
+    let cell = |n: usize, of: usize| if of == 0 { "-".to_string() } else { format!("{n} ({:.0}%)", 100.0 * n as f64 / of as f64) };
+    for c in FailureCause::ALL {
+        if b.iter().all(|x| !x.causes.iter().any(|(k, _)| *k == c)) {
+            continue;
+        }
+        let _ = write!(out, "{:<28}", c.as_str());
+        for x in &b {
+            let n = x.causes.iter().find(|(k, _)| *k == c).map_or(0, |(_, n)| *n);
+            let _ = write!(out, " {:>13}", cell(n, x.episodes));
+        }
+        let _ = writeln!(out);
+    }
+    for (label, f) in
+        [("all failures", (|x: &Breakdown| x.failures) as fn(&Breakdown) -> usize), ("  never saw the target", |x| x.never_saw_target)]
+    {
+        let _ = write!(out, "{label:<28}");
+        for x in &b {
+            let _ = write!(out, " {:>13}", cell(f(x), x.episodes));
+        }
+        let _ = writeln!(out);
+    }
+    out
+}
+
+/// Failure causes per run and policy (docs/metrics.md): count and share of the run's
+/// episodes for each cause, all failures, and the failures that never saw the target;
+/// Markdown, or CSV.
+pub fn failure_table(runs: &[(String, &RunResults)], csv: bool) -> String {
+    let mut out = String::new();
+    if csv {
+        let _ = writeln!(out, "run,policy,cause,count,episodes,share");
+    } else {
+        let _ = writeln!(out, "| run | policy | failure cause | n | share of episodes |");
+        let _ = writeln!(out, "|---|---|---|---|---|");
+    }
+    for (name, r) in runs {
+        let b = breakdown(&r.episodes);
+        let p = r.config.agent.label();
+        let mut rows: Vec<(String, usize)> = b.causes.iter().map(|(c, n)| (c.as_str().to_string(), *n)).collect();
+        rows.push(("all_failures".into(), b.failures));
+        rows.push(("never_saw_target".into(), b.never_saw_target));
+        for (cause, n) in rows {
+            let share = if b.episodes == 0 { f64::NAN } else { n as f64 / b.episodes as f64 };
+            if csv {
+                let _ = writeln!(out, "{name},{p},{cause},{n},{},{share:.4}", b.episodes);
+            } else {
+                let _ = writeln!(out, "| {name} | {p} | {} | {n} | {:.1} % |", cause.replace('_', " "), 100.0 * share);
+            }
+        }
     }
     out
 }

@@ -166,6 +166,26 @@ pub struct EpisodeMeasures {
     pub distance_to_goal: f64,
     /// Euclidean distance to the nearest target instance's footprint.
     pub euclidean_to_goal: f64,
+    /// When target pixels were first in a frame, by the environment's ground truth
+    /// ([`TARGET_SEEN_MIN_SHARE`] of a frame's pixels show an instance of the target):
+    /// `Some(Some(step))`, `Some(None)` never, `None` when the environment does not report
+    /// it (docs/metrics.md, "Failure causes"). The agent never reads it.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "reported")]
+    pub target_first_seen: Option<Option<u32>>,
+}
+
+/// The share of a frame's pixels that must show the target for "the target was seen"
+/// (one in a thousand: 19 pixels at 160×120, 307 at 640×480).
+pub const TARGET_SEEN_MIN_SHARE: f64 = 0.001;
+
+/// Whether `target_pixels` of a frame of `pixels` count as the target seen.
+pub fn target_seen(target_pixels: usize, pixels: usize) -> bool {
+    target_pixels > 0 && target_pixels as f64 >= TARGET_SEEN_MIN_SHARE * pixels as f64
+}
+
+/// A present field is reported, even when it says `null` (never seen).
+fn reported<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Option<u32>>, D::Error> {
+    Option::<u32>::deserialize(d).map(Some)
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -5,6 +5,7 @@ use crate::core::agent::{Agent, AgentError, StepRecord};
 use crate::core::prompt::Prompts;
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::EpisodeSpec;
+use crate::eval::failure::FailureCause;
 use crate::eval::metrics::EpisodeMetrics;
 use crate::eval::results::{EpisodeResult, ParseCounts};
 use crate::math::Pose2;
@@ -59,6 +60,22 @@ pub struct Artifacts {
     /// The house, when the world has one to draw (the builtin world).
     pub scene: Option<Arc<Scene>>,
     pub start: Pose2,
+    /// The last step's record: the chosen frontier and waypoint it drew.
+    pub last: Option<StepRecord>,
+    /// Whether `true_path` is the odometry composed with the start (a picture from a
+    /// trace) rather than the environment's true poses.
+    pub path_is_odometry: bool,
+}
+
+/// What an observer of a step sees besides its record: for pictures and exports.
+pub struct StepView<'a> {
+    /// The environment's true pose before the step's action (a replay does not know it:
+    /// the origin).
+    pub true_pose: Pose2,
+    /// The agent after the step: its maps, frontiers, value map and pose estimate.
+    pub agent: &'a Agent,
+    /// The observation the step decided on.
+    pub observation: &'a crate::oracle::env::Observation,
 }
 
 /// Runs one episode through any environment and oracles; `on_step` sees every record.
@@ -70,6 +87,19 @@ pub fn drive(
     oracles: Oracles<'_>,
     mut on_step: impl FnMut(&StepRecord, Pose2) -> Result<(), RunError>,
 ) -> Result<(EpisodeResult, Agent), RunError> {
+    drive_observed(cfg, prompts, spec, env, oracles, |rec, view| on_step(rec, view.true_pose))
+}
+
+/// [`drive`], with every step's record shown to `on_step` together with the agent and
+/// the observation (read only: nothing an observer does reaches the episode).
+pub fn drive_observed(
+    cfg: &RunConfig,
+    prompts: &Arc<Prompts>,
+    spec: &EpisodeSpec,
+    env: &mut dyn Env,
+    oracles: Oracles<'_>,
+    mut on_step: impl FnMut(&StepRecord, &StepView<'_>) -> Result<(), RunError>,
+) -> Result<(EpisodeResult, Agent), RunError> {
     let id = spec.id.clone();
     // A request answered once in the episode is answered again from the memo, live or not.
     let memo = Memo::default();
@@ -77,7 +107,9 @@ pub fn drive(
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
-    let mut vlm_errors = 0u32;
+    let (mut vlm_errors, mut oscillating) = (0u32, 0u32);
+    // What the world showed in the box of the last detection the agent pursued.
+    let mut pursued: Option<String> = None;
     loop {
         let rec = agent.step(&obs, &mut memo_oracles.oracles()).map_err(|source| RunError::Agent { id: id.clone(), source })?;
         for x in &rec.vlm {
@@ -96,7 +128,20 @@ pub fn drive(
         fallbacks += rec.fallback.is_some() as u32;
         collisions += rec.collided as u32;
         vlm_errors += rec.vlm.iter().filter(|x| x.error.is_some()).count() as u32;
-        on_step(&rec, env.true_pose())?;
+        // The executed history up to this step, by the paper's oscillation rules (§II-C):
+        // counted for every policy, whether or not it has the fallback.
+        oscillating += crate::core::history::check(agent.history.last(crate::core::history::PROGRESS_WINDOW)).oscillating as u32;
+        if let Some(d) = &rec.detection {
+            let f = &obs.frame;
+            pursued = Some(match &f.semantic {
+                Some(sem) => match crate::sim::category::object_in_box(sem, f.width, f.height, d.bbox) {
+                    Some((class, instance)) => format!("{} #{instance}", class.as_str()),
+                    None => "no object (the box shows no object's pixels)".into(),
+                },
+                None => "unknown (the environment sends no semantics)".into(),
+            });
+        }
+        on_step(&rec, &StepView { true_pose: env.true_pose(), agent: &agent, observation: &obs })?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == Action::Stop || obs.step >= cfg.max_steps {
             break;
@@ -104,7 +149,8 @@ pub fn drive(
     }
     let [v, d, s, p] = memo.hits();
     tracing::debug!(episode = %id, vlm = v, detector = d, segmenter = s, pointnav = p, "requests answered from the episode's memo (no call)");
-    let m = EpisodeMetrics::from_measures(&env.measures());
+    let measures = env.measures();
+    let m = EpisodeMetrics::from_measures(&measures);
     let result = EpisodeResult {
         id,
         scene_seed: spec.scene_seed,
@@ -126,7 +172,19 @@ pub fn drive(
         vlm_errors,
         env_metrics: env.env_metrics(),
         env_error: None,
+        oscillating_steps: oscillating,
+        saw_target: measures.target_first_seen.map(|s| s.is_some()),
+        failure_cause: None,
+        taken_for: None,
         final_hash: agent.hash_hex(),
+    }
+    .with_failure_cause();
+    let result = EpisodeResult {
+        taken_for: match result.failure_cause {
+            Some(FailureCause::FalsePositiveStop | FailureCause::StoppedNearTarget) => pursued,
+            _ => None,
+        },
+        ..result
     };
     Ok((result, agent))
 }
@@ -139,12 +197,14 @@ pub fn run_episode(
     spec: &EpisodeSpec,
     env: &mut dyn Env,
     oracles: Oracles<'_>,
-) -> Result<(EpisodeResult, Agent, Vec<Pose2>), RunError> {
+) -> Result<(EpisodeResult, Agent, Vec<Pose2>, Option<StepRecord>), RunError> {
     let mut path = vec![spec.start];
-    let (result, agent) = drive(cfg, prompts, spec, env, oracles, |_, p| {
+    let mut last = None;
+    let (result, agent) = drive(cfg, prompts, spec, env, oracles, |rec, p| {
         path.push(p);
+        last = Some(rec.clone());
         Ok(())
     })?;
     path.push(env.true_pose());
-    Ok((result, agent, path))
+    Ok((result, agent, path, last))
 }

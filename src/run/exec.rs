@@ -463,6 +463,7 @@ impl Env for ExecEnv {
             geodesic_start: 0.0,
             distance_to_goal: f64::NAN,
             euclidean_to_goal: f64::NAN,
+            target_first_seen: None,
         })
     }
     fn true_pose(&self) -> Pose2 {

@@ -163,6 +163,10 @@ mod tests {
             vlm_errors: 0,
             env_metrics: Default::default(),
             env_error: None,
+            oscillating_steps: 3,
+            saw_target: Some(true),
+            failure_cause: None,
+            taken_for: None,
             final_hash: "h".into(),
         };
         let j = Journal::create(&p, &cfg, "set").unwrap();

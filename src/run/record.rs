@@ -161,6 +161,8 @@ pub struct Recorded {
     pub agent: Agent,
     /// The start, the true pose before every step, and the last pose.
     pub true_path: Vec<Pose2>,
+    /// The last step's record (for pictures: the chosen frontier, the waypoint).
+    pub last: Option<crate::core::agent::StepRecord>,
     /// Fill mode: how many requests the old trace did not hold and went to the oracles.
     pub misses: u32,
 }
@@ -183,6 +185,7 @@ pub fn record_episode<E: Env>(
     let writer = TraceWriter::create(path, &header(cfg, options, prompts, spec))?;
     let rec = Recorder::new(writer);
     let mut true_path = vec![spec.start];
+    let mut last = None;
     let (r, measures, misses) = {
         let mut env = RecordingEnv { inner: env, rec: &rec };
         // Fill mode serves recorded answers first (inside the recorder, so what the old
@@ -199,6 +202,7 @@ pub fn record_episode<E: Env>(
         let r = drive(cfg, prompts, spec, &mut env, recorded.oracles(), |s, p| {
             true_path.push(p);
             rec.write(|w| w.step_record(s));
+            last = Some(s.clone());
             Ok(())
         });
         let measures = env.measures();
@@ -229,5 +233,5 @@ pub fn record_episode<E: Env>(
         return Err(e.into());
     }
     let (result, agent) = r?;
-    Ok(Recorded { result, agent, true_path, misses })
+    Ok(Recorded { result, agent, true_path, last, misses })
 }

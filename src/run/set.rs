@@ -45,15 +45,15 @@ pub fn run_one<W: World>(
 ) -> Result<(EpisodeResult, Artifacts), RunError> {
     let mut o = OracleSet::new(cfg, &spec.id)?;
     let (mut env, scene) = world.open(cfg, spec)?;
-    let (result, agent, true_path) = match record {
+    let (result, agent, true_path, last) = match record {
         Some(dir) => {
             let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
             let r = record_episode(cfg, options, prompts, spec, env, o.borrow(cfg), &path, None)?;
-            (r.result, r.agent, r.true_path)
+            (r.result, r.agent, r.true_path, r.last)
         }
         None => run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?,
     };
-    Ok((result, Artifacts { true_path, agent, scene, start: spec.start }))
+    Ok((result, Artifacts { true_path, agent, scene, start: spec.start, last, path_is_odometry: false }))
 }
 
 /// Where a set's episodes go besides its results.
@@ -107,7 +107,14 @@ pub fn run_set<W: World>(
                     Err(e @ RunError::Env { .. }) if world.keep_going() => {
                         tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
                         let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
-                        let art = Artifacts { true_path: vec![spec.start], agent, scene: None, start: spec.start };
+                        let art = Artifacts {
+                            true_path: vec![spec.start],
+                            agent,
+                            scene: None,
+                            start: spec.start,
+                            last: None,
+                            path_is_odometry: false,
+                        };
                         (EpisodeResult::env_failure(spec, cfg.agent.policy, e.to_string()), art)
                     }
                     Err(e) => return Err(e),

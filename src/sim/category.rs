@@ -236,6 +236,27 @@ impl Semantic {
     }
 }
 
+/// What the world shows inside a box of a semantic image (x0, y0, x1, y1 in pixels,
+/// inclusive): the object instance covering most of the box's pixels, if any object
+/// does (ties to the lower instance). For failure analysis only: what a wrong stop took
+/// for the target.
+pub fn object_in_box(sem: &[u32], width: u32, height: u32, bbox: [f32; 4]) -> Option<(ObjectClass, u16)> {
+    let clamp = |v: f32, hi: u32| (v.max(0.0) as u32).min(hi.saturating_sub(1));
+    let (x0, y0, x1, y1) = (clamp(bbox[0], width), clamp(bbox[1], height), clamp(bbox[2], width), clamp(bbox[3], height));
+    let mut counts: std::collections::BTreeMap<(u16, u8), usize> = std::collections::BTreeMap::new();
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            if let Some(&v) = sem.get((y * width + x) as usize) {
+                if let Semantic::Object { class, instance } = Semantic::decode(v) {
+                    *counts.entry((instance, class.code())).or_default() += 1;
+                }
+            }
+        }
+    }
+    let best = counts.iter().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))?;
+    ObjectClass::from_code(best.0 .1).map(|c| (c, best.0 .0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -252,6 +273,17 @@ mod tests {
         ] {
             assert_eq!(Semantic::decode(s.encode()), s);
         }
+    }
+    #[test]
+    fn the_object_in_a_box_is_the_instance_covering_most_of_it() {
+        let chair = Semantic::Object { class: ObjectClass::Chair, instance: 3 }.encode();
+        let sofa = Semantic::Object { class: ObjectClass::Sofa, instance: 9 }.encode();
+        let floor = Semantic::Floor { room: RoomType::Kitchen }.encode();
+        // 4x2: row 0 chair chair sofa floor, row 1 sofa sofa sofa floor.
+        let sem = [chair, chair, sofa, floor, sofa, sofa, sofa, floor];
+        assert_eq!(object_in_box(&sem, 4, 2, [0.0, 0.0, 3.0, 1.0]), Some((ObjectClass::Sofa, 9)));
+        assert_eq!(object_in_box(&sem, 4, 2, [0.0, 0.0, 1.0, 0.0]), Some((ObjectClass::Chair, 3)));
+        assert_eq!(object_in_box(&sem, 4, 2, [3.0, 0.0, 9.0, 5.0]), None, "floor only; the box is clamped to the image");
     }
     #[test]
     fn category_parse() {

@@ -7,7 +7,8 @@
 //! random-walk noise. The step limit is 500.
 
 use crate::math::{cos, deg, normal, sin, wrap_angle, Pose2};
-use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::env::{target_seen, CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::sim::category::ObjectClass;
 use crate::sim::render::Renderer;
 use crate::sim::scene::{DistanceField, Scene, SUCCESS_RADIUS};
 use crate::task::action::{Action, FORWARD_STEP_M, MAX_STEPS, TURN_DEG};
@@ -38,6 +39,9 @@ pub struct BuiltinEnv {
     path_length: f64,
     called_stop: bool,
     geodesic_start: f64,
+    /// The step at which target pixels were first in a frame (ground truth, for the
+    /// failure causes; the agent never reads it).
+    first_seen: Option<u32>,
     pub max_steps: u32,
 }
 
@@ -68,6 +72,7 @@ impl BuiltinEnv {
             path_length: 0.0,
             called_stop: false,
             geodesic_start,
+            first_seen: None,
             max_steps: MAX_STEPS,
         }
     }
@@ -83,6 +88,15 @@ impl BuiltinEnv {
         }
         let frame = Arc::get_mut(&mut self.frame).expect("unique after the check above");
         self.renderer.render(&self.scene, &self.cam, &self.pose, frame);
+        if self.first_seen.is_none() {
+            // Object pixels encode `1 << 24 | class << 16 | instance`: the top 16 bits
+            // name the class.
+            let class = (1u32 << 8) | ObjectClass::of(self.target).code() as u32;
+            let shown = frame.semantic.as_ref().map_or(0, |s| s.iter().filter(|&&v| v >> 16 == class).count());
+            if target_seen(shown, frame.width as usize * frame.height as usize) {
+                self.first_seen = Some(self.steps);
+            }
+        }
         let rel = self.start.relative(&self.pose);
         let odometry = Pose2::new(rel.x + self.drift.x, rel.y + self.drift.y, wrap_angle(rel.yaw + self.drift.yaw));
         Observation { step: self.steps, frame: Arc::clone(&self.frame), odometry }
@@ -136,6 +150,7 @@ impl Env for BuiltinEnv {
         self.steps = 0;
         self.path_length = 0.0;
         self.called_stop = false;
+        self.first_seen = None;
         Ok(self.observe())
     }
 
@@ -173,6 +188,7 @@ impl Env for BuiltinEnv {
             geodesic_start: self.geodesic_start,
             distance_to_goal: if dtg.is_finite() { dtg } else { euclid },
             euclidean_to_goal: euclid,
+            target_first_seen: Some(self.first_seen),
         }
     }
 

@@ -4,20 +4,26 @@
 //! rectangles, paths to lines), text from the `font8x8` bitmap font, PNG encoding by the
 //! `png` crate. Pictures are for people; nothing here feeds a decision or a hash.
 
-use crate::eval::episodes::EpisodeSpec;
-use crate::eval::results::EpisodeResult;
-use crate::math::Pose2;
-use crate::run::Artifacts;
 use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Material};
 use std::path::Path;
 
+pub mod animate;
+pub mod episode;
+pub mod foxglove;
 pub mod plot;
+pub mod replayed;
+pub mod report;
+
+pub use episode::draw_episode;
 
 pub struct Canvas {
     pub w: usize,
     pub h: usize,
     pub px: Vec<u8>,
+    /// Set when some text ran off the canvas: pictures are tested for it ("no text
+    /// leaves the image").
+    pub clipped_text: bool,
 }
 
 impl Canvas {
@@ -26,7 +32,7 @@ impl Canvas {
         for p in px.chunks_exact_mut(3) {
             p.copy_from_slice(&bg);
         }
-        Canvas { w, h, px }
+        Canvas { w, h, px, clipped_text: false }
     }
     #[inline]
     pub fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
@@ -92,8 +98,15 @@ impl Canvas {
             }
         }
     }
+    /// The width in pixels of `s` drawn at `scale`.
+    pub fn text_width(s: &str, scale: i64) -> i64 {
+        s.chars().count() as i64 * 8 * scale
+    }
     pub fn text(&mut self, x: i64, y: i64, s: &str, c: [u8; 3], scale: i64) {
         use font8x8::UnicodeFonts;
+        if x < 0 || y < 0 || x + Self::text_width(s, scale) > self.w as i64 || y + 8 * scale > self.h as i64 {
+            self.clipped_text = true;
+        }
         let mut cx = x;
         for ch in s.chars() {
             if let Some(g) = font8x8::BASIC_FONTS.get(ch) {
@@ -114,9 +127,37 @@ impl Canvas {
             cx += 8 * scale;
         }
     }
+    /// Copies the first `rows` rows of `col` to column `x` on, growing this canvas (with
+    /// `bg`) when `col`'s rows reach below it: a legend drawn apart, then set beside.
+    pub fn paste_column(&mut self, col: &Canvas, x: usize, rows: usize, bg: [u8; 3]) {
+        let rows = rows.min(col.h);
+        if rows > self.h {
+            let extra = rows - self.h;
+            for _ in 0..extra * self.w {
+                self.px.extend_from_slice(&bg);
+            }
+            self.h = rows;
+        }
+        let n = col.w.min(self.w.saturating_sub(x));
+        for y in 0..rows {
+            let (src, dst) = (y * col.w * 3, (y * self.w + x) * 3);
+            self.px[dst..dst + n * 3].copy_from_slice(&col.px[src..src + n * 3]);
+        }
+        self.clipped_text |= col.clipped_text;
+    }
     pub fn save_png(&self, path: &Path) -> Result<(), String> {
         let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(f), self.w as u32, self.h as u32);
+        self.write_png(std::io::BufWriter::new(f))
+    }
+    /// The picture as PNG bytes.
+    pub fn png_bytes(&self) -> Vec<u8> {
+        let mut v = Vec::new();
+        // Writing into memory fails only on an impossible size; the bytes are then empty.
+        let _ = self.write_png(&mut v);
+        v
+    }
+    fn write_png(&self, w: impl std::io::Write) -> Result<(), String> {
+        let mut enc = png::Encoder::new(w, self.w as u32, self.h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut wr = enc.write_header().map_err(|e| e.to_string())?;
@@ -144,7 +185,7 @@ impl View {
     }
 }
 
-fn lighten(c: [u8; 3], k: f64) -> [u8; 3] {
+pub(crate) fn lighten(c: [u8; 3], k: f64) -> [u8; 3] {
     [
         (c[0] as f64 + (255.0 - c[0] as f64) * k) as u8,
         (c[1] as f64 + (255.0 - c[1] as f64) * k) as u8,
@@ -152,13 +193,42 @@ fn lighten(c: [u8; 3], k: f64) -> [u8; 3] {
     ]
 }
 
-const LEGEND_W: usize = 220;
+/// A house alone (`render-scene`): the house, its room names, its seed and its legend.
+pub fn house_picture(house: &House, scale: f64) -> Canvas {
+    let (mut c, v) = draw_house(house, scale, episode::LEGEND_W);
+    let map_w = c.w - episode::LEGEND_W;
+    episode::room_labels(&mut c, house, &v, map_w);
+    let mut col = Canvas::new(episode::LEGEND_W, 2000, [250, 250, 250]);
+    let y = episode::legend(&mut col, 10, 12, &[(None, format!("house seed {} (builtin, simulated)", house.seed))]);
+    let y = house_legend(&mut col, 10, y + 6);
+    c.paste_column(&col, map_w, y as usize + 8, [250, 250, 250]);
+    c
+}
 
-/// Draws the house: floors by room type, walls, door frames, objects by class, a legend.
-pub fn draw_house(house: &House, scale: f64) -> (Canvas, View) {
+/// The house's legend (object classes, room floors) from `y` down; returns the y below.
+pub fn house_legend(c: &mut Canvas, lx: i64, mut ly: i64) -> i64 {
+    for cl in ObjectClass::ALL {
+        c.rect(lx, ly, lx + 12, ly + 9, cl.color());
+        c.outline(lx, ly, lx + 12, ly + 9, [20, 20, 20], 1);
+        let tag = if cl.target().is_some() { " (target)" } else { "" };
+        c.text(lx + 18, ly + 1, &format!("{}{tag}", cl.as_str()), [0, 0, 0], 1);
+        ly += 14;
+    }
+    ly += 6;
+    for rt in RoomType::ALL {
+        c.rect(lx, ly, lx + 12, ly + 9, lighten(rt.floor_color(), 0.45));
+        c.text(lx + 18, ly + 1, &rt.as_str().replace('_', " "), [0, 0, 0], 1);
+        ly += 14;
+    }
+    ly
+}
+
+/// Draws the house: floors by room type, walls, door frames, objects by class, and a
+/// legend in a column `legend_w` wide on the right.
+pub fn draw_house(house: &House, scale: f64, legend_w: usize) -> (Canvas, View) {
     let v = View::for_house(house, scale);
-    let w = ((house.width + 0.6) * scale + 2.0 * v.margin) as usize + LEGEND_W;
-    let h = (((house.height + 0.6) * scale + 2.0 * v.margin) as usize).max(430);
+    let w = ((house.width + 0.6) * scale + 2.0 * v.margin) as usize + legend_w;
+    let h = ((house.height + 0.6) * scale + 2.0 * v.margin) as usize;
     let mut c = Canvas::new(w, h, [250, 250, 250]);
     for r in &house.rooms {
         let (x0, y0) = v.px(r.rect.x0, r.rect.y1);
@@ -184,116 +254,5 @@ pub fn draw_house(house: &House, scale: f64) -> (Canvas, View) {
         c.rect(x0, y0, x1, y1, o.class.color());
         c.outline(x0, y0, x1, y1, [20, 20, 20], 1);
     }
-    for r in &house.rooms {
-        let (cx, cy) = r.rect.center();
-        let (px, py) = v.px(cx, cy);
-        let name = r.kind.as_str().replace('_', " ");
-        c.text(px - (name.len() as i64 * 4), py - 4, &name, [40, 40, 40], 1);
-    }
-    // Legend.
-    let lx = (w - LEGEND_W + 10) as i64;
-    let mut ly = 20i64;
-    c.text(lx, ly, &format!("house seed {}", house.seed), [0, 0, 0], 1);
-    ly += 14;
-    c.text(lx, ly, "(builtin, simulated)", [90, 90, 90], 1);
-    ly += 20;
-    for cl in ObjectClass::ALL {
-        c.rect(lx, ly, lx + 12, ly + 9, cl.color());
-        c.outline(lx, ly, lx + 12, ly + 9, [20, 20, 20], 1);
-        let tag = if cl.target().is_some() { " (target)" } else { "" };
-        c.text(lx + 18, ly + 1, &format!("{}{tag}", cl.as_str()), [0, 0, 0], 1);
-        ly += 14;
-    }
-    ly += 6;
-    for rt in RoomType::ALL {
-        c.rect(lx, ly, lx + 12, ly + 9, lighten(rt.floor_color(), 0.45));
-        c.text(lx + 18, ly + 1, &rt.as_str().replace('_', " "), [0, 0, 0], 1);
-        ly += 14;
-    }
     (c, v)
-}
-
-/// Draws an episode: the house dimmed, the agent's obstacle map, explored area tinted by
-/// the value map, frontier cells, the true path, start, end, and every target instance.
-pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, String> {
-    let scene = art.scene.as_ref().ok_or("this world has no house to draw (pictures need the builtin world)")?;
-    let house = &scene.house;
-    let scale = 50.0;
-    let (mut c, v) = draw_house(house, scale);
-    // Dim the house so the agent's view stands out.
-    let house_w = c.w - LEGEND_W;
-    for y in 0..c.h {
-        for x in 0..house_w {
-            c.blend(x as i64, y as i64, [255, 255, 255], 0.45);
-        }
-    }
-    let agent = &art.agent;
-    let geo = agent.map.geo;
-    let to_world = |lx: f64, ly: f64| {
-        let p = art.start.compose(&Pose2::new(lx, ly, 0.0));
-        (p.x, p.y)
-    };
-    let cell_px = (geo.cell_m * scale).ceil() as i64;
-    if let Some(k) = agent.map.known {
-        for j in k.j0..=k.j1 {
-            for i in k.i0..=k.i1 {
-                let idx = j * geo.size + i;
-                let (lx, ly) = geo.center_ij(i, j);
-                let (wx, wy) = to_world(lx, ly);
-                let (px, py) = v.px(wx, wy);
-                if agent.map.is_obstacle(idx) {
-                    c.rect(px, py, px + cell_px - 1, py + cell_px - 1, [200, 30, 30]);
-                } else if agent.frontiers.is_frontier(idx) {
-                    c.rect(px, py, px + cell_px - 1, py + cell_px - 1, [0, 190, 220]);
-                } else if agent.map.is_explored(idx) {
-                    let val = agent.values.value(idx).clamp(0.0, 1.0) as f64;
-                    let tint = [(40.0 + 215.0 * val) as u8, (90.0 + 140.0 * val) as u8, (200.0 - 170.0 * val) as u8];
-                    for dy in 0..cell_px {
-                        for dx in 0..cell_px {
-                            c.blend(px + dx, py + dy, tint, 0.35);
-                        }
-                    }
-                }
-            }
-        }
-    }
-    for o in house.objects_of(ObjectClass::of(spec.target)) {
-        let (x0, y0) = v.px(o.rect.x0, o.rect.y1);
-        let (x1, y1) = v.px(o.rect.x1, o.rect.y0);
-        c.outline(x0 - 3, y0 - 3, x1 + 3, y1 + 3, [220, 0, 200], 3);
-    }
-    for w in art.true_path.windows(2) {
-        let (a, b) = (v.px(w[0].x, w[0].y), v.px(w[1].x, w[1].y));
-        c.line(a.0, a.1, b.0, b.1, [230, 60, 0], 3);
-    }
-    let (sx, sy) = v.px(art.start.x, art.start.y);
-    c.disc(sx, sy, 6, [0, 160, 0]);
-    let (hx, hy) = v.px(art.start.x + 0.4 * crate::math::cos(art.start.yaw), art.start.y + 0.4 * crate::math::sin(art.start.yaw));
-    c.line(sx, sy, hx, hy, [0, 120, 0], 3);
-    if let Some(end) = art.true_path.last() {
-        let (ex, ey) = v.px(end.x, end.y);
-        c.line(ex - 6, ey - 6, ex + 6, ey + 6, [0, 0, 0], 3);
-        c.line(ex - 6, ey + 6, ex + 6, ey - 6, [0, 0, 0], 3);
-    }
-    let lx = (c.w - LEGEND_W + 10) as i64;
-    let mut ly = c.h as i64 - 150;
-    let lines = [
-        format!("{}", result.id),
-        format!("target {} / {}", spec.target, result.policy),
-        format!("{} SPL {:.2}", if result.success { "SUCCESS" } else { "FAILURE" }, result.spl),
-        format!("steps {} path {:.1} m", result.steps, result.path_length),
-        format!("dtg {:.2} m", result.distance_to_goal),
-    ];
-    for l in lines {
-        c.text(lx, ly, &l, [0, 0, 0], 1);
-        ly += 13;
-    }
-    let keys: [([u8; 3], &str); 4] =
-        [([230, 60, 0], "path"), ([200, 30, 30], "obstacles (agent)"), ([0, 190, 220], "frontiers"), ([220, 0, 200], "target instances")];
-    for (col, name) in keys {
-        c.rect(lx, ly, lx + 12, ly + 8, col);
-        c.text(lx + 18, ly, name, [0, 0, 0], 1);
-        ly += 12;
-    }
-    Ok(c)
 }

@@ -119,6 +119,7 @@ impl Env for ReplayEnv<'_> {
             geodesic_start: 0.0,
             distance_to_goal: f64::NAN,
             euclidean_to_goal: f64::NAN,
+            target_first_seen: None,
         })
     }
     fn true_pose(&self) -> Pose2 {

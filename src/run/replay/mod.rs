@@ -15,7 +15,7 @@ pub mod today;
 pub use env::ReplayEnv;
 pub use today::{Basis, Replaying};
 
-use crate::core::agent::{Policy, StepRecord};
+use crate::core::agent::{Agent, Policy, StepRecord};
 use crate::core::prompt::Prompts;
 use crate::eval::config::{RunConfig, VlmSpec};
 use crate::eval::metrics::summarize;
@@ -29,7 +29,7 @@ use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use crate::oracle::{Divergence, DivergenceKind, EpisodeDivergence, OracleError, OracleKind, Oracles};
 use crate::run::builtin::builtin_env;
-use crate::run::drive::drive;
+use crate::run::drive::{drive, drive_observed, StepView};
 use crate::run::oracles::OracleSet;
 use crate::run::record::record_episode;
 use crate::run::{RunError, Trace};
@@ -286,6 +286,17 @@ fn step_divergence(id: &str, now: &StepRecord, recorded: Option<&StepRecord>) ->
 /// Replays a complete trace with the current code (`prompts` overrides the recorded
 /// templates). Errors only for an unusable trace; a divergence is an outcome.
 pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<ReplayOutcome, TraceError> {
+    replay_trace_observed(trace, prompts, &mut |_, _| {}).map(|(o, _)| o)
+}
+
+/// [`replay_trace`], showing `observe` every replayed step with the agent and its
+/// observation, and giving back the agent as the episode left it (none on a divergence):
+/// pictures and exports from a trace, nothing re-run.
+pub fn replay_trace_observed(
+    trace: &Trace,
+    prompts: Option<Arc<Prompts>>,
+    observe: &mut dyn FnMut(&StepRecord, &StepView<'_>),
+) -> Result<(ReplayOutcome, Option<Agent>), TraceError> {
     if let Some(why) = trace.incompleteness() {
         return Err(TraceError::Invalid { path: trace.path.clone(), message: format!("partial trace, not replayable as a whole: {why}") });
     }
@@ -296,7 +307,7 @@ pub fn replay_trace(trace: &Trace, prompts: Option<Arc<Prompts>>) -> Result<Repl
     std::thread::scope(|s| {
         s.spawn(move || prefetch_frames(trace, tx));
         let env = ReplayEnv::new(trace, &step)?.prefetched(rx);
-        replay_with(trace, prompts, &step, env)
+        replay_with(trace, prompts, &step, env, observe)
     })
 }
 
@@ -305,7 +316,8 @@ fn replay_with(
     prompts: Option<Arc<Prompts>>,
     step: &AtomicU32,
     mut env: ReplayEnv<'_>,
-) -> Result<ReplayOutcome, TraceError> {
+    observe: &mut dyn FnMut(&StepRecord, &StepView<'_>),
+) -> Result<(ReplayOutcome, Option<Agent>), TraceError> {
     let cfg: &RunConfig = &trace.header.config;
     let spec = &trace.header.episode;
     let prompts = prompts.unwrap_or_else(|| Arc::new(trace.header.prompts.clone()));
@@ -315,12 +327,15 @@ fn replay_with(
     let mut i = 0usize;
     let mut last_hash = String::new();
     let mut replayed = LayeredOracles::new(&layer, ids.oracles(cfg));
-    let r = drive(cfg, &prompts, spec, &mut env, replayed.oracles(), |rec, _| {
+    let r = drive_observed(cfg, &prompts, spec, &mut env, replayed.oracles(), |rec, view| {
         let recorded = trace.steps.get(i);
         i += 1;
         last_hash = rec.hash.clone();
         match recorded {
-            Some(r) if r.hash == rec.hash => Ok(()),
+            Some(r) if r.hash == rec.hash => {
+                observe(rec, view);
+                Ok(())
+            }
             other => Err(RunError::Diverged(step_divergence(&spec.id, rec, other))),
         }
     });
@@ -347,12 +362,16 @@ fn replay_with(
                     now: Value::from(format!("the agent stopped after {i} steps")),
                     differing_fields: Vec::new(),
                 };
-                return Ok(mk(i as u32, agent.hash_hex(), None, Some(d)));
+                return Ok((mk(i as u32, agent.hash_hex(), None, Some(d)), None));
             }
-            Ok(mk(i as u32, agent.hash_hex(), Some(result), None))
+            // What the recording's frames showed in a pursued box (their semantics, which
+            // a replay's frames lack) is the recording's.
+            let recorded = trace.footer.as_ref().and_then(|f| f.result.as_ref());
+            let result = EpisodeResult { taken_for: recorded.map_or(result.taken_for.clone(), |r| r.taken_for.clone()), ..result };
+            Ok((mk(i as u32, agent.hash_hex(), Some(result), None), Some(agent)))
         }
         Err(e) => match e.divergence() {
-            Some(d) => Ok(mk(i as u32, last_hash, None, Some(d.clone()))),
+            Some(d) => Ok((mk(i as u32, last_hash, None, Some(d.clone())), None)),
             None => Err(TraceError::Invalid { path: trace.path.clone(), message: format!("replay failed: {e}") }),
         },
     }

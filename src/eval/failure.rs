@@ -1,0 +1,211 @@
+//! Why an episode failed: one cause per failed episode, from the environment's ground
+//! truth and the episode's own counts, by the rules of docs/metrics.md ("Failure causes").
+//!
+//! The causes follow VLFM's failure analysis (a stop on something that is not the target,
+//! a stop near the target but outside the success distance, running out of steps after
+//! the target was in view or without ever seeing it) and add two of ours: a timeout
+//! dominated by oscillation (the failure the paper's history is meant to prevent, §II-C)
+//! and an episode that lost most of its VLM guidance to errors. The rules are checked in
+//! a fixed order; the first that holds names the cause. Nothing here feeds the agent.
+
+use crate::eval::results::EpisodeResult;
+use serde::{Deserialize, Serialize};
+
+/// A stop this close to the success region (geodesic, metres) is "near the target": with
+/// the 1.0 m success distance, within about 2 m of the object.
+pub const NEAR_TARGET_M: f64 = 1.0;
+
+/// The causes, in the order their rules are checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureCause {
+    /// The environment failed during the episode (`--on-env-error skip`).
+    EnvError,
+    /// At least half of the episode's VLM queries failed (`--on-vlm-error skip`).
+    VlmErrors,
+    /// Stopped more than [`NEAR_TARGET_M`] from the success region: something else was
+    /// taken for the target.
+    FalsePositiveStop,
+    /// Stopped within [`NEAR_TARGET_M`] of the success region, but outside it.
+    StoppedNearTarget,
+    /// Ran out of steps with at least half of them oscillating (core::history's rules).
+    OscillationTimeout,
+    /// Ran out of steps after the target had been in view.
+    TimeoutAfterSeeingTarget,
+    /// Ran out of steps, the target never in view.
+    TimeoutNeverSawTarget,
+    /// Ran out of steps; the environment does not report whether the target was in view.
+    Timeout,
+}
+
+impl FailureCause {
+    pub const ALL: [FailureCause; 8] = [
+        FailureCause::EnvError,
+        FailureCause::VlmErrors,
+        FailureCause::FalsePositiveStop,
+        FailureCause::StoppedNearTarget,
+        FailureCause::OscillationTimeout,
+        FailureCause::TimeoutAfterSeeingTarget,
+        FailureCause::TimeoutNeverSawTarget,
+        FailureCause::Timeout,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureCause::EnvError => "env_error",
+            FailureCause::VlmErrors => "vlm_errors",
+            FailureCause::FalsePositiveStop => "false_positive_stop",
+            FailureCause::StoppedNearTarget => "stopped_near_target",
+            FailureCause::OscillationTimeout => "oscillation_timeout",
+            FailureCause::TimeoutAfterSeeingTarget => "timeout_after_seeing_target",
+            FailureCause::TimeoutNeverSawTarget => "timeout_never_saw_target",
+            FailureCause::Timeout => "timeout",
+        }
+    }
+    /// In words, for pictures and reports.
+    pub fn in_words(self) -> &'static str {
+        match self {
+            FailureCause::EnvError => "the environment failed",
+            FailureCause::VlmErrors => "most VLM queries failed",
+            FailureCause::FalsePositiveStop => "stopped at something that is not the target",
+            FailureCause::StoppedNearTarget => "stopped near the target, outside 1 m",
+            FailureCause::OscillationTimeout => "ran out of steps, mostly oscillating",
+            FailureCause::TimeoutAfterSeeingTarget => "ran out of steps after seeing the target",
+            FailureCause::TimeoutNeverSawTarget => "ran out of steps, never saw the target",
+            FailureCause::Timeout => "ran out of steps",
+        }
+    }
+}
+
+impl std::fmt::Display for FailureCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What the rules read: the episode's counts and the environment's ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evidence {
+    pub success: bool,
+    pub env_error: bool,
+    pub called_stop: bool,
+    pub steps: u32,
+    /// Geodesic distance from the final position to the success region.
+    pub distance_to_goal: f64,
+    pub vlm_queries: u32,
+    pub vlm_errors: u32,
+    pub oscillating_steps: u32,
+    /// Whether target pixels were ever in a frame; `None` when the env does not say.
+    pub saw_target: Option<bool>,
+}
+
+impl Evidence {
+    pub fn of(e: &EpisodeResult) -> Evidence {
+        Evidence {
+            success: e.success,
+            env_error: e.env_error.is_some(),
+            called_stop: e.called_stop,
+            steps: e.steps,
+            distance_to_goal: e.distance_to_goal,
+            vlm_queries: e.vlm_queries,
+            vlm_errors: e.vlm_errors,
+            oscillating_steps: e.oscillating_steps,
+            saw_target: e.saw_target,
+        }
+    }
+}
+
+/// The cause of a failed episode (docs/metrics.md); `None` for a success.
+pub fn classify(e: &Evidence) -> Option<FailureCause> {
+    if e.success {
+        return None;
+    }
+    Some(if e.env_error {
+        FailureCause::EnvError
+    } else if e.vlm_errors > 0 && 2 * e.vlm_errors >= e.vlm_queries {
+        FailureCause::VlmErrors
+    } else if e.called_stop {
+        // An unknown distance (NaN: an env that did not report it) is not "near".
+        if e.distance_to_goal <= NEAR_TARGET_M {
+            FailureCause::StoppedNearTarget
+        } else {
+            FailureCause::FalsePositiveStop
+        }
+    } else if e.steps > 0 && 2 * e.oscillating_steps >= e.steps {
+        FailureCause::OscillationTimeout
+    } else {
+        match e.saw_target {
+            Some(true) => FailureCause::TimeoutAfterSeeingTarget,
+            Some(false) => FailureCause::TimeoutNeverSawTarget,
+            None => FailureCause::Timeout,
+        }
+    })
+}
+
+/// Failure causes counted over some episodes: each cause's count (causes in rule order,
+/// those with none left out), the failures, and the failures that never saw the target.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Breakdown {
+    pub episodes: usize,
+    pub failures: usize,
+    pub causes: Vec<(FailureCause, usize)>,
+    /// Failed episodes whose env reports the target never in view (any cause).
+    pub never_saw_target: usize,
+}
+
+pub fn breakdown<'a>(episodes: impl IntoIterator<Item = &'a EpisodeResult>) -> Breakdown {
+    let mut b = Breakdown::default();
+    let mut counts = [0usize; FailureCause::ALL.len()];
+    for e in episodes {
+        b.episodes += 1;
+        // A results file from before causes were named gets them by the same rules.
+        if let Some(c) = e.failure_cause.or_else(|| classify(&Evidence::of(e))) {
+            b.failures += 1;
+            counts[FailureCause::ALL.iter().position(|x| *x == c).unwrap_or(0)] += 1;
+            b.never_saw_target += (e.saw_target == Some(false)) as usize;
+        }
+    }
+    b.causes = FailureCause::ALL.iter().zip(counts).filter(|(_, n)| *n > 0).map(|(c, n)| (*c, n)).collect();
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> Evidence {
+        Evidence {
+            success: false,
+            env_error: false,
+            called_stop: false,
+            steps: 500,
+            distance_to_goal: 4.0,
+            vlm_queries: 20,
+            vlm_errors: 0,
+            oscillating_steps: 10,
+            saw_target: Some(true),
+        }
+    }
+
+    #[test]
+    fn each_rule_names_its_cause_and_the_first_rule_that_holds_wins() {
+        assert_eq!(classify(&Evidence { success: true, ..base() }), None);
+        assert_eq!(classify(&Evidence { env_error: true, called_stop: true, ..base() }), Some(FailureCause::EnvError));
+        assert_eq!(classify(&Evidence { vlm_errors: 10, called_stop: true, ..base() }), Some(FailureCause::VlmErrors));
+        assert_eq!(classify(&Evidence { vlm_errors: 9, called_stop: true, ..base() }), Some(FailureCause::FalsePositiveStop));
+        assert_eq!(classify(&Evidence { called_stop: true, distance_to_goal: 1.0, ..base() }), Some(FailureCause::StoppedNearTarget));
+        assert_eq!(classify(&Evidence { called_stop: true, distance_to_goal: f64::NAN, ..base() }), Some(FailureCause::FalsePositiveStop));
+        assert_eq!(classify(&Evidence { oscillating_steps: 250, ..base() }), Some(FailureCause::OscillationTimeout));
+        assert_eq!(classify(&Evidence { oscillating_steps: 249, ..base() }), Some(FailureCause::TimeoutAfterSeeingTarget));
+        assert_eq!(classify(&Evidence { saw_target: Some(false), ..base() }), Some(FailureCause::TimeoutNeverSawTarget));
+        assert_eq!(classify(&Evidence { saw_target: None, ..base() }), Some(FailureCause::Timeout));
+        // No VLM query at all is not "most queries failed".
+        assert_eq!(classify(&Evidence { vlm_queries: 0, ..base() }), Some(FailureCause::TimeoutAfterSeeingTarget));
+    }
+
+    #[test]
+    fn causes_serialize_as_their_names() {
+        for c in FailureCause::ALL {
+            assert_eq!(serde_json::to_value(c).unwrap(), serde_json::Value::from(c.as_str()));
+        }
+    }
+}
