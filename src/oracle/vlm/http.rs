@@ -109,13 +109,17 @@ pub struct HttpVlm {
     retry_after: std::cell::Cell<Option<Duration>>,
 }
 
-/// Deterministic PNG of a frame's RGB pixels.
+/// Deterministic PNG of a frame's RGB pixels. PNG is lossless, so the server decodes the
+/// very pixels the request key hashes, whatever the compression; the fast mode (fdeflate)
+/// is chosen because deflate was 85 % of the client's CPU per request (`cargo bench
+/// --bench live`, docs/performance.md).
 pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, String> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, width, height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(|e| e.to_string())?;
         w.write_image_data(rgb).map_err(|e| e.to_string())?;
     }
@@ -331,5 +335,25 @@ impl Vlm for HttpVlm {
             }
         }
         Err(self.fail(format!("gave up after {} attempts: {last}", self.cfg.retries + 1)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_image_sent_decodes_to_exactly_the_pixels_the_request_key_hashes() {
+        use base64::Engine;
+        let (w, h) = (37u32, 21u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        let url = png_data_url(w, h, &rgb).unwrap();
+        let png = base64::engine::general_purpose::STANDARD.decode(url.strip_prefix("data:image/png;base64,").unwrap()).unwrap();
+        let mut r = png::Decoder::new(std::io::Cursor::new(png)).read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        let info = r.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height, info.color_type), (w, h, png::ColorType::Rgb));
+        assert_eq!(&buf[..info.buffer_size()], &rgb[..]);
+        assert_eq!(url, png_data_url(w, h, &rgb).unwrap(), "the same pixels, the same bytes");
     }
 }

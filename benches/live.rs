@@ -1,0 +1,142 @@
+//! The live VLM client against a loopback server with a fixed latency and no batch limit
+//! (issue 17, point 2): requests per second with K requests in flight, and the client's
+//! CPU time per request (image encoding, request building, reply parsing).
+//!
+//! Today K in flight needs K client threads (one per episode: `--threads K`); this bench
+//! measures exactly that, one `HttpVlm` per thread sharing one `--vlm-concurrency K`
+//! limit, so it is the baseline an episode scheduler must keep.
+//!
+//! Run: `cargo bench --bench live` (prints a Markdown table; `LIVE_LATENCY_MS`,
+//! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
+
+use histnav::oracle::env::Frame;
+use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
+use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+const REPLY: &str = r#"{"id":"x","object":"chat.completion","choices":[{"index":0,"message":{"role":"assistant","content":"- Go forward: 0.7\n- Go backward: 0.1\n- Turn right: 0.2\n- Turn left: 0.3"},"finish_reason":"stop"}]}"#;
+
+/// A loopback HTTP/1.1 server: a thread per connection (so no batch limit), each request
+/// read whole, answered after `latency`, the connection kept alive.
+fn serve(latency: Duration) -> String {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("a loopback port");
+    let url = format!("http://{}/v1", listener.local_addr().expect("an address"));
+    std::thread::spawn(move || {
+        for conn in listener.incoming().flatten() {
+            std::thread::spawn(move || {
+                let _ = conn.set_nodelay(true);
+                let mut w = conn.try_clone().expect("a second handle");
+                let mut r = BufReader::new(conn);
+                loop {
+                    let (mut line, mut len) = (String::new(), 0usize);
+                    // The request line and headers, up to the blank line.
+                    loop {
+                        line.clear();
+                        if r.read_line(&mut line).unwrap_or(0) == 0 {
+                            return;
+                        }
+                        let l = line.trim_end();
+                        if l.is_empty() {
+                            break;
+                        }
+                        if let Some(v) = l.to_ascii_lowercase().strip_prefix("content-length:") {
+                            len = v.trim().parse().unwrap_or(0);
+                        }
+                    }
+                    let mut body = vec![0; len];
+                    if r.read_exact(&mut body).is_err() {
+                        return;
+                    }
+                    std::thread::sleep(latency);
+                    let head = format!("HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n", REPLY.len());
+                    if w.write_all(head.as_bytes()).and_then(|_| w.write_all(REPLY.as_bytes())).is_err() {
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    url
+}
+
+/// A frame of `w`×`h` with content (a gradient and noise), so PNG encoding does real work.
+fn frame(w: u32, h: u32, seed: u32) -> Arc<Frame> {
+    let mut f = Frame::blank(w, h);
+    let mut x = seed.wrapping_mul(2_654_435_761) | 1;
+    for (i, p) in f.rgb.iter_mut().enumerate() {
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        *p = ((i / 3 % w as usize) as u32 * 255 / w).wrapping_add(x & 15) as u8;
+    }
+    Arc::new(f)
+}
+
+fn thread_cpu() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec into the pointer it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// K client threads, `rounds` requests each: (requests/s, client CPU ms per request).
+fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64) {
+    let limit = Arc::new(InFlight::default());
+    // The clock starts once every client is built (building one loads the TLS roots).
+    let ready = std::sync::Barrier::new(k + 1);
+    let mut start = Instant::now();
+    let cpu: Vec<Duration> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..k)
+            .map(|t| {
+                let (limit, ready) = (limit.clone(), &ready);
+                s.spawn(move || {
+                    let mut cfg = HttpVlmConfig::new(url, "bench-llava");
+                    cfg.concurrency = k;
+                    cfg.timeout_ms = 30_000;
+                    let mut vlm = HttpVlm::new(cfg, None, t as u64, limit).expect("a client");
+                    // The frames exist before the clock starts: the camera made them.
+                    let reqs: Vec<VlmRequest> = (0..rounds)
+                        .map(|r| VlmRequest {
+                            model: "bench-llava".into(),
+                            prompt: "You are a robot navigating an indoor environment in search of a bed. Score each direction.".into(),
+                            template_sha256: "bench".into(),
+                            images: vec![frame(w, h, (t * 1000 + r) as u32)],
+                            params: SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 64, seed: 1 },
+                        })
+                        .collect();
+                    ready.wait();
+                    let c0 = thread_cpu();
+                    for req in &reqs {
+                        vlm.query(req).expect("the loopback server answers");
+                    }
+                    thread_cpu() - c0
+                })
+            })
+            .collect();
+        ready.wait();
+        start = Instant::now();
+        hs.into_iter().map(|h| h.join().expect("a client thread")).collect()
+    });
+    let wall = start.elapsed().as_secs_f64();
+    let n = (k * rounds) as f64;
+    (n / wall, cpu.iter().map(Duration::as_secs_f64).sum::<f64>() * 1e3 / n)
+}
+
+fn main() {
+    let latency_ms: u64 = std::env::var("LIVE_LATENCY_MS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
+    let rounds: usize = std::env::var("LIVE_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
+    // `cargo bench` passes `--bench`; nothing else is read from the command line.
+    let url = serve(Duration::from_millis(latency_ms));
+    println!("loopback server, latency {latency_ms} ms, no batch limit; {rounds} requests per client thread");
+    println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request |");
+    println!("|---|---|---|---|---|---|");
+    for res in [(160, 120), (640, 480)] {
+        for k in [1usize, 8, 32, 64] {
+            let (rps, cpu) = measure(&url, k, rounds, res);
+            let limit = k as f64 * 1000.0 / latency_ms as f64;
+            println!("| {}x{} | {k} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} |", res.0, res.1, 100.0 * rps / limit);
+        }
+    }
+}
