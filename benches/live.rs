@@ -61,16 +61,15 @@ fn serve(latency: Duration) -> String {
     url
 }
 
-/// A frame of `w`×`h` with content (a gradient and noise), so PNG encoding does real work.
+/// A rendered builtin frame of `w`×`h` (one of twelve headings in a hallway): what a
+/// recording sends, so PNG encoding does the work it does there.
 fn frame(w: u32, h: u32, seed: u32) -> Arc<Frame> {
+    let scene = histnav::sim::Scene::generate(3);
+    let cam = histnav::oracle::env::CameraSpec::with_resolution(w, h);
     let mut f = Frame::blank(w, h);
-    let mut x = seed.wrapping_mul(2_654_435_761) | 1;
-    for (i, p) in f.rgb.iter_mut().enumerate() {
-        x ^= x << 13;
-        x ^= x >> 17;
-        x ^= x << 5;
-        *p = ((i / 3 % w as usize) as u32 * 255 / w).wrapping_add(x & 15) as u8;
-    }
+    let y = scene.house.rooms[0].rect.center().1;
+    let pose = histnav::math::Pose2::new(1.0 + 0.1 * (seed % 7) as f64, y, (seed % 12) as f64 * 0.5236);
+    histnav::sim::render::Renderer::new().render(&scene, &cam, &pose, &mut f);
     Arc::new(f)
 }
 
@@ -124,6 +123,17 @@ fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64)
     (n / wall, cpu.iter().map(Duration::as_secs_f64).sum::<f64>() * 1e3 / n)
 }
 
+/// The mean size of the images sent at `w`×`h` (the data URL's PNG, KiB).
+fn png_kib((w, h): (u32, u32)) -> f64 {
+    let sizes: Vec<usize> = (0..12)
+        .map(|k| {
+            let f = frame(w, h, k);
+            histnav::oracle::vlm::http::png_data_url(w, h, &f.rgb).map_or(0, |u| u.len())
+        })
+        .collect();
+    sizes.iter().sum::<usize>() as f64 * 0.75 / 1024.0 / sizes.len() as f64
+}
+
 fn main() {
     let latency_ms: u64 = std::env::var("LIVE_LATENCY_MS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
     let rounds: usize = std::env::var("LIVE_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
@@ -133,6 +143,13 @@ fn main() {
     println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request |");
     println!("|---|---|---|---|---|---|");
     for res in [(160, 120), (640, 480)] {
+        println!(
+            "<!-- {}x{}: PNG {:.0} KiB per image (raw RGB {:.0} KiB) -->",
+            res.0,
+            res.1,
+            png_kib(res),
+            (res.0 * res.1 * 3) as f64 / 1024.0
+        );
         for k in [1usize, 8, 32, 64] {
             let (rps, cpu) = measure(&url, k, rounds, res);
             let limit = k as f64 * 1000.0 / latency_ms as f64;

@@ -110,9 +110,10 @@ pub struct HttpVlm {
 }
 
 /// Deterministic PNG of a frame's RGB pixels. PNG is lossless, so the server decodes the
-/// very pixels the request key hashes, whatever the compression; the fast mode (fdeflate)
-/// is chosen because deflate was 85 % of the client's CPU per request (`cargo bench
-/// --bench live`, docs/performance.md).
+/// very pixels the request key hashes, whatever the compression; the fast mode (fdeflate,
+/// with the default adaptive filter) is chosen because zlib's deflate was most of the
+/// client's CPU per request: ≈ 10 ms of ≈ 11 at 640×480 (`cargo bench --bench live`,
+/// docs/performance.md), for a PNG of 48 KiB instead of 33.
 pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, String> {
     let mut out = Vec::new();
     {
@@ -124,6 +125,34 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, Strin
         w.write_image_data(rgb).map_err(|e| e.to_string())?;
     }
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
+}
+
+/// The placeholder string an image's data URL replaces in the serialized body.
+fn image_slot(k: usize) -> String {
+    format!("\u{1}histnav-image-{k}\u{1}")
+}
+
+/// `json` with each image placeholder (serialized as `"\u0001histnav-image-K\u0001"`)
+/// replaced by its data URL, unescaped: a data URL is `data:image/png;base64,` and base64
+/// characters, none of which JSON escapes, so the result is the JSON serde would write —
+/// without scanning a megabyte of base64 for characters to escape (a 640×480 image's URL
+/// is 1.2 MB).
+fn splice_images(json: &str, urls: &[String]) -> String {
+    let mut out = String::with_capacity(json.len() + urls.iter().map(String::len).sum::<usize>());
+    let mut rest = json;
+    for (k, url) in urls.iter().enumerate() {
+        let slot = format!("\\u0001histnav-image-{k}\\u0001");
+        match rest.find(&slot) {
+            Some(i) => {
+                out.push_str(&rest[..i]);
+                out.push_str(url);
+                rest = &rest[i + slot.len()..];
+            }
+            None => break,
+        }
+    }
+    out.push_str(rest);
+    out
 }
 
 /// The longest `Retry-After` a server's 429 or 503 is granted.
@@ -174,24 +203,28 @@ impl HttpVlm {
         format!("{}/chat/completions", self.cfg.base_url)
     }
 
-    /// The chat-completions body: built from [`VlmRequest::wire`] alone. The images come
-    /// before the text, the order LLaVA-1.6's chat template puts them in.
-    fn body(&self, req: &VlmRequest) -> Result<serde_json::Value, VlmError> {
+    /// The chat-completions body, serialized once for every attempt: built from
+    /// [`VlmRequest::wire`] alone. The images come before the text, the order LLaVA-1.6's
+    /// chat template puts them in.
+    fn body(&self, req: &VlmRequest) -> Result<Vec<u8>, VlmError> {
         let req = req.wire();
+        let mut urls = Vec::with_capacity(req.images.len());
         let mut content = Vec::with_capacity(req.images.len() + 1);
-        for f in req.images {
-            let url = png_data_url(f.width, f.height, &f.rgb).map_err(|e| self.fail(format!("cannot encode the image: {e}")))?;
-            content.push(serde_json::json!({"type": "image_url", "image_url": {"url": url}}));
+        for (k, f) in req.images.iter().enumerate() {
+            urls.push(png_data_url(f.width, f.height, &f.rgb).map_err(|e| self.fail(format!("cannot encode the image: {e}")))?);
+            content.push(serde_json::json!({"type": "image_url", "image_url": {"url": image_slot(k)}}));
         }
         content.push(serde_json::json!({"type": "text", "text": req.prompt}));
-        Ok(serde_json::json!({
+        let v = serde_json::json!({
             "model": req.model,
             "messages": [{"role": "user", "content": content}],
             "temperature": req.params.temperature,
             "top_p": req.params.top_p,
             "max_tokens": req.params.max_tokens,
             "seed": req.params.seed,
-        }))
+        });
+        let text = serde_json::to_string(&v).map_err(|e| self.fail(format!("cannot write the request: {e}")))?;
+        Ok(splice_images(&text, &urls).into())
     }
 
     fn fail(&self, message: String) -> VlmError {
@@ -215,13 +248,13 @@ impl HttpVlm {
     }
 
     /// One attempt, its messages and reply scrubbed of the key.
-    fn attempt(&self, body: &serde_json::Value) -> Result<String, (bool, String)> {
+    fn attempt(&self, body: &Vec<u8>) -> Result<String, (bool, String)> {
         self.attempt_raw(body).map(|t| self.scrub(t)).map_err(|(retry, m)| (retry, self.scrub(m)))
     }
 
     /// One attempt: Ok(reply), Err((retryable, message)).
-    fn attempt_raw(&self, body: &serde_json::Value) -> Result<String, (bool, String)> {
-        let mut rb = self.client.post(self.endpoint()).json(body);
+    fn attempt_raw(&self, body: &Vec<u8>) -> Result<String, (bool, String)> {
+        let mut rb = self.client.post(self.endpoint()).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.clone());
         if let Some(k) = &self.key {
             rb = rb.bearer_auth(k);
         }
@@ -341,6 +374,16 @@ impl Vlm for HttpVlm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_spliced_body_is_the_json_serde_would_write() {
+        let urls = vec![png_data_url(3, 2, &[7; 18]).unwrap(), png_data_url(2, 2, &[200; 12]).unwrap()];
+        let content: Vec<serde_json::Value> = (0..2).map(|k| serde_json::json!({"image_url": {"url": image_slot(k)}})).collect();
+        let direct: Vec<serde_json::Value> = urls.iter().map(|u| serde_json::json!({"image_url": {"url": u}})).collect();
+        let v = serde_json::json!({"content": content, "text": "a \"quoted\" prompt"});
+        let w = serde_json::json!({"content": direct, "text": "a \"quoted\" prompt"});
+        assert_eq!(splice_images(&serde_json::to_string(&v).unwrap(), &urls), serde_json::to_string(&w).unwrap());
+    }
 
     #[test]
     fn the_image_sent_decodes_to_exactly_the_pixels_the_request_key_hashes() {
