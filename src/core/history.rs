@@ -56,9 +56,16 @@ pub struct OscillationCheck {
 pub const ALTERNATION_WINDOW: usize = 4;
 pub const PROGRESS_WINDOW: usize = 10;
 
-/// Applies the two oscillation rules and finds the fallback.
-pub fn check(history: &[ActionRecord]) -> OscillationCheck {
-    let fallback = history.iter().rev().find(|r| r.action == Action::MoveForward && !r.collided).map(|r| r.action);
+/// Which oscillation rule a history meets, with what the reason names.
+enum Rule {
+    /// The length of the alternating turn run at the end.
+    Alternation(usize),
+    /// The forward moves (all collided) in the last [`PROGRESS_WINDOW`] actions.
+    NoProgress(usize),
+}
+
+/// The first of the two oscillation rules that `history` meets.
+fn rule(history: &[ActionRecord]) -> Option<Rule> {
     let n = history.len();
     // Rule 1: length of the alternating turn run at the end.
     let mut run = 0;
@@ -73,20 +80,34 @@ pub fn check(history: &[ActionRecord]) -> OscillationCheck {
         run += 1;
     }
     if run >= ALTERNATION_WINDOW {
-        return OscillationCheck { oscillating: true, fallback, reason: format!("the last {run} actions alternate turn_left/turn_right") };
+        return Some(Rule::Alternation(run));
     }
     if n >= PROGRESS_WINDOW {
         let window = &history[n - PROGRESS_WINDOW..];
         if !window.iter().any(|r| r.action == Action::MoveForward && !r.collided) {
-            let collided = window.iter().filter(|r| r.action == Action::MoveForward).count();
-            return OscillationCheck {
-                oscillating: true,
-                fallback,
-                reason: format!("no successful move_forward in the last {PROGRESS_WINDOW} actions ({collided} forward moves collided)"),
-            };
+            return Some(Rule::NoProgress(window.iter().filter(|r| r.action == Action::MoveForward).count()));
         }
     }
-    OscillationCheck { oscillating: false, fallback, reason: "no oscillation".into() }
+    None
+}
+
+/// Whether `history` meets an oscillation rule ([`check`]'s verdict without its reason
+/// text or fallback: nothing allocated, for counting per step).
+pub fn oscillating(history: &[ActionRecord]) -> bool {
+    rule(history).is_some()
+}
+
+/// Applies the two oscillation rules and finds the fallback.
+pub fn check(history: &[ActionRecord]) -> OscillationCheck {
+    let fallback = history.iter().rev().find(|r| r.action == Action::MoveForward && !r.collided).map(|r| r.action);
+    let (oscillating, reason) = match rule(history) {
+        Some(Rule::Alternation(run)) => (true, format!("the last {run} actions alternate turn_left/turn_right")),
+        Some(Rule::NoProgress(collided)) => {
+            (true, format!("no successful move_forward in the last {PROGRESS_WINDOW} actions ({collided} forward moves collided)"))
+        }
+        None => (false, "no oscillation".into()),
+    };
+    OscillationCheck { oscillating, fallback, reason }
 }
 
 /// The agent's record of executed actions.

@@ -157,8 +157,7 @@ pub fn breakdown<'a>(episodes: impl IntoIterator<Item = &'a EpisodeResult>) -> B
     let mut counts = [0usize; FailureCause::ALL.len()];
     for e in episodes {
         b.episodes += 1;
-        // A results file from before causes were named gets them by the same rules.
-        if let Some(c) = e.failure_cause.or_else(|| classify(&Evidence::of(e))) {
+        if let Some(c) = e.cause() {
             b.failures += 1;
             counts[FailureCause::ALL.iter().position(|x| *x == c).unwrap_or(0)] += 1;
             b.never_saw_target += (e.saw_target == Some(false)) as usize;

@@ -99,6 +99,11 @@ impl EpisodeResult {
             final_hash: String::new(),
         }
     }
+    /// The failure cause: the recorded one, or for a results file from before causes were
+    /// named, the rules' (docs/metrics.md).
+    pub fn cause(&self) -> Option<crate::eval::failure::FailureCause> {
+        self.failure_cause.or_else(|| crate::eval::failure::classify(&crate::eval::failure::Evidence::of(self)))
+    }
     /// The result with its failure cause named by the rules of docs/metrics.md.
     pub fn with_failure_cause(mut self) -> EpisodeResult {
         self.failure_cause = crate::eval::failure::classify(&crate::eval::failure::Evidence::of(&self));

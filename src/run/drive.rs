@@ -108,8 +108,9 @@ pub fn drive_observed(
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     let (mut vlm_errors, mut oscillating) = (0u32, 0u32);
-    // What the world showed in the box of the last detection the agent pursued.
-    let mut pursued: Option<String> = None;
+    // What the world showed in the box of the last detection the agent pursued (put in
+    // words once, at the end, if a wrong stop needs it).
+    let mut pursued: Option<Result<Option<(crate::sim::category::ObjectClass, u16)>, ()>> = None;
     loop {
         let rec = agent.step(&obs, &mut memo_oracles.oracles()).map_err(|source| RunError::Agent { id: id.clone(), source })?;
         for x in &rec.vlm {
@@ -130,16 +131,11 @@ pub fn drive_observed(
         vlm_errors += rec.vlm.iter().filter(|x| x.error.is_some()).count() as u32;
         // The executed history up to this step, by the paper's oscillation rules (§II-C):
         // counted for every policy, whether or not it has the fallback.
-        oscillating += crate::core::history::check(agent.history.last(crate::core::history::PROGRESS_WINDOW)).oscillating as u32;
+        oscillating += crate::core::history::oscillating(agent.history.last(crate::core::history::PROGRESS_WINDOW)) as u32;
         if let Some(d) = &rec.detection {
             let f = &obs.frame;
-            pursued = Some(match &f.semantic {
-                Some(sem) => match crate::sim::category::object_in_box(sem, f.width, f.height, d.bbox) {
-                    Some((class, instance)) => format!("{} #{instance}", class.as_str()),
-                    None => "no object (the box shows no object's pixels)".into(),
-                },
-                None => "unknown (the environment sends no semantics)".into(),
-            });
+            // Err: the frame has no semantics to tell.
+            pursued = Some(f.semantic.as_ref().map(|sem| crate::sim::category::object_in_box(sem, f.width, f.height, d.bbox)).ok_or(()));
         }
         on_step(&rec, &StepView { true_pose: env.true_pose(), agent: &agent, observation: &obs })?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
@@ -151,7 +147,7 @@ pub fn drive_observed(
     tracing::debug!(episode = %id, vlm = v, detector = d, segmenter = s, pointnav = p, "requests answered from the episode's memo (no call)");
     let measures = env.measures();
     let m = EpisodeMetrics::from_measures(&measures);
-    let result = EpisodeResult {
+    let mut result = EpisodeResult {
         id,
         scene_seed: spec.scene_seed,
         target: spec.target,
@@ -179,13 +175,13 @@ pub fn drive_observed(
         final_hash: agent.hash_hex(),
     }
     .with_failure_cause();
-    let result = EpisodeResult {
-        taken_for: match result.failure_cause {
-            Some(FailureCause::FalsePositiveStop | FailureCause::StoppedNearTarget) => pursued,
-            _ => None,
-        },
-        ..result
-    };
+    if let Some(FailureCause::FalsePositiveStop | FailureCause::StoppedNearTarget) = result.failure_cause {
+        result.taken_for = pursued.map(|p| match p {
+            Ok(Some((class, instance))) => format!("{} #{instance}", class.as_str()),
+            Ok(None) => "no object (the box shows no object's pixels)".into(),
+            Err(()) => "unknown (the environment sends no semantics)".into(),
+        });
+    }
     Ok((result, agent))
 }
 

@@ -219,7 +219,7 @@ pub fn outcome_lines(spec: &EpisodeSpec, r: &EpisodeResult) -> Vec<(Option<[u8; 
         ),
         (None, format!("path {:.1} m, distance to goal {:.2} m", r.path_length, r.distance_to_goal)),
     ];
-    let cause = r.failure_cause.or_else(|| crate::eval::failure::classify(&crate::eval::failure::Evidence::of(r)));
+    let cause = r.cause();
     if let Some(c) = cause {
         v.push((None, format!("cause: {} ({c})", c.in_words())));
     }

@@ -134,9 +134,9 @@ fn color(c: [u8; 3], a: f64) -> Value {
     json!({"r": c[0] as f64 / 255.0, "g": c[1] as f64 / 255.0, "b": c[2] as f64 / 255.0, "a": a})
 }
 
-/// The known part of a map at twice the cell size: (origin x, origin y, columns, rows,
-/// obstacle occupancy 0/50/100 per cell, value per cell).
-fn pooled_maps(agent: &Agent) -> Option<(f64, f64, usize, usize, Vec<u8>, Vec<f32>)> {
+/// The known part of a map at twice the cell size: (origin x, origin y, columns,
+/// obstacle occupancy 0/50/100 per cell, value per cell), rows of `columns` cells.
+fn pooled_maps(agent: &Agent) -> Option<(f64, f64, usize, Vec<u8>, Vec<f32>)> {
     let k = agent.map.known?;
     let geo = agent.map.geo;
     let (cols, rows) = ((k.i1 - k.i0) / 2 + 1, (k.j1 - k.j0) / 2 + 1);
@@ -163,7 +163,7 @@ fn pooled_maps(agent: &Agent) -> Option<(f64, f64, usize, usize, Vec<u8>, Vec<f3
         }
     }
     let (x0, y0) = geo.center_ij(k.i0, k.j0);
-    Some((x0 - geo.cell_m / 2.0, y0 - geo.cell_m / 2.0, cols, rows, occ, val))
+    Some((x0 - geo.cell_m / 2.0, y0 - geo.cell_m / 2.0, cols, occ, val))
 }
 
 /// The messages of one step, by topic, in the order they are written.
@@ -224,7 +224,7 @@ fn step_messages(
     if maps {
         let poses: Vec<Value> = path.iter().map(|&(x, y, yaw)| pose_json(&Translation3::new(x, y, 0.0), &yaw_quat(yaw))).collect();
         out.push(("/agent/path", json!({"timestamp": t, "frame_id": "map", "poses": poses})));
-        if let Some((ox, oy, cols, rows, occ, val)) = pooled_maps(agent) {
+        if let Some((ox, oy, cols, occ, val)) = pooled_maps(agent) {
             let cell = 2.0 * agent.map.geo.cell_m;
             let origin = pose_json(&Translation3::new(ox, oy, 0.0), &UnitQuaternion::identity());
             out.push((
@@ -232,7 +232,6 @@ fn step_messages(
                 json!({"timestamp": t, "frame_id": "map", "pose": origin, "column_count": cols, "cell_size": {"x": cell, "y": cell},
                        "row_stride": cols, "cell_stride": 1, "fields": [{"name": "occupancy", "offset": 0, "type": 1}], "data": b64(&occ)}),
             ));
-            let _ = rows;
             out.push((
                 "/map/value",
                 json!({"timestamp": t, "frame_id": "map", "pose": origin, "column_count": cols, "cell_size": {"x": cell, "y": cell},

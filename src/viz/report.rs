@@ -148,7 +148,7 @@ pub fn report_html(
     for (name, r) in runs {
         for e in &r.episodes {
             let f = files.get(&episode_key(e)).cloned().unwrap_or_default();
-            let cause = e.failure_cause.or_else(|| crate::eval::failure::classify(&crate::eval::failure::Evidence::of(e)));
+            let cause = e.cause();
             let picture = match &f.picture {
                 Some(p) => format!("<a href=\"{0}\"><img class=\"thumb\" alt=\"picture of {1}\" src=\"{0}\"></a>", href(p), escape(&e.id)),
                 None => "<span class=\"note\">none</span>".into(),
