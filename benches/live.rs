@@ -2,11 +2,13 @@
 //! (issue 17, point 2): requests per second with K requests in flight, and the client's
 //! CPU time per request (image encoding, request building, reply parsing).
 //!
-//! Today K in flight needs K client threads (one per episode: `--threads K`); this bench
-//! measures exactly that, one `HttpVlm` per thread sharing one `--vlm-concurrency K`
-//! limit, so it is the baseline an episode scheduler must keep.
+//! Two tables. The client alone: K client threads, one `HttpVlm` each sharing one
+//! `--vlm-concurrency K` limit, `rounds` requests each. Whole runs: builtin episodes run
+//! by `run_set` exactly as `histnav run --threads 2 --vlm-concurrency K` runs them (the
+//! episode scheduler, `histnav::run::sched`), the agent, the simulated world and its
+//! renderer included: requests/s and the process's CPU time per request.
 //!
-//! Run: `cargo bench --bench live` (prints a Markdown table; `LIVE_LATENCY_MS`,
+//! Run: `cargo bench --bench live` (prints Markdown tables; `LIVE_LATENCY_MS`,
 //! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
 
 use histnav::oracle::env::Frame;
@@ -134,6 +136,44 @@ fn png_kib((w, h): (u32, u32)) -> f64 {
     sizes.iter().sum::<usize>() as f64 * 0.75 / 1024.0 / sizes.len() as f64
 }
 
+fn process_cpu() -> Duration {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec into the pointer it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// `histnav run` of `episodes` builtin episodes (the paper's agent, `max_steps` each) on
+/// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, process CPU ms
+/// per request).
+fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u32, (w, h): (u32, u32)) -> (u32, f64, f64) {
+    use histnav::eval::config::{RunConfig, VlmSpec};
+    let prompts = Arc::new(histnav::core::prompt::Prompts::default());
+    let camera = histnav::oracle::env::CameraSpec::with_resolution(w, h);
+    let mut cfg = RunConfig::new(histnav::core::agent::Policy::Full, camera, &prompts, 0);
+    let mut http = HttpVlmConfig::new(url, "bench-llava");
+    http.concurrency = k;
+    http.timeout_ms = 30_000;
+    cfg.vlm = VlmSpec::Http(http);
+    cfg.max_steps = max_steps;
+    let set = histnav::eval::episodes::generate(episodes, 101);
+    let (t0, c0) = (Instant::now(), process_cpu());
+    let r = histnav::run::set::run_set(
+        &histnav::run::builtin::Builtin,
+        &cfg,
+        None,
+        &prompts,
+        &set,
+        threads,
+        Default::default(),
+        &|_, _| Ok(()),
+    )
+    .expect("the run finishes");
+    let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).as_secs_f64());
+    let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
+    (n, n as f64 / wall, cpu * 1e3 / n.max(1) as f64)
+}
+
 fn main() {
     let latency_ms: u64 = std::env::var("LIVE_LATENCY_MS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
     let rounds: usize = std::env::var("LIVE_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
@@ -155,5 +195,15 @@ fn main() {
             let limit = k as f64 * 1000.0 / latency_ms as f64;
             println!("| {}x{} | {k} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} |", res.0, res.1, 100.0 * rps / limit);
         }
+    }
+    println!();
+    println!("whole runs: builtin episodes of the paper's agent (2 per K, at most 30 steps), --threads 2, 160x120");
+    println!("| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | process CPU ms/request |");
+    println!("|---|---|---|---|---|---|---|");
+    for k in [1usize, 8, 32, 64] {
+        let episodes = 2 * k;
+        let (n, rps, cpu) = whole_run(&url, 2, k, episodes, 30, (160, 120));
+        let limit = k as f64 * 1000.0 / latency_ms as f64;
+        println!("| {k} | {episodes} | {n} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} |", 100.0 * rps / limit);
     }
 }

@@ -374,47 +374,44 @@ fn vlm_failures_stop_the_episode_or_are_skipped() {
 }
 
 #[test]
-fn vlm_concurrency_does_not_change_results() {
+fn requests_in_flight_follow_vlm_concurrency_not_threads_and_change_no_result_or_trace() {
     let dir = common::tmp("http", "concurrency");
-    // Replies depend on the request only (its length), never on arrival order.
-    let s = Server::start(|_, body| {
+    // Replies depend on the request only (its length), never on arrival order; each takes
+    // 40 ms, so requests overlap whenever the client lets them.
+    let s = Server::start_concurrent(8, |_, body| {
         let f = (body.len() % 7) as f64 / 10.0 + 0.2;
-        (200, ok(&format!("- Go forward: {f:.2}\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.25")), 0)
+        (200, ok(&format!("- Go forward: {f:.2}\n- Go backward: 0.1\n- Turn right: 0.3\n- Turn left: 0.25")), 40)
     });
-    let mut outs = Vec::new();
-    for conc in ["1", "3"] {
-        let out = dir.join(format!("c{conc}.json"));
+    let mut runs = Vec::new();
+    for (threads, conc) in [("1", "1"), ("1", "4"), ("2", "3")] {
+        let out = dir.join(format!("t{threads}c{conc}.json"));
+        let traces = dir.join(format!("t{threads}c{conc}"));
+        s.peak.store(0, Ordering::SeqCst);
         let o = common::bin()
-            .args([
-                "run",
-                "--episodes",
-                "builtin:3@101",
-                "--policy",
-                "full",
-                "--resolution",
-                "64x48",
-                "--map-size",
-                "400",
-                "--max-steps",
-                "40",
-            ])
-            .args([
-                "--vlm",
-                &s.url,
-                "--vlm-model",
-                "test-llava",
-                "--vlm-concurrency",
-                conc,
-                "--threads",
-                "3",
-                "--out",
-                out.to_str().unwrap(),
-            ])
+            .args(["run", "--episodes", "builtin:4@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400"])
+            .args(["--max-steps", "25", "--vlm", &s.url, "--vlm-model", "test-llava", "--vlm-concurrency", conc, "--threads", threads])
+            .args(["--out", out.to_str().unwrap(), "--record", traces.to_str().unwrap()])
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
-        outs.push((v["episodes"].clone(), v["summary"].clone()));
+        let peak = s.peak.load(Ordering::SeqCst);
+        let conc: usize = conc.parse().unwrap();
+        assert!(peak <= conc, "--vlm-concurrency {conc} but {peak} requests were in flight at once");
+        // Four episodes, one CPU thread: every episode waits on its own request at once,
+        // give or take one that is between two requests.
+        assert!(peak + 1 >= conc, "--threads {threads} --vlm-concurrency {conc}: only {peak} requests were ever in flight at once");
+        let mut digests = Vec::new();
+        let mut files: Vec<_> = std::fs::read_dir(&traces).unwrap().map(|f| f.unwrap().path()).collect();
+        files.sort();
+        for f in &files {
+            let v = common::json(&common::bin().args(["inspect", "--json", f.to_str().unwrap()]).output().unwrap());
+            digests.push((f.file_name().unwrap().to_owned(), v["content_sha256"].as_str().expect("a content digest").to_owned()));
+        }
+        runs.push((std::fs::read(&out).unwrap(), digests));
     }
-    assert_eq!(outs[0], outs[1], "the in-flight limit changed a result");
+    assert_eq!(runs[0].1.len(), 4, "four traces");
+    for r in &runs[1..] {
+        assert!(r.0 == runs[0].0, "the results file differs with --threads/--vlm-concurrency");
+        assert_eq!(r.1, runs[0].1, "a trace's content differs with --threads/--vlm-concurrency");
+    }
 }

@@ -118,7 +118,13 @@ pub fn run(a: ReplayArgs) -> CliResult {
     let prompts_dir = a.prompts.as_ref().map(|d| d.display().to_string());
     let out = a.out.as_deref();
     let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
-    let done = histnav::run::queue::largest_first(&sizes, a.threads, |i| {
+    // Filling against a live VLM: traces waiting on the server hold no CPU slot, so as many
+    // are in progress as requests may be in flight.
+    let in_progress = match (&a.mode, &vlm_override) {
+        (Mode::Fill, Some(VlmSpec::Http(h))) => h.concurrency.max(a.threads),
+        _ => a.threads,
+    };
+    let done = histnav::run::queue::largest_first(&sizes, a.threads, in_progress, |i| {
         let f = &files[i];
         let t = read_trace(f).map_err(|e| e.to_string())?;
         match (a.mode, out) {

@@ -123,7 +123,9 @@ pub struct RunArgs {
     /// writes. Needs --out.
     #[arg(long)]
     pub resume: bool,
-    /// Worker threads, 1–1024 (episodes run in parallel; results do not depend on this).
+    /// CPU threads, 1–1024: at most this many episodes compute at once (results do not
+    /// depend on this). With a live VLM, more episodes may be in progress, waiting on the
+    /// server without holding a thread's CPU (see --vlm-concurrency).
     #[arg(long, default_value_t = default_threads(), value_parser = parse_threads)]
     pub threads: usize,
     /// Run seed (simulated oracles, odometry noise).
@@ -191,7 +193,10 @@ pub struct VlmServerArgs {
     /// Retries after a 429, a 5xx, a timeout or a connection error.
     #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_RETRIES)]
     pub vlm_retries: u32,
-    /// Most VLM requests in flight at once, across all episodes.
+    /// Most VLM requests in flight at once, across all episodes, whatever --threads is:
+    /// the run keeps max(this, --threads) episodes in progress, at most --threads of them
+    /// computing. Results and traces do not depend on it (a batching server's answers
+    /// may: docs/live.md).
     #[arg(long, default_value_t = HttpVlmConfig::DEFAULT_CONCURRENCY)]
     pub vlm_concurrency: usize,
     /// The largest response body read from the server (a reply is a few hundred bytes).

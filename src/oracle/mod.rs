@@ -19,6 +19,7 @@ pub mod onnx;
 pub mod pointnav;
 pub mod segmenter;
 pub mod vlm;
+pub mod wait;
 
 pub use divergence::{Divergence, DivergenceKind, EpisodeDivergence, FieldDiff};
 

@@ -12,7 +12,9 @@
 //!   [`replay::ReplayLayer`] in fill mode sits inside the recorder.
 //! - [`replay::replay_trace`] drives against a [`replay::ReplayEnv`] and the replay layer,
 //!   checking every step's hash link against the trace.
-//! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]), journaling
+//! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]) under the
+//!   [`sched`] scheduler — up to `--vlm-concurrency` episodes in progress, at most
+//!   `--threads` of them computing, a live oracle's wait holding no CPU slot — journaling
 //!   each finished episode ([`journal`]) so an interrupted run resumes; [`queue`] shares a
 //!   list of jobs, largest first, among worker threads (replaying a folder).
 //! - [`replay::review_trace`] checks a trace against today's configuration
@@ -31,6 +33,7 @@ pub mod prompts;
 pub mod queue;
 pub mod record;
 pub mod replay;
+pub mod sched;
 pub mod set;
 
 pub use drive::{drive, Artifacts, RunError};

@@ -71,7 +71,20 @@ fn complete_trace(path: &Path) -> bool {
     crate::run::read_trace(path).is_ok_and(|t| t.is_complete())
 }
 
-/// Runs a set in parallel on `threads` workers; results in episode order. `on_done` sees
+/// How many episodes a set keeps in progress for `threads` CPU threads: as many as the
+/// live VLM may have requests in flight (an episode asks one question at a time), never
+/// fewer than the CPU threads. Simulated oracles never wait, so then it is `threads`.
+pub fn episodes_in_progress(cfg: &RunConfig, threads: usize) -> usize {
+    let waits = match &cfg.vlm {
+        crate::eval::config::VlmSpec::Http(h) if cfg.agent.policy.uses_vlm() => h.concurrency,
+        _ => 0,
+    };
+    threads.max(waits).max(1)
+}
+
+/// Runs a set in parallel, at most `threads` episodes computing at once and
+/// [`episodes_in_progress`] of them in progress (see [`crate::run::sched`]); results in
+/// episode order. `on_done` sees
 /// each episode as it finishes (progress, pictures). After a stop was asked for
 /// ([`crate::run::journal::STOP`]) no episode starts; the set then ends with
 /// [`RunError::Stopped`], every finished episode journaled.
@@ -86,46 +99,35 @@ pub fn run_set<W: World>(
     out: Outputs<'_>,
     on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build().expect("a thread pool of the requested size");
-    let results: Vec<Result<Option<EpisodeResult>, RunError>> = pool.install(|| {
-        set.episodes
-            .par_iter()
-            .enumerate()
-            .map(|(i, spec)| {
-                if let Some(r) = out.journal.and_then(|j| j.done(i)) {
-                    let trace = out.record.map(|d| d.join(trace_file_name(&spec.id, cfg.agent.policy)));
-                    if trace.as_deref().is_none_or(complete_trace) {
-                        return Ok(Some(r.clone()));
-                    }
-                }
-                if crate::run::journal::stopping() {
-                    return Ok(None);
-                }
-                let (r, art) = match run_one(world, cfg, options, prompts, spec, out.record) {
-                    Ok(x) => x,
-                    Err(e @ RunError::Env { .. }) if world.keep_going() => {
-                        tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
-                        let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
-                        let art = Artifacts {
-                            true_path: vec![spec.start],
-                            agent,
-                            scene: None,
-                            start: spec.start,
-                            last: None,
-                            path_is_odometry: false,
-                        };
-                        (EpisodeResult::env_failure(spec, cfg.agent.policy, e.to_string()), art)
-                    }
-                    Err(e) => return Err(e),
-                };
-                on_done(&r, art)?;
-                if let Some(j) = out.journal {
-                    j.append(i, &r)?;
-                }
-                Ok(Some(r))
-            })
-            .collect()
+    let slots = crate::run::sched::CpuSlots::new(threads);
+    let workers = episodes_in_progress(cfg, threads);
+    let results: Vec<Result<Option<EpisodeResult>, RunError>> = crate::run::sched::run_jobs(set.episodes.len(), workers, &slots, |i| {
+        let spec = &set.episodes[i];
+        if let Some(r) = out.journal.and_then(|j| j.done(i)) {
+            let trace = out.record.map(|d| d.join(trace_file_name(&spec.id, cfg.agent.policy)));
+            if trace.as_deref().is_none_or(complete_trace) {
+                return Ok(Some(r.clone()));
+            }
+        }
+        if crate::run::journal::stopping() {
+            return Ok(None);
+        }
+        let (r, art) = match run_one(world, cfg, options, prompts, spec, out.record) {
+            Ok(x) => x,
+            Err(e @ RunError::Env { .. }) if world.keep_going() => {
+                tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
+                let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                let art =
+                    Artifacts { true_path: vec![spec.start], agent, scene: None, start: spec.start, last: None, path_is_odometry: false };
+                (EpisodeResult::env_failure(spec, cfg.agent.policy, e.to_string()), art)
+            }
+            Err(e) => return Err(e),
+        };
+        on_done(&r, art)?;
+        if let Some(j) = out.journal {
+            j.append(i, &r)?;
+        }
+        Ok(Some(r))
     });
     let results = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     let done = results.iter().filter(|r| r.is_some()).count();

@@ -86,9 +86,11 @@ pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
 }
 
 /// sha256 over every message of a trace file in order (topic, log time, payload), the
-/// header's git revision left out: the recorded content, whatever commit recorded it.
+/// header's git revision and the oracle exchanges' wall-clock latencies left out: the
+/// recorded content, whatever commit recorded it and however long its live calls took.
 /// (Attachments and metadata repeat what the header holds.) Two traces with the same
-/// content have the same digest, so re-recording can keep an unchanged trace's bytes.
+/// content have the same digest, so re-recording can keep an unchanged trace's bytes, and
+/// two live recordings of the same answers compare equal (`--threads`, `--vlm-concurrency`).
 pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, String> {
     use sha2::Digest;
     let mut h = sha2::Sha256::new();
@@ -98,6 +100,10 @@ pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, String> {
             let mut header: crate::trace::schema::Header<M> = rmp_serde::from_slice(&m.data).map_err(|e| e.to_string())?;
             header.git_revision.clear();
             rmp_serde::to_vec_named(&header).map_err(|e| e.to_string())?
+        } else if m.channel.topic == crate::trace::TOPIC_ORACLE {
+            let mut x: crate::trace::schema::OracleMsg = rmp_serde::from_slice(&m.data).map_err(|e| e.to_string())?;
+            x.latency_us = 0;
+            rmp_serde::to_vec_named(&x).map_err(|e| e.to_string())?
         } else {
             m.data.to_vec()
         };

@@ -34,11 +34,21 @@ pub struct HttpVlmConfig {
     pub retries: u32,
     pub backoff_base_ms: u64,
     pub backoff_max_ms: u64,
+    /// The most requests in flight at once, across the run's episodes. Operational, like
+    /// `--threads`: it decides when a request is sent, never what, so it is not part of a
+    /// recorded configuration (traces and results are the same for any value; a trace
+    /// that still carries it reads as before). While recording, a server that batches
+    /// may answer differently in a larger batch: docs/live.md says how to make it not.
+    #[serde(default = "default_concurrency", skip_serializing)]
     pub concurrency: usize,
     /// The largest response body read (an operational limit: recorded only when it is not
     /// the default, so it never changes a configuration's bytes).
     #[serde(default = "default_max_reply_bytes", skip_serializing_if = "is_default_max_reply_bytes")]
     pub max_reply_bytes: u64,
+}
+
+fn default_concurrency() -> usize {
+    HttpVlmConfig::DEFAULT_CONCURRENCY
 }
 
 fn default_max_reply_bytes() -> u64 {
@@ -345,12 +355,21 @@ impl Vlm for HttpVlm {
 
     fn query(&mut self, req: &VlmRequest) -> Result<VlmReply, VlmError> {
         let body = self.body(req)?;
+        // Building the body (the PNG) is this episode's CPU work; waiting for an in-flight
+        // slot, for the server and between retries is not: it gives the episode's CPU
+        // slot to another episode (crate::oracle::wait, crate::run::sched).
+        crate::oracle::wait::waiting(|| self.send_with_retries(&body))
+    }
+}
+
+impl HttpVlm {
+    fn send_with_retries(&mut self, body: &Vec<u8>) -> Result<VlmReply, VlmError> {
         let in_flight = Arc::clone(&self.in_flight);
         let mut last = String::new();
         for attempt in 0..=self.cfg.retries {
             let r = {
                 let _slot = in_flight.acquire(self.cfg.concurrency);
-                self.attempt(&body)
+                self.attempt(body)
             };
             match r {
                 Ok(text) => return Ok(VlmReply { text }),
