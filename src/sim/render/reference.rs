@@ -1,0 +1,97 @@
+//! The renderer as it was before its stages were split (issue 17, point 3), kept as the
+//! reference the optimised [`super::Renderer`] is pinned to: the same frame, byte for
+//! byte, for every pose, camera and house the tests draw.
+
+use super::{Columns, Surface};
+use crate::math::Pose2;
+use crate::oracle::env::{CameraSpec, Frame};
+use crate::sim::category::Semantic;
+use crate::sim::house::CEILING_HEIGHT;
+use crate::sim::scene::Scene;
+
+/// The one-pass renderer: per pixel, walk the column's hits, then shade.
+#[derive(Default)]
+pub struct Reference {
+    /// Pass 1 is shared: what changed is pass 2, the walk and shading per pixel.
+    cols: Columns,
+}
+
+impl Reference {
+    /// Renders the view from `pose` (world frame; camera at `cam.height_m`) into `out`.
+    pub fn render(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2, out: &mut Frame) {
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        assert_eq!(out.width as usize * out.height as usize, w * h, "frame size must match the camera");
+        out.invalidate();
+        let f = cam.focal();
+        let cy = cam.cy();
+        let ch = cam.height_m;
+        let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
+        self.cols.cast(scene, cam, pose);
+        let Columns { hits, starts, dirs, inv_n } = &self.cols;
+        // Pass 2, row-major (the order the buffers are laid out in): walk each pixel's
+        // column hits with the row's vertical slope.
+        for v in 0..h {
+            let wv = (cy - (v as f64 + 0.5)) / f;
+            // Reciprocals once per row and column: the per-pixel path only multiplies.
+            let inv_wv = if wv != 0.0 { 1.0 / wv } else { f64::INFINITY };
+            for u in 0..w {
+                let (dx, dy, n) = dirs[u];
+                let k = wv * inv_n[u];
+                // Distance along the column where z = target, i.e. (target − h)·n/w.
+                let reach = |z: f64| (z - ch) * n * inv_wv;
+                let r_plane = if k < 0.0 {
+                    reach(0.0)
+                } else if k > 0.0 {
+                    reach(CEILING_HEIGHT)
+                } else {
+                    f64::INFINITY
+                };
+                let mut hit: Option<(f64, Surface)> = None;
+                for p in &hits[starts[u]..starts[u + 1]] {
+                    if p.t_in >= r_plane {
+                        break;
+                    }
+                    let z_in = ch + k * p.t_in;
+                    if z_in >= p.z0 && z_in <= p.z1 {
+                        hit = Some((p.t_in, Surface::Side(p.material, p.face)));
+                        break;
+                    }
+                    if z_in > p.z1 && k < 0.0 {
+                        let r_top = reach(p.z1);
+                        if r_top <= p.t_out {
+                            hit = Some((r_top, Surface::Top(p.material)));
+                            break;
+                        }
+                    } else if z_in < p.z0 && k > 0.0 {
+                        let r_bot = reach(p.z0);
+                        if r_bot <= p.t_out {
+                            hit = Some((r_bot, Surface::Bottom(p.material)));
+                            break;
+                        }
+                    }
+                }
+                let (r, surf) = hit.unwrap_or((r_plane, if k < 0.0 { Surface::Floor } else { Surface::Ceiling }));
+                let r = if r.is_finite() { r } else { 1e3 };
+                let px = pose.x + dx * r;
+                let py = pose.y + dy * r;
+                let pz = ch + k * r;
+                let (sem, rgb) = shade(scene, surf, px, py, pz, dx, dy, r);
+                let i = v * w + u;
+                out.depth[i] = ((r * inv_n[u]) as f32).clamp(cam.min_depth as f32, cam.max_depth as f32);
+                semantic[i] = sem.encode();
+                out.rgb[3 * i..3 * i + 3].copy_from_slice(&rgb);
+            }
+        }
+    }
+}
+
+/// The shading as it was: [`super::material`] (unchanged), attenuated, and the colour by
+/// a saturating conversion and a clamp.
+#[allow(clippy::too_many_arguments)]
+fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
+    let atten = 1.0 / (1.0 + 0.05 * r);
+    let (sem, base, light, tex) = super::material(scene, surf, x, y, z, dx, dy);
+    let k = (light * atten * tex) as f32;
+    let px = |c: u8| (((c as f32) * k) as i32).clamp(0, 255) as u8;
+    (sem, [px(base[0]), px(base[1]), px(base[2])])
+}
