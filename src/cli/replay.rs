@@ -120,10 +120,11 @@ pub fn run(a: ReplayArgs) -> CliResult {
     let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
     // Filling against a live VLM: traces waiting on the server hold no CPU slot, so as many
     // are in progress as requests may be in flight.
-    let in_progress = match (&a.mode, &vlm_override) {
-        (Mode::Fill, Some(VlmSpec::Http(h))) => h.concurrency.max(a.threads),
-        _ => a.threads,
+    let live = match (&a.mode, &vlm_override) {
+        (Mode::Fill, Some(VlmSpec::Http(h))) => Some(h),
+        _ => None,
     };
+    let in_progress = histnav::run::sched::in_progress(a.threads, live);
     let done = histnav::run::queue::largest_first(&sizes, a.threads, in_progress, |i| {
         let f = &files[i];
         let t = read_trace(f).map_err(|e| e.to_string())?;

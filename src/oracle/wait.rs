@@ -45,19 +45,20 @@ impl CpuSlots {
     /// back when `f` returns (or unwinds). Inside, [`waiting`] lends it out. Not nested:
     /// a job holds one slot.
     pub fn run<T>(self: &Arc<Self>, f: impl FnOnce() -> T) -> T {
+        debug_assert!(!holds_slot(), "CpuSlots::run is not nested");
         self.take();
-        let previous = HELD.with(|h| h.borrow_mut().replace(Arc::clone(self)));
-        struct Release(Option<Arc<CpuSlots>>);
+        HELD.with(|h| *h.borrow_mut() = Some(Arc::clone(self)));
+        struct Release;
         impl Drop for Release {
             fn drop(&mut self) {
                 // `waiting` always takes a slot back (even unwinding), so this thread
                 // holds the one to give back here.
-                if let Some(s) = HELD.with(|h| std::mem::replace(&mut *h.borrow_mut(), self.0.take())) {
+                if let Some(s) = HELD.with(|h| h.borrow_mut().take()) {
                     s.give();
                 }
             }
         }
-        let _release = Release(previous);
+        let _release = Release;
         f()
     }
 }

@@ -11,9 +11,7 @@ pub fn largest_first<T: Send>(sizes: &[u64], threads: usize, in_progress: usize,
     let mut order: Vec<usize> = (0..sizes.len()).collect();
     order.sort_by_key(|&i| std::cmp::Reverse(sizes[i]));
     let slots = crate::run::sched::CpuSlots::new(threads);
-    let mut out = crate::run::sched::run_in_order(&order, in_progress.max(threads), &slots, job);
-    out.resize_with(sizes.len(), || None);
-    out
+    crate::run::sched::run_in_order(sizes.len(), &order, in_progress.max(threads), &slots, job)
 }
 
 #[cfg(test)]

@@ -26,21 +26,33 @@
 pub use crate::oracle::wait::{holds_slot, waiting, CpuSlots};
 use std::sync::{Arc, Mutex};
 
+/// How many jobs to keep in progress on `threads` CPU threads: as many as a live VLM may
+/// have requests in flight (a job asks one question at a time), never fewer than the
+/// threads. Without a live VLM nothing waits, so it is `threads`.
+pub fn in_progress(threads: usize, live_vlm: Option<&crate::oracle::vlm::http::HttpVlmConfig>) -> usize {
+    threads.max(live_vlm.map_or(0, |h| h.concurrency)).max(1)
+}
+
 /// Runs `job(i)` for every `i < n` on `workers` threads sharing `slots`, taking the jobs in
 /// order; returns the outcomes by `i`. Each job holds a slot while it runs, except inside
 /// [`waiting`].
 pub fn run_jobs<T: Send>(n: usize, workers: usize, slots: &Arc<CpuSlots>, job: impl Fn(usize) -> T + Sync) -> Vec<T> {
     let order: Vec<usize> = (0..n).collect();
     // Every job ran (a panicking job would have ended the scope by panicking).
-    run_in_order(&order, workers, slots, job).into_iter().map(|o| o.expect("every job ran")).collect()
+    run_in_order(n, &order, workers, slots, job).into_iter().map(|o| o.expect("every job ran")).collect()
 }
 
-/// [`run_jobs`] over the jobs `order` names, taken in that order; the outcomes by job
-/// index (`None` for an index `order` does not name).
-pub fn run_in_order<T: Send>(order: &[usize], workers: usize, slots: &Arc<CpuSlots>, job: impl Fn(usize) -> T + Sync) -> Vec<Option<T>> {
+/// [`run_jobs`] over the jobs `order` names (each `< n`), taken in that order; the
+/// outcomes by job index (`None` for an index `order` does not name).
+pub fn run_in_order<T: Send>(
+    n: usize,
+    order: &[usize],
+    workers: usize,
+    slots: &Arc<CpuSlots>,
+    job: impl Fn(usize) -> T + Sync,
+) -> Vec<Option<T>> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
-    let n = order.iter().max().map_or(0, |m| m + 1);
     let out: Vec<Mutex<Option<T>>> = (0..n).map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..workers.clamp(1, order.len().max(1)) {

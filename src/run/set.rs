@@ -71,15 +71,14 @@ fn complete_trace(path: &Path) -> bool {
     crate::run::read_trace(path).is_ok_and(|t| t.is_complete())
 }
 
-/// How many episodes a set keeps in progress for `threads` CPU threads: as many as the
-/// live VLM may have requests in flight (an episode asks one question at a time), never
-/// fewer than the CPU threads. Simulated oracles never wait, so then it is `threads`.
+/// How many episodes a set keeps in progress for `threads` CPU threads
+/// ([`crate::run::sched::in_progress`]; a policy that asks no VLM waits on none).
 pub fn episodes_in_progress(cfg: &RunConfig, threads: usize) -> usize {
-    let waits = match &cfg.vlm {
-        crate::eval::config::VlmSpec::Http(h) if cfg.agent.policy.uses_vlm() => h.concurrency,
-        _ => 0,
+    let live = match &cfg.vlm {
+        crate::eval::config::VlmSpec::Http(h) if cfg.agent.policy.uses_vlm() => Some(h),
+        _ => None,
     };
-    threads.max(waits).max(1)
+    crate::run::sched::in_progress(threads, live)
 }
 
 /// Runs a set in parallel, at most `threads` episodes computing at once and

@@ -258,13 +258,13 @@ impl HttpVlm {
     }
 
     /// One attempt, its messages and reply scrubbed of the key.
-    fn attempt(&self, body: &Vec<u8>) -> Result<String, (bool, String)> {
+    fn attempt(&self, body: &[u8]) -> Result<String, (bool, String)> {
         self.attempt_raw(body).map(|t| self.scrub(t)).map_err(|(retry, m)| (retry, self.scrub(m)))
     }
 
     /// One attempt: Ok(reply), Err((retryable, message)).
-    fn attempt_raw(&self, body: &Vec<u8>) -> Result<String, (bool, String)> {
-        let mut rb = self.client.post(self.endpoint()).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.clone());
+    fn attempt_raw(&self, body: &[u8]) -> Result<String, (bool, String)> {
+        let mut rb = self.client.post(self.endpoint()).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.to_vec());
         if let Some(k) = &self.key {
             rb = rb.bearer_auth(k);
         }
@@ -363,7 +363,7 @@ impl Vlm for HttpVlm {
 }
 
 impl HttpVlm {
-    fn send_with_retries(&mut self, body: &Vec<u8>) -> Result<VlmReply, VlmError> {
+    fn send_with_retries(&mut self, body: &[u8]) -> Result<VlmReply, VlmError> {
         let in_flight = Arc::clone(&self.in_flight);
         let mut last = String::new();
         for attempt in 0..=self.cfg.retries {
