@@ -1,18 +1,26 @@
 //! The simulated pinhole RGB-D camera: a column ray caster over vertical prisms.
 //!
 //! Every image column is one horizontal direction, so the 2-D ray of a column is
-//! intersected once with every prism (slab test), the hits are sorted by distance, and
-//! each pixel of the column then walks that short list with its own vertical slope
-//! `z(r) = h + r·w/n`: a side face is hit when `z` at entry lies inside the prism's height
-//! range, a top (or bottom) face when the ray crosses the prism's top (bottom) inside it;
-//! otherwise the floor or the ceiling. The cost is O(columns × prisms + pixels × hits)
-//! plus the shading; a pixel on a side face that repeats the one above it in every input
-//! of the shading model (same face, same texture cell) repeats its colour without
-//! shading it again ([`SideMemo`]) — most of a frame indoors is walls. Figures in
-//! docs/performance.md.
+//! intersected once with every prism (slab test) and the hits are sorted by distance
+//! (pass 1, `Columns::cast`). A pixel of the column meets the first surface of that
+//! short list along its own vertical slope `z(r) = h + r·w/n` (`walk`): a side face when
+//! `z` at entry lies inside the prism's height range, a top (or bottom) face when the ray
+//! crosses the prism's top (bottom) inside it; otherwise the floor or the ceiling.
 //!
-//! [`reference::Reference`] (tests only) is the renderer before that memo, one shading
-//! per pixel: the tests pin this one to it, byte for byte.
+//! Most of a frame indoors is walls, and down a column the walk's outcome changes at a
+//! few rows only: pass 1½ (`runs`) finds, per column, the runs of rows that meet one
+//! side face, exactly (by bisection over the walk's own comparisons). Pass 2 fills the
+//! frame row by row; a pixel in a side run is not walked — its face and distance are the
+//! run's — and its colour depends on its height only through the texture's z cell
+//! (`Face`), so it repeats the column's last side-face pixel while the cell repeats and
+//! shades only the texture of a new cell. Pixels elsewhere (floor, ceiling, prism tops)
+//! are walked and shaded one by one. The cost is O(columns × (prisms + hits · log rows))
+//! plus one copy per wall pixel and a shading per z cell, floor and ceiling pixel. Figures
+//! in docs/performance.md.
+//!
+//! [`reference::Reference`] (tests only) is the renderer as it was before any of this —
+//! one walk and one shading per pixel, with the shading model in one function — and the
+//! tests pin this one to it, byte for byte.
 //!
 //! Outputs: RGB (shaded, deterministically textured by world position), z-depth clipped
 //! to the camera's range as Habitat reports it, and the semantic image.
@@ -25,6 +33,7 @@ use crate::sim::scene::Scene;
 
 #[cfg(test)]
 pub(crate) mod reference;
+mod runs;
 
 #[derive(Clone, Copy)]
 struct Hit {
@@ -42,7 +51,12 @@ struct Hit {
 #[derive(Default)]
 pub struct Renderer {
     cols: Columns,
-    memo: Vec<SideMemo>,
+    rows: Rows,
+    /// Pass 1½'s output: every column's runs, flattened; `run_starts[u]..` is column u.
+    runs: Vec<runs::Run>,
+    run_starts: Vec<usize>,
+    events: Vec<usize>,
+    cursors: Vec<Cursor>,
 }
 
 /// Pass 1's output: every column's 2-D ray and its sorted prism hits.
@@ -92,28 +106,79 @@ impl Columns {
     }
 }
 
-/// A column's last side-face pixel: what it drew, and what it depended on.
+/// Pass 2's state for one column: where it is in the column's runs and, in a side run,
+/// the face with everything about it that does not depend on the row, and the column's
+/// last side-face pixel (the memo).
 ///
 /// A pixel on a prism's side face is at the face's entry distance `t_in` whatever its
 /// row, so its hit point's x and y, the range attenuation, the face's material, light and
-/// room, and the depth are the same for every row of the column that meets that face;
-/// only the height z changes, and the texture reads z only through its lattice cell (and,
-/// for walls, whether z is below the skirting at 0.1 m). So the pixel is a function of
-/// (hit, z cell, skirting) and a row that repeats the key repeats the pixel.
-#[derive(Clone, Copy, Default)]
-struct SideMemo {
-    /// 1 + the hit's index in `hits`; 0: none yet.
-    hit: usize,
-    /// The z cell as the interval `lo ≤ z·scale < hi` (`lo` = the cell index, `hi` =
-    /// `lo + 1`): testing the interval is testing `qi(z, cell) == index`, without
-    /// computing the index.
+/// room, and the depth are the same for every row of the column that meets that face
+/// ([`Face`]); only the height z changes, and the texture reads z only through its
+/// lattice cell and the skirting. So the pixel is a function of (hit, z cell, skirting),
+/// and a row that repeats the key repeats the pixel.
+#[derive(Clone, Copy)]
+struct Cursor {
+    /// The next run's index in `runs`, and the row the current run ends at.
+    next: usize,
+    end: usize,
+    /// The current run's side hit, as 1 + its index in `hits`; 0: a walked run.
+    side: usize,
+    face: Face,
+    t_in: f64,
+    /// The face's light times the range attenuation, the pixels' depth and semantics.
+    lit: f64,
+    depth: f32,
+    sem: u32,
+    /// The memo: the hit it is for (1 + index), its z cell as the interval
+    /// `lo ≤ z·z_scale < hi` (`lo` = the cell index, `hi` = `lo + 1`: testing the interval
+    /// is testing the cell without computing it; empty when invalid), the skirting, and
+    /// the colour drawn.
+    memo_hit: usize,
     lo: f64,
     hi: f64,
-    scale: f64,
     skirting: bool,
     rgb: [u8; 3],
-    sem: u32,
-    depth: f32,
+}
+
+/// Per row: the vertical direction `w = (cy − (v + ½))/f` and `1/w` (∞ at w = 0), computed
+/// once per frame: every pass reads these very values.
+#[derive(Default)]
+struct Rows {
+    wv: Vec<f64>,
+    inv_wv: Vec<f64>,
+}
+
+impl Rows {
+    fn fill(&mut self, h: usize, f: f64, cy: f64) {
+        self.wv.clear();
+        self.inv_wv.clear();
+        for v in 0..h {
+            let w = (cy - (v as f64 + 0.5)) / f;
+            self.wv.push(w);
+            self.inv_wv.push(if w != 0.0 { 1.0 / w } else { f64::INFINITY });
+        }
+    }
+}
+
+impl Default for Cursor {
+    fn default() -> Self {
+        let face = Face { sem: Semantic::Void, base: [0; 3], light: 0.0, amplitude: 0.0, along: 0, salt: 0, z_scale: 0.0, wall: false };
+        Cursor {
+            next: 0,
+            end: 0,
+            side: 0,
+            face,
+            t_in: 0.0,
+            lit: 0.0,
+            depth: 0.0,
+            sem: 0,
+            memo_hit: 0,
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+            skirting: false,
+            rgb: [0; 3],
+        }
+    }
 }
 
 impl Renderer {
@@ -126,70 +191,81 @@ impl Renderer {
         let (w, h) = (cam.width as usize, cam.height as usize);
         assert_eq!(out.width as usize * out.height as usize, w * h, "frame size must match the camera");
         out.invalidate();
-        let f = cam.focal();
-        let cy = cam.cy();
         let ch = cam.height_m;
         let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
-        // Pass 1, per column.
-        self.cols.cast(scene, cam, pose);
-        self.memo.clear();
-        self.memo.resize(w, SideMemo::default());
+        let Renderer { cols, rows, runs, run_starts, events, cursors } = self;
+        // Pass 1, per column: the ray's hits.
+        cols.cast(scene, cam, pose);
+        rows.fill(h, cam.focal(), cam.cy());
+        // Pass 1½, per column: the runs of rows on one side face.
+        runs.clear();
+        run_starts.clear();
+        for u in 0..w {
+            run_starts.push(runs.len());
+            let hits = &cols.hits[cols.starts[u]..cols.starts[u + 1]];
+            runs::column(hits, ch, cols.dirs[u].2, cols.inv_n[u], rows, events, runs);
+        }
+        cursors.clear();
+        cursors.extend(run_starts.iter().map(|&next| Cursor { next, ..Cursor::default() }));
         let (lo, hi) = (cam.min_depth as f32, cam.max_depth as f32);
-        // Pass 2, row-major (the order the buffers are laid out in): walk each pixel's
-        // column hits with the row's vertical slope, then shade.
+        // Pass 2, row-major (the order the buffers are laid out in).
         for v in 0..h {
-            let wv = (cy - (v as f64 + 0.5)) / f;
-            // Reciprocals once per row and column: the per-pixel path only multiplies.
-            let inv_wv = if wv != 0.0 { 1.0 / wv } else { f64::INFINITY };
-            for u in 0..w {
-                let (dx, dy, n) = self.cols.dirs[u];
-                let k = wv * self.cols.inv_n[u];
-                let start = self.cols.starts[u];
-                let (r, surf, at) = walk(&self.cols.hits[start..self.cols.starts[u + 1]], ch, k, n, inv_wv);
-                let r = if r.is_finite() { r } else { 1e3 };
-                let pz = ch + k * r;
-                let i = v * w + u;
-                let side = match surf {
-                    Surface::Side(m, _) => Some((start + at + 1, m)),
-                    _ => None,
-                };
-                let memo = &mut self.memo[u];
-                if let Some((hit, m)) = side {
-                    let q = pz * memo.scale;
-                    if memo.hit == hit && q >= memo.lo && q < memo.hi && memo.skirting == (m == Material::Wall && pz < 0.1) {
-                        out.depth[i] = memo.depth;
-                        semantic[i] = memo.sem;
-                        out.rgb[3 * i..3 * i + 3].copy_from_slice(&memo.rgb);
-                        continue;
+            let (wv, inv_wv) = (rows.wv[v], rows.inv_wv[v]);
+            let row = v * w;
+            let pixels =
+                out.rgb[3 * row..3 * (row + w)].chunks_exact_mut(3).zip(&mut out.depth[row..row + w]).zip(&mut semantic[row..row + w]);
+            for (u, ((c, ((rgb, depth), sem)), &(dx, dy, n))) in cursors.iter_mut().zip(pixels).zip(&cols.dirs).enumerate() {
+                let inv_n = cols.inv_n[u];
+                if v >= c.end {
+                    // The next run of this column.
+                    let run = runs[c.next];
+                    c.next += 1;
+                    c.end = run.end as usize;
+                    c.side = 0;
+                    if let Some(at) = run.side {
+                        let index = cols.starts[u] + at as usize;
+                        let p = &cols.hits[index];
+                        let (x, y) = (pose.x + dx * p.t_in, pose.y + dy * p.t_in);
+                        c.side = index + 1;
+                        c.face = Face::new(scene, Surface::Side(p.material, p.face), x, y, dx, dy);
+                        c.t_in = p.t_in;
+                        // As `shade` computes it: light · attenuation · texture, in that order.
+                        c.lit = c.face.light * attenuation(p.t_in);
+                        c.depth = ((p.t_in * inv_n) as f32).clamp(lo, hi);
+                        c.sem = c.face.sem.encode();
+                        if c.memo_hit != c.side {
+                            (c.memo_hit, c.lo, c.hi) = (c.side, f64::INFINITY, f64::NEG_INFINITY);
+                        }
                     }
                 }
-                let px = pose.x + dx * r;
-                let py = pose.y + dy * r;
-                let (sem, rgb) = shade(scene, surf, px, py, pz, dx, dy, r);
-                let depth = ((r * self.cols.inv_n[u]) as f32).clamp(lo, hi);
-                let sem = sem.encode();
-                if let Some((hit, m)) = side {
-                    let (cell, scale) = side_cell(m);
-                    let lo = qi(pz, cell) as f64;
-                    *memo = SideMemo { hit, lo, hi: lo + 1.0, scale, skirting: m == Material::Wall && pz < 0.1, rgb, sem, depth };
+                let k = wv * inv_n;
+                if c.side != 0 {
+                    // A side run: no walk (the face is known), and the height picks the
+                    // memo or the texture of a new cell.
+                    let pz = z_at(ch, k, c.t_in);
+                    let q = pz * c.face.z_scale;
+                    let skirting = c.face.wall && pz < 0.1;
+                    if !(q >= c.lo && q < c.hi && c.skirting == skirting) {
+                        let cell = floor_int(q);
+                        let b = (c.lit * c.face.tex(cell, pz)) as f32;
+                        c.rgb = [channel(c.face.base[0], b), channel(c.face.base[1], b), channel(c.face.base[2], b)];
+                        (c.lo, c.hi, c.skirting) = (cell as f64, cell as f64 + 1.0, skirting);
+                    }
+                    *depth = c.depth;
+                    *sem = c.sem;
+                    rgb.copy_from_slice(&c.rgb);
+                    continue;
                 }
-                out.depth[i] = depth;
-                semantic[i] = sem;
-                out.rgb[3 * i..3 * i + 3].copy_from_slice(&rgb);
+                // A walked run: floor, ceiling, the top or bottom of a prism.
+                let (r, surf, _) = walk(&cols.hits[cols.starts[u]..cols.starts[u + 1]], ch, k, n, inv_wv);
+                let r = if r.is_finite() { r } else { 1e3 };
+                let pz = ch + k * r;
+                let (s, colour) = shade(scene, surf, pose.x + dx * r, pose.y + dy * r, pz, dx, dy, r);
+                *depth = ((r * inv_n) as f32).clamp(lo, hi);
+                *sem = s.encode();
+                rgb.copy_from_slice(&colour);
             }
         }
-    }
-}
-
-/// The lattice cell size of z that a side face's texture reads (see [`material`]), and
-/// the multiplier [`qi`] turns it into: with the hit and the skirting test (a wall's
-/// z < 0.1), everything a side-face pixel depends on.
-#[inline]
-fn side_cell(m: Material) -> (f64, f64) {
-    match m {
-        Material::Wall => (0.04, 1.0 / 0.04),
-        Material::DoorFrame => (0.03, 1.0 / 0.03),
-        Material::Object(_) => (0.05, 1.0 / 0.05),
     }
 }
 
@@ -197,10 +273,15 @@ fn side_cell(m: Material) -> (f64, f64) {
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
-    let atten = 1.0 / (1.0 + 0.05 * r);
     let (sem, base, light, tex) = material(scene, surf, x, y, z, dx, dy);
-    let k = (light * atten * tex) as f32;
+    let k = (light * attenuation(r) * tex) as f32;
     (sem, [channel(base[0], k), channel(base[1], k), channel(base[2], k)])
+}
+
+/// The light's fall-off with the range `r`.
+#[inline]
+fn attenuation(r: f64) -> f64 {
+    1.0 / (1.0 + 0.05 * r)
 }
 
 /// A colour channel scaled by the brightness factor: `trunc(c·k)` saturated to 0–255,
@@ -216,35 +297,52 @@ fn channel(c: u8, k: f32) -> u8 {
     unsafe { v.to_int_unchecked::<u8>() }
 }
 
-/// The first surface a pixel's ray meets, its distance along the column and the index of
-/// its hit: walk the column's sorted hits with the row's vertical slope `k`; the floor or
-/// ceiling when none is met before it.
+/// The height of the ray with slope `k` at distance `t` along its column.
 #[inline]
-fn walk(hits: &[Hit], ch: f64, k: f64, n: f64, inv_wv: f64) -> (f64, Surface, usize) {
-    // Distance along the column where z = target, i.e. (target − h)·n/w.
-    let reach = |z: f64| (z - ch) * n * inv_wv;
-    let r_plane = if k < 0.0 {
-        reach(0.0)
+fn z_at(ch: f64, k: f64, t: f64) -> f64 {
+    ch + k * t
+}
+
+/// Distance along the column where the row's ray reaches height `z`, i.e. (z − h)·n/w.
+#[inline]
+fn reach(z: f64, ch: f64, n: f64, inv_wv: f64) -> f64 {
+    (z - ch) * n * inv_wv
+}
+
+/// Distance along the column to the floor (looking down) or the ceiling (up); ∞ level.
+#[inline]
+fn plane(ch: f64, k: f64, n: f64, inv_wv: f64) -> f64 {
+    if k < 0.0 {
+        reach(0.0, ch, n, inv_wv)
     } else if k > 0.0 {
-        reach(CEILING_HEIGHT)
+        reach(CEILING_HEIGHT, ch, n, inv_wv)
     } else {
         f64::INFINITY
-    };
+    }
+}
+
+/// The first surface a pixel's ray meets, its distance along the column and the index of
+/// its hit: walk the column's sorted hits with the row's vertical slope `k`; the floor or
+/// ceiling when none is met before it. Pass 1½ ([`runs`]) relies on every comparison here
+/// being between a row-independent value and one of [`z_at`], [`reach`], [`plane`].
+#[inline]
+fn walk(hits: &[Hit], ch: f64, k: f64, n: f64, inv_wv: f64) -> (f64, Surface, usize) {
+    let r_plane = plane(ch, k, n, inv_wv);
     for (at, p) in hits.iter().enumerate() {
         if p.t_in >= r_plane {
             break;
         }
-        let z_in = ch + k * p.t_in;
+        let z_in = z_at(ch, k, p.t_in);
         if z_in >= p.z0 && z_in <= p.z1 {
             return (p.t_in, Surface::Side(p.material, p.face), at);
         }
         if z_in > p.z1 && k < 0.0 {
-            let r_top = reach(p.z1);
+            let r_top = reach(p.z1, ch, n, inv_wv);
             if r_top <= p.t_out {
                 return (r_top, Surface::Top(p.material), at);
             }
         } else if z_in < p.z0 && k > 0.0 {
-            let r_bot = reach(p.z0);
+            let r_bot = reach(p.z0, ch, n, inv_wv);
             if r_bot <= p.t_out {
                 return (r_bot, Surface::Bottom(p.material), at);
             }
@@ -309,7 +407,18 @@ fn noise(a: i64, b: i64, salt: u64) -> f64 {
 #[inline]
 fn qi(v: f64, cell: f64) -> i64 {
     // `cell` is a literal at every call site, so this is one multiply by a constant.
-    let q = v * (1.0 / cell);
+    floor_scaled(v, 1.0 / cell)
+}
+
+/// floor(v · scale) as an integer (see [`qi`]).
+#[inline]
+fn floor_scaled(v: f64, scale: f64) -> i64 {
+    floor_int(v * scale)
+}
+
+/// floor(q) as an integer.
+#[inline]
+fn floor_int(q: f64) -> i64 {
     let t = q as i64;
     if (t as f64) > q {
         t - 1
@@ -329,35 +438,108 @@ fn material(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f
             (Semantic::Floor { room }, room.floor_color(), 0.95, floor_texture(room.floor_pattern(), x, y))
         }
         Surface::Ceiling => (Semantic::Ceiling, [235, 235, 230], 0.8, 1.0 + 0.02 * noise(qi(x, 0.1), qi(y, 0.1), 7)),
-        Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) if matches!(m, Material::Wall) => {
-            // The wall's colour is the room it faces: look a few cm back toward the camera.
-            let room = scene.room_type_at(x - dx * 0.08, y - dy * 0.08).unwrap_or(RoomType::Hallway);
-            let light = match surf {
-                Surface::Side(_, 0) => 0.9,
-                Surface::Side(_, _) => 0.75,
-                _ => 0.95,
-            };
-            let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
-            let tex = 1.0 + 0.04 * noise(qi(along, 0.04), qi(z, 0.04), 11) + if z < 0.1 { -0.25 } else { 0.0 };
-            (Semantic::Wall { room }, room.wall_color(), light, tex)
+        _ => {
+            let face = Face::new(scene, surf, x, y, dx, dy);
+            (face.sem, face.base, face.light, face.tex(floor_scaled(z, face.z_scale), z))
         }
-        Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) => {
-            let light = match surf {
-                Surface::Top(_) => 1.0,
-                Surface::Bottom(_) => 0.45,
-                Surface::Side(_, 0) => 0.85,
-                _ => 0.68,
-            };
-            match m {
-                Material::DoorFrame => (Semantic::DoorFrame, [245, 245, 240], light, 1.0 + 0.03 * noise(qi(x + y, 0.03), qi(z, 0.03), 13)),
-                Material::Object(id) => {
-                    let o = scene.house.object(id).expect("prism refers to a placed object");
-                    let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
-                    let tex = 1.0 + 0.07 * noise(qi(along, 0.05), qi(z, 0.05), 17 + id as u64);
-                    (Semantic::Object { class: o.class, instance: id }, o.class.color(), light, tex)
+    }
+}
+
+/// A prism's surface at one hit point in x and y, everything of the shading model there
+/// but the height: the texture reads the height only through its lattice cell of size
+/// `1/z_scale` (and, on a wall, whether it is below the skirting at 0.1 m). So a side
+/// face — whose hit point is the same for every row of a column — is this once per
+/// column and face, and its texture once per z cell ([`Renderer::render`]).
+#[derive(Clone, Copy)]
+struct Face {
+    sem: Semantic,
+    base: [u8; 3],
+    light: f64,
+    /// The texture: `1 + amplitude · noise(along, z cell, salt)`, less 0.25 below the
+    /// skirting on walls.
+    amplitude: f64,
+    along: i64,
+    salt: u64,
+    z_scale: f64,
+    wall: bool,
+}
+
+impl Face {
+    /// The surface `surf` (a side, top or bottom of a prism) at (x, y), seen along (dx, dy).
+    #[inline]
+    fn new(scene: &Scene, surf: Surface, x: f64, y: f64, dx: f64, dy: f64) -> Face {
+        let m = match surf {
+            Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) => m,
+            Surface::Floor | Surface::Ceiling => unreachable!("a face is on a prism"),
+        };
+        // A face of constant x runs along y.
+        let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
+        match m {
+            Material::Wall => {
+                // The wall's colour is the room it faces: look a few cm back toward the camera.
+                let room = scene.room_type_at(x - dx * 0.08, y - dy * 0.08).unwrap_or(RoomType::Hallway);
+                let light = match surf {
+                    Surface::Side(_, 0) => 0.9,
+                    Surface::Side(_, _) => 0.75,
+                    _ => 0.95,
+                };
+                Face {
+                    sem: Semantic::Wall { room },
+                    base: room.wall_color(),
+                    light,
+                    amplitude: 0.04,
+                    along: qi(along, 0.04),
+                    salt: 11,
+                    z_scale: 1.0 / 0.04,
+                    wall: true,
                 }
-                Material::Wall => unreachable!("walls are handled above"),
             }
+            _ => {
+                let light = match surf {
+                    Surface::Top(_) => 1.0,
+                    Surface::Bottom(_) => 0.45,
+                    Surface::Side(_, 0) => 0.85,
+                    _ => 0.68,
+                };
+                match m {
+                    Material::DoorFrame => Face {
+                        sem: Semantic::DoorFrame,
+                        base: [245, 245, 240],
+                        light,
+                        amplitude: 0.03,
+                        along: qi(x + y, 0.03),
+                        salt: 13,
+                        z_scale: 1.0 / 0.03,
+                        wall: false,
+                    },
+                    Material::Object(id) => {
+                        let o = scene.house.object(id).expect("prism refers to a placed object");
+                        let sem = Semantic::Object { class: o.class, instance: id };
+                        Face {
+                            sem,
+                            base: o.class.color(),
+                            light,
+                            amplitude: 0.07,
+                            along: qi(along, 0.05),
+                            salt: 17 + id as u64,
+                            z_scale: 1.0 / 0.05,
+                            wall: false,
+                        }
+                    }
+                    Material::Wall => unreachable!("walls are handled above"),
+                }
+            }
+        }
+    }
+
+    /// The texture factor at height `z`, whose cell is `cell` (`floor(z · z_scale)`).
+    #[inline]
+    fn tex(&self, cell: i64, z: f64) -> f64 {
+        let t = 1.0 + self.amplitude * noise(self.along, cell, self.salt);
+        if self.wall {
+            t + if z < 0.1 { -0.25 } else { 0.0 }
+        } else {
+            t
         }
     }
 }
