@@ -228,9 +228,22 @@ impl DistanceField {
     }
 }
 
-#[derive(Clone, Copy, PartialEq, PartialOrd)]
+/// A distance ordered by `total_cmp` in every comparison: the heap's `<=` (`PartialOrd`)
+/// and its `cmp` (`Ord`) must agree, which a derived `PartialOrd` on an `f64` would not
+/// for −0 and +0 (equal there, ordered by `total_cmp`).
+#[derive(Clone, Copy)]
 struct Ord64(f64);
+impl PartialEq for Ord64 {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o).is_eq()
+    }
+}
 impl Eq for Ord64 {}
+impl PartialOrd for Ord64 {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
 impl Ord for Ord64 {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&o.0)
