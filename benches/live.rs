@@ -70,7 +70,7 @@ fn frame(w: u32, h: u32, seed: u32) -> Arc<Frame> {
     let cam = histnav::oracle::env::CameraSpec::with_resolution(w, h);
     let mut f = Frame::blank(w, h);
     let y = scene.house.rooms[0].rect.center().1;
-    let pose = histnav::math::Pose2::new(1.0 + 0.1 * (seed % 7) as f64, y, (seed % 12) as f64 * 0.5236);
+    let pose = histnav::math::Pose2::new(1.0 + 0.1 * (seed % 7) as f64, y, (seed % 12) as f64 * HEADING_STEP);
     histnav::sim::render::Renderer::new().render(&scene, &cam, &pose, &mut f);
     Arc::new(f)
 }
@@ -176,6 +176,11 @@ fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u3
     let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
     (n, n as f64 / wall, cpu * 1e3 / n.max(1) as f64)
 }
+
+/// 30° between the bench's headings, written as 0.5236 rad since the first figures in
+/// docs/performance.md: the views must stay the ones measured there.
+#[allow(clippy::approx_constant)]
+const HEADING_STEP: f64 = 0.5236;
 
 fn main() {
     let latency_ms: u64 = std::env::var("LIVE_LATENCY_MS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);

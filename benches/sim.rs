@@ -14,6 +14,11 @@ use histnav::sim::render::Renderer;
 use histnav::sim::Scene;
 use std::sync::Arc;
 
+/// 30° between the bench's headings, written as 0.5236 rad since the first figures in
+/// docs/performance.md: the views must stay the ones measured there.
+#[allow(clippy::approx_constant)]
+const HEADING_STEP: f64 = 0.5236;
+
 fn main() {
     divan::main();
 }
@@ -33,7 +38,7 @@ fn render(bencher: divan::Bencher, (w, h): (u32, u32)) {
     let mut k = 0u32;
     bencher.bench_local(|| {
         k = k.wrapping_add(1);
-        let p = Pose2::new(pose.x, pose.y, (k % 12) as f64 * 0.5236);
+        let p = Pose2::new(pose.x, pose.y, (k % 12) as f64 * HEADING_STEP);
         r.render(&scene, &cam, &p, &mut frame);
         divan::black_box(&frame.depth[0]);
     });

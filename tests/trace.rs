@@ -567,7 +567,7 @@ fn recovery_reads_past_a_damaged_chunk_and_keeps_a_readable_footers_result() {
     let mid = chunks.iter().filter(|(_, t)| t.iter().any(|t| t == "/histnav/frame/rgb")).nth(3).expect("a fourth frame chunk");
     let (out, err) = damaged(&mid.0, "frames");
     let copy = histnav::run::read_trace_verified(&out).unwrap();
-    assert!(copy.steps.len() > 0 && copy.steps.len() < n, "{err}");
+    assert!(!copy.steps.is_empty() && copy.steps.len() < n, "{err}");
     assert!(err.contains("a frame of step") && err.contains("was lost"), "{err}");
     assert_eq!(hashes(&copy)[..], hashes(&original)[..copy.steps.len()]);
     // Every chunk damaged in turn: a valid copy, a prefix of the original's steps with

@@ -24,6 +24,8 @@ pub struct Cli {
     pub cmd: Command,
 }
 
+// Parsed once per process: the size of the largest verb's arguments does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Run an episode set with one or more policies; print the results table, write JSON.

@@ -77,6 +77,8 @@ pub struct ReplayArgs {
 }
 
 /// Replay's verdict on one file, or why the file could not be replayed.
+// One per trace, moved once into the report: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Done {
     Reviewed(Box<Review>, Option<Result<histnav::viz::replayed::Rendered, String>>),
     Filled { outcome: ReplayOutcome, misses: u32 },

@@ -491,10 +491,13 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     if a.max_steps == 0 || a.max_steps > 100_000 {
         return Err(CliError::usage(anyhow::anyhow!("--max-steps must be 1–100000")));
     }
-    if !(a.lambda >= 0.0 && a.lambda <= 10.0)
-        || !(a.sector_radius > 0.0 && a.sector_radius <= 10.0)
-        || !(a.sector_width > 0.0 && a.sector_width <= 180.0)
-    {
+    // Written so that NaN is out of range too.
+    let in_range = (0.0..=10.0).contains(&a.lambda)
+        && a.sector_radius > 0.0
+        && a.sector_radius <= 10.0
+        && a.sector_width > 0.0
+        && a.sector_width <= 180.0;
+    if !in_range {
         return Err(CliError::usage(anyhow::anyhow!("--lambda must be 0–10, --sector-radius 0–10 m, --sector-width 0–180°")));
     }
     if a.history_len == 0 || a.history_len > 100 {
@@ -674,7 +677,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             if !terminal {
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 let total = specs.len();
-                if n == total || n % total.div_ceil(10).max(1) == 0 {
+                if n == total || n.is_multiple_of(total.div_ceil(10).max(1)) {
                     eprintln!("{policy}: {n}/{total} episodes ({} s)", started.elapsed().as_secs());
                 }
             }

@@ -56,7 +56,7 @@ pub fn backproject(frame: &Frame, cam: &CameraSpec, pose: &Pose2, mask: &Mask, m
                 continue;
             }
             k += 1;
-            if (k - 1) % stride != 0 {
+            if !(k - 1).is_multiple_of(stride) {
                 continue;
             }
             let d = frame.depth[i] as f64;

@@ -28,6 +28,9 @@ pub fn file_bytes(width: u32, height: u32) -> u64 {
     11 * width as u64 * height as u64
 }
 
+/// An observation's RGB, depth and semantic bytes, borrowed from the shared file.
+pub type Planes<'a> = (&'a [u8], &'a [u8], &'a [u8]);
+
 /// A mapped frame file.
 pub struct FrameFile {
     map: memmap2::MmapMut,
@@ -90,7 +93,7 @@ impl FrameFile {
 
     /// The pixels of a `width`×`height` observation (the client's side): RGB, depth and
     /// semantic bytes.
-    pub fn read(&self, width: u32, height: u32, shared: SharedFrames) -> Result<(&[u8], &[u8], &[u8]), String> {
+    pub fn read(&self, width: u32, height: u32, shared: SharedFrames) -> Result<Planes<'_>, String> {
         let n = width as usize * height as usize;
         if (self.map.len() as u64) < file_bytes(width, height) {
             return Err(format!("an observation of {width}×{height} does not fit the shared file of {} bytes", self.map.len()));

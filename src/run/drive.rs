@@ -44,10 +44,10 @@ impl RunError {
         match self {
             RunError::Diverged(d) => Some(d),
             RunError::Env { source: EnvError::Divergence(d), .. } => Some(d),
-            RunError::Agent { source: AgentError::Oracle { source, .. }, .. } => match source {
-                OracleError::Divergence(d) | OracleError::Vlm(VlmError::Divergence(d)) => Some(d),
-                _ => None,
-            },
+            RunError::Agent {
+                source: AgentError::Oracle { source: OracleError::Divergence(d) | OracleError::Vlm(VlmError::Divergence(d)), .. },
+                ..
+            } => Some(d),
             _ => None,
         }
     }

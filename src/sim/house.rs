@@ -255,8 +255,7 @@ impl Generator {
         }
         // Dividers between neighbouring rooms of a band; some get an inner doorway.
         for (cuts, y0, y1, first) in [(&bot, 0.0, corr_y0, 1usize), (&top, corr_y1, height, n_bot + 1)] {
-            for i in 1..cuts.len() - 1 {
-                let x = cuts[i];
+            for (i, &x) in cuts.iter().enumerate().take(cuts.len() - 1).skip(1) {
                 let (a, b) = (first + i - 1, first + i);
                 let social = |k: RoomType| matches!(k, RoomType::LivingRoom | RoomType::Kitchen | RoomType::DiningRoom);
                 let mut gaps = Vec::new();
@@ -305,10 +304,8 @@ impl Generator {
             let j = self.rng.random_range(0..=i);
             rest.swap(i, j);
         }
-        let mut k = 0;
-        for &i in &idx[1..idx.len() - 1] {
+        for (k, &i) in idx[1..idx.len() - 1].iter().enumerate() {
             rooms[i].kind = rest[k];
-            k += 1;
         }
     }
 

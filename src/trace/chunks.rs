@@ -249,6 +249,21 @@ pub fn data_section_intact(buf: &[u8], data_end: RawRecord<'_>) -> Option<bool> 
     (stored != 0).then(|| crc32fast::hash(&buf[..data_end.offset]) == stored)
 }
 
+/// Whether the summary section (from its start through the footer's `summary_offset_start`
+/// field, as the MCAP spec defines the footer's CRC) matches the CRC the footer stores.
+/// None when the file stores no summary or no CRC.
+pub fn summary_intact(buf: &[u8], footer: RawRecord<'_>) -> Option<Result<(), ChunkError>> {
+    let b = footer.body;
+    let start = u64::from_le_bytes(b.get(..8)?.try_into().ok()?) as usize;
+    let saved = u32::from_le_bytes(b.get(16..20)?.try_into().ok()?);
+    let end = footer.offset + 1 + 8 + 16;
+    if start == 0 || saved == 0 || start > end || end > buf.len() {
+        return None;
+    }
+    let calculated = crc32fast::hash(&buf[start..end]);
+    Some(if calculated == saved { Ok(()) } else { Err(ChunkError::BadSummaryCrc { saved, calculated }) })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,19 +362,4 @@ mod tests {
             assert!(out.capacity() < 64 << 20, "{size}: {} bytes reserved", out.capacity());
         }
     }
-}
-
-/// Whether the summary section (from its start through the footer's `summary_offset_start`
-/// field, as the MCAP spec defines the footer's CRC) matches the CRC the footer stores.
-/// None when the file stores no summary or no CRC.
-pub fn summary_intact(buf: &[u8], footer: RawRecord<'_>) -> Option<Result<(), ChunkError>> {
-    let b = footer.body;
-    let start = u64::from_le_bytes(b.get(..8)?.try_into().ok()?) as usize;
-    let saved = u32::from_le_bytes(b.get(16..20)?.try_into().ok()?);
-    let end = footer.offset + 1 + 8 + 16;
-    if start == 0 || saved == 0 || start > end || end > buf.len() {
-        return None;
-    }
-    let calculated = crc32fast::hash(&buf[start..end]);
-    Some(if calculated == saved { Ok(()) } else { Err(ChunkError::BadSummaryCrc { saved, calculated }) })
 }

@@ -289,7 +289,7 @@ pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<Recovered, TraceE
         steps: written as u32,
         final_hash: steps.get(written.wrapping_sub(1)).map(|s| s.hash.clone()).unwrap_or_default(),
         result: t.footer.as_ref().and_then(|f| f.result.clone()),
-        measures: t.footer.as_ref().and_then(|f| f.measures.clone()),
+        measures: t.footer.as_ref().and_then(|f| f.measures),
         error: Some(format!("{error}: {why}")),
     })?;
     Ok(Recovered { steps: written, of, stopped, semantic_left_out, result_kept })

@@ -134,9 +134,20 @@ fn color(c: [u8; 3], a: f64) -> Value {
     json!({"r": c[0] as f64 / 255.0, "g": c[1] as f64 / 255.0, "b": c[2] as f64 / 255.0, "a": a})
 }
 
-/// The known part of a map at twice the cell size: (origin x, origin y, columns,
-/// obstacle occupancy 0/50/100 per cell, value per cell), rows of `columns` cells.
-fn pooled_maps(agent: &Agent) -> Option<(f64, f64, usize, Vec<u8>, Vec<f32>)> {
+/// The known part of a map at twice the cell size, rows of `cols` cells.
+struct PooledMaps {
+    /// The corner of the first cell, in the map frame.
+    ox: f64,
+    oy: f64,
+    cols: usize,
+    /// Obstacle occupancy per cell: 0 unknown, 50 explored, 100 obstacle.
+    occ: Vec<u8>,
+    /// The mean value of a cell's explored cells.
+    val: Vec<f32>,
+}
+
+/// The agent's obstacle and value maps pooled 2 × 2 over their known part.
+fn pooled_maps(agent: &Agent) -> Option<PooledMaps> {
     let k = agent.map.known?;
     let geo = agent.map.geo;
     let (cols, rows) = ((k.i1 - k.i0) / 2 + 1, (k.j1 - k.j0) / 2 + 1);
@@ -163,7 +174,7 @@ fn pooled_maps(agent: &Agent) -> Option<(f64, f64, usize, Vec<u8>, Vec<f32>)> {
         }
     }
     let (x0, y0) = geo.center_ij(k.i0, k.j0);
-    Some((x0 - geo.cell_m / 2.0, y0 - geo.cell_m / 2.0, cols, occ, val))
+    Some(PooledMaps { ox: x0 - geo.cell_m / 2.0, oy: y0 - geo.cell_m / 2.0, cols, occ, val })
 }
 
 /// The messages of one step, by topic, in the order they are written.
@@ -224,7 +235,7 @@ fn step_messages(
     if maps {
         let poses: Vec<Value> = path.iter().map(|&(x, y, yaw)| pose_json(&Translation3::new(x, y, 0.0), &yaw_quat(yaw))).collect();
         out.push(("/agent/path", json!({"timestamp": t, "frame_id": "map", "poses": poses})));
-        if let Some((ox, oy, cols, occ, val)) = pooled_maps(agent) {
+        if let Some(PooledMaps { ox, oy, cols, occ, val }) = pooled_maps(agent) {
             let cell = 2.0 * agent.map.geo.cell_m;
             let origin = pose_json(&Translation3::new(ox, oy, 0.0), &UnitQuaternion::identity());
             out.push((

@@ -44,8 +44,8 @@ impl Canvas {
     pub fn blend(&mut self, x: i64, y: i64, c: [u8; 3], a: f64) {
         if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
             let i = (y as usize * self.w + x as usize) * 3;
-            for k in 0..3 {
-                self.px[i + k] = (self.px[i + k] as f64 * (1.0 - a) + c[k] as f64 * a) as u8;
+            for (p, &ck) in self.px[i..i + 3].iter_mut().zip(&c) {
+                *p = (*p as f64 * (1.0 - a) + ck as f64 * a) as u8;
             }
         }
     }

@@ -5,6 +5,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+/// A request as the server saw it: its body and its Authorization header.
+pub type Received = (String, Option<String>);
+
 /// A loopback server answering each request with `reply(n, body)` → (status, body, delay).
 pub struct Server {
     pub url: String,
@@ -12,7 +15,7 @@ pub struct Server {
     /// The most requests the server held at once (read to answer, not yet answered).
     pub peak: Arc<AtomicUsize>,
     /// Each request's body and Authorization header, in arrival order.
-    pub bodies: Arc<Mutex<Vec<(String, Option<String>)>>>,
+    pub bodies: Arc<Mutex<Vec<Received>>>,
     server: Arc<tiny_http::Server>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }

@@ -197,7 +197,8 @@ fn after_a_no_the_same_object_is_not_asked_about_again() {
 fn an_unsure_answer_is_asked_again_only_when_due() {
     let reply = "Hard to say from here.";
     assert_eq!(parse_verify(reply).answer, None, "the reply must carry no yes/no");
-    let (mut unsure, mut asked, mut again): (Vec<((f64, f64), u32)>, u32, u32) = (Vec::new(), 0, 0);
+    let mut unsure: Vec<((f64, f64), u32)> = Vec::new();
+    let (mut asked, mut again) = (0u32, 0u32);
     episodes(Policy::Full, 6, 7, Some(reply), |agent, obs, rec| {
         if rec.step == 0 {
             unsure.clear();

@@ -452,7 +452,7 @@ fn verify_text(answer: bool, target: Category, rng: &mut ChaCha8Rng, malformed_r
             if answer {
                 format!("Looking closely at the image, I think so. Yes, it looks like a {name}.")
             } else {
-                format!("Looking closely, this is something else. No.")
+                "Looking closely, this is something else. No.".to_string()
             }
         }
         _ => "It is hard to tell from this viewpoint.".into(),
