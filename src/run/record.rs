@@ -171,6 +171,7 @@ pub struct Recorded {
 /// explicit `options` the configuration came from (None: a configuration built in code,
 /// replayed as recorded). With `old`, this is fill mode: answers the old trace holds are served from it, only misses call `oracles`; the
 /// new trace holds both.
+// Each argument is one independent input of a recording; a struct would only name the list.
 #[allow(clippy::too_many_arguments)]
 pub fn record_episode<E: Env>(
     cfg: &RunConfig,

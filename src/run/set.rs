@@ -87,6 +87,7 @@ pub fn episodes_in_progress(cfg: &RunConfig, threads: usize) -> usize {
 /// each episode as it finishes (progress, pictures). After a stop was asked for
 /// ([`crate::run::journal::STOP`]) no episode starts; the set then ends with
 /// [`RunError::Stopped`], every finished episode journaled.
+// Each argument is one independent input of a run; a struct would only name the list.
 #[allow(clippy::too_many_arguments)]
 pub fn run_set<W: World>(
     world: &W,

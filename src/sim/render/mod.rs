@@ -270,6 +270,7 @@ impl Renderer {
 }
 
 /// The shading model at a hit point: [`material`], attenuated with the range, as colour.
+// The hit point, the ray and the range, as the model reads them.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {

@@ -88,6 +88,7 @@ impl Reference {
 
 /// The shading as it was: [`material`], attenuated, and the colour by
 /// a saturating conversion and a clamp.
+// The signature as it was: this file is the frozen form.
 #[allow(clippy::too_many_arguments)]
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
     let atten = 1.0 / (1.0 + 0.05 * r);
