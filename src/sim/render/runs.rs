@@ -59,7 +59,7 @@ fn first_row(h: usize, pred: impl Fn(usize) -> bool) -> usize {
     lo
 }
 
-/// Appends one column's runs to `out` (their ends increase to `wv.len()`).
+/// Appends one column's runs to `out` (their ends increase to the number of rows).
 ///
 /// `rows` holds the values pass 2 reads, `n` and `inv_n` are the column's; `events` is
 /// scratch.
