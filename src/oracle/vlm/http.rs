@@ -165,6 +165,40 @@ fn splice_images(json: &str, urls: &[String]) -> String {
     out
 }
 
+/// `text` with every form of `secret` a server may echo replaced by `[redacted]`: as it
+/// is, JSON-escaped (`/` as `\/`, and serde_json's escapes), and percent-encoded (upper
+/// or lower case hex). Run on a whole text before any of it is cut for a message: a cut
+/// first could leave all but the last characters of a key.
+pub fn scrub_secret(mut text: String, secret: &str) -> String {
+    if secret.is_empty() {
+        return text;
+    }
+    let json = serde_json::to_string(secret).unwrap_or_default();
+    let json = json.trim_matches('"').to_string();
+    let mut forms = vec![secret.to_string(), secret.replace('/', "\\/"), json.clone(), json.replace('/', "\\/")];
+    let percent = |upper: bool| -> String {
+        secret
+            .bytes()
+            .map(|b| match b {
+                b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => (b as char).to_string(),
+                b if upper => format!("%{b:02X}"),
+                b => format!("%{b:02x}"),
+            })
+            .collect()
+    };
+    forms.push(percent(true));
+    forms.push(percent(false));
+    // Longest first, so a form that contains another is replaced whole.
+    forms.sort_by_key(|f| std::cmp::Reverse(f.len()));
+    forms.dedup();
+    for f in forms {
+        if text.contains(&f) {
+            text = text.replace(&f, "[redacted]");
+        }
+    }
+    text
+}
+
 /// The longest `Retry-After` a server's 429 or 503 is granted.
 pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 
@@ -176,7 +210,13 @@ pub const MAX_REPLY_BYTES: u64 = 1 << 20;
 /// secret can never reach a trace header or a results file; the key belongs in
 /// `HISTNAV_API_KEY`, sent as a header.
 pub fn has_credentials(url: &str) -> bool {
-    reqwest::Url::parse(url).is_ok_and(|u| !u.username().is_empty() || u.password().is_some())
+    // A query parameter named like a secret (`?api_key=…`, `?token=…`) is credentials too.
+    let secret_name = |n: &str| {
+        let n = n.to_ascii_lowercase();
+        ["key", "token", "secret", "password", "passwd", "auth", "sig", "credential"].iter().any(|w| n.contains(w))
+    };
+    reqwest::Url::parse(url)
+        .is_ok_and(|u| !u.username().is_empty() || u.password().is_some() || u.query_pairs().any(|(name, _)| secret_name(&name)))
 }
 
 impl HttpVlm {
@@ -252,8 +292,8 @@ impl HttpVlm {
     /// key into a log, an error, a trace or a results file.
     fn scrub(&self, text: String) -> String {
         match self.key.as_deref().filter(|k| !k.is_empty()) {
-            Some(k) if text.contains(k) => text.replace(k, "[redacted]"),
-            _ => text,
+            Some(k) => scrub_secret(text, k),
+            None => text,
         }
     }
 
@@ -293,7 +333,8 @@ impl HttpVlm {
                 ),
             ));
         }
-        let text = String::from_utf8_lossy(&raw).into_owned();
+        // Scrubbed whole, before any of it is cut into a message.
+        let text = self.scrub(String::from_utf8_lossy(&raw).into_owned());
         if status.as_u16() == 429 || status.is_server_error() {
             return Err((true, format!("HTTP {status}: {}", snippet(&text))));
         }
@@ -393,6 +434,20 @@ impl HttpVlm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_echoed_form_of_the_key_is_scrubbed_before_anything_is_cut() {
+        let key = "sk-abc/def+ghi=";
+        for echoed in
+            [key.to_string(), "sk-abc\\/def+ghi=".to_string(), "sk-abc%2Fdef%2Bghi%3D".to_string(), "sk-abc%2fdef%2bghi%3d".to_string()]
+        {
+            let body = format!("{}Authorization: Bearer {echoed} tail", "x".repeat(152));
+            let out = snippet(&scrub_secret(body, key));
+            assert!(!out.contains("sk-abc"), "{echoed}: {out}");
+        }
+        assert!(has_credentials("http://h/v1?api_key=sk-1") && has_credentials("http://h/v1?Token=x"));
+        assert!(!has_credentials("http://h/v1?api-version=2024-01-01") && !has_credentials("http://h/v1"));
+    }
 
     #[test]
     fn the_spliced_body_is_the_json_serde_would_write() {
