@@ -605,3 +605,35 @@ fn recovery_reads_past_a_damaged_chunk_and_keeps_a_readable_footers_result() {
     assert!(upto(&copy, r.steps) == upto(&original, r.steps), "{r:?}");
     assert!(r.stopped.unwrap().contains("lost in a damaged chunk"));
 }
+
+#[test]
+fn a_trace_whose_id_could_leave_a_directory_is_refused_by_every_verb() {
+    // Found by a hostile user: a header id `../../../../ESCAPED` (the official writer takes
+    // any string) made inspect call the trace complete and export/replay --render write
+    // outside their folders.
+    let d = tmp("escape");
+    let shipped = std::fs::read_dir("traces")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .min()
+        .unwrap();
+    let t = histnav::run::read_trace(&shipped).unwrap();
+    let mut header = t.header.clone();
+    header.episode.id = "../../ESCAPED".into();
+    let bad = d.join("inner").join("bad.mcap");
+    std::fs::create_dir_all(bad.parent().unwrap()).unwrap();
+    let w = histnav::trace::writer::TraceWriter::create(&bad, &header).unwrap();
+    w.finish(t.footer.as_ref().unwrap()).unwrap();
+    for args in [
+        vec!["inspect", bad.to_str().unwrap()],
+        vec!["replay", bad.to_str().unwrap(), "--render", d.join("inner/pics").to_str().unwrap()],
+        vec!["export", "foxglove", bad.to_str().unwrap(), "--out", d.join("inner/fox").to_str().unwrap()],
+    ] {
+        let o = run(&args);
+        let err = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("episode id \"../../ESCAPED\""), "{args:?}: {err}");
+    }
+    assert!(!d.join("ESCAPED.full.png").exists() && !d.parent().unwrap().join("ESCAPED.full.foxglove.mcap").exists());
+}

@@ -58,6 +58,9 @@ impl RunMeta for Meta {
     fn episode_id(e: &EpisodeSpec) -> &str {
         &e.id
     }
+    fn episode_id_problem(e: &EpisodeSpec) -> Option<String> {
+        crate::eval::episodes::id_problem(&e.id)
+    }
     fn episode_target(e: &EpisodeSpec) -> String {
         e.target.to_string()
     }

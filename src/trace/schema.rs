@@ -24,6 +24,9 @@ pub trait RunMeta: Clone + Debug + PartialEq + Send + Sync + 'static {
     /// The options the run was given explicitly (what rebuilds its configuration).
     type Options: Serialize + DeserializeOwned + Clone + Debug + PartialEq + Send + Sync;
     fn episode_id(e: &Self::Episode) -> &str;
+    /// Why the episode's id cannot name a file, if it cannot (a header with such an id is
+    /// corrupt: ids become file names).
+    fn episode_id_problem(e: &Self::Episode) -> Option<String>;
     /// The episode's target, in words.
     fn episode_target(e: &Self::Episode) -> String;
     /// The policy the configuration runs, in words.

@@ -239,7 +239,12 @@ impl<M: RunMeta> Read<M> {
         };
         match topic.as_str() {
             TOPIC_HEADER => match rmp_serde::from_slice::<Header<M>>(m.data) {
-                Ok(h) => self.header = Some(h),
+                // An id names files (pictures, exports): one that could leave a directory
+                // makes the header corrupt, in every verb.
+                Ok(h) => match M::episode_id_problem(&h.episode) {
+                    Some(why) => self.fail(what("header", &format!("episode id {:?}: {why}", M::episode_id(&h.episode)))),
+                    None => self.header = Some(h),
+                },
                 Err(e) => self.fail(what("header", &e)),
             },
             TOPIC_OBSERVATION => match rmp_serde::from_slice::<ObservationMsg>(m.data) {
