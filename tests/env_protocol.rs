@@ -52,6 +52,12 @@ fn the_builtin_world_over_the_protocol_gives_the_in_process_results() {
             let (mut x, mut y) = (read(&d.join(format!("inproc.{policy}.json"))), read(&d.join(format!("{stem}.{policy}.json"))));
             assert_eq!(x["config"]["sim"], "builtin (simulated)");
             assert!(y["config"]["sim"].as_str().unwrap().starts_with("histnav-builtin (simulated)"), "{}", y["config"]["sim"]);
+            // The sim's name is part of the run's fingerprint, and so of the file's checksum.
+            for f in ["checksum", "fingerprint"] {
+                assert!(x[f] != y[f], "{f}");
+                x[f] = serde_json::Value::Null;
+                y[f] = serde_json::Value::Null;
+            }
             x["config"]["sim"] = serde_json::Value::Null;
             y["config"]["sim"] = serde_json::Value::Null;
             // Same episodes, actions and final state hashes: the whole results file.
@@ -178,14 +184,19 @@ fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
     assert!(text.contains("PARTIAL") || text.contains("incomplete"), "{text}");
 }
 
-/// An env that answers with canned replies whatever it is asked (`cat` of a file).
-fn canned(d: &std::path::Path, replies: &[histnav::protocol::Reply]) -> String {
-    let f = d.join("replies.bin");
+/// Replies, framed as an env writes them, into the file `f`.
+fn write_replies(f: &std::path::Path, replies: &[histnav::protocol::Reply]) {
     let mut buf = Vec::new();
     for r in replies {
         histnav::protocol::write_message(&mut buf, r).unwrap();
     }
-    std::fs::write(&f, buf).unwrap();
+    std::fs::write(f, buf).unwrap();
+}
+
+/// An env that answers with canned replies whatever it is asked (`cat` of a file).
+fn canned(d: &std::path::Path, replies: &[histnav::protocol::Reply]) -> String {
+    let f = d.join("replies.bin");
+    write_replies(&f, replies);
     format!("exec:cat {}", f.display())
 }
 
@@ -238,13 +249,7 @@ fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
 fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
     use histnav::protocol::{EpisodeInfo, ObservationMsg, PoseMsg, Reply};
     let d = tmp("envp", "shared");
-    let write = |name: &str, replies: &[Reply]| {
-        let mut buf = Vec::new();
-        for r in replies {
-            histnav::protocol::write_message(&mut buf, r).unwrap();
-        }
-        std::fs::write(d.join(name), buf).unwrap();
-    };
+    let write = |name: &str, replies: &[Reply]| write_replies(&d.join(name), replies);
     let ep = EpisodeInfo {
         id: "e1".into(),
         target: histnav::task::Category::Bed,
@@ -266,7 +271,7 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
         metrics: Default::default(),
         shared,
     };
-    // The sessions before the episode (what the env is, its episodes) read `probe.bin`,
+    // The session before the episode (what the env is, its episodes: one probe) reads `probe.bin`,
     // the episode's reads `episode.bin`: the env refuses the file, then sends an
     // observation "in" it.
     write("probe.bin", &[hello_with(1, true), Reply::Episodes { episodes: vec![ep] }]);
@@ -277,7 +282,7 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
     );
     let dir = d.display();
     let sim = format!(
-        "exec:sh -c 'n=$(cat {dir}/sessions 2>/dev/null || echo 0); echo $((n + 1)) > {dir}/sessions; if [ $n -ge 2 ]; then cat {dir}/episode.bin; else cat {dir}/probe.bin; fi'"
+        "exec:sh -c 'n=$(cat {dir}/sessions 2>/dev/null || echo 0); echo $((n + 1)) > {dir}/sessions; if [ $n -ge 1 ]; then cat {dir}/episode.bin; else cat {dir}/probe.bin; fi'"
     );
     let o = run(&["run", "--sim", &sim, "--episodes", "sim"]);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -289,4 +294,137 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
     let o = run(&["run", "--sim", &sim, "--episodes", "sim"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("answered frames with an observation"), "{err}");
+}
+
+/// A canned env in two sessions: the probe (hello, episodes) and then one episode whose
+/// replies are `episode` (after its hello).
+fn two_sessions(d: &std::path::Path, hello_reply: histnav::protocol::Reply, episode: &[histnav::protocol::Reply]) -> String {
+    use histnav::protocol::{EpisodeInfo, PoseMsg, Reply};
+    let write = |name: &str, replies: &[Reply]| write_replies(&d.join(name), replies);
+    let ep = EpisodeInfo {
+        id: "e1".into(),
+        target: histnav::task::Category::Bed,
+        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        geodesic_distance: 1.0,
+        extra: Default::default(),
+    };
+    write("probe.bin", &[hello_reply.clone(), Reply::Episodes { episodes: vec![ep] }]);
+    let mut replies = vec![hello_reply];
+    replies.extend_from_slice(episode);
+    write("episode.bin", &replies);
+    let _ = std::fs::remove_file(d.join("sessions"));
+    let dir = d.display();
+    format!(
+        "exec:sh -c 'n=$(cat {dir}/sessions 2>/dev/null || echo 0); echo $((n + 1)) > {dir}/sessions; if [ $n -ge 1 ]; then cat {dir}/episode.bin; else cat {dir}/probe.bin; fi'"
+    )
+}
+
+/// A 32×24 observation (or `w`×`h`) at `step`, its pixels in the message.
+fn observation(step: u32, w: u32, h: u32) -> histnav::protocol::ObservationMsg {
+    let n = (w * h) as usize;
+    histnav::protocol::ObservationMsg {
+        step,
+        width: w,
+        height: h,
+        rgb: vec![128; 3 * n],
+        depth: [2.0f32].repeat(n).iter().flat_map(|d| d.to_le_bytes()).collect(),
+        pose: histnav::protocol::PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        // The simulated detector reads the world's semantics of the pixels.
+        semantic: vec![0; 4 * n],
+        collided: false,
+        done: false,
+        measures: None,
+        metrics: Default::default(),
+        shared: None,
+    }
+}
+
+fn measures(distance: f64) -> histnav::oracle::env::EpisodeMeasures {
+    histnav::oracle::env::EpisodeMeasures {
+        success: false,
+        called_stop: false,
+        steps: 1,
+        path_length: 0.0,
+        geodesic_start: 1.0,
+        distance_to_goal: distance,
+        euclidean_to_goal: 1.0,
+        target_first_seen: None,
+    }
+}
+
+#[test]
+fn a_hostile_env_is_refused_by_name_never_a_panic_and_never_a_null_in_the_results() {
+    use histnav::protocol::Reply;
+    let d = tmp("envp", "hostile");
+    let out = d.join("r.json");
+    let go = |sim: &str| {
+        let o = run(&["run", "--sim", sim, "--episodes", "sim", "--policy", "fbe", "--out", out.to_str().unwrap()]);
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    // A camera of width 0 (was accepted), and an HFOV of 180°.
+    let mut bad = hello(1);
+    if let Reply::Hello(h) = &mut bad {
+        h.camera.width = 0;
+    }
+    let (code, err) = go(&two_sessions(&d, bad, &[]));
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("its hello declares a camera histnav cannot use: 0×24 pixels"), "{err}");
+    let mut bad = hello(1);
+    if let Reply::Hello(h) = &mut bad {
+        h.camera.hfov_deg = 180.0;
+    }
+    let (code, err) = go(&two_sessions(&d, bad, &[]));
+    assert!(code == Some(2) && err.contains("an HFOV of 180°"), "{err}");
+    // Frames of another size than the hello's camera: was a panic in the obstacle map.
+    let (code, err) = go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 80, 60)))]));
+    assert!(code == Some(1) && !err.contains("panicked"), "{err}");
+    assert!(err.contains("an observation of 80×60 from an env whose hello declared a 32×24 camera"), "{err}");
+    // A pose far outside any building: was recorded, then aborted every picture.
+    let mut far = observation(0, 32, 24);
+    far.pose.x = 1e12;
+    let (code, err) = go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(far))]));
+    assert!(code == Some(1) && err.contains("more than 10000 m from the episode's start"), "{err}");
+    // Measures with a NaN distance: were written as `null`, which no verb could read back.
+    let mut end = observation(1, 32, 24);
+    end.done = true;
+    end.measures = Some(measures(f64::NAN));
+    let (code, err) =
+        go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end.clone()))]));
+    assert!(code == Some(1) && err.contains("measures that cannot be a result: `distance_to_goal` is NaN"), "{err}");
+    assert!(!out.exists());
+    // An env that ends the episode at its own step limit: a timeout with its measures
+    // (was "the episode is over", an error).
+    end.measures = Some(measures(0.75));
+    let (code, err) =
+        go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end))]));
+    assert_eq!(code, Some(0), "{err}");
+    let r = read(&out);
+    let e = &r["episodes"][0];
+    assert_eq!(
+        (e["steps"].as_u64(), e["distance_to_goal"].as_f64(), e["failure_cause"].as_str()),
+        (Some(1), Some(0.75), Some("timeout")),
+        "{e}"
+    );
+    let o = run(&["eval", "table", out.to_str().unwrap()]);
+    assert!(o.status.success(), "every verb reads what run wrote: {}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[cfg(unix)]
+#[test]
+fn ending_an_env_ends_what_it_started() {
+    // Was: an env killed on its timeout left its children running.
+    let d = tmp("envp", "group");
+    let probe = two_sessions(&d, hello(1), &[]);
+    let _ = probe;
+    let dir = d.display();
+    let sim = format!("exec:sh -c 'sleep 300 & echo $! > {dir}/child; cat {dir}/probe.bin; sleep 300'");
+    let o = run(&["run", "--sim", &sim, "--episodes", "sim", "--env-timeout-s", "1"]);
+    assert!(!o.status.success());
+    let pid: i32 = std::fs::read_to_string(d.join("child")).unwrap().trim().parse().unwrap();
+    let t = std::time::Instant::now();
+    // SAFETY: signal 0 only asks whether the process is there.
+    while unsafe { libc::kill(pid, 0) } == 0 {
+        assert!(t.elapsed() < std::time::Duration::from_secs(10), "the env's child {pid} is still running");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }

@@ -36,13 +36,41 @@ fn shards_merged_equal_the_unsharded_run() {
         ("episodes", Box::new(|v: &mut serde_json::Value| v["results"]["episodes"].as_array_mut().unwrap().truncate(1))),
     ] {
         let mut v = s0.clone();
+        v.as_object_mut().unwrap().remove("checksum");
         edit(&mut v);
+        // Edited: its checksum no longer matches.
         std::fs::write(p("tampered.json"), v.to_string()).unwrap();
+        let o = run(&["eval", "merge", &p("tampered.json"), &p("s1.json"), "--out", &p("x.json")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert!(err.contains("tampered.json") && err.contains("carries no checksum"), "{what}: {err}");
+        // Edited and sealed again (a tool that rewrites the file): what it says of itself
+        // must still hold together.
+        std::fs::write(p("tampered.json"), histnav::eval::sealed::seal(&v).unwrap()).unwrap();
         let o = run(&["eval", "merge", &p("tampered.json"), &p("s1.json"), "--out", &p("x.json")]);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{what}: {err}");
         assert!(err.contains("was the file edited") && !err.contains("panicked"), "{what}: {err}");
     }
+    // A result copied from the other shard, and a shard's episodes in reverse: each id at
+    // the wrong position is named (were merged with exit 0).
+    let s1: serde_json::Value = serde_json::from_slice(&std::fs::read(p("s1.json")).unwrap()).unwrap();
+    let copied = |v: &mut serde_json::Value| v["results"]["episodes"][0] = s1["results"]["episodes"][0].clone();
+    let reversed = |v: &mut serde_json::Value| v["results"]["episodes"].as_array_mut().unwrap().reverse();
+    for (what, edit) in [("copied", &copied as &dyn Fn(&mut serde_json::Value)), ("reversed", &reversed)] {
+        let mut v = s0.clone();
+        v.as_object_mut().unwrap().remove("checksum");
+        edit(&mut v);
+        std::fs::write(p("tampered.json"), histnav::eval::sealed::seal(&v).unwrap()).unwrap();
+        let o = run(&["eval", "merge", &p("tampered.json"), &p("s1.json"), "--out", &p("x.json")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert!(err.contains("tampered.json: position 0 holds episode"), "{what}: {err}");
+    }
+    // The merged file may not overwrite a shard.
+    let o = run(&["eval", "merge", &p("s0.json"), &p("s1.json"), "--out", &p("s0.json")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is one of the command's inputs"));
     for bad in ["2/2", "x/3", "1/0"] {
         let o = run(&[&base[..], &["--shard", bad]].concat());
         assert_eq!(o.status.code(), Some(2), "{bad}");

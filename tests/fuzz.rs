@@ -294,3 +294,219 @@ fn the_trace_reader_takes_any_bytes_and_any_damage() {
         },
     );
 }
+
+/// A run whose results are made up (the journal and the merge check the files, not the
+/// agent): `n` episodes of builtin:n@7, each result's numbers distinct per position.
+struct MadeUpRun {
+    cfg: histnav::eval::config::RunConfig,
+    set: EpisodeSet,
+    results: Vec<histnav::eval::results::EpisodeResult>,
+}
+
+fn made_up_run(n: usize, seed: u64) -> MadeUpRun {
+    use histnav::core::agent::Policy;
+    let cfg = histnav::eval::config::RunConfig::new(Policy::Fbe, Default::default(), &Default::default(), seed);
+    let set = histnav::eval::episodes::generate(n, 7);
+    let results = set
+        .episodes
+        .iter()
+        .enumerate()
+        .map(|(i, spec)| {
+            let mut r = histnav::eval::results::EpisodeResult::env_failure(spec, Policy::Fbe, String::new());
+            r.env_error = None;
+            r.failure_cause = None;
+            r.success = i % 2 == 0;
+            r.called_stop = r.success;
+            r.spl = 1.0 / (i as f64 + 3.0) + seed as f64 * 1e-3;
+            r.soft_spl = r.spl.sqrt();
+            r.steps = 40 + 7 * i as u32;
+            r.path_length = 0.25 * r.steps as f64;
+            r.final_hash = format!("{:064x}", i * 977 + seed as usize);
+            r
+        })
+        .collect();
+    MadeUpRun { cfg, set, results }
+}
+
+/// One random change of a text's bytes or lines.
+#[derive(Debug, Clone)]
+enum Mutation {
+    FlipBit(usize, u8),
+    SwapLines(usize, usize),
+    DropLine(usize),
+    RepeatLine(usize),
+    /// A line of another run's file appended (that run: another seed).
+    ForeignLine(usize),
+    /// A number in the text replaced by another.
+    EditNumber(usize, u32),
+    /// `true` ↔ `false` at the k-th occurrence.
+    Toggle(usize),
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    prop_oneof![
+        (any::<usize>(), 0u8..8).prop_map(|(a, b)| Mutation::FlipBit(a, b)),
+        (any::<usize>(), any::<usize>()).prop_map(|(a, b)| Mutation::SwapLines(a, b)),
+        any::<usize>().prop_map(Mutation::DropLine),
+        any::<usize>().prop_map(Mutation::RepeatLine),
+        any::<usize>().prop_map(Mutation::ForeignLine),
+        (any::<usize>(), 0u32..10).prop_map(|(a, d)| Mutation::EditNumber(a, d)),
+        any::<usize>().prop_map(Mutation::Toggle),
+    ]
+}
+
+fn mutate(text: &str, foreign: &str, m: &Mutation) -> Vec<u8> {
+    let lines: Vec<&str> = text.split_inclusive('\n').collect();
+    let foreign: Vec<&str> = foreign.split_inclusive('\n').collect();
+    let mut bytes = text.as_bytes().to_vec();
+    match *m {
+        Mutation::FlipBit(at, bit) => {
+            let i = at % bytes.len();
+            bytes[i] ^= 1 << bit;
+        }
+        Mutation::SwapLines(a, b) => {
+            let mut l = lines.clone();
+            l.swap(a % lines.len(), b % lines.len());
+            bytes = l.concat().into_bytes();
+        }
+        Mutation::DropLine(a) => {
+            let mut l = lines.clone();
+            l.remove(a % lines.len());
+            bytes = l.concat().into_bytes();
+        }
+        Mutation::RepeatLine(a) => {
+            let mut l = lines.clone();
+            let k = a % lines.len();
+            l.insert(k, lines[k]);
+            bytes = l.concat().into_bytes();
+        }
+        Mutation::ForeignLine(a) => {
+            bytes.extend_from_slice(foreign[a % foreign.len()].as_bytes());
+        }
+        Mutation::EditNumber(a, d) => {
+            let digits: Vec<usize> = bytes.iter().enumerate().filter(|(_, b)| b.is_ascii_digit()).map(|(i, _)| i).collect();
+            let i = digits[a % digits.len()];
+            bytes[i] = b'0' + ((bytes[i] - b'0') as u32 + 1 + d % 9) as u8 % 10;
+        }
+        Mutation::Toggle(a) => {
+            let s = String::from_utf8(bytes.clone()).unwrap();
+            let at: Vec<(usize, &str)> = s.match_indices("true").chain(s.match_indices("false")).collect();
+            if !at.is_empty() {
+                let (i, w) = at[a % at.len()];
+                bytes = format!("{}{}{}", &s[..i], if w == "true" { "false" } else { "true" }, &s[i + w.len()..]).into_bytes();
+            }
+        }
+    }
+    bytes
+}
+
+#[test]
+fn a_mutated_journal_is_refused_or_resumes_to_the_uninterrupted_runs_results() {
+    use histnav::eval::fingerprint::RunIdentity;
+    use histnav::run::journal::{Journal, MAX_JOURNAL_BYTES};
+    let _turn = turn();
+    let d = common::tmp("fuzz", "journal");
+    let run = made_up_run(6, 0);
+    let identity = RunIdentity::new(&run.cfg, &run.set, None);
+    let write_journal = |path: &std::path::Path, r: &MadeUpRun, id: &RunIdentity, upto: usize| {
+        let j = Journal::create(path, &r.cfg, &r.set.source, id).unwrap();
+        for (i, res) in r.results.iter().enumerate().take(upto) {
+            j.append(i, res).unwrap();
+        }
+    };
+    let good = d.join("good.journal");
+    write_journal(&good, &run, &identity, 4);
+    let text = std::fs::read_to_string(&good).unwrap();
+    // Another run (--seed 5) over the same set: its lines must never be taken for this one's.
+    let other = made_up_run(6, 5);
+    let other_path = d.join("other.journal");
+    write_journal(&other_path, &other, &RunIdentity::new(&other.cfg, &other.set, None), 6);
+    let foreign = std::fs::read_to_string(&other_path).unwrap();
+    let path = d.join("mutated.journal");
+    let refused = std::cell::Cell::new(0u32);
+    fuzz(
+        "journal",
+        250,
+        mutation(),
+        |_| 8 << 20,
+        |m| {
+            std::fs::write(&path, mutate(&text, &foreign, &m)).unwrap();
+            match Journal::resume(&path, &run.cfg, &run.set.source, &identity, MAX_JOURNAL_BYTES) {
+                Err(_) => refused.set(refused.get() + 1),
+                Ok(j) => {
+                    // Accepted: every episode it holds is exactly the uninterrupted run's, so the
+                    // resumed run (which runs the others again) writes the same bytes.
+                    for (i, want) in run.results.iter().enumerate() {
+                        if let Some(got) = j.done(i) {
+                            prop_assert_eq!(got, want, "{:?} changed episode {} and was accepted", m, i);
+                        }
+                    }
+                }
+            }
+            Ok(())
+        },
+    );
+    assert!(refused.get() > 100, "the mutations were mostly refused ({} of 250)", refused.get());
+}
+
+#[test]
+fn a_mutated_shard_file_is_refused_or_merges_to_the_unsharded_runs_bytes() {
+    use histnav::eval::fingerprint::RunIdentity;
+    use histnav::eval::metrics::summarize;
+    use histnav::eval::results::{metrics_of, RunResults};
+    use histnav::eval::results_file::{read, to_text, ResultsFile};
+    use histnav::eval::shard::{merge, Shard, ShardResults};
+    let _turn = turn();
+    let d = common::tmp("fuzz", "shard");
+    let results_of = |r: &MadeUpRun, eps: Vec<histnav::eval::results::EpisodeResult>| {
+        let items: Vec<_> = eps.iter().map(|e| (e.target, metrics_of(e))).collect();
+        RunResults {
+            fingerprint: None,
+            summary: summarize(&items),
+            episodes: eps,
+            config: r.cfg.clone(),
+            episode_set: r.set.source.clone(),
+        }
+    };
+    let shard_text = |r: &MadeUpRun, index: usize| {
+        let id = RunIdentity::new(&r.cfg, &r.set, Some(Shard { index, count: 2 }));
+        let eps = id.positions.iter().map(|&p| r.results[p].clone()).collect();
+        to_text(&ResultsFile::Shard(ShardResults::new(&id, results_of(r, eps)).unwrap())).unwrap()
+    };
+    let run = made_up_run(6, 0);
+    let mut whole = results_of(&run, run.results.clone());
+    whole.fingerprint = Some(RunIdentity::new(&run.cfg, &run.set, None).run);
+    let want = to_text(&ResultsFile::Run(whole)).unwrap();
+    let (s0, s1) = (shard_text(&run, 0), shard_text(&run, 1));
+    let foreign = shard_text(&made_up_run(6, 5), 0);
+    let (p0, p1) = (d.join("s0.json"), d.join("s1.json"));
+    std::fs::write(&p1, &s1).unwrap();
+    let load = |p: &std::path::Path| match read(p, 1 << 20) {
+        Ok(ResultsFile::Shard(s)) => Some((p.display().to_string(), s)),
+        _ => None,
+    };
+    std::fs::write(&p0, &s0).unwrap();
+    let clean = merge(&[load(&p0).unwrap(), load(&p1).unwrap()]).unwrap();
+    assert_eq!(to_text(&ResultsFile::Run(clean)).unwrap(), want, "the clean shards merge to the unsharded bytes");
+    let refused = std::cell::Cell::new(0u32);
+    fuzz(
+        "shard file",
+        250,
+        mutation(),
+        |_| 8 << 20,
+        |m| {
+            std::fs::write(&p0, mutate(&s0, &foreign, &m)).unwrap();
+            let merged = load(&p0).and_then(|a| merge(&[a, load(&p1).unwrap()]).ok());
+            match merged {
+                None => refused.set(refused.get() + 1),
+                Some(r) => prop_assert_eq!(to_text(&ResultsFile::Run(r)).unwrap(), want.clone(), "{:?} was merged into other numbers", m),
+            }
+            Ok(())
+        },
+    );
+    assert!(refused.get() > 100, "the mutations were mostly refused ({} of 250)", refused.get());
+    // Whole files of another run or another shard, and results moved between shards.
+    std::fs::write(&p0, &foreign).unwrap();
+    let e = merge(&[load(&p0).unwrap(), load(&p1).unwrap()]).unwrap_err().to_string();
+    assert!(e.contains("another run"), "{e}");
+}

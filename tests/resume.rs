@@ -98,7 +98,47 @@ fn a_killed_run_resumes_to_the_same_bytes() {
     changed[12] = "200".into();
     let o = common::bin().args(&changed).arg("--resume").output().unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("belongs to another run (the configuration differs)"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("belongs to another run (the configuration differs: config.max_steps is 500 in the journal, 200 in this run)"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_shard_never_resumes_from_another_shards_journal_nor_merges_with_its_episodes() {
+    // Found by a hostile user: shard 1 --resume with shard 0's --out took shard 0's
+    // journaled episodes as its own, and `eval merge` then counted them twice, exit 0.
+    let d = common::tmp("resume", "shards");
+    let shard = |out: &Path, s: &str| {
+        let mut v = args(out);
+        v[2] = "builtin:12@7".into();
+        v[4] = "fbe".into();
+        v.extend(["--shard".into(), s.into()]);
+        v
+    };
+    let out = d.join("s.json");
+    let mut child =
+        common::bin().args(shard(&out, "0/2")).stderr(std::process::Stdio::null()).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let journal = d.join("s.json.journal");
+    let t = Instant::now();
+    while std::fs::read_to_string(&journal).map_or(0, |s| s.lines().count().saturating_sub(1)) < 3 {
+        assert!(t.elapsed() < Duration::from_secs(60), "the journal never reached 3 episodes");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    let o = common::bin().args(shard(&out, "1/2")).arg("--resume").output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("s.json.journal belongs to another run (the shard differs: the journal's is 0/2, this run's 1/2)"), "{err}");
+    assert!(!out.exists(), "nothing was written");
+    // The journal of shard 0 is still there, and resumes shard 0.
+    let o = common::bin().args(shard(&out, "0/2")).arg("--resume").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s0: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let ids: Vec<&str> = s0["results"]["episodes"].as_array().unwrap().iter().map(|e| e["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["builtin-7-0000", "builtin-7-0002", "builtin-7-0004", "builtin-7-0006", "builtin-7-0008", "builtin-7-0010"]);
 }
 
 #[test]

@@ -1,9 +1,9 @@
 //! `histnav eval`: merge shards, compare runs in a table, plot them.
 
-use super::{CliError, CliResult};
+use super::{parse_bytes, ByteSize, CliError, CliResult};
 use clap::Subcommand;
 use histnav::eval::results::RunResults;
-use histnav::eval::shard::{merge, ShardResults};
+use histnav::eval::shard::merge;
 use histnav::eval::table::{comparison_table, failure_table};
 use std::path::PathBuf;
 
@@ -18,9 +18,12 @@ pub enum EvalCmd {
     Merge {
         /// The shard results files (`run --shard I/N --out …`), every shard once.
         files: Vec<PathBuf>,
-        /// Where the merged results JSON goes.
+        /// Where the merged results JSON goes (not one of the shard files).
         #[arg(long)]
         out: PathBuf,
+        /// The largest results file read.
+        #[arg(long, default_value_t = ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = parse_bytes)]
+        max_results_file_bytes: ByteSize,
     },
     /// Policies side by side: SR, SPL (with 95 % bootstrap intervals), SoftSPL, DTG, per
     /// category, then the failure causes (count and share per policy, docs/metrics.md);
@@ -34,6 +37,9 @@ pub enum EvalCmd {
         /// Only the failure-cause table.
         #[arg(long)]
         causes: bool,
+        /// The largest results file read.
+        #[arg(long, default_value_t = ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = parse_bytes)]
+        max_results_file_bytes: ByteSize,
     },
     /// PNG charts: SR/SPL per run with error bars (`metrics.png`) and success rate vs
     /// geodesic start distance (`distance.png`), written into --out DIR.
@@ -43,47 +49,50 @@ pub enum EvalCmd {
         /// The directory the PNGs are written into.
         #[arg(long, default_value = "plots")]
         out: PathBuf,
+        /// The largest results file read.
+        #[arg(long, default_value_t = ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = parse_bytes)]
+        max_results_file_bytes: ByteSize,
     },
 }
 
-/// Results files of `histnav run` (a shard file's results are read too).
-pub(super) fn load_runs(files: &[PathBuf]) -> Result<Vec<(String, RunResults)>, CliError> {
+/// Results files of `histnav run` (a shard file's results are read too), each checked
+/// (sealed, a results file, at most `cap` bytes).
+pub(super) fn load_runs(files: &[PathBuf], cap: u64) -> Result<Vec<(String, RunResults)>, CliError> {
     if files.is_empty() {
         return Err(CliError::usage(anyhow::anyhow!("give one or more results files")));
     }
     let mut runs = Vec::new();
     for f in files {
-        let v = read(f)?;
-        let r: RunResults = serde_json::from_value(v.get("results").cloned().unwrap_or(v))
-            .map_err(|e| CliError::usage(anyhow::anyhow!("{} is not a results file of `histnav run`: {e}", f.display())))?;
+        let r = histnav::eval::results_file::read(f, cap).map_err(CliError::usage)?.into_results();
         runs.push((f.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default(), r));
     }
     Ok(runs)
 }
 
-fn read(path: &PathBuf) -> Result<serde_json::Value, CliError> {
-    let text = std::fs::read_to_string(path).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read {}: {e}", path.display())))?;
-    serde_json::from_str(&text).map_err(|e| CliError::usage(anyhow::anyhow!("{} is not JSON: {e}", path.display())))
-}
-
 pub fn run(cmd: EvalCmd) -> CliResult {
     match cmd {
-        EvalCmd::Merge { files, out } => {
+        EvalCmd::Merge { files, out, max_results_file_bytes } => {
+            use histnav::eval::results_file::{read, write, ResultsFile};
+            super::refuse_overwriting_inputs(&out, "--out", &files)?;
             let mut shards = Vec::new();
             for f in &files {
-                let v = read(f)?;
-                let s: ShardResults = serde_json::from_value(v)
-                    .map_err(|e| CliError::usage(histnav::eval::shard::MergeError::NotAShard(f.display().to_string(), e.to_string())))?;
-                shards.push((f.display().to_string(), s));
+                match read(f, max_results_file_bytes.0).map_err(CliError::usage)? {
+                    ResultsFile::Shard(s) => shards.push((f.display().to_string(), s)),
+                    ResultsFile::Run(_) => {
+                        return Err(CliError::usage(histnav::eval::shard::MergeError::NotAShard(
+                            f.display().to_string(),
+                            "it is a whole run's results".into(),
+                        )))
+                    }
+                }
             }
             let merged = merge(&shards).map_err(CliError::usage)?;
-            let json = serde_json::to_string_pretty(&merged).map_err(CliError::failure)?;
-            std::fs::write(&out, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", out.display())))?;
+            write(&out, &ResultsFile::Run(merged.clone())).map_err(CliError::failure)?;
             eprintln!("merged {} shards ({} episodes) into {}", shards.len(), merged.episodes.len(), out.display());
             Ok(())
         }
-        EvalCmd::Table { files, csv, causes } => {
-            let runs = load_runs(&files)?;
+        EvalCmd::Table { files, csv, causes, max_results_file_bytes } => {
+            let runs = load_runs(&files, max_results_file_bytes.0)?;
             let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
             if causes {
                 print!("{}", failure_table(&refs, csv));
@@ -94,8 +103,8 @@ pub fn run(cmd: EvalCmd) -> CliResult {
             }
             Ok(())
         }
-        EvalCmd::Plot { files, out } => {
-            let runs = load_runs(&files)?;
+        EvalCmd::Plot { files, out, max_results_file_bytes } => {
+            let runs = load_runs(&files, max_results_file_bytes.0)?;
             let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
             std::fs::create_dir_all(&out).map_err(|e| CliError::usage(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
             for (name, canvas) in

@@ -146,6 +146,33 @@ pub fn describe(e: &anyhow::Error) -> String {
     out
 }
 
+/// A path as the file system resolves it, whether or not the file is there yet (its
+/// directory resolved, its name kept).
+pub fn resolved(path: &std::path::Path) -> Option<PathBuf> {
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    std::fs::canonicalize(dir).ok().map(|d| d.join(name))
+}
+
+/// Refuses an output (given as `flag`) that is, by its resolved path, one of `inputs`:
+/// writing it would destroy what the command reads.
+pub fn refuse_overwriting_inputs(out: &std::path::Path, flag: &str, inputs: &[PathBuf]) -> Result<(), CliError> {
+    let Some(o) = resolved(out) else { return Ok(()) };
+    for i in inputs {
+        if resolved(i).is_some_and(|i| i == o) {
+            return Err(CliError::usage(anyhow::anyhow!(
+                "{flag} {} is one of the command's inputs ({}): writing it would destroy it; give another path",
+                out.display(),
+                i.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Every *.mcap under the given paths, sorted within each directory.
 pub fn trace_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
     let mut out = Vec::new();

@@ -30,10 +30,13 @@ pub struct ReportArgs {
     /// Worker threads for drawing, 1–1024.
     #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
     pub threads: usize,
+    /// The largest results file read.
+    #[arg(long, default_value_t = super::ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = super::parse_bytes)]
+    pub max_results_file_bytes: super::ByteSize,
 }
 
 pub fn run(a: ReportArgs) -> CliResult {
-    let runs = super::eval::load_runs(&a.results)?;
+    let runs = super::eval::load_runs(&a.results, a.max_results_file_bytes.0)?;
     let wanted: std::collections::BTreeSet<(String, String)> = runs.iter().flat_map(|(_, r)| r.episodes.iter().map(episode_key)).collect();
     let episodes_dir = a.out.join("episodes");
     std::fs::create_dir_all(&episodes_dir)

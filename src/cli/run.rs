@@ -167,6 +167,12 @@ pub struct RunArgs {
     /// The largest episode file read (e.g. 64M, 512K).
     #[arg(long, default_value_t = ByteSize(histnav::eval::episodes::MAX_EPISODE_FILE_BYTES), value_parser = parse_bytes)]
     pub max_episode_file_bytes: ByteSize,
+    /// With --sim exec: the largest episode listing read from the env.
+    #[arg(long, default_value_t = ByteSize(histnav::run::exec::MAX_LISTING_BYTES), value_parser = parse_bytes)]
+    pub max_env_listing_bytes: ByteSize,
+    /// The largest run journal --resume reads.
+    #[arg(long, default_value_t = ByteSize(histnav::run::journal::MAX_JOURNAL_BYTES), value_parser = parse_bytes)]
+    pub max_journal_bytes: ByteSize,
     /// The largest prompt template read from --prompts (each request carries it).
     #[arg(long, default_value_t = ByteSize(histnav::run::prompts::MAX_TEMPLATE_BYTES), value_parser = parse_bytes)]
     pub max_template_bytes: ByteSize,
@@ -470,10 +476,16 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     // An env in another process: it is asked what it is before any episode.
     let probed = match &exec {
-        Some(spec) => Some(histnav::run::exec::probe(spec).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?),
+        Some(spec) => Some(
+            histnav::run::exec::probe(spec, a.max_env_listing_bytes.0)
+                .map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?,
+        ),
         None => None,
     };
     let http = a.server.http()?;
+    if !(a.vlm_temperature.is_finite() && a.vlm_temperature >= 0.0) {
+        return Err(CliError::usage(anyhow::anyhow!("--vlm-temperature must be a finite number ≥ 0, not {}", a.vlm_temperature)));
+    }
     if !(0.0..=1.0).contains(&a.vlm_malformed_rate) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-malformed-rate must be within [0, 1]")));
     }
@@ -546,6 +558,17 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     // Preflight: the results file's directory takes a file now, not after the whole run.
     if let Some(out) = &a.out {
+        // Nor is a results file written over an input or another output of the run.
+        super::refuse_overwriting_inputs(out, "--out", &[PathBuf::from(&a.episodes)])?;
+        if let (Some(dir), Some(o)) = (&a.record, super::resolved(out)) {
+            let in_record = super::resolved(dir).is_some_and(|d| o.parent() == Some(d.as_path()));
+            if in_record && o.extension().is_some_and(|x| x == "mcap") {
+                return Err(CliError::usage(anyhow::anyhow!(
+                    "--out {} is in the --record directory and named like a trace: it would overwrite a recorded episode; give another path",
+                    out.display()
+                )));
+            }
+        }
         writable_dir(out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")), "--out")?;
     }
     let full_set = match (&exec, a.episodes.as_str()) {
@@ -559,7 +582,9 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
                 ),
                 None => None,
             };
-            histnav::run::exec::episode_set(spec, first).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?
+            let (hello, listed) = probed.as_ref().expect("an exec env is probed first");
+            let _ = spec;
+            histnav::run::exec::episode_set(hello, listed, first).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?
         }
         (None, e) if e == "sim" || e.starts_with("sim:") => {
             return Err(CliError::usage(anyhow::anyhow!("--episodes {e} takes the episodes of an env: it needs --sim exec:\"CMD\"")))
@@ -634,21 +659,25 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         return Err(CliError::usage(anyhow::anyhow!("--resume: no journal at {} (was this run started with this --out?)", jp.display())));
     }
     let mut all: Vec<RunResults> = Vec::new();
+    let mut identities = Vec::new();
     let mut journals = Vec::new();
     for &policy in &a.policy {
         let cfg = options.config(policy, &prompts);
+        // Which run (and shard) this is: every journal line and results file says so.
+        let identity = histnav::eval::fingerprint::RunIdentity::new(&cfg, &full_set, a.shard);
         // Every finished episode is journaled beside its results file as it finishes.
         let journal = match journal_of(policy) {
             None => None,
             Some(jp) => Some(if a.resume && jp.exists() {
-                let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source).map_err(CliError::usage)?;
+                let j = histnav::run::journal::Journal::resume(&jp, &cfg, &set.source, &identity, a.max_journal_bytes.0)
+                    .map_err(CliError::usage)?;
                 eprintln!("{policy}: resuming, {} of {} episodes finished already", j.finished(), set.episodes.len());
                 j
             } else {
                 if a.resume {
                     eprintln!("{policy}: resuming, not started before: all {} episodes to run", set.episodes.len());
                 }
-                histnav::run::journal::Journal::create(&jp, &cfg, &set.source).map_err(CliError::usage)?
+                histnav::run::journal::Journal::create(&jp, &cfg, &set.source, &identity).map_err(CliError::usage)?
             }),
         };
         let bar = indicatif::ProgressBar::new(set.episodes.len() as u64);
@@ -691,7 +720,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
                 run_set(&world, &cfg, Some(&options), &prompts, &set, a.threads, outputs, &on_done)
             }
         };
-        let res = match ran {
+        let mut res = match ran {
             Ok(r) => r,
             Err(RunError::Stopped { done, total }) => {
                 bar.finish_and_clear();
@@ -702,7 +731,9 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             Err(e) => return Err(CliError::failure(e)),
         };
         bar.finish_and_clear();
+        res.fingerprint = Some(identity.run.clone());
         all.push(res);
+        identities.push(identity);
         journals.extend(journal.map(|j| j.path().to_path_buf()));
     }
     let refs: Vec<&RunResults> = all.iter().collect();
@@ -720,19 +751,14 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         }
     }
     if a.out.is_some() {
-        for r in &all {
+        use histnav::eval::results_file::{write, ResultsFile};
+        for (r, identity) in all.iter().zip(&identities) {
             let path = results_path(r.config.agent.policy).expect("--out is given");
-            let json = match a.shard {
-                Some(shard) => serde_json::to_string_pretty(&histnav::eval::shard::ShardResults {
-                    shard,
-                    total: full_set.episodes.len(),
-                    positions: positions.clone(),
-                    results: r.clone(),
-                }),
-                None => serde_json::to_string_pretty(r),
-            }
-            .map_err(CliError::failure)?;
-            std::fs::write(&path, json + "\n").map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", path.display())))?;
+            let file = match histnav::eval::shard::ShardResults::new(identity, r.clone()) {
+                Some(shard) => ResultsFile::Shard(shard),
+                None => ResultsFile::Run(r.clone()),
+            };
+            write(&path, &file).map_err(CliError::failure)?;
             eprintln!("wrote {}", path.display());
         }
         // The results are written: the journals have done their job.

@@ -1,9 +1,13 @@
-//! Evaluation: episode sets, ObjectNav metrics, the episode runner and result tables.
+//! Evaluation: episode sets, ObjectNav metrics, results and the files that hold them
+//! (sealed, bound to their run by fingerprint), shards and result tables.
 
 pub mod config;
 pub mod episodes;
 pub mod failure;
+pub mod fingerprint;
 pub mod metrics;
 pub mod results;
+pub mod results_file;
+pub mod sealed;
 pub mod shard;
 pub mod table;

@@ -62,6 +62,10 @@ pub struct EpisodeResult {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResults {
+    /// The run's fingerprint ([`crate::eval::fingerprint`]): which run these numbers are
+    /// of. Absent only for results that no run wrote to a file (a replay's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<String>,
     pub summary: Summary,
     pub episodes: Vec<EpisodeResult>,
     pub config: RunConfig,

@@ -49,7 +49,20 @@ pub fn results_table(runs: &[&RunResults]) -> String {
     let named: Vec<(String, &RunResults)> = runs.iter().map(|r| (String::new(), *r)).collect();
     let _ = writeln!(out);
     out.push_str(&causes_columns(&named));
+    out.push_str(&fingerprint_line(runs.iter().map(|r| (r.config.agent.label(), *r))));
     out
+}
+
+/// "run fingerprints: full 1a2b3c4d5e6f, fbe …" (the short fingerprint of each run that has
+/// one; nothing when none has): two tables with the same line come from the same runs.
+fn fingerprint_line<'a>(runs: impl Iterator<Item = (String, &'a RunResults)>) -> String {
+    let named: Vec<String> =
+        runs.filter_map(|(name, r)| r.fingerprint.as_deref().map(|f| format!("{name} {}", crate::eval::fingerprint::short(f)))).collect();
+    if named.is_empty() {
+        String::new()
+    } else {
+        format!("\nrun fingerprints: {}\n", named.join(", "))
+    }
 }
 
 /// Failure causes, one row per cause, one column per run: "count (share of episodes)".
@@ -140,10 +153,10 @@ pub fn bootstrap_ci(xs: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
 pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
     let mut out = String::new();
     if csv {
-        let _ = writeln!(out, "run,policy,category,episodes,sr,sr_lo,sr_hi,spl,spl_lo,spl_hi,soft_spl,distance_to_goal");
+        let _ = writeln!(out, "run,policy,category,episodes,sr,sr_lo,sr_hi,spl,spl_lo,spl_hi,soft_spl,distance_to_goal,fingerprint");
     } else {
-        let _ = writeln!(out, "| run | policy | category | n | SR [95% CI] | SPL [95% CI] | SoftSPL | DTG (m) |");
-        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(out, "| run | fingerprint | policy | category | n | SR [95% CI] | SPL [95% CI] | SoftSPL | DTG (m) |");
+        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
     }
     for (name, r) in runs {
         let mut groups: Vec<(String, Vec<&crate::eval::results::EpisodeResult>)> = vec![("all".into(), r.episodes.iter().collect())];
@@ -159,10 +172,11 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
             let (a, b) = bootstrap_ci(&sr, 1000, 7);
             let (c, d) = bootstrap_ci(&spl, 1000, 7);
             let p = r.config.agent.label();
+            let fp = r.fingerprint.as_deref().map_or("-", crate::eval::fingerprint::short);
             if csv {
                 let _ = writeln!(
                     out,
-                    "{name},{p},{cat},{},{:.4},{a:.4},{b:.4},{:.4},{c:.4},{d:.4},{soft:.4},{dtg:.4}",
+                    "{name},{p},{cat},{},{:.4},{a:.4},{b:.4},{:.4},{c:.4},{d:.4},{soft:.4},{dtg:.4},{fp}",
                     eps.len(),
                     mean(&sr),
                     mean(&spl)
@@ -170,7 +184,7 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
             } else {
                 let _ = writeln!(
                     out,
-                    "| {name} | {p} | {cat} | {} | {:.3} [{a:.3}, {b:.3}] | {:.3} [{c:.3}, {d:.3}] | {soft:.3} | {dtg:.2} |",
+                    "| {name} | {fp} | {p} | {cat} | {} | {:.3} [{a:.3}, {b:.3}] | {:.3} [{c:.3}, {d:.3}] | {soft:.3} | {dtg:.2} |",
                     eps.len(),
                     mean(&sr),
                     mean(&spl)
@@ -190,7 +204,7 @@ mod tests {
     #[test]
     fn an_empty_run_reads_n_a_not_zero() {
         let cfg = RunConfig::new(crate::core::agent::Policy::Full, Default::default(), &Default::default(), 0);
-        let r = RunResults { summary: summarize(&[]), episodes: Vec::new(), config: cfg, episode_set: "empty".into() };
+        let r = RunResults { fingerprint: None, summary: summarize(&[]), episodes: Vec::new(), config: cfg, episode_set: "empty".into() };
         let t = results_table(&[&r]);
         let row = t.lines().nth(1).unwrap();
         assert!(row.contains("n/a") && !row.contains("0.000") && !row.contains("-0"), "{row}");

@@ -174,6 +174,35 @@ pub struct EpisodeMeasures {
     pub target_first_seen: Option<Option<u32>>,
 }
 
+impl EpisodeMeasures {
+    /// Why these measures cannot be a result, if they cannot: every distance finite and
+    /// not negative, success only with a stop, the first sighting not after the last step.
+    /// A NaN here would be written as `null` and read back as a number by no verb.
+    pub fn problem(&self) -> Option<String> {
+        for (name, v) in [
+            ("path_length", self.path_length),
+            ("geodesic_start", self.geodesic_start),
+            ("distance_to_goal", self.distance_to_goal),
+            ("euclidean_to_goal", self.euclidean_to_goal),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Some(format!(
+                    "`{name}` is {v} (a distance is finite and not negative; an env sends its measures with its last observation)"
+                ));
+            }
+        }
+        if self.success && !self.called_stop {
+            return Some("`success` without `called_stop` (ObjectNav succeeds only by stopping)".into());
+        }
+        if let Some(Some(seen)) = self.target_first_seen {
+            if seen > self.steps {
+                return Some(format!("`target_first_seen` {seen} is after the last step {}", self.steps));
+            }
+        }
+        None
+    }
+}
+
 /// The share of a frame's pixels that must show the target for "the target was seen"
 /// (one in a thousand: 19 pixels at 160×120, 307 at 640×480).
 pub const TARGET_SEEN_MIN_SHARE: f64 = 0.001;
@@ -207,6 +236,11 @@ pub trait Env {
     fn measures(&self) -> EpisodeMeasures;
     /// True world pose, for pictures and evaluation only; the agent never sees it.
     fn true_pose(&self) -> Pose2;
+    /// Whether the environment ended the episode itself (its own step limit, which
+    /// docs/env-protocol.md allows): the episode then ends as a timeout with its measures.
+    fn done(&self) -> bool {
+        false
+    }
     /// The environment's own metrics at the episode's end (a Habitat bridge's success,
     /// spl, distance_to_goal), reported beside histnav's; none for the builtin world.
     fn env_metrics(&self) -> std::collections::BTreeMap<String, f64> {

@@ -139,13 +139,16 @@ pub fn drive_observed(
         }
         on_step(&rec, &StepView { true_pose: env.true_pose(), agent: &agent, observation: &obs })?;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
-        if rec.action == Action::Stop || obs.step >= cfg.max_steps {
+        if rec.action == Action::Stop || obs.step >= cfg.max_steps || env.done() {
             break;
         }
     }
     let [v, d, s, p] = memo.hits();
     tracing::debug!(episode = %id, vlm = v, detector = d, segmenter = s, pointnav = p, "requests answered from the episode's memo (no call)");
     let measures = env.measures();
+    if let Some(why) = measures.problem() {
+        return Err(RunError::Env { id, source: crate::oracle::env::EnvError::Failed(format!("the episode's measures: {why}")) });
+    }
     let m = EpisodeMetrics::from_measures(&measures);
     let mut result = EpisodeResult {
         id,

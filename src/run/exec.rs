@@ -17,7 +17,7 @@ use crate::math::Pose2;
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
 use crate::protocol::messages::{EpisodeInfo, Hello, ObservationRef, Reply, Request, PROTOCOL_VERSION};
-use crate::protocol::shared::{file_bytes, FrameFile};
+use crate::protocol::shared::{file_bytes, FrameReader};
 use crate::run::set::World;
 use crate::run::RunError;
 use crate::sim::Scene;
@@ -63,20 +63,23 @@ struct Session {
     stdin: Option<ChildStdin>,
     replies: Receiver<Result<Vec<u8>, FrameError>>,
     /// The shared frames file, once the env has mapped it.
-    frames: Option<FrameFile>,
+    frames: Option<FrameReader>,
     /// It failed (and was ended): never used again.
     broken: bool,
+    /// The camera its hello declared: every observation must be of it.
+    camera: Option<CameraSpec>,
 }
 
 impl Session {
     fn start(spec: &ExecSpec) -> Result<Session, String> {
-        let mut child = Command::new(&spec.argv[0])
-            .args(&spec.argv[1..])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(|e| format!("cannot start `{}`: {e}", spec.display()))?;
+        let mut command = Command::new(&spec.argv[0]);
+        command.args(&spec.argv[1..]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+        // In a process group of its own, so ending the env ends what it started too
+        // (`sh -c '… python …'`), and a Ctrl-C at the terminal reaches histnav, which ends
+        // its envs itself.
+        #[cfg(unix)]
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
+        let mut child = command.spawn().map_err(|e| format!("cannot start `{}`: {e}", spec.display()))?;
         let mut stdout = child.stdout.take().ok_or("no stdout")?;
         grow_pipe(&stdout);
         let stdin = child.stdin.take();
@@ -88,7 +91,7 @@ impl Session {
                 return;
             }
         });
-        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None, broken: false })
+        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None, broken: false, camera: None })
     }
 
     /// Whether it can serve another episode: it never failed and it is still running.
@@ -96,9 +99,21 @@ impl Session {
         !self.broken && self.stdin.is_some() && self.child.try_wait().is_ok_and(|s| s.is_none())
     }
 
+    /// Ends the env and everything in its process group.
+    fn kill(&mut self) {
+        #[cfg(unix)]
+        if let Ok(pid) = i32::try_from(self.child.id()) {
+            // SAFETY: signalling the process group this process created for its child.
+            unsafe {
+                libc::kill(-pid, libc::SIGKILL);
+            }
+        }
+        let _ = self.child.kill();
+    }
+
     fn fail(&mut self, what: String) -> String {
         self.broken = true;
-        let _ = self.child.kill();
+        self.kill();
         let status = self.child.wait().ok().map(|s| format!(" (it exited: {s})")).unwrap_or_default();
         let cmd = self.spec.display();
         if self.name == cmd {
@@ -136,27 +151,45 @@ impl Session {
                 let mut m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
                     .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
                 let obs = match (m.shared, self.frames.as_ref()) {
-                    (None, _) => to_observation(&m),
+                    (None, _) => self.sized(&m).and_then(|()| to_observation(&m)),
                     // The pixels lie in the shared file: read them from there.
-                    (Some(shared), Some(file)) => file.read(m.width, m.height, shared).and_then(|(rgb, depth, semantic)| {
+                    (Some(shared), Some(file)) => self.sized(&m).and_then(|()| file.read(m.width, m.height, shared)).and_then(|planes| {
                         if !(m.rgb.is_empty() && m.depth.is_empty() && m.semantic.is_empty()) {
                             return Err("an observation with its pixels both in the message and in the shared file".to_string());
                         }
-                        m.rgb = std::borrow::Cow::Borrowed(rgb);
-                        m.depth = std::borrow::Cow::Borrowed(depth);
-                        m.semantic = std::borrow::Cow::Borrowed(semantic);
+                        m.rgb = std::borrow::Cow::Owned(planes.rgb);
+                        m.depth = std::borrow::Cow::Owned(planes.depth);
+                        m.semantic = std::borrow::Cow::Owned(planes.semantic);
                         to_observation(&m)
                     }),
                     (Some(_), None) => Err("an observation in a shared frames file it was never given".to_string()),
                 };
                 let latest = Latest { done: m.done, measures: m.measures, metrics: m.metrics };
                 let obs = obs.map_err(|e| self.fail(e))?;
+                if let Some(why) = latest.measures.as_ref().and_then(|x| x.problem()) {
+                    return Err(self.fail(format!("measures that cannot be a result: {why}")));
+                }
+                if let Some((k, v)) = latest.metrics.iter().find(|(_, v)| !v.is_finite()) {
+                    return Err(self.fail(format!("the metric `{k}` is {v}, not a number a results file can hold")));
+                }
                 Ok((obs, latest))
             }
             _ => {
                 let other = self.decode(req, &bytes)?;
                 Err(self.fail(format!("answered {} with {}", op(req), kind(&other))))
             }
+        }
+    }
+
+    /// That an observation is of the camera the env's hello declared (the agent's maps are
+    /// sized by it).
+    fn sized(&self, m: &ObservationRef<'_>) -> Result<(), String> {
+        match self.camera {
+            Some(c) if (m.width, m.height) != (c.width, c.height) => Err(format!(
+                "an observation of {}×{} from an env whose hello declared a {}×{} camera",
+                m.width, m.height, c.width, c.height
+            )),
+            _ => Ok(()),
         }
     }
 
@@ -187,6 +220,10 @@ impl Session {
         match self.ask(&Request::Hello { protocol: PROTOCOL_VERSION })? {
             Reply::Hello(h) if h.protocol == PROTOCOL_VERSION => {
                 self.name = format!("{} {}", h.name, h.version);
+                if let Err(why) = camera_problem(&h.camera) {
+                    return Err(self.fail(format!("its hello declares a camera histnav cannot use: {why}")));
+                }
+                self.camera = Some(h.camera);
                 if share && h.shared_frames && self.spec.shared_frames {
                     self.share_frames(&h.camera)?;
                 }
@@ -202,7 +239,14 @@ impl Session {
     /// frames stay in the messages too.
     fn share_frames(&mut self, camera: &CameraSpec) -> Result<(), String> {
         let bytes = file_bytes(camera.width, camera.height);
-        let Ok((file, path)) = FrameFile::create(bytes) else {
+        // The same cap as a message's: a frame too large for the pipe is too large here.
+        if bytes > MAX_MESSAGE_BYTES as u64 {
+            return Err(self.fail(format!(
+                "its {}×{} camera needs {bytes} bytes a frame, over the {MAX_MESSAGE_BYTES}-byte message cap",
+                camera.width, camera.height
+            )));
+        }
+        let Ok((file, path)) = FrameReader::create(bytes) else {
             return Ok(());
         };
         let req = Request::Frames { path: path.display().to_string(), bytes };
@@ -235,7 +279,7 @@ impl Session {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        let _ = self.child.kill();
+        self.kill();
         let _ = self.child.wait();
     }
 }
@@ -284,19 +328,54 @@ fn kind(r: &Reply) -> &'static str {
     }
 }
 
-/// What an env says about itself and its episodes (one short session).
-pub fn probe(spec: &ExecSpec) -> Result<(Hello, Vec<EpisodeInfo>), String> {
+/// The largest camera side an env may declare (as `--resolution`'s).
+pub const MAX_CAMERA_SIDE: u32 = 4096;
+
+/// Why a declared camera cannot be used, if it cannot: its sides within 1–4096, the
+/// horizontal field of view within (0°, 180°), 0 ≤ min depth < max depth, a finite height.
+pub fn camera_problem(c: &CameraSpec) -> Result<(), String> {
+    if !(1..=MAX_CAMERA_SIDE).contains(&c.width) || !(1..=MAX_CAMERA_SIDE).contains(&c.height) {
+        return Err(format!("{}×{} pixels (each side 1–{MAX_CAMERA_SIDE})", c.width, c.height));
+    }
+    if !(c.hfov_deg > 0.0 && c.hfov_deg < 180.0) {
+        return Err(format!("an HFOV of {}° (it is within (0°, 180°))", c.hfov_deg));
+    }
+    if !(c.min_depth >= 0.0 && c.min_depth < c.max_depth && c.max_depth.is_finite()) {
+        return Err(format!("a depth range of {}–{} m (0 ≤ min < max, finite)", c.min_depth, c.max_depth));
+    }
+    if !c.height_m.is_finite() {
+        return Err(format!("a camera height of {} m", c.height_m));
+    }
+    Ok(())
+}
+
+/// The largest episode listing read from an env by default, in bytes (about 80 000
+/// episodes; `--max-env-listing-bytes` raises it).
+pub const MAX_LISTING_BYTES: u64 = 16 << 20;
+
+/// What an env says about itself and its episodes (one short session). A listing larger
+/// than `max_listing_bytes` is refused before it is decoded.
+pub fn probe(spec: &ExecSpec, max_listing_bytes: u64) -> Result<(Hello, Vec<EpisodeInfo>), String> {
     let mut s = Session::start(spec)?;
     let hello = s.hello(false)?;
-    match s.ask(&Request::Episodes)? {
+    let req = Request::Episodes;
+    let bytes = s.exchange(&req)?;
+    if bytes.len() as u64 > max_listing_bytes {
+        return Err(s.fail(format!(
+            "its episode listing is {} bytes, over the {} cap (--max-env-listing-bytes raises it)",
+            bytes.len(),
+            crate::math::human_bytes(max_listing_bytes)
+        )));
+    }
+    match s.decode(&req, &bytes)? {
         Reply::Episodes { episodes } => Ok((hello, episodes)),
         other => Err(s.fail(format!("answered episodes with {}", kind(&other)))),
     }
 }
 
-/// The env's own episodes as a set (`--episodes sim` or `sim:N`, the first N).
-pub fn episode_set(spec: &ExecSpec, first: Option<usize>) -> Result<EpisodeSet, String> {
-    let (hello, episodes) = probe(spec)?;
+/// The env's own episodes as a set (`--episodes sim` or `sim:N`, the first N), from what
+/// [`probe`] heard.
+pub fn episode_set(hello: &Hello, episodes: &[EpisodeInfo], first: Option<usize>) -> Result<EpisodeSet, String> {
     let n = first.unwrap_or(episodes.len()).min(episodes.len());
     // Ids name trace files: an env's ids are checked as an episode file's are.
     let mut seen = std::collections::BTreeSet::new();
@@ -396,6 +475,9 @@ impl ExecEnv {
     }
 }
 
+/// The farthest an env's pose may be from the episode's origin, metres.
+pub const MAX_POSE_M: f64 = 10_000.0;
+
 /// A received observation as histnav's observation, its sizes checked (the pixels are
 /// copied once, out of the received bytes).
 pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
@@ -420,6 +502,12 @@ pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
     }
     if !(m.pose.x.is_finite() && m.pose.y.is_finite() && m.pose.yaw.is_finite()) {
         return Err("an observation whose pose is not finite".into());
+    }
+    if m.pose.x.abs() > MAX_POSE_M || m.pose.y.abs() > MAX_POSE_M {
+        return Err(format!(
+            "an observation whose pose ({}, {}) is more than {MAX_POSE_M} m from the episode's start: no building is that large (are the units metres?)",
+            m.pose.x, m.pose.y
+        ));
     }
     let depth = crate::protocol::messages::from_le_bytes::<f32>(&m.depth);
     let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::messages::from_le_bytes::<u32>(&m.semantic));
@@ -468,6 +556,9 @@ impl Env for ExecEnv {
     }
     fn true_pose(&self) -> Pose2 {
         self.at.1
+    }
+    fn done(&self) -> bool {
+        self.last.as_ref().is_some_and(|m| m.done)
     }
     fn env_metrics(&self) -> BTreeMap<String, f64> {
         self.last.as_ref().map(|m| m.metrics.clone()).unwrap_or_default()

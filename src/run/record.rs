@@ -124,6 +124,9 @@ impl<E: Env> Env for RecordingEnv<'_, E> {
     fn true_pose(&self) -> Pose2 {
         self.inner.true_pose()
     }
+    fn done(&self) -> bool {
+        self.inner.done()
+    }
     fn env_metrics(&self) -> BTreeMap<String, f64> {
         self.inner.env_metrics()
     }

@@ -136,5 +136,5 @@ pub fn run_set<W: World>(
     }
     let episodes: Vec<EpisodeResult> = results.into_iter().flatten().collect();
     let items: Vec<_> = episodes.iter().map(|e| (e.target, metrics_of(e))).collect();
-    Ok(RunResults { summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
+    Ok(RunResults { fingerprint: None, summary: summarize(&items), episodes, config: cfg.clone(), episode_set: set.source.clone() })
 }

@@ -155,6 +155,10 @@ pub fn base(scene: Option<&Scene>, agent: &Agent, start: Pose2, scale: f64, path
                 y0 = y0.min(p.y);
                 y1 = y1.max(p.y);
             }
+            // A picture is bounded whatever the poses say: a path that spans more than
+            // MAX_PICTURE_SIDE pixels at this scale is drawn at a smaller one.
+            let span = (x1 - x0 + 0.6).max(y1 - y0 + 0.6);
+            let scale = if span * scale > MAX_PICTURE_SIDE { MAX_PICTURE_SIDE / span } else { scale };
             let view = View { scale, ox: x0 - 0.3, oy: y0 - 0.3, height_m: y1 - y0 + 0.6, margin: 30.0 };
             let map_w = ((x1 - x0 + 0.6) * scale + 60.0) as usize;
             let h = ((y1 - y0 + 0.6) * scale + 60.0) as usize;
@@ -231,6 +235,9 @@ pub fn outcome_lines(spec: &EpisodeSpec, r: &EpisodeResult) -> Vec<(Option<[u8; 
     }
     v
 }
+
+/// The largest side, in pixels, of the map part of a picture drawn without a house.
+pub const MAX_PICTURE_SIDE: f64 = 4000.0;
 
 /// Draws a finished episode (see the module doc).
 pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, String> {

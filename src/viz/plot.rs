@@ -175,7 +175,7 @@ mod tests {
                 e
             })
             .collect();
-        RunResults { summary: summarize(&[]), episodes: eps, config: cfg, episode_set: "s".into() }
+        RunResults { fingerprint: None, summary: summarize(&[]), episodes: eps, config: cfg, episode_set: "s".into() }
     }
 
     #[test]

@@ -78,7 +78,7 @@ pub fn report_html(
         if runs.iter().any(|(_, r)| r.config.is_builtin()) { " (the builtin world and its oracles are simulations)" } else { "" }
     );
     // Summary.
-    let _ = writeln!(h, "<h2>Summary</h2>\n<table id=\"summary\"><tr><th class=\"l\">run</th><th class=\"l\">policy</th><th>episodes</th><th>SR [95% CI]</th><th>SPL [95% CI]</th><th>SoftSPL</th><th>DTG (m)</th><th>steps</th></tr>");
+    let _ = writeln!(h, "<h2>Summary</h2>\n<table id=\"summary\"><tr><th class=\"l\">run</th><th class=\"l\" title=\"the run's fingerprint: the same one means the same run\">fingerprint</th><th class=\"l\">policy</th><th>episodes</th><th>SR [95% CI]</th><th>SPL [95% CI]</th><th>SoftSPL</th><th>DTG (m)</th><th>steps</th></tr>");
     for (name, r) in runs {
         let n = r.episodes.len();
         let sr: Vec<f64> = r.episodes.iter().map(|e| e.success as u8 as f64).collect();
@@ -89,8 +89,9 @@ pub fn report_html(
         let ci = |m: f64, lo: f64, hi: f64| if n == 0 { "n/a".to_string() } else { format!("{m:.3} [{lo:.3}, {hi:.3}]") };
         let _ = writeln!(
             h,
-            "<tr><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{n}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.2}</td><td>{:.1}</td></tr>",
+            "<tr><td class=\"l\">{}</td><td class=\"l\"><code>{}</code></td><td class=\"l\">{}</td><td>{n}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.2}</td><td>{:.1}</td></tr>",
             escape(name),
+            escape(r.fingerprint.as_deref().map_or("-", crate::eval::fingerprint::short)),
             escape(&r.config.agent.label()),
             ci(mean(&sr), a, b),
             ci(mean(&spl), c, d),

@@ -110,6 +110,11 @@ impl Env for ReplayEnv<'_> {
         }
         self.observation(step + 1)
     }
+    fn done(&self) -> bool {
+        // The recording ended here without a stop or the step limit: the env ended it.
+        let step = self.step.load(Ordering::Relaxed);
+        self.trace.footer.is_some() && step > 0 && !self.trace.actions.iter().any(|a| a.step >= step)
+    }
     fn measures(&self) -> EpisodeMeasures {
         self.trace.footer.as_ref().and_then(|f| f.measures).unwrap_or(EpisodeMeasures {
             success: false,

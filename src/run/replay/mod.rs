@@ -551,7 +551,7 @@ pub fn results_by_policy(outcomes: &[ReplayOutcome]) -> Vec<RunResults> {
             let eps: Vec<EpisodeResult> = outcomes.iter().filter_map(|o| o.result.clone()).filter(|r| r.policy == p).collect();
             let items: Vec<_> = eps.iter().map(|r| (r.target, metrics_of(r))).collect();
             let cfg = outcomes.iter().find(|o| o.policy == p)?.config.clone();
-            Some(RunResults { summary: summarize(&items), episodes: eps, config: cfg, episode_set: "replay".into() })
+            Some(RunResults { fingerprint: None, summary: summarize(&items), episodes: eps, config: cfg, episode_set: "replay".into() })
         })
         .collect()
 }
