@@ -184,11 +184,12 @@ fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
     assert!(text.contains("PARTIAL") || text.contains("incomplete"), "{text}");
 }
 
-/// Replies, framed as an env writes them, into the file `f`.
+/// Replies, framed as an env writes them and numbered as the requests of one session are
+/// (0, 1, 2, …), into the file `f`.
 fn write_replies(f: &std::path::Path, replies: &[histnav::protocol::Reply]) {
     let mut buf = Vec::new();
-    for r in replies {
-        histnav::protocol::write_message(&mut buf, r).unwrap();
+    for (k, r) in replies.iter().enumerate() {
+        histnav::protocol::write_message(&mut buf, &histnav::protocol::messages::Numbered { seq: Some(k as u64), body: r }).unwrap();
     }
     std::fs::write(f, buf).unwrap();
 }
@@ -224,10 +225,10 @@ fn hello_with(protocol: u32, shared_frames: bool) -> histnav::protocol::Reply {
 fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
     use histnav::protocol::{EpisodeInfo, PoseMsg, Reply};
     let d = tmp("envp", "canned");
-    let o = run(&["run", "--sim", &canned(&d, &[hello(2)]), "--episodes", "sim"]);
+    let o = run(&["run", "--sim", &canned(&d, &[hello(1)]), "--episodes", "sim"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("it speaks protocol 2, histnav 1"), "{err}");
+    assert!(err.contains("it speaks protocol 1, histnav 2"), "{err}");
     let ep = |id: &str| EpisodeInfo {
         id: id.into(),
         target: histnav::task::Category::Bed,
@@ -236,7 +237,7 @@ fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
         extra: Default::default(),
     };
     for (ids, says) in [(vec!["../../outside"], "cannot name a file"), (vec!["a", "a"], "twice")] {
-        let sim = canned(&d, &[hello(1), Reply::Episodes { episodes: ids.iter().map(|i| ep(i)).collect() }]);
+        let sim = canned(&d, &[hello(2), Reply::Episodes { episodes: ids.iter().map(|i| ep(i)).collect() }]);
         let o = run(&["run", "--sim", &sim, "--episodes", "sim", "--record", d.to_str().unwrap()]);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{err}");
@@ -274,11 +275,11 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
     // The session before the episode (what the env is, its episodes: one probe) reads `probe.bin`,
     // the episode's reads `episode.bin`: the env refuses the file, then sends an
     // observation "in" it.
-    write("probe.bin", &[hello_with(1, true), Reply::Episodes { episodes: vec![ep] }]);
+    write("probe.bin", &[hello_with(2, true), Reply::Episodes { episodes: vec![ep] }]);
     let shared = Some(histnav::protocol::shared::SharedFrames { semantic: false });
     write(
         "episode.bin",
-        &[hello_with(1, true), Reply::Error { message: "no shared memory here".into() }, Reply::Observation(Box::new(obs(shared)))],
+        &[hello_with(2, true), Reply::Error { message: "no shared memory here".into() }, Reply::Observation(Box::new(obs(shared)))],
     );
     let dir = d.display();
     let sim = format!(
@@ -290,7 +291,7 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
     assert!(err.contains("an observation in a shared frames file it was never given"), "{err}");
     // Answering `frames` with anything but ready or an error is named too.
     std::fs::remove_file(d.join("sessions")).unwrap();
-    write("episode.bin", &[hello_with(1, true), Reply::Observation(Box::new(obs(None)))]);
+    write("episode.bin", &[hello_with(2, true), Reply::Observation(Box::new(obs(None)))]);
     let o = run(&["run", "--sim", &sim, "--episodes", "sim"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("answered frames with an observation"), "{err}");
@@ -362,41 +363,41 @@ fn a_hostile_env_is_refused_by_name_never_a_panic_and_never_a_null_in_the_result
         (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
     };
     // A camera of width 0 (was accepted), and an HFOV of 180°.
-    let mut bad = hello(1);
+    let mut bad = hello(2);
     if let Reply::Hello(h) = &mut bad {
         h.camera.width = 0;
     }
     let (code, err) = go(&two_sessions(&d, bad, &[]));
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("its hello declares a camera histnav cannot use: 0×24 pixels"), "{err}");
-    let mut bad = hello(1);
+    let mut bad = hello(2);
     if let Reply::Hello(h) = &mut bad {
         h.camera.hfov_deg = 180.0;
     }
     let (code, err) = go(&two_sessions(&d, bad, &[]));
     assert!(code == Some(2) && err.contains("an HFOV of 180°"), "{err}");
     // Frames of another size than the hello's camera: was a panic in the obstacle map.
-    let (code, err) = go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 80, 60)))]));
+    let (code, err) = go(&two_sessions(&d, hello(2), &[Reply::Observation(Box::new(observation(0, 80, 60)))]));
     assert!(code == Some(1) && !err.contains("panicked"), "{err}");
     assert!(err.contains("an observation of 80×60 from an env whose hello declared a 32×24 camera"), "{err}");
     // A pose far outside any building: was recorded, then aborted every picture.
     let mut far = observation(0, 32, 24);
     far.pose.x = 1e12;
-    let (code, err) = go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(far))]));
+    let (code, err) = go(&two_sessions(&d, hello(2), &[Reply::Observation(Box::new(far))]));
     assert!(code == Some(1) && err.contains("more than 10000 m from the episode's start"), "{err}");
     // Measures with a NaN distance: were written as `null`, which no verb could read back.
     let mut end = observation(1, 32, 24);
     end.done = true;
     end.measures = Some(measures(f64::NAN));
     let (code, err) =
-        go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end.clone()))]));
+        go(&two_sessions(&d, hello(2), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end.clone()))]));
     assert!(code == Some(1) && err.contains("measures that cannot be a result: `distance_to_goal` is NaN"), "{err}");
     assert!(!out.exists());
     // An env that ends the episode at its own step limit: a timeout with its measures
     // (was "the episode is over", an error).
     end.measures = Some(measures(0.75));
     let (code, err) =
-        go(&two_sessions(&d, hello(1), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end))]));
+        go(&two_sessions(&d, hello(2), &[Reply::Observation(Box::new(observation(0, 32, 24))), Reply::Observation(Box::new(end))]));
     assert_eq!(code, Some(0), "{err}");
     let r = read(&out);
     let e = &r["episodes"][0];
@@ -407,6 +408,18 @@ fn a_hostile_env_is_refused_by_name_never_a_panic_and_never_a_null_in_the_result
     );
     let o = run(&["eval", "table", out.to_str().unwrap()]);
     assert!(o.status.success(), "every verb reads what run wrote: {}", String::from_utf8_lossy(&o.stderr));
+    // One extra reply (to reset): every later reply would answer the request before it,
+    // and the run reported complete. Each reply is paired with its request by seq now.
+    let first = Reply::Observation(Box::new(observation(0, 32, 24)));
+    let sim = two_sessions(&d, hello(2), &[]);
+    let mut buf = Vec::new();
+    for (seq, r) in [(0, hello(2)), (1, first.clone()), (1, first.clone()), (2, first)] {
+        histnav::protocol::write_message(&mut buf, &histnav::protocol::messages::Numbered { seq: Some(seq), body: r }).unwrap();
+    }
+    std::fs::write(d.join("episode.bin"), buf).unwrap();
+    let (code, err) = go(&sim);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("a reply to request #1 while #2 (step) was asked"), "{err}");
 }
 
 #[cfg(unix)]
@@ -414,7 +427,7 @@ fn a_hostile_env_is_refused_by_name_never_a_panic_and_never_a_null_in_the_result
 fn ending_an_env_ends_what_it_started() {
     // Was: an env killed on its timeout left its children running.
     let d = tmp("envp", "group");
-    let probe = two_sessions(&d, hello(1), &[]);
+    let probe = two_sessions(&d, hello(2), &[]);
     let _ = probe;
     let dir = d.display();
     let sim = format!("exec:sh -c 'sleep 300 & echo $! > {dir}/child; cat {dir}/probe.bin; sleep 300'");

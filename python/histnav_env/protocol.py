@@ -13,7 +13,7 @@ import traceback
 
 import msgpack
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_MESSAGE_BYTES = 256 << 20
 ACTIONS = ("move_forward", "turn_left", "turn_right", "stop")
 
@@ -181,7 +181,7 @@ def serve(env, inp=None, out=None, log=None):
                     raise ValueError(f"unknown action {req.get('action')!r}")
                 reply = env.step(req["action"])
             elif op == "close":
-                write_message(out, {"type": "bye"})
+                write_message(out, dict({"type": "bye"}, **({"seq": req["seq"]} if "seq" in req else {})))
                 return
             else:
                 reply = {"type": "error", "message": f"unknown op {op!r}"}
@@ -190,4 +190,7 @@ def serve(env, inp=None, out=None, log=None):
         except Exception as e:  # the env's failure is the client's information
             traceback.print_exc(file=log)
             reply = {"type": "error", "message": f"{type(e).__name__}: {e}"}
+        # Protocol 2: every reply echoes its request's seq, so the client pairs them.
+        if isinstance(req, dict) and "seq" in req:
+            reply = dict(reply, seq=req["seq"])
         write_message(out, reply)

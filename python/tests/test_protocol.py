@@ -97,7 +97,7 @@ def test_errors_are_replies_with_text_and_the_server_goes_on():
                                          {"op": "reset", "episode_id": "nope"}, {"op": "step", "action": "fly"},
                                          {"op": "dance"}, {"op": "close"}), out, log)
     version, early, missing, bad_action, bad_op, bye = replies(out)
-    assert version["type"] == "error" and "protocol 1, the client 99" in version["message"]
+    assert version["type"] == "error" and f"protocol {PROTOCOL_VERSION}, the client 99" in version["message"]
     assert early["type"] == "error" and "before reset" in early["message"]
     assert missing["type"] == "error" and "nope" in missing["message"]
     assert bad_action["type"] == "error" and "fly" in bad_action["message"]
@@ -111,3 +111,11 @@ def test_garbage_input_is_answered_once_and_ends_the_session():
     serve(ReferenceEnv(16, 12), io.BytesIO(b"\xff\xff\xff\xffgarbage"), out, io.StringIO())
     (reply,) = replies(out)
     assert reply["type"] == "error" and "over the limit" in reply["message"]
+
+
+def test_every_reply_echoes_its_requests_seq():
+    out, log = io.BytesIO(), io.StringIO()
+    serve(ReferenceEnv(16, 12), requests({"op": "hello", "protocol": PROTOCOL_VERSION, "seq": 0},
+                                         {"op": "step", "action": "move_forward", "seq": 1},
+                                         {"op": "episodes", "seq": 2}, {"op": "close", "seq": 3}), out, log)
+    assert [r.get("seq") for r in replies(out)] == [0, 1, 2, 3]

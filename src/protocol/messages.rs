@@ -6,8 +6,27 @@ use crate::task::{Action, Category};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// The protocol version both sides must speak.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// The protocol version both sides must speak. 2: every request carries a `seq` and its
+/// reply echoes it, so a reply is paired with the request it answers.
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// A request as it is sent: numbered within its session (0, 1, 2, …).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Numbered<T> {
+    /// The request's number; its reply carries the same (absent: a request of a client
+    /// that does not number them, answered without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
+    #[serde(flatten)]
+    pub body: T,
+}
+
+/// The `seq` a reply carries, read without decoding the rest.
+#[derive(Debug, Deserialize)]
+pub struct SeqOf {
+    #[serde(default)]
+    pub seq: Option<u64>,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
@@ -181,6 +200,9 @@ pub struct ObservationRef<'a> {
     /// The pixels lie in the shared frames file, not in this message.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared: Option<super::shared::SharedFrames>,
+    /// The `seq` of the request this answers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
 }
 
 /// An observation: after `reset` (step 0) and after every `step`.
@@ -224,6 +246,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_numbered_request_is_the_request_with_its_seq_beside_it() {
+        for req in [Request::Episodes, Request::Reset { episode_id: "e".into() }, Request::Step { action: Action::TurnLeft }] {
+            let bytes = rmp_serde::to_vec_named(&Numbered { seq: Some(9), body: req.clone() }).unwrap();
+            assert_eq!(rmp_serde::from_slice::<Request>(&bytes).unwrap(), req, "a reader that ignores seq reads the request");
+            let back: Numbered<Request> = rmp_serde::from_slice(&bytes).unwrap();
+            assert_eq!((back.seq, back.body), (Some(9), req));
+        }
+        let bytes = rmp_serde::to_vec_named(&Numbered { seq: Some(3), body: Reply::Bye }).unwrap();
+        assert_eq!(rmp_serde::from_slice::<SeqOf>(&bytes).unwrap().seq, Some(3));
+        assert_eq!(rmp_serde::from_slice::<Reply>(&bytes).unwrap(), Reply::Bye);
+    }
+
+    #[test]
     fn the_borrowed_observation_is_the_owned_one_on_the_wire() {
         let depth = [0.5f32, 1.25, 5.0, 0.0];
         let sem = [0u32, 1 << 24, 2 << 24, 7];
@@ -241,8 +276,10 @@ mod tests {
             measures: None,
             metrics: Default::default(),
             shared: None,
+            seq: Some(4),
         };
         let bytes = rmp_serde::to_vec_named(&r).unwrap();
+        assert_eq!(rmp_serde::from_slice::<SeqOf>(&bytes).unwrap().seq, Some(4));
         let Reply::Observation(m) = rmp_serde::from_slice::<Reply>(&bytes).unwrap() else { panic!("not an observation") };
         assert_eq!((m.step, m.width, m.height, m.collided), (3, 2, 2, true));
         assert_eq!(m.rgb, (0..12).collect::<Vec<u8>>());

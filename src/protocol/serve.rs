@@ -4,7 +4,7 @@
 
 use crate::oracle::env::{Env, Observation};
 use crate::protocol::framing::{read_message, write_message, FrameError};
-use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, Numbered, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
 use crate::protocol::shared::FrameFile;
 use crate::task::Action;
 use std::io::{Read, Write};
@@ -42,6 +42,7 @@ pub fn observation_ref<'a>(
         measures: done.then(|| env.measures()),
         metrics: if done { env.env_metrics() } else { Default::default() },
         shared: None,
+        seq: None,
     };
     if let Some(file) = frames {
         o.shared = Some(file.write(f)?);
@@ -58,8 +59,9 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
     let mut over = false;
     let mut frames: Option<FrameFile> = None;
     loop {
-        let req: Request = match read_message(&mut input) {
-            Ok(r) => r,
+        // Every reply echoes its request's seq (protocol 2), so the client pairs them.
+        let (seq, req) = match read_message::<Numbered<Request>>(&mut input) {
+            Ok(r) => (r.seq, r.body),
             Err(FrameError::Closed { at_boundary: true, .. }) => return Ok(()),
             Err(FrameError::Decode(e)) => {
                 write_message(&mut output, &Reply::Error { message: format!("not a request of protocol {PROTOCOL_VERSION}: {e}") })?;
@@ -86,7 +88,7 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                     Ok(obs) => match observation_ref(&obs, false, e.as_ref(), frames.as_mut()) {
                         Ok(o) => {
                             over = false;
-                            write_message(&mut output, &o)?;
+                            write_message(&mut output, &ObservationRef { seq, ..o })?;
                             env = Some(e);
                             continue;
                         }
@@ -104,7 +106,7 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                         over = action == Action::Stop || obs.step >= world.max_steps();
                         match observation_ref(&obs, over, e.as_ref(), frames.as_mut()) {
                             Ok(o) => {
-                                write_message(&mut output, &o)?;
+                                write_message(&mut output, &ObservationRef { seq, ..o })?;
                                 continue;
                             }
                             Err(message) => Reply::Error { message },
@@ -114,10 +116,10 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                 },
             },
             Request::Close => {
-                write_message(&mut output, &Reply::Bye)?;
+                write_message(&mut output, &Numbered { seq, body: Reply::Bye })?;
                 return Ok(());
             }
         };
-        write_message(&mut output, &reply)?;
+        write_message(&mut output, &Numbered { seq, body: reply })?;
     }
 }

@@ -16,7 +16,7 @@ use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::math::Pose2;
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
-use crate::protocol::messages::{EpisodeInfo, Hello, ObservationRef, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{EpisodeInfo, Hello, Numbered, ObservationRef, Reply, Request, SeqOf, PROTOCOL_VERSION};
 use crate::protocol::shared::{file_bytes, FrameReader};
 use crate::run::set::World;
 use crate::run::RunError;
@@ -68,6 +68,8 @@ struct Session {
     broken: bool,
     /// The camera its hello declared: every observation must be of it.
     camera: Option<CameraSpec>,
+    /// The next request's number: its reply must echo it.
+    next_seq: u64,
 }
 
 impl Session {
@@ -91,7 +93,17 @@ impl Session {
                 return;
             }
         });
-        Ok(Session { spec: spec.clone(), name: spec.display(), child, stdin, replies: rx, frames: None, broken: false, camera: None })
+        Ok(Session {
+            spec: spec.clone(),
+            name: spec.display(),
+            child,
+            stdin,
+            replies: rx,
+            frames: None,
+            broken: false,
+            camera: None,
+            next_seq: 0,
+        })
     }
 
     /// Whether it can serve another episode: it never failed and it is still running.
@@ -195,15 +207,31 @@ impl Session {
 
     /// Sends one request and waits for the bytes of one reply.
     fn exchange(&mut self, req: &Request) -> Result<Vec<u8>, String> {
+        let seq = self.next_seq;
+        self.next_seq += 1;
         let sent = match self.stdin.as_mut() {
-            Some(w) => write_message(w, req).map_err(|e| e.to_string()),
+            Some(w) => write_message(w, &Numbered { seq: Some(seq), body: req }).map_err(|e| e.to_string()),
             None => Err("its stdin is closed".into()),
         };
         // A child that exited may still have answered before it went: its reply is read
         // even when the request could not be sent.
         let unsent = sent.err();
         match self.replies.recv_timeout(self.spec.timeout) {
-            Ok(Ok(b)) => Ok(b),
+            Ok(Ok(b)) => match rmp_serde::from_slice::<SeqOf>(&b).map(|s| s.seq) {
+                Ok(Some(s)) if s == seq => Ok(b),
+                // An env of another protocol answers hello without a seq: the version
+                // check that follows names it.
+                Ok(None) if matches!(req, Request::Hello { .. }) => Ok(b),
+                Ok(None) => Err(self.fail(format!(
+                    "a reply to {} (request #{seq}) without `seq`: protocol {PROTOCOL_VERSION} pairs every reply with its request",
+                    op(req)
+                ))),
+                Ok(Some(s)) => Err(self.fail(format!(
+                    "a reply to request #{s} while #{seq} ({}) was asked: an extra or a lost reply, which would pair every later answer with the wrong request",
+                    op(req)
+                ))),
+                Err(e) => Err(self.fail(format!("a malformed reply to {}: {e}", op(req)))),
+            },
             Ok(Err(FrameError::Closed { at_boundary: true, .. })) | Err(RecvTimeoutError::Disconnected) => {
                 let how = unsent.map(|e| format!(" (sending it: {e})")).unwrap_or_default();
                 Err(self.fail(format!("it closed its stdout instead of answering {}{how}", op(req))))
