@@ -637,3 +637,59 @@ fn a_trace_whose_id_could_leave_a_directory_is_refused_by_every_verb() {
     }
     assert!(!d.join("ESCAPED.full.png").exists() && !d.parent().unwrap().join("ESCAPED.full.foxglove.mcap").exists());
 }
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_disk_says_so() {
+    // Was "I/O error from writing, or reading a compression stream". /dev/full answers
+    // every write with ENOSPC.
+    let shipped = std::fs::read_dir("traces")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .min()
+        .unwrap();
+    let t = histnav::run::read_trace(&shipped).unwrap();
+    let full = Path::new("/dev/full");
+    let e = match histnav::trace::writer::TraceWriter::create(full, &t.header) {
+        Err(e) => e,
+        Ok(w) => w.finish(t.footer.as_ref().unwrap()).unwrap_err(),
+    };
+    assert!(e.to_string().contains("no space left on device"), "{e}");
+}
+
+#[test]
+fn only_a_regular_file_is_read_as_a_trace() {
+    // Was: /dev/zero read until out of memory, a FIFO blocked.
+    for verb in [&["inspect"][..], &["replay"], &["export", "foxglove", "--out", "/tmp/histnav-never"]] {
+        let mut args = verb.to_vec();
+        args.insert(if verb[0] == "export" { 2 } else { 1 }, "/dev/zero");
+        let o = run(&args);
+        let err = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("not a regular file"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn diff_refuses_a_damaged_trace_as_inspect_does() {
+    // Was "no difference … identical", exit 0, where inspect said PARTIAL.
+    let d = tmp("diff-damaged");
+    let shipped = std::fs::read_dir("traces")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .min()
+        .unwrap();
+    let bytes = std::fs::read(&shipped).unwrap();
+    let cut = d.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let o = run(&["inspect", cut.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    for (a, b) in [(&cut, &cut), (&shipped, &cut)] {
+        let o = run(&["diff", a.to_str().unwrap(), b.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("cut.mcap") && err.contains("diff compares whole traces"), "{err}");
+    }
+}

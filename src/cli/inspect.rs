@@ -3,7 +3,7 @@
 
 use super::{CliError, CliResult};
 use clap::Args;
-use histnav::run::{read_trace, read_trace_verified};
+use histnav::run::read_trace_verified;
 use histnav::trace::inspect::{diff, recover, render_diff, render_report, report};
 use std::path::PathBuf;
 
@@ -120,8 +120,16 @@ pub fn run_diff(a: DiffArgs) -> CliResult {
     let mut differ = !only_a.is_empty() || !only_b.is_empty();
     let mut json_pairs = Vec::new();
     for (x, y) in &pairs {
-        let tx = read_trace(x).map_err(CliError::usage)?;
-        let ty = read_trace(y).map_err(CliError::usage)?;
+        // As inspect reads them (every blob hashed): a damaged or partial trace is refused,
+        // never compared as if what could be read were the whole of it.
+        let whole = |p: &PathBuf| -> Result<histnav::run::Trace, CliError> {
+            let t = read_trace_verified(p).map_err(CliError::usage)?;
+            match t.incompleteness() {
+                Some(why) => Err(CliError::usage(anyhow::anyhow!("{}: {why}; diff compares whole traces", p.display()))),
+                None => Ok(t),
+            }
+        };
+        let (tx, ty) = (whole(x)?, whole(y)?);
         let d = diff(&tx, &ty);
         differ |= d.is_some();
         if a.json {

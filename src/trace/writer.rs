@@ -59,8 +59,19 @@ fn blob_topic(kind: &str) -> &'static str {
     }
 }
 
-fn werr(path: &Path, e: impl std::fmt::Display) -> TraceError {
-    TraceError::Write { path: path.display().to_string(), message: e.to_string() }
+/// A write error in words: a full disk says so ("no space left on device"), whatever
+/// layer (the MCAP writer, its compressor) wrapped the I/O error that said it.
+fn werr<E: std::error::Error + 'static>(path: &Path, e: E) -> TraceError {
+    let mut message = e.to_string();
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+    while let Some(c) = cause {
+        if c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::StorageFull) {
+            message = format!("no space left on device ({message})");
+            break;
+        }
+        cause = c.source();
+    }
+    TraceError::Write { path: path.display().to_string(), message }
 }
 
 impl TraceWriter {
@@ -155,7 +166,7 @@ impl TraceWriter {
     /// its chunk (and handing it to the file).
     fn drain(&mut self) -> Result<(), TraceError> {
         let path = self.path.clone();
-        let w = self.w.as_mut().ok_or_else(|| werr(&path, "the trace is already finished"))?;
+        let w = self.w.as_mut().ok_or_else(|| werr(&path, std::io::Error::other("the trace is already finished")))?;
         for group in [1, 2, 0] {
             if self.pending[group].is_empty() {
                 continue;

@@ -224,6 +224,12 @@ pub fn read_trace_verified<M: RunMeta>(path: &Path) -> Result<Trace<M>, TraceErr
 
 pub fn read_trace_with<M: RunMeta>(path: &Path, options: ReadOptions) -> Result<Trace<M>, TraceError> {
     let p = path.display().to_string();
+    // A FIFO or a device (`/dev/zero`) would block or be read without end: only a regular
+    // file, whose size bounds the read, is a trace.
+    let meta = std::fs::metadata(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
+    if !meta.file_type().is_file() {
+        return Err(TraceError::Invalid { path: p, message: "not a regular file (a trace is a file)".into() });
+    }
     let buf = std::fs::read(path).map_err(|source| TraceError::Io { path: p.clone(), source })?;
     parse_trace_with(&p, buf, options)
 }
