@@ -99,7 +99,7 @@ fn bad_input_exits_2_with_a_clear_message() {
         (vec!["run", "--detector", "onnx:/nonexistent/y.onnx"], "no such file"),
         (vec!["replay", "traces", "--vlm", "http://127.0.0.1:9/v1"], "--mode fill"),
         (vec!["run", "--threads", "0"], "from 1 to 1024"),
-        (vec!["run", "--episodes", "/dev/zero"], "larger than"),
+        (vec!["run", "--episodes", "/dev/zero"], "not a regular file"),
         (vec!["run", "--out", "/nonexistent/dir/r.json"], "does not exist"),
         (vec!["run", "--threads", "100000"], "from 1 to 1024"),
         (vec!["replay", "traces", "--threads", "0"], "from 1 to 1024"),

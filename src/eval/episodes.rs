@@ -163,11 +163,15 @@ fn read_file(path: &Path, cap: u64) -> Result<EpisodeSet, EpisodeError> {
     Ok(EpisodeSet { source: p, episodes })
 }
 
-/// A text file of at most `cap` bytes (a larger one, or an endless one such as
-/// `/dev/zero`, is an error before it is read into memory; the error names `option`, which
+/// A regular text file of at most `cap` bytes (a larger one, or anything but a regular
+/// file — a FIFO, `/dev/zero` — is an error before it is read into memory; the error names `option`, which
 /// raises the cap).
 pub fn read_capped(path: &Path, cap: u64, option: &str) -> std::io::Result<String> {
     use std::io::Read;
+    // A FIFO would block the open, a device (`/dev/zero`) never end: refused unopened.
+    if !std::fs::metadata(path)?.file_type().is_file() {
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a regular file"));
+    }
     let mut text = String::new();
     std::fs::File::open(path)?.take(cap + 1).read_to_string(&mut text)?;
     if text.len() as u64 > cap {

@@ -58,10 +58,6 @@ pub enum ResultsFileError {
 /// device) is refused before it is opened, so no read can block or run without end.
 /// The error names `option`, which raises the cap.
 pub fn read_regular_capped(path: &Path, cap: u64, option: &str) -> std::io::Result<String> {
-    let meta = std::fs::metadata(path)?;
-    if !meta.file_type().is_file() {
-        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a regular file"));
-    }
     crate::eval::episodes::read_capped(path, cap, option)
 }
 
