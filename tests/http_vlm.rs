@@ -192,35 +192,77 @@ fn echoing(n: usize, _: &str, auth: Option<&str>) -> (u16, String, u64) {
     (if n < 3 { 500 } else { 401 }, body, 0)
 }
 
-#[test]
-fn a_key_a_server_echoes_back_reaches_no_error_log_trace_or_results() {
-    let dir = common::tmp("http", "echo");
+/// A server that echoes the key in the forms a hostile user found leaking: after 152
+/// bytes of padding (the message was cut to 200 characters before it was scrubbed),
+/// JSON-escaped (`/` as `\/`), percent-encoded; 500s, then a 401.
+fn echoing_forms(n: usize, _: &str, auth: Option<&str>) -> (u16, String, u64) {
+    let key = auth.unwrap_or("").trim_start_matches("Bearer ");
+    let echoed = match n % 3 {
+        0 => format!("{}Authorization: Bearer {key}", "x".repeat(152)),
+        1 => key.replace('/', "\\/"),
+        _ => key
+            .bytes()
+            .map(|b| if b.is_ascii_alphanumeric() || b == b'-' { (b as char).to_string() } else { format!("%{b:02X}") })
+            .collect(),
+    };
+    (if n < 3 { 500 } else { 401 }, format!(r#"{{"error": "bad request", "echo": "{echoed}"}}"#), 0)
+}
+
+/// A run against a server that echoes `key` back reaches no error, log, trace or results
+/// with it.
+fn assert_the_key_never_leaks(name: &str, key: &str, reply: fn(usize, &str, Option<&str>) -> (u16, String, u64)) {
+    let dir = common::tmp("http", name);
     let traces = dir.join("traces");
-    let s = Server::start_with_auth(echoing);
+    let s = Server::start_with_auth(reply);
     let out = dir.join("run.json");
     let o = common::bin()
         .args(["run", "--episodes", "builtin:1@101", "--policy", "full", "--resolution", "64x48", "--map-size", "400", "--max-steps", "20"])
-        .args(["--vlm", &s.url, "--vlm-model", "m", "--vlm-retries", "1", "--on-vlm-error", "skip"])
+        .args(["--vlm", &s.url, "--vlm-model", "m", "--vlm-retries", "2", "--on-vlm-error", "skip"])
         .args(["--record", traces.to_str().unwrap(), "--out", out.to_str().unwrap()])
-        .env("HISTNAV_API_KEY", KEY)
+        .env("HISTNAV_API_KEY", key)
         .env("RUST_LOG", "histnav=debug")
         .output()
         .unwrap();
     assert!(s.hits.load(Ordering::SeqCst) >= 3, "the server was asked");
-    assert!(s.bodies.lock().unwrap().iter().any(|(_, a)| a.as_deref() == Some(&format!("Bearer {KEY}"))), "the key was sent");
+    assert!(s.bodies.lock().unwrap().iter().any(|(_, a)| a.as_deref() == Some(&format!("Bearer {key}"))), "the key was sent");
     let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     assert!(stderr.contains("[redacted]"), "the echo is in the log, scrubbed: {stderr}");
-    assert!(!stderr.contains(KEY) && !stdout.contains(KEY), "the key leaked to the output: {stderr}");
+    // Not the key, nor any 8 characters of it in a row.
+    let pieces: Vec<&str> = (0..=key.len() - 8).map(|i| &key[i..i + 8]).filter(|p| p.chars().any(|c| c.is_ascii_digit())).collect();
+    for text in [&stdout, &stderr] {
+        assert!(!text.contains(key) && !pieces.iter().any(|p| text.contains(p)), "the key leaked to the output: {text}");
+    }
     let results = std::fs::read_to_string(&out).unwrap();
-    assert!(!results.contains(KEY));
+    assert!(!results.contains(key));
     let mut checked = 0;
     for f in std::fs::read_dir(&traces).unwrap() {
         let f = f.unwrap().path();
-        assert_eq!(common::found_in_trace(&f, KEY), Vec::<String>::new(), "the key is in {}", f.display());
+        for p in std::iter::once(key).chain(pieces.iter().copied()) {
+            assert_eq!(common::found_in_trace(&f, p), Vec::<String>::new(), "{p} is in {}", f.display());
+        }
         assert!(!common::found_in_trace(&f, "[redacted]").is_empty(), "the recorded errors hold the scrubbed echo");
         checked += 1;
     }
     assert_eq!(checked, 1);
+}
+
+#[test]
+fn a_key_a_server_echoes_back_reaches_no_error_log_trace_or_results() {
+    assert_the_key_never_leaks("echo", KEY, echoing);
+}
+
+#[test]
+fn a_key_echoed_padded_escaped_or_percent_encoded_reaches_nothing_either() {
+    assert_the_key_never_leaks("echo-forms", "sk-ab/cd+ef=gh-7781-xy", echoing_forms);
+}
+
+#[test]
+fn a_key_in_the_urls_query_is_refused_as_credentials() {
+    let o =
+        common::bin().args(["run", "--vlm", "http://127.0.0.1:9/v1?api_key=sk-query-secret-4411", "--vlm-model", "m"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("credentials") && !err.contains("sk-query-secret-4411"), "{err}");
 }
 
 #[test]
@@ -414,4 +456,80 @@ fn requests_in_flight_follow_vlm_concurrency_not_threads_and_change_no_result_or
         assert!(r.0 == runs[0].0, "the results file differs with --threads/--vlm-concurrency");
         assert_eq!(r.1, runs[0].1, "a trace's content differs with --threads/--vlm-concurrency");
     }
+}
+
+/// A server on loopback that answers every request with headers for a 1000-byte body,
+/// then one byte every 100 ms (slowloris), for at most `for_s` seconds.
+fn dripping_server(for_s: u64) -> String {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/v1", listener.local_addr().unwrap());
+    std::thread::spawn(move || {
+        let end = std::time::Instant::now() + std::time::Duration::from_secs(for_s);
+        for stream in listener.incoming().take(8) {
+            let Ok(mut s) = stream else { return };
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 65536];
+                let _ = s.set_read_timeout(Some(std::time::Duration::from_millis(200)));
+                let _ = s.read(&mut buf);
+                let _ = s.write_all(b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 1000\r\n\r\n");
+                while std::time::Instant::now() < end && s.write_all(b" ").is_ok() {
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+            });
+        }
+    });
+    url
+}
+
+#[test]
+fn a_server_that_drips_its_reply_is_cut_off_at_the_timeout() {
+    // Was: with --vlm-timeout-s 5 the run was still waiting at 100 s.
+    let url = dripping_server(30);
+    let t = std::time::Instant::now();
+    let e = client(&url, 1000, 0).query(&request()).unwrap_err().to_string();
+    let took = t.elapsed();
+    assert!(took < std::time::Duration::from_secs(5), "gave up after {took:?}");
+    assert!(e.contains("took longer than 1000 ms to arrive whole"), "{e}");
+}
+
+#[test]
+fn a_huge_retry_after_waits_no_longer_than_a_request_may_take() {
+    // Was: `Retry-After: 99999` waited 60 s per retry whatever --vlm-timeout-s said.
+    let s = Server::start_with_headers(|n, _, _| {
+        if n == 0 {
+            (503, "busy".into(), 0, vec![("Retry-After", "99999".into())])
+        } else {
+            (200, ok("- Go forward: 0.5"), 0, Vec::new())
+        }
+    });
+    let t = std::time::Instant::now();
+    assert!(client(&s.url, 1500, 1).query(&request()).is_ok());
+    let waited = t.elapsed();
+    assert!(waited >= std::time::Duration::from_millis(1400) && waited < std::time::Duration::from_secs(5), "{waited:?}");
+}
+
+#[cfg(unix)]
+#[test]
+fn sigterm_is_honoured_while_a_request_is_in_flight() {
+    // Was: SIGTERM during a dripping reply was ignored until the request ended (never).
+    let url = dripping_server(60);
+    let d = common::tmp("http", "sigterm");
+    let out = d.join("r.json");
+    let child = common::bin()
+        .args(["run", "--vlm", &url, "--vlm-model", "m", "--vlm-timeout-s", "50", "--vlm-retries", "0", "--episodes", "builtin:1@7"])
+        .args(["--resolution", "64x48", "--policy", "full", "--threads", "1", "--out", out.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    // SAFETY: signalling our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t = std::time::Instant::now();
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(t.elapsed() < std::time::Duration::from_secs(10), "took {:?} to stop: {err}", t.elapsed());
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped: full: 0 of 1 episodes finished"), "{err}");
+    assert!(!out.exists(), "no results from a stopped run");
 }

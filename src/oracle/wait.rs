@@ -9,7 +9,34 @@
 //! any call computes.
 
 use std::cell::RefCell;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+
+/// Set when the process is asked to stop (SIGINT, SIGTERM; `main.rs` sets it): a live
+/// oracle waiting on a server gives up its request ([`crate::oracle::vlm::VlmError::Stopped`])
+/// instead of holding the run, and episode sets start no new episode.
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Whether a stop was asked for.
+pub fn stopping() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Sleeps for `d`, or less when a stop is asked for meanwhile (checked every 50 ms);
+/// whether it slept the whole time.
+pub fn sleep_unless_stopped(d: std::time::Duration) -> bool {
+    let end = std::time::Instant::now() + d;
+    loop {
+        if stopping() {
+            return false;
+        }
+        let now = std::time::Instant::now();
+        if now >= end {
+            return true;
+        }
+        std::thread::sleep((end - now).min(std::time::Duration::from_millis(50)));
+    }
+}
 
 /// `n` CPU slots: at most `n` threads compute inside [`CpuSlots::run`] at once.
 #[derive(Debug)]

@@ -19,7 +19,6 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 /// The journal format: 2 seals every line and binds it to its run's fingerprint.
@@ -208,14 +207,11 @@ fn what_differs(opening: &Opening, cfg: &RunConfig, episode_set: &str, identity:
     )
 }
 
-/// Set when the process is asked to stop (SIGINT, SIGTERM): episode sets take no new
-/// episode from then on; those running finish and are journaled.
-pub static STOP: AtomicBool = AtomicBool::new(false);
-
-/// Whether a stop was asked for.
-pub fn stopping() -> bool {
-    STOP.load(Ordering::Relaxed)
-}
+/// The process's stop flag (SIGINT, SIGTERM): episode sets take no new episode from then
+/// on; those running finish and are journaled, except one whose live request the stop cut
+/// short, which runs again on `--resume`. It lives with the oracles' waits
+/// ([`crate::oracle::wait::STOP`]) so a request in flight can see it.
+pub use crate::oracle::wait::{stopping, STOP};
 
 #[cfg(test)]
 mod tests {

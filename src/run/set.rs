@@ -114,6 +114,12 @@ pub fn run_set<W: World>(
         }
         let (r, art) = match run_one(world, cfg, options, prompts, spec, out.record) {
             Ok(x) => x,
+            // A stop cut this episode short (its live request was given up): no result;
+            // it runs again on --resume.
+            Err(e) if crate::run::journal::stopping() => {
+                tracing::debug!(episode = %spec.id, "stopped before it finished: {e}");
+                return Ok(None);
+            }
             Err(e @ RunError::Env { .. }) if world.keep_going() => {
                 tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
                 let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());

@@ -199,7 +199,11 @@ pub fn scrub_secret(mut text: String, secret: &str) -> String {
     text
 }
 
-/// The longest `Retry-After` a server's 429 or 503 is granted.
+/// The message of an attempt given up because a stop was asked for.
+const STOPPED: &str = "given up: a stop was asked for";
+
+/// The longest `Retry-After` a server's 429 or 503 is granted (and never more than one
+/// request's timeout).
 pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(60);
 
 /// The largest response body read from a server by default (a reply is a few hundred
@@ -308,6 +312,7 @@ impl HttpVlm {
         if let Some(k) = &self.key {
             rb = rb.bearer_auth(k);
         }
+        let deadline = std::time::Instant::now() + Duration::from_millis(self.cfg.timeout_ms);
         let resp = match rb.send() {
             Ok(r) => r,
             Err(e) => return Err((true, describe_transport(&e, &self.cfg))),
@@ -316,13 +321,37 @@ impl HttpVlm {
         let asked =
             resp.headers().get(reqwest::header::RETRY_AFTER).and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<u64>().ok());
         self.retry_after.set(asked.filter(|_| status.as_u16() == 429 || status.as_u16() == 503).map(Duration::from_secs));
-        // At most the cap: a reply larger than any answer is refused unread.
+        // At most the cap: a reply larger than any answer is refused unread. And within
+        // the deadline: a server that drips its body a byte at a time (each read short of
+        // the client's per-read timeout) is cut off when --vlm-timeout-s has passed since
+        // the request was sent, or when a stop is asked for.
         let cap = self.cfg.max_reply_bytes;
         let mut raw = Vec::new();
         {
             use std::io::Read;
             let mut limited = resp.take(cap + 1);
-            limited.read_to_end(&mut raw).map_err(|e| (true, format!("reading the response failed: {e}")))?;
+            let mut chunk = [0u8; 16 << 10];
+            loop {
+                if crate::oracle::wait::stopping() {
+                    return Err((false, STOPPED.into()));
+                }
+                if std::time::Instant::now() > deadline {
+                    return Err((
+                        true,
+                        format!(
+                            "HTTP {status}: the reply took longer than {} ms to arrive whole ({} bytes by then; --vlm-timeout-s bounds the whole exchange)",
+                            self.cfg.timeout_ms,
+                            raw.len()
+                        ),
+                    ));
+                }
+                match limited.read(&mut chunk) {
+                    Ok(0) => break,
+                    Ok(n) => raw.extend_from_slice(&chunk[..n]),
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(e) => return Err((true, format!("reading the response failed: {e}"))),
+                }
+            }
         }
         if raw.len() as u64 > cap {
             return Err((
@@ -407,22 +436,41 @@ impl HttpVlm {
     fn send_with_retries(&mut self, body: &[u8]) -> Result<VlmReply, VlmError> {
         let in_flight = Arc::clone(&self.in_flight);
         let mut last = String::new();
+        let stopped = |s: &Self| VlmError::Stopped { endpoint: s.endpoint() };
         for attempt in 0..=self.cfg.retries {
+            if crate::oracle::wait::stopping() {
+                return Err(stopped(self));
+            }
             let r = {
                 let _slot = in_flight.acquire(self.cfg.concurrency);
                 self.attempt(body)
             };
             match r {
                 Ok(text) => return Ok(VlmReply { text }),
+                Err(_) if crate::oracle::wait::stopping() => return Err(stopped(self)),
                 Err((false, m)) => return Err(self.fail(m)),
                 Err((true, m)) => {
-                    tracing::warn!(target: "histnav::vlm", endpoint = %self.endpoint(), attempt, "retrying: {m}");
                     last = m;
                     if attempt < self.cfg.retries {
-                        // The server's Retry-After, when it gave one (capped), and never less
-                        // than our own backoff.
-                        let wait = self.backoff(attempt).max(self.retry_after.take().unwrap_or_default().min(MAX_RETRY_AFTER));
-                        std::thread::sleep(wait);
+                        // The server's Retry-After, when it gave one, and never less than
+                        // our own backoff — but never more than one request's timeout (and
+                        // MAX_RETRY_AFTER): a server asking for 99999 s does not hold the run.
+                        let asked = self.retry_after.take();
+                        let allowed = MAX_RETRY_AFTER.min(Duration::from_millis(self.cfg.timeout_ms));
+                        let wait = self.backoff(attempt).max(asked.unwrap_or_default().min(allowed));
+                        match asked.filter(|a| *a > allowed) {
+                            Some(a) => tracing::warn!(
+                                target: "histnav::vlm", endpoint = %self.endpoint(), attempt,
+                                "retrying in {:.1} s (the server asked for {} s in Retry-After; capped at --vlm-timeout-s or {} s): {last}",
+                                wait.as_secs_f64(), a.as_secs(), MAX_RETRY_AFTER.as_secs()
+                            ),
+                            None => {
+                                tracing::warn!(target: "histnav::vlm", endpoint = %self.endpoint(), attempt, "retrying in {:.1} s: {last}", wait.as_secs_f64())
+                            }
+                        }
+                        if !crate::oracle::wait::sleep_unless_stopped(wait) {
+                            return Err(stopped(self));
+                        }
                     }
                 }
             }

@@ -83,6 +83,10 @@ pub enum VlmError {
     /// Replay: the recorded call failed; this is its message, exactly as recorded.
     #[error("{0}")]
     Recorded(String),
+    /// A stop (SIGINT, SIGTERM) was asked for while the request was in flight: it was given
+    /// up, and the episode ends without a result (it runs again on `--resume`).
+    #[error("VLM at {endpoint}: the request was given up because a stop was asked for")]
+    Stopped { endpoint: String },
 }
 
 pub trait Vlm: Send {
