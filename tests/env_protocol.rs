@@ -376,6 +376,17 @@ fn a_hostile_env_is_refused_by_name_never_a_panic_and_never_a_null_in_the_result
     }
     let (code, err) = go(&two_sessions(&d, bad, &[]));
     assert!(code == Some(2) && err.contains("an HFOV of 180°"), "{err}");
+    // 5000×5000 (through shared frames it took 930 MB and exit 0).
+    let mut bad = hello_with(2, true);
+    if let Reply::Hello(h) = &mut bad {
+        (h.camera.width, h.camera.height) = (5000, 5000);
+    }
+    let (code, err) = go(&two_sessions(&d, bad, &[]));
+    assert!(code == Some(2) && err.contains("5000×5000 pixels (each side 1–4096)"), "{err}");
+    // A listing over its cap is refused before it is decoded (10⁶ episodes took 1.9 GB).
+    let o = run(&["run", "--sim", &two_sessions(&d, hello(2), &[]), "--episodes", "sim", "--max-env-listing-bytes", "16"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(2) && err.contains("over the 16 bytes cap (--max-env-listing-bytes raises it)"), "{err}");
     // Frames of another size than the hello's camera: was a panic in the obstacle map.
     let (code, err) = go(&two_sessions(&d, hello(2), &[Reply::Observation(Box::new(observation(0, 80, 60)))]));
     assert!(code == Some(1) && !err.contains("panicked"), "{err}");

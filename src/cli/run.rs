@@ -232,9 +232,10 @@ impl VlmServerArgs {
             .vlm_model
             .clone()
             .ok_or_else(|| CliError::usage(anyhow::anyhow!("--vlm {url} needs --vlm-model NAME (the model the server serves)")))?;
-        if !(self.vlm_timeout_s > 0.0 && self.vlm_connect_timeout_s > 0.0) || self.vlm_concurrency == 0 {
+        let seconds = |s: f64| s > 0.0 && s <= 86_400.0;
+        if !(seconds(self.vlm_timeout_s) && seconds(self.vlm_connect_timeout_s)) || self.vlm_concurrency == 0 {
             return Err(CliError::usage(anyhow::anyhow!(
-                "--vlm-timeout-s, --vlm-connect-timeout-s and --vlm-concurrency must be positive"
+                "--vlm-timeout-s and --vlm-connect-timeout-s must be within (0, 86400] seconds, and --vlm-concurrency positive"
             )));
         }
         let mut h = HttpVlmConfig::new(url, &model);
