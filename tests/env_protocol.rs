@@ -452,3 +452,24 @@ fn ending_an_env_ends_what_it_started() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
 }
+
+#[test]
+fn env_check_passes_the_builtin_world_in_process_and_over_the_protocol() {
+    // --resolution is the builtin world's; an exec env's camera is its hello's.
+    for (sim, extra) in
+        [("builtin".to_string(), Some("--resolution=96x72")), (format!("exec:{} sim-server --resolution 96x72", bin()), None)]
+    {
+        let args: Vec<&str> = ["env", "check", "--sim", &sim].into_iter().chain(extra).collect();
+        let o = run(&args);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(0), "{sim}: {out}{}", String::from_utf8_lossy(&o.stderr));
+        assert!(out.contains("verdict: every check holds (9 checks)") && out.contains("PASS  floor across the image"), "{out}");
+    }
+    // An env that cannot be probed is exit 2, named.
+    let o = run(&["env", "check", "--sim", "exec:/nonexistent/env"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot start `/nonexistent/env`"));
+    let o = run(&["env", "check", "--sim", "builtin", "--json"]);
+    let v = json(&o);
+    assert_eq!(v["checks"].as_array().unwrap().len(), 9, "{v}");
+}

@@ -210,7 +210,10 @@ fn echoing_forms(n: usize, _: &str, auth: Option<&str>) -> (u16, String, u64) {
 
 /// A run against a server that echoes `key` back reaches no error, log, trace or results
 /// with it.
-fn assert_the_key_never_leaks(name: &str, key: &str, reply: fn(usize, &str, Option<&str>) -> (u16, String, u64)) {
+/// A loopback server's answer to request n with its body and Authorization header.
+type Reply = fn(usize, &str, Option<&str>) -> (u16, String, u64);
+
+fn assert_the_key_never_leaks(name: &str, key: &str, reply: Reply) {
     let dir = common::tmp("http", name);
     let traces = dir.join("traces");
     let s = Server::start_with_auth(reply);

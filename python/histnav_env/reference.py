@@ -1,7 +1,7 @@
 """A reference environment in numpy: a few rooms of its own, served over the protocol.
 
-Not histnav's builtin houses and not a port of them: an L of two rectangular rooms joined
-by an opening, walls and floors coloured by room, box-shaped objects, rendered by casting
+Not histnav's builtin houses and not a port of them: four layouts of two rectangular rooms
+joined by an opening, walls and floors coloured by room, box-shaped objects, rendered by casting
 one ray per column against the walls and the objects' footprints. It serves a semantic
 image in histnav's encoding (docs/env-protocol.md), so histnav's simulated oracles run
 against it. Run it as `python -m histnav_env.reference [--resolution 160x120]`.
@@ -38,6 +38,17 @@ LAYOUTS = [
      "objects": [("chair", 1.5, 2.0, 2.0, 2.5, 0.9), ("table", 1.0, 2.6, 2.6, 3.4, 0.75),
                  ("toilet", 6.2, 0.3, 6.7, 1.0, 0.75), ("plant", 0.2, 4.4, 0.6, 4.8, 1.0)]},
 ]
+LAYOUTS += [
+    {"rooms": [(0, 0, 6, 5, "living_room"), (6, 0, 10, 5, "kitchen")], "door": (6, 2, 6, 3),
+     "objects": [("tv_monitor", 0.2, 2.0, 0.5, 3.0, 1.0), ("sofa", 2.0, 4.1, 4.0, 4.8, 0.85),
+                 ("chair", 7.0, 1.0, 7.5, 1.5, 0.9), ("table", 7.5, 2.5, 9.0, 3.5, 0.75), ("plant", 9.5, 4.5, 9.8, 4.8, 1.0)]},
+    {"rooms": [(0, 0, 4, 4, "bedroom"), (4, 0, 6.5, 4, "bathroom")], "door": (4, 0.5, 4, 1.5),
+     "objects": [("bed", 0.3, 2.5, 2.0, 3.8, 0.55), ("plant", 3.5, 3.5, 3.8, 3.8, 1.0),
+                 ("toilet", 5.7, 3.0, 6.2, 3.7, 0.75), ("chair", 1.0, 0.3, 1.5, 0.8, 0.9)]},
+]
+TARGETS = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
+# Hand-placed episodes first (CI records the first three), then STARTS_PER_TARGET seeded
+# starts per target of every layout (`generated_episodes`).
 EPISODES = [
     ("ref-living-bed", 0, (1.0, 1.0, 0.0), "bed"),
     ("ref-living-sofa", 0, (4.0, 0.8, math.pi / 2), "sofa"),
@@ -45,6 +56,7 @@ EPISODES = [
     ("ref-kitchen-toilet", 1, (1.0, 0.8, 0.0), "toilet"),
     ("ref-kitchen-chair", 1, (3.0, 4.4, -math.pi / 2), "chair"),
 ]
+STARTS_PER_TARGET = 4
 
 
 def wrap(a):
@@ -92,8 +104,14 @@ class World:
         hits = any(x0 - RADIUS < x < x1 + RADIUS and y0 - RADIUS < y < y1 + RADIUS for (_, x0, y0, x1, y1, _, _) in self.objects)
         return (inside or in_door) and not hits
 
-    def render(self, x, y, yaw, w, h, hfov_deg=79.0, cam_h=0.88, max_depth=5.0):
-        """RGB (h, w, 3), z-depth (h, w) and semantics (h, w) from the pose."""
+    def render(self, x, y, yaw, w, h, hfov_deg=79.0, cam_h=0.88, max_depth=5.0, ray_depth=False):
+        """RGB (h, w, 3), z-depth (h, w) and semantics (h, w) from the pose.
+
+        A column's ray at angle a off the optical axis meets a surface at distance t along
+        the ray; its z-depth (what the protocol sends) is t·cos(a), and row v sees height
+        cam_h − (v / f)·z. The floor at row v lies at z-depth cam_h·f / v, t = z / cos(a)
+        along the ray. `ray_depth` is the bug this env once had (the floor's z-depth taken
+        as the ray distance, walls tested by ray distance): kept for `--bug ray-depth`."""
         f = w / (2 * math.tan(math.radians(hfov_deg) / 2))
         u = np.arange(w) + 0.5 - w / 2
         v = np.arange(h) + 0.5 - h / 2
@@ -120,7 +138,8 @@ class World:
             k = order[rank]
             t = ts[k, np.arange(w)]
             top = tops[k, np.arange(w)]
-            z = cam_h - (v[:, None] / f) * t[None, :]
+            along = t if ray_depth else t * cosoff  # the bug tested heights by ray distance
+            z = cam_h - (v[:, None] / f) * along[None, :]
             seen = np.isfinite(t)[None, :] & (z >= 0) & (z <= top[None, :])
             zd = (t * cosoff)[None, :].repeat(h, 0)
             for kk in np.unique(k):
@@ -132,15 +151,16 @@ class World:
         # Floor and ceiling where nothing stands: below / above the horizon.
         rows = v[:, None].repeat(w, 1)
         empty = ~np.isfinite(depth)
-        t_floor = np.where(rows > 0, cam_h * f / np.maximum(rows, 1e-6), np.inf)
+        z_floor = np.where(rows > 0, cam_h * f / np.maximum(rows, 1e-6), np.inf)
         floor = empty & (rows > 0)
+        t_floor = z_floor if ray_depth else z_floor / cosoff[None, :]
         fx = x + dxs[None, :] * t_floor
         fy = y + dys[None, :] * t_floor
         for (x0, y0, x1, y1, kind) in self.rooms:
             m = floor & (fx >= x0) & (fx <= x1) & (fy >= y0) & (fy <= y1)
             rgb[m] = ROOM_COLOURS[kind][0]
             sem[m] = (FLOOR << 24) | (ROOMS[kind] << 16)
-        depth[floor] = (t_floor * cosoff[None, :])[floor]
+        depth[floor] = (t_floor * cosoff[None, :])[floor]  # z-depth (the bug: z·cos(a))
         ceiling = empty & (rows <= 0)
         rgb[ceiling] = (235, 235, 230)
         sem[ceiling] = 5 << 24
@@ -161,31 +181,74 @@ def _ray_segment(x, y, dxs, dys, a, b):
     return np.where(ok, t, np.inf)
 
 
+# Deliberate mistakes a bridge can make, for `histnav env check` to catch (`--bug NAME`).
+BUGS = {
+    "ray-depth": "depth and heights from the distance along the ray, not z-depth (this env's old bug)",
+    "yaw-flip": "the reported yaw's sign flipped (clockwise positive)",
+    "forward-0.5": "move_forward moves 0.5 m while the hello declares 0.25 m",
+    "hfov-90": "the hello declares an HFOV of 90° while frames are rendered at 79°",
+    "camera-height": "frames rendered from 1.18 m while the hello declares 0.88 m",
+    "depth-mm": "depth in millimetres, declared as metres",
+}
+
+
+def generated_episodes(worlds, seed=2024):
+    """STARTS_PER_TARGET starts per target class of every layout, drawn from a seeded
+    stream: a free position at least 1.5 m beyond the success distance, any heading."""
+    import random
+    rng = random.Random(seed)
+    out = []
+    for li, world in enumerate(worlds):
+        targets = sorted({o[0] for o in world.objects if o[0] in TARGETS})
+        xs = [r[0] for r in world.rooms] + [r[2] for r in world.rooms]
+        ys = [r[1] for r in world.rooms] + [r[3] for r in world.rooms]
+        for target in targets:
+            for k in range(STARTS_PER_TARGET):
+                for _ in range(10000):
+                    x, y = rng.uniform(min(xs), max(xs)), rng.uniform(min(ys), max(ys))
+                    if world.free(x, y) and goal_distance(world, target, x, y) >= SUCCESS_M + 1.5:
+                        break
+                yaw = rng.uniform(-math.pi, math.pi)
+                out.append((f"ref-{li}-{target}-{k}", li, (round(x, 3), round(y, 3), round(yaw, 4)), target))
+    return out
+
+
+def goal_distance(world, target, x, y):
+    """Euclidean distance to the nearest footprint of a `target` object."""
+    d = [max(x0 - x, 0, x - x1) ** 2 + max(y0 - y, 0, y - y1) ** 2 for (cls, x0, y0, x1, y1, _, _) in world.objects if cls == target]
+    return math.sqrt(min(d)) if d else float("inf")
+
+
 class ReferenceEnv(Env):
-    def __init__(self, width=160, height=120):
+    def __init__(self, width=160, height=120, bug=None):
+        if bug is not None and bug not in BUGS:
+            raise ValueError(f"unknown bug {bug!r}: one of {', '.join(BUGS)}")
         self.w, self.h = width, height
+        self.bug = bug
         self.worlds = [World(l) for l in LAYOUTS]
+        self.all_episodes = EPISODES + generated_episodes(self.worlds)
         self.ep = None
 
     def hello(self):
-        return {"name": "histnav-env reference (simulated)", "version": "0.1.0", "camera": camera(self.w, self.h),
+        cam = camera(self.w, self.h, hfov_deg=90.0 if self.bug == "hfov-90" else 79.0)
+        name = "histnav-env reference (simulated)" + (f" with bug {self.bug}" if self.bug else "")
+        return {"name": name, "version": "0.2.0", "camera": cam,
                 "depth_units": "metres", "actions": ["move_forward", "turn_left", "turn_right", "stop"],
                 "forward_step_m": FORWARD_M, "turn_deg": TURN_DEG, "success_distance_m": SUCCESS_M}
 
     def _goal_distance(self, world, target, x, y):
-        d = [max(x0 - x, 0, x - x1) ** 2 + max(y0 - y, 0, y - y1) ** 2 for (cls, x0, y0, x1, y1, _, _) in world.objects if cls == target]
-        return math.sqrt(min(d)) if d else float("inf")
+        return goal_distance(world, target, x, y)
 
     def episodes(self):
         out = []
-        for (eid, li, (x, y, yaw), target) in EPISODES:
+        for (eid, li, (x, y, yaw), target) in self.all_episodes:
             d = self._goal_distance(self.worlds[li], target, x, y)
             out.append({"id": eid, "target": target, "start": pose(x, y, yaw), "geodesic_distance": round(max(d - SUCCESS_M, 0), 3),
                         "extra": {"layout": str(li)}})
         return out
 
     def reset(self, episode_id):
-        match = [e for e in EPISODES if e[0] == episode_id]
+        match = [e for e in self.all_episodes if e[0] == episode_id]
         if not match:
             raise KeyError(f"no episode {episode_id!r}")
         eid, li, (x, y, yaw), target = match[0]
@@ -205,10 +268,11 @@ class ReferenceEnv(Env):
         collided = False
         if action == "move_forward":
             x, y, yaw = self.pose
-            nx, ny = x + FORWARD_M * math.cos(yaw), y + FORWARD_M * math.sin(yaw)
+            step = 0.5 if self.bug == "forward-0.5" else FORWARD_M
+            nx, ny = x + step * math.cos(yaw), y + step * math.sin(yaw)
             if self.world.free(nx, ny):
                 self.pose[0], self.pose[1] = nx, ny
-                self.path += FORWARD_M
+                self.path += step
             else:
                 collided = True
         elif action == "turn_left":
@@ -223,7 +287,10 @@ class ReferenceEnv(Env):
 
     def _observe(self, collided, done):
         x, y, yaw = self.pose
-        rgb, depth, sem = self.world.render(x, y, yaw, self.w, self.h)
+        cam_h = 1.18 if self.bug == "camera-height" else 0.88
+        rgb, depth, sem = self.world.render(x, y, yaw, self.w, self.h, cam_h=cam_h, ray_depth=self.bug == "ray-depth")
+        if self.bug == "depth-mm":
+            depth = depth * 1000.0
         if self.first_seen is None:
             # Ground truth for histnav's failure causes: target pixels in the frame, at
             # least one in a thousand (docs/metrics.md).
@@ -232,7 +299,8 @@ class ReferenceEnv(Env):
                 self.first_seen = self.steps
         sx, sy, syaw = self.start
         c, s = math.cos(-syaw), math.sin(-syaw)
-        rel = pose(c * (x - sx) - s * (y - sy), s * (x - sx) + c * (y - sy), wrap(yaw - syaw))
+        rel_yaw = wrap(yaw - syaw)
+        rel = pose(c * (x - sx) - s * (y - sy), s * (x - sx) + c * (y - sy), -rel_yaw if self.bug == "yaw-flip" else rel_yaw)
         measures = metrics = None
         if done:
             dist = self._goal_distance(self.world, self.target, x, y)
@@ -249,12 +317,14 @@ class ReferenceEnv(Env):
 def main(argv=None):
     p = argparse.ArgumentParser(description="histnav's reference environment (a simulated room world in numpy) on stdin/stdout")
     p.add_argument("--resolution", default="160x120", help="camera WxH (HFOV 79 degrees, camera 0.88 m)")
+    p.add_argument("--bug", choices=sorted(BUGS), help="a deliberate mistake, for `histnav env check` to catch: "
+                   + "; ".join(f"{k}: {v}" for k, v in BUGS.items()))
     a = p.parse_args(argv)
     try:
         w, h = (int(v) for v in a.resolution.lower().split("x"))
     except ValueError:
         p.error(f"--resolution {a.resolution!r}: give WxH, e.g. 160x120")
-    serve(ReferenceEnv(w, h))
+    serve(ReferenceEnv(w, h, bug=a.bug))
 
 
 if __name__ == "__main__":

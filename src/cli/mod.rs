@@ -1,5 +1,6 @@
 //! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
 
+mod env;
 mod eval;
 mod export;
 mod history;
@@ -61,6 +62,9 @@ pub enum Command {
     /// Evaluation tools: merge shards, compare runs.
     #[command(subcommand)]
     Eval(eval::EvalCmd),
+    /// Environment tools: the conformance check of an env (`env check`).
+    #[command(subcommand)]
+    Env(env::EnvCmd),
     /// Export traces for other tools.
     #[command(subcommand)]
     Export(export::ExportCmd),
@@ -129,6 +133,7 @@ pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
         Command::Eval(c) => eval::run(c),
         Command::Report(a) => report::run(a),
         Command::Export(c) => export::run(c),
+        Command::Env(c) => env::run(c),
     }
 }
 

@@ -28,6 +28,10 @@ pub enum FailureCause {
     FalsePositiveStop,
     /// Stopped within [`NEAR_TARGET_M`] of the success region, but outside it.
     StoppedNearTarget,
+    /// Stopped farther than [`NEAR_TARGET_M`] from the success region while approaching
+    /// the target itself (the box it pursued showed the target): the approach stopped
+    /// short of it or went past it — not a false detection.
+    ApproachStoppedShort,
     /// Ran out of steps with at least half of them oscillating (core::history's rules).
     OscillationTimeout,
     /// Ran out of steps after the target had been in view.
@@ -39,11 +43,12 @@ pub enum FailureCause {
 }
 
 impl FailureCause {
-    pub const ALL: [FailureCause; 8] = [
+    pub const ALL: [FailureCause; 9] = [
         FailureCause::EnvError,
         FailureCause::VlmErrors,
         FailureCause::FalsePositiveStop,
         FailureCause::StoppedNearTarget,
+        FailureCause::ApproachStoppedShort,
         FailureCause::OscillationTimeout,
         FailureCause::TimeoutAfterSeeingTarget,
         FailureCause::TimeoutNeverSawTarget,
@@ -55,6 +60,7 @@ impl FailureCause {
             FailureCause::VlmErrors => "vlm_errors",
             FailureCause::FalsePositiveStop => "false_positive_stop",
             FailureCause::StoppedNearTarget => "stopped_near_target",
+            FailureCause::ApproachStoppedShort => "approach_stopped_short",
             FailureCause::OscillationTimeout => "oscillation_timeout",
             FailureCause::TimeoutAfterSeeingTarget => "timeout_after_seeing_target",
             FailureCause::TimeoutNeverSawTarget => "timeout_never_saw_target",
@@ -68,6 +74,7 @@ impl FailureCause {
             FailureCause::VlmErrors => "most VLM queries failed",
             FailureCause::FalsePositiveStop => "stopped at something that is not the target",
             FailureCause::StoppedNearTarget => "stopped near the target, outside 1 m",
+            FailureCause::ApproachStoppedShort => "approached the target but stopped short of it or past it",
             FailureCause::OscillationTimeout => "ran out of steps, mostly oscillating",
             FailureCause::TimeoutAfterSeeingTarget => "ran out of steps after seeing the target",
             FailureCause::TimeoutNeverSawTarget => "ran out of steps, never saw the target",
@@ -96,6 +103,9 @@ pub struct Evidence {
     pub oscillating_steps: u32,
     /// Whether target pixels were ever in a frame; `None` when the env does not say.
     pub saw_target: Option<bool>,
+    /// For a stop: whether the box the agent last pursued showed the target (the env's
+    /// semantics of that frame); `None` when unknown.
+    pub approached_target: Option<bool>,
 }
 
 impl Evidence {
@@ -110,6 +120,8 @@ impl Evidence {
             vlm_errors: e.vlm_errors,
             oscillating_steps: e.oscillating_steps,
             saw_target: e.saw_target,
+            // `taken_for` is "<class> #<instance>" when the env showed an object there.
+            approached_target: e.taken_for.as_deref().and_then(|t| t.split_once(" #")).map(|(class, _)| class == e.target.as_str()),
         }
     }
 }
@@ -127,6 +139,8 @@ pub fn classify(e: &Evidence) -> Option<FailureCause> {
         // An unknown distance (NaN: an env that did not report it) is not "near".
         if e.distance_to_goal <= NEAR_TARGET_M {
             FailureCause::StoppedNearTarget
+        } else if e.approached_target == Some(true) {
+            FailureCause::ApproachStoppedShort
         } else {
             FailureCause::FalsePositiveStop
         }
@@ -182,6 +196,7 @@ mod tests {
             vlm_errors: 0,
             oscillating_steps: 10,
             saw_target: Some(true),
+            approached_target: None,
         }
     }
 
@@ -192,6 +207,15 @@ mod tests {
         assert_eq!(classify(&Evidence { vlm_errors: 10, called_stop: true, ..base() }), Some(FailureCause::VlmErrors));
         assert_eq!(classify(&Evidence { vlm_errors: 9, called_stop: true, ..base() }), Some(FailureCause::FalsePositiveStop));
         assert_eq!(classify(&Evidence { called_stop: true, distance_to_goal: 1.0, ..base() }), Some(FailureCause::StoppedNearTarget));
+        // A wrong stop far from the goal whose box showed the target: the approach stopped
+        // short (the reference env: 2.9 m from the sofa it approached, was false_positive_stop).
+        let far = Evidence { called_stop: true, distance_to_goal: 2.9, ..base() };
+        assert_eq!(classify(&Evidence { approached_target: Some(true), ..far }), Some(FailureCause::ApproachStoppedShort));
+        assert_eq!(classify(&Evidence { approached_target: Some(false), ..far }), Some(FailureCause::FalsePositiveStop));
+        assert_eq!(
+            classify(&Evidence { approached_target: Some(true), distance_to_goal: 0.5, ..far }),
+            Some(FailureCause::StoppedNearTarget)
+        );
         assert_eq!(classify(&Evidence { called_stop: true, distance_to_goal: f64::NAN, ..base() }), Some(FailureCause::FalsePositiveStop));
         assert_eq!(classify(&Evidence { oscillating_steps: 250, ..base() }), Some(FailureCause::OscillationTimeout));
         assert_eq!(classify(&Evidence { oscillating_steps: 249, ..base() }), Some(FailureCause::TimeoutAfterSeeingTarget));

@@ -184,6 +184,8 @@ pub fn drive_observed(
             Ok(None) => "no object (the box shows no object's pixels)".into(),
             Err(()) => "unknown (the environment sends no semantics)".into(),
         });
+        // A wrong stop whose box showed the target is an approach that stopped short.
+        result = result.with_failure_cause();
     }
     Ok((result, agent))
 }

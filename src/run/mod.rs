@@ -26,6 +26,7 @@
 
 pub mod builtin;
 pub mod drive;
+pub mod env_check;
 pub mod exec;
 pub mod journal;
 pub mod oracles;
