@@ -199,7 +199,10 @@ pub fn run_episode(
     env: &mut dyn Env,
     oracles: Oracles<'_>,
 ) -> Result<(EpisodeResult, Agent, Vec<Pose2>, Option<StepRecord>), RunError> {
-    let mut path = vec![spec.start];
+    // The true pose before every step (the first: where reset put the agent, in the env's
+    // frame — the world's for the builtin houses, the start-relative one for an exec env),
+    // then the last pose.
+    let mut path = Vec::new();
     let mut last = None;
     let (result, agent) = drive(cfg, prompts, spec, env, oracles, |rec, p| {
         path.push(p);

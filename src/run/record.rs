@@ -188,7 +188,8 @@ pub fn record_episode<E: Env>(
 ) -> Result<Recorded, RunError> {
     let writer = TraceWriter::create(path, &header(cfg, options, prompts, spec))?;
     let rec = Recorder::new(writer);
-    let mut true_path = vec![spec.start];
+    // As run_episode's: the reset pose first, in the env's own frame.
+    let mut true_path = Vec::new();
     let mut last = None;
     let (r, measures, misses) = {
         let mut env = RecordingEnv { inner: env, rec: &rec };

@@ -53,7 +53,11 @@ pub fn run_one<W: World>(
         }
         None => run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?,
     };
-    Ok((result, Artifacts { true_path, agent, scene, start: spec.start, last, path_is_odometry: false }))
+    // The start is where the path begins, in the env's frame: the world's start pose for the
+    // builtin houses, the origin for an exec env (whose poses are start-relative), so the
+    // start, the path and the agent's map are drawn in one frame.
+    let start = true_path.first().copied().unwrap_or(spec.start);
+    Ok((result, Artifacts { true_path, agent, scene, start, last, path_is_odometry: false }))
 }
 
 /// Where a set's episodes go besides its results.
