@@ -102,6 +102,12 @@ fn bad_input_exits_2_with_a_clear_message() {
         (vec!["run", "--episodes", "/dev/zero"], "not a regular file"),
         (vec!["run", "--out", "/nonexistent/dir/r.json"], "does not exist"),
         (vec!["run", "--threads", "100000"], "from 1 to 1024"),
+        (vec!["run", "--vlm-model", "llava"], "it needs --vlm URL"),
+        (vec!["run", "--vlm-temperature", "NaN"], "--vlm-temperature must be a finite number"),
+        (
+            vec!["run", "--vlm", "http://127.0.0.1:9/v1", "--vlm-model", "m", "--vlm-timeout-s", "inf"],
+            "--vlm-timeout-s and --vlm-connect-timeout-s must be within",
+        ),
         (vec!["replay", "traces", "--threads", "0"], "from 1 to 1024"),
     ];
     for (args, needle) in cases {

@@ -2,8 +2,11 @@
 //! models with known outputs (`tests/models/*.onnx`, from `scripts/make_test_models.py`), and
 //! an episode recorded with all three that replays with no ONNX Runtime at all.
 //!
-//! ONNX Runtime comes from the `onnxruntime` wheel (`ORT_DYLIB_PATH`). Without it the test
-//! says so and skips — unless `HISTNAV_REQUIRE_ORT=1` (set by `.ci/run`), where it fails.
+//! ONNX Runtime comes from the `onnxruntime` wheel (`ORT_DYLIB_PATH`), which a plain
+//! `cargo test` may not have: these tests are ignored by default, with that reason, so the
+//! summary line says they did not run (never "passed" in 0.00 s). `.ci/run` installs the
+//! runtime and runs them with `cargo test --test onnx -- --ignored`; run so, a test without
+//! the runtime fails.
 
 mod common;
 
@@ -22,24 +25,20 @@ fn model(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models").join(name)
 }
 
-fn runtime_available() -> bool {
-    match histnav::oracle::onnx::environment() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("HISTNAV_REQUIRE_ORT").as_deref() == Ok("1") {
-                panic!("HISTNAV_REQUIRE_ORT=1 but {e}");
-            }
-            eprintln!("SKIPPED: {e}");
-            false
-        }
+/// Why these tests are ignored by default.
+const NEEDS_ORT: &str = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored";
+
+/// ONNX Runtime is there: a test that runs (`--ignored`) without it fails, saying why.
+fn require_runtime() {
+    if let Err(e) = histnav::oracle::onnx::environment() {
+        panic!("{NEEDS_ORT}: {e}");
     }
 }
 
 #[test]
+#[ignore = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored"]
 fn yolo_detector_through_onnxruntime() {
-    if !runtime_available() {
-        return;
-    }
+    require_runtime();
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/yolo_test.onnx");
     let mut det = OnnxDetector::load(&model).expect("the test model loads");
     assert!(det.id().starts_with("onnx-detector/"));
@@ -74,10 +73,9 @@ fn yolo_detector_through_onnxruntime() {
 }
 
 #[test]
+#[ignore = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored"]
 fn mobile_sam_segmenter_through_onnxruntime() {
-    if !runtime_available() {
-        return;
-    }
+    require_runtime();
     let mut seg = OnnxSegmenter::load(&model("sam_encoder_test.onnx"), &model("sam_decoder_test.onnx")).expect("the test models load");
     assert!(seg.id().starts_with("onnx-mobile-sam/"));
     // 128×64: left half (u < 64) grey 100, right half 200. Resized to 64×32 (scale 0.5),
@@ -128,10 +126,9 @@ fn mobile_sam_segmenter_through_onnxruntime() {
 }
 
 #[test]
+#[ignore = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored"]
 fn pointnav_policy_through_onnxruntime() {
-    if !runtime_available() {
-        return;
-    }
+    require_runtime();
     let mut pn = OnnxPointNav::load(&model("pointnav_test.onnx")).expect("the test model loads");
     assert!(pn.id().starts_with("onnx-pointnav/"));
     // Depth 2.75 m everywhere normalises to 0.5 between 0.5 and 5 m.
@@ -165,10 +162,9 @@ fn pointnav_policy_through_onnxruntime() {
 }
 
 #[test]
+#[ignore = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored"]
 fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
-    if !runtime_available() {
-        return;
-    }
+    require_runtime();
     let d = common::tmp("onnx", "episode");
     let m = |n: &str| model(n).display().to_string();
     let record = d.join("rec");
@@ -213,10 +209,9 @@ fn an_episode_recorded_with_onnx_models_replays_without_onnxruntime() {
 }
 
 #[test]
+#[ignore = "needs ONNX Runtime (ORT_DYLIB_PATH); .ci/run installs it and runs these with --ignored"]
 fn models_load_once_per_worker_thread_and_their_options_are_honoured() {
-    if !runtime_available() {
-        return;
-    }
+    require_runtime();
     let d = common::tmp("onnx", "once");
     let m = |n: &str| model(n).display().to_string();
     let run = |threads: &str, extra: &[&str], out: &str| {

@@ -484,6 +484,21 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         None => None,
     };
     let http = a.server.http()?;
+    // Options that would do nothing are refused, naming the option.
+    if http.is_none() && a.server.vlm_model.is_some() {
+        return Err(CliError::usage(anyhow::anyhow!(
+            "--vlm-model names the model a live server serves; it needs --vlm URL (the simulated VLM has no model to name)"
+        )));
+    }
+    if let Some((hello, _)) = &probed {
+        let (w, h) = (hello.camera.width, hello.camera.height);
+        if m.value_source("resolution") == Some(ValueSource::CommandLine) && (a.resolution.0, a.resolution.1) != (w, h) {
+            eprintln!(
+                "WARNING: --resolution {} is not used: with --sim exec: the camera is the env's own, {w}×{h} by its hello (set it in the env's options)",
+                a.resolution
+            );
+        }
+    }
     if !(a.vlm_temperature.is_finite() && a.vlm_temperature >= 0.0) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-temperature must be a finite number ≥ 0, not {}", a.vlm_temperature)));
     }
