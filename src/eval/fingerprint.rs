@@ -19,8 +19,9 @@ use serde::Serialize;
 /// The version of what a run computes from its configuration and episodes. Bump it (and
 /// say why in CHANGELOG) with any change of code that can change a number in a results
 /// file for the same configuration: a journal or shard written before then is then
-/// another run's, refused by name, never merged with today's.
-pub const RESULTS_VERSION: u32 = 1;
+/// another run's, refused by name, never merged with today's. 2: the failure cause
+/// `approach_stopped_short` (some `false_positive_stop`s are now it).
+pub const RESULTS_VERSION: u32 = 2;
 
 /// How many hex digits of a fingerprint a table shows.
 pub const SHORT_LEN: usize = 12;
