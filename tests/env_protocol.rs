@@ -271,6 +271,7 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
         measures: None,
         metrics: Default::default(),
         shared,
+        top_down: None,
     };
     // The session before the episode (what the env is, its episodes: one probe) reads `probe.bin`,
     // the episode's reads `episode.bin`: the env refuses the file, then sends an
@@ -337,6 +338,7 @@ fn observation(step: u32, w: u32, h: u32) -> histnav::protocol::ObservationMsg {
         measures: None,
         metrics: Default::default(),
         shared: None,
+        top_down: None,
     }
 }
 
@@ -472,4 +474,34 @@ fn env_check_passes_the_builtin_world_in_process_and_over_the_protocol() {
     let o = run(&["env", "check", "--sim", "builtin", "--json"]);
     let v = json(&o);
     assert_eq!(v["checks"].as_array().unwrap().len(), 9, "{v}");
+}
+
+#[test]
+fn an_envs_top_down_map_is_checked_kept_in_the_trace_and_drawn() {
+    use histnav::protocol::Reply;
+    let d = tmp("envp", "topdown");
+    let map = |cells: Vec<u8>| histnav::oracle::env::TopDown { cell_m: 0.1, origin: [-1.0, -1.0], width: 20, height: 10, cells };
+    let mut first = observation(0, 32, 24);
+    first.top_down = Some(map(vec![9; 7]));
+    let out = d.join("r.json");
+    let go = |first: &histnav::protocol::ObservationMsg, extra: &[&str]| {
+        let mut end = observation(1, 32, 24);
+        end.done = true;
+        end.measures = Some(measures(0.75));
+        let sim = two_sessions(&d, hello(2), &[Reply::Observation(Box::new(first.clone())), Reply::Observation(Box::new(end))]);
+        let mut args = vec!["run", "--sim", sim.as_str(), "--episodes", "sim", "--policy", "fbe", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (code, err) = go(&first, &[]);
+    assert!(code == Some(1) && err.contains("a top-down map that cannot be drawn: 7 cells for 20×10"), "{err}");
+    let cells: Vec<u8> = (0..200).map(|k| (k % 7 == 0) as u8).collect();
+    first.top_down = Some(map(cells.clone()));
+    let rec = d.join("rec");
+    let (code, err) = go(&first, &["--record", rec.to_str().unwrap(), "--render", d.join("pics").to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{err}");
+    let t = histnav::run::read_trace(&rec.join("e1.fbe.mcap")).unwrap();
+    assert_eq!(t.footer.unwrap().top_down, Some(map(cells)), "the trace keeps the env's map for replay --render");
+    assert!(d.join("pics/e1.fbe.png").is_file());
 }

@@ -247,6 +247,35 @@ class ReferenceEnv(Env):
                         "extra": {"layout": str(li)}})
         return out
 
+    def top_down(self, cell_m=0.1):
+        """The layout as an occupancy grid in the episode's frame (the poses' frame: x forward
+        at the start, y left), for histnav's pictures: 0 free, 1 occupied (walls, objects,
+        outside the rooms)."""
+        sx, sy, syaw = self.start
+        w = self.world
+        xs = [r[0] for r in w.rooms] + [r[2] for r in w.rooms]
+        ys = [r[1] for r in w.rooms] + [r[3] for r in w.rooms]
+        c, s = math.cos(-syaw), math.sin(-syaw)
+        corners = [(c * (x - sx) - s * (y - sy), s * (x - sx) + c * (y - sy)) for x in (min(xs), max(xs)) for y in (min(ys), max(ys))]
+        ox, oy = min(p[0] for p in corners) - 0.3, min(p[1] for p in corners) - 0.3
+        nx = int(math.ceil((max(p[0] for p in corners) + 0.3 - ox) / cell_m))
+        ny = int(math.ceil((max(p[1] for p in corners) + 0.3 - oy) / cell_m))
+        i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+        ex, ey = ox + (i + 0.5) * cell_m, oy + (j + 0.5) * cell_m  # cell centres, episode frame
+        cw, sw = math.cos(syaw), math.sin(syaw)
+        wx, wy = sx + cw * ex - sw * ey, sy + sw * ex + cw * ey  # the same points in the world
+        inside = np.zeros(ex.shape, bool)
+        for (x0, y0, x1, y1, _) in w.rooms:
+            inside |= (wx >= x0) & (wx <= x1) & (wy >= y0) & (wy <= y1)
+        dx0, dy0, dx1, dy1 = w.layout["door"]
+        wall = (np.abs(wx - dx0) < cell_m / 2) & ~((wy >= dy0) & (wy <= dy1))
+        thing = np.zeros(ex.shape, bool)
+        for (_, x0, y0, x1, y1, _, _) in w.objects:
+            thing |= (wx >= x0) & (wx <= x1) & (wy >= y0) & (wy <= y1)
+        occupied = ~inside | wall | thing
+        return {"cell_m": cell_m, "origin": [ox, oy], "width": int(nx), "height": int(ny),
+                "cells": occupied.astype(np.uint8).tobytes()}
+
     def reset(self, episode_id):
         match = [e for e in self.all_episodes if e[0] == episode_id]
         if not match:
@@ -260,7 +289,9 @@ class ReferenceEnv(Env):
         self.first_seen = None
         self.geodesic_start = max(self._goal_distance(self.world, target, x, y) - SUCCESS_M, 0)
         self.ep = eid
-        return self._observe(False, False)
+        msg = self._observe(False, False)
+        msg["top_down"] = self.top_down()
+        return msg
 
     def step(self, action):
         if self.ep is None:

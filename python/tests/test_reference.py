@@ -73,3 +73,13 @@ def test_the_measures_say_when_the_target_was_first_in_view():
     env.reset("ref-kitchen-chair")
     o = env.step("stop")
     assert "target_first_seen" in o["measures"]
+
+
+def test_reset_sends_the_layout_as_a_top_down_map_in_the_episodes_frame():
+    env = ReferenceEnv(32, 24)
+    obs = env.reset("ref-living-sofa")
+    t = obs["top_down"]
+    assert t["width"] * t["height"] == len(t["cells"]) and t["cell_m"] == 0.1
+    # The start (the frame's origin) is a free cell.
+    i, j = int((0 - t["origin"][0]) / t["cell_m"]), int((0 - t["origin"][1]) / t["cell_m"])
+    assert t["cells"][j * t["width"] + i] == 0

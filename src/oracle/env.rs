@@ -174,6 +174,44 @@ pub struct EpisodeMeasures {
     pub target_first_seen: Option<Option<u32>>,
 }
 
+/// An env's own top-down map of the episode's world (optional in the protocol): an
+/// occupancy grid in the episode's frame — the frame the poses are in — so a picture can
+/// draw the world under the agent's map for an env histnav has no house of (Habitat).
+/// Cell (i, j) covers x ∈ [origin.x + i·cell_m, +cell_m), y ∈ [origin.y + j·cell_m,
+/// +cell_m); row-major by j. The agent never sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TopDown {
+    pub cell_m: f64,
+    pub origin: [f64; 2],
+    pub width: u32,
+    pub height: u32,
+    /// One byte a cell: 0 free, 1 occupied, 255 unknown.
+    #[serde(with = "serde_bytes")]
+    pub cells: Vec<u8>,
+}
+
+impl TopDown {
+    /// The largest side of a top-down map, in cells.
+    pub const MAX_SIDE: u32 = 2048;
+
+    /// Why this map cannot be drawn, if it cannot.
+    pub fn problem(&self) -> Option<String> {
+        if !(self.cell_m.is_finite() && (0.01..=1.0).contains(&self.cell_m)) {
+            return Some(format!("a cell of {} m (0.01–1 m)", self.cell_m));
+        }
+        if !(1..=Self::MAX_SIDE).contains(&self.width) || !(1..=Self::MAX_SIDE).contains(&self.height) {
+            return Some(format!("{}×{} cells (each side 1–{})", self.width, self.height, Self::MAX_SIDE));
+        }
+        if self.cells.len() != self.width as usize * self.height as usize {
+            return Some(format!("{} cells for {}×{}", self.cells.len(), self.width, self.height));
+        }
+        if !self.origin.iter().all(|o| o.is_finite() && o.abs() <= 10_000.0) {
+            return Some(format!("an origin of {:?} m", self.origin));
+        }
+        None
+    }
+}
+
 impl EpisodeMeasures {
     /// Why these measures cannot be a result, if they cannot: every distance finite and
     /// not negative, success only with a stop, the first sighting not after the last step.
@@ -236,6 +274,10 @@ pub trait Env {
     fn measures(&self) -> EpisodeMeasures;
     /// True world pose, for pictures and evaluation only; the agent never sees it.
     fn true_pose(&self) -> Pose2;
+    /// The env's own top-down map of the episode, when it sends one (pictures only).
+    fn top_down(&self) -> Option<Arc<TopDown>> {
+        None
+    }
     /// Whether the environment ended the episode itself (its own step limit, which
     /// docs/env-protocol.md allows): the episode then ends as a timeout with its measures.
     fn done(&self) -> bool {

@@ -203,6 +203,9 @@ pub struct ObservationRef<'a> {
     /// The `seq` of the request this answers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seq: Option<u64>,
+    /// Optional, with `reset`'s observation: the env's top-down map of the episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub top_down: Option<crate::oracle::env::TopDown>,
 }
 
 /// An observation: after `reset` (step 0) and after every `step`.
@@ -239,6 +242,10 @@ pub struct ObservationMsg {
     /// Set when the pixels lie in the shared frames file (the pixel fields are then empty).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared: Option<super::shared::SharedFrames>,
+    /// Optional, with `reset`'s observation: the env's top-down map of the episode, in the
+    /// episode's frame (docs/env-protocol.md), for pictures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub top_down: Option<crate::oracle::env::TopDown>,
 }
 
 #[cfg(test)]
@@ -277,6 +284,7 @@ mod tests {
             metrics: Default::default(),
             shared: None,
             seq: Some(4),
+            top_down: None,
         };
         let bytes = rmp_serde::to_vec_named(&r).unwrap();
         assert_eq!(rmp_serde::from_slice::<SeqOf>(&bytes).unwrap().seq, Some(4));

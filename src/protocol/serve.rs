@@ -43,6 +43,7 @@ pub fn observation_ref<'a>(
         metrics: if done { env.env_metrics() } else { Default::default() },
         shared: None,
         seq: None,
+        top_down: if obs.step == 0 { env.top_down().map(|t| (*t).clone()) } else { None },
     };
     if let Some(file) = frames {
         o.shared = Some(file.write(f)?);

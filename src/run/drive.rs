@@ -65,6 +65,9 @@ pub struct Artifacts {
     /// Whether `true_path` is the odometry composed with the start (a picture from a
     /// trace) rather than the environment's true poses.
     pub path_is_odometry: bool,
+    /// The env's own top-down map (an exec env that sends one), drawn under the agent's
+    /// map when there is no house.
+    pub top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
 
 /// What an observer of a step sees besides its record: for pictures and exports.

@@ -176,7 +176,10 @@ impl Session {
                     }),
                     (Some(_), None) => Err("an observation in a shared frames file it was never given".to_string()),
                 };
-                let latest = Latest { done: m.done, measures: m.measures, metrics: m.metrics };
+                if let Some(why) = m.top_down.as_ref().and_then(|t| t.problem()) {
+                    return Err(self.fail(format!("a top-down map that cannot be drawn: {why}")));
+                }
+                let latest = Latest { done: m.done, measures: m.measures, metrics: m.metrics, top_down: m.top_down.map(Arc::new) };
                 let obs = obs.map_err(|e| self.fail(e))?;
                 if let Some(why) = latest.measures.as_ref().and_then(|x| x.problem()) {
                     return Err(self.fail(format!("measures that cannot be a result: {why}")));
@@ -450,6 +453,7 @@ struct Latest {
     done: bool,
     measures: Option<EpisodeMeasures>,
     metrics: BTreeMap<String, f64>,
+    top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
 
 /// Env processes that finished an episode, waiting for the next one (each serves one
@@ -466,6 +470,8 @@ pub struct ExecEnv {
     last: Option<Latest>,
     /// The last observation's step and pose (what `measures` and `true_pose` fall back on).
     at: (u32, Pose2),
+    /// The env's top-down map of the episode, when its reset sent one.
+    top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
 
 impl ExecEnv {
@@ -488,6 +494,7 @@ impl ExecEnv {
             episode: episode.to_string(),
             last: None,
             at: (0, Pose2::default()),
+            top_down: None,
         })
     }
     pub fn hello(&self) -> &Hello {
@@ -496,7 +503,10 @@ impl ExecEnv {
 
     fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
         let session = self.session.as_mut().ok_or_else(|| EnvError::Failed("the env process is gone".into()))?;
-        let (obs, meta) = session.ask_observation(&req).map_err(EnvError::Failed)?;
+        let (obs, mut meta) = session.ask_observation(&req).map_err(EnvError::Failed)?;
+        if let Some(t) = meta.top_down.take() {
+            self.top_down = Some(t);
+        }
         self.last = Some(meta);
         self.at = (obs.step, obs.odometry);
         Ok(obs)
@@ -587,6 +597,9 @@ impl Env for ExecEnv {
     }
     fn done(&self) -> bool {
         self.last.as_ref().is_some_and(|m| m.done)
+    }
+    fn top_down(&self) -> Option<Arc<crate::oracle::env::TopDown>> {
+        self.top_down.clone()
     }
     fn env_metrics(&self) -> BTreeMap<String, f64> {
         self.last.as_ref().map(|m| m.metrics.clone()).unwrap_or_default()

@@ -127,6 +127,9 @@ impl<E: Env> Env for RecordingEnv<'_, E> {
     fn done(&self) -> bool {
         self.inner.done()
     }
+    fn top_down(&self) -> Option<std::sync::Arc<crate::oracle::env::TopDown>> {
+        self.inner.top_down()
+    }
     fn env_metrics(&self) -> BTreeMap<String, f64> {
         self.inner.env_metrics()
     }
@@ -168,6 +171,8 @@ pub struct Recorded {
     pub last: Option<crate::core::agent::StepRecord>,
     /// Fill mode: how many requests the old trace did not hold and went to the oracles.
     pub misses: u32,
+    /// The env's top-down map of the episode, when it sent one.
+    pub top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
 
 /// Records one episode through `env` and `oracles` into `path`, its header naming the
@@ -191,7 +196,7 @@ pub fn record_episode<E: Env>(
     // As run_episode's: the reset pose first, in the env's own frame.
     let mut true_path = Vec::new();
     let mut last = None;
-    let (r, measures, misses) = {
+    let (r, measures, misses, top_down) = {
         let mut env = RecordingEnv { inner: env, rec: &rec };
         // Fill mode serves recorded answers first (inside the recorder, so what the old
         // trace answered is recorded again); plain recording calls the oracles directly.
@@ -212,7 +217,7 @@ pub fn record_episode<E: Env>(
         });
         let measures = env.measures();
         true_path.push(env.true_pose());
-        (r, measures, fill.as_ref().map_or(0, |f| f.misses()))
+        (r, measures, fill.as_ref().map_or(0, |f| f.misses()), env.top_down())
     };
     let (writer, write_error) = rec.into_writer();
     let footer = match &r {
@@ -223,6 +228,7 @@ pub fn record_episode<E: Env>(
             result: Some(result.clone()),
             measures: Some(measures),
             error: write_error.as_ref().map(|e| e.to_string()),
+            top_down: top_down.as_deref().cloned(),
         },
         Err(e) => Footer {
             complete: false,
@@ -231,6 +237,7 @@ pub fn record_episode<E: Env>(
             result: None,
             measures: None,
             error: Some(e.to_string()),
+            top_down: top_down.as_deref().cloned(),
         },
     };
     writer.finish(&footer)?;
@@ -238,5 +245,5 @@ pub fn record_episode<E: Env>(
         return Err(e.into());
     }
     let (result, agent) = r?;
-    Ok(Recorded { result, agent, true_path, last, misses })
+    Ok(Recorded { result, agent, true_path, last, misses, top_down })
 }

@@ -45,19 +45,22 @@ pub fn run_one<W: World>(
 ) -> Result<(EpisodeResult, Artifacts), RunError> {
     let mut o = OracleSet::new(cfg, &spec.id)?;
     let (mut env, scene) = world.open(cfg, spec)?;
-    let (result, agent, true_path, last) = match record {
+    let (result, agent, true_path, last, top_down) = match record {
         Some(dir) => {
             let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
             let r = record_episode(cfg, options, prompts, spec, env, o.borrow(cfg), &path, None)?;
-            (r.result, r.agent, r.true_path, r.last)
+            (r.result, r.agent, r.true_path, r.last, r.top_down)
         }
-        None => run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?,
+        None => {
+            let (result, agent, path, last) = run_episode(cfg, prompts, spec, &mut env, o.borrow(cfg))?;
+            (result, agent, path, last, env.top_down())
+        }
     };
     // The start is where the path begins, in the env's frame: the world's start pose for the
     // builtin houses, the origin for an exec env (whose poses are start-relative), so the
     // start, the path and the agent's map are drawn in one frame.
     let start = true_path.first().copied().unwrap_or(spec.start);
-    Ok((result, Artifacts { true_path, agent, scene, start, last, path_is_odometry: false }))
+    Ok((result, Artifacts { true_path, agent, scene, start, last, path_is_odometry: false, top_down }))
 }
 
 /// Where a set's episodes go besides its results.
@@ -127,8 +130,15 @@ pub fn run_set<W: World>(
             Err(e @ RunError::Env { .. }) if world.keep_going() => {
                 tracing::warn!(episode = %spec.id, "the environment failed; recorded as a failed episode: {e}");
                 let agent = crate::core::Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
-                let art =
-                    Artifacts { true_path: vec![spec.start], agent, scene: None, start: spec.start, last: None, path_is_odometry: false };
+                let art = Artifacts {
+                    true_path: vec![spec.start],
+                    agent,
+                    scene: None,
+                    start: spec.start,
+                    last: None,
+                    path_is_odometry: false,
+                    top_down: None,
+                };
                 (EpisodeResult::env_failure(spec, cfg.agent.policy, e.to_string()), art)
             }
             Err(e) => return Err(e),

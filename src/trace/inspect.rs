@@ -291,6 +291,7 @@ pub fn recover<M: RunMeta>(t: &Trace<M>, out: &Path) -> Result<Recovered, TraceE
         result: t.footer.as_ref().and_then(|f| f.result.clone()),
         measures: t.footer.as_ref().and_then(|f| f.measures),
         error: Some(format!("{error}: {why}")),
+        top_down: t.footer.as_ref().and_then(|f| f.top_down.clone()),
     })?;
     Ok(Recovered { steps: written, of, stopped, semantic_left_out, result_kept })
 }

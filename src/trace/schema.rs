@@ -118,4 +118,8 @@ pub struct Footer<M: RunMeta> {
     pub result: Option<M::Result>,
     pub measures: Option<EpisodeMeasures>,
     pub error: Option<String>,
+    /// The env's own top-down map of the episode, when it sent one (pictures only;
+    /// absent in traces of the builtin world and of envs that send none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub top_down: Option<crate::oracle::env::TopDown>,
 }

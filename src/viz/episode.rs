@@ -125,7 +125,14 @@ impl MapLayer {
 /// The canvas an episode is drawn on: the house, dimmed, when the world has one; else a
 /// plain area around what the agent mapped. Returns the canvas, the layer and the width
 /// left of the legend column.
-pub fn base(scene: Option<&Scene>, agent: &Agent, start: Pose2, scale: f64, path: &[Pose2]) -> (Canvas, MapLayer, usize) {
+pub fn base(
+    scene: Option<&Scene>,
+    top_down: Option<&crate::oracle::env::TopDown>,
+    agent: &Agent,
+    start: Pose2,
+    scale: f64,
+    path: &[Pose2],
+) -> (Canvas, MapLayer, usize) {
     match scene {
         Some(scene) => {
             let (mut c, view) = draw_house(&scene.house, scale, LEGEND_W);
@@ -155,6 +162,12 @@ pub fn base(scene: Option<&Scene>, agent: &Agent, start: Pose2, scale: f64, path
                 y0 = y0.min(p.y);
                 y1 = y1.max(p.y);
             }
+            if let Some(t) = top_down {
+                x0 = x0.min(t.origin[0]);
+                y0 = y0.min(t.origin[1]);
+                x1 = x1.max(t.origin[0] + t.width as f64 * t.cell_m);
+                y1 = y1.max(t.origin[1] + t.height as f64 * t.cell_m);
+            }
             // A picture is bounded whatever the poses say: a path that spans more than
             // MAX_PICTURE_SIDE pixels at this scale is drawn at a smaller one.
             let span = (x1 - x0 + 0.6).max(y1 - y0 + 0.6);
@@ -163,7 +176,28 @@ pub fn base(scene: Option<&Scene>, agent: &Agent, start: Pose2, scale: f64, path
             let map_w = ((x1 - x0 + 0.6) * scale + 60.0) as usize;
             let h = ((y1 - y0 + 0.6) * scale + 60.0) as usize;
             let mut c = Canvas::new(map_w + LEGEND_W, h, [245, 245, 245]);
-            let note = "no house: the agent's own map";
+            // The env's own map of the world, when it sent one: occupied cells grey, free
+            // white, under the agent's map.
+            if let Some(t) = top_down {
+                for j in 0..t.height as usize {
+                    for i in 0..t.width as usize {
+                        let colour = match t.cells[j * t.width as usize + i] {
+                            0 => [255, 255, 255],
+                            1 => [150, 150, 150],
+                            _ => continue,
+                        };
+                        let (ax, ay) = (t.origin[0] + i as f64 * t.cell_m, t.origin[1] + j as f64 * t.cell_m);
+                        let (px0, py1) = view.px(ax, ay);
+                        let (px1, py0) = view.px(ax + t.cell_m, ay + t.cell_m);
+                        c.rect(px0, py0, px1.max(px0 + 1), py1.max(py0 + 1), colour);
+                    }
+                }
+            }
+            let note = if top_down.is_some() {
+                "no house: the env's own map (grey: occupied) under the agent's"
+            } else {
+                "no house: the agent's own map"
+            };
             if Canvas::text_width(note, 1) + 20 <= map_w as i64 {
                 c.text(10, 10, note, [90, 90, 90], 1);
             }
@@ -241,7 +275,7 @@ pub const MAX_PICTURE_SIDE: f64 = 4000.0;
 
 /// Draws a finished episode (see the module doc).
 pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, String> {
-    let (mut c, layer, map_w) = base(art.scene.as_deref(), &art.agent, art.start, 50.0, &art.true_path);
+    let (mut c, layer, map_w) = base(art.scene.as_deref(), art.top_down.as_deref(), &art.agent, art.start, 50.0, &art.true_path);
     layer.draw(&mut c, &art.agent, art.last.as_ref());
     if let Some(scene) = &art.scene {
         for o in scene.house.objects_of(ObjectClass::of(spec.target)) {

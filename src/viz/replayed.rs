@@ -81,7 +81,8 @@ pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<R
         (Some(a), Some(r)) => (a, r),
         _ => return Err(outcome_error(trace, "the replay ended without a result")),
     };
-    let art = Artifacts { true_path: path.clone(), agent, scene: scene.clone(), start, last, path_is_odometry: true };
+    let top_down = trace.footer.as_ref().and_then(|f| f.top_down.clone()).map(std::sync::Arc::new);
+    let art = Artifacts { true_path: path.clone(), agent, scene: scene.clone(), start, last, path_is_odometry: true, top_down };
     let stem = crate::run::set::trace_file_name(&spec.id, cfg.agent.policy);
     let stem = stem.trim_end_matches(".mcap");
     let picture = dir.join(format!("{stem}.png"));
@@ -93,7 +94,7 @@ pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<R
         return Ok(rendered);
     }
     // Pass 2: a frame every `stride` steps, on a base sized by what pass 1 saw.
-    let (base_canvas, layer, map_w) = base(scene.as_deref(), &art.agent, start, ANIMATION_SCALE, &path);
+    let (base_canvas, layer, map_w) = base(scene.as_deref(), art.top_down.as_deref(), &art.agent, start, ANIMATION_SCALE, &path);
     let mut base_canvas = base_canvas;
     if let Some(s) = &scene {
         crate::viz::episode::room_labels(&mut base_canvas, &s.house, &layer.view, map_w);
