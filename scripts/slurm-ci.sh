@@ -14,6 +14,9 @@ work=$(mktemp -d)
 mkdir -p "$work/bin"
 ln -s "$bin" "$work/bin/histnav"
 export PATH=$work/bin:$PATH
+# The array's tasks run in $work: the binary by its absolute path (shards.sbatch reads
+# HISTNAV, and a relative one given to this script would not resolve there).
+export HISTNAV=$bin
 cd "$work"
 
 # Small enough for CI, large enough that a task is caught midway: 3 shards of 13 episodes
