@@ -47,6 +47,22 @@ mkdir -p "$dir"/state "$dir"/spool "$dir"/munge
 host=$(hostname -s)
 cpus=$(nproc)
 
+# Ports of our own: the first free pair from 16817 on (Slurm's defaults, 6817/6818, may
+# belong to another Slurm on the machine).
+port_free() {
+    if command -v ss >/dev/null; then
+        ! ss -Hltn "sport = :$1" | grep -q .
+    else
+        ! grep -qi ":$(printf %04X "$1") " /proc/net/tcp /proc/net/tcp6 2>/dev/null
+    fi
+}
+ctld_port=
+for p in $(seq 16817 2 17015); do
+    if port_free "$p" && port_free $((p + 1)); then ctld_port=$p; break; fi
+done
+[ -n "$ctld_port" ] || { echo "local-slurm.sh: no free pair of ports in 16817–17016" >&2; exit 1; }
+slurmd_port=$((ctld_port + 1))
+
 # munge: a key of our own and a socket of our own, so nothing else on the machine is touched.
 key=$dir/munge/munge.key
 [ -s "$key" ] || dd if=/dev/urandom of="$key" bs=1024 count=1 status=none
@@ -58,6 +74,8 @@ munged --force --key-file="$key" --socket="$socket" --pid-file="$dir/munged.pid"
 cat >"$conf" <<CONF
 ClusterName=histnav
 SlurmctldHost=$host
+SlurmctldPort=$ctld_port
+SlurmdPort=$slurmd_port
 AuthType=auth/munge
 AuthInfo=socket=$socket
 CredType=cred/munge
@@ -96,5 +114,5 @@ for _ in $(seq 60); do
 done
 echo "local-slurm.sh: the node did not come up; logs: $dir/slurmctld.log $dir/slurmd.log" >&2
 sinfo >&2 || true
-tail -20 "$dir/slurmctld.log" "$dir/slurmd.log" >&2 || true
+tail -n 20 "$dir/slurmctld.log" "$dir/slurmd.log" >&2 || true
 exit 1
