@@ -384,3 +384,33 @@ fn ablation_switches_are_checked_recorded_and_named() {
     let t = run(&["eval", "table", out.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&t.stdout).contains("| full-fallback+flip-flop |"), "{}", String::from_utf8_lossy(&t.stdout));
 }
+
+#[test]
+fn an_edited_prompt_a_build_has_not_taken_in_is_named_on_every_run_and_replay() {
+    // Was: `histnav replay traces` said "reproduced bit-exactly", exit 0, after
+    // prompts/action_scores.txt was edited, with the built-in copy in use.
+    let d = common::tmp("cli", "prompt-edit");
+    std::fs::create_dir_all(d.join("prompts")).unwrap();
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(shipped.join("prompts/action_scores.txt")).unwrap();
+    std::fs::write(d.join("prompts/action_scores.txt"), text + "Be brief.\n").unwrap();
+    let traces = shipped.join("traces");
+    for args in
+        [vec!["replay", traces.to_str().unwrap()], vec!["run", "--episodes", "builtin:1@7", "--policy", "fbe", "--resolution", "64x48"]]
+    {
+        let o = common::bin().args(&args).current_dir(&d).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("WARNING: prompts/action_scores.txt differs from the prompt templates built into this histnav"),
+            "{args:?}: {err}"
+        );
+        assert!(err.contains("--prompts prompts"), "{err}");
+    }
+    // With --prompts the edit is used, and nothing is said.
+    let o = common::bin()
+        .args(["run", "--episodes", "builtin:1@7", "--policy", "fbe", "--resolution", "64x48", "--prompts", "prompts"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("WARNING: prompts/"));
+}

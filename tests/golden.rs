@@ -225,3 +225,25 @@ fn shipped_traces_cover_every_mechanism() {
     let missing: Vec<&str> = want.iter().copied().filter(|w| !seen.contains_key(w)).collect();
     assert!(missing.is_empty(), "the shipped traces no longer cover: {missing:?} (covered: {seen:?})");
 }
+
+#[test]
+fn the_shipped_prompts_as_the_vlm_reads_them() {
+    // Every template rendered as a request carries it: a prompt edit shows here, as a
+    // snapshot diff to review, before anything else fails.
+    use histnav::core::history::ActionHistory;
+    use histnav::core::prompt::Prompts;
+    use histnav::task::Category;
+    let p = Prompts::default();
+    let mut h = ActionHistory::default();
+    for (a, moved) in [(Action::TurnLeft, false), (Action::MoveForward, true), (Action::MoveForward, false)] {
+        h.push(a, moved);
+    }
+    let text = format!(
+        "== action_scores (with history) ==\n{}\n== action_scores (no history) ==\n{}\n== verify ==\n{}\n== similarity ==\n{}",
+        p.render_action_scores(Category::TvMonitor, Some((&h, 10))),
+        p.render_action_scores(Category::TvMonitor, None),
+        p.verify.render(Category::TvMonitor, None),
+        p.similarity.render(Category::TvMonitor, None)
+    );
+    settings("prompts").bind(|| insta::assert_snapshot!("rendered", text));
+}

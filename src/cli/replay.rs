@@ -86,6 +86,11 @@ enum Done {
 
 pub fn run(a: ReplayArgs) -> CliResult {
     let files = super::trace_files(&a.paths)?;
+    if a.prompts.is_none() && !a.as_recorded {
+        if let Some(w) = histnav::run::prompts::unbuilt_edits() {
+            eprintln!("{w}");
+        }
+    }
     let prompts = match &a.prompts {
         Some(dir) => Some(Arc::new(histnav::run::prompts::load_capped(dir, a.max_template_bytes.0).map_err(CliError::usage)?)),
         None => None,

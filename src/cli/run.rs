@@ -630,7 +630,12 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     }
     let prompts = Arc::new(match &a.prompts {
         Some(dir) => histnav::run::prompts::load_capped(dir, a.max_template_bytes.0).map_err(CliError::usage)?,
-        None => Prompts::default(),
+        None => {
+            if let Some(w) = histnav::run::prompts::unbuilt_edits() {
+                eprintln!("{w}");
+            }
+            Prompts::default()
+        }
     });
     if let Some(dir) = &a.render {
         std::fs::create_dir_all(dir)

@@ -94,19 +94,19 @@ mod tests {
     use crate::task::action::Action;
 
     #[test]
-    fn history_block_is_optional() {
+    fn the_history_block_renders_or_drops_whole_whatever_the_templates_say() {
+        // The shipped templates' wording is a golden snapshot (golden/prompts, reviewed
+        // like any other); this pins only the rendering rules, on a template of its own.
+        let t = Template::new("t", "Find a {target}.\n{#history}\nYou did: {history}\n{/history}\nThen act.\n");
+        assert_eq!(t.render(Category::Sofa, Some("a, b")), "Find a couch.\nYou did: a, b\nThen act.\n");
+        assert_eq!(t.render(Category::Sofa, None), "Find a couch.\nThen act.\n");
         let p = Prompts::default();
         let mut h = ActionHistory::default();
         h.push(Action::TurnLeft, false);
         h.push(Action::MoveForward, true);
         let with = p.render_action_scores(Category::Sofa, Some((&h, 10)));
-        assert!(with.contains("in search of a couch"));
-        assert!(with.contains("oldest first, were: turn_left, move_forward."));
-        assert!(with.contains("Avoid suggesting actions that contradict previous observations"));
-        assert!(with.contains("Maintain forward progress toward corridor exits and avoid repetitive actions."));
         let without = p.render_action_scores(Category::Sofa, None);
-        assert!(!without.contains("last actions") && !without.contains("Avoid suggesting"));
-        assert!(without.contains("Maintain forward progress"));
-        assert!(!with.contains('{') && !without.contains('{'));
+        assert!(with.contains("turn_left, move_forward") && !without.contains("turn_left"));
+        assert!(!with.contains('{') && !without.contains('{'), "every placeholder is filled");
     }
 }
