@@ -134,3 +134,17 @@ fn bootstrap_is_seeded_and_sensible() {
     assert!(a.0 < 0.5 && a.1 > 0.5 && a.0 > 0.25 && a.1 < 0.75, "{a:?}");
     assert_eq!(bootstrap_ci(&[1.0; 10], 200, 1), (1.0, 1.0));
 }
+
+#[test]
+fn a_success_rate_interval_does_not_collapse_at_zero_or_one() {
+    // Was `SR 1.000 [1.000, 1.000]` from 8 episodes (a percentile bootstrap).
+    use histnav::eval::table::wilson_ci;
+    let (lo, hi) = wilson_ci(8, 8);
+    assert!((lo - 0.676).abs() < 0.001 && hi == 1.0, "{lo} {hi}");
+    let (lo, hi) = wilson_ci(0, 8);
+    assert!(lo == 0.0 && (hi - 0.324).abs() < 0.001, "{lo} {hi}");
+    // 51 of 61 (the formula by hand: [0.7239, 0.9084]).
+    let (lo, hi) = wilson_ci(51, 61);
+    assert!((lo - 0.7239).abs() < 0.0005 && (hi - 0.9084).abs() < 0.0005, "{lo} {hi}");
+    assert_eq!(wilson_ci(0, 0), (0.0, 0.0));
+}

@@ -134,6 +134,26 @@ fn short(p: &str) -> &str {
     }
 }
 
+/// The 95 % Wilson score interval of a success rate: `successes` of `n` (docs/metrics.md).
+/// Unlike a percentile bootstrap it does not collapse at 0 or 1 (8 successes of 8 give
+/// [0.68, 1.00], not [1.00, 1.00]); (0, 0) for no episode.
+pub fn wilson_ci(successes: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let (z, n_f) = (1.959_963_984_540_054_f64, n as f64);
+    let p = successes as f64 / n_f;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n_f)) / (1.0 + z2 / n_f);
+    let half = z / (1.0 + z2 / n_f) * (p * (1.0 - p) / n_f + z2 / (4.0 * n_f * n_f)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The Wilson interval of a run's (or a group's) success rate.
+pub fn success_ci(successes: &[f64]) -> (f64, f64) {
+    wilson_ci(successes.iter().filter(|&&s| s > 0.5).count(), successes.len())
+}
+
 /// A 95 % percentile-bootstrap confidence interval of a mean, from a seeded ChaCha stream
 /// (`resamples` draws with replacement), so the same inputs give the same interval.
 pub fn bootstrap_ci(xs: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
@@ -149,7 +169,8 @@ pub fn bootstrap_ci(xs: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
     (at(0.025), at(0.975))
 }
 
-/// Policies side by side with 95 % bootstrap intervals, as Markdown or CSV.
+/// Policies side by side with 95 % intervals (Wilson for SR, percentile bootstrap for
+/// SPL), as Markdown or CSV.
 pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
     let mut out = String::new();
     if csv {
@@ -169,7 +190,7 @@ pub fn comparison_table(runs: &[(String, &RunResults)], csv: bool) -> String {
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
             let soft = mean(&eps.iter().map(|e| e.soft_spl).collect::<Vec<_>>());
             let dtg = mean(&eps.iter().map(|e| e.distance_to_goal).collect::<Vec<_>>());
-            let (a, b) = bootstrap_ci(&sr, 1000, 7);
+            let (a, b) = success_ci(&sr);
             let (c, d) = bootstrap_ci(&spl, 1000, 7);
             let p = r.config.agent.label();
             let fp = r.fingerprint.as_deref().map_or("-", crate::eval::fingerprint::short);

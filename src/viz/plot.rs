@@ -9,7 +9,7 @@
 
 use crate::core::agent::Policy;
 use crate::eval::results::RunResults;
-use crate::eval::table::bootstrap_ci;
+use crate::eval::table::{bootstrap_ci, success_ci};
 use crate::viz::Canvas;
 
 /// One colour per policy (tab10's first four).
@@ -83,7 +83,7 @@ pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Canvas {
         for (k, (_, r)) in runs.iter().enumerate() {
             let xs: Vec<f64> = r.episodes.iter().map(|e| if m == 0 { e.success as u8 as f64 } else { e.spl }).collect();
             let mean = xs.iter().sum::<f64>() / xs.len().max(1) as f64;
-            let (lo, hi) = bootstrap_ci(&xs, 1000, 7);
+            let (lo, hi) = if m == 0 { success_ci(&xs) } else { bootstrap_ci(&xs, 1000, 7) };
             let (lo, hi) = if xs.is_empty() { (0.0, 0.0) } else { (lo, hi) };
             let bx = gx + k as i64 * 60;
             let py = |v: f64| y1 - ((y1 - y0) as f64 * v.clamp(0.0, 1.0)) as i64;

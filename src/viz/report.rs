@@ -5,7 +5,7 @@
 
 use crate::eval::failure::{breakdown, FailureCause};
 use crate::eval::results::{EpisodeResult, RunResults};
-use crate::eval::table::bootstrap_ci;
+use crate::eval::table::{bootstrap_ci, success_ci};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
@@ -84,7 +84,7 @@ pub fn report_html(
         let sr: Vec<f64> = r.episodes.iter().map(|e| e.success as u8 as f64).collect();
         let spl: Vec<f64> = r.episodes.iter().map(|e| e.spl).collect();
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let (a, b) = bootstrap_ci(&sr, 1000, 7);
+        let (a, b) = success_ci(&sr);
         let (c, d) = bootstrap_ci(&spl, 1000, 7);
         let ci = |m: f64, lo: f64, hi: f64| if n == 0 { "n/a".to_string() } else { format!("{m:.3} [{lo:.3}, {hi:.3}]") };
         let _ = writeln!(
