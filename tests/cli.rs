@@ -414,3 +414,26 @@ fn an_edited_prompt_a_build_has_not_taken_in_is_named_on_every_run_and_replay() 
         .unwrap();
     assert!(!String::from_utf8_lossy(&o.stderr).contains("WARNING: prompts/"));
 }
+
+#[test]
+fn the_unparseable_share_is_shown_and_a_high_one_is_warned_about() {
+    // Was: 49 of 340 replies unparseable and the run table said nothing.
+    let o = run(&[
+        "run",
+        "--episodes",
+        "builtin:2@7",
+        "--resolution",
+        "64x48",
+        "--policy",
+        "full,fbe",
+        "--vlm-malformed-rate",
+        "0.5",
+        "--warn-unparseable",
+        "5",
+    ]);
+    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("VLM replies unparseable: full ") && out.contains("fbe — (asks none)"), "{out}");
+    assert!(err.contains("WARNING: full: ") && err.contains("could not be parsed, over --warn-unparseable 5 %"), "{err}");
+    assert!(!err.contains("WARNING: fbe:"), "{err}");
+}

@@ -99,7 +99,12 @@ pub fn run(cmd: EvalCmd) -> CliResult {
             } else if csv {
                 print!("{}", comparison_table(&refs, true));
             } else {
-                print!("{}\n{}", comparison_table(&refs, false), failure_table(&refs, false));
+                print!(
+                    "{}\n{}{}",
+                    comparison_table(&refs, false),
+                    failure_table(&refs, false),
+                    histnav::eval::table::unparseable_summary(&refs)
+                );
             }
             Ok(())
         }

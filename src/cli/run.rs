@@ -170,6 +170,10 @@ pub struct RunArgs {
     /// With --sim exec: the largest episode listing read from the env.
     #[arg(long, default_value_t = ByteSize(histnav::run::exec::MAX_LISTING_BYTES), value_parser = parse_bytes)]
     pub max_env_listing_bytes: ByteSize,
+    /// Warn when more than this share (%) of a policy's VLM replies cannot be parsed (a
+    /// wrong chat template degrades a run without failing it).
+    #[arg(long, default_value_t = 20.0, value_name = "PERCENT")]
+    pub warn_unparseable: f64,
     /// The largest run journal --resume reads.
     #[arg(long, default_value_t = ByteSize(histnav::run::journal::MAX_JOURNAL_BYTES), value_parser = parse_bytes)]
     pub max_journal_bytes: ByteSize,
@@ -499,6 +503,9 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
             );
         }
     }
+    if !(0.0..=100.0).contains(&a.warn_unparseable) {
+        return Err(CliError::usage(anyhow::anyhow!("--warn-unparseable is a share of replies, 0–100 %")));
+    }
     if !(a.vlm_temperature.is_finite() && a.vlm_temperature >= 0.0) {
         return Err(CliError::usage(anyhow::anyhow!("--vlm-temperature must be a finite number ≥ 0, not {}", a.vlm_temperature)));
     }
@@ -761,6 +768,15 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
     print!("{}", results_table(&refs));
     // Skipped VLM failures change what the rates measure: say so, loudly.
     for r in &all {
+        let (u, n) = histnav::eval::table::unparseable(r);
+        if n > 0 && 100.0 * u as f64 / n as f64 > a.warn_unparseable {
+            eprintln!(
+                "WARNING: {}: {u} of {n} VLM replies ({:.1} %) could not be parsed, over --warn-unparseable {} %: check the server's chat template and the model's replies (docs/live.md)",
+                r.config.agent.policy,
+                100.0 * u as f64 / n as f64,
+                a.warn_unparseable
+            );
+        }
         let (errors, episodes) =
             (r.episodes.iter().map(|e| e.vlm_errors).sum::<u32>(), r.episodes.iter().filter(|e| e.vlm_errors > 0).count());
         if errors > 0 {

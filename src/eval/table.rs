@@ -49,8 +49,29 @@ pub fn results_table(runs: &[&RunResults]) -> String {
     let named: Vec<(String, &RunResults)> = runs.iter().map(|r| (String::new(), *r)).collect();
     let _ = writeln!(out);
     out.push_str(&causes_columns(&named));
+    out.push_str(&unparseable_line(runs.iter().map(|r| (r.config.agent.label(), *r))));
     out.push_str(&fingerprint_line(runs.iter().map(|r| (r.config.agent.label(), *r))));
     out
+}
+
+/// A run's VLM replies that could not be parsed: (unparseable, replies parsed or not).
+pub fn unparseable(r: &RunResults) -> (u32, u32) {
+    r.episodes.iter().fold((0, 0), |(u, n), e| {
+        let p = &e.vlm_parse;
+        (u + p.unparseable, n + p.ok + p.partial + p.unparseable)
+    })
+}
+
+/// "VLM replies unparseable: full 3.1 % (12 of 388), fbe — (asks none)": a wrong chat
+/// template degrades a run without failing it, so the share is always shown.
+fn unparseable_line<'a>(runs: impl Iterator<Item = (String, &'a RunResults)>) -> String {
+    let parts: Vec<String> = runs
+        .map(|(name, r)| match unparseable(r) {
+            (_, 0) => format!("{name} — (asks none)"),
+            (u, n) => format!("{name} {:.1} % ({u} of {n})", 100.0 * u as f64 / n as f64),
+        })
+        .collect();
+    format!("\nVLM replies unparseable: {}\n", parts.join(", "))
 }
 
 /// "run fingerprints: full 1a2b3c4d5e6f, fbe …" (the short fingerprint of each run that has
@@ -63,6 +84,11 @@ fn fingerprint_line<'a>(runs: impl Iterator<Item = (String, &'a RunResults)>) ->
     } else {
         format!("\nrun fingerprints: {}\n", named.join(", "))
     }
+}
+
+/// The unparseable-reply line of [`results_table`], for named runs (`eval table`).
+pub fn unparseable_summary(runs: &[(String, &RunResults)]) -> String {
+    unparseable_line(runs.iter().map(|(n, r)| (n.clone(), *r)))
 }
 
 /// Failure causes, one row per cause, one column per run: "count (share of episodes)".

@@ -101,6 +101,15 @@ pub fn report_html(
         );
     }
     let _ = writeln!(h, "</table>");
+    // A wrong chat template degrades a run without failing it: the unparseable share, always.
+    let shares: Vec<String> = runs
+        .iter()
+        .map(|(name, r)| match crate::eval::table::unparseable(r) {
+            (_, 0) => format!("{}: none asked", escape(name)),
+            (u, n) => format!("{}: {:.1} % ({u} of {n})", escape(name), 100.0 * u as f64 / n as f64),
+        })
+        .collect();
+    let _ = writeln!(h, "<p class=\"note\" id=\"unparseable\">VLM replies that could not be parsed — {}.</p>", shares.join("; "));
     // Failure causes.
     let _ = writeln!(h, "<h2>Failure causes</h2>\n<p class=\"note\">One cause per failed episode, by the rules of docs/metrics.md; share of each run's episodes.</p>");
     let _ = write!(h, "<table id=\"causes\"><tr><th class=\"l\">cause</th>");
