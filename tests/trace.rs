@@ -159,7 +159,16 @@ fn a_changed_prompt_is_a_divergence_naming_the_prompt() {
     let filled = d.join("filled");
     let o = run(&["replay", a.to_str().unwrap(), "--prompts", p.to_str().unwrap(), "--mode", "fill", "--out", filled.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("requests answered by the oracles"), "{}", String::from_utf8_lossy(&o.stdout));
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(said.contains("requests answered by the oracles"), "{said}");
+    // Named per oracle (a VLM server's log counts only its own): "427 (vlm 270, detector
+    // 154, segmenter 3)", the parts adding up to the total.
+    let counts = said.split(": ").nth(1).unwrap();
+    let total: u32 = counts.split(' ').next().unwrap().parse().unwrap();
+    let inside = counts.split_once('(').and_then(|(_, r)| r.split_once(')')).map(|(i, _)| i).unwrap();
+    let parts: Vec<(&str, u32)> = inside.split(", ").map(|p| p.split_once(' ').map(|(k, n)| (k, n.parse().unwrap())).unwrap()).collect();
+    assert!(parts.iter().any(|(k, n)| *k == "vlm" && *n > 0), "{said}");
+    assert_eq!(parts.iter().map(|p| p.1).sum::<u32>(), total, "{said}");
     let o = run(&["replay", filled.to_str().unwrap(), "--prompts", p.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
 }

@@ -81,7 +81,7 @@ pub struct ReplayArgs {
 #[allow(clippy::large_enum_variant)]
 enum Done {
     Reviewed(Box<Review>, Option<Result<histnav::viz::replayed::Rendered, String>>),
-    Filled { outcome: ReplayOutcome, misses: u32 },
+    Filled { outcome: ReplayOutcome, misses: histnav::run::replay::Misses },
 }
 
 pub fn run(a: ReplayArgs) -> CliResult {
@@ -265,15 +265,17 @@ fn report_review(reviews: &[Review], json: bool, unreadable: bool) -> CliResult 
 }
 
 /// Fill mode's summary: the new traces, and how many requests the oracles answered.
-fn report_fill(filled: &[(ReplayOutcome, u32)], json: bool, out: &Path, unreadable: bool) -> CliResult {
-    let asked: u32 = filled.iter().map(|(_, m)| m).sum();
-    let untouched = filled.iter().filter(|(_, m)| *m == 0).count();
+fn report_fill(filled: &[(ReplayOutcome, histnav::run::replay::Misses)], json: bool, out: &Path, unreadable: bool) -> CliResult {
+    let mut asked = histnav::run::replay::Misses::default();
+    filled.iter().for_each(|(_, m)| asked.add(m));
+    let untouched = filled.iter().filter(|(_, m)| m.total() == 0).count();
     if json {
         let v: Vec<_> = filled
             .iter()
-            .map(|(o, m)| serde_json::json!({"id": o.id, "policy": o.policy, "path": o.path, "new_answers": m, "steps": o.steps, "final_hash": o.final_hash}))
+            .map(|(o, m)| serde_json::json!({"id": o.id, "policy": o.policy, "path": o.path, "new_answers": m.total(), "new_answers_by_oracle": m.to_json(), "steps": o.steps, "final_hash": o.final_hash}))
             .collect();
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"filled": v, "new_answers": asked})).map_err(CliError::failure)?);
+        let all = serde_json::json!({"filled": v, "new_answers": asked.total(), "new_answers_by_oracle": asked.to_json()});
+        println!("{}", serde_json::to_string_pretty(&all).map_err(CliError::failure)?);
     } else {
         println!(
             "filled {} traces into {}: {asked} requests answered by the oracles, the rest from the traces ({untouched} traces needed no new answer)",
@@ -294,7 +296,7 @@ fn fill(
     prompts_dir: Option<String>,
     out: &Path,
     file: &Path,
-) -> Result<(ReplayOutcome, u32), String> {
+) -> Result<(ReplayOutcome, histnav::run::replay::Misses), String> {
     if !t.header.config.is_builtin() {
         return Err(format!("{}: fill mode needs the live oracles this trace was recorded with ({})", t.path, t.header.config.sim));
     }

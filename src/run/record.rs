@@ -169,8 +169,8 @@ pub struct Recorded {
     pub true_path: Vec<Pose2>,
     /// The last step's record (for pictures: the chosen frontier, the waypoint).
     pub last: Option<crate::core::agent::StepRecord>,
-    /// Fill mode: how many requests the old trace did not hold and went to the oracles.
-    pub misses: u32,
+    /// Fill mode: the requests the old trace did not hold, which went to the oracles.
+    pub misses: crate::run::replay::Misses,
     /// The env's top-down map of the episode, when it sent one.
     pub top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
@@ -217,7 +217,7 @@ pub fn record_episode<E: Env>(
         });
         let measures = env.measures();
         true_path.push(env.true_pose());
-        (r, measures, fill.as_ref().map_or(0, |f| f.misses()), env.top_down())
+        (r, measures, fill.as_ref().map(|f| f.misses()).unwrap_or_default(), env.top_down())
     };
     let (writer, write_error) = rec.into_writer();
     let footer = match &r {

@@ -107,21 +107,58 @@ impl<'t> Answers<'t> {
 pub struct ReplayLayer<'t> {
     answers: Answers<'t>,
     fill: bool,
-    misses: AtomicU32,
+    /// Misses per oracle, by [`OracleKind::index`].
+    misses: [AtomicU32; 4],
+}
+
+/// Requests a fill sent to the oracles because the trace lacked them, per oracle (by
+/// [`crate::oracle::OracleKind::index`]): a VLM server's log counts only the first.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Misses(pub [u32; 4]);
+
+impl Misses {
+    pub fn total(&self) -> u32 {
+        self.0.iter().sum()
+    }
+    pub fn add(&mut self, other: &Misses) {
+        for (a, b) in self.0.iter_mut().zip(other.0) {
+            *a += b;
+        }
+    }
+    /// `{"vlm": 860, "detector": 670, …}` (every oracle).
+    pub fn to_json(&self) -> serde_json::Value {
+        crate::oracle::OracleKind::ALL.iter().map(|k| (k.as_str().to_string(), serde_json::Value::from(self.0[k.index()]))).collect()
+    }
+}
+
+impl std::fmt::Display for Misses {
+    /// "1530 (vlm 860, detector 670)": the total, then each oracle that was asked.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = crate::oracle::OracleKind::ALL
+            .iter()
+            .filter(|k| self.0[k.index()] > 0)
+            .map(|k| format!("{} {}", k.as_str(), self.0[k.index()]))
+            .collect();
+        if parts.is_empty() {
+            write!(f, "0")
+        } else {
+            write!(f, "{} ({})", self.total(), parts.join(", "))
+        }
+    }
 }
 
 impl<'t> ReplayLayer<'t> {
     /// Never calls through: a miss is a divergence.
     pub fn replay(answers: Answers<'t>) -> Self {
-        ReplayLayer { answers, fill: false, misses: AtomicU32::new(0) }
+        ReplayLayer { answers, fill: false, misses: Default::default() }
     }
     /// Calls through for what the trace lacks (fill mode).
     pub fn fill(answers: Answers<'t>) -> Self {
-        ReplayLayer { answers, fill: true, misses: AtomicU32::new(0) }
+        ReplayLayer { answers, fill: true, misses: Default::default() }
     }
-    /// Requests answered by the inner oracles (fill mode).
-    pub fn misses(&self) -> u32 {
-        self.misses.load(Ordering::Relaxed)
+    /// Requests answered by the inner oracles (fill mode), per oracle.
+    pub fn misses(&self) -> Misses {
+        Misses(std::array::from_fn(|k| self.misses[k].load(Ordering::Relaxed)))
     }
 }
 
@@ -131,7 +168,7 @@ impl Layer for ReplayLayer<'_> {
             Some(Ok(bytes)) => X::decode(bytes),
             Some(Err(e)) => Err(X::recorded_failure(e)),
             None if self.fill => {
-                self.misses.fetch_add(1, Ordering::Relaxed);
+                self.misses[X::KIND.index()].fetch_add(1, Ordering::Relaxed);
                 call()
             }
             None => Err(X::diverged(self.answers.miss(X::KIND, req.fields.clone()))),
@@ -503,7 +540,7 @@ pub fn fill_trace(
     vlm: Option<&VlmSpec>,
     prompts_dir: Option<String>,
     dest: &Path,
-) -> Result<(ReplayOutcome, u32), RunError> {
+) -> Result<(ReplayOutcome, Misses), RunError> {
     let prompts = basis.prompts.clone();
     let mut cfg = basis.cfg.clone();
     let mut options = t.header.options.clone();
@@ -530,7 +567,7 @@ pub fn fill_trace(
         steps: rec.result.steps,
         final_hash: rec.result.final_hash.clone(),
         recorded_hash: t.footer.as_ref().map(|f| f.final_hash.clone()).unwrap_or_default(),
-        reproduced: rec.misses == 0 && t.footer.as_ref().is_some_and(|f| f.final_hash == rec.result.final_hash),
+        reproduced: rec.misses.total() == 0 && t.footer.as_ref().is_some_and(|f| f.final_hash == rec.result.final_hash),
         result: Some(rec.result),
         divergence: None,
         config: cfg,
