@@ -702,3 +702,25 @@ fn diff_refuses_a_damaged_trace_as_inspect_does() {
         assert!(err.contains("cut.mcap") && err.contains("diff compares whole traces"), "{err}");
     }
 }
+
+#[test]
+fn a_prompt_edit_diverges_only_the_traces_whose_policy_renders_that_template() {
+    // Was: every fbe trace (which asks no VLM) and every vlfm trace (similarity.txt only)
+    // was flagged as diverged at step 0 when action_scores.txt changed.
+    let d = tmp("prompt-scope");
+    let p = d.join("p");
+    std::fs::create_dir_all(&p).unwrap();
+    for f in ["action_scores.txt", "verify.txt", "similarity.txt"] {
+        std::fs::copy(Path::new("prompts").join(f), p.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(p.join("action_scores.txt")).unwrap();
+    std::fs::write(p.join("action_scores.txt"), text.replace("Maintain forward progress", "Keep moving")).unwrap();
+    for (trace, code) in [("builtin-2024-0019.fbe.mcap", 0), ("builtin-2024-0019.vlfm.mcap", 0), ("builtin-2024-0019.full.mcap", 1)] {
+        let o = run(&["replay", &format!("traces/{trace}"), "--prompts", p.to_str().unwrap()]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(code), "{trace}: {out}");
+        if code == 1 {
+            assert!(out.contains("diverged at step 0 (prompt: prompts/action_scores.txt, line 7)"), "{out}");
+        }
+    }
+}

@@ -37,6 +37,15 @@ impl Policy {
     pub fn uses_vlm(self) -> bool {
         !matches!(self, Policy::Fbe)
     }
+    /// The prompt templates this policy renders (by name): a change to another template
+    /// cannot change what it does.
+    pub fn templates(self) -> &'static [&'static str] {
+        match self {
+            Policy::Full | Policy::NoHistory => &["action_scores", "verify"],
+            Policy::Vlfm => &["similarity"],
+            Policy::Fbe => &[],
+        }
+    }
     /// Whether a detection is verified by the VLM before it is approached (the paper's
     /// §II-D); `fbe` and `vlfm` approach what the detector reports.
     pub fn verifies(self) -> bool {

@@ -86,8 +86,11 @@ pub fn changes(t: &Trace, basis: &Basis) -> Option<Box<Divergence>> {
     // The templates' hashes follow the templates, which are compared line by line below.
     fields.retain(|f| !f.field.starts_with("config.prompt_sha256"));
     let kind = if !fields.is_empty() { EpisodeDivergence::Config } else { EpisodeDivergence::Prompt };
+    // Only the templates this trace's policy renders: an fbe trace asks no VLM, a vlfm
+    // trace only the similarity question (an edit elsewhere changes nothing it does).
+    let used = t.header.config.agent.policy.templates();
     for (a, b) in t.header.prompts.all().into_iter().zip(basis.prompts.all()) {
-        if a.text != b.text {
+        if a.text != b.text && used.contains(&a.name.as_str()) {
             fields.push(prompt_diff(a, b));
         }
     }
