@@ -505,3 +505,40 @@ fn an_envs_top_down_map_is_checked_kept_in_the_trace_and_drawn() {
     assert_eq!(t.footer.unwrap().top_down, Some(map(cells)), "the trace keeps the env's map for replay --render");
     assert!(d.join("pics/e1.fbe.png").is_file());
 }
+
+#[test]
+fn a_stop_because_no_frontier_was_left_is_exploration_exhausted_not_a_false_positive() {
+    // Was: an agent that turned 12 times and stopped at its start in an empty room (no
+    // frontier left) was labelled false_positive_stop.
+    use histnav::protocol::Reply;
+    let d = tmp("envp", "exhausted");
+    // A round room 1 m across: depth 1 m every way; the poses turn as the agent does.
+    let mut replies = Vec::new();
+    for k in 0..14u32 {
+        let mut o = observation(k, 32, 24);
+        o.depth = [1.0f32].repeat(32 * 24).iter().flat_map(|d| d.to_le_bytes()).collect();
+        o.pose.yaw = histnav::math::wrap_angle((k.min(12) as f64 * 30.0).to_radians());
+        if k == 13 {
+            o.done = true;
+            o.measures = Some(histnav::oracle::env::EpisodeMeasures { called_stop: true, steps: 13, ..measures(3.0) });
+        }
+        replies.push(Reply::Observation(Box::new(o)));
+    }
+    let out = d.join("r.json");
+    let o = run(&[
+        "run",
+        "--sim",
+        &two_sessions(&d, hello(2), &replies),
+        "--episodes",
+        "sim",
+        "--policy",
+        "fbe",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = &read(&out)["episodes"][0];
+    assert_eq!((e["steps"].as_u64(), e["called_stop"].as_bool()), (Some(13), Some(true)), "{e}");
+    assert_eq!(e["failure_cause"], "exploration_exhausted", "{e}");
+    assert_eq!(e["exploration_exhausted"], true, "{e}");
+}

@@ -26,6 +26,8 @@ pub enum FailureCause {
     /// Stopped more than [`NEAR_TARGET_M`] from the success region: something else was
     /// taken for the target.
     FalsePositiveStop,
+    /// Stopped because exploration ran out (no frontier left), away from the goal.
+    ExplorationExhausted,
     /// Stopped within [`NEAR_TARGET_M`] of the success region, but outside it.
     StoppedNearTarget,
     /// Stopped farther than [`NEAR_TARGET_M`] from the success region while approaching
@@ -43,9 +45,10 @@ pub enum FailureCause {
 }
 
 impl FailureCause {
-    pub const ALL: [FailureCause; 9] = [
+    pub const ALL: [FailureCause; 10] = [
         FailureCause::EnvError,
         FailureCause::VlmErrors,
+        FailureCause::ExplorationExhausted,
         FailureCause::FalsePositiveStop,
         FailureCause::StoppedNearTarget,
         FailureCause::ApproachStoppedShort,
@@ -59,6 +62,7 @@ impl FailureCause {
             FailureCause::EnvError => "env_error",
             FailureCause::VlmErrors => "vlm_errors",
             FailureCause::FalsePositiveStop => "false_positive_stop",
+            FailureCause::ExplorationExhausted => "exploration_exhausted",
             FailureCause::StoppedNearTarget => "stopped_near_target",
             FailureCause::ApproachStoppedShort => "approach_stopped_short",
             FailureCause::OscillationTimeout => "oscillation_timeout",
@@ -73,6 +77,7 @@ impl FailureCause {
             FailureCause::EnvError => "the environment failed",
             FailureCause::VlmErrors => "most VLM queries failed",
             FailureCause::FalsePositiveStop => "stopped at something that is not the target",
+            FailureCause::ExplorationExhausted => "stopped: no frontier left to explore",
             FailureCause::StoppedNearTarget => "stopped near the target, outside 1 m",
             FailureCause::ApproachStoppedShort => "approached the target but stopped short of it or past it",
             FailureCause::OscillationTimeout => "ran out of steps, mostly oscillating",
@@ -106,6 +111,8 @@ pub struct Evidence {
     /// For a stop: whether the box the agent last pursued showed the target (the env's
     /// semantics of that frame); `None` when unknown.
     pub approached_target: Option<bool>,
+    /// The stop came from exploration running out (no frontier left), not an approach.
+    pub exploration_exhausted: bool,
 }
 
 impl Evidence {
@@ -122,6 +129,7 @@ impl Evidence {
             saw_target: e.saw_target,
             // `taken_for` is "<class> #<instance>" when the env showed an object there.
             approached_target: e.taken_for.as_deref().and_then(|t| t.split_once(" #")).map(|(class, _)| class == e.target.as_str()),
+            exploration_exhausted: e.exploration_exhausted,
         }
     }
 }
@@ -137,7 +145,9 @@ pub fn classify(e: &Evidence) -> Option<FailureCause> {
         FailureCause::VlmErrors
     } else if e.called_stop {
         // An unknown distance (NaN: an env that did not report it) is not "near".
-        if e.distance_to_goal <= NEAR_TARGET_M {
+        if e.exploration_exhausted {
+            FailureCause::ExplorationExhausted
+        } else if e.distance_to_goal <= NEAR_TARGET_M {
             FailureCause::StoppedNearTarget
         } else if e.approached_target == Some(true) {
             FailureCause::ApproachStoppedShort
@@ -197,6 +207,7 @@ mod tests {
             oscillating_steps: 10,
             saw_target: Some(true),
             approached_target: None,
+            exploration_exhausted: false,
         }
     }
 

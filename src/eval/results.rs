@@ -57,6 +57,10 @@ pub struct EpisodeResult {
     /// "chair #3" (the env's semantics of that frame), or why it cannot say.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub taken_for: Option<String>,
+    /// The agent stopped because exploration ran out: no frontier was left to explore (not
+    /// a detection it approached).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub exploration_exhausted: bool,
     pub final_hash: String,
 }
 
@@ -100,6 +104,7 @@ impl EpisodeResult {
             saw_target: None,
             failure_cause: Some(crate::eval::failure::FailureCause::EnvError),
             taken_for: None,
+            exploration_exhausted: false,
             final_hash: String::new(),
         }
     }

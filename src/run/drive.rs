@@ -111,6 +111,9 @@ pub fn drive_observed(
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     let (mut vlm_errors, mut oscillating) = (0u32, 0u32);
+    // Set at the last step: whether its stop came while exploring.
+    let mut stopped_exploring;
+    let mut phase_before = crate::core::agent::Phase::Initialization;
     // What the world showed in the box of the last detection the agent pursued (put in
     // words once, at the end, if a wrong stop needs it).
     let mut pursued: Option<Result<Option<(crate::sim::category::ObjectClass, u16)>, ()>> = None;
@@ -141,6 +144,14 @@ pub fn drive_observed(
             pursued = Some(f.semantic.as_ref().map(|sem| crate::sim::category::object_in_box(sem, f.width, f.height, d.bbox)).ok_or(()));
         }
         on_step(&rec, &StepView { true_pose: env.true_pose(), agent: &agent, observation: &obs })?;
+        // A stop that exploration made (no frontier left to go to, explore.rs), not an
+        // approach's end: the step began exploring (the record's phase is the one after the
+        // decision, Done for any stop; the previous step's is where this one began) and
+        // saw no detection that could have started an approach within it.
+        use crate::core::agent::Phase;
+        stopped_exploring =
+            rec.action == Action::Stop && rec.detection.is_none() && matches!(phase_before, Phase::Initialization | Phase::Exploration);
+        phase_before = rec.phase;
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == Action::Stop || obs.step >= cfg.max_steps || env.done() {
             break;
@@ -178,6 +189,7 @@ pub fn drive_observed(
         saw_target: measures.target_first_seen.map(|s| s.is_some()),
         failure_cause: None,
         taken_for: None,
+        exploration_exhausted: stopped_exploring,
         final_hash: agent.hash_hex(),
     }
     .with_failure_cause();

@@ -249,6 +249,7 @@ mod tests {
             saw_target: Some(true),
             failure_cause: None,
             taken_for: None,
+            exploration_exhausted: false,
             final_hash: "h".into(),
         };
         let set = EpisodeSet {
