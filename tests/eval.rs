@@ -148,3 +148,23 @@ fn a_success_rate_interval_does_not_collapse_at_zero_or_one() {
     assert!((lo - 0.7239).abs() < 0.0005 && (hi - 0.9084).abs() < 0.0005, "{lo} {hi}");
     assert_eq!(wilson_ci(0, 0), (0.0, 0.0));
 }
+
+#[test]
+fn paired_differences_compare_the_same_episodes() {
+    use histnav::eval::table::paired_differences;
+    let d = common::tmp("eval", "paired");
+    let out = d.join("r.json");
+    let o = run(&["run", "--episodes", "builtin:6@7", "--resolution", "64x48", "--policy", "full,fbe", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |p: &str| histnav::eval::results_file::read(&d.join(p), 1 << 20).unwrap().into_results();
+    let (full, fbe) = (read("r.full.json"), read("r.fbe.json"));
+    let runs = [("full".to_string(), &full), ("fbe".to_string(), &fbe)];
+    let p = &paired_differences(&runs)[0];
+    let want = (full.summary.success_rate - fbe.summary.success_rate, full.summary.spl - fbe.summary.spl);
+    assert_eq!(p.n, 6);
+    assert!((p.sr.0 - want.0).abs() < 1e-12 && (p.spl.0 - want.1).abs() < 1e-12, "{p:?} vs {want:?}");
+    assert!(p.sr.1 .0 <= p.sr.0 && p.sr.0 <= p.sr.1 .1, "{p:?}");
+    let o = run(&["eval", "table", d.join("r.full.json").to_str().unwrap(), d.join("r.fbe.json").to_str().unwrap()]);
+    let t = String::from_utf8_lossy(&o.stdout);
+    assert!(t.contains("| r.full − r.fbe | 6 |"), "{t}");
+}

@@ -100,8 +100,9 @@ pub fn run(cmd: EvalCmd) -> CliResult {
                 print!("{}", comparison_table(&refs, true));
             } else {
                 print!(
-                    "{}\n{}{}",
+                    "{}{}\n{}{}",
                     comparison_table(&refs, false),
+                    histnav::eval::table::paired_table(&refs),
                     failure_table(&refs, false),
                     histnav::eval::table::unparseable_summary(&refs)
                 );

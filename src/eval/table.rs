@@ -175,6 +175,62 @@ pub fn wilson_ci(successes: usize, n: usize) -> (f64, f64) {
     ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
+/// Two runs compared on the episodes both ran (by id): the mean of each episode's
+/// difference and its 95 % paired-bootstrap interval — the comparison a paper makes, and
+/// tighter than two separate intervals when the runs share their hard episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Paired {
+    /// The two runs' names (`a − b`).
+    pub a: String,
+    pub b: String,
+    /// Episodes both ran.
+    pub n: usize,
+    pub sr: (f64, (f64, f64)),
+    pub spl: (f64, (f64, f64)),
+}
+
+/// Every pair of runs (earlier − later, in the order given), on their common episodes.
+pub fn paired_differences(runs: &[(String, &RunResults)]) -> Vec<Paired> {
+    let mut out = Vec::new();
+    for (i, (na, ra)) in runs.iter().enumerate() {
+        for (nb, rb) in &runs[i + 1..] {
+            let by_id: std::collections::BTreeMap<&str, &crate::eval::results::EpisodeResult> =
+                rb.episodes.iter().map(|e| (e.id.as_str(), e)).collect();
+            let (mut dsr, mut dspl) = (Vec::new(), Vec::new());
+            for e in &ra.episodes {
+                if let Some(o) = by_id.get(e.id.as_str()) {
+                    dsr.push(e.success as u8 as f64 - o.success as u8 as f64);
+                    dspl.push(e.spl - o.spl);
+                }
+            }
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+            out.push(Paired {
+                a: na.clone(),
+                b: nb.clone(),
+                n: dsr.len(),
+                sr: (mean(&dsr), bootstrap_ci(&dsr, 1000, 7)),
+                spl: (mean(&dspl), bootstrap_ci(&dspl, 1000, 7)),
+            });
+        }
+    }
+    out
+}
+
+/// The paired differences as Markdown (nothing for fewer than two runs).
+pub fn paired_table(runs: &[(String, &RunResults)]) -> String {
+    let pairs = paired_differences(runs);
+    if pairs.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from("\n| paired difference (same episodes) | n | ΔSR [95% CI] | ΔSPL [95% CI] |\n|---|---|---|---|\n");
+    for p in pairs {
+        let (sr, (a, b)) = p.sr;
+        let (spl, (c, d)) = p.spl;
+        let _ = writeln!(out, "| {} − {} | {} | {sr:+.3} [{a:+.3}, {b:+.3}] | {spl:+.3} [{c:+.3}, {d:+.3}] |", p.a, p.b, p.n);
+    }
+    out
+}
+
 /// The Wilson interval of a run's (or a group's) success rate.
 pub fn success_ci(successes: &[f64]) -> (f64, f64) {
     wilson_ci(successes.iter().filter(|&&s| s > 0.5).count(), successes.len())

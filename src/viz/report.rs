@@ -54,7 +54,7 @@ fn href(path: &str) -> String {
 const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:2em;color:#222}\
 table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}\
 th{background:#f0f0f0}td.l,th.l{text-align:left}.bar{display:inline-block;height:10px;background:#d62728;vertical-align:middle}\
-.ok{color:#2ca02c}.fail{color:#d62728}img.thumb{height:60px;vertical-align:middle}img.chart{max-width:100%;border:1px solid #ddd}\
+.ok{color:#2ca02c}.fail{color:#d62728}img.thumb{height:120px;vertical-align:middle}img.chart{max-width:100%;border:1px solid #ddd}\
 .note{color:#666}";
 
 /// The page. `runs` are named (file stems); `charts` are PNG bytes with their captions;
@@ -141,6 +141,59 @@ pub fn report_html(
         let _ = write!(h, "{}", cell(x.never_saw_target, x.episodes));
     }
     let _ = writeln!(h, "</tr></table>");
+    // The comparison a paper makes: the same episodes under two policies.
+    let pairs = crate::eval::table::paired_differences(runs);
+    if !pairs.is_empty() {
+        let _ = writeln!(h, "<h2>Paired differences</h2>\n<p class=\"note\">Each episode under both runs; the mean of the per-episode differences, with a 95 % paired-bootstrap interval.</p>\n<table id=\"paired\"><tr><th class=\"l\">runs</th><th>episodes</th><th>ΔSR [95% CI]</th><th>ΔSPL [95% CI]</th></tr>");
+        for p in &pairs {
+            let (sr, (a, b)) = p.sr;
+            let (spl, (c, d)) = p.spl;
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"l\">{} − {}</td><td>{}</td><td>{sr:+.3} [{a:+.3}, {b:+.3}]</td><td>{spl:+.3} [{c:+.3}, {d:+.3}]</td></tr>",
+                escape(&p.a),
+                escape(&p.b),
+                p.n
+            );
+        }
+        let _ = writeln!(h, "</table>");
+        // Every episode once, each run's outcome beside the others'.
+        let _ = write!(
+            h,
+            "<h2>Each episode under every run</h2>\n<table id=\"side-by-side\"><tr><th class=\"l\">episode</th><th class=\"l\">target</th>"
+        );
+        for (name, _) in runs {
+            let _ = write!(h, "<th class=\"l\">{}</th>", escape(name));
+        }
+        let _ = writeln!(h, "</tr>");
+        let mut ids: Vec<(&str, crate::task::Category)> = Vec::new();
+        for (_, r) in runs {
+            for e in &r.episodes {
+                if !ids.iter().any(|(i, _)| *i == e.id) {
+                    ids.push((&e.id, e.target));
+                }
+            }
+        }
+        for (id, target) in ids {
+            let _ = write!(h, "<tr><td class=\"l\">{}</td><td class=\"l\">{target}</td>", escape(id));
+            for (_, r) in runs {
+                match r.episodes.iter().find(|e| e.id == id) {
+                    Some(e) if e.success => {
+                        let _ = write!(h, "<td class=\"l ok\">success, SPL {:.2}, {} steps</td>", e.spl, e.steps);
+                    }
+                    Some(e) => {
+                        let cause = e.cause().map_or("failure".to_string(), |c| c.as_str().to_string());
+                        let _ = write!(h, "<td class=\"l fail\">{cause}, {} steps</td>", e.steps);
+                    }
+                    None => {
+                        let _ = write!(h, "<td class=\"l note\">not run</td>");
+                    }
+                }
+            }
+            let _ = writeln!(h, "</tr>");
+        }
+        let _ = writeln!(h, "</table>");
+    }
     // Charts.
     if !charts.is_empty() {
         let _ = writeln!(h, "<h2>Charts</h2>");
