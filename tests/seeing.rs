@@ -314,3 +314,32 @@ fn the_report_is_one_self_contained_page_that_headless_chromium_shows() {
     let colours = px.chunks(3).collect::<std::collections::BTreeSet<_>>().len();
     assert!(non_white * 50 > px.len() / 3 && colours > 50, "a blank screenshot: {non_white} dark pixels, {colours} colours");
 }
+
+#[test]
+fn the_report_shows_what_the_vlm_was_asked_and_answered_for_each_episode() {
+    let d = tmp("seeing", "vlm-page");
+    let (rec, out) = (d.join("rec"), d.join("r.json"));
+    ok(&run(&[
+        "run",
+        "--episodes",
+        "builtin:1@7",
+        "--policy",
+        "full",
+        "--resolution",
+        "64x48",
+        "--record",
+        rec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let rep = d.join("rep");
+    ok(&run(&["report", out.to_str().unwrap(), "--traces", rec.to_str().unwrap(), "--no-animations", "--out", rep.to_str().unwrap()]));
+    let page = std::fs::read_to_string(rep.join("episodes/builtin-7-0000.full.vlm.html")).unwrap();
+    let trace = histnav::run::read_trace(&rec.join("builtin-7-0000.full.mcap")).unwrap();
+    let first = &trace.steps.iter().find(|s| !s.vlm.is_empty()).unwrap().vlm[0];
+    assert!(page.contains("<td class=\"l\">action_scores</td>") && page.contains("You are a robot navigating"), "the prompt as sent");
+    assert!(page.contains(&first.reply.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")), "the reply as received");
+    assert!(page.contains("go_forward"), "the parsed scores");
+    let index = std::fs::read_to_string(rep.join("index.html")).unwrap();
+    assert!(index.contains("episodes/builtin-7-0000.full.vlm.html"), "linked from the episode's row");
+}

@@ -72,13 +72,18 @@ pub fn run(a: ReportArgs) -> CliResult {
             if !wanted.contains(&key) {
                 return Ok(None);
             }
-            histnav::viz::replayed::render_trace(&t, &episodes_dir, &opts).map(|r| Some((key, r)))
+            let page = episodes_dir.join(format!("{}.{}.vlm.html", key.0, key.1));
+            std::fs::write(&page, histnav::viz::report::vlm_page(&t)).map_err(|e| format!("cannot write {}: {e}", page.display()))?;
+            histnav::viz::replayed::render_trace(&t, &episodes_dir, &opts).map(|r| Some((key, r, page)))
         });
         let mut failed = 0;
         for d in drawn.into_iter().flatten() {
             match d {
-                Ok(Some((key, r))) => {
-                    files.insert(key, EpisodeFiles { picture: rel(&r.picture), animation: r.animation.as_deref().and_then(rel) });
+                Ok(Some((key, r, page))) => {
+                    files.insert(
+                        key,
+                        EpisodeFiles { picture: rel(&r.picture), animation: r.animation.as_deref().and_then(rel), vlm: rel(&page) },
+                    );
                 }
                 Ok(None) => {}
                 Err(e) => {

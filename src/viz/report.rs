@@ -14,6 +14,69 @@ use std::fmt::Write;
 pub struct EpisodeFiles {
     pub picture: Option<String>,
     pub animation: Option<String>,
+    /// The page of what the VLM was asked and answered (`vlm_page`).
+    pub vlm: Option<String>,
+}
+
+/// What the VLM was asked and answered in one episode, step by step, from its trace: the
+/// task, the prompt as sent, the reply as received, and what histnav parsed from it (the
+/// scores, the yes/no, or why nothing) — one self-contained page.
+pub fn vlm_page(trace: &crate::run::Trace) -> String {
+    use crate::oracle::OracleKind;
+    let h = &trace.header;
+    let mut out = String::new();
+    let title = format!("{} {} — VLM", h.episode.id, h.config.agent.policy);
+    let _ = write!(out, "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}pre{{white-space:pre-wrap;margin:0;max-width:60em}}td{{vertical-align:top}}</style></head><body>\n", escape(&title));
+    let _ = writeln!(
+        out,
+        "<h1>{}</h1>\n<p class=\"note\">target {}; every VLM request and reply of the episode, as the trace recorded them.</p>",
+        escape(&title),
+        h.episode.target
+    );
+    let _ = writeln!(out, "<table id=\"vlm\"><tr><th>step</th><th class=\"l\">task</th><th class=\"l\">prompt</th><th class=\"l\">reply</th><th class=\"l\">parsed</th></tr>");
+    let mut asked = 0;
+    for rec in &trace.steps {
+        let prompts: Vec<&str> = trace
+            .oracles
+            .iter()
+            .filter(|m| m.step == rec.step && m.oracle == OracleKind::Vlm)
+            .map(|m| m.request.get("prompt").and_then(serde_json::Value::as_str).unwrap_or(""))
+            .collect();
+        for (k, x) in rec.vlm.iter().enumerate() {
+            asked += 1;
+            let parsed = match (&x.error, &x.scores, x.answer, &x.status) {
+                (Some(e), _, _, _) => format!("failed: {e}"),
+                (_, Some(sc), _, st) => {
+                    format!("{} {}", serde_json::to_string(sc).unwrap_or_default(), st.map(|s| format!("({s:?})")).unwrap_or_default())
+                }
+                (_, _, Some(a), _) => {
+                    if a {
+                        "yes".into()
+                    } else {
+                        "no".into()
+                    }
+                }
+                (_, _, _, Some(st)) => format!("{st:?}"),
+                _ => "—".into(),
+            };
+            let _ = writeln!(
+                out,
+                "<tr><td>{}</td><td class=\"l\">{}</td><td class=\"l\"><details><summary>{}</summary><pre>{}</pre></details></td><td class=\"l\"><pre>{}</pre></td><td class=\"l\">{}</td></tr>",
+                rec.step,
+                escape(&x.task),
+                escape(prompts.get(k).copied().unwrap_or("").lines().find(|l| l.contains("last actions")).unwrap_or("the prompt")),
+                escape(prompts.get(k).copied().unwrap_or("")),
+                escape(&x.reply),
+                escape(&parsed)
+            );
+        }
+    }
+    let _ = writeln!(out, "</table>");
+    if asked == 0 {
+        let _ = writeln!(out, "<p class=\"note\">This policy asked the VLM nothing.</p>");
+    }
+    let _ = writeln!(out, "</body></html>");
+    out
 }
 
 /// The key of an episode's files: its id and policy.
@@ -207,7 +270,7 @@ pub fn report_html(
         }
     }
     // Episodes.
-    let _ = writeln!(h, "<h2>Episodes</h2>\n<table id=\"episodes\"><tr><th class=\"l\">run</th><th class=\"l\">episode</th><th class=\"l\">target</th><th class=\"l\">outcome</th><th>SPL</th><th>steps</th><th class=\"l\">failure cause</th><th class=\"l\">taken for the target</th><th class=\"l\">picture</th><th class=\"l\">animation</th></tr>");
+    let _ = writeln!(h, "<h2>Episodes</h2>\n<table id=\"episodes\"><tr><th class=\"l\">run</th><th class=\"l\">episode</th><th class=\"l\">target</th><th class=\"l\">outcome</th><th>SPL</th><th>steps</th><th class=\"l\">failure cause</th><th class=\"l\">taken for the target</th><th class=\"l\">picture</th><th class=\"l\">animation</th><th class=\"l\">VLM</th></tr>");
     for (name, r) in runs {
         for e in &r.episodes {
             let f = files.get(&episode_key(e)).cloned().unwrap_or_default();
@@ -220,9 +283,13 @@ pub fn report_html(
                 Some(p) => format!("<a href=\"{}\">animation</a>", href(p)),
                 None => "<span class=\"note\">none</span>".into(),
             };
+            let vlm = match &f.vlm {
+                Some(p) => format!("<a href=\"{}\">asked and answered</a>", href(p)),
+                None => "<span class=\"note\">none</span>".into(),
+            };
             let _ = writeln!(
                 h,
-                "<tr class=\"episode\"><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l {}\">{}</td><td>{:.3}</td><td>{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{picture}</td><td class=\"l\">{animation}</td></tr>",
+                "<tr class=\"episode\"><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l {}\">{}</td><td>{:.3}</td><td>{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{picture}</td><td class=\"l\">{animation}</td><td class=\"l\">{vlm}</td></tr>",
                 escape(name),
                 escape(&e.id),
                 e.target,
