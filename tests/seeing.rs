@@ -124,7 +124,7 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
     let buf = std::fs::read(&out).unwrap();
     let mut validators = std::collections::BTreeMap::new();
     let mut per_topic: std::collections::BTreeMap<String, usize> = Default::default();
-    let mut last_time = 0u64;
+    let (mut last_time, mut first_time) = (0u64, u64::MAX);
     for m in mcap::MessageStream::new(&buf).unwrap() {
         let m = m.unwrap();
         let s = m.channel.schema.as_ref().expect("every channel has a schema");
@@ -149,11 +149,22 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
             }
         }
         if m.channel.topic == "/camera/rgb" {
+            // A PNG of the frame (was 8.6 MB of base64 raw pixels for a 345-step episode).
             use base64::Engine;
-            let px = base64::engine::general_purpose::STANDARD.decode(v["data"].as_str().unwrap()).unwrap();
-            assert_eq!(px.len() as u64, v["width"].as_u64().unwrap() * v["height"].as_u64().unwrap() * 3);
+            let bytes = base64::engine::general_purpose::STANDARD.decode(v["data"].as_str().unwrap()).unwrap();
+            assert_eq!(v["format"], "png");
+            let mut r = png::Decoder::new(std::io::Cursor::new(bytes)).read_info().unwrap();
+            let mut px = vec![0; r.output_buffer_size().unwrap()];
+            let info = r.next_frame(&mut px).unwrap();
+            assert_eq!((info.width, info.height), (160, 120));
         }
-        // Log times at 0.5 s per step, never going back.
+        if m.channel.topic == "/camera/calibration" {
+            let k = v["K"].as_array().unwrap();
+            assert!((k[0].as_f64().unwrap() - 160.0 / (2.0 * 39.5f64.to_radians().tan())).abs() < 1e-9 && k[2] == 80.0, "{v}");
+        }
+        // Log times at 0.5 s per step from the recording's time (whole seconds), never
+        // going back.
+        first_time = first_time.min(m.log_time);
         assert_eq!(m.log_time % 500_000_000, 0);
         assert!(m.log_time >= last_time);
         last_time = m.log_time;
@@ -166,7 +177,15 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
         assert_eq!(per_topic.get(topic).copied(), Some(n), "{topic}: {per_topic:?}");
     }
     assert!(per_topic["/vlm"] > 0 && per_topic["/camera/detections"] == 90, "{per_topic:?}");
-    assert_eq!(last_time, 89 * 500_000_000, "the last step's time");
+    assert_eq!((per_topic["/vlm/log"], per_topic["/camera/calibration"]), (per_topic["/vlm"], 90), "{per_topic:?}");
+    assert_eq!(last_time - first_time, 89 * 500_000_000, "the last step's time");
+    assert!(first_time >= 1_600_000_000 * 1_000_000_000, "the clock starts at the recording's time, not the epoch");
+    // The episode as MCAP metadata.
+    let summary = mcap::Summary::read(&buf).unwrap().unwrap();
+    let idx = summary.metadata_indexes.iter().find(|m| m.name == "histnav.episode").expect("episode metadata");
+    let meta = mcap::read::metadata(&buf, idx).unwrap();
+    assert_eq!((meta.metadata["episode"].as_str(), meta.metadata["policy"].as_str()), ("builtin-2024-0005", "full"));
+    assert!(meta.metadata.contains_key("outcome") && meta.metadata.contains_key("target"), "{:?}", meta.metadata);
 }
 
 fn decode_png(p: &Path) -> (u32, u32, Vec<u8>) {

@@ -4,18 +4,20 @@
 //! Frames: `map` is the agent's start frame (x forward at the start, y left, z up; the
 //! odometry's), `base_link` the agent (on the floor), `camera` the optical frame of its
 //! RGB-D camera (z forward, x right, y down, at the camera height). Log times run at
-//! [`STEP_PERIOD_NS`] per step from zero: a step is 0.25 m or 30° — half a second for a
-//! robot at 0.5 m/s — so an episode spans minutes, as it would on a robot, not the
-//! nanoseconds of the trace's step-number times.
+//! [`STEP_PERIOD_NS`] per step from when the trace was recorded (its file's time): a step
+//! is 0.25 m or 30° — half a second for a robot at 0.5 m/s — so an episode spans minutes,
+//! as it would on a robot, not the nanoseconds of the trace's step-number times.
 //!
 //! Topics (schema): `/tf` (foxglove.FrameTransform, map→base_link every step,
-//! base_link→camera at the start), `/camera/rgb` and `/camera/depth` (foxglove.RawImage,
-//! `rgb8` and `32FC1` metres), `/camera/detections` (foxglove.ImageAnnotations: the box the
+//! base_link→camera at the start), `/camera/rgb` (foxglove.CompressedImage, PNG:
+//! lossless), `/camera/calibration` (foxglove.CameraCalibration: the pinhole, so the 3D
+//! panel projects images and depth), `/camera/depth` (foxglove.RawImage, `32FC1` metres), `/camera/detections` (foxglove.ImageAnnotations: the box the
 //! agent pursued, with its label), `/agent/pose` (foxglove.PoseInFrame), `/agent/path`
 //! (foxglove.PosesInFrame), `/map/obstacles` and `/map/value` (foxglove.Grid, the known
 //! part of the map at 10 cm), `/map/frontiers` (foxglove.SceneUpdate: frontier cells, the
 //! chosen frontier, the waypoint), `/vlm` (histnav.VlmExchange: the prompt, reply, parse
-//! status and scores of each query). Maps, path and frontiers go out every `map_stride`
+//! status and scores of each query) and `/vlm/log` (foxglove.Log: the same as log lines);
+//! MCAP metadata `histnav.episode` names the episode, target, policy, outcome and cause. Maps, path and frontiers go out every `map_stride`
 //! steps and at the last step (they are the large messages).
 //!
 //! The schema documents written are Foxglove's own (vendored unchanged in
@@ -36,9 +38,12 @@ use std::path::{Path, PathBuf};
 pub const STEP_PERIOD_NS: u64 = 500_000_000;
 
 /// The Foxglove schemas an export uses, by name, with their JSON Schema documents.
-pub const SCHEMAS: [(&str, &str); 8] = [
+pub const SCHEMAS: [(&str, &str); 11] = [
     ("foxglove.FrameTransform", include_str!("../../schemas/foxglove/FrameTransform.json")),
     ("foxglove.RawImage", include_str!("../../schemas/foxglove/RawImage.json")),
+    ("foxglove.CompressedImage", include_str!("../../schemas/foxglove/CompressedImage.json")),
+    ("foxglove.CameraCalibration", include_str!("../../schemas/foxglove/CameraCalibration.json")),
+    ("foxglove.Log", include_str!("../../schemas/foxglove/Log.json")),
     ("foxglove.ImageAnnotations", include_str!("../../schemas/foxglove/ImageAnnotations.json")),
     ("foxglove.PoseInFrame", include_str!("../../schemas/foxglove/PoseInFrame.json")),
     ("foxglove.PosesInFrame", include_str!("../../schemas/foxglove/PosesInFrame.json")),
@@ -67,9 +72,10 @@ pub const VLM_SCHEMA: &str = r#"{
 }"#;
 
 /// The topics, with their schema names.
-pub const TOPICS: [(&str, &str); 10] = [
+pub const TOPICS: [(&str, &str); 12] = [
     ("/tf", "foxglove.FrameTransform"),
-    ("/camera/rgb", "foxglove.RawImage"),
+    ("/camera/rgb", "foxglove.CompressedImage"),
+    ("/camera/calibration", "foxglove.CameraCalibration"),
     ("/camera/depth", "foxglove.RawImage"),
     ("/camera/detections", "foxglove.ImageAnnotations"),
     ("/agent/pose", "foxglove.PoseInFrame"),
@@ -78,17 +84,21 @@ pub const TOPICS: [(&str, &str); 10] = [
     ("/map/value", "foxglove.Grid"),
     ("/map/frontiers", "foxglove.SceneUpdate"),
     ("/vlm", "histnav.VlmExchange"),
+    ("/vlm/log", "foxglove.Log"),
 ];
 
 #[derive(Debug, Clone, Copy)]
 pub struct ExportOptions {
     /// Maps, path and frontiers every N steps (and at the last).
     pub map_stride: u32,
+    /// Where the export's clock starts, ns since the epoch (None: when the trace was
+    /// recorded, [`recording_start_ns`]).
+    pub start_ns: Option<u64>,
 }
 
 impl Default for ExportOptions {
     fn default() -> Self {
-        ExportOptions { map_stride: 5 }
+        ExportOptions { map_stride: 5, start_ns: None }
     }
 }
 
@@ -100,9 +110,40 @@ pub struct Exported {
     pub steps: u32,
 }
 
-fn time(step: u32) -> Value {
-    let ns = step as u64 * STEP_PERIOD_NS;
+/// The log time of a step: the export's start (the recording's time) plus
+/// [`STEP_PERIOD_NS`] a step.
+fn log_time(start_ns: u64, step: u32) -> u64 {
+    start_ns + step as u64 * STEP_PERIOD_NS
+}
+
+fn time(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+/// Where an export's clock starts: when the trace was recorded — its file's modification
+/// time, in whole seconds (the trace keeps no wall time: its messages' times are step
+/// numbers, so that recordings are byte-identical). The epoch when the file system does
+/// not say.
+pub fn recording_start_ns(trace_path: &Path) -> u64 {
+    std::fs::metadata(trace_path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_secs() * 1_000_000_000)
+}
+
+/// A frame's RGB as PNG (lossless; about a tenth of the raw bytes for a rendered frame).
+fn png(width: u32, height: u32, rgb: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width, height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Fast);
+    // Encoding into memory fails only on an impossible size; the image is then empty.
+    if let Ok(mut w) = enc.write_header() {
+        let _ = w.write_image_data(rgb);
+    }
+    out
 }
 
 fn b64(bytes: &[u8]) -> String {
@@ -185,8 +226,9 @@ fn step_messages(
     frame: &crate::oracle::env::Frame,
     path: &[(f64, f64, f64)],
     maps: bool,
+    start_ns: u64,
 ) -> Vec<(&'static str, Value)> {
-    let t = time(rec.step);
+    let t = time(log_time(start_ns, rec.step));
     let p = agent.pose();
     let mut out = Vec::new();
     let base = yaw_quat(p.yaw);
@@ -204,9 +246,16 @@ fn step_messages(
         ));
     }
     let (w, h) = (frame.width, frame.height);
+    out.push(("/camera/rgb", json!({"timestamp": t, "frame_id": "camera", "format": "png", "data": b64(&png(w, h, &frame.rgb))})));
+    // The pinhole the agent's maps assume (docs/env-protocol.md): with it the 3D panel
+    // projects the image and turns the depth image into a point cloud.
+    let cam = trace.header.config.camera;
+    let (f, cx, cy) = (cam.focal(), cam.cx(), cam.cy());
     out.push((
-        "/camera/rgb",
-        json!({"timestamp": t, "frame_id": "camera", "width": w, "height": h, "encoding": "rgb8", "step": 3 * w, "data": b64(&frame.rgb)}),
+        "/camera/calibration",
+        json!({"timestamp": t, "frame_id": "camera", "width": w, "height": h, "distortion_model": "plumb_bob",
+               "D": [0.0, 0.0, 0.0, 0.0, 0.0], "K": [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+               "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], "P": [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0]}),
     ));
     out.push((
         "/camera/depth",
@@ -297,6 +346,15 @@ fn step_messages(
             json!({"timestamp": t, "step": rec.step, "task": x.task, "prompt": prompts.get(k).copied().unwrap_or(""), "reply": x.reply,
                    "status": x.status, "scores": x.scores, "answer": x.answer, "error": x.error}),
         ));
+        // The same as a log line, which Foxglove's Log panel shows and filters.
+        let (level, said) = match &x.error {
+            Some(e) => (3, format!("failed: {e}")),
+            None => (2, x.reply.replace('\n', " ")),
+        };
+        out.push((
+            "/vlm/log",
+            json!({"timestamp": t, "level": level, "message": format!("step {} {}: {said}", rec.step, x.task), "name": "vlm", "file": "", "line": 0}),
+        ));
     }
     out
 }
@@ -316,6 +374,22 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
     for (topic, schema) in TOPICS.iter() {
         channels.insert(*topic, (w.add_channel(schema_ids[schema], topic, "json", &BTreeMap::new()).map_err(|e| e.to_string())?, 0u32));
     }
+    // What the native trace says of the episode, as MCAP metadata (Foxglove lists it).
+    let mut meta = BTreeMap::new();
+    meta.insert("episode".to_string(), spec.id.clone());
+    meta.insert("target".to_string(), spec.target.to_string());
+    meta.insert("policy".to_string(), trace.header.config.agent.policy.to_string());
+    meta.insert("sim".to_string(), trace.header.config.sim.clone());
+    if let Some(r) = trace.footer.as_ref().and_then(|f| f.result.as_ref()) {
+        meta.insert("outcome".to_string(), if r.success { "success".into() } else { "failure".into() });
+        meta.insert("steps".to_string(), r.steps.to_string());
+        meta.insert("spl".to_string(), format!("{:.3}", r.spl));
+        if let Some(c) = r.cause() {
+            meta.insert("failure_cause".to_string(), c.as_str().to_string());
+        }
+    }
+    w.write_metadata(&mcap::records::Metadata { name: "histnav.episode".into(), metadata: meta }).map_err(|e| e.to_string())?;
+    let start_ns = opts.start_ns.unwrap_or_else(|| recording_start_ns(Path::new(&trace.path)));
     let total = trace.steps.len() as u32;
     let stride = opts.map_stride.max(1);
     let mut path_so_far = Vec::new();
@@ -328,10 +402,10 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
         let p = view.agent.pose();
         path_so_far.push((p.x, p.y, p.yaw));
         let maps = rec.step % stride == 0 || rec.step + 1 >= total;
-        for (topic, msg) in step_messages(trace, rec, view.agent, &view.observation.frame, &path_so_far, maps) {
+        for (topic, msg) in step_messages(trace, rec, view.agent, &view.observation.frame, &path_so_far, maps, start_ns) {
             let (id, seq) = channels.get_mut(topic).expect("every topic has a channel");
             *seq += 1;
-            let log_time = rec.step as u64 * STEP_PERIOD_NS;
+            let log_time = log_time(start_ns, rec.step);
             let header = mcap::records::MessageHeader { channel_id: *id, sequence: *seq, log_time, publish_time: log_time };
             let bytes = serde_json::to_vec(&msg).unwrap_or_default();
             if let Err(e) = w.write_to_known_channel(&header, &bytes) {
