@@ -621,12 +621,7 @@ fn a_trace_whose_id_could_leave_a_directory_is_refused_by_every_verb() {
     // any string) made inspect call the trace complete and export/replay --render write
     // outside their folders.
     let d = tmp("escape");
-    let shipped = std::fs::read_dir("traces")
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .min()
-        .unwrap();
+    let shipped = first_shipped_trace();
     let t = histnav::run::read_trace(&shipped).unwrap();
     let mut header = t.header.clone();
     header.episode.id = "../../ESCAPED".into();
@@ -652,12 +647,7 @@ fn a_trace_whose_id_could_leave_a_directory_is_refused_by_every_verb() {
 fn a_full_disk_says_so() {
     // Was "I/O error from writing, or reading a compression stream". /dev/full answers
     // every write with ENOSPC.
-    let shipped = std::fs::read_dir("traces")
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .min()
-        .unwrap();
+    let shipped = first_shipped_trace();
     let t = histnav::run::read_trace(&shipped).unwrap();
     let full = Path::new("/dev/full");
     let e = match histnav::trace::writer::TraceWriter::create(full, &t.header) {
@@ -684,12 +674,7 @@ fn only_a_regular_file_is_read_as_a_trace() {
 fn diff_refuses_a_damaged_trace_as_inspect_does() {
     // Was "no difference … identical", exit 0, where inspect said PARTIAL.
     let d = tmp("diff-damaged");
-    let shipped = std::fs::read_dir("traces")
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .min()
-        .unwrap();
+    let shipped = first_shipped_trace();
     let bytes = std::fs::read(&shipped).unwrap();
     let cut = d.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
@@ -723,4 +708,9 @@ fn a_prompt_edit_diverges_only_the_traces_whose_policy_renders_that_template() {
             assert!(out.contains("diverged at step 0 (prompt: prompts/action_scores.txt, line 7)"), "{out}");
         }
     }
+}
+
+/// The first shipped trace, by name.
+fn first_shipped_trace() -> PathBuf {
+    std::fs::read_dir("traces").unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "mcap")).min().unwrap()
 }
