@@ -148,4 +148,21 @@ mod tests {
         assert!(read(Path::new("/dev/zero"), 1 << 20).unwrap_err().to_string().contains("not a regular file"));
         std::fs::remove_dir_all(&d).unwrap();
     }
+
+    #[test]
+    fn a_results_file_whose_ids_could_leave_a_directory_is_refused() {
+        // Was: `report --pictures` copied `../../payload.<policy>.png` from outside its folder.
+        let d = std::env::temp_dir().join(format!("histnav-results-ids-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let spec = crate::eval::episodes::generate(1, 7).episodes.remove(0);
+        let mut e = crate::eval::results::EpisodeResult::env_failure(&spec, crate::core::agent::Policy::Fbe, "x".into());
+        e.id = "../../payload".into();
+        let mut r = results();
+        r.episodes.push(e);
+        let p = d.join("r.json");
+        write(&p, &ResultsFile::Run(r)).unwrap();
+        let err = read(&p, 1 << 20).unwrap_err().to_string();
+        assert!(err.contains("episode id \"../../payload\"") && err.contains("r.json"), "{err}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }
