@@ -184,6 +184,17 @@ fn an_env_that_dies_mid_episode_fails_that_episode_and_keeps_its_trace() {
     assert!(text.contains("PARTIAL") || text.contains("incomplete"), "{text}");
 }
 
+/// An episode a canned env lists: `id`, a bed, at the origin.
+fn listed(id: &str) -> histnav::protocol::EpisodeInfo {
+    histnav::protocol::EpisodeInfo {
+        id: id.into(),
+        target: histnav::task::Category::Bed,
+        start: histnav::protocol::PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
+        geodesic_distance: 1.0,
+        extra: Default::default(),
+    }
+}
+
 /// Replies, framed as an env writes them and numbered as the requests of one session are
 /// (0, 1, 2, …), into the file `f`.
 fn write_replies(f: &std::path::Path, replies: &[histnav::protocol::Reply]) {
@@ -223,21 +234,14 @@ fn hello_with(protocol: u32, shared_frames: bool) -> histnav::protocol::Reply {
 
 #[test]
 fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
-    use histnav::protocol::{EpisodeInfo, PoseMsg, Reply};
+    use histnav::protocol::Reply;
     let d = tmp("envp", "canned");
     let o = run(&["run", "--sim", &canned(&d, &[hello(1)]), "--episodes", "sim"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("it speaks protocol 1, histnav 2"), "{err}");
-    let ep = |id: &str| EpisodeInfo {
-        id: id.into(),
-        target: histnav::task::Category::Bed,
-        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
-        geodesic_distance: 1.0,
-        extra: Default::default(),
-    };
     for (ids, says) in [(vec!["../../outside"], "cannot name a file"), (vec!["a", "a"], "twice")] {
-        let sim = canned(&d, &[hello(2), Reply::Episodes { episodes: ids.iter().map(|i| ep(i)).collect() }]);
+        let sim = canned(&d, &[hello(2), Reply::Episodes { episodes: ids.iter().map(|i| listed(i)).collect() }]);
         let o = run(&["run", "--sim", &sim, "--episodes", "sim", "--record", d.to_str().unwrap()]);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{err}");
@@ -248,16 +252,10 @@ fn another_protocol_version_and_ids_that_cannot_name_files_are_refused() {
 
 #[test]
 fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
-    use histnav::protocol::{EpisodeInfo, ObservationMsg, PoseMsg, Reply};
+    use histnav::protocol::{ObservationMsg, PoseMsg, Reply};
     let d = tmp("envp", "shared");
     let write = |name: &str, replies: &[Reply]| write_replies(&d.join(name), replies);
-    let ep = EpisodeInfo {
-        id: "e1".into(),
-        target: histnav::task::Category::Bed,
-        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
-        geodesic_distance: 1.0,
-        extra: Default::default(),
-    };
+    let ep = listed("e1");
     let obs = |shared| ObservationMsg {
         step: 0,
         width: 32,
@@ -301,15 +299,9 @@ fn an_env_that_claims_shared_frames_it_was_never_given_is_named() {
 /// A canned env in two sessions: the probe (hello, episodes) and then one episode whose
 /// replies are `episode` (after its hello).
 fn two_sessions(d: &std::path::Path, hello_reply: histnav::protocol::Reply, episode: &[histnav::protocol::Reply]) -> String {
-    use histnav::protocol::{EpisodeInfo, PoseMsg, Reply};
+    use histnav::protocol::Reply;
     let write = |name: &str, replies: &[Reply]| write_replies(&d.join(name), replies);
-    let ep = EpisodeInfo {
-        id: "e1".into(),
-        target: histnav::task::Category::Bed,
-        start: PoseMsg { x: 0.0, y: 0.0, yaw: 0.0 },
-        geodesic_distance: 1.0,
-        extra: Default::default(),
-    };
+    let ep = listed("e1");
     write("probe.bin", &[hello_reply.clone(), Reply::Episodes { episodes: vec![ep] }]);
     let mut replies = vec![hello_reply];
     replies.extend_from_slice(episode);

@@ -595,7 +595,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         writable_dir(out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new(".")), "--out")?;
     }
     let full_set = match (&exec, a.episodes.as_str()) {
-        (Some(spec), e) if e == "sim" || e.starts_with("sim:") => {
+        (Some(_), e) if e == "sim" || e.starts_with("sim:") => {
             let first = match e.strip_prefix("sim:") {
                 Some(n) => Some(
                     n.parse::<usize>()
@@ -606,7 +606,6 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
                 None => None,
             };
             let (hello, listed) = probed.as_ref().expect("an exec env is probed first");
-            let _ = spec;
             histnav::run::exec::episode_set(hello, listed, first).map_err(|e| CliError::usage(anyhow::anyhow!("--sim {}: {e}", a.sim)))?
         }
         (None, e) if e == "sim" || e.starts_with("sim:") => {

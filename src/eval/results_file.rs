@@ -54,17 +54,10 @@ pub enum ResultsFileError {
     Write { path: String, source: std::io::Error },
 }
 
-/// A regular file's text, of at most `cap` bytes; anything else (a directory, a FIFO, a
-/// device) is refused before it is opened, so no read can block or run without end.
-/// The error names `option`, which raises the cap.
-pub fn read_regular_capped(path: &Path, cap: u64, option: &str) -> std::io::Result<String> {
-    crate::eval::episodes::read_capped(path, cap, option)
-}
-
 /// Reads and checks a results file: sealed, and a run's or a shard's results.
 pub fn read(path: &Path, cap: u64) -> Result<ResultsFile, ResultsFileError> {
     let shown = path.display().to_string();
-    let text = read_regular_capped(path, cap, "--max-results-file-bytes")
+    let text = crate::eval::episodes::read_capped(path, cap, "--max-results-file-bytes")
         .map_err(|source| ResultsFileError::Read { path: shown.clone(), source })?;
     let value = sealed::open(&text).map_err(|source| match source {
         SealError::NotJson(_) | SealError::NotAnObject => ResultsFileError::NotResults { path: shown.clone(), reason: source.to_string() },

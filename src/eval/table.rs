@@ -62,15 +62,19 @@ pub fn unparseable(r: &RunResults) -> (u32, u32) {
     })
 }
 
+/// A run's unparseable share in words, "3.1 % (12 of 388)"; None when it asked nothing.
+pub fn unparseable_share(r: &RunResults) -> Option<String> {
+    match unparseable(r) {
+        (_, 0) => None,
+        (u, n) => Some(format!("{:.1} % ({u} of {n})", 100.0 * u as f64 / n as f64)),
+    }
+}
+
 /// "VLM replies unparseable: full 3.1 % (12 of 388), fbe — (asks none)": a wrong chat
 /// template degrades a run without failing it, so the share is always shown.
 fn unparseable_line<'a>(runs: impl Iterator<Item = (String, &'a RunResults)>) -> String {
-    let parts: Vec<String> = runs
-        .map(|(name, r)| match unparseable(r) {
-            (_, 0) => format!("{name} — (asks none)"),
-            (u, n) => format!("{name} {:.1} % ({u} of {n})", 100.0 * u as f64 / n as f64),
-        })
-        .collect();
+    let parts: Vec<String> =
+        runs.map(|(name, r)| format!("{name} {}", unparseable_share(r).unwrap_or_else(|| "— (asks none)".into()))).collect();
     format!("\nVLM replies unparseable: {}\n", parts.join(", "))
 }
 

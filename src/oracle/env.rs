@@ -174,6 +174,10 @@ pub struct EpisodeMeasures {
     pub target_first_seen: Option<Option<u32>>,
 }
 
+/// The farthest an env's pose (or its top-down map's origin) may be from the episode's
+/// origin, metres: no building is larger.
+pub const MAX_POSE_M: f64 = 10_000.0;
+
 /// An env's own top-down map of the episode's world (optional in the protocol): an
 /// occupancy grid in the episode's frame — the frame the poses are in — so a picture can
 /// draw the world under the agent's map for an env histnav has no house of (Habitat).
@@ -205,7 +209,7 @@ impl TopDown {
         if self.cells.len() != self.width as usize * self.height as usize {
             return Some(format!("{} cells for {}×{}", self.cells.len(), self.width, self.height));
         }
-        if !self.origin.iter().all(|o| o.is_finite() && o.abs() <= 10_000.0) {
+        if !self.origin.iter().all(|o| o.is_finite() && o.abs() <= MAX_POSE_M) {
             return Some(format!("an origin of {:?} m", self.origin));
         }
         None

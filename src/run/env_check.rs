@@ -14,6 +14,7 @@
 
 use crate::math::{atan2, cos, sin, wrap_angle, Pose2};
 use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Observation};
+use crate::sim::category::Semantic;
 use crate::task::Action;
 
 /// What an env declares about itself (its hello; the builtin world's constants).
@@ -117,23 +118,23 @@ fn check(name: &'static str, pass: bool, figures: String, cause: impl FnOnce() -
     Check { name, verdict: if pass { Verdict::Pass } else { Verdict::Fail }, figures, cause: (!pass).then(cause) }
 }
 
-/// The semantic kind of the floor (docs/env-protocol.md, "Semantic codes": `kind << 24`).
-const FLOOR_KIND: u32 = 2;
-/// The semantic kind of an object.
-const OBJECT_KIND: u32 = 1;
-
 /// The five column bands floor heights are reported in, left to right.
 const BANDS: [&str; 5] = ["left edge", "left", "centre", "right", "right edge"];
 
 /// Every check, from what the probe saw.
 pub fn analyse(facts: &Facts, p: &Probe) -> Vec<Check> {
+    let [floor_check, height_check] = {
+        // One pass over every frame's floor serves both floor checks.
+        let medians = floor_medians(facts, p);
+        [floor(&medians), camera_height(facts, &medians)]
+    };
     vec![
         start_pose(p),
         turns(facts, p),
         forward(facts, p),
         depth_range(facts, p),
-        floor(facts, p),
-        camera_height(facts, p),
+        floor_check,
+        height_check,
         reprojection(facts, p),
         semantics(p),
         measures(facts, p),
@@ -281,7 +282,7 @@ fn floor_heights(facts: &Facts, p: &Probe) -> [Vec<f64>; 5] {
             for u in 0..w {
                 let d = fr.depth[v * w + u] as f64;
                 let floor = match &fr.semantic {
-                    Some(sem) => sem[v * w + u] >> 24 == FLOOR_KIND,
+                    Some(sem) => matches!(Semantic::decode(sem[v * w + u]), Semantic::Floor { .. }),
                     None => v * 4 >= h * 3 && d > c.min_depth && d < 0.98 * c.max_depth,
                 };
                 if floor && d > 0.0 && d < 0.98 * c.max_depth {
@@ -293,12 +294,15 @@ fn floor_heights(facts: &Facts, p: &Probe) -> [Vec<f64>; 5] {
     bands
 }
 
-fn floor(facts: &Facts, p: &Probe) -> Check {
-    let mut bands = floor_heights(facts, p);
-    let med: Vec<Option<f64>> = bands.iter_mut().map(|b| median(b)).collect();
+/// The median floor height of each column band (None: no floor seen there).
+fn floor_medians(facts: &Facts, p: &Probe) -> [Option<f64>; 5] {
+    floor_heights(facts, p).map(|mut b| median(&mut b))
+}
+
+fn floor(med: &[Option<f64>; 5]) -> Check {
     let centre = med[2].unwrap_or(0.0);
     let shown: Vec<String> =
-        BANDS.iter().zip(&med).map(|(n, m)| format!("{n} {}", m.map_or("—".into(), |m| format!("{m:+.3} m")))).collect();
+        BANDS.iter().zip(med).map(|(n, m)| format!("{n} {}", m.map_or("—".into(), |m| format!("{m:+.3} m")))).collect();
     let worst = med.iter().flatten().map(|m| m - centre).fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a });
     let edges = [med[0], med[4]].iter().flatten().map(|m| m - centre).sum::<f64>() / 2.0;
     let ok = med.iter().all(|m| m.is_some()) && worst.abs() <= 0.04;
@@ -315,9 +319,8 @@ fn floor(facts: &Facts, p: &Probe) -> Check {
     })
 }
 
-fn camera_height(facts: &Facts, p: &Probe) -> Check {
-    let mut bands = floor_heights(facts, p);
-    let centre = median(&mut bands[2]);
+fn camera_height(facts: &Facts, med: &[Option<f64>; 5]) -> Check {
+    let centre = med[2];
     let h = facts.camera.height_m;
     match centre {
         None => check("camera height", false, "no floor seen in the centre columns".into(), || {
@@ -427,7 +430,14 @@ fn semantics(p: &Probe) -> Check {
         let w = f.width as usize;
         // What looks different: the kind, and an object's class (two rooms' floors, or
         // two chairs side by side, may share a colour).
-        let looks = |code: u32| if code >> 24 == OBJECT_KIND { code >> 16 } else { code >> 24 };
+        let looks = |code: u32| {
+            let s = Semantic::decode(code);
+            let class = match s {
+                Semantic::Object { class, .. } => Some(class),
+                _ => None,
+            };
+            (std::mem::discriminant(&s), class)
+        };
         for (k, pair) in sem.windows(2).enumerate() {
             if (k + 1) % w == 0 || looks(pair[0]) == looks(pair[1]) {
                 continue;

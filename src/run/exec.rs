@@ -14,7 +14,7 @@
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::math::Pose2;
-use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation, MAX_POSE_M};
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
 use crate::protocol::messages::{EpisodeInfo, Hello, Numbered, ObservationRef, Reply, Request, SeqOf, PROTOCOL_VERSION};
 use crate::protocol::shared::{file_bytes, FrameReader};
@@ -163,7 +163,7 @@ impl Session {
                 let mut m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
                     .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
                 let obs = match (m.shared, self.frames.as_ref()) {
-                    (None, _) => self.sized(&m).and_then(|()| to_observation(&m)),
+                    (None, _) => self.sized(&m).and_then(|()| to_observation(&mut m)),
                     // The pixels lie in the shared file: read them from there.
                     (Some(shared), Some(file)) => self.sized(&m).and_then(|()| file.read(m.width, m.height, shared)).and_then(|planes| {
                         if !(m.rgb.is_empty() && m.depth.is_empty() && m.semantic.is_empty()) {
@@ -172,7 +172,7 @@ impl Session {
                         m.rgb = std::borrow::Cow::Owned(planes.rgb);
                         m.depth = std::borrow::Cow::Owned(planes.depth);
                         m.semantic = std::borrow::Cow::Owned(planes.semantic);
-                        to_observation(&m)
+                        to_observation(&mut m)
                     }),
                     (Some(_), None) => Err("an observation in a shared frames file it was never given".to_string()),
                 };
@@ -270,13 +270,6 @@ impl Session {
     /// frames stay in the messages too.
     fn share_frames(&mut self, camera: &CameraSpec) -> Result<(), String> {
         let bytes = file_bytes(camera.width, camera.height);
-        // The same cap as a message's: a frame too large for the pipe is too large here.
-        if bytes > MAX_MESSAGE_BYTES as u64 {
-            return Err(self.fail(format!(
-                "its {}×{} camera needs {bytes} bytes a frame, over the {MAX_MESSAGE_BYTES}-byte message cap",
-                camera.width, camera.height
-            )));
-        }
         let Ok((file, path)) = FrameReader::create(bytes) else {
             return Ok(());
         };
@@ -359,8 +352,11 @@ fn kind(r: &Reply) -> &'static str {
     }
 }
 
-/// The largest camera side an env may declare (as `--resolution`'s).
+/// The largest camera side an env may declare (as `--resolution`'s). It also bounds the
+/// shared frames file (11·W·H bytes, 176 MiB at most) below the message cap, so a frame
+/// too large for the pipe never reaches the file either.
 pub const MAX_CAMERA_SIDE: u32 = 4096;
+const _: () = assert!(11 * (MAX_CAMERA_SIDE as u64) * (MAX_CAMERA_SIDE as u64) <= MAX_MESSAGE_BYTES as u64);
 
 /// Why a declared camera cannot be used, if it cannot: its sides within 1–4096, the
 /// horizontal field of view within (0°, 180°), 0 ≤ min depth < max depth, a finite height.
@@ -513,12 +509,10 @@ impl ExecEnv {
     }
 }
 
-/// The farthest an env's pose may be from the episode's origin, metres.
-pub const MAX_POSE_M: f64 = 10_000.0;
-
-/// A received observation as histnav's observation, its sizes checked (the pixels are
-/// copied once, out of the received bytes).
-pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
+/// A received observation as histnav's observation, its sizes checked. Its RGB is taken
+/// from `m` (moved when `m` owns it — read from the shared frames file — else copied once
+/// out of the received bytes); the rest of `m` is left as it was.
+pub fn to_observation(m: &mut ObservationRef<'_>) -> Result<Observation, String> {
     let n = m.width as usize * m.height as usize;
     if m.width == 0
         || m.height == 0
@@ -549,7 +543,7 @@ pub fn to_observation(m: &ObservationRef<'_>) -> Result<Observation, String> {
     }
     let depth = crate::protocol::messages::from_le_bytes::<f32>(&m.depth);
     let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::messages::from_le_bytes::<u32>(&m.semantic));
-    let rgb = m.rgb.to_vec();
+    let rgb = std::mem::take(&mut m.rgb).into_owned();
     Ok(Observation {
         step: m.step,
         frame: Arc::new(Frame::new(m.width, m.height, rgb, depth, semantic)),

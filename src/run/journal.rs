@@ -103,7 +103,7 @@ impl Journal {
     pub fn resume(path: &Path, cfg: &RunConfig, episode_set: &str, identity: &RunIdentity, cap: u64) -> Result<Journal, JournalError> {
         let shown = path.display().to_string();
         let io = |source| JournalError::Io { path: shown.clone(), source };
-        let text = crate::eval::results_file::read_regular_capped(path, cap, "--max-journal-bytes").map_err(io)?;
+        let text = crate::eval::episodes::read_capped(path, cap, "--max-journal-bytes").map_err(io)?;
         let mut lines = text.split_inclusive('\n');
         let first = lines.next().unwrap_or("");
         let not_journal = |message: String| JournalError::NotAJournal { path: shown.clone(), message };

@@ -167,10 +167,7 @@ pub fn report_html(
     // A wrong chat template degrades a run without failing it: the unparseable share, always.
     let shares: Vec<String> = runs
         .iter()
-        .map(|(name, r)| match crate::eval::table::unparseable(r) {
-            (_, 0) => format!("{}: none asked", escape(name)),
-            (u, n) => format!("{}: {:.1} % ({u} of {n})", escape(name), 100.0 * u as f64 / n as f64),
-        })
+        .map(|(name, r)| format!("{}: {}", escape(name), crate::eval::table::unparseable_share(r).unwrap_or_else(|| "none asked".into())))
         .collect();
     let _ = writeln!(h, "<p class=\"note\" id=\"unparseable\">VLM replies that could not be parsed — {}.</p>", shares.join("; "));
     // Failure causes.
