@@ -21,9 +21,14 @@ Conventions (Habitat → histnav):
   goal's *view points* by geodesic distance; the paper (and histnav's builtin world) use
   1 m Euclidean to the object. Both are reported: Habitat's `success`/`spl` in
   `env_metrics`, histnav's from the measures (Euclidean to the nearest goal position).
+- Target first seen: with a semantic sensor (HM3D v0.2 ships semantics), a frame shows
+  the target when at least 1 in 1000 of its pixels carry one of the episode's goal
+  objects' instance ids (`goals[i].object_id`), the protocol's `target_first_seen` rule.
 """
 
 import math
+import random
+from collections import defaultdict
 
 import numpy as np
 
@@ -98,6 +103,75 @@ def paper_success(called_stop, euclidean_to_goal):
     return bool(called_stop and euclidean_to_goal <= PAPER_SUCCESS_M)
 
 
+# docs/env-protocol.md: the target is in a frame when >= 1 in 1000 of its pixels show it.
+TARGET_SEEN_SHARE = 1e-3
+
+
+def target_share(semantic, goal_ids):
+    """The share of a semantic image's pixels (instance ids, (H, W) or (H, W, 1)) that
+    belong to one of the goal objects' instances."""
+    sem = np.asarray(semantic)
+    if sem.ndim == 3:
+        sem = sem[..., 0]
+    if sem.size == 0 or not goal_ids:
+        return 0.0
+    return float(np.isin(sem, np.asarray(sorted(int(g) for g in goal_ids), dtype=np.int64)).mean())
+
+
+class FirstSeen:
+    """The step at which the target was first in a frame (None: not yet)."""
+
+    def __init__(self):
+        self.step = None
+
+    def update(self, step, share):
+        if self.step is None and share >= TARGET_SEEN_SHARE:
+            self.step = step
+        return self.step
+
+
+def goal_instance_ids(ep):
+    """The semantic instance ids of an ObjectNav episode's goal objects (those that have one)."""
+    out = set()
+    for g in getattr(ep, "goals", None) or []:
+        oid = getattr(g, "object_id", None)
+        try:
+            out.add(int(oid))
+        except (TypeError, ValueError):
+            pass
+    return out
+
+
+def stratified_sample(episodes, n, seed):
+    """A seeded sample of `n` protocol episodes spread across scenes and categories.
+
+    The paper evaluates "50 episodes, selected from the full validation set" without listing
+    them; `--first 50` of val is one or two scenes. This draws round by round: the scenes
+    in a seeded order, each scene giving one episode per round, of the category drawn least
+    so far among those the scene still has (ties by name); within a (scene, category) the
+    episodes are in a seeded order. The same (episodes, n, seed) always gives the same
+    sample, in the order drawn; n >= len(episodes) gives them all."""
+    rng = random.Random(seed)
+    by_scene = defaultdict(lambda: defaultdict(list))
+    for e in sorted(episodes, key=lambda e: e["id"]):
+        by_scene[e.get("extra", {}).get("scene_id", e["id"])][e["target"]].append(e)
+    for cats in by_scene.values():
+        for eps in cats.values():
+            rng.shuffle(eps)
+    scenes = sorted(by_scene)
+    rng.shuffle(scenes)
+    taken, drawn = [], defaultdict(int)
+    while len(taken) < n and any(any(c.values()) for c in by_scene.values()):
+        for s in scenes:
+            cats = [c for c, eps in by_scene[s].items() if eps]
+            if not cats or len(taken) >= n:
+                continue
+            c = min(cats, key=lambda c: (drawn[c], c))
+            taken.append(by_scene[s][c].pop(0))
+            drawn[c] += 1
+    return taken
+
+
 def habitat_metrics(metrics):
     """The numbers of Habitat's `get_metrics()` that results report (floats only)."""
     out = {}
@@ -130,14 +204,32 @@ def episode_info(ep):
 class HabitatEnv(Env):  # pragma: no cover - not run here (needs habitat-sim and HM3D)
     """The glue: habitat-lab's ObjectNav env. NOT RUN HERE."""
 
-    def __init__(self, config_path, split="val", first=None):
+    def __init__(self, config_path, split="val", first=None, sample=None, seed=0, semantics=True):
         import habitat  # noqa: F401 - only on a machine with habitat-sim
+        from habitat.config import read_write
+        from habitat.config.default_structured_configs import HabitatSimSemanticSensorConfig
 
         cfg = habitat.get_config(config_path, overrides=[f"habitat.dataset.split={split}"])
+        self.semantics = semantics
+        if semantics:
+            # A semantic camera exactly where the RGB one is, so that "the target is in the
+            # frame" means in the frame the agent saw. It needs a scene dataset with
+            # semantics (HM3D v0.2's hm3d_annotated_basis config, which objectnav_hm3d_v2
+            # names); without them pass --semantics off.
+            with read_write(cfg):
+                sensors = cfg.habitat.simulator.agents.main_agent.sim_sensors
+                rgb = sensors.rgb_sensor
+                sensors.semantic_sensor = HabitatSimSemanticSensorConfig(
+                    width=rgb.width, height=rgb.height, hfov=rgb.hfov, position=list(rgb.position))
         self.env = habitat.Env(config=cfg)
         self.cfg = cfg
         eps = list(self.env.episodes)
-        self.by_id = {episode_info(e)["id"]: e for e in (eps if first is None else eps[:first])}
+        if first is not None:
+            eps = eps[:first]
+        infos = {episode_info(e)["id"]: e for e in eps}
+        if sample is not None:
+            infos = {i["id"]: infos[i["id"]] for i in stratified_sample([episode_info(e) for e in eps], sample, seed)}
+        self.by_id = infos
         self.version = getattr(habitat, "__version__", "unknown")
 
     def hello(self):
@@ -151,17 +243,20 @@ class HabitatEnv(Env):  # pragma: no cover - not run here (needs habitat-sim and
         d = self.cfg.habitat.simulator.agents.main_agent.sim_sensors.depth_sensor
         depth = depth_to_metres(obs["depth"], d.min_depth, d.max_depth, d.normalize_depth)
         p = gps_compass_to_pose(obs["gps"], obs["compass"])
+        if self.semantics:
+            self.first_seen.update(step, target_share(obs["semantic"], self.goal_ids))
         measures = metrics = None
         if done:
             m = self.env.get_metrics()
             metrics = habitat_metrics(m)
             euclid = self.euclid()
-            # No `target_first_seen`: this glue configures no semantic sensor, so it cannot
-            # say whether target pixels were in a frame; histnav then reports the cause of
-            # a timeout as plain `timeout` (docs/metrics.md).
             measures = {"success": paper_success(self.stopped, euclid), "called_stop": self.stopped, "steps": step,
                         "path_length": float(self.path), "geodesic_start": float(self.geodesic_start),
                         "distance_to_goal": float(m.get("distance_to_goal", float("nan"))), "euclidean_to_goal": float(euclid)}
+            # Without semantics the key stays out (the env cannot tell), and histnav calls a
+            # timeout plain `timeout` (docs/metrics.md).
+            if self.semantics:
+                measures["target_first_seen"] = self.first_seen.step
         return observation(step, obs["rgb"][..., :3], depth, p, semantic=None, done=done, measures=measures, metrics=metrics)
 
     def euclid(self):
@@ -173,6 +268,7 @@ class HabitatEnv(Env):  # pragma: no cover - not run here (needs habitat-sim and
         self.env.current_episode = self.by_id[episode_id]
         obs = self.env.reset()
         self.steps, self.stopped, self.path = 0, False, 0.0
+        self.goal_ids, self.first_seen = goal_instance_ids(self.env.current_episode), FirstSeen()
         self.last = self.env.sim.get_agent_state().position
         self.geodesic_start = (self.env.current_episode.info or {}).get("geodesic_distance", 0.0)
         return self._observe(obs, 0, False)
@@ -198,8 +294,15 @@ def main(argv=None):  # pragma: no cover - not run here
                    help="habitat-lab config (objectnav_hm3d.yaml is HM3D v1, objectnav_hm3d_v2.yaml v2)")
     p.add_argument("--split", default="val")
     p.add_argument("--first", type=int, help="only the first N episodes")
+    p.add_argument("--sample", type=int, metavar="N",
+                   help="a seeded sample of N episodes spread across scenes and categories (docs/habitat.md)")
+    p.add_argument("--seed", type=int, default=0, help="the seed of --sample (default 0)")
+    p.add_argument("--semantics", choices=("on", "off"), default="on",
+                   help="a semantic camera for target_first_seen (needs a scene dataset with semantics; default on)")
     a = p.parse_args(argv)
-    serve(HabitatEnv(a.config, a.split, a.first))
+    if a.sample is not None and a.sample < 1:
+        p.error("--sample must be at least 1")
+    serve(HabitatEnv(a.config, a.split, a.first, a.sample, a.seed, a.semantics == "on"))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -64,3 +64,59 @@ def test_an_episode_in_protocol_terms():
     e = h.episode_info(Ep())
     assert e["id"] == "TEEsavR23oF-7" and e["target"] == "tv_monitor" and e["geodesic_distance"] == 4.2
     assert e["start"] == {"x": 2.0, "y": -1.0, "yaw": pytest.approx(math.pi / 2)}
+
+
+def test_the_target_is_seen_when_one_pixel_in_a_thousand_shows_a_goal_instance():
+    sem = np.zeros((40, 50, 1), np.uint32)  # 2000 pixels, Habitat's (H, W, 1)
+    assert h.target_share(sem, {7}) == 0.0
+    sem[0, 0, 0] = 7
+    assert h.target_share(sem, {7}) == 0.0005
+    seen = h.FirstSeen()
+    assert seen.update(0, h.target_share(sem, {7})) is None  # 1 in 2000: not yet
+    sem[0, 1, 0] = 9  # another goal instance of the same category counts too
+    assert seen.update(3, h.target_share(sem, {7, 9})) == 3
+    assert seen.update(5, 1.0) == 3  # the first step stays
+    assert h.target_share(sem, set()) == 0.0
+
+
+def test_goal_instance_ids_come_from_the_episodes_goals():
+    class G:
+        def __init__(self, oid):
+            self.object_id = oid
+
+    class Ep:
+        goals = [G(12), G("40"), G(None)]
+
+    assert h.goal_instance_ids(Ep()) == {12, 40}
+    assert h.goal_instance_ids(object()) == set()
+
+
+def _episodes(scenes, cats, per):
+    return [{"id": f"{s}-{c}-{k}", "target": c, "extra": {"scene_id": s}} for s in scenes for c in cats for k in range(per)]
+
+
+def test_a_stratified_sample_spreads_across_scenes_and_categories():
+    scenes = [f"scene{i:02}" for i in range(20)]
+    cats = ["bed", "chair", "plant", "sofa", "toilet", "tv_monitor"]
+    eps = _episodes(scenes, cats, 5)
+    s = h.stratified_sample(eps, 50, seed=3)
+    assert len(s) == 50 and len({e["id"] for e in s}) == 50
+    per_scene = {}
+    per_cat = {}
+    for e in s:
+        per_scene[e["extra"]["scene_id"]] = per_scene.get(e["extra"]["scene_id"], 0) + 1
+        per_cat[e["target"]] = per_cat.get(e["target"], 0) + 1
+    # 50 over 20 scenes: every scene gives 2 or 3; 50 over 6 categories: 8 or 9 each.
+    assert len(per_scene) == 20 and set(per_scene.values()) <= {2, 3}
+    assert len(per_cat) == 6 and set(per_cat.values()) <= {8, 9}
+    # `--first 50` of the same list is two scenes.
+    assert len({e["extra"]["scene_id"] for e in eps[:50]}) == 2
+
+
+def test_a_stratified_sample_is_the_same_for_a_seed_and_another_for_another():
+    eps = _episodes([f"s{i}" for i in range(8)], ["bed", "chair", "sofa"], 4)
+    a = [e["id"] for e in h.stratified_sample(eps, 10, seed=1)]
+    assert a == [e["id"] for e in h.stratified_sample(list(reversed(eps)), 10, seed=1)]
+    assert a != [e["id"] for e in h.stratified_sample(eps, 10, seed=2)]
+    assert len(h.stratified_sample(eps, 1000, seed=1)) == len(eps)
+    assert h.stratified_sample([], 5, seed=1) == []
