@@ -8,7 +8,7 @@
 # only when every episode recorded; a trace whose recorded content did not change (the
 # git revision aside: `histnav inspect` reports its content_sha256) keeps its bytes.
 # The episode lists are traces/episodes.<set>.json, selected from builtin:40@2024 so the
-# set covers what tests/golden.rs asserts: the paper's action-history fallback (0005), a
+# set covers what tests/suite/golden.rs asserts: the paper's action-history fallback (0005), a
 # rejected verification (0019), unparseable replies, wrong stops (0023; 0019 for fbe and
 # vlfm), the no-history ablation, FBE, VLFM's policy (0019, 0001) and, recorded with
 # --flip-flop on, the flip-flop commitment (0021). One episode (0019) under every policy.

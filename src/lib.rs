@@ -3,7 +3,7 @@
 //! Navigation*), built as a deterministic record/replay research framework.
 //!
 //! The roles, and how they call each other (docs/ARCHITECTURE.md has the layer table,
-//! enforced by `tests/layers.rs`):
+//! enforced by `tests/suite/layers.rs`):
 //!
 //! - [`run`] drives episodes. [`run::drive()`] steps a [`core::Agent`] against any
 //!   [`oracle::env::Env`] and an [`oracle::Oracles`] bundle; recording, replay and fill

@@ -1,6 +1,6 @@
 //! The agent core, pure (docs/ARCHITECTURE.md, "The call model" and "Determinism"): no
 //! I/O, no clocks, no threads, no OS randomness, no hash-ordered containers,
-//! transcendental math through `libm` only (`tests/layers.rs` checks the names). One
+//! transcendental math through `libm` only (`tests/suite/layers.rs` checks the names). One
 //! paper concept per module.
 
 pub mod agent;

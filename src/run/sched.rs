@@ -21,7 +21,7 @@
 //! Scheduling decides only *when* an episode computes, never what: an episode's inputs
 //! are its spec, its seeds (from the episode id) and its oracles' answers, none of which
 //! depend on which thread or slot ran it, so results and traces are the same for any
-//! thread count and any concurrency (tests/http_vlm.rs).
+//! thread count and any concurrency (tests/suite/http_vlm.rs).
 
 pub use crate::oracle::wait::{holds_slot, waiting, CpuSlots};
 use std::sync::{Arc, Mutex};

@@ -223,6 +223,21 @@ pub fn has_credentials(url: &str) -> bool {
         .is_ok_and(|u| !u.username().is_empty() || u.password().is_some() || u.query_pairs().any(|(name, _)| secret_name(&name)))
 }
 
+/// reqwest's TLS is rustls built without a crypto provider of its own (Cargo.toml says
+/// why): ring is made the process's default before the first client, once. A provider a
+/// program embedding histnav installed first is kept (`install_default` then fails, and
+/// that is fine).
+fn install_tls_provider() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // Deprecated since rustls 0.23.48 only because ring has no post-quantum key
+        // exchange; classical TLS 1.2/1.3 to a VLM server is what we need, and the
+        // post-quantum provider (aws-lc) is the slow C build this avoids.
+        #[allow(deprecated)]
+        let _ = rustls::crypto::ring::default_provider().install_default();
+    });
+}
+
 impl HttpVlm {
     pub fn new(cfg: HttpVlmConfig, key: Option<String>, seed: u64, in_flight: Arc<InFlight>) -> Result<Self, VlmError> {
         if has_credentials(&cfg.base_url) {
@@ -231,6 +246,7 @@ impl HttpVlm {
                 message: format!("the URL carries credentials: remove them and put the key in {API_KEY_ENV}"),
             });
         }
+        install_tls_provider();
         let client = reqwest::blocking::Client::builder()
             .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
             .timeout(Duration::from_millis(cfg.timeout_ms))

@@ -1,6 +1,6 @@
 //! Sharded evaluation and comparison tables.
 
-mod common;
+use crate::common;
 
 use common::run;
 

@@ -5,10 +5,10 @@
 //! ONNX Runtime comes from the `onnxruntime` wheel (`ORT_DYLIB_PATH`), which a plain
 //! `cargo test` may not have: these tests are ignored by default, with that reason, so the
 //! summary line says they did not run (never "passed" in 0.00 s). `.ci/run` installs the
-//! runtime and runs them with `cargo test --test onnx -- --ignored`; run so, a test without
+//! runtime and runs them with `cargo test --test suite onnx:: -- --ignored`; run so, a test without
 //! the runtime fails.
 
-mod common;
+use crate::common;
 
 use histnav::oracle::detector::Detector;
 use histnav::oracle::env::Frame;

@@ -118,14 +118,14 @@ fn verify_corpus() {
 #[test]
 fn golden_parse_snapshots() {
     let mut settings = insta::Settings::clone_current();
-    settings.set_snapshot_path("../golden/parse");
+    settings.set_snapshot_path("../../golden/parse");
     settings.set_prepend_module_to_snapshot(false);
     settings.bind(|| {
-        insta::glob!("corpus/replies/*.txt", |path| {
+        insta::glob!("../corpus/replies", "*.txt", |path| {
             let text = std::fs::read_to_string(path).unwrap();
             insta::assert_json_snapshot!("scores", parse_scores(&text));
         });
-        insta::glob!("corpus/verify/*.txt", |path| {
+        insta::glob!("../corpus/verify", "*.txt", |path| {
             let text = std::fs::read_to_string(path).unwrap();
             insta::assert_json_snapshot!("verify", parse_verify(&text));
         });

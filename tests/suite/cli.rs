@@ -1,7 +1,7 @@
 //! The `histnav` binary end to end: results, determinism, pictures, bad input, the
 //! stdin tools.
 
-mod common;
+use crate::common;
 
 use common::{bin, run, with_stdin};
 use std::path::PathBuf;

@@ -2,7 +2,7 @@
 //! in-process run's results; a trace recorded through an env replays with no env; an env
 //! that fails says so, and its episode's trace is kept.
 
-mod common;
+use crate::common;
 use common::{json, run, tmp};
 
 fn bin() -> &'static str {

@@ -2,7 +2,7 @@
 //! finishes the run, and its results are the bytes an uninterrupted run writes — after a
 //! SIGKILL (nothing to clean up) and after a SIGTERM (no new episode is started).
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::time::{Duration, Instant};

@@ -2,7 +2,7 @@
 //! against Foxglove's own schemas, pictures and animations drawn from traces (nothing
 //! re-run), and the HTML report as headless Chromium shows it.
 
-mod common;
+use crate::common;
 use common::{run, tmp};
 use std::path::{Path, PathBuf};
 
@@ -122,7 +122,8 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
     ok(&o);
     let out = d.join("builtin-2024-0005.full.foxglove.mcap");
     let buf = std::fs::read(&out).unwrap();
-    let mut validators = std::collections::BTreeMap::new();
+    // One compiled schema per name (boon: draft 2020-12, the draft Foxglove's schemas name).
+    let (mut schemas, mut compiled) = (boon::Schemas::new(), std::collections::BTreeMap::new());
     let mut per_topic: std::collections::BTreeMap<String, usize> = Default::default();
     let (mut last_time, mut first_time) = (0u64, u64::MAX);
     for m in mcap::MessageStream::new(&buf).unwrap() {
@@ -138,8 +139,13 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
         } else {
             serde_json::from_slice(&s.data).unwrap()
         };
-        let val = validators.entry(s.name.clone()).or_insert_with(|| jsonschema::validator_for(&doc).unwrap());
-        if let Err(e) = val.validate(&v) {
+        let at = *compiled.entry(s.name.clone()).or_insert_with(|| {
+            let url = format!("urn:histnav-test:{}", s.name);
+            let mut c = boon::Compiler::new();
+            c.add_resource(&url, doc.clone()).unwrap();
+            c.compile(&url, &mut schemas).unwrap_or_else(|e| panic!("{} does not compile: {e}", s.name))
+        });
+        if let Err(e) = schemas.validate(&v, at) {
             panic!("{} on {} does not validate: {e}\n{v}", s.name, m.channel.topic);
         }
         // Every field of the type is there, not only what the schema allows to be missing.

@@ -5,7 +5,7 @@
 use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
-mod common;
+use crate::common;
 
 use common::server::Server;
 use std::sync::atomic::Ordering;
@@ -114,6 +114,18 @@ fn a_500_then_success_is_retried() {
     let e = client(&s.url, 5000, 2).query(&request()).unwrap_err().to_string();
     assert!(e.contains("gave up after 3 attempts") && e.contains("429"), "{e}");
     assert_eq!(s.hits.load(Ordering::SeqCst), 3);
+}
+
+/// TLS is set up (rustls with ring installed as its provider, Cargo.toml): an `https` URL
+/// to a server that answers in plain HTTP fails its handshake as an error naming the
+/// endpoint, and the key is not in it. Without a provider, building the client panics.
+#[test]
+fn an_https_url_goes_through_tls_and_a_failed_handshake_is_an_error_not_a_panic() {
+    let s = Server::start(|_, _| (200, ok("plain"), 0));
+    let url = s.url.replacen("http://", "https://", 1);
+    let e = client(&url, 2000, 0).query(&request()).unwrap_err().to_string();
+    assert!(e.contains(&url) && !e.contains(KEY), "{e}");
+    assert_eq!(s.hits.load(Ordering::SeqCst), 0, "a TLS hello is not an HTTP request");
 }
 
 #[test]

@@ -13,7 +13,7 @@ use std::path::Path;
 
 fn settings(dir: &str) -> insta::Settings {
     let mut s = insta::Settings::clone_current();
-    s.set_snapshot_path(format!("../golden/{dir}"));
+    s.set_snapshot_path(format!("../../golden/{dir}"));
     s.set_prepend_module_to_snapshot(false);
     s
 }

@@ -1,7 +1,7 @@
 //! Record/replay end to end: bit-exact replay, deterministic recordings, divergence
 //! reports, damaged traces, and secrets.
 
-mod common;
+use crate::common;
 
 use common::{bin, json};
 use std::path::{Path, PathBuf};
@@ -82,7 +82,7 @@ fn record_replay_is_bit_exact_and_deterministic() {
     }
     // The API key in the environment never reaches a trace.
     // The key in the environment is in no message, attachment or metadata record (decoded;
-    // the simulated VLM never sends it — tests/http_vlm.rs checks a live server echoing it).
+    // the simulated VLM never sends it — tests/suite/http_vlm.rs checks a live server echoing it).
     for f in &files {
         assert_eq!(common::found_in_trace(f, "sk-histnav-test-secret-42"), Vec::<String>::new(), "secret found in {}", f.display());
     }
