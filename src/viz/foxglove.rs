@@ -374,21 +374,6 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
     for (topic, schema) in TOPICS.iter() {
         channels.insert(*topic, (w.add_channel(schema_ids[schema], topic, "json", &BTreeMap::new()).map_err(|e| e.to_string())?, 0u32));
     }
-    // What the native trace says of the episode, as MCAP metadata (Foxglove lists it).
-    let mut meta = BTreeMap::new();
-    meta.insert("episode".to_string(), spec.id.clone());
-    meta.insert("target".to_string(), spec.target.to_string());
-    meta.insert("policy".to_string(), trace.header.config.agent.policy.to_string());
-    meta.insert("sim".to_string(), trace.header.config.sim.clone());
-    if let Some(r) = trace.footer.as_ref().and_then(|f| f.result.as_ref()) {
-        meta.insert("outcome".to_string(), if r.success { "success".into() } else { "failure".into() });
-        meta.insert("steps".to_string(), r.steps.to_string());
-        meta.insert("spl".to_string(), format!("{:.3}", r.spl));
-        if let Some(c) = r.cause() {
-            meta.insert("failure_cause".to_string(), c.as_str().to_string());
-        }
-    }
-    w.write_metadata(&mcap::records::Metadata { name: "histnav.episode".into(), metadata: meta }).map_err(|e| e.to_string())?;
     let start_ns = opts.start_ns.unwrap_or_else(|| recording_start_ns(Path::new(&trace.path)));
     let total = trace.steps.len() as u32;
     let stride = opts.map_stride.max(1);
@@ -424,6 +409,24 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
         let _ = std::fs::remove_file(&path);
         return Err(format!("{}: the replay diverged at step {} ({}); nothing exported", trace.path, d.step, d.kind));
     }
+    // What the native trace says of the episode, as MCAP metadata (Foxglove lists it).
+    // Written after the messages: writing a metadata record closes the open chunk, and
+    // one closed before any message holds only schemas and channels, indexed as spanning
+    // time 0 — a viewer then starts the recording at 1970 (seen in Foxglove Studio).
+    let mut meta = BTreeMap::new();
+    meta.insert("episode".to_string(), spec.id.clone());
+    meta.insert("target".to_string(), spec.target.to_string());
+    meta.insert("policy".to_string(), trace.header.config.agent.policy.to_string());
+    meta.insert("sim".to_string(), trace.header.config.sim.clone());
+    if let Some(r) = trace.footer.as_ref().and_then(|f| f.result.as_ref()) {
+        meta.insert("outcome".to_string(), if r.success { "success".into() } else { "failure".into() });
+        meta.insert("steps".to_string(), r.steps.to_string());
+        meta.insert("spl".to_string(), format!("{:.3}", r.spl));
+        if let Some(c) = r.cause() {
+            meta.insert("failure_cause".to_string(), c.as_str().to_string());
+        }
+    }
+    w.write_metadata(&mcap::records::Metadata { name: "histnav.episode".into(), metadata: meta }).map_err(|e| e.to_string())?;
     w.finish().map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(Exported { path, messages, steps: outcome.steps })
 }

@@ -190,6 +190,13 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
     let summary = mcap::Summary::read(&buf).unwrap().unwrap();
     let idx = summary.metadata_indexes.iter().find(|m| m.name == "histnav.episode").expect("episode metadata");
     let meta = mcap::read::metadata(&buf, idx).unwrap();
+    // Every chunk spans messages of the episode: a viewer takes the recording's start from
+    // the chunk index, and an empty chunk indexed at time 0 made Foxglove Studio show
+    // 1970-01-01 as the start and a 499,334-hour timeline.
+    for c in &summary.chunk_indexes {
+        assert!(c.message_start_time >= first_time && c.message_end_time <= last_time, "a chunk indexed at {c:?}");
+    }
+    assert_eq!(summary.chunk_indexes.first().map(|c| c.message_start_time), Some(first_time));
     assert_eq!((meta.metadata["episode"].as_str(), meta.metadata["policy"].as_str()), ("builtin-2024-0005", "full"));
     assert!(meta.metadata.contains_key("outcome") && meta.metadata.contains_key("target"), "{:?}", meta.metadata);
 }
