@@ -46,7 +46,7 @@ pub enum EvalCmd {
     Plot {
         /// Results files of `histnav run` (one per policy).
         files: Vec<PathBuf>,
-        /// The directory the PNGs are written into.
+        /// The directory the charts are written into (metrics and distance, each as SVG and PNG).
         #[arg(long, default_value = "plots")]
         out: PathBuf,
         /// The largest results file read.
@@ -113,12 +113,14 @@ pub fn run(cmd: EvalCmd) -> CliResult {
             let runs = load_runs(&files, max_results_file_bytes.0)?;
             let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
             std::fs::create_dir_all(&out).map_err(|e| CliError::usage(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
-            for (name, canvas) in
-                [("metrics.png", histnav::viz::plot::metrics_chart(&refs)), ("distance.png", histnav::viz::plot::distance_chart(&refs))]
+            for (name, chart) in
+                [("metrics", histnav::viz::plot::metrics_chart(&refs)), ("distance", histnav::viz::plot::distance_chart(&refs))]
             {
-                let p = out.join(name);
-                canvas.save_png(&p).map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", p.display())))?;
-                eprintln!("wrote {}", p.display());
+                let (svg, png) = (out.join(format!("{name}.svg")), out.join(format!("{name}.png")));
+                std::fs::write(&svg, chart.to_svg())
+                    .map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", svg.display())))?;
+                chart.to_canvas().save_png(&png).map_err(|e| CliError::failure(anyhow::anyhow!("cannot write {}: {e}", png.display())))?;
+                eprintln!("wrote {} and {}", svg.display(), png.display());
             }
             Ok(())
         }

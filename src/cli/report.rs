@@ -98,8 +98,8 @@ pub fn run(a: ReportArgs) -> CliResult {
     }
     let refs: Vec<(String, &RunResults)> = runs.iter().map(|(n, r)| (n.clone(), r)).collect();
     let charts = vec![
-        ("SR and SPL per run with 95% bootstrap intervals".to_string(), histnav::viz::plot::metrics_chart(&refs).png_bytes()),
-        ("Success rate vs geodesic start distance, episodes per bin".to_string(), histnav::viz::plot::distance_chart(&refs).png_bytes()),
+        ("SR and SPL per run with 95% intervals".to_string(), histnav::viz::plot::metrics_chart(&refs)),
+        ("Success rate vs geodesic start distance, episodes per bin".to_string(), histnav::viz::plot::distance_chart(&refs)),
     ];
     let html = report_html(&refs, &charts, &files);
     let page = a.out.join("index.html");

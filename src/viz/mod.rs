@@ -9,6 +9,7 @@ use crate::sim::house::{House, Material};
 use std::path::Path;
 
 pub mod animate;
+pub mod chart;
 pub mod episode;
 pub mod foxglove;
 pub mod plot;

@@ -3,14 +3,15 @@
 //! counted per bin.
 //!
 //! Each policy has one colour wherever it is drawn ([`policy_color`]), so a chart of
-//! `fbe` and `full` reads the same whichever file came first. Canvases are sized to their
-//! text: titles, axis labels and legends stay inside (tested through
-//! [`Canvas::clipped_text`]).
+//! `fbe` and `full` reads the same whichever file came first. A chart is a
+//! [`Chart`](crate::viz::chart::Chart), written as SVG (crisp at any size) and PNG; it is
+//! sized to its text, and no label leaves it or overlaps a bar, a point or another label
+//! (tested on the marks, with every rate at 0 and at 1).
 
 use crate::core::agent::Policy;
 use crate::eval::results::RunResults;
 use crate::eval::table::{bootstrap_ci, success_ci};
-use crate::viz::Canvas;
+use crate::viz::chart::Chart;
 
 /// One colour per policy (tab10's first four).
 pub fn policy_color(p: Policy) -> [u8; 3] {
@@ -41,45 +42,50 @@ fn run_label(name: &str, r: &RunResults) -> String {
     }
 }
 
-fn legend(c: &mut Canvas, x: i64, y: i64, col: [u8; 3], label: &str) {
+fn legend(c: &mut Chart, x: i64, y: i64, col: [u8; 3], label: &str) {
     c.rect(x, y, x + 12, y + 10, col);
-    c.text(x + 18, y + 1, label, [0, 0, 0], 1);
+    c.text(x + 18, y + 1, label, [0, 0, 0]);
 }
 
+/// The top of the plot area (rate 1): the title and the y label above it, and room for a
+/// value label over a whisker at 1.
+const PLOT_TOP: i64 = 64;
+
 /// Axes with a 0–1 scale, a title above and a y label beside.
-fn axes(c: &mut Canvas, x0: i64, y0: i64, x1: i64, y1: i64, title: &str, y_label: &str) {
-    c.line(x0, y1, x1, y1, [0, 0, 0], 1);
-    c.line(x0, y0, x0, y1, [0, 0, 0], 1);
+fn axes(c: &mut Chart, x0: i64, y0: i64, x1: i64, y1: i64, title: &str, y_label: &str) {
+    c.rule(x0, y1, x1, y1, [0, 0, 0]);
+    c.rule(x0, y0, x0, y1, [0, 0, 0]);
     for k in 0..=4 {
         let y = y1 - (y1 - y0) * k / 4;
-        c.line(x0 - 4, y, x0, y, [0, 0, 0], 1);
-        c.line(x0 + 1, y, x1, y, [225, 225, 225], 1);
-        c.text(x0 - 40, y - 4, &format!("{:.2}", k as f64 / 4.0), [0, 0, 0], 1);
+        c.rule(x0 - 4, y, x0, y, [0, 0, 0]);
+        c.rule(x0 + 1, y, x1, y, [225, 225, 225]);
+        c.text(x0 - 40, y - 4, &format!("{:.2}", k as f64 / 4.0), [0, 0, 0]);
     }
-    c.text(10, 12, title, [0, 0, 0], 1);
-    c.text(10, y0 - 16, y_label, [60, 60, 60], 1);
+    c.text(10, 10, title, [0, 0, 0]);
+    c.text(10, 30, y_label, [60, 60, 60]);
 }
 
 /// The width a chart needs for its title, legend and plot area.
-fn width_for(plot_w: i64, title: &str, labels: &[String]) -> usize {
-    let text = labels.iter().map(|l| 70 + 18 + Canvas::text_width(l, 1)).chain([10 + Canvas::text_width(title, 1)]).max().unwrap_or(0);
-    (plot_w.max(text) + 20) as usize
+fn width_for(plot_w: i64, title: &str, labels: &[String]) -> i64 {
+    let text = labels.iter().map(|l| 70 + 18 + Chart::text_width(l)).chain([10 + Chart::text_width(title)]).max().unwrap_or(0);
+    plot_w.max(text) + 20
 }
 
-/// SR and SPL of each run, bars with 95 % bootstrap intervals; the mean is written above
-/// the interval's upper whisker, clear of it.
-pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Canvas {
-    let title = "SR and SPL per run, 95% bootstrap intervals (builtin simulated world)";
+/// SR and SPL of each run, bars with 95 % intervals (Wilson for SR, a percentile bootstrap
+/// for SPL, docs/metrics.md); the mean is written above the interval's upper whisker,
+/// clear of it.
+pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Chart {
+    let title = "SR and SPL per run, 95% intervals (builtin simulated world)";
     let labels: Vec<String> = runs.iter().map(|(n, r)| run_label(n, r)).collect();
     let group_w = 60 * runs.len().max(1) as i64 + 40;
-    let (x0, y0, y1) = (70i64, 60i64, 310i64);
+    let (x0, y0, y1) = (70i64, PLOT_TOP, 310i64);
     let plot_w = x0 + 20 + 2 * group_w + 20;
     let w = width_for(plot_w, title, &labels);
-    let mut c = Canvas::new(w, (y1 + 40 + 16 * runs.len() as i64) as usize, [255, 255, 255]);
+    let mut c = Chart::new(w, y1 + 40 + 16 * runs.len() as i64);
     axes(&mut c, x0, y0, plot_w - 10, y1, title, "rate (0-1)");
     for (m, metric) in ["SR", "SPL"].iter().enumerate() {
         let gx = x0 + 20 + m as i64 * group_w;
-        c.text(gx + (group_w - 40) / 2 - 8, y1 + 8, metric, [0, 0, 0], 1);
+        c.text(gx + (group_w - 40) / 2 - 8, y1 + 8, metric, [0, 0, 0]);
         for (k, (_, r)) in runs.iter().enumerate() {
             let xs: Vec<f64> = r.episodes.iter().map(|e| if m == 0 { e.success as u8 as f64 } else { e.spl }).collect();
             let mean = xs.iter().sum::<f64>() / xs.len().max(1) as f64;
@@ -91,7 +97,9 @@ pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Canvas {
             c.line(bx + 20, py(lo), bx + 20, py(hi), [0, 0, 0], 2);
             c.line(bx + 12, py(lo), bx + 28, py(lo), [0, 0, 0], 1);
             c.line(bx + 12, py(hi), bx + 28, py(hi), [0, 0, 0], 1);
-            c.text(bx + 4, (py(hi) - 12).max(y0 - 4), &format!("{mean:.2}"), [0, 0, 0], 1);
+            // Above the whisker's cap with a gap, also when the interval reaches 1
+            // (PLOT_TOP leaves the room).
+            c.text(bx + 4, py(hi) - 15, &format!("{mean:.2}"), [0, 0, 0]);
         }
     }
     for (k, l) in labels.iter().enumerate() {
@@ -102,14 +110,14 @@ pub fn metrics_chart(runs: &[(String, &RunResults)]) -> Canvas {
 
 /// Success rate in bins of geodesic start distance, one curve per run; under the axis,
 /// each run's episode count per bin (a rate over 1 episode is not a rate over 30).
-pub fn distance_chart(runs: &[(String, &RunResults)]) -> Canvas {
+pub fn distance_chart(runs: &[(String, &RunResults)]) -> Chart {
     let title = "success rate vs geodesic start distance (builtin simulated world)";
     let labels: Vec<String> = runs.iter().map(|(n, r)| run_label(n, r)).collect();
-    let (x0, y0, x1, y1) = (70i64, 60i64, 620i64, 310i64);
+    let (x0, y0, x1, y1) = (70i64, PLOT_TOP, 620i64, 310i64);
     let counts_y = y1 + 36;
     let legend_y = counts_y + 14 * runs.len() as i64 + 12;
     let w = width_for(x1 + 20, title, &labels);
-    let mut c = Canvas::new(w, (legend_y + 16 * runs.len() as i64 + 6) as usize, [255, 255, 255]);
+    let mut c = Chart::new(w, legend_y + 16 * runs.len() as i64 + 6);
     axes(&mut c, x0, y0, x1, y1, title, "success rate");
     let dmax =
         runs.iter().flat_map(|(_, r)| r.episodes.iter().map(|e| e.geodesic_distance)).filter(|d| d.is_finite()).fold(1.0f64, f64::max);
@@ -117,12 +125,12 @@ pub fn distance_chart(runs: &[(String, &RunResults)]) -> Canvas {
     let width = dmax / bins as f64;
     for b in 0..=bins {
         let x = x0 + ((x1 - x0) as f64 * b as f64 / bins as f64) as i64;
-        c.line(x, y1, x, y1 + 4, [0, 0, 0], 1);
+        c.rule(x, y1, x, y1 + 4, [0, 0, 0]);
         let t = format!("{:.0}m", b as f64 * width);
-        c.text(x - Canvas::text_width(&t, 1) / 2, y1 + 8, &t, [0, 0, 0], 1);
+        c.text(x - Chart::text_width(&t) / 2, y1 + 8, &t, [0, 0, 0]);
     }
-    c.text(x1 - Canvas::text_width("geodesic start distance", 1), y1 + 20, "geodesic start distance", [60, 60, 60], 1);
-    c.text(10, counts_y - 2, "n per bin", [60, 60, 60], 1);
+    c.text(x1 - Chart::text_width("geodesic start distance"), y1 + 22, "geodesic start distance", [60, 60, 60]);
+    c.text(10, counts_y - 2, "n per bin", [60, 60, 60]);
     for (k, (_, r)) in runs.iter().enumerate() {
         let col = run_color(runs, k);
         let mut prev: Option<(i64, i64)> = None;
@@ -132,7 +140,7 @@ pub fn distance_chart(runs: &[(String, &RunResults)]) -> Canvas {
             let xc = x0 + ((x1 - x0) as f64 * (b as f64 + 0.5) / bins as f64) as i64;
             let n = format!("{}", in_bin.len());
             c.rect(xc - 16, row_y - 1, xc - 11, row_y + 7, col);
-            c.text(xc - 6, row_y, &n, [0, 0, 0], 1);
+            c.text(xc - 6, row_y, &n, [0, 0, 0]);
             if in_bin.is_empty() {
                 continue;
             }
@@ -158,6 +166,10 @@ mod tests {
     use crate::eval::metrics::summarize;
 
     fn run(policy: Policy, n: usize) -> RunResults {
+        run_with(policy, n, |i| i % 2 == 0)
+    }
+
+    fn run_with(policy: Policy, n: usize, success: impl Fn(usize) -> bool) -> RunResults {
         let cfg = RunConfig::new(policy, Default::default(), &Default::default(), 0);
         let spec = crate::eval::episodes::EpisodeSpec {
             id: "e".into(),
@@ -171,7 +183,8 @@ mod tests {
             .map(|i| {
                 let mut e = crate::eval::results::EpisodeResult::env_failure(&spec, policy, "x".into());
                 e.geodesic_distance = 1.0 + i as f64;
-                e.success = i % 2 == 0;
+                e.success = success(i);
+                e.spl = if e.success { 1.0 } else { 0.0 };
                 e
             })
             .collect();
@@ -184,7 +197,8 @@ mod tests {
         let long = "a-results-file-name-long-enough-to-need-a-wider-canvas-than-the-plot".to_string();
         for runs in [vec![(long.clone(), &a), ("full".into(), &b)], vec![(String::new(), &b)]] {
             for chart in [metrics_chart(&runs), distance_chart(&runs)] {
-                assert!(!chart.clipped_text, "some text ran off the chart");
+                assert!(chart.clipped_labels().is_empty(), "ran off the chart: {:?}", chart.clipped_labels());
+                assert!(!chart.to_canvas().clipped_text);
             }
         }
         let ab = [("a".to_string(), &a), ("b".to_string(), &b)];
@@ -194,5 +208,19 @@ mod tests {
         // A second run of one policy is told apart.
         let aa = [("a".to_string(), &a), ("a2".to_string(), &a)];
         assert_ne!(run_color(&aa, 0), run_color(&aa, 1));
+    }
+
+    #[test]
+    fn no_label_overlaps_a_bar_a_point_or_another_label_with_rates_at_zero_and_at_one() {
+        let all = run_with(Policy::Full, 8, |_| true);
+        let none = run_with(Policy::Fbe, 8, |_| false);
+        let half = run(Policy::Vlfm, 9);
+        let four = [("all".to_string(), &all), ("none".to_string(), &none), ("half".to_string(), &half), ("all-again".to_string(), &all)];
+        for runs in [&four[..], &four[..1], &four[1..2]] {
+            for chart in [metrics_chart(runs), distance_chart(runs)] {
+                let bad = chart.overlapping_labels();
+                assert!(bad.is_empty(), "{bad:#?}");
+            }
+        }
     }
 }

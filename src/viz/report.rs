@@ -1,5 +1,5 @@
 //! `histnav report`: one self-contained HTML page of a set of runs — the summary with
-//! 95 % intervals, the failure causes, the charts (embedded as data URIs), and a row per
+//! 95 % intervals, the failure causes, the charts (inline SVG), and a row per
 //! episode linking its picture and animation (files beside the page). The page names no
 //! external URL: it opens offline, from a file, on a cluster's login node.
 
@@ -117,17 +117,16 @@ fn href(path: &str) -> String {
 const STYLE: &str = "body{font-family:system-ui,sans-serif;margin:2em;color:#222}\
 table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}\
 th{background:#f0f0f0}td.l,th.l{text-align:left}.bar{display:inline-block;height:10px;background:#d62728;vertical-align:middle}\
-.ok{color:#2ca02c}.fail{color:#d62728}img.thumb{height:120px;vertical-align:middle}img.chart{max-width:100%;border:1px solid #ddd}\
+.ok{color:#2ca02c}.fail{color:#d62728}img.thumb{height:120px;vertical-align:middle}svg.chart{max-width:100%;height:auto;border:1px solid #ddd}\
 .note{color:#666}";
 
-/// The page. `runs` are named (file stems); `charts` are PNG bytes with their captions;
-/// `files` are each episode's pictures.
+/// The page. `runs` are named (file stems); `charts` are drawn inline as SVG under their
+/// captions; `files` are each episode's pictures.
 pub fn report_html(
     runs: &[(String, &RunResults)],
-    charts: &[(String, Vec<u8>)],
+    charts: &[(String, crate::viz::chart::Chart)],
     files: &BTreeMap<(String, String), EpisodeFiles>,
 ) -> String {
-    use base64::Engine;
     let mut h = String::new();
     let _ = write!(h, "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>histnav report</title><style>{STYLE}</style></head><body>\n");
     let _ = writeln!(h, "<h1>histnav report</h1>");
@@ -257,13 +256,8 @@ pub fn report_html(
     // Charts.
     if !charts.is_empty() {
         let _ = writeln!(h, "<h2>Charts</h2>");
-        for (caption, png) in charts {
-            let _ = writeln!(
-                h,
-                "<figure><img class=\"chart\" alt=\"{0}\" src=\"data:image/png;base64,{1}\"><figcaption>{0}</figcaption></figure>",
-                escape(caption),
-                base64::engine::general_purpose::STANDARD.encode(png)
-            );
+        for (caption, chart) in charts {
+            let _ = writeln!(h, "<figure>{}<figcaption>{}</figcaption></figure>", chart.html_element(caption), escape(caption));
         }
     }
     // Episodes.

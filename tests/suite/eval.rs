@@ -87,9 +87,11 @@ fn shards_merged_equal_the_unsharded_run() {
     // Charts.
     let o = run(&["eval", "plot", &p("all.json"), "--out", &p("plots")]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["metrics.png", "distance.png"] {
-        let bytes = std::fs::read(d.join("plots").join(f)).unwrap();
+    for f in ["metrics", "distance"] {
+        let bytes = std::fs::read(d.join("plots").join(format!("{f}.png"))).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+        let svg = std::fs::read_to_string(d.join("plots").join(format!("{f}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg xmlns=\"http://www.w3.org/2000/svg\"") && svg.contains("<text"), "{f}.svg");
     }
 }
 

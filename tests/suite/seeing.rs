@@ -330,10 +330,10 @@ fn the_report_is_one_self_contained_page_that_headless_chromium_shows() {
     let dom = base(&["--dump-dom".into()]);
     let dom_text = String::from_utf8_lossy(&dom.stdout);
     assert!(dom.status.success(), "{}", String::from_utf8_lossy(&dom.stderr));
-    // The DOM after load: the tables, a row per episode, the charts decoded as images.
+    // The DOM after load: the tables, a row per episode, the charts as inline SVG.
     assert_eq!(dom_text.matches("<tr class=\"episode\">").count(), 12, "{dom_text}");
     for needle in
-        ["id=\"summary\"", "id=\"causes\"", "Failure causes", "data:image/png;base64,", "builtin-2024-0003", "false_positive_stop"]
+        ["id=\"summary\"", "id=\"causes\"", "Failure causes", "<svg role=\"img\"", "builtin-2024-0003", "false_positive_stop"]
     {
         assert!(dom_text.contains(needle), "the page shows {needle}");
     }
