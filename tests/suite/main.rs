@@ -24,5 +24,6 @@ mod onnx;
 mod parse_corpus;
 mod resume;
 mod seeing;
+mod setup;
 mod sim;
 mod trace;
