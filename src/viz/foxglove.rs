@@ -52,7 +52,10 @@ pub const SCHEMAS: [(&str, &str); 11] = [
     ("histnav.VlmExchange", VLM_SCHEMA),
 ];
 
-/// Our own channel's schema: one VLM query of a step.
+/// Our own channel's schema: one VLM query of a step. Every property has one type and an
+/// absent value is left out (not `null`): Foxglove Studio turns a JSON schema into its
+/// message definitions and refuses a union such as `["string", "null"]` ("Unsupported
+/// type"), so a nullable field made the whole channel unreadable there.
 pub const VLM_SCHEMA: &str = r#"{
   "title": "histnav.VlmExchange",
   "description": "One VLM query of a step: the prompt as sent, the reply, how it parsed, the scores",
@@ -63,13 +66,22 @@ pub const VLM_SCHEMA: &str = r#"{
     "task": {"type": "string"},
     "prompt": {"type": "string"},
     "reply": {"type": "string"},
-    "status": {"type": ["string", "null"]},
-    "scores": {"type": ["object", "null"]},
-    "answer": {"type": ["boolean", "null"]},
-    "error": {"type": ["string", "null"]}
+    "status": {"type": "string"},
+    "scores": {"type": "object", "properties": {"go_forward": {"type": "number"}, "go_backward": {"type": "number"}, "turn_right": {"type": "number"}, "turn_left": {"type": "number"}}},
+    "answer": {"type": "boolean"},
+    "error": {"type": "string"}
   },
   "required": ["step", "task", "prompt", "reply"]
 }"#;
+
+/// `v` with every `null` member of an object left out, at any depth (see [`VLM_SCHEMA`]).
+fn without_nulls(v: Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(m.into_iter().filter(|(_, x)| !x.is_null()).map(|(k, x)| (k, without_nulls(x))).collect()),
+        Value::Array(a) => Value::Array(a.into_iter().map(without_nulls).collect()),
+        other => other,
+    }
+}
 
 /// The topics, with their schema names.
 pub const TOPICS: [(&str, &str); 12] = [
@@ -343,8 +355,8 @@ fn step_messages(
     for (k, x) in rec.vlm.iter().enumerate() {
         out.push((
             "/vlm",
-            json!({"timestamp": t, "step": rec.step, "task": x.task, "prompt": prompts.get(k).copied().unwrap_or(""), "reply": x.reply,
-                   "status": x.status, "scores": x.scores, "answer": x.answer, "error": x.error}),
+            without_nulls(json!({"timestamp": t, "step": rec.step, "task": x.task, "prompt": prompts.get(k).copied().unwrap_or(""), "reply": x.reply,
+                   "status": x.status, "scores": x.scores, "answer": x.answer, "error": x.error})),
         ));
         // The same as a log line, which Foxglove's Log panel shows and filters.
         let (level, said) = match &x.error {

@@ -137,7 +137,11 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
             assert_eq!(serde_json::from_slice::<serde_json::Value>(&s.data).unwrap(), official, "{}", s.name);
             official
         } else {
-            serde_json::from_slice(&s.data).unwrap()
+            let own: serde_json::Value = serde_json::from_slice(&s.data).unwrap();
+            // Foxglove Studio refuses a union type (`["string", "null"]`: "Unsupported
+            // type"), which made the whole channel unreadable there: one type each.
+            assert!(union_types(&own).is_empty(), "{} has union types at {:?}", s.name, union_types(&own));
+            own
         };
         let at = *compiled.entry(s.name.clone()).or_insert_with(|| {
             let url = format!("urn:histnav-test:{}", s.name);
@@ -199,6 +203,20 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
     assert_eq!(summary.chunk_indexes.first().map(|c| c.message_start_time), Some(first_time));
     assert_eq!((meta.metadata["episode"].as_str(), meta.metadata["policy"].as_str()), ("builtin-2024-0005", "full"));
     assert!(meta.metadata.contains_key("outcome") && meta.metadata.contains_key("target"), "{:?}", meta.metadata);
+}
+
+/// Where a JSON schema gives a property more than one type.
+fn union_types(v: &serde_json::Value) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Some(m) = v.as_object() {
+        if m.get("type").is_some_and(|t| t.is_array()) {
+            out.push(format!("{}", m["type"]));
+        }
+        for x in m.values() {
+            out.extend(union_types(x));
+        }
+    }
+    out
 }
 
 fn decode_png(p: &Path) -> (u32, u32, Vec<u8>) {
