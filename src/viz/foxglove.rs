@@ -11,7 +11,7 @@
 //! Topics (schema): `/tf` (foxglove.FrameTransform, map→base_link every step,
 //! base_link→camera at the start), `/camera/rgb` (foxglove.CompressedImage, PNG:
 //! lossless), `/camera/calibration` (foxglove.CameraCalibration: the pinhole, so the 3D
-//! panel projects images and depth), `/camera/depth` (foxglove.RawImage, `32FC1` metres), `/camera/detections` (foxglove.ImageAnnotations: the box the
+//! panel projects images and depth), `/camera/depth` (foxglove.RawImage, `16UC1` millimetres: half of `32FC1`'s bytes, and what depth cameras send), `/camera/detections` (foxglove.ImageAnnotations: the box the
 //! agent pursued, with its label), `/agent/pose` (foxglove.PoseInFrame), `/agent/path`
 //! (foxglove.PosesInFrame), `/map/obstacles` and `/map/value` (foxglove.Grid, the known
 //! part of the map at 10 cm), `/map/frontiers` (foxglove.SceneUpdate: frontier cells, the
@@ -73,6 +73,19 @@ pub const VLM_SCHEMA: &str = r#"{
   },
   "required": ["step", "task", "prompt", "reply"]
 }"#;
+
+/// Depth in metres as `16UC1`: little-endian millimetres, 0 where there is no reading (the
+/// encoding's "invalid"; beyond 65.535 m is clamped there). Viewing loses nothing a
+/// picture shows: the trace keeps the f32 metres.
+fn depth_mm_le(depth: &[f32]) -> Vec<u8> {
+    depth
+        .iter()
+        .flat_map(|&d| {
+            let mm = if d.is_finite() && d > 0.0 { (d as f64 * 1000.0).round().min(65535.0) as u16 } else { 0 };
+            mm.to_le_bytes()
+        })
+        .collect()
+}
 
 /// `v` with every `null` member of an object left out, at any depth (see [`VLM_SCHEMA`]).
 fn without_nulls(v: Value) -> Value {
@@ -271,8 +284,8 @@ fn step_messages(
     ));
     out.push((
         "/camera/depth",
-        json!({"timestamp": t, "frame_id": "camera", "width": w, "height": h, "encoding": "32FC1", "step": 4 * w,
-               "data": b64(bytemuck::cast_slice::<f32, u8>(&frame.depth))}),
+        json!({"timestamp": t, "frame_id": "camera", "width": w, "height": h, "encoding": "16UC1", "step": 2 * w,
+               "data": b64(&depth_mm_le(&frame.depth))}),
     ));
     let (points, texts) = match &rec.detection {
         Some(d) => {

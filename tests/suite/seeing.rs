@@ -168,6 +168,16 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
             let info = r.next_frame(&mut px).unwrap();
             assert_eq!((info.width, info.height), (160, 120));
         }
+        if m.channel.topic == "/camera/depth" {
+            // Millimetres as little-endian u16: every pixel of the builtin world has a
+            // reading, within the camera's range.
+            use base64::Engine;
+            let bytes = base64::engine::general_purpose::STANDARD.decode(v["data"].as_str().unwrap()).unwrap();
+            assert_eq!((v["encoding"].as_str(), v["step"].as_u64(), bytes.len()), (Some("16UC1"), Some(320), 2 * 160 * 120));
+            let mm: Vec<u16> = bytes.chunks(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+            let (lo, hi) = (mm.iter().min().unwrap(), mm.iter().max().unwrap());
+            assert!(*lo >= 100 && *hi <= 20_000, "depth outside 0.1–20 m: {lo}–{hi} mm");
+        }
         if m.channel.topic == "/camera/calibration" {
             let k = v["K"].as_array().unwrap();
             assert!((k[0].as_f64().unwrap() - 160.0 / (2.0 * 39.5f64.to_radians().tan())).abs() < 1e-9 && k[2] == 80.0, "{v}");
