@@ -10,6 +10,7 @@
 //!
 //! Run: `cargo bench --bench live` (prints Markdown tables; `LIVE_LATENCY_MS`,
 //! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
+#![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
 use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};

@@ -6,6 +6,7 @@
 //! radius 0.18 m, the frame's scalar `values[i]` as the forward score. One thread.
 //!
 //! Run: `cargo bench --bench mapping` (set HISTNAV_VLFM_FRAMES to read frames elsewhere).
+#![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
 use histnav::core::frontier::{FrontierConfig, Frontiers};
 use histnav::core::grid::{ChangeLog, MapGeometry};

@@ -2,6 +2,7 @@
 //! (builtin simulated world, simulated oracles), then replays it and reports steps/s and
 //! bytes per step, and the verified read `histnav inspect` does. Run: `cargo bench --bench
 //! replay`.
+#![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
 use histnav::core::agent::Policy;
 use histnav::core::prompt::Prompts;

@@ -718,6 +718,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         let specs = set.episodes.clone();
         let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
         let done = std::sync::atomic::AtomicUsize::new(0);
+        #[allow(clippy::disallowed_methods, reason = "the progress line's elapsed time: shown, never recorded")]
         let started = std::time::Instant::now();
         let on_done = |r: &EpisodeResult, art: Artifacts| {
             if let Some(dir) = &render {

@@ -24,6 +24,7 @@ pub fn stopping() -> bool {
 
 /// Sleeps for `d`, or less when a stop is asked for meanwhile (checked every 50 ms);
 /// whether it slept the whole time.
+#[allow(clippy::disallowed_methods, reason = "a backoff's sleep: when a retry happens, not what it answers")]
 pub fn sleep_unless_stopped(d: std::time::Duration) -> bool {
     let end = std::time::Instant::now() + d;
     loop {

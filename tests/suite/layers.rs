@@ -1,11 +1,17 @@
-//! The layer rules of docs/ARCHITECTURE.md, enforced on the source: every `crate::` path a
-//! top-level module names must be one its row of the table allows (so there is no import
-//! circle), and the agent core names no I/O, clock, thread, environment, hash-ordered
-//! container or RNG. Unit tests (`#[cfg(test)]` items, and files that open with
-//! `#![cfg(test)]`) may use any layer, as integration tests do.
+//! The layer rules of docs/ARCHITECTURE.md, enforced on the parsed source (`syn`): every
+//! path a library module names into the library — in a `use` tree at any depth, in code,
+//! in a macro's tokens, through `crate::`, `super::` or `self::` — must lead to its own
+//! layer or one its row of the table allows (so there is no import circle between
+//! layers); the agent core names no I/O, clock, thread, process environment, hash-ordered
+//! container, RNG, or a crate that would bring one (rayon, reqwest, ort, nalgebra, faer).
+//! Items under `#[cfg(test)]` (and files that open with `#![cfg(test)]`) may use any
+//! layer, as integration tests do. All of `src/` is read — the binary's `main.rs` and
+//! `cli/` (above every layer: they may name any, and only through `histnav::`) — and
+//! `benches/` (likewise).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use syn::visit::Visit;
 
 /// The allowed imports, bottom-up: each layer may name the layers listed (and itself).
 /// Keep in step with the table in docs/ARCHITECTURE.md (a test below compares them).
@@ -23,103 +29,340 @@ const LAYERS: &[(&str, &[&str])] = &[
 ];
 
 /// What the pure core may not name: I/O, clocks, threads, the process environment,
-/// hash-ordered containers, OS or seeded randomness.
-const CORE_FORBIDDEN: &[&str] = &[
-    "std::fs",
-    "std::io",
-    "std::net",
-    "std::time",
-    "std::thread",
-    "std::env",
-    "std::process",
-    "HashMap",
-    "HashSet",
-    "rand::",
-    "rand_chacha",
-    "getrandom",
-];
+/// processes (std modules); hash-ordered containers (types, wherever they come from);
+/// randomness and crates that do I/O, threads or CPU-dependent float kernels.
+const CORE_FORBIDDEN_STD: &[&str] = &["fs", "io", "net", "time", "thread", "env", "process"];
+const CORE_FORBIDDEN_TYPES: &[&str] = &["HashMap", "HashSet", "Instant", "SystemTime"];
+const CORE_FORBIDDEN_CRATES: &[&str] =
+    &["rand", "rand_chacha", "getrandom", "rayon", "reqwest", "ort", "nalgebra", "faer", "memmap2", "libc", "tokio"];
 
-/// The code of a source file: comments dropped (line comments, doc comments), and every
-/// `#[cfg(test)]` item (a unit-test module, to its closing brace) left out.
-fn code_of(text: &str) -> String {
-    let mut out = String::new();
-    // Inside a test item: the brace depth reached, once its first brace is seen.
-    let mut skipping: Option<i64> = None;
-    for line in text.lines() {
-        let code = strip_comment(line);
-        if skipping.is_none() && line.trim_start().starts_with("#[cfg(test)]") {
-            skipping = Some(0);
-            continue;
-        }
-        if let Some(depth) = skipping.as_mut() {
-            let opened = code.contains('{');
-            *depth += code.matches('{').count() as i64 - code.matches('}').count() as i64;
-            if *depth <= 0 && (opened || code.trim_end().ends_with(';') || code.contains('}')) {
-                skipping = None;
-            }
-            continue;
-        }
-        out.push_str(code);
-        out.push('\n');
-    }
-    out
+/// Which crate a file belongs to.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Krate {
+    /// The library (`src/` but `main.rs` and `cli/`).
+    Lib,
+    /// The binary (`src/main.rs`, `src/cli/`): above every layer, reaches them as `histnav::`.
+    Bin,
+    /// A bench (`benches/*.rs`): likewise.
+    Bench,
 }
 
-/// A line without its `//` comment (a `//` inside a string literal is kept).
-fn strip_comment(line: &str) -> &str {
-    let b = line.as_bytes();
-    let mut in_str = false;
-    let mut i = 0;
-    while i < b.len() {
-        match b[i] {
-            b'\\' if in_str => i += 1,
-            b'"' => in_str = !in_str,
-            b'/' if !in_str && b.get(i + 1) == Some(&b'/') => return &line[..i],
-            _ => {}
+/// A file's crate and module path (`src/run/replay/env.rs` is the library's `run::replay::env`).
+fn module_of(rel: &Path) -> (Krate, Vec<String>) {
+    let parts: Vec<String> = rel.iter().map(|s| s.to_string_lossy().into_owned()).collect();
+    let (krate, mut path) = match parts.first().map(String::as_str) {
+        Some("benches") => return (Krate::Bench, Vec::new()),
+        Some("src") => {
+            let rest = parts[1..].to_vec();
+            let bin = rest.first().is_some_and(|p| p == "main.rs" || p == "cli");
+            (if bin { Krate::Bin } else { Krate::Lib }, rest)
         }
-        i += 1;
+        _ => panic!("not a source path: {}", rel.display()),
+    };
+    let last = path.pop().unwrap_or_default();
+    let stem = last.trim_end_matches(".rs");
+    if !matches!(stem, "mod" | "lib" | "main") {
+        path.push(stem.to_string());
     }
-    line
+    (krate, path)
 }
 
-/// The top-level modules a piece of code names through `crate::` (`crate::a::…` and the
-/// first names of `crate::{a, b::…}`).
-fn crate_paths(code: &str) -> BTreeSet<String> {
-    let mut found = BTreeSet::new();
-    let mut rest = code;
-    while let Some(i) = rest.find("crate::") {
-        // `$crate::` in a macro and `histnav_crate::` are not ours.
-        let before = rest[..i].chars().last();
-        rest = &rest[i + "crate::".len()..];
-        if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '$') {
-            continue;
-        }
-        if let Some(group) = rest.strip_prefix('{') {
-            let end = group.find('}').unwrap_or(group.len());
-            let mut depth = 0;
-            let mut item = String::new();
-            for c in group[..end].chars() {
-                match c {
-                    '{' => depth += 1,
-                    '}' => depth -= 1,
-                    ',' if depth == 0 => {
-                        found.insert(first_name(&item));
-                        item.clear();
+/// One thing a file names, resolved: the crate it is in and its absolute path there
+/// (`Lib` paths start with a layer), or an outside crate's path (`None`).
+#[derive(Clone, Debug)]
+struct Named {
+    krate: Option<Krate>,
+    path: Vec<String>,
+    line: usize,
+}
+
+/// Walks one file: every `use` tree, every path in code, every macro's tokens; skips
+/// `#[cfg(test)]` items; keeps the module stack for `super::` and `self::`.
+struct Walker {
+    krate: Krate,
+    module: Vec<String>,
+    /// Child modules declared at each level of `module` (a `use` may start with one).
+    children: Vec<BTreeSet<String>>,
+    found: Vec<Named>,
+}
+
+fn is_cfg_test(attrs: &[syn::Attribute]) -> bool {
+    attrs.iter().any(|a| {
+        a.path().is_ident("cfg") && a.parse_args::<syn::Meta>().is_ok_and(|m| matches!(&m, syn::Meta::Path(p) if p.is_ident("test")))
+    })
+}
+
+fn item_attrs(item: &syn::Item) -> &[syn::Attribute] {
+    use syn::Item::*;
+    match item {
+        Const(i) => &i.attrs,
+        Enum(i) => &i.attrs,
+        ExternCrate(i) => &i.attrs,
+        Fn(i) => &i.attrs,
+        ForeignMod(i) => &i.attrs,
+        Impl(i) => &i.attrs,
+        Macro(i) => &i.attrs,
+        Mod(i) => &i.attrs,
+        Static(i) => &i.attrs,
+        Struct(i) => &i.attrs,
+        Trait(i) => &i.attrs,
+        TraitAlias(i) => &i.attrs,
+        Type(i) => &i.attrs,
+        Union(i) => &i.attrs,
+        Use(i) => &i.attrs,
+        _ => &[],
+    }
+}
+
+impl Walker {
+    /// `segments` as written, resolved against the module stack.
+    fn resolve(&self, segments: &[String], line: usize) -> Named {
+        let lib_of = |k: Krate| if k == Krate::Lib { Some(Krate::Lib) } else { Some(k) };
+        match segments.first().map(String::as_str) {
+            Some("crate") => Named { krate: lib_of(self.krate), path: segments[1..].to_vec(), line },
+            Some("super") | Some("self") => {
+                let mut base = self.module.clone();
+                let mut rest = segments;
+                while let Some(first) = rest.first() {
+                    match first.as_str() {
+                        "super" => {
+                            base.pop();
+                        }
+                        "self" => {}
+                        _ => break,
                     }
-                    _ => item.push(c),
+                    rest = &rest[1..];
+                }
+                base.extend(rest.iter().cloned());
+                Named { krate: lib_of(self.krate), path: base, line }
+            }
+            Some("histnav") if self.krate != Krate::Lib => Named { krate: Some(Krate::Lib), path: segments[1..].to_vec(), line },
+            Some(first) if self.children.last().is_some_and(|c| c.contains(first)) => {
+                // A child module of this one (2018 uniform paths).
+                let mut base = self.module.clone();
+                base.extend(segments.iter().cloned());
+                Named { krate: lib_of(self.krate), path: base, line }
+            }
+            _ => Named { krate: None, path: segments.to_vec(), line },
+        }
+    }
+
+    fn note(&mut self, segments: Vec<String>, line: usize) {
+        if !segments.is_empty() {
+            let n = self.resolve(&segments, line);
+            self.found.push(n);
+        }
+    }
+
+    /// Every path of a `use` tree, in full (`use a::{b, c::{d, e}}` is a::b, a::c::d, a::c::e).
+    fn use_tree(&mut self, prefix: &mut Vec<String>, tree: &syn::UseTree, line: usize) {
+        match tree {
+            syn::UseTree::Path(p) => {
+                prefix.push(p.ident.to_string());
+                self.use_tree(prefix, &p.tree, line);
+                prefix.pop();
+            }
+            syn::UseTree::Name(n) => {
+                let mut full = prefix.clone();
+                if n.ident != "self" {
+                    full.push(n.ident.to_string());
+                }
+                self.note(full, line);
+            }
+            syn::UseTree::Rename(r) => {
+                let mut full = prefix.clone();
+                if r.ident != "self" {
+                    full.push(r.ident.to_string());
+                }
+                self.note(full, line);
+            }
+            syn::UseTree::Glob(_) => self.note(prefix.clone(), line),
+            syn::UseTree::Group(g) => {
+                for t in &g.items {
+                    self.use_tree(prefix, t, line);
                 }
             }
-            found.insert(first_name(&item));
-        } else {
-            found.insert(first_name(rest));
         }
     }
-    found.remove("");
-    found
+
+    /// Paths inside a macro's tokens (`format!("{}", crate::run::x())`, `vec![HashMap::new()]`):
+    /// runs of `ident :: ident …`, and lone forbidden type names.
+    fn tokens(&mut self, ts: proc_macro2::TokenStream) {
+        let mut run: Vec<String> = Vec::new();
+        let mut line = 0;
+        let mut colons = 0;
+        for tt in ts {
+            match tt {
+                proc_macro2::TokenTree::Ident(i) => {
+                    if run.is_empty() || colons == 2 {
+                        if run.is_empty() {
+                            line = i.span().start().line;
+                        }
+                        run.push(i.to_string());
+                    } else {
+                        let done = std::mem::take(&mut run);
+                        self.note(done, line);
+                        line = i.span().start().line;
+                        run.push(i.to_string());
+                    }
+                    colons = 0;
+                }
+                proc_macro2::TokenTree::Punct(p) if p.as_char() == ':' && !run.is_empty() => colons += 1,
+                proc_macro2::TokenTree::Group(g) => {
+                    let done = std::mem::take(&mut run);
+                    self.note(done, line);
+                    colons = 0;
+                    self.tokens(g.stream());
+                }
+                _ => {
+                    let done = std::mem::take(&mut run);
+                    self.note(done, line);
+                    colons = 0;
+                }
+            }
+        }
+        self.note(run, line);
+    }
 }
 
-fn first_name(s: &str) -> String {
-    s.trim_start().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect()
+impl<'ast> Visit<'ast> for Walker {
+    fn visit_file(&mut self, f: &'ast syn::File) {
+        let mods = f.items.iter().filter_map(|i| if let syn::Item::Mod(m) = i { Some(m.ident.to_string()) } else { None });
+        self.children.push(mods.collect());
+        for item in &f.items {
+            self.visit_item(item);
+        }
+        self.children.pop();
+    }
+    fn visit_item(&mut self, item: &'ast syn::Item) {
+        if is_cfg_test(item_attrs(item)) {
+            return;
+        }
+        syn::visit::visit_item(self, item);
+    }
+    fn visit_item_mod(&mut self, m: &'ast syn::ItemMod) {
+        if let Some((_, items)) = &m.content {
+            self.module.push(m.ident.to_string());
+            let mods = items.iter().filter_map(|i| if let syn::Item::Mod(m) = i { Some(m.ident.to_string()) } else { None });
+            self.children.push(mods.collect());
+            for item in items {
+                self.visit_item(item);
+            }
+            self.children.pop();
+            self.module.pop();
+        }
+    }
+    fn visit_item_use(&mut self, u: &'ast syn::ItemUse) {
+        let line = u.use_token.span.start().line;
+        self.use_tree(&mut Vec::new(), &u.tree, line);
+    }
+    fn visit_path(&mut self, p: &'ast syn::Path) {
+        let segments: Vec<String> = p.segments.iter().map(|s| s.ident.to_string()).collect();
+        let line = p.segments.first().map_or(0, |s| s.ident.span().start().line);
+        self.note(segments, line);
+        syn::visit::visit_path(self, p);
+    }
+    fn visit_macro(&mut self, m: &'ast syn::Macro) {
+        self.tokens(m.tokens.clone());
+        syn::visit::visit_macro(self, m);
+    }
+    // Statements and impl items carry attributes too: `#[cfg(test)]` on them is test code.
+    fn visit_stmt(&mut self, s: &'ast syn::Stmt) {
+        if let syn::Stmt::Local(l) = s {
+            if is_cfg_test(&l.attrs) {
+                return;
+            }
+        }
+        syn::visit::visit_stmt(self, s);
+    }
+    fn visit_impl_item_fn(&mut self, f: &'ast syn::ImplItemFn) {
+        if !is_cfg_test(&f.attrs) {
+            syn::visit::visit_impl_item_fn(self, f);
+        }
+    }
+}
+
+/// What `src/lib.rs` re-exports at the crate root (`pub use crate::task::Action` makes
+/// `histnav::Action` a path into `task`): name → its path.
+fn root_reexports() -> BTreeMap<String, Vec<String>> {
+    let text = std::fs::read_to_string(repo().join("src/lib.rs")).unwrap();
+    let mut w = Walker { krate: Krate::Lib, module: Vec::new(), children: Vec::new(), found: Vec::new() };
+    for item in syn::parse_file(&text).unwrap().items {
+        if let syn::Item::Use(u) = item {
+            w.use_tree(&mut Vec::new(), &u.tree, 0);
+        }
+    }
+    w.found.into_iter().filter_map(|n| Some((n.path.last()?.clone(), n.path))).collect()
+}
+
+/// Every rule a file breaks, as `file:line: message`.
+fn check_source(rel: &Path, text: &str) -> Vec<String> {
+    let shown = rel.display().to_string();
+    let file = match syn::parse_file(text) {
+        Ok(f) => f,
+        Err(e) => return vec![format!("{shown}:{}: does not parse: {e}", e.span().start().line)],
+    };
+    if is_cfg_test(&file.attrs) {
+        return Vec::new();
+    }
+    let (krate, module) = module_of(rel);
+    let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new() };
+    w.visit_file(&file);
+    let allowed: BTreeMap<&str, &[&str]> = LAYERS.iter().copied().collect();
+    let layer = module.first().cloned().unwrap_or_default();
+    let reexported = root_reexports();
+    let mut out = BTreeSet::new();
+    for n in &mut w.found {
+        // A root re-export stands for what it re-exports.
+        let first = n.path.first().filter(|f| n.krate == Some(Krate::Lib) && !allowed.contains_key(f.as_str()));
+        if let Some(p) = first.and_then(|f| reexported.get(f)) {
+            n.path = p.iter().cloned().chain(n.path[1..].iter().cloned()).collect();
+        }
+    }
+    for n in &w.found {
+        let Some(first) = n.path.first() else { continue };
+        match (krate, n.krate) {
+            // The library naming itself: the table decides.
+            // lib.rs declares the layers: it may name each, and only those.
+            (Krate::Lib, Some(Krate::Lib)) if module.is_empty() && !allowed.contains_key(first.as_str()) => {
+                out.insert(format!("{shown}:{}: names crate::{first}, which is no layer of the table", n.line));
+            }
+            (Krate::Lib, Some(Krate::Lib)) if module.is_empty() => {}
+            (Krate::Lib, Some(Krate::Lib)) => {
+                if *first == layer {
+                    continue;
+                }
+                match allowed.get(first.as_str()) {
+                    None => out.insert(format!("{shown}:{}: names crate::{first}, which is no layer of the table", n.line)),
+                    Some(_) if !allowed[layer.as_str()].contains(&first.as_str()) => out.insert(format!(
+                        "{shown}:{}: layer `{layer}` names `{}`, in layer `{first}`, which the table does not allow",
+                        n.line,
+                        n.path.join("::")
+                    )),
+                    Some(_) => false,
+                };
+            }
+            // The binary and the benches reach the library as `histnav::`: any layer, but a layer.
+            (Krate::Bin | Krate::Bench, Some(Krate::Lib)) if !allowed.contains_key(first.as_str()) => {
+                out.insert(format!("{shown}:{}: names histnav::{first}, which is no layer of the table", n.line));
+            }
+            _ => {}
+        }
+        if krate == Krate::Lib && layer == "core" {
+            let p: Vec<&str> = n.path.iter().map(String::as_str).collect();
+            let std_module = n.krate.is_none() && matches!(p.first(), Some(&"std") | Some(&"core") | Some(&"alloc"));
+            if std_module && p.get(1).is_some_and(|m| CORE_FORBIDDEN_STD.contains(m)) {
+                out.insert(format!("{shown}:{}: the pure core names `{}::{}`", n.line, p[0], p[1]));
+            }
+            if let Some(t) = p.iter().find(|s| CORE_FORBIDDEN_TYPES.contains(s)) {
+                out.insert(format!("{shown}:{}: the pure core names `{t}`", n.line));
+            }
+            if n.krate.is_none() && p.first().is_some_and(|c| CORE_FORBIDDEN_CRATES.contains(c)) {
+                out.insert(format!("{shown}:{}: the pure core names the crate `{}`", n.line, p[0]));
+            }
+        }
+    }
+    out.into_iter().collect()
 }
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -135,59 +378,22 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// Every violation in the library's sources (`src/`, the CLI aside): `file: message`.
-fn violations(src: &Path) -> Vec<String> {
-    let allowed: BTreeMap<&str, &[&str]> = LAYERS.iter().copied().collect();
-    let mut out = Vec::new();
-    for &(layer, _) in LAYERS {
-        let mut files = Vec::new();
-        let single = src.join(format!("{layer}.rs"));
-        if single.is_file() {
-            files.push(single);
-        }
-        rust_files(&src.join(layer), &mut files);
-        assert!(!files.is_empty(), "layer {layer} has no source under {}", src.display());
-        for f in files {
-            let text = std::fs::read_to_string(&f).unwrap();
-            let shown = f.strip_prefix(src.parent().unwrap_or(src)).unwrap_or(&f).display().to_string();
-            out.extend(check_file(layer, &allowed, &shown, &text));
-        }
-    }
-    out
-}
-
-fn check_file(layer: &str, allowed: &BTreeMap<&str, &[&str]>, shown: &str, text: &str) -> Vec<String> {
-    // A file that is a test module as a whole (`#![cfg(test)]` first) is test code.
-    if text.lines().map(str::trim).find(|l| !l.is_empty()).is_some_and(|l| l.starts_with("#![cfg(test)]")) {
-        return Vec::new();
-    }
-    let code = code_of(text);
-    let mut out = Vec::new();
-    for name in crate_paths(&code) {
-        if name == layer {
-            continue;
-        }
-        match allowed.get(name.as_str()) {
-            None => out.push(format!("{shown}: names crate::{name}, which is no layer of the table")),
-            Some(_) if !allowed[layer].contains(&name.as_str()) => {
-                out.push(format!("{shown}: layer `{layer}` imports `{name}`, which the table does not allow"))
-            }
-            Some(_) => {}
-        }
-    }
-    if layer == "core" {
-        for word in CORE_FORBIDDEN {
-            if code.contains(word) {
-                out.push(format!("{shown}: the pure core names `{word}`"));
-            }
-        }
-    }
-    out
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 #[test]
-fn every_import_is_one_the_layer_table_allows() {
-    let v = violations(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+fn every_path_in_src_and_benches_is_one_the_layer_table_allows() {
+    let mut files = Vec::new();
+    rust_files(&repo().join("src"), &mut files);
+    rust_files(&repo().join("benches"), &mut files);
+    let rel: Vec<PathBuf> = files.iter().map(|f| f.strip_prefix(repo()).unwrap().to_path_buf()).collect();
+    // Everything is read: each layer, the binary, the benches.
+    for (layer, _) in LAYERS {
+        assert!(rel.iter().any(|r| module_of(r) == (Krate::Lib, vec![layer.to_string()]) || r.starts_with(format!("src/{layer}"))));
+    }
+    assert!(rel.iter().any(|r| r.starts_with("src/cli")) && rel.iter().any(|r| r.starts_with("benches")));
+    let v: Vec<String> = rel.iter().flat_map(|r| check_source(r, &std::fs::read_to_string(repo().join(r)).unwrap())).collect();
     assert!(v.is_empty(), "layer rules broken ({}):\n{}", v.len(), v.join("\n"));
 }
 
@@ -204,7 +410,7 @@ fn the_table_allows_no_circle() {
 
 #[test]
 fn the_architecture_document_shows_the_same_table() {
-    let doc = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/ARCHITECTURE.md")).unwrap();
+    let doc = std::fs::read_to_string(repo().join("docs/ARCHITECTURE.md")).unwrap();
     for (layer, deps) in LAYERS {
         let row = doc.lines().find(|l| l.starts_with(&format!("| `{layer}` |"))).unwrap_or_else(|| panic!("no row for `{layer}`"));
         let cell = row.split('|').nth(3).unwrap_or("").trim();
@@ -213,23 +419,64 @@ fn the_architecture_document_shows_the_same_table() {
     }
 }
 
+/// One planted violation of each kind the text scan missed, and each is caught.
 #[test]
-fn a_planted_violation_is_caught() {
-    let allowed: BTreeMap<&str, &[&str]> = LAYERS.iter().copied().collect();
-    // The boundary reaching up into the agent, the format into the drivers (grouped),
-    // and a clock in the core: each reported.
-    let up = check_file("oracle", &allowed, "oracle/x.rs", "use crate::core::agent::Policy;\n");
-    assert_eq!(up, ["oracle/x.rs: layer `oracle` imports `core`, which the table does not allow"]);
-    let grouped = check_file("trace", &allowed, "trace/x.rs", "use crate::{oracle::key, run::Meta};\n");
-    assert_eq!(grouped, ["trace/x.rs: layer `trace` imports `run`, which the table does not allow"]);
-    let clock = check_file("core", &allowed, "core/x.rs", "fn f() { let t = std::time::Instant::now(); }\n");
-    assert_eq!(clock, ["core/x.rs: the pure core names `std::time`"]);
-    let map = check_file("core", &allowed, "core/x.rs", "use std::collections::HashMap;\n");
-    assert_eq!(map, ["core/x.rs: the pure core names `HashMap`"]);
-    // Comments, strings with `//` and unit tests do not count — but code after a test
-    // module does.
-    let fine = "// crate::run is mentioned here\nlet u = \"http://x\"; // crate::eval\n#[cfg(test)]\nmod tests {\n    use crate::run::drive;\n    fn f() { let _ = 1; }\n}\n";
-    assert!(check_file("core", &allowed, "core/x.rs", fine).is_empty());
+fn a_planted_violation_of_each_kind_is_caught() {
+    let check = |path: &str, text: &str| check_source(Path::new(path), text);
+    // Nested groups: the text scan saw only `oracle` in this.
+    assert_eq!(
+        check("src/trace/x.rs", "use crate::{oracle::{key, layer}, run::Meta};\n"),
+        ["src/trace/x.rs:1: layer `trace` names `run::Meta`, in layer `run`, which the table does not allow"]
+    );
+    // `super::` out of a nested module into a layer above.
+    assert_eq!(
+        check("src/oracle/vlm/x.rs", "use super::super::super::core::agent::Policy;\n"),
+        ["src/oracle/vlm/x.rs:1: layer `oracle` names `core::agent::Policy`, in layer `core`, which the table does not allow"]
+    );
+    // Two `super`s from oracle::vlm::x are `oracle`: its own `core` child, not the crate's.
+    assert!(check("src/oracle/vlm/x.rs", "use super::super::core::Thing;\n").is_empty());
+    // A child module named directly (uniform paths) stays in the layer.
+    assert!(check("src/run/mod.rs", "mod replay;\nuse replay::Answers;\n").is_empty());
+    // Grouped std imports in the core: both names.
+    assert_eq!(
+        check("src/core/x.rs", "use std::{fs, time::Instant};\n"),
+        ["src/core/x.rs:1: the pure core names `Instant`", "src/core/x.rs:1: the pure core names `std::fs`", "src/core/x.rs:1: the pure core names `std::time`"]
+    );
+    // A one-line `#[cfg(test)] item;` hides only itself.
+    assert_eq!(
+        check("src/core/x.rs", "#[cfg(test)] use crate::run::X;\nuse crate::run::Y;\n"),
+        ["src/core/x.rs:2: layer `core` names `run::Y`, in layer `run`, which the table does not allow"]
+    );
+    // Forbidden crates in the core, in a path in code and in a macro's tokens.
+    assert_eq!(
+        check("src/core/x.rs", "fn f() { let v = nalgebra::Vector2::new(0.0, 1.0); }\n"),
+        ["src/core/x.rs:1: the pure core names the crate `nalgebra`"]
+    );
+    assert_eq!(
+        check("src/core/x.rs", "fn f() { let v = vec![rayon::current_num_threads()]; }\n"),
+        ["src/core/x.rs:1: the pure core names the crate `rayon`"]
+    );
+    assert_eq!(
+        check("src/oracle/x.rs", "fn f() { println!(\"{}\", crate::eval::x()); }\n"),
+        ["src/oracle/x.rs:1: layer `oracle` names `eval::x`, in layer `eval`, which the table does not allow"]
+    );
+    // A hash map however it is reached.
+    assert_eq!(
+        check("src/core/x.rs", "use std::collections as c;\nfn f() -> c::HashMap<u8, u8> { todo!() }\n"),
+        ["src/core/x.rs:2: the pure core names `HashMap`"]
+    );
+    // The binary and the benches name layers through histnav::, and only layers.
+    assert!(check("src/cli/x.rs", "use histnav::run::set;\n").is_empty());
+    assert_eq!(check("benches/x.rs", "use histnav::nothing::X;\n"), ["benches/x.rs:1: names histnav::nothing, which is no layer of the table"]);
+    // Comments, strings and unit tests do not count; code after a test module does.
+    let fine = "// crate::run is mentioned here\nconst U: &str = \"crate::eval\";\n#[cfg(test)]\nmod tests {\n    use crate::run::drive;\n}\n";
+    assert!(check("src/core/x.rs", fine).is_empty());
     let after = format!("{fine}fn g() {{ let _ = std::time::Instant::now(); }}\n");
-    assert_eq!(check_file("core", &allowed, "core/x.rs", &after), ["core/x.rs: the pure core names `std::time`"]);
+    assert_eq!(
+        check("src/core/x.rs", &after),
+        ["src/core/x.rs:7: the pure core names `Instant`", "src/core/x.rs:7: the pure core names `std::time`"]
+    );
+    // A whole test file is test code; a file that does not parse is named.
+    assert!(check("src/core/x.rs", "#![cfg(test)]\nuse crate::run::X;\n").is_empty());
+    assert!(check("src/core/x.rs", "fn (")[0].contains("does not parse"));
 }

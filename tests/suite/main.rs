@@ -9,6 +9,7 @@
 //!
 //! Run one area with `cargo test --test suite cli::` (a module's name is a filter), the
 //! ONNX tests with `cargo test --test suite onnx:: -- --ignored`.
+#![allow(clippy::disallowed_methods, reason = "tests time timeouts and retries of live calls: the clock is what they check")]
 
 #[path = "../common/mod.rs"]
 mod common;

@@ -323,6 +323,7 @@ impl HttpVlm {
     }
 
     /// One attempt: Ok(reply), Err((retryable, message)).
+    #[allow(clippy::disallowed_methods, reason = "the whole exchange's deadline: a live call's timing, never recorded as its answer")]
     fn attempt_raw(&self, body: &[u8]) -> Result<String, (bool, String)> {
         let mut rb = self.client.post(self.endpoint()).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.to_vec());
         if let Some(k) = &self.key {
