@@ -8,7 +8,6 @@
 //! and an episode that lost most of its VLM guidance to errors. The rules are checked in
 //! a fixed order; the first that holds names the cause. Nothing here feeds the agent.
 
-use crate::eval::results::EpisodeResult;
 use serde::{Deserialize, Serialize};
 
 /// A stop this close to the success region (geodesic, metres) is "near the target": with
@@ -115,25 +114,6 @@ pub struct Evidence {
     pub exploration_exhausted: bool,
 }
 
-impl Evidence {
-    pub fn of(e: &EpisodeResult) -> Evidence {
-        Evidence {
-            success: e.success,
-            env_error: e.env_error.is_some(),
-            called_stop: e.called_stop,
-            steps: e.steps,
-            distance_to_goal: e.distance_to_goal,
-            vlm_queries: e.vlm_queries,
-            vlm_errors: e.vlm_errors,
-            oscillating_steps: e.oscillating_steps,
-            saw_target: e.saw_target,
-            // `taken_for` is "<class> #<instance>" when the env showed an object there.
-            approached_target: e.taken_for.as_deref().and_then(|t| t.split_once(" #")).map(|(class, _)| class == e.target.as_str()),
-            exploration_exhausted: e.exploration_exhausted,
-        }
-    }
-}
-
 /// The cause of a failed episode (docs/metrics.md); `None` for a success.
 pub fn classify(e: &Evidence) -> Option<FailureCause> {
     if e.success {
@@ -174,21 +154,6 @@ pub struct Breakdown {
     pub causes: Vec<(FailureCause, usize)>,
     /// Failed episodes whose env reports the target never in view (any cause).
     pub never_saw_target: usize,
-}
-
-pub fn breakdown<'a>(episodes: impl IntoIterator<Item = &'a EpisodeResult>) -> Breakdown {
-    let mut b = Breakdown::default();
-    let mut counts = [0usize; FailureCause::ALL.len()];
-    for e in episodes {
-        b.episodes += 1;
-        if let Some(c) = e.cause() {
-            b.failures += 1;
-            counts[FailureCause::ALL.iter().position(|x| *x == c).unwrap_or(0)] += 1;
-            b.never_saw_target += (e.saw_target == Some(false)) as usize;
-        }
-    }
-    b.causes = FailureCause::ALL.iter().zip(counts).filter(|(_, n)| *n > 0).map(|(c, n)| (*c, n)).collect();
-    b
 }
 
 #[cfg(test)]

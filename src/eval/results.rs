@@ -2,6 +2,7 @@
 
 use crate::core::agent::Policy;
 use crate::eval::config::RunConfig;
+use crate::eval::failure::{Breakdown, Evidence, FailureCause};
 use crate::eval::metrics::{EpisodeMetrics, Summary};
 use serde::{Deserialize, Serialize};
 
@@ -111,11 +112,11 @@ impl EpisodeResult {
     /// The failure cause: the recorded one, or for a results file from before causes were
     /// named, the rules' (docs/metrics.md).
     pub fn cause(&self) -> Option<crate::eval::failure::FailureCause> {
-        self.failure_cause.or_else(|| crate::eval::failure::classify(&crate::eval::failure::Evidence::of(self)))
+        self.failure_cause.or_else(|| crate::eval::failure::classify(&self.evidence()))
     }
     /// The result with its failure cause named by the rules of docs/metrics.md.
     pub fn with_failure_cause(mut self) -> EpisodeResult {
-        self.failure_cause = crate::eval::failure::classify(&crate::eval::failure::Evidence::of(&self));
+        self.failure_cause = crate::eval::failure::classify(&self.evidence());
         self
     }
 }
@@ -132,4 +133,41 @@ pub fn metrics_of(e: &EpisodeResult) -> EpisodeMetrics {
         geodesic_distance: e.geodesic_distance,
         called_stop: e.called_stop,
     }
+}
+
+impl EpisodeResult {
+    /// What the failure rules (eval::failure) read of this result.
+    pub fn evidence(&self) -> Evidence {
+        let e = self;
+        Evidence {
+            success: e.success,
+            env_error: e.env_error.is_some(),
+            called_stop: e.called_stop,
+            steps: e.steps,
+            distance_to_goal: e.distance_to_goal,
+            vlm_queries: e.vlm_queries,
+            vlm_errors: e.vlm_errors,
+            oscillating_steps: e.oscillating_steps,
+            saw_target: e.saw_target,
+            // `taken_for` is "<class> #<instance>" when the env showed an object there.
+            approached_target: e.taken_for.as_deref().and_then(|t| t.split_once(" #")).map(|(class, _)| class == e.target.as_str()),
+            exploration_exhausted: e.exploration_exhausted,
+        }
+    }
+}
+
+/// How a set of results failed: the count of each failure cause (eval::failure).
+pub fn breakdown<'a>(episodes: impl IntoIterator<Item = &'a EpisodeResult>) -> Breakdown {
+    let mut b = Breakdown::default();
+    let mut counts = [0usize; FailureCause::ALL.len()];
+    for e in episodes {
+        b.episodes += 1;
+        if let Some(c) = e.cause() {
+            b.failures += 1;
+            counts[FailureCause::ALL.iter().position(|x| *x == c).unwrap_or(0)] += 1;
+            b.never_saw_target += (e.saw_target == Some(false)) as usize;
+        }
+    }
+    b.causes = FailureCause::ALL.iter().zip(counts).filter(|(_, n)| *n > 0).map(|(c, n)| (*c, n)).collect();
+    b
 }

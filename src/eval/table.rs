@@ -1,6 +1,7 @@
 //! Plain-text result tables: one run, or several policies side by side.
 
-use crate::eval::failure::{breakdown, Breakdown, FailureCause};
+use crate::eval::failure::{Breakdown, FailureCause};
+use crate::eval::results::breakdown;
 use crate::eval::results::RunResults;
 use std::fmt::Write;
 

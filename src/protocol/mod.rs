@@ -10,6 +10,7 @@
 
 pub mod framing;
 pub mod messages;
+pub mod pixels;
 pub mod serve;
 pub mod shared;
 

@@ -4,7 +4,8 @@
 
 use crate::oracle::env::{Env, Observation};
 use crate::protocol::framing::{read_message, write_message, FrameError};
-use crate::protocol::messages::{le_bytes, EpisodeInfo, Hello, Numbered, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::messages::{EpisodeInfo, Hello, Numbered, ObservationRef, PoseMsg, Reply, Request, PROTOCOL_VERSION};
+use crate::protocol::pixels::le_bytes;
 use crate::protocol::shared::FrameFile;
 use crate::task::Action;
 use std::io::{Read, Write};

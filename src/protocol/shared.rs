@@ -137,9 +137,9 @@ impl FrameFile {
             return Err(format!("a {}×{} frame does not fit the shared file of {} bytes", f.width, f.height, self.map.len()));
         }
         self.map[..3 * n].copy_from_slice(&f.rgb);
-        self.map[3 * n..7 * n].copy_from_slice(&super::messages::le_bytes(&f.depth));
+        self.map[3 * n..7 * n].copy_from_slice(&crate::protocol::pixels::le_bytes(&f.depth));
         if let Some(s) = &f.semantic {
-            self.map[7 * n..11 * n].copy_from_slice(&super::messages::le_bytes(s));
+            self.map[7 * n..11 * n].copy_from_slice(&crate::protocol::pixels::le_bytes(s));
         }
         Ok(SharedFrames { semantic: f.semantic.is_some() })
     }

@@ -541,8 +541,8 @@ pub fn to_observation(m: &mut ObservationRef<'_>) -> Result<Observation, String>
             m.pose.x, m.pose.y
         ));
     }
-    let depth = crate::protocol::messages::from_le_bytes::<f32>(&m.depth);
-    let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::messages::from_le_bytes::<u32>(&m.semantic));
+    let depth = crate::protocol::pixels::from_le_bytes::<f32>(&m.depth);
+    let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::pixels::from_le_bytes::<u32>(&m.semantic));
     let rgb = std::mem::take(&mut m.rgb).into_owned();
     Ok(Observation {
         step: m.step,

@@ -82,7 +82,10 @@ impl Recorder {
 
 impl Layer for Recorder {
     fn around<X: Exchange>(&self, req: &Request, call: impl FnOnce() -> Result<X::Answer, X::Error>) -> Result<X::Answer, X::Error> {
-        #[allow(clippy::disallowed_methods, reason = "a live call's latency, kept beside its answer and never hashed or compared (0 for simulated oracles)")]
+        #[allow(
+            clippy::disallowed_methods,
+            reason = "a live call's latency, kept beside its answer and never hashed or compared (0 for simulated oracles)"
+        )]
         let t = Instant::now();
         let r = call();
         let us = if req.simulated { 0 } else { t.elapsed().as_micros() as u64 };

@@ -9,8 +9,8 @@
 //! size (8 px a character, 10 px high), which also holds the SVG's 11 px monospace text
 //! (about 6.6 px a character).
 
+use crate::viz::escape;
 use crate::viz::Canvas;
-use crate::viz::report::escape;
 
 /// Pixel box, inclusive: (x0, y0, x1, y1).
 type Box2 = (i64, i64, i64, i64);
@@ -18,12 +18,29 @@ type Box2 = (i64, i64, i64, i64);
 #[derive(Clone, Debug)]
 enum Mark {
     /// A filled rectangle that labels must keep clear of (a bar, a legend swatch).
-    Rect { b: Box2, color: [u8; 3] },
+    Rect {
+        b: Box2,
+        color: [u8; 3],
+    },
     /// A line; `solid` ones (error bars, data lines) are kept clear of labels, thin grid
     /// and axis lines are not.
-    Line { from: (i64, i64), to: (i64, i64), color: [u8; 3], width: i64, solid: bool },
-    Disc { c: (i64, i64), r: i64, color: [u8; 3] },
-    Text { at: (i64, i64), s: String, color: [u8; 3] },
+    Line {
+        from: (i64, i64),
+        to: (i64, i64),
+        color: [u8; 3],
+        width: i64,
+        solid: bool,
+    },
+    Disc {
+        c: (i64, i64),
+        r: i64,
+        color: [u8; 3],
+    },
+    Text {
+        at: (i64, i64),
+        s: String,
+        color: [u8; 3],
+    },
 }
 
 /// A chart `w` × `h` pixels on white.
@@ -177,13 +194,9 @@ impl Chart {
                     rgb(color),
                     width
                 ),
-                Mark::Disc { c, r, color } => format!(
-                    "<circle cx=\"{}\" cy=\"{}\" r=\"{}\" fill=\"{}\"/>\n",
-                    c.0 as f64 + 0.5,
-                    c.1 as f64 + 0.5,
-                    r,
-                    rgb(color)
-                ),
+                Mark::Disc { c, r, color } => {
+                    format!("<circle cx=\"{}\" cy=\"{}\" r=\"{}\" fill=\"{}\"/>\n", c.0 as f64 + 0.5, c.1 as f64 + 0.5, r, rgb(color))
+                }
                 // The bitmap's 8-px glyphs sit on row 7; 11 px text's baseline there too.
                 Mark::Text { at, s, color } => {
                     format!("<text x=\"{}\" y=\"{}\" fill=\"{}\">{}</text>\n", at.0, at.1 + 8, rgb(color), escape(s))

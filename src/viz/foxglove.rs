@@ -368,8 +368,10 @@ fn step_messages(
     for (k, x) in rec.vlm.iter().enumerate() {
         out.push((
             "/vlm",
-            without_nulls(json!({"timestamp": t, "step": rec.step, "task": x.task, "prompt": prompts.get(k).copied().unwrap_or(""), "reply": x.reply,
-                   "status": x.status, "scores": x.scores, "answer": x.answer, "error": x.error})),
+            without_nulls(
+                json!({"timestamp": t, "step": rec.step, "task": x.task, "prompt": prompts.get(k).copied().unwrap_or(""), "reply": x.reply,
+                   "status": x.status, "scores": x.scores, "answer": x.answer, "error": x.error}),
+            ),
         ));
         // The same as a log line, which Foxglove's Log panel shows and filters.
         let (level, said) = match &x.error {

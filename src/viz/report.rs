@@ -3,9 +3,11 @@
 //! episode linking its picture and animation (files beside the page). The page names no
 //! external URL: it opens offline, from a file, on a cluster's login node.
 
-use crate::eval::failure::{breakdown, FailureCause};
+use crate::eval::failure::FailureCause;
+use crate::eval::results::breakdown;
 use crate::eval::results::{EpisodeResult, RunResults};
 use crate::eval::table::{bootstrap_ci, success_ci};
+use crate::viz::escape;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
@@ -82,22 +84,6 @@ pub fn vlm_page(trace: &crate::run::Trace) -> String {
 /// The key of an episode's files: its id and policy.
 pub fn episode_key(e: &EpisodeResult) -> (String, String) {
     (e.id.clone(), e.policy.to_string())
-}
-
-/// HTML-escapes text for element content and attribute values.
-pub fn escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for ch in s.chars() {
-        match ch {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&#39;"),
-            c => out.push(c),
-        }
-    }
-    out
 }
 
 /// An URL path component, percent-encoded (file names from episode ids).

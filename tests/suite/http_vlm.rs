@@ -2,10 +2,10 @@
 //! mocked client): replies, retries, timeouts, refusals, bad JSON, auth errors; and a run
 //! recorded against it that replays offline with the server stopped.
 
+use crate::common;
 use histnav::oracle::env::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
-use crate::common;
 
 use common::server::Server;
 use std::sync::atomic::Ordering;

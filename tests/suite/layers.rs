@@ -74,6 +74,8 @@ struct Named {
     krate: Option<Krate>,
     path: Vec<String>,
     line: usize,
+    /// Named by a `pub use`: a re-export, which the file-level graph follows through.
+    reexport: bool,
 }
 
 /// Walks one file: every `use` tree, every path in code, every macro's tokens; skips
@@ -84,6 +86,8 @@ struct Walker {
     /// Child modules declared at each level of `module` (a `use` may start with one).
     children: Vec<BTreeSet<String>>,
     found: Vec<Named>,
+    /// Inside a `pub use` item.
+    in_pub_use: bool,
 }
 
 fn is_cfg_test(attrs: &[syn::Attribute]) -> bool {
@@ -118,8 +122,9 @@ impl Walker {
     /// `segments` as written, resolved against the module stack.
     fn resolve(&self, segments: &[String], line: usize) -> Named {
         let lib_of = |k: Krate| if k == Krate::Lib { Some(Krate::Lib) } else { Some(k) };
+        let reexport = self.in_pub_use;
         match segments.first().map(String::as_str) {
-            Some("crate") => Named { krate: lib_of(self.krate), path: segments[1..].to_vec(), line },
+            Some("crate") => Named { krate: lib_of(self.krate), path: segments[1..].to_vec(), line, reexport },
             Some("super") | Some("self") => {
                 let mut base = self.module.clone();
                 let mut rest = segments;
@@ -134,16 +139,16 @@ impl Walker {
                     rest = &rest[1..];
                 }
                 base.extend(rest.iter().cloned());
-                Named { krate: lib_of(self.krate), path: base, line }
+                Named { krate: lib_of(self.krate), path: base, line, reexport }
             }
-            Some("histnav") if self.krate != Krate::Lib => Named { krate: Some(Krate::Lib), path: segments[1..].to_vec(), line },
+            Some("histnav") if self.krate != Krate::Lib => Named { krate: Some(Krate::Lib), path: segments[1..].to_vec(), line, reexport },
             Some(first) if self.children.last().is_some_and(|c| c.contains(first)) => {
                 // A child module of this one (2018 uniform paths).
                 let mut base = self.module.clone();
                 base.extend(segments.iter().cloned());
-                Named { krate: lib_of(self.krate), path: base, line }
+                Named { krate: lib_of(self.krate), path: base, line, reexport }
             }
-            _ => Named { krate: None, path: segments.to_vec(), line },
+            _ => Named { krate: None, path: segments.to_vec(), line, reexport },
         }
     }
 
@@ -254,7 +259,9 @@ impl<'ast> Visit<'ast> for Walker {
     }
     fn visit_item_use(&mut self, u: &'ast syn::ItemUse) {
         let line = u.use_token.span.start().line;
+        self.in_pub_use = !matches!(u.vis, syn::Visibility::Inherited);
         self.use_tree(&mut Vec::new(), &u.tree, line);
+        self.in_pub_use = false;
     }
     fn visit_path(&mut self, p: &'ast syn::Path) {
         let segments: Vec<String> = p.segments.iter().map(|s| s.ident.to_string()).collect();
@@ -286,7 +293,7 @@ impl<'ast> Visit<'ast> for Walker {
 /// `histnav::Action` a path into `task`): name → its path.
 fn root_reexports() -> BTreeMap<String, Vec<String>> {
     let text = std::fs::read_to_string(repo().join("src/lib.rs")).unwrap();
-    let mut w = Walker { krate: Krate::Lib, module: Vec::new(), children: Vec::new(), found: Vec::new() };
+    let mut w = Walker { krate: Krate::Lib, module: Vec::new(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
     for item in syn::parse_file(&text).unwrap().items {
         if let syn::Item::Use(u) = item {
             w.use_tree(&mut Vec::new(), &u.tree, 0);
@@ -306,7 +313,7 @@ fn check_source(rel: &Path, text: &str) -> Vec<String> {
         return Vec::new();
     }
     let (krate, module) = module_of(rel);
-    let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new() };
+    let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
     w.visit_file(&file);
     let allowed: BTreeMap<&str, &[&str]> = LAYERS.iter().copied().collect();
     let layer = module.first().cloned().unwrap_or_default();
@@ -397,6 +404,148 @@ fn every_path_in_src_and_benches_is_one_the_layer_table_allows() {
     assert!(v.is_empty(), "layer rules broken ({}):\n{}", v.len(), v.join("\n"));
 }
 
+/// The library's files as a graph: an edge from a file to each file whose items it names
+/// (through re-exports to where an item is defined; a `pub use` itself is no edge).
+fn file_graph() -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
+    let mut files = Vec::new();
+    rust_files(&repo().join("src"), &mut files);
+    let mut found: BTreeMap<Vec<String>, Vec<Named>> = BTreeMap::new();
+    for f in files {
+        let rel = f.strip_prefix(repo()).unwrap().to_path_buf();
+        let (krate, module) = module_of(&rel);
+        if krate != Krate::Lib || module.is_empty() {
+            continue;
+        }
+        let file = syn::parse_file(&std::fs::read_to_string(&f).unwrap()).unwrap();
+        if is_cfg_test(&file.attrs) {
+            continue;
+        }
+        let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
+        w.visit_file(&file);
+        found.insert(module, w.found.into_iter().filter(|n| n.krate == Some(Krate::Lib)).collect());
+    }
+    let modules: Vec<Vec<String>> = found.keys().cloned().collect();
+    let file_of = |p: &[String]| modules.iter().filter(|m| p.starts_with(m)).max_by_key(|m| m.len()).cloned();
+    // (file, name) → the path a re-export stands for.
+    let mut reexports: BTreeMap<(Vec<String>, String), Vec<String>> = BTreeMap::new();
+    for (m, ns) in &found {
+        for n in ns.iter().filter(|n| n.reexport) {
+            if let Some(last) = n.path.last() {
+                reexports.insert((m.clone(), last.clone()), n.path.clone());
+            }
+        }
+    }
+    let mut graph: BTreeMap<Vec<String>, BTreeSet<Vec<String>>> = BTreeMap::new();
+    for (m, ns) in &found {
+        let edges = graph.entry(m.clone()).or_default();
+        for n in ns.iter().filter(|n| !n.reexport) {
+            let mut p = n.path.clone();
+            for _ in 0..4 {
+                let Some(f) = file_of(&p) else { break };
+                match p.get(f.len()).and_then(|name| reexports.get(&(f.clone(), name.clone()))) {
+                    Some(to) if *to != p => p = to.iter().cloned().chain(p[f.len() + 1..].iter().cloned()).collect(),
+                    _ => break,
+                }
+            }
+            if let Some(f) = file_of(&p) {
+                if f != *m {
+                    edges.insert(f);
+                }
+            }
+        }
+    }
+    graph
+}
+
+/// The strongly connected groups of more than one file (Tarjan's algorithm).
+fn circles(graph: &BTreeMap<Vec<String>, BTreeSet<Vec<String>>>) -> Vec<Vec<String>> {
+    struct T<'g> {
+        g: &'g BTreeMap<Vec<String>, BTreeSet<Vec<String>>>,
+        index: BTreeMap<&'g Vec<String>, usize>,
+        low: BTreeMap<&'g Vec<String>, usize>,
+        stack: Vec<&'g Vec<String>>,
+        on: BTreeSet<&'g Vec<String>>,
+        out: Vec<Vec<String>>,
+    }
+    fn visit<'g>(t: &mut T<'g>, v: &'g Vec<String>) {
+        let i = t.index.len();
+        t.index.insert(v, i);
+        t.low.insert(v, i);
+        t.stack.push(v);
+        t.on.insert(v);
+        for w in t.g.get(v).into_iter().flatten() {
+            let Some((w, _)) = t.g.get_key_value(w) else { continue };
+            if !t.index.contains_key(w) {
+                visit(t, w);
+                let l = t.low[w].min(t.low[v]);
+                t.low.insert(v, l);
+            } else if t.on.contains(w) {
+                let l = t.index[w].min(t.low[v]);
+                t.low.insert(v, l);
+            }
+        }
+        if t.low[v] == t.index[v] {
+            let mut group = Vec::new();
+            while let Some(w) = t.stack.pop() {
+                t.on.remove(w);
+                group.push(w.join("::"));
+                if w == v {
+                    break;
+                }
+            }
+            if group.len() > 1 {
+                group.sort();
+                t.out.push(group);
+            }
+        }
+    }
+    let mut t = T { g: graph, index: BTreeMap::new(), low: BTreeMap::new(), stack: Vec::new(), on: BTreeSet::new(), out: Vec::new() };
+    for v in graph.keys() {
+        if !t.index.contains_key(v) {
+            visit(&mut t, v);
+        }
+    }
+    t.out.sort();
+    t.out
+}
+
+/// The file-level circles left (strongly connected files of the library). Most are a
+/// `mod.rs` whose children use its types while it calls them (the fix: the types in a
+/// data file of their own); `run`'s is the four-file circle of the answer layer, the
+/// recorder, the builtin constructor and the set runner. This list only shrinks: a new
+/// circle fails the test, and so does a circle that is gone (take it off the list).
+const KNOWN_CIRCLES: &[&[&str]] = &[
+    &["core::agent", "core::agent::goal", "core::agent::learned", "core::agent::record"],
+    &["eval::fingerprint", "eval::shard"],
+    &["oracle", "oracle::detector", "oracle::divergence", "oracle::env", "oracle::pointnav", "oracle::segmenter", "oracle::vlm"],
+    &["run::builtin", "run::record", "run::replay", "run::replay::env", "run::set"],
+    &["sim::render", "sim::render::runs"],
+    &["trace::reader", "trace::reader::layout"],
+    &["viz", "viz::episode"],
+];
+
+#[test]
+fn no_file_level_circle_but_the_known_ones() {
+    let found = circles(&file_graph());
+    let known: Vec<Vec<String>> = KNOWN_CIRCLES.iter().map(|c| c.iter().map(|s| s.to_string()).collect()).collect();
+    let new: Vec<&Vec<String>> = found.iter().filter(|c| !known.contains(c)).collect();
+    let gone: Vec<&Vec<String>> = known.iter().filter(|c| !found.contains(c)).collect();
+    assert!(new.is_empty() && gone.is_empty(), "new file-level circles: {new:?}\ncircles gone (take them off KNOWN_CIRCLES): {gone:?}");
+}
+
+#[test]
+fn a_planted_file_circle_is_found() {
+    let g: BTreeMap<Vec<String>, BTreeSet<Vec<String>>> = [
+        (vec!["a".to_string()], BTreeSet::from([vec!["b".to_string()]])),
+        (vec!["b".to_string()], BTreeSet::from([vec!["c".to_string()]])),
+        (vec!["c".to_string()], BTreeSet::from([vec!["a".to_string()]])),
+        (vec!["d".to_string()], BTreeSet::from([vec!["a".to_string()]])),
+    ]
+    .into_iter()
+    .collect();
+    assert_eq!(circles(&g), [["a", "b", "c"]]);
+}
+
 #[test]
 fn the_table_allows_no_circle() {
     // Each layer may import only layers listed above it in the table.
@@ -440,7 +589,11 @@ fn a_planted_violation_of_each_kind_is_caught() {
     // Grouped std imports in the core: both names.
     assert_eq!(
         check("src/core/x.rs", "use std::{fs, time::Instant};\n"),
-        ["src/core/x.rs:1: the pure core names `Instant`", "src/core/x.rs:1: the pure core names `std::fs`", "src/core/x.rs:1: the pure core names `std::time`"]
+        [
+            "src/core/x.rs:1: the pure core names `Instant`",
+            "src/core/x.rs:1: the pure core names `std::fs`",
+            "src/core/x.rs:1: the pure core names `std::time`"
+        ]
     );
     // A one-line `#[cfg(test)] item;` hides only itself.
     assert_eq!(
@@ -467,9 +620,13 @@ fn a_planted_violation_of_each_kind_is_caught() {
     );
     // The binary and the benches name layers through histnav::, and only layers.
     assert!(check("src/cli/x.rs", "use histnav::run::set;\n").is_empty());
-    assert_eq!(check("benches/x.rs", "use histnav::nothing::X;\n"), ["benches/x.rs:1: names histnav::nothing, which is no layer of the table"]);
+    assert_eq!(
+        check("benches/x.rs", "use histnav::nothing::X;\n"),
+        ["benches/x.rs:1: names histnav::nothing, which is no layer of the table"]
+    );
     // Comments, strings and unit tests do not count; code after a test module does.
-    let fine = "// crate::run is mentioned here\nconst U: &str = \"crate::eval\";\n#[cfg(test)]\nmod tests {\n    use crate::run::drive;\n}\n";
+    let fine =
+        "// crate::run is mentioned here\nconst U: &str = \"crate::eval\";\n#[cfg(test)]\nmod tests {\n    use crate::run::drive;\n}\n";
     assert!(check("src/core/x.rs", fine).is_empty());
     let after = format!("{fine}fn g() {{ let _ = std::time::Instant::now(); }}\n");
     assert_eq!(

@@ -360,9 +360,7 @@ fn the_report_is_one_self_contained_page_that_headless_chromium_shows() {
     assert!(dom.status.success(), "{}", String::from_utf8_lossy(&dom.stderr));
     // The DOM after load: the tables, a row per episode, the charts as inline SVG.
     assert_eq!(dom_text.matches("<tr class=\"episode\">").count(), 12, "{dom_text}");
-    for needle in
-        ["id=\"summary\"", "id=\"causes\"", "Failure causes", "<svg role=\"img\"", "builtin-2024-0003", "false_positive_stop"]
-    {
+    for needle in ["id=\"summary\"", "id=\"causes\"", "Failure causes", "<svg role=\"img\"", "builtin-2024-0003", "false_positive_stop"] {
         assert!(dom_text.contains(needle), "the page shows {needle}");
     }
     let shot = d.join("shot.png");
