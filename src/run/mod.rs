@@ -9,7 +9,7 @@
 //!   ONNX); [`builtin`] is the one constructor that names the builtin world.
 //! - [`record::record_episode`] wraps the env in a [`record::RecordingEnv`] and the
 //!   oracles in the [`record::Recorder`] layer, then drives; with an old trace, a
-//!   [`replay::ReplayLayer`] in fill mode sits inside the recorder.
+//!   [`answers::ReplayLayer`] in fill mode sits inside the recorder.
 //! - [`replay::replay_trace`] drives against a [`replay::ReplayEnv`] and the replay layer,
 //!   checking every step's hash link against the trace.
 //! - [`set::run_set`] runs an episode set in parallel (any [`set::World`]) under the
@@ -24,6 +24,7 @@
 //! thread count. Per-episode seeds come from the run seed and the episode id
 //! ([`oracles::component_seed`]), never from execution order.
 
+pub mod answers;
 pub mod builtin;
 pub mod drive;
 pub mod env_check;

@@ -17,9 +17,9 @@ use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Observation
 use crate::oracle::key::KEY_SCHEMA;
 use crate::oracle::layer::{Exchange, Layer, LayeredOracles, Request};
 use crate::oracle::{OracleKind, Oracles};
+use crate::run::answers::{Answers, ReplayLayer};
 use crate::run::drive::drive;
 use crate::run::oracles::component_seed;
-use crate::run::replay::{Answers, ReplayLayer};
 use crate::run::{Footer, Header, RunError, Trace};
 use crate::task::Action;
 use crate::trace::schema::OracleMsg;
@@ -174,7 +174,7 @@ pub struct Recorded {
     /// The last step's record (for pictures: the chosen frontier, the waypoint).
     pub last: Option<crate::core::agent::StepRecord>,
     /// Fill mode: the requests the old trace did not hold, which went to the oracles.
-    pub misses: crate::run::replay::Misses,
+    pub misses: crate::run::answers::Misses,
     /// The env's top-down map of the episode, when it sent one.
     pub top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }

@@ -269,6 +269,8 @@ impl<'ast> Visit<'ast> for Walker {
         self.note(segments, line);
         syn::visit::visit_path(self, p);
     }
+    // `pub(super)`, `pub(in crate::x)`: who may see an item, not a path it uses.
+    fn visit_visibility(&mut self, _: &'ast syn::Visibility) {}
     fn visit_macro(&mut self, m: &'ast syn::Macro) {
         self.tokens(m.tokens.clone());
         syn::visit::visit_macro(self, m);
@@ -509,18 +511,15 @@ fn circles(graph: &BTreeMap<Vec<String>, BTreeSet<Vec<String>>>) -> Vec<Vec<Stri
     t.out
 }
 
-/// The file-level circles left (strongly connected files of the library). Most are a
-/// `mod.rs` whose children use its types while it calls them (the fix: the types in a
-/// data file of their own); `run`'s is the four-file circle of the answer layer, the
-/// recorder, the builtin constructor and the set runner. This list only shrinks: a new
+/// The file-level circles left (strongly connected files of the library): a `mod.rs`
+/// whose children use its types while it calls them (the fix: the types in a data file of
+/// their own), and `eval::fingerprint` with `eval::shard`. This list only shrinks: a new
 /// circle fails the test, and so does a circle that is gone (take it off the list).
 const KNOWN_CIRCLES: &[&[&str]] = &[
-    &["core::agent", "core::agent::goal", "core::agent::learned", "core::agent::record"],
+    &["core::agent", "core::agent::goal", "core::agent::learned"],
     &["eval::fingerprint", "eval::shard"],
     &["oracle", "oracle::detector", "oracle::divergence", "oracle::env", "oracle::pointnav", "oracle::segmenter", "oracle::vlm"],
-    &["run::builtin", "run::record", "run::replay", "run::replay::env", "run::set"],
     &["sim::render", "sim::render::runs"],
-    &["trace::reader", "trace::reader::layout"],
     &["viz", "viz::episode"],
 ];
 
@@ -531,6 +530,57 @@ fn no_file_level_circle_but_the_known_ones() {
     let new: Vec<&Vec<String>> = found.iter().filter(|c| !known.contains(c)).collect();
     let gone: Vec<&Vec<String>> = known.iter().filter(|c| !found.contains(c)).collect();
     assert!(new.is_empty() && gone.is_empty(), "new file-level circles: {new:?}\ncircles gone (take them off KNOWN_CIRCLES): {gone:?}");
+}
+
+/// The order inside `run`, bottom-up (docs/ARCHITECTURE.md, "Inside run"): each file may
+/// name only the files before it. The data types (`run`'s mod.rs) first, then the
+/// scheduler and the journal, the episode driver and the oracle set, the answer layer,
+/// the recorder, sets of episodes, the env in another process, the builtin constructor,
+/// the replay with its two helpers, and the conformance check of an env on top.
+const RUN_ORDER: &[&str] = &[
+    "run",
+    "run::sched",
+    "run::queue",
+    "run::journal",
+    "run::prompts",
+    "run::drive",
+    "run::oracles",
+    "run::answers",
+    "run::record",
+    "run::set",
+    "run::exec",
+    "run::builtin",
+    "run::replay::today",
+    "run::replay::env",
+    "run::replay",
+    "run::env_check",
+];
+
+#[test]
+fn inside_run_each_file_names_only_those_below_it() {
+    let g = file_graph();
+    let run_files: BTreeSet<String> = g.keys().filter(|k| k[0] == "run").map(|k| k.join("::")).collect();
+    let listed: BTreeSet<String> = RUN_ORDER.iter().map(|s| s.to_string()).collect();
+    assert_eq!(run_files, listed, "RUN_ORDER lists exactly run's files");
+    let at = |m: &str| RUN_ORDER.iter().position(|x| *x == m).unwrap();
+    let mut wrong = Vec::new();
+    for (file, to) in &g {
+        let f = file.join("::");
+        if file[0] != "run" {
+            continue;
+        }
+        for t in to.iter().filter(|t| t[0] == "run") {
+            let t = t.join("::");
+            if at(&t) >= at(&f) {
+                wrong.push(format!("{f} names {t}, which is not below it"));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+    let doc = std::fs::read_to_string(repo().join("docs/ARCHITECTURE.md")).unwrap();
+    let line = doc.lines().find(|l| l.starts_with("Inside `run`, bottom-up:")).expect("docs/ARCHITECTURE.md gives run's order");
+    let shown: Vec<&str> = line.split('`').skip(3).step_by(2).collect();
+    assert_eq!(shown, RUN_ORDER.iter().map(|s| s.trim_start_matches("run::")).collect::<Vec<_>>()[1..], "{line}");
 }
 
 #[test]
