@@ -1,6 +1,6 @@
-//! The live VLM client against a loopback server with a fixed latency and no batch limit
-//! (issue 17, point 2): requests per second with K requests in flight, and the client's
-//! CPU time per request (image encoding, request building, reply parsing).
+//! The live VLM client against a loopback server with a fixed latency and no batch limit:
+//! requests per second with K requests in flight, and the client's CPU time per request
+//! (image encoding, request building, reply parsing).
 //!
 //! Two tables. The client alone: K client threads, one `HttpVlm` each sharing one
 //! `--vlm-concurrency K` limit, `rounds` requests each. Whole runs: builtin episodes run

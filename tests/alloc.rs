@@ -1,4 +1,4 @@
-//! Allocation-free hot paths (issue 6), counted by a global allocator that tallies this
+//! Allocation-free hot paths, counted by a global allocator that tallies this
 //! thread's allocations: once warmed up, the per-step mapping stages (obstacle map and
 //! explored cone, frontiers, value-map fusion) and the planner allocate nothing — every
 //! buffer keeps its capacity, so only a buffer outgrowing its largest size so far

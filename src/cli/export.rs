@@ -32,9 +32,8 @@ pub fn run(cmd: ExportCmd) -> CliResult {
             let files = super::trace_files(&traces)?;
             std::fs::create_dir_all(&out).map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --out {}: {e}", out.display())))?;
             let opts = histnav::viz::foxglove::ExportOptions { map_stride, start_ns: None };
-            let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
-            let done = histnav::run::queue::largest_first(&sizes, threads, threads, |i| {
-                let t = histnav::run::read_trace(&files[i]).map_err(|e| e.to_string())?;
+            let done = histnav::run::queue::each_trace(&files, threads, threads, |_, t| {
+                let t = t.map_err(|e| e.to_string())?;
                 histnav::viz::foxglove::export_trace(&t, &out, &opts)
             });
             let mut failed = 0;

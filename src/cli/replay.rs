@@ -9,7 +9,7 @@ use histnav::eval::metrics::summarize;
 use histnav::eval::results::metrics_of;
 use histnav::eval::table::results_table;
 use histnav::run::replay::{fill_trace, results_by_policy, review_trace, Basis, ReplayOutcome, Replaying, Review};
-use histnav::run::{read_trace, Trace};
+use histnav::run::Trace;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -124,7 +124,6 @@ pub fn run(a: ReplayArgs) -> CliResult {
     let render_opts = histnav::viz::replayed::RenderOptions { animate: a.animate, stride: a.animate_stride, ..Default::default() };
     let prompts_dir = a.prompts.as_ref().map(|d| d.display().to_string());
     let out = a.out.as_deref();
-    let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
     // Filling against a live VLM: traces waiting on the server hold no CPU slot, so as many
     // are in progress as requests may be in flight.
     let live = match (&a.mode, &vlm_override) {
@@ -132,9 +131,9 @@ pub fn run(a: ReplayArgs) -> CliResult {
         _ => None,
     };
     let in_progress = histnav::run::sched::in_progress(a.threads, live);
-    let done = histnav::run::queue::largest_first(&sizes, a.threads, in_progress, |i| {
+    let done = histnav::run::queue::each_trace(&files, a.threads, in_progress, |i, t| {
         let f = &files[i];
-        let t = read_trace(f).map_err(|e| e.to_string())?;
+        let t = t.map_err(|e| e.to_string())?;
         match (a.mode, out) {
             (Mode::Fill, Some(out)) => {
                 if let (Some(why), false) = (t.incompleteness(), a.fill_partial) {

@@ -65,9 +65,8 @@ pub fn run(a: ReportArgs) -> CliResult {
     if !a.traces.is_empty() {
         let traces = super::trace_files(&a.traces)?;
         let opts = histnav::viz::replayed::RenderOptions { animate: !a.no_animations, ..Default::default() };
-        let sizes: Vec<u64> = traces.iter().map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0)).collect();
-        let drawn = histnav::run::queue::largest_first(&sizes, a.threads, a.threads, |i| {
-            let t = histnav::run::read_trace(&traces[i]).map_err(|e| e.to_string())?;
+        let drawn = histnav::run::queue::each_trace(&traces, a.threads, a.threads, |_, t| {
+            let t = t.map_err(|e| e.to_string())?;
             let key = (t.header.episode.id.clone(), t.header.config.agent.policy.to_string());
             if !wanted.contains(&key) {
                 return Ok(None);

@@ -1,8 +1,12 @@
-//! Top-down pictures: a house (`render-scene`) and an episode (`run --render DIR`).
+//! Seeing what happened, for people: top-down pictures of a house (`render-scene`) and of
+//! an episode (`run --render DIR`, or replayed from a trace: [`replayed`]), GIF animations
+//! ([`animate`]), charts as SVG and PNG ([`chart`], [`plot`]: `eval plot`), the HTML
+//! report ([`report`]: `histnav report`) and the Foxglove export ([`foxglove`]:
+//! `export foxglove`). Nothing here feeds a decision or a hash.
 //!
-//! Drawing is a few raster primitives on an RGB canvas (cells and boxes map to pixel
+//! Raster drawing is a few primitives on an RGB canvas (cells and boxes map to pixel
 //! rectangles, paths to lines), text from the `font8x8` bitmap font, PNG encoding by the
-//! `png` crate. Pictures are for people; nothing here feeds a decision or a hash.
+//! `png` crate.
 
 use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Material};

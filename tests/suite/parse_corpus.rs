@@ -1,5 +1,5 @@
 //! The VLM reply corpus: every parse rule, LLaVA-like replies, golden snapshots in
-//! `golden/parse_*`, and a property test that no input makes the parser panic.
+//! `golden/parse/`, and a property test that no input makes the parser panic.
 
 use histnav::oracle::vlm::parse::{parse_scores, parse_verify, ParseStatus};
 use proptest::prelude::*;

@@ -1,4 +1,4 @@
-//! The renderer as it was before its stages were split (issue 17, point 3), kept as the
+//! The renderer as it was before its stages were split, kept as the
 //! reference the optimised [`super::Renderer`] is pinned to: the same frame, byte for
 //! byte, for every pose, camera and house the tests draw.
 
