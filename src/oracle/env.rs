@@ -217,6 +217,22 @@ impl TopDown {
 }
 
 impl EpisodeMeasures {
+    /// The measures of an episode that has no measures of its own yet (an env asked before
+    /// its last step, a trace without a footer): `steps` taken, nothing else known —
+    /// distances NaN, which [`EpisodeMeasures::problem`] refuses as a result.
+    pub fn unfinished(steps: u32) -> Self {
+        EpisodeMeasures {
+            success: false,
+            called_stop: false,
+            steps,
+            path_length: 0.0,
+            geodesic_start: 0.0,
+            distance_to_goal: f64::NAN,
+            euclidean_to_goal: f64::NAN,
+            target_first_seen: None,
+        }
+    }
+
     /// Why these measures cannot be a result, if they cannot: every distance finite and
     /// not negative, success only with a stop, the first sighting not after the last step.
     /// A NaN here would be written as `null` and read back as a number by no verb.
@@ -291,5 +307,17 @@ pub trait Env {
     /// spl, distance_to_goal), reported beside histnav's; none for the builtin world.
     fn env_metrics(&self) -> std::collections::BTreeMap<String, f64> {
         std::collections::BTreeMap::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unfinished_measures_say_the_steps_and_are_no_result() {
+        let m = EpisodeMeasures::unfinished(7);
+        assert_eq!((m.steps, m.success, m.called_stop, m.target_first_seen), (7, false, false, None));
+        assert!(m.problem().is_some_and(|why| why.contains("distance")), "{:?}", m.problem());
     }
 }

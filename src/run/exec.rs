@@ -575,16 +575,7 @@ impl Env for ExecEnv {
         self.observe(Request::Step { action })
     }
     fn measures(&self) -> EpisodeMeasures {
-        self.last.as_ref().and_then(|m| m.measures).unwrap_or(EpisodeMeasures {
-            success: false,
-            called_stop: false,
-            steps: self.at.0,
-            path_length: 0.0,
-            geodesic_start: 0.0,
-            distance_to_goal: f64::NAN,
-            euclidean_to_goal: f64::NAN,
-            target_first_seen: None,
-        })
+        self.last.as_ref().and_then(|m| m.measures).unwrap_or(EpisodeMeasures::unfinished(self.at.0))
     }
     fn true_pose(&self) -> Pose2 {
         self.at.1

@@ -116,16 +116,7 @@ impl Env for ReplayEnv<'_> {
         self.trace.footer.is_some() && step > 0 && !self.trace.actions.iter().any(|a| a.step >= step)
     }
     fn measures(&self) -> EpisodeMeasures {
-        self.trace.footer.as_ref().and_then(|f| f.measures).unwrap_or(EpisodeMeasures {
-            success: false,
-            called_stop: false,
-            steps: self.step.load(Ordering::Relaxed),
-            path_length: 0.0,
-            geodesic_start: 0.0,
-            distance_to_goal: f64::NAN,
-            euclidean_to_goal: f64::NAN,
-            target_first_seen: None,
-        })
+        self.trace.footer.as_ref().and_then(|f| f.measures).unwrap_or_else(|| EpisodeMeasures::unfinished(self.step.load(Ordering::Relaxed)))
     }
     fn true_pose(&self) -> Pose2 {
         Pose2::default()
