@@ -455,7 +455,8 @@ fn a_mutated_shard_file_is_refused_or_merges_to_the_unsharded_runs_bytes() {
     use histnav::eval::metrics::summarize;
     use histnav::eval::results::{metrics_of, RunResults};
     use histnav::eval::results_file::{read, to_text, ResultsFile};
-    use histnav::eval::shard::{merge, Shard, ShardResults};
+    use histnav::eval::shard::Shard;
+    use histnav::eval::shard_results::{merge, ShardResults};
     let _turn = turn();
     let d = common::tmp("fuzz", "shard");
     let results_of = |r: &MadeUpRun, eps: Vec<histnav::eval::results::EpisodeResult>| {

@@ -3,7 +3,7 @@
 use super::{parse_bytes, ByteSize, CliError, CliResult};
 use clap::Subcommand;
 use histnav::eval::results::RunResults;
-use histnav::eval::shard::merge;
+use histnav::eval::shard_results::merge;
 use histnav::eval::table::{comparison_table, failure_table};
 use std::path::PathBuf;
 
@@ -79,7 +79,7 @@ pub fn run(cmd: EvalCmd) -> CliResult {
                 match read(f, max_results_file_bytes.0).map_err(CliError::usage)? {
                     ResultsFile::Shard(s) => shards.push((f.display().to_string(), s)),
                     ResultsFile::Run(_) => {
-                        return Err(CliError::usage(histnav::eval::shard::MergeError::NotAShard(
+                        return Err(CliError::usage(histnav::eval::shard_results::MergeError::NotAShard(
                             f.display().to_string(),
                             "it is a whole run's results".into(),
                         )))

@@ -791,7 +791,7 @@ pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
         use histnav::eval::results_file::{write, ResultsFile};
         for (r, identity) in all.iter().zip(&identities) {
             let path = results_path(r.config.agent.policy).expect("--out is given");
-            let file = match histnav::eval::shard::ShardResults::new(identity, r.clone()) {
+            let file = match histnav::eval::shard_results::ShardResults::new(identity, r.clone()) {
                 Some(shard) => ResultsFile::Shard(shard),
                 None => ResultsFile::Run(r.clone()),
             };

@@ -10,4 +10,5 @@ pub mod results;
 pub mod results_file;
 pub mod sealed;
 pub mod shard;
+pub mod shard_results;
 pub mod table;

@@ -10,7 +10,7 @@
 
 use crate::eval::results::RunResults;
 use crate::eval::sealed::{self, SealError};
-use crate::eval::shard::ShardResults;
+use crate::eval::shard_results::ShardResults;
 use std::path::Path;
 
 /// Results files larger than this are refused by default (a 10 000-episode run writes

@@ -511,13 +511,12 @@ fn circles(graph: &BTreeMap<Vec<String>, BTreeSet<Vec<String>>>) -> Vec<Vec<Stri
     t.out
 }
 
-/// The file-level circles left (strongly connected files of the library): a `mod.rs`
+/// The file-level circles left (strongly connected files of the library): each a `mod.rs`
 /// whose children use its types while it calls them (the fix: the types in a data file of
-/// their own), and `eval::fingerprint` with `eval::shard`. This list only shrinks: a new
-/// circle fails the test, and so does a circle that is gone (take it off the list).
+/// their own). This list only shrinks: a new circle fails the test, and so does a circle
+/// that is gone (take it off the list).
 const KNOWN_CIRCLES: &[&[&str]] = &[
     &["core::agent", "core::agent::goal", "core::agent::learned"],
-    &["eval::fingerprint", "eval::shard"],
     &["oracle", "oracle::detector", "oracle::divergence", "oracle::env", "oracle::pointnav", "oracle::segmenter", "oracle::vlm"],
     &["sim::render", "sim::render::runs"],
     &["viz", "viz::episode"],

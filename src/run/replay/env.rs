@@ -116,7 +116,11 @@ impl Env for ReplayEnv<'_> {
         self.trace.footer.is_some() && step > 0 && !self.trace.actions.iter().any(|a| a.step >= step)
     }
     fn measures(&self) -> EpisodeMeasures {
-        self.trace.footer.as_ref().and_then(|f| f.measures).unwrap_or_else(|| EpisodeMeasures::unfinished(self.step.load(Ordering::Relaxed)))
+        self.trace
+            .footer
+            .as_ref()
+            .and_then(|f| f.measures)
+            .unwrap_or_else(|| EpisodeMeasures::unfinished(self.step.load(Ordering::Relaxed)))
     }
     fn true_pose(&self) -> Pose2 {
         Pose2::default()
