@@ -346,3 +346,15 @@ pub fn room_labels(c: &mut Canvas, house: &crate::sim::house::House, v: &View, m
         c.text(x, py - 4, &name, [40, 40, 40], 1);
     }
 }
+
+/// A house alone (`render-scene`): the house, its room names, its seed and its legend.
+pub fn house_picture(house: &crate::sim::house::House, scale: f64) -> Canvas {
+    let (mut c, v) = draw_house(house, scale, LEGEND_W);
+    let map_w = c.w - LEGEND_W;
+    room_labels(&mut c, house, &v, map_w);
+    let mut col = Canvas::new(LEGEND_W, 2000, [250, 250, 250]);
+    let y = legend(&mut col, 10, 12, &[(None, format!("house seed {} (builtin, simulated)", house.seed))]);
+    let y = crate::viz::house_legend(&mut col, 10, y + 6);
+    c.paste_column(&col, map_w, y as usize + 8, [250, 250, 250]);
+    c
+}

@@ -20,7 +20,7 @@ pub mod plot;
 pub mod replayed;
 pub mod report;
 
-pub use episode::draw_episode;
+pub use episode::{draw_episode, house_picture};
 
 /// HTML-escapes text for element content and attribute values.
 pub fn escape(s: &str) -> String {
@@ -212,18 +212,6 @@ pub(crate) fn lighten(c: [u8; 3], k: f64) -> [u8; 3] {
         (c[1] as f64 + (255.0 - c[1] as f64) * k) as u8,
         (c[2] as f64 + (255.0 - c[2] as f64) * k) as u8,
     ]
-}
-
-/// A house alone (`render-scene`): the house, its room names, its seed and its legend.
-pub fn house_picture(house: &House, scale: f64) -> Canvas {
-    let (mut c, v) = draw_house(house, scale, episode::LEGEND_W);
-    let map_w = c.w - episode::LEGEND_W;
-    episode::room_labels(&mut c, house, &v, map_w);
-    let mut col = Canvas::new(episode::LEGEND_W, 2000, [250, 250, 250]);
-    let y = episode::legend(&mut col, 10, 12, &[(None, format!("house seed {} (builtin, simulated)", house.seed))]);
-    let y = house_legend(&mut col, 10, y + 6);
-    c.paste_column(&col, map_w, y as usize + 8, [250, 250, 250]);
-    c
 }
 
 /// The house's legend (object classes, room floors) from `y` down; returns the y below.

@@ -519,7 +519,6 @@ const KNOWN_CIRCLES: &[&[&str]] = &[
     &["core::agent", "core::agent::goal", "core::agent::learned"],
     &["oracle", "oracle::detector", "oracle::divergence", "oracle::env", "oracle::pointnav", "oracle::segmenter", "oracle::vlm"],
     &["sim::render", "sim::render::runs"],
-    &["viz", "viz::episode"],
 ];
 
 #[test]
