@@ -1,7 +1,7 @@
 //! One episode: the loop that connects an environment, the oracles (behind the
 //! episode's memo) and the agent, and counts what the result reports.
 
-use crate::core::agent::{Agent, AgentError, StepRecord};
+use crate::core::agent::{Agent, StepRecord};
 use crate::core::prompt::Prompts;
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::EpisodeSpec;
@@ -9,49 +9,15 @@ use crate::eval::failure::FailureCause;
 use crate::eval::metrics::EpisodeMetrics;
 use crate::eval::results::{EpisodeResult, ParseCounts};
 use crate::math::Pose2;
-use crate::oracle::env::{Env, EnvError};
+use crate::oracle::env::Env;
 use crate::oracle::layer::LayeredOracles;
 use crate::oracle::memo::Memo;
 use crate::oracle::vlm::parse::ParseStatus;
-use crate::oracle::vlm::VlmError;
-use crate::oracle::{Divergence, OracleError, Oracles};
+use crate::oracle::Oracles;
+use crate::run::error::RunError;
 use crate::sim::Scene;
 use crate::task::Action;
 use std::sync::Arc;
-
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error("episode {id}: {source}")]
-    Agent { id: String, source: AgentError },
-    #[error("episode {id}: {source}")]
-    Env { id: String, source: EnvError },
-    #[error("episode {id}: cannot write its picture: {message}")]
-    Render { id: String, message: String },
-    #[error("{0}")]
-    Diverged(Box<Divergence>),
-    #[error(transparent)]
-    Trace(#[from] crate::trace::TraceError),
-    #[error(transparent)]
-    Journal(#[from] crate::run::journal::JournalError),
-    /// A stop was asked for (SIGINT, SIGTERM): `done` of `total` episodes finished.
-    #[error("stopped: {done} of {total} episodes finished")]
-    Stopped { done: usize, total: usize },
-}
-
-impl RunError {
-    /// The divergence behind this error, however deep it is wrapped.
-    pub fn divergence(&self) -> Option<&Divergence> {
-        match self {
-            RunError::Diverged(d) => Some(d),
-            RunError::Env { source: EnvError::Divergence(d), .. } => Some(d),
-            RunError::Agent {
-                source: AgentError::Oracle { source: OracleError::Divergence(d) | OracleError::Vlm(VlmError::Divergence(d)), .. },
-                ..
-            } => Some(d),
-            _ => None,
-        }
-    }
-}
 
 /// What an episode leaves behind besides its result: for pictures.
 pub struct Artifacts {

@@ -28,6 +28,7 @@ pub mod answers;
 pub mod builtin;
 pub mod drive;
 pub mod env_check;
+pub mod error;
 pub mod exec;
 pub mod journal;
 pub mod oracles;
@@ -38,7 +39,8 @@ pub mod replay;
 pub mod sched;
 pub mod set;
 
-pub use drive::{drive, Artifacts, RunError};
+pub use drive::{drive, Artifacts};
+pub use error::RunError;
 
 use crate::eval::config::{RunConfig, RunOptions};
 use crate::eval::episodes::EpisodeSpec;

@@ -532,7 +532,7 @@ fn no_file_level_circle_but_the_known_ones() {
 
 /// The order inside `run`, bottom-up (docs/ARCHITECTURE.md, "Inside run"): each file may
 /// name only the files before it. The data types (`run`'s mod.rs) first, then the
-/// scheduler and the journal, the episode driver and the oracle set, the answer layer,
+/// scheduler, the journal and the run's error, the episode driver and the oracle set, the answer layer,
 /// the recorder, sets of episodes, the env in another process, the builtin constructor,
 /// the replay with its two helpers, and the conformance check of an env on top.
 const RUN_ORDER: &[&str] = &[
@@ -540,6 +540,7 @@ const RUN_ORDER: &[&str] = &[
     "run::sched",
     "run::queue",
     "run::journal",
+    "run::error",
     "run::prompts",
     "run::drive",
     "run::oracles",
