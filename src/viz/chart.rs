@@ -125,8 +125,8 @@ impl Chart {
             .collect();
         let mut out = Vec::new();
         for (i, (b, s)) in texts.iter().enumerate() {
-            for (j, (o, t)) in texts.iter().enumerate().skip(i + 1) {
-                if i != j && boxes_meet(*b, *o) {
+            for (o, t) in &texts[i + 1..] {
+                if boxes_meet(*b, *o) {
                     out.push(format!("label {s:?} overlaps label {t:?}"));
                 }
             }

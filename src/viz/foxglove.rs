@@ -24,7 +24,6 @@
 //! `schemas/foxglove/`, MIT); tests validate every exported message against them.
 
 use crate::core::agent::{Agent, StepRecord};
-use crate::oracle::OracleKind;
 use crate::run::replay::replay_trace_observed;
 use crate::run::Trace;
 use base64::Engine;
@@ -359,12 +358,7 @@ fn step_messages(
         ));
     }
     // The step's VLM queries: the prompt as the trace's request fields hold it.
-    let prompts: Vec<&str> = trace
-        .oracles
-        .iter()
-        .filter(|m| m.step == rec.step && m.oracle == OracleKind::Vlm)
-        .map(|m| m.request.get("prompt").and_then(Value::as_str).unwrap_or(""))
-        .collect();
+    let prompts = crate::viz::vlm_prompts(trace, rec.step);
     for (k, x) in rec.vlm.iter().enumerate() {
         out.push((
             "/vlm",

@@ -22,6 +22,18 @@ pub mod report;
 
 pub use episode::{draw_episode, house_picture};
 
+/// The prompts of a step's VLM queries, in the order asked, as the trace's request
+/// fields hold them (the export's `/vlm` and the report's VLM page show them beside each
+/// reply).
+pub fn vlm_prompts(trace: &crate::run::Trace, step: u32) -> Vec<&str> {
+    trace
+        .oracles
+        .iter()
+        .filter(|m| m.step == step && m.oracle == crate::oracle::OracleKind::Vlm)
+        .map(|m| m.request.get("prompt").and_then(serde_json::Value::as_str).unwrap_or(""))
+        .collect()
+}
+
 /// HTML-escapes text for element content and attribute values.
 pub fn escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());

@@ -24,7 +24,6 @@ pub struct EpisodeFiles {
 /// task, the prompt as sent, the reply as received, and what histnav parsed from it (the
 /// scores, the yes/no, or why nothing) — one self-contained page.
 pub fn vlm_page(trace: &crate::run::Trace) -> String {
-    use crate::oracle::OracleKind;
     let h = &trace.header;
     let mut out = String::new();
     let title = format!("{} {} — VLM", h.episode.id, h.config.agent.policy);
@@ -38,12 +37,7 @@ pub fn vlm_page(trace: &crate::run::Trace) -> String {
     let _ = writeln!(out, "<table id=\"vlm\"><tr><th>step</th><th class=\"l\">task</th><th class=\"l\">prompt</th><th class=\"l\">reply</th><th class=\"l\">parsed</th></tr>");
     let mut asked = 0;
     for rec in &trace.steps {
-        let prompts: Vec<&str> = trace
-            .oracles
-            .iter()
-            .filter(|m| m.step == rec.step && m.oracle == OracleKind::Vlm)
-            .map(|m| m.request.get("prompt").and_then(serde_json::Value::as_str).unwrap_or(""))
-            .collect();
+        let prompts = crate::viz::vlm_prompts(trace, rec.step);
         for (k, x) in rec.vlm.iter().enumerate() {
             asked += 1;
             let parsed = match (&x.error, &x.scores, x.answer, &x.status) {
