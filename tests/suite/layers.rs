@@ -121,10 +121,9 @@ fn item_attrs(item: &syn::Item) -> &[syn::Attribute] {
 impl Walker {
     /// `segments` as written, resolved against the module stack.
     fn resolve(&self, segments: &[String], line: usize) -> Named {
-        let lib_of = |k: Krate| if k == Krate::Lib { Some(Krate::Lib) } else { Some(k) };
         let reexport = self.in_pub_use;
         match segments.first().map(String::as_str) {
-            Some("crate") => Named { krate: lib_of(self.krate), path: segments[1..].to_vec(), line, reexport },
+            Some("crate") => Named { krate: Some(self.krate), path: segments[1..].to_vec(), line, reexport },
             Some("super") | Some("self") => {
                 let mut base = self.module.clone();
                 let mut rest = segments;
@@ -139,14 +138,14 @@ impl Walker {
                     rest = &rest[1..];
                 }
                 base.extend(rest.iter().cloned());
-                Named { krate: lib_of(self.krate), path: base, line, reexport }
+                Named { krate: Some(self.krate), path: base, line, reexport }
             }
             Some("histnav") if self.krate != Krate::Lib => Named { krate: Some(Krate::Lib), path: segments[1..].to_vec(), line, reexport },
             Some(first) if self.children.last().is_some_and(|c| c.contains(first)) => {
                 // A child module of this one (2018 uniform paths).
                 let mut base = self.module.clone();
                 base.extend(segments.iter().cloned());
-                Named { krate: lib_of(self.krate), path: base, line, reexport }
+                Named { krate: Some(self.krate), path: base, line, reexport }
             }
             _ => Named { krate: None, path: segments.to_vec(), line, reexport },
         }
@@ -292,43 +291,56 @@ impl<'ast> Visit<'ast> for Walker {
 }
 
 /// What `src/lib.rs` re-exports at the crate root (`pub use crate::task::Action` makes
-/// `histnav::Action` a path into `task`): name → its path.
-fn root_reexports() -> BTreeMap<String, Vec<String>> {
-    let text = std::fs::read_to_string(repo().join("src/lib.rs")).unwrap();
-    let mut w = Walker { krate: Krate::Lib, module: Vec::new(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
-    for item in syn::parse_file(&text).unwrap().items {
-        if let syn::Item::Use(u) = item {
-            w.use_tree(&mut Vec::new(), &u.tree, 0);
+/// `histnav::Action` a path into `task`): name → its path. Read once.
+fn root_reexports() -> &'static BTreeMap<String, Vec<String>> {
+    static ONCE: std::sync::OnceLock<BTreeMap<String, Vec<String>>> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        let text = std::fs::read_to_string(repo().join("src/lib.rs")).unwrap();
+        let mut w = Walker { krate: Krate::Lib, module: Vec::new(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
+        for item in syn::parse_file(&text).unwrap().items {
+            if let syn::Item::Use(u) = item {
+                w.use_tree(&mut Vec::new(), &u.tree, 0);
+            }
         }
+        w.found.into_iter().filter_map(|n| Some((n.path.last()?.clone(), n.path))).collect()
+    })
+}
+
+/// A walked file: its crate, its module path and what it names.
+type Walked = (Krate, Vec<String>, Vec<Named>);
+
+/// A file parsed and walked (`None` for a file that is test code as a whole).
+fn walk(rel: &Path, text: &str) -> Result<Option<Walked>, syn::Error> {
+    let file = syn::parse_file(text)?;
+    if is_cfg_test(&file.attrs) {
+        return Ok(None);
     }
-    w.found.into_iter().filter_map(|n| Some((n.path.last()?.clone(), n.path))).collect()
+    let (krate, module) = module_of(rel);
+    let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
+    w.visit_file(&file);
+    Ok(Some((krate, module, w.found)))
 }
 
 /// Every rule a file breaks, as `file:line: message`.
 fn check_source(rel: &Path, text: &str) -> Vec<String> {
     let shown = rel.display().to_string();
-    let file = match syn::parse_file(text) {
-        Ok(f) => f,
+    let (krate, module, mut found) = match walk(rel, text) {
+        Ok(Some(w)) => w,
+        Ok(None) => return Vec::new(),
         Err(e) => return vec![format!("{shown}:{}: does not parse: {e}", e.span().start().line)],
     };
-    if is_cfg_test(&file.attrs) {
-        return Vec::new();
-    }
-    let (krate, module) = module_of(rel);
-    let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
-    w.visit_file(&file);
     let allowed: BTreeMap<&str, &[&str]> = LAYERS.iter().copied().collect();
     let layer = module.first().cloned().unwrap_or_default();
     let reexported = root_reexports();
     let mut out = BTreeSet::new();
-    for n in &mut w.found {
+    for n in &mut found {
         // A root re-export stands for what it re-exports.
         let first = n.path.first().filter(|f| n.krate == Some(Krate::Lib) && !allowed.contains_key(f.as_str()));
         if let Some(p) = first.and_then(|f| reexported.get(f)) {
             n.path = p.iter().cloned().chain(n.path[1..].iter().cloned()).collect();
         }
     }
-    for n in &w.found {
+    for n in &found {
         let Some(first) = n.path.first() else { continue };
         match (krate, n.krate) {
             // The library naming itself: the table decides.
@@ -414,17 +426,11 @@ fn file_graph() -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
     let mut found: BTreeMap<Vec<String>, Vec<Named>> = BTreeMap::new();
     for f in files {
         let rel = f.strip_prefix(repo()).unwrap().to_path_buf();
-        let (krate, module) = module_of(&rel);
+        let Some((krate, module, named)) = walk(&rel, &std::fs::read_to_string(&f).unwrap()).unwrap() else { continue };
         if krate != Krate::Lib || module.is_empty() {
             continue;
         }
-        let file = syn::parse_file(&std::fs::read_to_string(&f).unwrap()).unwrap();
-        if is_cfg_test(&file.attrs) {
-            continue;
-        }
-        let mut w = Walker { krate, module: module.clone(), children: Vec::new(), found: Vec::new(), in_pub_use: false };
-        w.visit_file(&file);
-        found.insert(module, w.found.into_iter().filter(|n| n.krate == Some(Krate::Lib)).collect());
+        found.insert(module, named.into_iter().filter(|n| n.krate == Some(Krate::Lib)).collect());
     }
     let modules: Vec<Vec<String>> = found.keys().cloned().collect();
     let file_of = |p: &[String]| modules.iter().filter(|m| p.starts_with(m)).max_by_key(|m| m.len()).cloned();
