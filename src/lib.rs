@@ -5,6 +5,10 @@
 //! The roles, and how they call each other (docs/ARCHITECTURE.md has the layer table,
 //! enforced by `tests/suite/layers.rs`):
 //!
+//! - [`request`] is an evaluation as one call: a [`request::RunRequest`] is checked and
+//!   prepared (everything that can fail before the first episode), then run policy by
+//!   policy over [`run::set`], journaled, and its results files written. `histnav run`
+//!   is this, behind argument parsing.
 //! - [`run`] drives episodes. [`run::drive()`] steps a [`core::Agent`] against any
 //!   [`oracle::env::Env`] and an [`oracle::Oracles`] bundle; recording, replay and fill
 //!   are the same drive with other [`oracle::layer::Layer`]s around the oracles and
@@ -20,13 +24,15 @@
 //!   the data a run is configured with and produces (episode sets, results, metrics,
 //!   tables); [`viz`] draws houses and episodes. [`task`] and [`math`] lie below all.
 //!
-//! Everything a test needs is reachable from here; the binary is a thin clap front end.
+//! Everything a test needs is reachable from here; the binary is a clap front end that
+//! parses arguments, calls these and prints.
 
 pub mod core;
 pub mod eval;
 pub mod math;
 pub mod oracle;
 pub mod protocol;
+pub mod request;
 pub mod run;
 pub mod sim;
 pub mod task;

@@ -27,8 +27,8 @@ pub enum EnvCmd {
         seed: u64,
         /// With builtin: the camera resolution WxH (default 160x120; an exec env's camera is
         /// its own).
-        #[arg(long, value_parser = super::run::parse_resolution)]
-        resolution: Option<super::run::Resolution>,
+        #[arg(long, value_parser = super::args::parse_resolution)]
+        resolution: Option<super::args::Resolution>,
         /// With exec: how long the env may take to answer one request, seconds.
         #[arg(long, default_value_t = histnav::run::exec::DEFAULT_TIMEOUT.as_secs_f64())]
         env_timeout_s: f64,
@@ -49,7 +49,7 @@ pub fn run(cmd: EnvCmd) -> CliResult {
             }
             let set = histnav::eval::episodes::generate(1, seed);
             let spec = &set.episodes[0];
-            let r = resolution.unwrap_or(super::run::Resolution(160, 120));
+            let r = resolution.unwrap_or(super::args::Resolution(160, 120));
             let (mut env, facts) = open_builtin(spec, histnav::oracle::env::CameraSpec::with_resolution(r.0, r.1));
             let p = probe(&mut env, &facts).map_err(|e| broken(e.to_string()))?;
             (format!("builtin (simulated), episode {}", spec.id), facts, p)

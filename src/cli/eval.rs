@@ -1,6 +1,7 @@
 //! `histnav eval`: merge shards, compare runs in a table, plot them.
 
-use super::{parse_bytes, ByteSize, CliError, CliResult};
+use super::args::{parse_bytes, ByteSize};
+use super::{CliError, CliResult};
 use clap::Subcommand;
 use histnav::eval::results::RunResults;
 use histnav::eval::shard_results::merge;
@@ -73,7 +74,7 @@ pub fn run(cmd: EvalCmd) -> CliResult {
     match cmd {
         EvalCmd::Merge { files, out, max_results_file_bytes } => {
             use histnav::eval::results_file::{read, write, ResultsFile};
-            super::refuse_overwriting_inputs(&out, "--out", &files)?;
+            super::args::refuse_overwriting_inputs(&out, "--out", &files)?;
             let mut shards = Vec::new();
             for f in &files {
                 match read(f, max_results_file_bytes.0).map_err(CliError::usage)? {

@@ -21,7 +21,7 @@ pub enum ExportCmd {
         #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=500))]
         map_stride: u32,
         /// Worker threads, 1–1024.
-        #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
+        #[arg(long, default_value_t = super::args::default_threads(), value_parser = super::args::parse_threads)]
         threads: usize,
     },
 }
@@ -29,7 +29,7 @@ pub enum ExportCmd {
 pub fn run(cmd: ExportCmd) -> CliResult {
     match cmd {
         ExportCmd::Foxglove { traces, out, map_stride, threads } => {
-            let files = super::trace_files(&traces)?;
+            let files = super::args::trace_files(&traces)?;
             std::fs::create_dir_all(&out).map_err(|e| CliError::usage(anyhow::anyhow!("cannot create --out {}: {e}", out.display())))?;
             let opts = histnav::viz::foxglove::ExportOptions { map_stride, start_ns: None };
             let done = histnav::run::queue::each_trace(&files, threads, threads, |_, t| {

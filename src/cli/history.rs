@@ -10,12 +10,12 @@ pub enum HistoryCmd {
     ///
     /// Items are "move_forward" | "turn_left" | "turn_right" or
     /// {"action": ..., "collided": bool}. Output: {"oscillating", "fallback", "reason"}.
-    Check(super::StdinArgs),
+    Check(super::args::StdinArgs),
 }
 
 pub fn run(cmd: HistoryCmd) -> CliResult {
     let HistoryCmd::Check(s) = cmd;
-    let text = String::from_utf8(super::read_stdin(s.max_stdin_bytes.0)?)
+    let text = String::from_utf8(super::args::read_stdin(s.max_stdin_bytes.0)?)
         .map_err(|_| CliError::usage(anyhow::anyhow!("stdin is not UTF-8 text")))?;
     let items: Vec<ActionRecordInput> = serde_json::from_str(&text).map_err(|e| {
         CliError::usage(anyhow::anyhow!(

@@ -23,7 +23,7 @@ pub struct InspectArgs {
 }
 
 pub fn run(a: InspectArgs) -> CliResult {
-    let files = super::trace_files(&a.paths)?;
+    let files = super::args::trace_files(&a.paths)?;
     if a.recover.is_some() && files.len() != 1 {
         return Err(CliError::usage(anyhow::anyhow!("--recover takes exactly one trace")));
     }
@@ -99,7 +99,7 @@ pub struct DiffArgs {
 
 /// The traces of a directory by file name.
 fn by_name(dir: &std::path::Path) -> Result<std::collections::BTreeMap<String, PathBuf>, CliError> {
-    Ok(super::trace_files(&[dir.to_path_buf()])?
+    Ok(super::args::trace_files(&[dir.to_path_buf()])?
         .into_iter()
         .map(|p| (p.file_name().unwrap_or_default().to_string_lossy().to_string(), p))
         .collect())

@@ -1,5 +1,6 @@
 //! Argument parsing and dispatch. Usage and input errors exit with 2, failures with 1.
 
+mod args;
 mod env;
 mod eval;
 mod export;
@@ -12,8 +13,8 @@ mod report;
 mod run;
 mod sim_server;
 
+use args::{parse_bytes, ByteSize};
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
 
 /// Zero-shot ObjectNav with a history-augmented VLM, as a deterministic record/replay
 /// research framework. The builtin simulator and the simulated VLM, detector and
@@ -149,119 +150,4 @@ pub fn describe(e: &anyhow::Error) -> String {
         }
     }
     out
-}
-
-/// A path as the file system resolves it, whether or not the file is there yet (its
-/// directory resolved, its name kept).
-pub fn resolved(path: &std::path::Path) -> Option<PathBuf> {
-    if let Ok(p) = std::fs::canonicalize(path) {
-        return Some(p);
-    }
-    let name = path.file_name()?;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    std::fs::canonicalize(dir).ok().map(|d| d.join(name))
-}
-
-/// Refuses an output (given as `flag`) that is, by its resolved path, one of `inputs`:
-/// writing it would destroy what the command reads.
-pub fn refuse_overwriting_inputs(out: &std::path::Path, flag: &str, inputs: &[PathBuf]) -> Result<(), CliError> {
-    let Some(o) = resolved(out) else { return Ok(()) };
-    for i in inputs {
-        if resolved(i).is_some_and(|i| i == o) {
-            return Err(CliError::usage(anyhow::anyhow!(
-                "{flag} {} is one of the command's inputs ({}): writing it would destroy it; give another path",
-                out.display(),
-                i.display()
-            )));
-        }
-    }
-    Ok(())
-}
-
-/// Every *.mcap under the given paths, sorted within each directory.
-pub fn trace_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|e| CliError::usage(anyhow::anyhow!("cannot read {}: {e}", p.display())))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
-                .collect();
-            v.sort();
-            out.extend(v);
-        } else if p.exists() {
-            out.push(p.clone());
-        } else {
-            return Err(CliError::usage(anyhow::anyhow!("{}: no such file or directory", p.display())));
-        }
-    }
-    if out.is_empty() {
-        return Err(CliError::usage(anyhow::anyhow!("no .mcap traces found in {:?}", paths)));
-    }
-    Ok(out)
-}
-
-/// The most bytes a verb reads from its standard input by default (a reply, a list of
-/// actions; `--max-stdin-bytes` sets another cap).
-pub const MAX_STDIN_BYTES: u64 = 1 << 20;
-
-/// A size cap given on the command line: bytes, or with a binary suffix (`64K`, `1M`,
-/// `2G`; `KiB`/`MiB`/`GiB` and `KB`/`MB`/`GB` read the same).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ByteSize(pub u64);
-
-impl std::fmt::Display for ByteSize {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let n = self.0;
-        match n {
-            n if n >= 1 << 30 && n % (1 << 30) == 0 => write!(f, "{}G", n >> 30),
-            n if n >= 1 << 20 && n % (1 << 20) == 0 => write!(f, "{}M", n >> 20),
-            n if n >= 1 << 10 && n % (1 << 10) == 0 => write!(f, "{}K", n >> 10),
-            n => write!(f, "{n}"),
-        }
-    }
-}
-
-/// The most any cap may be set to (a cap is there to bound memory).
-pub const MAX_CAP_BYTES: u64 = 16 << 30;
-
-pub fn parse_bytes(s: &str) -> Result<ByteSize, String> {
-    let t = s.trim();
-    let digits = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
-    let (num, unit) = t.split_at(digits);
-    let shift = match unit.trim().to_ascii_uppercase().as_str() {
-        "" | "B" => 0,
-        "K" | "KB" | "KIB" => 10,
-        "M" | "MB" | "MIB" => 20,
-        "G" | "GB" | "GIB" => 30,
-        _ => return Err(format!("`{s}`: give a size such as 1048576, 64K, 1M or 2G")),
-    };
-    let n: u64 = num.parse().map_err(|_| format!("`{s}`: give a size such as 1048576, 64K, 1M or 2G"))?;
-    match n.checked_shl(shift).filter(|v| v >> shift == n) {
-        Some(v) if (1..=MAX_CAP_BYTES).contains(&v) => Ok(ByteSize(v)),
-        _ => Err(format!("`{s}`: a cap is 1 byte to 16G")),
-    }
-}
-
-/// Standard input, at most `cap` bytes (more is a usage error, not a memory hog).
-pub fn read_stdin(cap: u64) -> Result<Vec<u8>, CliError> {
-    use std::io::Read;
-    let mut bytes = Vec::new();
-    std::io::stdin().take(cap + 1).read_to_end(&mut bytes).map_err(|e| CliError::usage(anyhow::anyhow!("cannot read stdin: {e}")))?;
-    if bytes.len() as u64 > cap {
-        return Err(CliError::usage(anyhow::anyhow!(
-            "stdin holds more than {}: give one reply or one list (--max-stdin-bytes raises the cap)",
-            histnav::math::human_bytes(cap)
-        )));
-    }
-    Ok(bytes)
-}
-
-/// `--max-stdin-bytes`, for the verbs that read standard input.
-#[derive(clap::Args, Debug, Clone)]
-pub struct StdinArgs {
-    /// The most bytes read from stdin (e.g. 1M, 64K, 4096).
-    #[arg(long, default_value_t = ByteSize(MAX_STDIN_BYTES), value_parser = parse_bytes)]
-    pub max_stdin_bytes: ByteSize,
 }

@@ -7,14 +7,14 @@ use histnav::oracle::vlm::parse::{parse_scores, parse_verify};
 #[derive(Subcommand, Debug)]
 pub enum ParseCmd {
     /// An action-score reply → {"status","scores","warnings"}.
-    Scores(super::StdinArgs),
+    Scores(super::args::StdinArgs),
     /// A verification reply → {"answer": true|false|null}.
-    Verify(super::StdinArgs),
+    Verify(super::args::StdinArgs),
 }
 
 pub fn run(cmd: ParseCmd) -> CliResult {
     let (ParseCmd::Scores(s) | ParseCmd::Verify(s)) = &cmd;
-    let bytes = super::read_stdin(s.max_stdin_bytes.0)?;
+    let bytes = super::args::read_stdin(s.max_stdin_bytes.0)?;
     // Replies are text; invalid UTF-8 is read lossily rather than refused.
     let text = String::from_utf8_lossy(&bytes);
     let line = match cmd {

@@ -40,8 +40,8 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub prompts: Option<PathBuf>,
     /// The largest prompt template read from --prompts.
-    #[arg(long, default_value_t = super::ByteSize(histnav::run::prompts::MAX_TEMPLATE_BYTES), value_parser = super::parse_bytes)]
-    pub max_template_bytes: super::ByteSize,
+    #[arg(long, default_value_t = super::args::ByteSize(histnav::run::prompts::MAX_TEMPLATE_BYTES), value_parser = super::args::parse_bytes)]
+    pub max_template_bytes: super::args::ByteSize,
     /// Replay with the configuration and prompts the trace recorded (auditing an old
     /// trace), not with today's defaults and prompts.
     #[arg(long)]
@@ -58,7 +58,7 @@ pub struct ReplayArgs {
     pub fill_partial: bool,
     /// Fill mode: where the VLM answers the requests the trace lacks.
     #[command(flatten)]
-    pub server: super::run::VlmServerArgs,
+    pub server: super::args::VlmServerArgs,
     /// Draw each replayed episode into DIR (`<id>.<policy>.png`: the agent's maps over the
     /// house, path, start and stop, legend, value-map colour scale, outcome and failure
     /// cause), from the trace alone: nothing is re-run, so live recordings draw too.
@@ -72,7 +72,7 @@ pub struct ReplayArgs {
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=500), requires = "animate")]
     pub animate_stride: u32,
     /// Worker threads, 1–1024 (episodes replay in parallel; output does not depend on this).
-    #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
+    #[arg(long, default_value_t = super::args::default_threads(), value_parser = super::args::parse_threads)]
     pub threads: usize,
 }
 
@@ -85,7 +85,7 @@ enum Done {
 }
 
 pub fn run(a: ReplayArgs) -> CliResult {
-    let files = super::trace_files(&a.paths)?;
+    let files = super::args::trace_files(&a.paths)?;
     if a.prompts.is_none() && !a.as_recorded {
         if let Some(w) = histnav::run::prompts::unbuilt_edits() {
             eprintln!("{w}");

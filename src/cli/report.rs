@@ -28,11 +28,11 @@ pub struct ReportArgs {
     #[arg(long)]
     pub pictures: Option<PathBuf>,
     /// Worker threads for drawing, 1–1024.
-    #[arg(long, default_value_t = super::run::default_threads(), value_parser = super::run::parse_threads)]
+    #[arg(long, default_value_t = super::args::default_threads(), value_parser = super::args::parse_threads)]
     pub threads: usize,
     /// The largest results file read.
-    #[arg(long, default_value_t = super::ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = super::parse_bytes)]
-    pub max_results_file_bytes: super::ByteSize,
+    #[arg(long, default_value_t = super::args::ByteSize(histnav::eval::results_file::MAX_RESULTS_FILE_BYTES), value_parser = super::args::parse_bytes)]
+    pub max_results_file_bytes: super::args::ByteSize,
 }
 
 pub fn run(a: ReportArgs) -> CliResult {
@@ -63,7 +63,7 @@ pub fn run(a: ReportArgs) -> CliResult {
         }
     }
     if !a.traces.is_empty() {
-        let traces = super::trace_files(&a.traces)?;
+        let traces = super::args::trace_files(&a.traces)?;
         let opts = histnav::viz::replayed::RenderOptions { animate: !a.no_animations, ..Default::default() };
         let drawn = histnav::run::queue::each_trace(&traces, a.threads, a.threads, |_, t| {
             let t = t.map_err(|e| e.to_string())?;

@@ -13,8 +13,8 @@ pub struct SimServerArgs {
     #[arg(long, default_value = "builtin:20@7")]
     pub episodes: String,
     /// Camera resolution WxH (HFOV 79°, camera at 0.88 m).
-    #[arg(long, default_value_t = super::run::Resolution::default(), value_parser = super::run::parse_resolution)]
-    pub resolution: super::run::Resolution,
+    #[arg(long, default_value_t = super::args::Resolution::default(), value_parser = super::args::parse_resolution)]
+    pub resolution: super::args::Resolution,
     /// Seed of the odometry noise (as `run --seed`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -148,7 +148,45 @@ pub struct RunOptions {
     pub prompts_dir: Option<String>,
 }
 
+/// An option outside the range where it means something: which option (by its command-line
+/// name) and what it must be.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("--{option} must be {must}")]
+pub struct OutOfRange {
+    pub option: &'static str,
+    pub must: String,
+}
+
 impl RunOptions {
+    /// Every option given lies within its range (written so that NaN lies in none): the
+    /// first one that does not, named.
+    pub fn check(&self) -> Result<(), OutOfRange> {
+        fn within<T: PartialOrd>(v: Option<T>, ok: impl Fn(&T) -> bool, option: &'static str, must: &str) -> Result<(), OutOfRange> {
+            match v {
+                Some(v) if !ok(&v) => Err(OutOfRange { option, must: must.to_string() }),
+                _ => Ok(()),
+            }
+        }
+        if let Some(t) = self.vlm_temperature.filter(|t| !(t.is_finite() && *t >= 0.0)) {
+            return Err(OutOfRange { option: "vlm-temperature", must: format!("a finite number ≥ 0, not {t}") });
+        }
+        within(self.vlm_malformed_rate, |v| (0.0..=1.0).contains(v), "vlm-malformed-rate", "within [0, 1]")?;
+        within(
+            self.vlm_skill,
+            |v| (0.0..=1.0).contains(v),
+            "vlm-skill",
+            "within [0, 1] (1: the simulated VLM's full skill, 0: uninformative scores)",
+        )?;
+        within(self.map_size, |v| (100..=4000).contains(v), "map-size", "100–4000 cells")?;
+        within(self.max_steps, |v| (1..=100_000).contains(v), "max-steps", "1–100000")?;
+        within(self.lambda, |v| (0.0..=10.0).contains(v), "lambda", "0–10")?;
+        within(self.sector_radius, |v| *v > 0.0 && *v <= 10.0, "sector-radius", "within (0, 10] m")?;
+        within(self.sector_width, |v| *v > 0.0 && *v <= 180.0, "sector-width", "within (0, 180]°")?;
+        within(self.history_len, |v| (1..=100).contains(v), "history-len", "1–100")?;
+        within(self.odometry_noise, |v| (0.0..=1.0).contains(v), "odometry-noise", "within [0, 1] metres")?;
+        Ok(())
+    }
+
     /// The configuration these options give for `policy` with today's defaults.
     pub fn config(&self, policy: Policy, prompts: &Prompts) -> RunConfig {
         let camera = match self.resolution {

@@ -173,7 +173,7 @@ pub fn read_capped(path: &Path, cap: u64, option: &str) -> std::io::Result<Strin
         return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a regular file"));
     }
     let mut text = String::new();
-    std::fs::File::open(path)?.take(cap + 1).read_to_string(&mut text)?;
+    std::fs::File::open(path)?.take(cap.saturating_add(1)).read_to_string(&mut text)?;
     if text.len() as u64 > cap {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,

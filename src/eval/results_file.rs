@@ -8,6 +8,7 @@
 //! bounded ([`MAX_RESULTS_FILE_BYTES`], an option raises it) and take only regular files
 //! (a FIFO or `/dev/zero` is refused before it is opened).
 
+use crate::eval::fingerprint::RunIdentity;
 use crate::eval::results::RunResults;
 use crate::eval::sealed::{self, SealError};
 use crate::eval::shard_results::ShardResults;
@@ -32,6 +33,14 @@ impl ResultsFile {
         match self {
             ResultsFile::Run(r) => r,
             ResultsFile::Shard(s) => &s.results,
+        }
+    }
+    /// What a run writes for `results`: a shard's wrapped with where its episodes belong
+    /// (so `eval merge` can join them), a whole run's as they are.
+    pub fn of_run(identity: &RunIdentity, results: RunResults) -> ResultsFile {
+        match identity.shard {
+            None => ResultsFile::Run(results),
+            Some(_) => ResultsFile::Shard(ShardResults::new(identity, results).expect("a shard's identity wraps its results")),
         }
     }
     pub fn into_results(self) -> RunResults {
@@ -113,6 +122,18 @@ pub fn write_whole(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// A path as the file system resolves it, whether or not the file is there yet (its
+/// directory resolved, its name kept): how an output is compared with the inputs it must
+/// not replace.
+pub fn resolved(path: &Path) -> Option<std::path::PathBuf> {
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::canonicalize(dir).ok().map(|d| d.join(name))
 }
 
 #[cfg(test)]

@@ -42,10 +42,9 @@ impl OracleSet {
         let fail = |e: OracleError| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } };
         let vlm: Box<dyn Vlm> = match &cfg.vlm {
             VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed(OracleKind::Vlm.as_str()), ..*vcfg })),
-            VlmSpec::Http(h) => {
-                let key = std::env::var(crate::oracle::vlm::http::API_KEY_ENV).ok().filter(|k| !k.is_empty());
-                Box::new(HttpVlm::new(h.clone(), key, seed("vlm-retry"), in_flight()).map_err(|e| fail(e.into()))?)
-            }
+            VlmSpec::Http(h) => Box::new(
+                HttpVlm::new(h.clone(), crate::oracle::vlm::http::api_key(), seed("vlm-retry"), in_flight()).map_err(|e| fail(e.into()))?,
+            ),
         };
         let detector: Box<dyn Detector> = match &cfg.detector_model {
             None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed(OracleKind::Detector.as_str()), ..cfg.detector } }),

@@ -26,6 +26,9 @@
 pub use crate::oracle::wait::{holds_slot, waiting, CpuSlots};
 use std::sync::{Arc, Mutex};
 
+/// More CPU threads than this is a mistake, not a machine.
+pub const MAX_THREADS: usize = 1024;
+
 /// How many jobs to keep in progress on `threads` CPU threads: as many as a live VLM may
 /// have requests in flight (a job asks one question at a time), never fewer than the
 /// threads. Without a live VLM nothing waits, so it is `threads`.

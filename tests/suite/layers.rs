@@ -26,6 +26,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("protocol", &["math", "task", "oracle"]),
     ("run", &["math", "task", "oracle", "core", "sim", "eval", "trace", "protocol"]),
     ("viz", &["math", "task", "oracle", "core", "sim", "eval", "run"]),
+    ("request", &["math", "task", "oracle", "core", "sim", "eval", "trace", "protocol", "run", "viz"]),
 ];
 
 /// What the pure core may not name: I/O, clocks, threads, the process environment,

@@ -23,6 +23,12 @@ use std::time::Duration;
 
 pub const API_KEY_ENV: &str = "HISTNAV_API_KEY";
 
+/// The API key, from [`API_KEY_ENV`] (none when unset or empty): the one place it is read.
+/// It goes into a request's header only, never into a trace, a log or an error text.
+pub fn api_key() -> Option<String> {
+    std::env::var(API_KEY_ENV).ok().filter(|k| !k.is_empty())
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HttpVlmConfig {
     /// OpenAI-compatible base URL, e.g. `http://127.0.0.1:8000/v1`.
@@ -346,7 +352,7 @@ impl HttpVlm {
         let mut raw = Vec::new();
         {
             use std::io::Read;
-            let mut limited = resp.take(cap + 1);
+            let mut limited = resp.take(cap.saturating_add(1));
             let mut chunk = [0u8; 16 << 10];
             loop {
                 if crate::oracle::wait::stopping() {
