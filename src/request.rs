@@ -34,7 +34,7 @@ use crate::oracle::vlm::VlmError;
 use crate::oracle::OracleError;
 use crate::protocol::messages::{EpisodeInfo, Hello};
 use crate::run::error::RunError;
-use crate::run::exec::{ExecSpec, ExecWorld};
+use crate::run::exec::{ExecError, ExecSpec, ExecWorld};
 use crate::run::journal::{Journal, JournalError};
 use crate::run::prompts::PromptError;
 use crate::run::set::{run_set, trace_file_name, Outputs};
@@ -159,8 +159,8 @@ pub enum RequestError {
     ResumeWithoutOut,
     #[error("--resume: no journal at {} (was this run started with this --out?)", path.display())]
     NoJournal { path: PathBuf },
-    #[error("--sim {sim}: {message}")]
-    Env { sim: String, message: String },
+    #[error("--sim {sim}: {source}")]
+    Env { sim: String, source: Box<ExecError> },
     #[error("--sim {sim}: the env asks for the obstacle band {lo}–{hi} m, which is not a band")]
     ObstacleBand { sim: String, lo: f64, hi: f64 },
     #[error("{option}: {source}")]
@@ -324,7 +324,7 @@ impl RunRequest {
             Sim::Builtin => None,
             Sim::Exec { spec, .. } => Some(
                 crate::run::exec::probe(spec, self.caps.env_listing_bytes)
-                    .map_err(|message| RequestError::Env { sim: self.sim_shown(), message })?,
+                    .map_err(|e| RequestError::Env { sim: self.sim_shown(), source: Box::new(e) })?,
             ),
         };
         if let Some((hello, _)) = &probed {
@@ -436,7 +436,7 @@ impl RunRequest {
             Some(n) => Some(n.parse::<usize>().ok().filter(|&n| n > 0).ok_or_else(|| RequestError::EnvEpisodes { episodes: e.into() })?),
             None => None,
         };
-        crate::run::exec::episode_set(hello, listed, first).map_err(|message| RequestError::Env { sim: self.sim_shown(), message })
+        crate::run::exec::episode_set(hello, listed, first).map_err(|e| RequestError::Env { sim: self.sim_shown(), source: Box::new(e) })
     }
 
     /// `record` replaces no trace this run would write, unless `force` (or `resume`, which
@@ -531,7 +531,7 @@ impl PreparedRun {
                 let png = dir.join(format!("{}.{}.png", res.id, res.policy));
                 crate::viz::draw_episode(spec, res, &art)
                     .and_then(|c| c.save_png(&png))
-                    .map_err(|message| RunError::Render { id: res.id.clone(), message })?;
+                    .map_err(|e| RunError::Render { id: res.id.clone(), message: e.to_string() })?;
             }
             progress.episode_finished(policy, res);
             Ok(())

@@ -41,7 +41,7 @@ pub enum EnvCmd {
 pub fn run(cmd: EnvCmd) -> CliResult {
     let EnvCmd::Check { sim, episode, seed, resolution, env_timeout_s, json } = cmd;
     use histnav::run::env_check::{analyse, open_builtin, open_exec, probe, report, Verdict};
-    let broken = |e: String| CliError::usage(anyhow::anyhow!("--sim {sim}: {e}"));
+    let broken = |e: &dyn std::fmt::Display| CliError::usage(anyhow::anyhow!("--sim {sim}: {e}"));
     let (what, facts, seen) = match sim.as_str() {
         "builtin" => {
             if episode.is_some() {
@@ -51,7 +51,7 @@ pub fn run(cmd: EnvCmd) -> CliResult {
             let spec = &set.episodes[0];
             let r = resolution.unwrap_or(super::args::Resolution(160, 120));
             let (mut env, facts) = open_builtin(spec, histnav::oracle::env::CameraSpec::with_resolution(r.0, r.1));
-            let p = probe(&mut env, &facts).map_err(|e| broken(e.to_string()))?;
+            let p = probe(&mut env, &facts).map_err(|e| broken(&e))?;
             (format!("builtin (simulated), episode {}", spec.id), facts, p)
         }
         s if s.starts_with("exec:") => {
@@ -68,10 +68,12 @@ pub fn run(cmd: EnvCmd) -> CliResult {
             unsafe {
                 libc::signal(libc::SIGPIPE, libc::SIG_IGN);
             }
-            let spec = histnav::run::exec::ExecSpec::parse(&s[5..], std::time::Duration::from_secs_f64(env_timeout_s)).map_err(broken)?;
-            let (mut env, facts, id) = open_exec(&spec, episode.as_deref(), histnav::run::exec::MAX_LISTING_BYTES).map_err(broken)?;
+            let spec =
+                histnav::run::exec::ExecSpec::parse(&s[5..], std::time::Duration::from_secs_f64(env_timeout_s)).map_err(|e| broken(&e))?;
+            let (mut env, facts, id) =
+                open_exec(&spec, episode.as_deref(), histnav::run::exec::MAX_LISTING_BYTES).map_err(|e| broken(&e))?;
             let name = format!("{} {}", env.hello().name, env.hello().version);
-            let p = probe(&mut env, &facts).map_err(|e| broken(e.to_string()))?;
+            let p = probe(&mut env, &facts).map_err(|e| broken(&e))?;
             (format!("{name} (`{}`), episode {id}", spec.display()), facts, p)
         }
         _ => return Err(CliError::usage(anyhow::anyhow!("--sim {sim}: give `builtin` or exec:\"CMD ARGS\""))),

@@ -34,7 +34,7 @@ pub fn run(cmd: ExportCmd) -> CliResult {
             let opts = histnav::viz::foxglove::ExportOptions { map_stride, start_ns: None };
             let done = histnav::run::queue::each_trace(&files, threads, threads, |_, t| {
                 let t = t.map_err(|e| e.to_string())?;
-                histnav::viz::foxglove::export_trace(&t, &out, &opts)
+                histnav::viz::foxglove::export_trace(&t, &out, &opts).map_err(|e| e.to_string())
             });
             let mut failed = 0;
             for (i, d) in done.into_iter().enumerate() {

@@ -80,7 +80,7 @@ pub struct ReplayArgs {
 // One per trace, moved once into the report: its size does not matter.
 #[allow(clippy::large_enum_variant)]
 enum Done {
-    Reviewed(Box<Review>, Option<Result<histnav::viz::replayed::Rendered, String>>),
+    Reviewed(Box<Review>, Option<Result<histnav::viz::replayed::Rendered, histnav::viz::VizError>>),
     Filled { outcome: ReplayOutcome, misses: histnav::run::replay::Misses },
 }
 

@@ -73,7 +73,7 @@ pub fn run(a: ReportArgs) -> CliResult {
             }
             let page = episodes_dir.join(format!("{}.{}.vlm.html", key.0, key.1));
             std::fs::write(&page, histnav::viz::report::vlm_page(&t)).map_err(|e| format!("cannot write {}: {e}", page.display()))?;
-            histnav::viz::replayed::render_trace(&t, &episodes_dir, &opts).map(|r| Some((key, r, page)))
+            histnav::viz::replayed::render_trace(&t, &episodes_dir, &opts).map(|r| Some((key, r, page))).map_err(|e| e.to_string())
         });
         let mut failed = 0;
         for d in drawn.into_iter().flatten() {

@@ -10,10 +10,15 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// Text that is not a shard `I/N`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a shard I/N with 0 ≤ I < N (e.g. 0/4)")]
+pub struct NotAShard(pub String);
+
 impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("`{s}` is not a shard I/N with 0 ≤ I < N (e.g. 0/4)");
+    type Err = NotAShard;
+    fn from_str(s: &str) -> Result<Self, NotAShard> {
+        let bad = || NotAShard(s.into());
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let (index, count): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
         if count == 0 || index >= count {

@@ -10,12 +10,20 @@ use crate::protocol::shared::FrameFile;
 use crate::task::Action;
 use std::io::{Read, Write};
 
+/// An episode the world does not have: the id asked for, and the set it was looked up in.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("no episode `{id}` in {set}")]
+pub struct NoSuchEpisode {
+    pub id: String,
+    pub set: String,
+}
+
 /// A world the server answers from.
 pub trait Served {
     fn hello(&self) -> Hello;
     fn episodes(&self) -> Vec<EpisodeInfo>;
-    /// The environment of one episode, ready to reset; an error in words.
-    fn open(&mut self, episode_id: &str) -> Result<Box<dyn Env>, String>;
+    /// The environment of one episode, ready to reset.
+    fn open(&mut self, episode_id: &str) -> Result<Box<dyn Env>, NoSuchEpisode>;
     /// The step limit the env ends episodes at.
     fn max_steps(&self) -> u32;
 }
@@ -27,7 +35,7 @@ pub fn observation_ref<'a>(
     done: bool,
     env: &dyn Env,
     frames: Option<&mut FrameFile>,
-) -> Result<ObservationRef<'a>, String> {
+) -> Result<ObservationRef<'a>, crate::protocol::shared::SharedFramesError> {
     let f = &obs.frame;
     let mut o = ObservationRef {
         kind: "observation".into(),
@@ -94,11 +102,11 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                             env = Some(e);
                             continue;
                         }
-                        Err(message) => Reply::Error { message },
+                        Err(e) => Reply::Error { message: e.to_string() },
                     },
                     Err(err) => Reply::Error { message: format!("reset {episode_id}: {err}") },
                 },
-                Err(message) => Reply::Error { message },
+                Err(e) => Reply::Error { message: e.to_string() },
             },
             Request::Step { action } => match env.as_mut() {
                 None => Reply::Error { message: "step before reset".into() },
@@ -111,7 +119,7 @@ pub fn serve(world: &mut dyn Served, mut input: impl Read, mut output: impl Writ
                                 write_message(&mut output, &ObservationRef { seq, ..o })?;
                                 continue;
                             }
-                            Err(message) => Reply::Error { message },
+                            Err(e) => Reply::Error { message: e.to_string() },
                         }
                     }
                     Err(err) => Reply::Error { message: err.to_string() },

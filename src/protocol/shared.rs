@@ -76,17 +76,18 @@ impl FrameReader {
 
     /// The pixels of a `width`×`height` observation: RGB, depth and semantic bytes. A file
     /// the env made shorter than the frame is an error naming what is missing.
-    pub fn read(&self, width: u32, height: u32, shared: SharedFrames) -> Result<OwnedPlanes, String> {
+    pub fn read(&self, width: u32, height: u32, shared: SharedFrames) -> Result<OwnedPlanes, SharedFramesError> {
         let n = width as usize * height as usize;
         let need = if shared.semantic { file_bytes(width, height) } else { 7 * n as u64 };
         if self.bytes < need {
-            return Err(format!("an observation of {width}×{height} does not fit the shared file of {} bytes", self.bytes));
+            return Err(SharedFramesError::DoesNotFit { width, height, file_bytes: self.bytes });
         }
-        let at = |offset: usize, len: usize| -> Result<Vec<u8>, String> {
+        let at = |offset: usize, len: usize| -> Result<Vec<u8>, SharedFramesError> {
             let mut buf = vec![0u8; len];
-            read_exact_at(&self.file, &mut buf, offset as u64).map_err(|e| {
-                let now = self.file.metadata().map(|m| m.len().to_string()).unwrap_or_else(|_| "?".into());
-                format!("the shared frames file holds {now} bytes, not the {} it was made with (did the env truncate it?): {e}", self.bytes)
+            read_exact_at(&self.file, &mut buf, offset as u64).map_err(|e| SharedFramesError::Truncated {
+                holds: self.file.metadata().map(|m| m.len().to_string()).unwrap_or_else(|_| "?".into()),
+                made: self.bytes,
+                reason: e.to_string(),
             })?;
             Ok(buf)
         };
@@ -95,6 +96,15 @@ impl FrameReader {
         let semantic = if shared.semantic { at(7 * n, 4 * n)? } else { Vec::new() };
         Ok(OwnedPlanes { rgb, depth, semantic })
     }
+}
+
+/// Why a frame could not go through the shared file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SharedFramesError {
+    #[error("an observation of {width}×{height} does not fit the shared file of {file_bytes} bytes")]
+    DoesNotFit { width: u32, height: u32, file_bytes: u64 },
+    #[error("the shared frames file holds {holds} bytes, not the {made} it was made with (did the env truncate it?): {reason}")]
+    Truncated { holds: String, made: u64, reason: String },
 }
 
 #[cfg(unix)]
@@ -131,10 +141,10 @@ impl FrameFile {
     }
 
     /// Writes a frame's pixels (the env's side); what the observation says of them.
-    pub fn write(&mut self, f: &Frame) -> Result<SharedFrames, String> {
+    pub fn write(&mut self, f: &Frame) -> Result<SharedFrames, SharedFramesError> {
         let n = f.width as usize * f.height as usize;
         if (self.map.len() as u64) < file_bytes(f.width, f.height) {
-            return Err(format!("a {}×{} frame does not fit the shared file of {} bytes", f.width, f.height, self.map.len()));
+            return Err(SharedFramesError::DoesNotFit { width: f.width, height: f.height, file_bytes: self.map.len() as u64 });
         }
         self.map[..3 * n].copy_from_slice(&f.rgb);
         self.map[3 * n..7 * n].copy_from_slice(&crate::protocol::pixels::le_bytes(&f.depth));
@@ -162,7 +172,8 @@ mod tests {
         drop(env);
         std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(10).unwrap();
         let e = reader.read(8, 6, SharedFrames { semantic: false }).err().unwrap();
-        assert!(e.contains("holds 10 bytes") && e.contains("truncate"), "{e}");
+        assert!(matches!(&e, SharedFramesError::Truncated { holds, made: 528, .. } if holds == "10"), "{e}");
+        assert!(e.to_string().contains("did the env truncate it?"), "{e}");
         std::fs::remove_file(&path).unwrap();
     }
 }

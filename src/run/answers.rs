@@ -23,6 +23,16 @@ pub struct Answers<'t> {
     step: &'t AtomicU32,
 }
 
+/// Why a recorded exchange holds no answer to serve.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NoAnswer {
+    #[error("blob {0} is missing from the trace")]
+    MissingBlob(String),
+    /// The oracle failed when it was recorded: its error, as recorded.
+    #[error("{0}")]
+    Failed(String),
+}
+
 impl<'t> Answers<'t> {
     pub fn new(trace: &'t Trace, step: &'t AtomicU32) -> Self {
         let mut by_key: BTreeMap<&str, Vec<&OracleMsg>> = BTreeMap::new();
@@ -33,15 +43,15 @@ impl<'t> Answers<'t> {
     }
 
     /// The recorded answer's payload for a request key, or the recorded failure.
-    pub(crate) fn lookup(&self, key: &str) -> Option<Result<&'t [u8], String>> {
+    pub(crate) fn lookup(&self, key: &str) -> Option<Result<&'t [u8], NoAnswer>> {
         let (&key, exchanges) = self.by_key.get_key_value(key)?;
         let mut served = self.served.lock().unwrap_or_else(|p| p.into_inner());
         let n = served.entry(key).or_insert(0);
         let m = exchanges[(*n).min(exchanges.len() - 1)];
         *n += 1;
         Some(match (&m.response, &m.error) {
-            (Some(id), _) => self.trace.blob(id).ok_or_else(|| format!("blob {id} is missing from the trace")),
-            (None, e) => Err(e.clone().unwrap_or_else(|| "recorded failure".into())),
+            (Some(id), _) => self.trace.blob(id).ok_or_else(|| NoAnswer::MissingBlob(id.clone())),
+            (None, e) => Err(NoAnswer::Failed(e.clone().unwrap_or_else(|| "recorded failure".into()))),
         })
     }
 
@@ -135,7 +145,7 @@ impl Layer for ReplayLayer<'_> {
     fn around<X: Exchange>(&self, req: &Request, call: impl FnOnce() -> Result<X::Answer, X::Error>) -> Result<X::Answer, X::Error> {
         match self.answers.lookup(&req.key) {
             Some(Ok(bytes)) => X::decode(bytes),
-            Some(Err(e)) => Err(X::recorded_failure(e)),
+            Some(Err(e)) => Err(X::recorded_failure(e.to_string())),
             None if self.fill => {
                 self.misses[X::KIND.index()].fetch_add(1, Ordering::Relaxed);
                 call()

@@ -100,13 +100,13 @@ impl crate::protocol::serve::Served for ServedBuiltin {
             })
             .collect()
     }
-    fn open(&mut self, episode_id: &str) -> Result<Box<dyn crate::oracle::env::Env>, String> {
+    fn open(&mut self, episode_id: &str) -> Result<Box<dyn crate::oracle::env::Env>, crate::protocol::serve::NoSuchEpisode> {
         let spec = self
             .set
             .episodes
             .iter()
             .find(|e| e.id == episode_id)
-            .ok_or_else(|| format!("no episode `{episode_id}` in {}", self.set.source))?;
+            .ok_or_else(|| crate::protocol::serve::NoSuchEpisode { id: episode_id.into(), set: self.set.source.clone() })?;
         Ok(Box::new(builtin_env(&self.cfg, spec).0))
     }
     fn max_steps(&self) -> u32 {

@@ -505,22 +505,35 @@ fn measures(facts: &Facts, p: &Probe) -> Check {
     check("measures", ok, figures, || problems.join("; "))
 }
 
+/// Why an exec env could not be opened for its check.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error(transparent)]
+    Exec(#[from] crate::run::exec::ExecError),
+    #[error("the env lists no episode `{0}`")]
+    NoSuchEpisode(String),
+    #[error("the env lists no episode")]
+    NoEpisodes,
+    #[error(transparent)]
+    Open(#[from] crate::run::RunError),
+}
+
 /// An exec env to probe: its first episode (or `episode`), and what its hello declares.
 pub fn open_exec(
     spec: &crate::run::exec::ExecSpec,
     episode: Option<&str>,
     max_listing_bytes: u64,
-) -> Result<(crate::run::exec::ExecEnv, Facts, String), String> {
+) -> Result<(crate::run::exec::ExecEnv, Facts, String), OpenError> {
     use crate::run::set::World;
     let (hello, listed) = crate::run::exec::probe(spec, max_listing_bytes)?;
     let set = crate::run::exec::episode_set(&hello, &listed, None)?;
     let chosen = match episode {
-        Some(id) => set.episodes.iter().find(|e| e.id == id).ok_or_else(|| format!("the env lists no episode `{id}`"))?,
-        None => set.episodes.first().ok_or("the env lists no episode")?,
+        Some(id) => set.episodes.iter().find(|e| e.id == id).ok_or_else(|| OpenError::NoSuchEpisode(id.into()))?,
+        None => set.episodes.first().ok_or(OpenError::NoEpisodes)?,
     };
     let cfg = crate::eval::config::RunConfig::new(crate::core::agent::Policy::Fbe, hello.camera, &Default::default(), 0);
     let world = crate::run::exec::ExecWorld::new(spec.clone(), false);
-    let (env, _) = world.open(&cfg, chosen).map_err(|e| e.to_string())?;
+    let (env, _) = world.open(&cfg, chosen)?;
     let facts = Facts {
         camera: hello.camera,
         forward_step_m: hello.forward_step_m,

@@ -64,12 +64,13 @@ impl Recorder {
         }
     }
 
-    fn exchange(&self, oracle: OracleKind, req: &Request, response: Result<(&str, Vec<u8>), String>, latency_us: u64) {
+    /// Writes one exchange: the answer's blob, or the failure's text as the trace keeps it.
+    fn exchange<E: std::fmt::Display>(&self, oracle: OracleKind, req: &Request, response: Result<(&str, Vec<u8>), &E>, latency_us: u64) {
         let step = self.step();
         self.write(|w| {
             let (resp, error) = match response {
                 Ok((kind, bytes)) => (Some(w.blob(step, kind, bytes)?), None),
-                Err(e) => (None, Some(e)),
+                Err(e) => (None, Some(e.to_string())),
             };
             w.oracle(&OracleMsg { step, oracle, key: req.key.clone(), request: req.fields.clone(), response: resp, error, latency_us })
         });
@@ -89,10 +90,7 @@ impl Layer for Recorder {
         let t = Instant::now();
         let r = call();
         let us = if req.simulated { 0 } else { t.elapsed().as_micros() as u64 };
-        let resp = match &r {
-            Ok(a) => Ok(X::encode(a)),
-            Err(e) => Err(e.to_string()),
-        };
+        let resp = r.as_ref().map(X::encode);
         self.exchange(X::KIND, req, resp, us);
         r
     }

@@ -91,19 +91,19 @@ pub fn report<M: RunMeta>(t: &Trace<M>) -> Report {
 /// (Attachments and metadata repeat what the header holds.) Two traces with the same
 /// content have the same digest, so re-recording can keep an unchanged trace's bytes, and
 /// two live recordings of the same answers compare equal (`--threads`, `--vlm-concurrency`).
-pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, String> {
+pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, ContentError> {
     use sha2::Digest;
     let mut h = sha2::Sha256::new();
-    for m in mcap::MessageStream::new(file).map_err(|e| e.to_string())? {
-        let m = m.map_err(|e| e.to_string())?;
+    for m in mcap::MessageStream::new(file)? {
+        let m = m?;
         let data = if m.channel.topic == crate::trace::TOPIC_HEADER {
-            let mut header: crate::trace::schema::Header<M> = rmp_serde::from_slice(&m.data).map_err(|e| e.to_string())?;
+            let mut header: crate::trace::schema::Header<M> = rmp_serde::from_slice(&m.data)?;
             header.git_revision.clear();
-            rmp_serde::to_vec_named(&header).map_err(|e| e.to_string())?
+            rmp_serde::to_vec_named(&header)?
         } else if m.channel.topic == crate::trace::TOPIC_ORACLE {
-            let mut x: crate::trace::schema::OracleMsg = rmp_serde::from_slice(&m.data).map_err(|e| e.to_string())?;
+            let mut x: crate::trace::schema::OracleMsg = rmp_serde::from_slice(&m.data)?;
             x.latency_us = 0;
-            rmp_serde::to_vec_named(&x).map_err(|e| e.to_string())?
+            rmp_serde::to_vec_named(&x)?
         } else {
             m.data.to_vec()
         };
@@ -112,6 +112,17 @@ pub fn content_sha256<M: RunMeta>(file: &[u8]) -> Result<String, String> {
         }
     }
     Ok(hex::encode(h.finalize()))
+}
+
+/// Why a trace's content digest could not be taken (a damaged file).
+#[derive(Debug, thiserror::Error)]
+pub enum ContentError {
+    #[error("not readable as MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error("a header or oracle message that does not decode: {0}")]
+    Decode(#[from] rmp_serde::decode::Error),
+    #[error("a header or oracle message that does not encode again: {0}")]
+    Encode(#[from] rmp_serde::encode::Error),
 }
 
 pub fn render_report(r: &Report) -> String {

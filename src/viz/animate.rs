@@ -11,6 +11,7 @@ use crate::core::agent::{Agent, StepRecord};
 use crate::oracle::env::Frame;
 use crate::viz::episode::{legend, value_scale, MapLayer, CHOSEN, FRONTIER, OBSTACLE, PATH, START, WAYPOINT};
 use crate::viz::Canvas;
+use crate::viz::VizError;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
@@ -46,6 +47,7 @@ fn index(c: &[u8]) -> u8 {
 /// An animation being written.
 pub struct Gif {
     enc: gif::Encoder<BufWriter<File>>,
+    path: std::path::PathBuf,
     w: usize,
     h: usize,
     pub frames: usize,
@@ -54,24 +56,31 @@ pub struct Gif {
 impl Gif {
     /// Starts `path` (frames `w`×`h`, at most 65535 each way), shown `delay_cs`
     /// hundredths of a second per frame, looping.
-    pub fn create(path: &Path, w: usize, h: usize) -> Result<Gif, String> {
-        let (gw, gh) =
-            (u16::try_from(w).map_err(|_| "the animation is too wide")?, u16::try_from(h).map_err(|_| "the animation is too tall")?);
-        let f = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut enc = gif::Encoder::new(BufWriter::new(f), gw, gh, &palette()).map_err(|e| e.to_string())?;
-        enc.set_repeat(gif::Repeat::Infinite).map_err(|e| e.to_string())?;
-        Ok(Gif { enc, w, h, frames: 0 })
+    pub fn create(path: &Path, w: usize, h: usize) -> Result<Gif, VizError> {
+        let too_large = |side, pixels| VizError::TooLarge { path: path.to_path_buf(), side, pixels };
+        let (gw, gh) = (u16::try_from(w).map_err(|_| too_large("wide", w))?, u16::try_from(h).map_err(|_| too_large("tall", h))?);
+        let f = File::create(path).map_err(|source| VizError::File { path: path.to_path_buf(), source })?;
+        let encoding = |e: gif::EncodingError| VizError::Encode { path: path.to_path_buf(), reason: e.to_string() };
+        let mut enc = gif::Encoder::new(BufWriter::new(f), gw, gh, &palette()).map_err(encoding)?;
+        enc.set_repeat(gif::Repeat::Infinite).map_err(encoding)?;
+        Ok(Gif { enc, path: path.to_path_buf(), w, h, frames: 0 })
     }
     /// Adds a frame (a canvas of the animation's size), shown `delay_cs` hundredths of a
     /// second.
-    pub fn push(&mut self, c: &Canvas, delay_cs: u16) -> Result<(), String> {
+    pub fn push(&mut self, c: &Canvas, delay_cs: u16) -> Result<(), VizError> {
         if (c.w, c.h) != (self.w, self.h) {
-            return Err(format!("a {}x{} frame in a {}x{} animation", c.w, c.h, self.w, self.h));
+            return Err(VizError::FrameSize {
+                path: self.path.clone(),
+                width: c.w,
+                height: c.h,
+                animation_width: self.w,
+                animation_height: self.h,
+            });
         }
         let px: Vec<u8> = c.px.chunks_exact(3).map(index).collect();
         let mut f = gif::Frame::from_indexed_pixels(self.w as u16, self.h as u16, px, None);
         f.delay = delay_cs;
-        self.enc.write_frame(&f).map_err(|e| e.to_string())?;
+        self.enc.write_frame(&f).map_err(|e| VizError::Encode { path: self.path.clone(), reason: e.to_string() })?;
         self.frames += 1;
         Ok(())
     }

@@ -13,6 +13,7 @@ use crate::math::Pose2;
 use crate::run::Artifacts;
 use crate::sim::category::ObjectClass;
 use crate::sim::Scene;
+use crate::viz::VizError;
 use crate::viz::{draw_house, lighten, Canvas, View};
 
 /// Legend column width (pixels): every legend line is wrapped to fit.
@@ -274,7 +275,7 @@ pub fn outcome_lines(spec: &EpisodeSpec, r: &EpisodeResult) -> Vec<(Option<[u8; 
 pub const MAX_PICTURE_SIDE: f64 = 4000.0;
 
 /// Draws a finished episode (see the module doc).
-pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, String> {
+pub fn draw_episode(spec: &EpisodeSpec, result: &EpisodeResult, art: &Artifacts) -> Result<Canvas, VizError> {
     let (mut c, layer, map_w) = base(art.scene.as_deref(), art.top_down.as_deref(), &art.agent, art.start, 50.0, &art.true_path);
     layer.draw(&mut c, &art.agent, art.last.as_ref());
     if let Some(scene) = &art.scene {

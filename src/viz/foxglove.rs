@@ -26,6 +26,7 @@
 use crate::core::agent::{Agent, StepRecord};
 use crate::run::replay::replay_trace_observed;
 use crate::run::Trace;
+use crate::viz::VizError;
 use base64::Engine;
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use serde_json::{json, Value};
@@ -381,25 +382,26 @@ fn step_messages(
 }
 
 /// Replays `trace` and writes `<id>.<policy>.foxglove.mcap` into `dir`.
-pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<Exported, String> {
+pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<Exported, VizError> {
     let spec = &trace.header.episode;
     let stem = crate::run::set::trace_file_name(&spec.id, trace.header.config.agent.policy);
     let path = dir.join(stem.replace(".mcap", ".foxglove.mcap"));
-    let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut w = mcap::WriteOptions::new().profile("").create(BufWriter::new(file)).map_err(|e| format!("{}: {e}", path.display()))?;
+    let encoding = |e: mcap::McapError| VizError::Encode { path: path.clone(), reason: e.to_string() };
+    let file = std::fs::File::create(&path).map_err(|source| VizError::File { path: path.clone(), source })?;
+    let mut w = mcap::WriteOptions::new().profile("").create(BufWriter::new(file)).map_err(encoding)?;
     let mut schema_ids = BTreeMap::new();
     for (name, doc) in SCHEMAS {
-        schema_ids.insert(name, w.add_schema(name, "jsonschema", doc.as_bytes()).map_err(|e| e.to_string())?);
+        schema_ids.insert(name, w.add_schema(name, "jsonschema", doc.as_bytes()).map_err(encoding)?);
     }
     let mut channels = BTreeMap::new();
     for (topic, schema) in TOPICS.iter() {
-        channels.insert(*topic, (w.add_channel(schema_ids[schema], topic, "json", &BTreeMap::new()).map_err(|e| e.to_string())?, 0u32));
+        channels.insert(*topic, (w.add_channel(schema_ids[schema], topic, "json", &BTreeMap::new()).map_err(encoding)?, 0u32));
     }
     let start_ns = opts.start_ns.unwrap_or_else(|| recording_start_ns(Path::new(&trace.path)));
     let total = trace.steps.len() as u32;
     let stride = opts.map_stride.max(1);
     let mut path_so_far = Vec::new();
-    let mut failure: Option<String> = None;
+    let mut failure: Option<mcap::McapError> = None;
     let mut messages = 0u64;
     let (outcome, _) = replay_trace_observed(trace, None, &mut |rec, view| {
         if failure.is_some() {
@@ -415,20 +417,19 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
             let header = mcap::records::MessageHeader { channel_id: *id, sequence: *seq, log_time, publish_time: log_time };
             let bytes = serde_json::to_vec(&msg).unwrap_or_default();
             if let Err(e) = w.write_to_known_channel(&header, &bytes) {
-                failure = Some(e.to_string());
+                failure = Some(e);
                 return;
             }
             messages += 1;
         }
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     if let Some(e) = failure {
-        return Err(format!("{}: {e}", path.display()));
+        return Err(encoding(e));
     }
     if let Some(d) = outcome.divergence {
         let _ = w.finish();
         let _ = std::fs::remove_file(&path);
-        return Err(format!("{}: the replay diverged at step {} ({}); nothing exported", trace.path, d.step, d.kind));
+        return Err(VizError::Diverged { trace: trace.path.clone(), step: d.step, kind: d.kind.to_string(), then: "; nothing exported" });
     }
     // What the native trace says of the episode, as MCAP metadata (Foxglove lists it).
     // Written after the messages: writing a metadata record closes the open chunk, and
@@ -447,7 +448,7 @@ pub fn export_trace(trace: &Trace, dir: &Path, opts: &ExportOptions) -> Result<E
             meta.insert("failure_cause".to_string(), c.as_str().to_string());
         }
     }
-    w.write_metadata(&mcap::records::Metadata { name: "histnav.episode".into(), metadata: meta }).map_err(|e| e.to_string())?;
-    w.finish().map_err(|e| format!("{}: {e}", path.display()))?;
+    w.write_metadata(&mcap::records::Metadata { name: "histnav.episode".into(), metadata: meta }).map_err(encoding)?;
+    w.finish().map_err(encoding)?;
     Ok(Exported { path, messages, steps: outcome.steps })
 }

@@ -15,12 +15,14 @@ use std::path::Path;
 pub mod animate;
 pub mod chart;
 pub mod episode;
+mod error;
 pub mod foxglove;
 pub mod plot;
 pub mod replayed;
 pub mod report;
 
 pub use episode::{draw_episode, house_picture};
+pub use error::VizError;
 
 /// The prompts of a step's VLM queries, in the order asked, as the trace's request
 /// fields hold them (the export's `/vlm` and the report's VLM page show them beside each
@@ -178,9 +180,9 @@ impl Canvas {
         }
         self.clipped_text |= col.clipped_text;
     }
-    pub fn save_png(&self, path: &Path) -> Result<(), String> {
-        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        self.write_png(std::io::BufWriter::new(f))
+    pub fn save_png(&self, path: &Path) -> Result<(), VizError> {
+        let f = std::fs::File::create(path).map_err(|source| VizError::File { path: path.to_path_buf(), source })?;
+        self.write_png(std::io::BufWriter::new(f)).map_err(|e| VizError::Encode { path: path.to_path_buf(), reason: e.to_string() })
     }
     /// The picture as PNG bytes.
     pub fn png_bytes(&self) -> Vec<u8> {
@@ -189,13 +191,13 @@ impl Canvas {
         let _ = self.write_png(&mut v);
         v
     }
-    fn write_png(&self, w: impl std::io::Write) -> Result<(), String> {
+    fn write_png(&self, w: impl std::io::Write) -> Result<(), png::EncodingError> {
         let mut enc = png::Encoder::new(w, self.w as u32, self.h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut wr = enc.write_header().map_err(|e| e.to_string())?;
-        wr.write_image_data(&self.px).map_err(|e| e.to_string())?;
-        wr.finish().map_err(|e| e.to_string())
+        let mut wr = enc.write_header()?;
+        wr.write_image_data(&self.px)?;
+        wr.finish()
     }
 }
 

@@ -15,6 +15,7 @@ use crate::run::replay::replay_trace_observed;
 use crate::run::{Artifacts, Trace};
 use crate::viz::animate::{Gif, Layout};
 use crate::viz::episode::{base, draw_episode, outcome_lines, wrap};
+use crate::viz::VizError;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -49,12 +50,8 @@ pub struct Rendered {
 /// The animation's map scale (pixels per metre): the still picture's is 50.
 const ANIMATION_SCALE: f64 = 30.0;
 
-fn outcome_error(t: &Trace, why: impl std::fmt::Display) -> String {
-    format!("{}: {why}", t.path)
-}
-
 /// Replays `trace` and writes `<id>.<policy>.png` (and `.gif`) into `dir`.
-pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<Rendered, String> {
+pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<Rendered, VizError> {
     let spec = &trace.header.episode;
     let cfg = &trace.header.config;
     let scene = cfg.is_builtin().then(|| Arc::new(spec.scene()));
@@ -66,20 +63,21 @@ pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<R
     let (outcome, agent) = replay_trace_observed(trace, None, &mut |rec, view| {
         path.push(world(&view.observation.odometry));
         last = Some(rec.clone());
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     if let Some(d) = &outcome.divergence {
-        return Err(outcome_error(
-            trace,
-            format!("the replay diverged at step {} ({}): pictures are drawn from a replay that reproduces the recording", d.step, d.kind),
-        ));
+        return Err(VizError::Diverged {
+            trace: trace.path.clone(),
+            step: d.step,
+            kind: d.kind.to_string(),
+            then: ": pictures are drawn from a replay that reproduces the recording",
+        });
     }
     // The recording's own result when the footer has one: it carries what only the
     // recording saw (the semantics behind `taken_for`; a replay's frames have none).
     let recorded = trace.footer.as_ref().and_then(|f| f.result.clone());
     let (agent, result) = match (agent, recorded.or(outcome.result)) {
         (Some(a), Some(r)) => (a, r),
-        _ => return Err(outcome_error(trace, "the replay ended without a result")),
+        _ => return Err(VizError::NoResult { trace: trace.path.clone() }),
     };
     let top_down = trace.footer.as_ref().and_then(|f| f.top_down.clone()).map(std::sync::Arc::new);
     let art = Artifacts { true_path: path.clone(), agent, scene: scene.clone(), start, last, path_is_odometry: true, top_down };
@@ -106,7 +104,7 @@ pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<R
     let stride = opts.stride.max(1);
     let total = result.steps;
     let mut so_far: Vec<(f64, f64)> = vec![(start.x, start.y)];
-    let mut failure: Option<String> = None;
+    let mut failure: Option<VizError> = None;
     let mut held: Option<(Arc<Frame>, StepRecord)> = None;
     // The last frame's second line: the outcome, its cause, what a wrong stop took.
     let outcome_line = outcome_lines(spec, &result).iter().skip(2).map(|(_, l)| l.clone()).collect::<Vec<_>>().join("; ");
@@ -136,10 +134,9 @@ pub fn render_trace(trace: &Trace, dir: &Path, opts: &RenderOptions) -> Result<R
             failure = Some(e);
         }
         held = None;
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     if let Some(e) = failure {
-        return Err(outcome_error(trace, e));
+        return Err(e);
     }
     // A last step that was not a frame (the replay's final step fell between strides).
     if let (Some((frame, rec)), Some(agent)) = (held, end_agent) {

@@ -25,7 +25,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("trace", &["math", "task", "oracle", "core"]),
     ("protocol", &["math", "task", "oracle"]),
     ("run", &["math", "task", "oracle", "core", "sim", "eval", "trace", "protocol"]),
-    ("viz", &["math", "task", "oracle", "core", "sim", "eval", "run"]),
+    ("viz", &["math", "task", "oracle", "core", "sim", "eval", "trace", "run"]),
     ("request", &["math", "task", "oracle", "core", "sim", "eval", "trace", "protocol", "run", "viz"]),
 ];
 
@@ -554,6 +554,7 @@ const RUN_ORDER: &[&str] = &[
     "run::answers",
     "run::record",
     "run::set",
+    "run::exec::error",
     "run::exec",
     "run::builtin",
     "run::replay::today",
@@ -692,4 +693,65 @@ fn a_planted_violation_of_each_kind_is_caught() {
     // A whole test file is test code; a file that does not parse is named.
     assert!(check("src/core/x.rs", "#![cfg(test)]\nuse crate::run::X;\n").is_empty());
     assert!(check("src/core/x.rs", "fn (")[0].contains("does not parse"));
+}
+
+/// Every `Result<_, String>` in a file's code outside `#[cfg(test)]`, by line.
+fn string_errors(text: &str) -> Vec<usize> {
+    struct Find(Vec<usize>);
+    impl<'a> Visit<'a> for Find {
+        fn visit_item_mod(&mut self, m: &'a syn::ItemMod) {
+            if !m.attrs.iter().any(is_cfg_test) {
+                syn::visit::visit_item_mod(self, m);
+            }
+        }
+        fn visit_type_path(&mut self, t: &'a syn::TypePath) {
+            if let Some(last) = t.path.segments.last() {
+                if let (true, syn::PathArguments::AngleBracketed(a)) = (last.ident == "Result", &last.arguments) {
+                    let err = a.args.iter().filter_map(|g| if let syn::GenericArgument::Type(t) = g { Some(t) } else { None }).nth(1);
+                    if let Some(syn::Type::Path(e)) = err {
+                        if e.path.segments.last().is_some_and(|s| s.ident == "String") {
+                            self.0.push(last.ident.span().start().line);
+                        }
+                    }
+                }
+            }
+            syn::visit::visit_type_path(self, t);
+        }
+    }
+    fn is_cfg_test(a: &syn::Attribute) -> bool {
+        a.path().is_ident("cfg") && a.parse_args::<syn::Ident>().is_ok_and(|i| i == "test")
+    }
+    let file = syn::parse_file(text).expect("a file that parses");
+    let mut f = Find(Vec::new());
+    f.visit_file(&file);
+    f.0
+}
+
+#[test]
+fn no_library_error_is_a_bare_string() {
+    // Every library layer answers failure with a typed error that says what failed and on
+    // which input; only the binary (`main.rs`, `cli/`) turns errors into text.
+    let mut files = Vec::new();
+    rust_files(&repo().join("src"), &mut files);
+    let mut found = Vec::new();
+    for f in files {
+        let rel = f.strip_prefix(repo()).unwrap().to_path_buf();
+        if rel.starts_with("src/cli") || rel == Path::new("src/main.rs") {
+            continue;
+        }
+        for line in string_errors(&std::fs::read_to_string(&f).unwrap()) {
+            found.push(format!("{}:{line}", rel.display()));
+        }
+    }
+    assert!(found.is_empty(), "library code answers errors as String ({}):\n{}", found.len(), found.join("\n"));
+}
+
+#[test]
+fn a_string_error_is_found_in_a_signature_a_type_and_a_closure_but_not_in_tests() {
+    let text = "fn a() -> Result<u8, String> { todo!() }\n\
+                type B = std::result::Result<(), std::string::String>;\n\
+                fn c() { let _f = |x: u8| -> Result<u8, String> { Ok(x) }; }\n\
+                fn d() -> Result<u8, E> { todo!() }\n\
+                #[cfg(test)]\nmod tests { fn e() -> Result<(), String> { Ok(()) } }\n";
+    assert_eq!(string_errors(text), [1, 2, 3]);
 }

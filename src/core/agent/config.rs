@@ -115,15 +115,20 @@ impl fmt::Display for Policy {
     }
 }
 
+/// A policy name histnav does not know.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown policy `{0}` (expected full, no-history, fbe or vlfm)")]
+pub struct UnknownPolicy(pub String);
+
 impl FromStr for Policy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownPolicy;
+    fn from_str(s: &str) -> Result<Self, UnknownPolicy> {
         match s {
             "full" => Ok(Policy::Full),
             "no-history" => Ok(Policy::NoHistory),
             "fbe" => Ok(Policy::Fbe),
             "vlfm" => Ok(Policy::Vlfm),
-            _ => Err(format!("unknown policy `{s}` (expected full, no-history, fbe or vlfm)")),
+            _ => Err(UnknownPolicy(s.into())),
         }
     }
 }

@@ -66,7 +66,7 @@ impl Agent {
                         status: None,
                         scores: None,
                         answer: None,
-                        error: Some(error),
+                        error: Some(error.to_string()),
                     }),
                 }
             }
@@ -113,7 +113,7 @@ impl Agent {
                 status: None,
                 scores: None,
                 answer: None,
-                error: Some(error),
+                error: Some(error.to_string()),
             },
         };
         vlm_log.push(entry);

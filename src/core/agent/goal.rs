@@ -95,7 +95,7 @@ impl Agent {
                                         status: None,
                                         scores: None,
                                         answer: None,
-                                        error: Some(error),
+                                        error: Some(error.to_string()),
                                     });
                                     None
                                 }

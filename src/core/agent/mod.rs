@@ -304,17 +304,17 @@ impl Agent {
         }
     }
 
-    /// A VLM result under the error policy: Ok(Ok(reply)), Ok(Err(message)) when the
+    /// A VLM result under the error policy: Ok(Ok(reply)), Ok(Err(error)) when the
     /// failure is skipped, Err when it stops the episode. A replay divergence and a stop
     /// (SIGINT, SIGTERM) always stop it.
-    fn vlm_answer(&self, r: Result<VlmReply, VlmError>, step: u32) -> Result<Result<VlmReply, String>, AgentError> {
+    fn vlm_answer(&self, r: Result<VlmReply, VlmError>, step: u32) -> Result<Result<VlmReply, VlmError>, AgentError> {
         match r {
             Ok(reply) => Ok(Ok(reply)),
             // A stop is never skipped: the episode must end without a result.
             Err(e @ (VlmError::Divergence(_) | VlmError::Stopped { .. })) => Err(AgentError::Oracle { step, source: e.into() }),
             Err(e) if self.cfg.on_vlm_error == OnVlmError::Skip => {
                 tracing::warn!(target: "histnav::agent", step, "VLM failed, step continues without it: {e}");
-                Ok(Err(e.to_string()))
+                Ok(Err(e))
             }
             Err(e) => Err(AgentError::Oracle { step, source: e.into() }),
         }

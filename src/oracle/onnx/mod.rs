@@ -32,18 +32,32 @@ use std::sync::OnceLock;
 
 /// The process's ONNX Runtime environment, or why there is none.
 pub fn environment() -> Result<&'static ort::environment::Environment, OracleError> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+    static ENV: OnceLock<Result<ort::environment::Environment, NoRuntime>> = OnceLock::new();
     ENV.get_or_init(|| {
-        let path = std::env::var("ORT_DYLIB_PATH").map_err(|_| {
-            "ONNX Runtime not found: set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (pip install onnxruntime==1.31.1; the file is in site-packages/onnxruntime/capi/)".to_string()
-        })?;
+        let path = std::env::var("ORT_DYLIB_PATH").map_err(|_| NoRuntime::NotSet)?;
         if !Path::new(&path).is_file() {
-            return Err(format!("ORT_DYLIB_PATH={path}: no such file"));
+            return Err(NoRuntime::NoFile { path });
         }
-        ort::init_from(&path).map_err(|e| format!("cannot load ONNX Runtime from {path}: {e}"))?.build().map_err(|e| format!("ONNX Runtime environment: {e}"))
+        ort::init_from(&path)
+            .map_err(|e| NoRuntime::Load { path: path.clone(), reason: e.to_string() })?
+            .build()
+            .map_err(|e| NoRuntime::Build { reason: e.to_string() })
     })
     .as_ref()
-    .map_err(|e| OracleError::Unavailable(e.clone()))
+    .map_err(|e| OracleError::Unavailable(e.to_string()))
+}
+
+/// Why the process has no ONNX Runtime (kept for the process's life: it is looked for once).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NoRuntime {
+    #[error("ONNX Runtime not found: set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (pip install onnxruntime==1.31.1; the file is in site-packages/onnxruntime/capi/)")]
+    NotSet,
+    #[error("ORT_DYLIB_PATH={path}: no such file")]
+    NoFile { path: String },
+    #[error("cannot load ONNX Runtime from {path}: {reason}")]
+    Load { path: String, reason: String },
+    #[error("ONNX Runtime environment: {reason}")]
+    Build { reason: String },
 }
 
 /// Where and how ONNX sessions run (`--onnx-threads`, `--onnx-provider`).

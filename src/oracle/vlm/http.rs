@@ -130,15 +130,15 @@ pub struct HttpVlm {
 /// with the default adaptive filter) is chosen because zlib's deflate was most of the
 /// client's CPU per request: ≈ 10 ms of ≈ 11 at 640×480 (`cargo bench --bench live`,
 /// docs/performance.md), for a PNG of 48 KiB instead of 33.
-pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, String> {
+pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, png::EncodingError> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, width, height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         enc.set_compression(png::Compression::Fast);
-        let mut w = enc.write_header().map_err(|e| e.to_string())?;
-        w.write_image_data(rgb).map_err(|e| e.to_string())?;
+        let mut w = enc.write_header()?;
+        w.write_image_data(rgb)?;
     }
     Ok(format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&out)))
 }

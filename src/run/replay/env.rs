@@ -43,7 +43,7 @@ impl<'t> ReplayEnv<'t> {
 
     /// The prefetched frame of `step`, when the read-ahead has it; None (and no more
     /// read-ahead) when it has gone past it or stopped.
-    fn take_prefetched(&mut self, step: u32) -> Option<Result<Arc<Frame>, String>> {
+    fn take_prefetched(&mut self, step: u32) -> Option<Result<Arc<Frame>, RecordedFrameError>> {
         let rx = self.ahead.as_ref()?;
         while let Ok((s, frame)) = rx.recv() {
             if s == step {
@@ -76,7 +76,7 @@ impl<'t> ReplayEnv<'t> {
             Some(f) => f,
             None => load_frame(t, &mut self.frames, o).map(Arc::new),
         }
-        .map_err(EnvError::Failed)?;
+        .map_err(|e| EnvError::Failed(e.to_string()))?;
         let obs = Observation { step, frame, odometry: o.odometry };
         self.last = Some(obs.clone());
         Ok(obs)
@@ -135,7 +135,7 @@ impl Env for ReplayEnv<'_> {
 pub(super) const PREFETCH_FRAMES: usize = 2;
 
 /// A frame read ahead for observation `step`, or why it could not be read.
-type Prefetched = (u32, Result<Arc<Frame>, String>);
+type Prefetched = (u32, Result<Arc<Frame>, RecordedFrameError>);
 
 /// Reads every observation's frames in step order and sends them, until the receiver goes
 /// (each with its image hash, recorded or computed here, and its obstacle band pass done
@@ -156,13 +156,22 @@ pub(super) fn prefetch_frames(trace: &Trace, tx: std::sync::mpsc::SyncSender<Pre
     }
 }
 
+/// Why a recorded frame cannot be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordedFrameError {
+    #[error(transparent)]
+    Read(#[from] crate::trace::TraceError),
+    #[error("{path}: observation {step} has the wrong size")]
+    WrongSize { path: String, step: u32 },
+}
+
 /// The frame of a recorded observation (RGB and depth; no semantics), size-checked.
-fn load_frame(t: &Trace, frames: &mut FrameCursor<'_, Meta>, o: &ObservationMsg) -> Result<Frame, String> {
-    let rgb = frames.fetch(&o.rgb).map_err(|e| e.to_string())?;
-    let depth = frames.fetch_with(&o.depth, f32_le).map_err(|e| e.to_string())?;
+fn load_frame(t: &Trace, frames: &mut FrameCursor<'_, Meta>, o: &ObservationMsg) -> Result<Frame, RecordedFrameError> {
+    let rgb = frames.fetch(&o.rgb)?;
+    let depth = frames.fetch_with(&o.depth, f32_le)?;
     let n = o.width as usize * o.height as usize;
     if rgb.len() != n * 3 || depth.as_ref().is_none_or(|d| d.len() != n) {
-        return Err(format!("{}: observation {} has the wrong size", t.path, o.step));
+        return Err(RecordedFrameError::WrongSize { path: t.path.clone(), step: o.step });
     }
     let frame = Frame::new(o.width, o.height, rgb, depth.unwrap_or_default(), None);
     // The recorded image hash serves when it was made the way keys are made now.
@@ -226,9 +235,9 @@ mod tests {
         assert!(env.ahead.is_none());
         // A read-ahead that fails passes its error on.
         let (tx, rx) = std::sync::mpsc::sync_channel(4);
-        tx.send((0, Err("blob x is missing".to_string()))).unwrap();
+        tx.send((0, Err(RecordedFrameError::WrongSize { path: "x.mcap".into(), step: 0 }))).unwrap();
         let mut env = ReplayEnv::new(&t, &step).unwrap().prefetched(rx);
-        assert!(matches!(env.observation(0), Err(EnvError::Failed(m)) if m.contains("missing")));
+        assert!(matches!(env.observation(0), Err(EnvError::Failed(m)) if m.contains("x.mcap: observation 0 has the wrong size")));
     }
 
     #[test]

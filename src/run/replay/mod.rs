@@ -482,7 +482,7 @@ mod tests {
         let step = AtomicU32::new(0);
         let answers = Answers::new(&t, &step);
         let key = t.oracles[i].key.clone();
-        assert_eq!(answers.lookup(&key).unwrap().unwrap_err(), "VLM at http://x: timed out");
+        assert_eq!(answers.lookup(&key).unwrap().unwrap_err().to_string(), "VLM at http://x: timed out");
         let reply = answers.lookup(&key).unwrap().unwrap();
         assert_eq!(Some(reply), t.blob(t.oracles[i + 1].response.as_ref().unwrap()));
         assert!(answers.lookup(&key).unwrap().is_ok());

@@ -22,11 +22,14 @@ use crate::run::set::World;
 use crate::run::RunError;
 use crate::sim::Scene;
 use crate::task::Action;
+pub use error::{Broken, CameraProblem, ExecError, ListingProblem, ObservationProblem};
 use std::collections::BTreeMap;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::time::Duration;
+
+mod error;
 
 /// How long an env may take to answer one request (a Habitat scene load takes seconds).
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(120);
@@ -43,10 +46,10 @@ pub struct ExecSpec {
 
 impl ExecSpec {
     /// `CMD ARGS` split as a POSIX shell would (quotes, escapes), without running a shell.
-    pub fn parse(command: &str, timeout: Duration) -> Result<ExecSpec, String> {
-        let argv = shlex::split(command).ok_or_else(|| format!("`{command}`: unbalanced quotes"))?;
+    pub fn parse(command: &str, timeout: Duration) -> Result<ExecSpec, ExecError> {
+        let argv = shlex::split(command).ok_or_else(|| ExecError::UnbalancedQuotes { command: command.into() })?;
         if argv.is_empty() {
-            return Err("exec: give the command that starts the env, e.g. exec:\"python -m histnav_env.reference\"".into());
+            return Err(ExecError::NoCommand);
         }
         Ok(ExecSpec { argv, timeout, shared_frames: true })
     }
@@ -73,7 +76,7 @@ struct Session {
 }
 
 impl Session {
-    fn start(spec: &ExecSpec) -> Result<Session, String> {
+    fn start(spec: &ExecSpec) -> Result<Session, ExecError> {
         let mut command = Command::new(&spec.argv[0]);
         command.args(&spec.argv[1..]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
         // In a process group of its own, so ending the env ends what it started too
@@ -81,8 +84,10 @@ impl Session {
         // its envs itself.
         #[cfg(unix)]
         std::os::unix::process::CommandExt::process_group(&mut command, 0);
-        let mut child = command.spawn().map_err(|e| format!("cannot start `{}`: {e}", spec.display()))?;
-        let mut stdout = child.stdout.take().ok_or("no stdout")?;
+        let mut child = command.spawn().map_err(|e| ExecError::Start { command: spec.display(), reason: e.to_string() })?;
+        let Some(mut stdout) = child.stdout.take() else {
+            return Err(ExecError::Broke { env: format!("`{}`", spec.display()), problem: Broken::NoStdout, exit: String::new() });
+        };
         grow_pipe(&stdout);
         let stdin = child.stdin.take();
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
@@ -123,35 +128,33 @@ impl Session {
         let _ = self.child.kill();
     }
 
-    fn fail(&mut self, what: String) -> String {
+    /// Ends the env, which broke the protocol: the error names it and how it exited.
+    fn fail(&mut self, problem: Broken) -> ExecError {
         self.broken = true;
         self.kill();
-        let status = self.child.wait().ok().map(|s| format!(" (it exited: {s})")).unwrap_or_default();
+        let exit = self.child.wait().ok().map(|s| format!(" (it exited: {s})")).unwrap_or_default();
         let cmd = self.spec.display();
-        if self.name == cmd {
-            format!("env `{cmd}`: {what}{status}")
-        } else {
-            format!("env `{}` (`{cmd}`): {what}{status}", self.name)
-        }
+        let env = if self.name == cmd { format!("`{cmd}`") } else { format!("`{}` (`{cmd}`)", self.name) };
+        ExecError::Broke { env, problem, exit }
     }
 
     /// One request, one reply; an `error` reply comes back as its text.
-    fn ask(&mut self, req: &Request) -> Result<Reply, String> {
+    fn ask(&mut self, req: &Request) -> Result<Reply, ExecError> {
         let bytes = self.exchange(req)?;
         self.decode(req, &bytes)
     }
 
-    fn decode(&mut self, req: &Request, bytes: &[u8]) -> Result<Reply, String> {
+    fn decode(&mut self, req: &Request, bytes: &[u8]) -> Result<Reply, ExecError> {
         match rmp_serde::from_slice::<Reply>(bytes) {
-            Ok(Reply::Error { message }) => Err(format!("env `{}` says: {message}", self.name)),
+            Ok(Reply::Error { message }) => Err(ExecError::Says { env: self.name.clone(), message }),
             Ok(r) => Ok(r),
-            Err(e) => Err(self.fail(format!("a reply to {} that is not protocol {PROTOCOL_VERSION}: {e}", op(req)))),
+            Err(e) => Err(self.fail(Broken::NotProtocol { op: op(req), protocol: PROTOCOL_VERSION, reason: e.to_string() })),
         }
     }
 
     /// An observation reply, decoded straight into its struct: a whole frame does not go
     /// through serde's buffering of internally tagged enums (a copy of every byte).
-    fn ask_observation(&mut self, req: &Request) -> Result<(Observation, Latest), String> {
+    fn ask_observation(&mut self, req: &Request) -> Result<(Observation, Latest), ExecError> {
         #[derive(serde::Deserialize)]
         struct Kind {
             #[serde(rename = "type")]
@@ -161,55 +164,56 @@ impl Session {
         match rmp_serde::from_slice::<Kind>(&bytes) {
             Ok(k) if k.kind == "observation" => {
                 let mut m = rmp_serde::from_slice::<ObservationRef<'_>>(&bytes)
-                    .map_err(|e| self.fail(format!("a malformed observation in reply to {}: {e}", op(req))))?;
+                    .map_err(|e| self.fail(Broken::MalformedObservation { op: op(req), reason: e.to_string() }))?;
                 let obs = match (m.shared, self.frames.as_ref()) {
                     (None, _) => self.sized(&m).and_then(|()| to_observation(&mut m)),
                     // The pixels lie in the shared file: read them from there.
-                    (Some(shared), Some(file)) => self.sized(&m).and_then(|()| file.read(m.width, m.height, shared)).and_then(|planes| {
-                        if !(m.rgb.is_empty() && m.depth.is_empty() && m.semantic.is_empty()) {
-                            return Err("an observation with its pixels both in the message and in the shared file".to_string());
-                        }
-                        m.rgb = std::borrow::Cow::Owned(planes.rgb);
-                        m.depth = std::borrow::Cow::Owned(planes.depth);
-                        m.semantic = std::borrow::Cow::Owned(planes.semantic);
-                        to_observation(&mut m)
-                    }),
-                    (Some(_), None) => Err("an observation in a shared frames file it was never given".to_string()),
+                    (Some(shared), Some(file)) => {
+                        self.sized(&m).and_then(|()| Ok(file.read(m.width, m.height, shared)?)).and_then(|planes| {
+                            if !(m.rgb.is_empty() && m.depth.is_empty() && m.semantic.is_empty()) {
+                                return Err(ObservationProblem::PixelsTwice);
+                            }
+                            m.rgb = std::borrow::Cow::Owned(planes.rgb);
+                            m.depth = std::borrow::Cow::Owned(planes.depth);
+                            m.semantic = std::borrow::Cow::Owned(planes.semantic);
+                            to_observation(&mut m)
+                        })
+                    }
+                    (Some(_), None) => Err(ObservationProblem::NoSharedFile),
                 };
                 if let Some(why) = m.top_down.as_ref().and_then(|t| t.problem()) {
-                    return Err(self.fail(format!("a top-down map that cannot be drawn: {why}")));
+                    return Err(self.fail(Broken::TopDown(why)));
                 }
                 let latest = Latest { done: m.done, measures: m.measures, metrics: m.metrics, top_down: m.top_down.map(Arc::new) };
-                let obs = obs.map_err(|e| self.fail(e))?;
+                let obs = obs.map_err(|e| self.fail(Broken::Observation(e)))?;
                 if let Some(why) = latest.measures.as_ref().and_then(|x| x.problem()) {
-                    return Err(self.fail(format!("measures that cannot be a result: {why}")));
+                    return Err(self.fail(Broken::Measures(why)));
                 }
                 if let Some((k, v)) = latest.metrics.iter().find(|(_, v)| !v.is_finite()) {
-                    return Err(self.fail(format!("the metric `{k}` is {v}, not a number a results file can hold")));
+                    return Err(self.fail(Broken::Metric { name: k.clone(), value: *v }));
                 }
                 Ok((obs, latest))
             }
             _ => {
                 let other = self.decode(req, &bytes)?;
-                Err(self.fail(format!("answered {} with {}", op(req), kind(&other))))
+                Err(self.fail(Broken::Answered { op: op(req), answer: kind(&other) }))
             }
         }
     }
 
     /// That an observation is of the camera the env's hello declared (the agent's maps are
     /// sized by it).
-    fn sized(&self, m: &ObservationRef<'_>) -> Result<(), String> {
+    fn sized(&self, m: &ObservationRef<'_>) -> Result<(), ObservationProblem> {
         match self.camera {
-            Some(c) if (m.width, m.height) != (c.width, c.height) => Err(format!(
-                "an observation of {}×{} from an env whose hello declared a {}×{} camera",
-                m.width, m.height, c.width, c.height
-            )),
+            Some(c) if (m.width, m.height) != (c.width, c.height) => {
+                Err(ObservationProblem::OtherCamera { width: m.width, height: m.height, camera_width: c.width, camera_height: c.height })
+            }
             _ => Ok(()),
         }
     }
 
     /// Sends one request and waits for the bytes of one reply.
-    fn exchange(&mut self, req: &Request) -> Result<Vec<u8>, String> {
+    fn exchange(&mut self, req: &Request) -> Result<Vec<u8>, ExecError> {
         let seq = self.next_seq;
         self.next_seq += 1;
         let sent = match self.stdin.as_mut() {
@@ -225,34 +229,26 @@ impl Session {
                 // An env of another protocol answers hello without a seq: the version
                 // check that follows names it.
                 Ok(None) if matches!(req, Request::Hello { .. }) => Ok(b),
-                Ok(None) => Err(self.fail(format!(
-                    "a reply to {} (request #{seq}) without `seq`: protocol {PROTOCOL_VERSION} pairs every reply with its request",
-                    op(req)
-                ))),
-                Ok(Some(s)) => Err(self.fail(format!(
-                    "a reply to request #{s} while #{seq} ({}) was asked: an extra or a lost reply, which would pair every later answer with the wrong request",
-                    op(req)
-                ))),
-                Err(e) => Err(self.fail(format!("a malformed reply to {}: {e}", op(req)))),
+                Ok(None) => Err(self.fail(Broken::NoSeq { op: op(req), seq, protocol: PROTOCOL_VERSION })),
+                Ok(Some(s)) => Err(self.fail(Broken::WrongSeq { op: op(req), got: s, asked: seq })),
+                Err(e) => Err(self.fail(Broken::Malformed { op: op(req), reason: e.to_string() })),
             },
             Ok(Err(FrameError::Closed { at_boundary: true, .. })) | Err(RecvTimeoutError::Disconnected) => {
-                let how = unsent.map(|e| format!(" (sending it: {e})")).unwrap_or_default();
-                Err(self.fail(format!("it closed its stdout instead of answering {}{how}", op(req))))
+                let sending = unsent.map(|e| format!(" (sending it: {e})")).unwrap_or_default();
+                Err(self.fail(Broken::Closed { op: op(req), sending }))
             }
-            Ok(Err(e)) => Err(self.fail(format!("a malformed reply to {}: {e}", op(req)))),
-            Err(RecvTimeoutError::Timeout) => {
-                Err(self.fail(format!("no answer to {} within {:.0} s (--env-timeout-s)", op(req), self.spec.timeout.as_secs_f64())))
-            }
+            Ok(Err(e)) => Err(self.fail(Broken::Malformed { op: op(req), reason: e.to_string() })),
+            Err(RecvTimeoutError::Timeout) => Err(self.fail(Broken::Timeout { op: op(req), seconds: self.spec.timeout.as_secs_f64() })),
         }
     }
 
     /// Greets the env; with `share`, takes frames through a shared file if it offers to.
-    fn hello(&mut self, share: bool) -> Result<Hello, String> {
+    fn hello(&mut self, share: bool) -> Result<Hello, ExecError> {
         match self.ask(&Request::Hello { protocol: PROTOCOL_VERSION })? {
             Reply::Hello(h) if h.protocol == PROTOCOL_VERSION => {
                 self.name = format!("{} {}", h.name, h.version);
                 if let Err(why) = camera_problem(&h.camera) {
-                    return Err(self.fail(format!("its hello declares a camera histnav cannot use: {why}")));
+                    return Err(self.fail(Broken::Camera(why)));
                 }
                 self.camera = Some(h.camera);
                 if share && h.shared_frames && self.spec.shared_frames {
@@ -260,15 +256,15 @@ impl Session {
                 }
                 Ok(h)
             }
-            Reply::Hello(h) => Err(self.fail(format!("it speaks protocol {}, histnav {PROTOCOL_VERSION}", h.protocol))),
-            other => Err(self.fail(format!("answered hello with {}", kind(&other)))),
+            Reply::Hello(h) => Err(self.fail(Broken::OtherProtocol { theirs: h.protocol, ours: PROTOCOL_VERSION })),
+            other => Err(self.fail(Broken::Answered { op: "hello", answer: kind(&other) })),
         }
     }
 
     /// Offers the env a shared frames file for its camera. A file that cannot be made
     /// here keeps the frames in the messages; an env that cannot map it says why, and the
     /// frames stay in the messages too.
-    fn share_frames(&mut self, camera: &CameraSpec) -> Result<(), String> {
+    fn share_frames(&mut self, camera: &CameraSpec) -> Result<(), ExecError> {
         let bytes = file_bytes(camera.width, camera.height);
         let Ok((file, path)) = FrameReader::create(bytes) else {
             return Ok(());
@@ -279,14 +275,14 @@ impl Session {
         let _ = std::fs::remove_file(&path);
         match answer.and_then(|b| match rmp_serde::from_slice::<Reply>(&b) {
             Ok(r) => Ok(r),
-            Err(e) => Err(self.fail(format!("a reply to frames that is not protocol {PROTOCOL_VERSION}: {e}"))),
+            Err(e) => Err(self.fail(Broken::NotProtocol { op: "frames", protocol: PROTOCOL_VERSION, reason: e.to_string() })),
         })? {
             Reply::Ready => {
                 tracing::debug!("env `{}` sends frames through a shared file ({bytes} bytes, {})", self.name, path.display());
                 self.frames = Some(file)
             }
             Reply::Error { message } => tracing::debug!("env `{}` keeps frames in its messages: {message}", self.name),
-            other => return Err(self.fail(format!("answered {} with {}", op(&req), kind(&other)))),
+            other => return Err(self.fail(Broken::Answered { op: op(&req), answer: kind(&other) })),
         }
         Ok(())
     }
@@ -360,18 +356,18 @@ const _: () = assert!(11 * (MAX_CAMERA_SIDE as u64) * (MAX_CAMERA_SIDE as u64) <
 
 /// Why a declared camera cannot be used, if it cannot: its sides within 1–4096, the
 /// horizontal field of view within (0°, 180°), 0 ≤ min depth < max depth, a finite height.
-pub fn camera_problem(c: &CameraSpec) -> Result<(), String> {
+pub fn camera_problem(c: &CameraSpec) -> Result<(), CameraProblem> {
     if !(1..=MAX_CAMERA_SIDE).contains(&c.width) || !(1..=MAX_CAMERA_SIDE).contains(&c.height) {
-        return Err(format!("{}×{} pixels (each side 1–{MAX_CAMERA_SIDE})", c.width, c.height));
+        return Err(CameraProblem::Sides { width: c.width, height: c.height, max: MAX_CAMERA_SIDE });
     }
     if !(c.hfov_deg > 0.0 && c.hfov_deg < 180.0) {
-        return Err(format!("an HFOV of {}° (it is within (0°, 180°))", c.hfov_deg));
+        return Err(CameraProblem::Hfov(c.hfov_deg));
     }
     if !(c.min_depth >= 0.0 && c.min_depth < c.max_depth && c.max_depth.is_finite()) {
-        return Err(format!("a depth range of {}–{} m (0 ≤ min < max, finite)", c.min_depth, c.max_depth));
+        return Err(CameraProblem::DepthRange { min: c.min_depth, max: c.max_depth });
     }
     if !c.height_m.is_finite() {
-        return Err(format!("a camera height of {} m", c.height_m));
+        return Err(CameraProblem::Height(c.height_m));
     }
     Ok(())
 }
@@ -382,47 +378,36 @@ pub const MAX_LISTING_BYTES: u64 = 16 << 20;
 
 /// What an env says about itself and its episodes (one short session). A listing larger
 /// than `max_listing_bytes` is refused before it is decoded.
-pub fn probe(spec: &ExecSpec, max_listing_bytes: u64) -> Result<(Hello, Vec<EpisodeInfo>), String> {
+pub fn probe(spec: &ExecSpec, max_listing_bytes: u64) -> Result<(Hello, Vec<EpisodeInfo>), ExecError> {
     let mut s = Session::start(spec)?;
     let hello = s.hello(false)?;
     let req = Request::Episodes;
     let bytes = s.exchange(&req)?;
     if bytes.len() as u64 > max_listing_bytes {
-        return Err(s.fail(format!(
-            "its episode listing is {} bytes, over the {} cap (--max-env-listing-bytes raises it)",
-            bytes.len(),
-            crate::math::human_bytes(max_listing_bytes)
-        )));
+        return Err(s.fail(Broken::ListingTooLarge { bytes: bytes.len(), cap: crate::math::human_bytes(max_listing_bytes) }));
     }
     match s.decode(&req, &bytes)? {
         Reply::Episodes { episodes } => Ok((hello, episodes)),
-        other => Err(s.fail(format!("answered episodes with {}", kind(&other)))),
+        other => Err(s.fail(Broken::Answered { op: "episodes", answer: kind(&other) })),
     }
 }
 
 /// The env's own episodes as a set (`--episodes sim` or `sim:N`, the first N), from what
 /// [`probe`] heard.
-pub fn episode_set(hello: &Hello, episodes: &[EpisodeInfo], first: Option<usize>) -> Result<EpisodeSet, String> {
+pub fn episode_set(hello: &Hello, episodes: &[EpisodeInfo], first: Option<usize>) -> Result<EpisodeSet, ExecError> {
     let n = first.unwrap_or(episodes.len()).min(episodes.len());
+    let listing = |problem| ExecError::Listing { env: format!("{} {}", hello.name, hello.version), problem };
     // Ids name trace files: an env's ids are checked as an episode file's are.
     let mut seen = std::collections::BTreeSet::new();
     for e in &episodes[..n] {
         if let Some(why) = crate::eval::episodes::id_problem(&e.id) {
-            return Err(format!(
-                "env `{} {}` lists an episode id `{}` that cannot name a file: {why}",
-                hello.name,
-                hello.version,
-                e.id.escape_debug()
-            ));
+            return Err(listing(ListingProblem::BadId { id: e.id.escape_debug().to_string(), why: why.to_string() }));
         }
         if !seen.insert(e.id.as_str()) {
-            return Err(format!("env `{} {}` lists the episode id `{}` twice", hello.name, hello.version, e.id));
+            return Err(listing(ListingProblem::Twice(e.id.clone())));
         }
         if !(e.start.x.is_finite() && e.start.y.is_finite() && e.start.yaw.is_finite() && e.geodesic_distance.is_finite()) {
-            return Err(format!(
-                "env `{} {}`: episode `{}` has a start pose or distance that is not finite",
-                hello.name, hello.version, e.id
-            ));
+            return Err(listing(ListingProblem::NotFinite(e.id.clone())));
         }
     }
     let episodes = episodes[..n]
@@ -473,7 +458,7 @@ pub struct ExecEnv {
 impl ExecEnv {
     /// An episode in an idle env process of `pool`, or a new one; the process goes back to
     /// the pool after the episode unless it failed.
-    fn open(spec: &ExecSpec, episode: &str, pool: &Idle) -> Result<ExecEnv, String> {
+    fn open(spec: &ExecSpec, episode: &str, pool: &Idle) -> Result<ExecEnv, ExecError> {
         let idle = pool.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let (session, hello) = match idle {
             Some(s) => s,
@@ -499,7 +484,7 @@ impl ExecEnv {
 
     fn observe(&mut self, req: Request) -> Result<Observation, EnvError> {
         let session = self.session.as_mut().ok_or_else(|| EnvError::Failed("the env process is gone".into()))?;
-        let (obs, mut meta) = session.ask_observation(&req).map_err(EnvError::Failed)?;
+        let (obs, mut meta) = session.ask_observation(&req).map_err(|e| EnvError::Failed(e.to_string()))?;
         if let Some(t) = meta.top_down.take() {
             self.top_down = Some(t);
         }
@@ -512,7 +497,7 @@ impl ExecEnv {
 /// A received observation as histnav's observation, its sizes checked. Its RGB is taken
 /// from `m` (moved when `m` owns it — read from the shared frames file — else copied once
 /// out of the received bytes); the rest of `m` is left as it was.
-pub fn to_observation(m: &mut ObservationRef<'_>) -> Result<Observation, String> {
+pub fn to_observation(m: &mut ObservationRef<'_>) -> Result<Observation, ObservationProblem> {
     let n = m.width as usize * m.height as usize;
     if m.width == 0
         || m.height == 0
@@ -520,26 +505,19 @@ pub fn to_observation(m: &mut ObservationRef<'_>) -> Result<Observation, String>
         || m.depth.len() != 4 * n
         || !(m.semantic.is_empty() || m.semantic.len() == 4 * n)
     {
-        return Err(format!(
-            "an observation of {}×{} with {} RGB, {} depth and {} semantic bytes (expected {}, {} and 0 or {})",
-            m.width,
-            m.height,
-            m.rgb.len(),
-            m.depth.len(),
-            m.semantic.len(),
-            3 * n,
-            4 * n,
-            4 * n
-        ));
+        return Err(ObservationProblem::Sizes {
+            width: m.width,
+            height: m.height,
+            rgb: m.rgb.len(),
+            depth: m.depth.len(),
+            semantic: m.semantic.len(),
+        });
     }
     if !(m.pose.x.is_finite() && m.pose.y.is_finite() && m.pose.yaw.is_finite()) {
-        return Err("an observation whose pose is not finite".into());
+        return Err(ObservationProblem::PoseNotFinite);
     }
     if m.pose.x.abs() > MAX_POSE_M || m.pose.y.abs() > MAX_POSE_M {
-        return Err(format!(
-            "an observation whose pose ({}, {}) is more than {MAX_POSE_M} m from the episode's start: no building is that large (are the units metres?)",
-            m.pose.x, m.pose.y
-        ));
+        return Err(ObservationProblem::PoseTooFar { x: m.pose.x, y: m.pose.y, max: MAX_POSE_M });
     }
     let depth = crate::protocol::pixels::from_le_bytes::<f32>(&m.depth);
     let semantic = (!m.semantic.is_empty()).then(|| crate::protocol::pixels::from_le_bytes::<u32>(&m.semantic));
@@ -614,22 +592,15 @@ impl World for ExecWorld {
         self.keep_going
     }
     fn open(&self, cfg: &RunConfig, spec: &EpisodeSpec) -> Result<(ExecEnv, Option<Arc<Scene>>), RunError> {
-        let env = ExecEnv::open(&self.spec, &spec.id, &self.idle)
-            .map_err(|m| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(m) })?;
+        let failed = |e: ExecError| RunError::Env { id: spec.id.clone(), source: EnvError::Failed(e.to_string()) };
+        let env = ExecEnv::open(&self.spec, &spec.id, &self.idle).map_err(failed)?;
         if env.hello.camera != cfg.camera {
-            return Err(RunError::Env {
-                id: spec.id.clone(),
-                source: EnvError::Failed(format!(
-                    "env `{}` serves a {}×{} camera (HFOV {}°), the run is configured for {}×{} (HFOV {}°)",
-                    env.session.as_ref().map_or("", |s| s.name.as_str()),
-                    env.hello.camera.width,
-                    env.hello.camera.height,
-                    env.hello.camera.hfov_deg,
-                    cfg.camera.width,
-                    cfg.camera.height,
-                    cfg.camera.hfov_deg
-                )),
-            });
+            let shown = |c: &CameraSpec| format!("{}×{} (HFOV {}°)", c.width, c.height, c.hfov_deg);
+            return Err(failed(ExecError::OtherCamera {
+                env: env.session.as_ref().map_or(String::new(), |s| s.name.clone()),
+                served: shown(&env.hello.camera),
+                configured: shown(&cfg.camera),
+            }));
         }
         Ok((env, None))
     }
