@@ -17,7 +17,7 @@ use histnav::eval::config::RunConfig;
 use histnav::eval::episodes::generate_with;
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Env, Observation};
-use histnav::run::builtin::builtin_env;
+use histnav::run::builtin_world::builtin_env;
 use histnav::run::drive;
 use histnav::run::oracles::OracleSet;
 use std::alloc::{GlobalAlloc, Layout, System};

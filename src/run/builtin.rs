@@ -1,10 +1,12 @@
-//! The builtin simulated world as a run constructs it: the one place a driver's caller
-//! names [`BuiltinEnv`]; every driver takes any [`crate::oracle::env::Env`].
+//! Conveniences over the builtin simulated world: it as an episode set's [`World`], one
+//! episode run or recorded in it, and it served over the environment protocol. Its
+//! constructor is [`crate::run::builtin_world::builtin_env`].
 
 use crate::core::prompt::Prompts;
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::EpisodeSpec;
 use crate::eval::results::EpisodeResult;
+use crate::run::builtin_world::builtin_env;
 use crate::run::oracles::OracleSet;
 use crate::run::record::{record_episode, Recorded};
 use crate::run::set::{run_one, World};
@@ -12,23 +14,6 @@ use crate::run::{Artifacts, RunError};
 use crate::sim::{BuiltinEnv, Scene};
 use std::path::Path;
 use std::sync::Arc;
-
-/// Builds the builtin environment of an episode, and its house (for pictures).
-pub fn builtin_env(cfg: &RunConfig, spec: &EpisodeSpec) -> (BuiltinEnv, Arc<Scene>) {
-    let scene = Arc::new(spec.scene());
-    let field = Arc::new(scene.goal_field(spec.target));
-    let mut env = BuiltinEnv::new(
-        scene.clone(),
-        field,
-        cfg.camera,
-        spec.target,
-        spec.start,
-        cfg.odometry_noise,
-        crate::math::mix64(cfg.seed ^ spec.scene_seed),
-    );
-    env.max_steps = cfg.max_steps;
-    (env, scene)
-}
 
 /// The builtin world as an episode set's [`World`].
 pub struct Builtin;

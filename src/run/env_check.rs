@@ -547,7 +547,7 @@ pub fn open_exec(
 pub fn open_builtin(spec: &crate::eval::episodes::EpisodeSpec, camera: CameraSpec) -> (crate::sim::BuiltinEnv, Facts) {
     let mut cfg = crate::eval::config::RunConfig::new(crate::core::agent::Policy::Fbe, camera, &Default::default(), 0);
     cfg.odometry_noise = Default::default();
-    let (env, _) = crate::run::builtin::builtin_env(&cfg, spec);
+    let (env, _) = crate::run::builtin_world::builtin_env(&cfg, spec);
     let facts = Facts {
         camera,
         forward_step_m: crate::task::FORWARD_STEP_M,

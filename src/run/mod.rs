@@ -6,7 +6,7 @@
 //!   [`crate::oracle::env::Env`] and an [`crate::oracle::Oracles`] bundle, behind the
 //!   episode's memo layer, until the agent stops or the step limit.
 //! - [`oracles::OracleSet`] builds the oracles a [`RunConfig`] names (simulated, HTTP,
-//!   ONNX); [`builtin`] is the one constructor that names the builtin world.
+//!   ONNX); [`builtin_world`] is the one constructor that names the builtin world, [`builtin`] the conveniences over it.
 //! - [`record::record_episode`] wraps the env in a [`record::RecordingEnv`] and the
 //!   oracles in the [`record::Recorder`] layer, then drives; with an old trace, a
 //!   [`answers::ReplayLayer`] in fill mode sits inside the recorder.
@@ -26,6 +26,7 @@
 
 pub mod answers;
 pub mod builtin;
+pub mod builtin_world;
 pub mod drive;
 pub mod env_check;
 pub mod error;

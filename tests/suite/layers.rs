@@ -152,6 +152,16 @@ impl Walker {
         }
     }
 
+    /// A path in code or macro tokens. One name alone there is a local, a function or a
+    /// type in scope, never a module (a module is no value and no type): `let goal = …`
+    /// names no child module `goal`.
+    fn note_code(&mut self, segments: Vec<String>, line: usize) {
+        let lone_child = segments.len() == 1 && self.children.last().is_some_and(|c| c.contains(&segments[0]));
+        if !lone_child {
+            self.note(segments, line);
+        }
+    }
+
     fn note(&mut self, segments: Vec<String>, line: usize) {
         if !segments.is_empty() {
             let n = self.resolve(&segments, line);
@@ -206,7 +216,7 @@ impl Walker {
                         run.push(i.to_string());
                     } else {
                         let done = std::mem::take(&mut run);
-                        self.note(done, line);
+                        self.note_code(done, line);
                         line = i.span().start().line;
                         run.push(i.to_string());
                     }
@@ -215,18 +225,18 @@ impl Walker {
                 proc_macro2::TokenTree::Punct(p) if p.as_char() == ':' && !run.is_empty() => colons += 1,
                 proc_macro2::TokenTree::Group(g) => {
                     let done = std::mem::take(&mut run);
-                    self.note(done, line);
+                    self.note_code(done, line);
                     colons = 0;
                     self.tokens(g.stream());
                 }
                 _ => {
                     let done = std::mem::take(&mut run);
-                    self.note(done, line);
+                    self.note_code(done, line);
                     colons = 0;
                 }
             }
         }
-        self.note(run, line);
+        self.note_code(run, line);
     }
 }
 
@@ -266,7 +276,7 @@ impl<'ast> Visit<'ast> for Walker {
     fn visit_path(&mut self, p: &'ast syn::Path) {
         let segments: Vec<String> = p.segments.iter().map(|s| s.ident.to_string()).collect();
         let line = p.segments.first().map_or(0, |s| s.ident.span().start().line);
-        self.note(segments, line);
+        self.note_code(segments, line);
         syn::visit::visit_path(self, p);
     }
     // `pub(super)`, `pub(in crate::x)`: who may see an item, not a path it uses.
@@ -518,23 +528,14 @@ fn circles(graph: &BTreeMap<Vec<String>, BTreeSet<Vec<String>>>) -> Vec<Vec<Stri
     t.out
 }
 
-/// The file-level circles left (strongly connected files of the library): each a `mod.rs`
-/// whose children use its types while it calls them (the fix: the types in a data file of
-/// their own). This list only shrinks: a new circle fails the test, and so does a circle
-/// that is gone (take it off the list).
-const KNOWN_CIRCLES: &[&[&str]] = &[
-    &["core::agent", "core::agent::goal", "core::agent::learned"],
-    &["oracle", "oracle::detector", "oracle::divergence", "oracle::env", "oracle::pointnav", "oracle::segmenter", "oracle::vlm"],
-    &["sim::render", "sim::render::runs"],
-];
-
 #[test]
-fn no_file_level_circle_but_the_known_ones() {
+fn no_two_files_of_the_library_name_each_other_in_a_circle() {
+    // A circle of files (strongly connected in the file graph) is a module whose parts
+    // cannot be read or changed apart; the fix is a data file of its own for what both
+    // sides use (as `oracle::{kind, error, bundle}`, `core::agent::state`,
+    // `sim::render::column`).
     let found = circles(&file_graph());
-    let known: Vec<Vec<String>> = KNOWN_CIRCLES.iter().map(|c| c.iter().map(|s| s.to_string()).collect()).collect();
-    let new: Vec<&Vec<String>> = found.iter().filter(|c| !known.contains(c)).collect();
-    let gone: Vec<&Vec<String>> = known.iter().filter(|c| !found.contains(c)).collect();
-    assert!(new.is_empty() && gone.is_empty(), "new file-level circles: {new:?}\ncircles gone (take them off KNOWN_CIRCLES): {gone:?}");
+    assert!(found.is_empty(), "file-level circles: {found:?}");
 }
 
 /// The order inside `run`, bottom-up (docs/ARCHITECTURE.md, "Inside run"): each file may
@@ -549,6 +550,7 @@ const RUN_ORDER: &[&str] = &[
     "run::journal",
     "run::error",
     "run::prompts",
+    "run::builtin_world",
     "run::drive",
     "run::oracles",
     "run::answers",
@@ -559,6 +561,10 @@ const RUN_ORDER: &[&str] = &[
     "run::builtin",
     "run::replay::today",
     "run::replay::env",
+    "run::replay::stand",
+    "run::replay::verify",
+    "run::replay::review",
+    "run::replay::fill",
     "run::replay",
     "run::env_check",
 ];
@@ -643,6 +649,12 @@ fn a_planted_violation_of_each_kind_is_caught() {
     assert!(check("src/oracle/vlm/x.rs", "use super::super::core::Thing;\n").is_empty());
     // A child module named directly (uniform paths) stays in the layer.
     assert!(check("src/run/mod.rs", "mod replay;\nuse replay::Answers;\n").is_empty());
+    // A local named like a child module names no module (it made a circle of
+    // core::agent and its `goal` stage, whose approach ends in a `goal` point).
+    let named = |text: &str| walk(Path::new("src/core/agent/mod.rs"), text).unwrap().unwrap().2;
+    let goal = ["core", "agent", "goal"].map(String::from).to_vec();
+    assert!(!named("mod goal;\nfn f() { let goal = 1; g(goal); }\n").iter().any(|n| n.path == goal));
+    assert!(named("mod goal;\nfn f() { goal::g(); }\n").iter().any(|n| n.path.starts_with(&goal)));
     // Grouped std imports in the core: both names.
     assert_eq!(
         check("src/core/x.rs", "use std::{fs, time::Instant};\n"),

@@ -2,6 +2,7 @@
 //! back-projected onto the map, and approached through k-means waypoints; objects the VLM
 //! rejected, or could not judge, are remembered.
 
+use super::state::ApproachState;
 use super::{centroid, dist2, Agent, AgentError, Phase, VlmExchange};
 use crate::core::approach;
 use crate::core::navigator::NavOutcome;
@@ -21,14 +22,6 @@ pub(super) const UNSURE_RETRY_STEPS: u32 = 10;
 /// A detection whose rough centroid lies within this of an object the VLM rejected (or
 /// could not judge, until it is due again) is the same object: it is not asked about.
 pub(super) const SAME_OBJECT_M: f64 = 0.75;
-
-pub(super) struct ApproachState {
-    pub points: Vec<(f64, f64)>,
-    pub centroid: (f64, f64),
-    pub waypoints: Vec<(f64, f64)>,
-    pub next: usize,
-    pub started: u32,
-}
 
 impl Agent {
     /// Stage 4: outside the approach, the best target detection in this frame — unless it

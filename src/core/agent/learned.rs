@@ -2,6 +2,7 @@
 //! `learned_pointnav` the learned PointNav policy oracle (the paper's VER), whose
 //! recurrent state the agent holds so the policy itself stays stateless.
 
+use super::state::LearnedNavState;
 use super::{dist2, Agent};
 use crate::core::navigator::NavOutcome;
 use crate::math::{atan2, wrap_angle};
@@ -10,15 +11,6 @@ use crate::oracle::pointnav::{PointNavPolicy, PointNavRequest};
 use crate::oracle::OracleError;
 use crate::task::Action;
 use std::sync::Arc;
-
-/// The learned policy's recurrent state, held here so the policy itself stays stateless
-/// (and a recorded answer carries everything the next request needs).
-#[derive(Default)]
-pub(super) struct LearnedNavState {
-    hidden: Vec<f32>,
-    prev: Option<Action>,
-    goal: Option<(f64, f64)>,
-}
 
 /// A goal this far from the last one starts the policy afresh (VLFM resets VER likewise).
 const LEARNED_GOAL_RESET_M: f64 = 0.1;

@@ -12,7 +12,7 @@ use crate::eval::config::RunConfig;
 use crate::eval::episodes::generate;
 use crate::oracle::vlm::parse::parse_verify;
 use crate::oracle::vlm::Vlm;
-use crate::run::builtin::builtin_env;
+use crate::run::builtin_world::builtin_env;
 use crate::run::oracles::OracleSet;
 use crate::sim::oracles::{SimVlmConfig, SimulatedVlm};
 

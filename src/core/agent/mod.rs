@@ -27,6 +27,7 @@ mod learned;
 #[cfg(test)]
 mod mechanisms;
 mod record;
+mod state;
 
 pub use config::{AgentConfig, Mechanisms, OnVlmError, Policy};
 pub use record::{FallbackEvent, Phase, StepRecord, VlmExchange};
@@ -45,9 +46,8 @@ use crate::oracle::env::{CameraSpec, Frame, Observation};
 use crate::oracle::vlm::{VlmError, VlmReply};
 use crate::oracle::{OracleError, Oracles};
 use crate::task::{Action, Category};
-use goal::ApproachState;
-use learned::LearnedNavState;
 use record::{HashLink, StepDigest};
+use state::{ApproachState, LearnedNavState};
 use std::sync::Arc;
 
 #[derive(Debug, thiserror::Error)]
@@ -359,7 +359,7 @@ mod tests {
     use crate::eval::config::RunConfig;
     use crate::eval::episodes::generate;
     use crate::oracle::env::Env;
-    use crate::run::builtin::builtin_env;
+    use crate::run::builtin_world::builtin_env;
     use crate::run::oracles::OracleSet;
 
     /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is

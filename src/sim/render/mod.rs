@@ -31,21 +31,12 @@ use crate::sim::category::{FloorPattern, RoomType, Semantic};
 use crate::sim::house::{Material, CEILING_HEIGHT};
 use crate::sim::scene::Scene;
 
+mod column;
 #[cfg(test)]
 pub(crate) mod reference;
 mod runs;
 
-#[derive(Clone, Copy)]
-struct Hit {
-    t_in: f64,
-    t_out: f64,
-    z0: f64,
-    z1: f64,
-    material: Material,
-    prism: u32,
-    /// Entry face: 0 = a face of constant x, 1 = of constant y.
-    face: u8,
-}
+use column::{walk, z_at, Hit, Rows, Surface};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 #[derive(Default)]
@@ -138,26 +129,6 @@ struct Cursor {
     hi: f64,
     skirting: bool,
     rgb: [u8; 3],
-}
-
-/// Per row: the vertical direction `w = (cy − (v + ½))/f` and `1/w` (∞ at w = 0), computed
-/// once per frame: every pass reads these very values.
-#[derive(Default)]
-struct Rows {
-    wv: Vec<f64>,
-    inv_wv: Vec<f64>,
-}
-
-impl Rows {
-    fn fill(&mut self, h: usize, f: f64, cy: f64) {
-        self.wv.clear();
-        self.inv_wv.clear();
-        for v in 0..h {
-            let w = (cy - (v as f64 + 0.5)) / f;
-            self.wv.push(w);
-            self.inv_wv.push(if w != 0.0 { 1.0 / w } else { f64::INFINITY });
-        }
-    }
 }
 
 impl Default for Cursor {
@@ -296,69 +267,6 @@ fn channel(c: u8, k: f32) -> u8 {
     // SAFETY: `v` is a number in [0, 255] (`max` returns 0 for NaN), so its truncation
     // fits in a u8.
     unsafe { v.to_int_unchecked::<u8>() }
-}
-
-/// The height of the ray with slope `k` at distance `t` along its column.
-#[inline]
-fn z_at(ch: f64, k: f64, t: f64) -> f64 {
-    ch + k * t
-}
-
-/// Distance along the column where the row's ray reaches height `z`, i.e. (z − h)·n/w.
-#[inline]
-fn reach(z: f64, ch: f64, n: f64, inv_wv: f64) -> f64 {
-    (z - ch) * n * inv_wv
-}
-
-/// Distance along the column to the floor (looking down) or the ceiling (up); ∞ level.
-#[inline]
-fn plane(ch: f64, k: f64, n: f64, inv_wv: f64) -> f64 {
-    if k < 0.0 {
-        reach(0.0, ch, n, inv_wv)
-    } else if k > 0.0 {
-        reach(CEILING_HEIGHT, ch, n, inv_wv)
-    } else {
-        f64::INFINITY
-    }
-}
-
-/// The first surface a pixel's ray meets, its distance along the column and the index of
-/// its hit: walk the column's sorted hits with the row's vertical slope `k`; the floor or
-/// ceiling when none is met before it. Pass 1½ ([`runs`]) relies on every comparison here
-/// being between a row-independent value and one of [`z_at`], [`reach`], [`plane`].
-#[inline]
-fn walk(hits: &[Hit], ch: f64, k: f64, n: f64, inv_wv: f64) -> (f64, Surface, usize) {
-    let r_plane = plane(ch, k, n, inv_wv);
-    for (at, p) in hits.iter().enumerate() {
-        if p.t_in >= r_plane {
-            break;
-        }
-        let z_in = z_at(ch, k, p.t_in);
-        if z_in >= p.z0 && z_in <= p.z1 {
-            return (p.t_in, Surface::Side(p.material, p.face), at);
-        }
-        if z_in > p.z1 && k < 0.0 {
-            let r_top = reach(p.z1, ch, n, inv_wv);
-            if r_top <= p.t_out {
-                return (r_top, Surface::Top(p.material), at);
-            }
-        } else if z_in < p.z0 && k > 0.0 {
-            let r_bot = reach(p.z0, ch, n, inv_wv);
-            if r_bot <= p.t_out {
-                return (r_bot, Surface::Bottom(p.material), at);
-            }
-        }
-    }
-    (r_plane, if k < 0.0 { Surface::Floor } else { Surface::Ceiling }, hits.len())
-}
-
-#[derive(Clone, Copy)]
-enum Surface {
-    Side(Material, u8),
-    Top(Material),
-    Bottom(Material),
-    Floor,
-    Ceiling,
 }
 
 /// 2-D ray/rectangle slab test: entry and exit distance along the ray, and the entry face.

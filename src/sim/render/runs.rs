@@ -18,7 +18,7 @@
 //! the same: one walk at the first row decides the interval. The tests pin the result to
 //! the reference renderer, byte for byte, and to the walk, row for row.
 
-use super::{plane, reach, walk, z_at, Hit, Rows, Surface};
+use super::column::{plane, reach, walk, z_at, Hit, Rows, Surface};
 
 /// A run of rows down one column: rows from the previous run's `end` (0 for the first)
 /// up to `end`, exclusive.
