@@ -12,7 +12,7 @@
 //! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
 #![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
-use histnav::oracle::env::Frame;
+use histnav::oracle::frame::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
 use std::sync::Arc;
@@ -162,17 +162,9 @@ fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u3
     cfg.max_steps = max_steps;
     let set = histnav::eval::episodes::generate(episodes, 101);
     let (t0, c0) = (Instant::now(), process_cpu());
-    let r = histnav::run::set::run_set(
-        &histnav::run::builtin::Builtin,
-        &cfg,
-        None,
-        &prompts,
-        &set,
-        threads,
-        Default::default(),
-        &|_, _| Ok(()),
-    )
-    .expect("the run finishes");
+    let ctx = histnav::run::RunContext::new(&cfg, &prompts);
+    let r = histnav::run::set::run_set(&histnav::run::builtin::Builtin, ctx, &set, threads, Default::default(), &|_, _| Ok(()))
+        .expect("the run finishes");
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).as_secs_f64());
     let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
     (n, n as f64 / wall, cpu * 1e3 / n.max(1) as f64)

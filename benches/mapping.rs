@@ -14,7 +14,8 @@ use histnav::core::obstacle_map::{ObstacleConfig, ObstacleMap};
 use histnav::core::planner::Planner;
 use histnav::core::value_map::{ValueMap, ValueMapConfig};
 use histnav::math::Pose2;
-use histnav::oracle::env::{CameraSpec, Frame};
+use histnav::oracle::env::CameraSpec;
+use histnav::oracle::frame::Frame;
 use std::path::PathBuf;
 use std::time::Instant;
 

@@ -38,7 +38,7 @@ use crate::run::exec::{ExecError, ExecSpec, ExecWorld};
 use crate::run::journal::{Journal, JournalError};
 use crate::run::prompts::PromptError;
 use crate::run::set::{run_set, trace_file_name, Outputs};
-use crate::run::Artifacts;
+use crate::run::{Artifacts, RunContext};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -537,12 +537,12 @@ impl PreparedRun {
             Ok(())
         };
         let outputs = Outputs { record: r.record.as_deref(), journal: journal.as_ref() };
-        let (options, prompts, set) = (Some(&self.options), &self.prompts, &self.set);
+        let ctx = RunContext { cfg: &cfg, options: Some(&self.options), prompts: &self.prompts };
         let ran = match &r.sim {
-            Sim::Builtin => run_set(&crate::run::builtin::Builtin, &cfg, options, prompts, set, r.threads, outputs, &on_done),
+            Sim::Builtin => run_set(&crate::run::builtin::Builtin, ctx, &self.set, r.threads, outputs, &on_done),
             Sim::Exec { spec, skip_failed_episodes } => {
                 let world = ExecWorld::new(spec.clone(), *skip_failed_episodes);
-                run_set(&world, &cfg, options, prompts, set, r.threads, outputs, &on_done)
+                run_set(&world, ctx, &self.set, r.threads, outputs, &on_done)
             }
         };
         progress.policy_ended(policy);

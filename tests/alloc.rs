@@ -19,7 +19,7 @@ use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Env, Observation};
 use histnav::run::builtin_world::builtin_env;
 use histnav::run::drive;
-use histnav::run::oracles::OracleSet;
+use histnav::run::oracle_set::OracleSet;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;

@@ -38,7 +38,7 @@ pub enum EnvCmd {
     },
 }
 
-pub fn run(cmd: EnvCmd) -> CliResult {
+pub fn main(cmd: EnvCmd) -> CliResult {
     let EnvCmd::Check { sim, episode, seed, resolution, env_timeout_s, json } = cmd;
     use histnav::run::env_check::{analyse, open_builtin, open_exec, probe, report, Verdict};
     let broken = |e: &dyn std::fmt::Display| CliError::usage(anyhow::anyhow!("--sim {sim}: {e}"));

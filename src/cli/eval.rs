@@ -70,7 +70,7 @@ pub(super) fn load_runs(files: &[PathBuf], cap: u64) -> Result<Vec<(String, RunR
     Ok(runs)
 }
 
-pub fn run(cmd: EvalCmd) -> CliResult {
+pub fn main(cmd: EvalCmd) -> CliResult {
     match cmd {
         EvalCmd::Merge { files, out, max_results_file_bytes } => {
             use histnav::eval::results_file::{read, write, ResultsFile};

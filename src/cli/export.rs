@@ -26,7 +26,7 @@ pub enum ExportCmd {
     },
 }
 
-pub fn run(cmd: ExportCmd) -> CliResult {
+pub fn main(cmd: ExportCmd) -> CliResult {
     match cmd {
         ExportCmd::Foxglove { traces, out, map_stride, threads } => {
             let files = super::args::trace_files(&traces)?;

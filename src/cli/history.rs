@@ -13,7 +13,7 @@ pub enum HistoryCmd {
     Check(super::args::StdinArgs),
 }
 
-pub fn run(cmd: HistoryCmd) -> CliResult {
+pub fn main(cmd: HistoryCmd) -> CliResult {
     let HistoryCmd::Check(s) = cmd;
     let text = String::from_utf8(super::args::read_stdin(s.max_stdin_bytes.0)?)
         .map_err(|_| CliError::usage(anyhow::anyhow!("stdin is not UTF-8 text")))?;

@@ -22,7 +22,7 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
-pub fn run(a: InspectArgs) -> CliResult {
+pub fn main(a: InspectArgs) -> CliResult {
     let files = super::args::trace_files(&a.paths)?;
     if a.recover.is_some() && files.len() != 1 {
         return Err(CliError::usage(anyhow::anyhow!("--recover takes exactly one trace")));
@@ -105,7 +105,7 @@ fn by_name(dir: &std::path::Path) -> Result<std::collections::BTreeMap<String, P
         .collect())
 }
 
-pub fn run_diff(a: DiffArgs) -> CliResult {
+pub fn main_diff(a: DiffArgs) -> CliResult {
     let (pairs, only_a, only_b) = match (a.a.is_dir(), a.b.is_dir()) {
         (true, true) => {
             let (x, y) = (by_name(&a.a)?, by_name(&a.b)?);

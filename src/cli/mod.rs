@@ -116,25 +116,26 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// Runs the verb: each verb file's `main` parses nothing more, calls the library and prints.
 pub fn dispatch(cli: Cli, matches: &clap::ArgMatches) -> CliResult {
     match cli.cmd {
-        Command::Run(a) => run::run(a, matches.subcommand_matches("run").unwrap_or(matches)),
-        Command::SimServer(a) => sim_server::run(a),
+        Command::Run(a) => run::main(a, matches.subcommand_matches("run").unwrap_or(matches)),
+        Command::SimServer(a) => sim_server::main(a),
         Command::Episodes { spec, max_episode_file_bytes } => {
             let set = histnav::eval::episodes::EpisodeSet::from_arg_capped(&spec, max_episode_file_bytes.0).map_err(CliError::usage)?;
             println!("{}", serde_json::to_string_pretty(&set).map_err(CliError::failure)?);
             Ok(())
         }
-        Command::RenderScene(a) => render_scene::run(a),
-        Command::Parse(c) => parse::run(c),
-        Command::History(c) => history::run(c),
-        Command::Replay(a) => replay::run(a),
-        Command::Inspect(a) => inspect::run(a),
-        Command::Diff(a) => inspect::run_diff(a),
-        Command::Eval(c) => eval::run(c),
-        Command::Report(a) => report::run(a),
-        Command::Export(c) => export::run(c),
-        Command::Env(c) => env::run(c),
+        Command::RenderScene(a) => render_scene::main(a),
+        Command::Parse(c) => parse::main(c),
+        Command::History(c) => history::main(c),
+        Command::Replay(a) => replay::main(a),
+        Command::Inspect(a) => inspect::main(a),
+        Command::Diff(a) => inspect::main_diff(a),
+        Command::Eval(c) => eval::main(c),
+        Command::Report(a) => report::main(a),
+        Command::Export(c) => export::main(c),
+        Command::Env(c) => env::main(c),
     }
 }
 

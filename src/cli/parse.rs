@@ -12,7 +12,7 @@ pub enum ParseCmd {
     Verify(super::args::StdinArgs),
 }
 
-pub fn run(cmd: ParseCmd) -> CliResult {
+pub fn main(cmd: ParseCmd) -> CliResult {
     let (ParseCmd::Scores(s) | ParseCmd::Verify(s)) = &cmd;
     let bytes = super::args::read_stdin(s.max_stdin_bytes.0)?;
     // Replies are text; invalid UTF-8 is read lossily rather than refused.

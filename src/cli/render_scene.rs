@@ -17,7 +17,7 @@ pub struct RenderSceneArgs {
     pub scale: f64,
 }
 
-pub fn run(a: RenderSceneArgs) -> CliResult {
+pub fn main(a: RenderSceneArgs) -> CliResult {
     if !(5.0..=400.0).contains(&a.scale) {
         return Err(CliError::usage(anyhow::anyhow!("--scale must be between 5 and 400 pixels per metre")));
     }

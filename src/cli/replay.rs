@@ -84,7 +84,7 @@ enum Done {
     Filled { outcome: ReplayOutcome, misses: histnav::run::replay::Misses },
 }
 
-pub fn run(a: ReplayArgs) -> CliResult {
+pub fn main(a: ReplayArgs) -> CliResult {
     let files = super::args::trace_files(&a.paths)?;
     if a.prompts.is_none() && !a.as_recorded {
         if let Some(w) = histnav::run::prompts::unbuilt_edits() {

@@ -35,7 +35,7 @@ pub struct ReportArgs {
     pub max_results_file_bytes: super::args::ByteSize,
 }
 
-pub fn run(a: ReportArgs) -> CliResult {
+pub fn main(a: ReportArgs) -> CliResult {
     let runs = super::eval::load_runs(&a.results, a.max_results_file_bytes.0)?;
     let wanted: std::collections::BTreeSet<(String, String)> = runs.iter().flat_map(|(_, r)| r.episodes.iter().map(episode_key)).collect();
     let episodes_dir = a.out.join("episodes");

@@ -29,7 +29,7 @@ pub struct SimServerArgs {
     pub max_episode_file_bytes: super::ByteSize,
 }
 
-pub fn run(a: SimServerArgs) -> CliResult {
+pub fn main(a: SimServerArgs) -> CliResult {
     let set = EpisodeSet::from_arg_capped(&a.episodes, a.max_episode_file_bytes.0).map_err(CliError::usage)?;
     if !(0.0..=1.0).contains(&a.odometry_noise) || a.max_steps == 0 {
         return Err(CliError::usage(anyhow::anyhow!("--odometry-noise must be within [0, 1] and --max-steps positive")));

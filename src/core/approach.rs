@@ -18,7 +18,8 @@ use crate::core::grid::MapGeometry;
 use crate::core::obstacle_map::ObstacleMap;
 use crate::core::value_map::ValueMap;
 use crate::math::{cos, sin, Pose2};
-use crate::oracle::env::{CameraSpec, Frame};
+use crate::oracle::env::CameraSpec;
+use crate::oracle::frame::Frame;
 use crate::oracle::segmenter::Mask;
 use serde::{Deserialize, Serialize};
 

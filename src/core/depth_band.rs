@@ -13,7 +13,7 @@
 //! projects them (row by row, left to right). So it may run ahead of the agent on another
 //! thread (a replay's read-ahead does), and the map update is the same either way.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 
 /// Everything the pass depends on besides the depth pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -14,7 +14,8 @@
 use crate::core::depth_band::{BandPixels, BandSpec};
 use crate::core::grid::{CellRect, ChangeLog, MapGeometry};
 use crate::math::{atanf, cos, sin, Pose2};
-use crate::oracle::env::{CameraSpec, Frame};
+use crate::oracle::env::CameraSpec;
+use crate::oracle::frame::Frame;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -17,7 +17,7 @@
 //! box's pixels becoming [`SEMANTIC_MARK`]: a simulated verifier sees the box exactly where
 //! the live model sees it, and judges only what is inside it.
 
-use crate::oracle::env::{Frame, SEMANTIC_MARK};
+use crate::oracle::frame::{Frame, SEMANTIC_MARK};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 

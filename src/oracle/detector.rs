@@ -2,7 +2,7 @@
 //! pixels, confidence). Implementations: the YOLO ONNX detector ([`crate::oracle::onnx`]),
 //! the **simulated** one ([`crate::sim::oracles::detector`]) and trace replay.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::OracleError;
 use crate::task::Category;
 use serde::{Deserialize, Serialize};

@@ -5,7 +5,7 @@
 //! key-schema version. Never secrets, endpoints or timestamps.
 
 use crate::oracle::divergence::FieldDiff;
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::vlm::VlmRequest;
 use crate::oracle::OracleKind;
 use serde_json::{json, Map, Value};

@@ -13,7 +13,7 @@
 //! and no layer.
 
 use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::key::{detector_fields, key_of, pointnav_fields, segmenter_fields, vlm_fields};
 use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};

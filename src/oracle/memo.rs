@@ -53,7 +53,7 @@ impl Layer for Memo {
 mod tests {
     use super::*;
     use crate::oracle::detector::{Detection, Detector};
-    use crate::oracle::env::Frame;
+    use crate::oracle::frame::Frame;
     use crate::oracle::layer::LayeredOracles;
     use crate::oracle::segmenter::{Mask, Segmenter};
     use crate::oracle::vlm::{SamplingParams, Vlm, VlmError, VlmReply, VlmRequest};

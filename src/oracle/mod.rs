@@ -14,6 +14,7 @@ pub mod detector;
 pub mod divergence;
 pub mod env;
 mod error;
+pub mod frame;
 pub mod key;
 mod kind;
 pub mod layer;

@@ -7,7 +7,7 @@
 //! ([`crate::core::navigator`]) stays the default; this one is used with
 //! `--pointnav onnx:PATH`.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::OracleError;
 use crate::task::action::Action;
 use serde::{Deserialize, Serialize};

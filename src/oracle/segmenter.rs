@@ -3,7 +3,7 @@
 //! ([`crate::oracle::onnx`]), the **simulated** one ([`crate::sim::oracles::segmenter`])
 //! and trace replay.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::OracleError;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;

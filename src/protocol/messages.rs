@@ -150,6 +150,46 @@ pub struct ObservationRef<'a> {
     pub top_down: Option<crate::oracle::env::TopDown>,
 }
 
+impl ObservationRef<'_> {
+    /// The owned message. Both structs are destructured and built field by field, with no
+    /// `..`: a field added to one and not to the other does not compile, so the borrowed
+    /// and the owned observation cannot drift apart on the wire.
+    pub fn into_owned(self) -> ObservationMsg {
+        let ObservationRef {
+            kind: _,
+            step,
+            width,
+            height,
+            rgb,
+            depth,
+            pose,
+            semantic,
+            collided,
+            done,
+            measures,
+            metrics,
+            shared,
+            seq: _,
+            top_down,
+        } = self;
+        ObservationMsg {
+            step,
+            width,
+            height,
+            rgb: rgb.into_owned(),
+            depth: depth.into_owned(),
+            pose,
+            semantic: semantic.into_owned(),
+            collided,
+            done,
+            measures,
+            metrics,
+            shared,
+            top_down,
+        }
+    }
+}
+
 /// An observation: after `reset` (step 0) and after every `step`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObservationMsg {
@@ -240,5 +280,7 @@ mod tests {
         let back: ObservationRef<'_> = rmp_serde::from_slice(&bytes).unwrap();
         assert!(matches!(back.rgb, std::borrow::Cow::Borrowed(_)));
         assert_eq!(back.depth.as_ref(), m.depth.as_slice());
+        // The owned form of the borrowed one is the message the enum decoded.
+        assert_eq!(back.into_owned(), *m);
     }
 }

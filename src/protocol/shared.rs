@@ -15,7 +15,7 @@
 //! maps it, so no env can fault histnav by shrinking the file: a short read is an env
 //! error.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

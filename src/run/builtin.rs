@@ -7,9 +7,10 @@ use crate::eval::config::RunConfig;
 use crate::eval::episodes::EpisodeSpec;
 use crate::eval::results::EpisodeResult;
 use crate::run::builtin_world::builtin_env;
-use crate::run::oracles::OracleSet;
+use crate::run::oracle_set::OracleSet;
 use crate::run::record::{record_episode, Recorded};
 use crate::run::set::{run_one, World};
+use crate::run::RunContext;
 use crate::run::{Artifacts, RunError};
 use crate::sim::{BuiltinEnv, Scene};
 use std::path::Path;
@@ -29,7 +30,7 @@ impl World for Builtin {
 /// One builtin episode with the configured oracles (simulated unless the configuration
 /// names live ones).
 pub fn run_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec) -> Result<(EpisodeResult, Artifacts), RunError> {
-    run_one(&Builtin, cfg, None, prompts, spec, None)
+    run_one(&Builtin, RunContext::new(cfg, prompts), spec, None)
 }
 
 /// Records one builtin episode into the trace file `path` (a configuration built in code:
@@ -37,7 +38,7 @@ pub fn run_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec) 
 pub fn record_builtin(cfg: &RunConfig, prompts: &Arc<Prompts>, spec: &EpisodeSpec, path: &Path) -> Result<Recorded, RunError> {
     let mut o = OracleSet::new(cfg, &spec.id)?;
     let (env, _) = builtin_env(cfg, spec);
-    record_episode(cfg, None, prompts, spec, env, o.borrow(cfg), path, None)
+    record_episode(RunContext::new(cfg, prompts), spec, env, o.borrow(cfg), path, None)
 }
 
 /// The builtin world served over the environment protocol (`histnav sim-server`): the

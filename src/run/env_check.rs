@@ -583,7 +583,7 @@ pub fn report(what: &str, checks: &[Check]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::oracle::env::Frame;
+    use crate::oracle::frame::Frame;
     use std::sync::Arc;
 
     /// The builtin world with one planted mistake, as a bridge might make it.

@@ -5,7 +5,7 @@
 //! - [`drive::drive()`] runs one episode: it steps the [`crate::core::Agent`] against any
 //!   [`crate::oracle::env::Env`] and an [`crate::oracle::Oracles`] bundle, behind the
 //!   episode's memo layer, until the agent stops or the step limit.
-//! - [`oracles::OracleSet`] builds the oracles a [`RunConfig`] names (simulated, HTTP,
+//! - [`oracle_set::OracleSet`] builds the oracles a [`RunConfig`] names (simulated, HTTP,
 //!   ONNX); [`builtin_world`] is the one constructor that names the builtin world, [`builtin`] the conveniences over it.
 //! - [`record::record_episode`] wraps the env in a [`record::RecordingEnv`] and the
 //!   oracles in the [`record::Recorder`] layer, then drives; with an old trace, a
@@ -22,7 +22,7 @@
 //!
 //! Results are collected in episode (or file) order, so nothing here depends on the
 //! thread count. Per-episode seeds come from the run seed and the episode id
-//! ([`oracles::component_seed`]), never from execution order.
+//! ([`oracle_set::component_seed`]), never from execution order.
 
 pub mod answers;
 pub mod builtin;
@@ -32,7 +32,7 @@ pub mod env_check;
 pub mod error;
 pub mod exec;
 pub mod journal;
-pub mod oracles;
+pub mod oracle_set;
 pub mod prompts;
 pub mod queue;
 pub mod record;
@@ -78,6 +78,23 @@ impl RunMeta for Meta {
 }
 
 /// A histnav trace as read.
+/// What every episode of a run shares: its configuration, the explicit options it was
+/// built from (recorded in each trace, so a replay rebuilds it over today's defaults; None
+/// for a configuration built in code, which replays as recorded) and the prompt templates.
+#[derive(Clone, Copy)]
+pub struct RunContext<'a> {
+    pub cfg: &'a RunConfig,
+    pub options: Option<&'a RunOptions>,
+    pub prompts: &'a std::sync::Arc<crate::core::prompt::Prompts>,
+}
+
+impl<'a> RunContext<'a> {
+    /// A configuration built in code (no options recorded).
+    pub fn new(cfg: &'a RunConfig, prompts: &'a std::sync::Arc<crate::core::prompt::Prompts>) -> Self {
+        RunContext { cfg, options: None, prompts }
+    }
+}
+
 pub type Trace = crate::trace::reader::Trace<Meta>;
 pub type Header = crate::trace::schema::Header<Meta>;
 pub type Footer = crate::trace::schema::Footer<Meta>;

@@ -19,7 +19,8 @@ use crate::oracle::layer::{Exchange, Layer, LayeredOracles, Request};
 use crate::oracle::{OracleKind, Oracles};
 use crate::run::answers::{Answers, ReplayLayer};
 use crate::run::drive::drive;
-use crate::run::oracles::component_seed;
+use crate::run::oracle_set::component_seed;
+use crate::run::RunContext;
 use crate::run::{Footer, Header, RunError, Trace};
 use crate::task::Action;
 use crate::trace::schema::OracleMsg;
@@ -177,22 +178,18 @@ pub struct Recorded {
     pub top_down: Option<Arc<crate::oracle::env::TopDown>>,
 }
 
-/// Records one episode through `env` and `oracles` into `path`, its header naming the
-/// explicit `options` the configuration came from (None: a configuration built in code,
-/// replayed as recorded). With `old`, this is fill mode: answers the old trace holds are served from it, only misses call `oracles`; the
-/// new trace holds both.
-// Each argument is one independent input of a recording; a struct would only name the list.
-#[allow(clippy::too_many_arguments)]
+/// Records one episode of the run `ctx` through `env` and `oracles` into `path`, its
+/// header naming the run's explicit options. With `old`, this is fill mode: answers the
+/// old trace holds are served from it, only misses call `oracles`; the new trace holds both.
 pub fn record_episode<E: Env>(
-    cfg: &RunConfig,
-    options: Option<&RunOptions>,
-    prompts: &Arc<Prompts>,
+    ctx: RunContext<'_>,
     spec: &EpisodeSpec,
     env: E,
     oracles: Oracles<'_>,
     path: &Path,
     old: Option<&Trace>,
 ) -> Result<Recorded, RunError> {
+    let RunContext { cfg, options, prompts } = ctx;
     let writer = TraceWriter::create(path, &header(cfg, options, prompts, spec))?;
     let rec = Recorder::new(writer);
     // As run_episode's: the reset pose first, in the env's own frame.

@@ -1,16 +1,16 @@
 //! Episode sets: every episode of a set run (or recorded) in parallel, in any world,
 //! results in episode order.
 
-use crate::core::prompt::Prompts;
-use crate::eval::config::{RunConfig, RunOptions};
+use crate::eval::config::RunConfig;
 use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::eval::metrics::summarize;
 use crate::eval::results::{metrics_of, EpisodeResult, RunResults};
 use crate::oracle::env::Env;
 use crate::run::drive::run_episode;
 use crate::run::journal::Journal;
-use crate::run::oracles::OracleSet;
+use crate::run::oracle_set::OracleSet;
 use crate::run::record::record_episode;
+use crate::run::RunContext;
 use crate::run::{Artifacts, RunError};
 use crate::sim::Scene;
 use std::path::Path;
@@ -37,18 +37,17 @@ pub fn trace_file_name(id: &str, policy: crate::core::agent::Policy) -> String {
 /// directory) when given, the trace naming the explicit `options` behind `cfg`.
 pub fn run_one<W: World>(
     world: &W,
-    cfg: &RunConfig,
-    options: Option<&RunOptions>,
-    prompts: &Arc<Prompts>,
+    ctx: RunContext<'_>,
     spec: &EpisodeSpec,
     record: Option<&Path>,
 ) -> Result<(EpisodeResult, Artifacts), RunError> {
+    let RunContext { cfg, prompts, .. } = ctx;
     let mut o = OracleSet::new(cfg, &spec.id)?;
     let (mut env, scene) = world.open(cfg, spec)?;
     let (result, agent, true_path, last, top_down) = match record {
         Some(dir) => {
             let path = dir.join(trace_file_name(&spec.id, cfg.agent.policy));
-            let r = record_episode(cfg, options, prompts, spec, env, o.borrow(cfg), &path, None)?;
+            let r = record_episode(ctx, spec, env, o.borrow(cfg), &path, None)?;
             (r.result, r.agent, r.true_path, r.last, r.top_down)
         }
         None => {
@@ -94,18 +93,15 @@ pub fn episodes_in_progress(cfg: &RunConfig, threads: usize) -> usize {
 /// each episode as it finishes (progress, pictures). After a stop was asked for
 /// ([`crate::run::journal::STOP`]) no episode starts; the set then ends with
 /// [`RunError::Stopped`], every finished episode journaled.
-// Each argument is one independent input of a run; a struct would only name the list.
-#[allow(clippy::too_many_arguments)]
 pub fn run_set<W: World>(
     world: &W,
-    cfg: &RunConfig,
-    options: Option<&RunOptions>,
-    prompts: &Arc<Prompts>,
+    ctx: RunContext<'_>,
     set: &EpisodeSet,
     threads: usize,
     out: Outputs<'_>,
     on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
+    let RunContext { cfg, prompts, .. } = ctx;
     let slots = crate::run::sched::CpuSlots::new(threads);
     let workers = episodes_in_progress(cfg, threads);
     let results: Vec<Result<Option<EpisodeResult>, RunError>> = crate::run::sched::run_jobs(set.episodes.len(), workers, &slots, |i| {
@@ -119,7 +115,7 @@ pub fn run_set<W: World>(
         if crate::run::journal::stopping() {
             return Ok(None);
         }
-        let (r, art) = match run_one(world, cfg, options, prompts, spec, out.record) {
+        let (r, art) = match run_one(world, ctx, spec, out.record) {
             Ok(x) => x,
             // A stop cut this episode short (its live request was given up): no result;
             // it runs again on --resume.

@@ -200,7 +200,7 @@ pub enum Semantic {
     },
     DoorFrame,
     Ceiling,
-    /// A mark drawn onto the image ([`crate::oracle::env::SEMANTIC_MARK`]: the box of a
+    /// A mark drawn onto the image ([`crate::oracle::frame::SEMANTIC_MARK`]: the box of a
     /// verification request), not part of the world.
     Mark,
 }
@@ -214,7 +214,7 @@ impl Semantic {
             Semantic::Wall { room } => (3 << 24) | ((room.code() as u32) << 16),
             Semantic::DoorFrame => 4 << 24,
             Semantic::Ceiling => 5 << 24,
-            Semantic::Mark => crate::oracle::env::SEMANTIC_MARK,
+            Semantic::Mark => crate::oracle::frame::SEMANTIC_MARK,
         }
     }
     pub fn decode(v: u32) -> Semantic {
@@ -260,6 +260,17 @@ pub fn object_in_box(sem: &[u32], width: u32, height: u32, bbox: [f32; 4]) -> Op
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_target_classes_are_the_categories_in_their_order_and_names() {
+        // The six targets appear in both enums (the classes add the distractors, and their
+        // discriminants are the semantic codes); this pins the two lists together.
+        for (i, c) in Category::ALL.into_iter().enumerate() {
+            let class = ObjectClass::of(c);
+            assert_eq!((class.code() as usize, class.as_str(), class.target()), (i, c.as_str(), Some(c)));
+        }
+        assert!(ObjectClass::ALL[Category::ALL.len()..].iter().all(|o| o.target().is_none()));
+    }
     #[test]
     fn semantic_roundtrip() {
         for s in [

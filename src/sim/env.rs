@@ -7,7 +7,8 @@
 //! random-walk noise. The step limit is 500.
 
 use crate::math::{cos, deg, normal, sin, wrap_angle, Pose2};
-use crate::oracle::env::{target_seen, CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::env::{target_seen, CameraSpec, Env, EnvError, EpisodeMeasures, Observation};
+use crate::oracle::frame::Frame;
 use crate::sim::category::ObjectClass;
 use crate::sim::render::Renderer;
 use crate::sim::scene::{DistanceField, Scene, SUCCESS_RADIUS};

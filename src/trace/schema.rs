@@ -72,7 +72,7 @@ pub struct ObservationMsg {
     pub rgb: String,
     pub depth: String,
     pub semantic: Option<String>,
-    /// The RGB frame's image hash as request keys use it ([`crate::oracle::env::image_sha256`],
+    /// The RGB frame's image hash as request keys use it ([`crate::oracle::frame::image_sha256`],
     /// hex), recorded so a replay need not hash every frame again (format 2; absent in 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub image_sha256: Option<String>,

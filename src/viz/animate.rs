@@ -8,7 +8,7 @@
 //! encoding costs a table lookup per pixel.
 
 use crate::core::agent::{Agent, StepRecord};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::viz::episode::{legend, value_scale, MapLayer, CHOSEN, FRONTIER, OBSTACLE, PATH, START, WAYPOINT};
 use crate::viz::Canvas;
 use crate::viz::VizError;

@@ -248,7 +248,7 @@ fn step_messages(
     trace: &Trace,
     rec: &StepRecord,
     agent: &Agent,
-    frame: &crate::oracle::env::Frame,
+    frame: &crate::oracle::frame::Frame,
     path: &[(f64, f64, f64)],
     maps: bool,
     start_ns: u64,

@@ -10,7 +10,7 @@
 use crate::core::agent::StepRecord;
 use crate::eval::results::EpisodeResult;
 use crate::math::Pose2;
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::run::replay::replay_trace_observed;
 use crate::run::{Artifacts, Trace};
 use crate::viz::animate::{Gif, Layout};

@@ -9,7 +9,7 @@ use histnav::oracle::env::CameraSpec;
 use histnav::run::builtin::Builtin;
 use histnav::run::builtin_world::builtin_env;
 use histnav::run::drive;
-use histnav::run::oracles::OracleSet;
+use histnav::run::oracle_set::OracleSet;
 use histnav::run::set::run_set;
 use std::sync::Arc;
 
@@ -55,9 +55,10 @@ fn thread_count_does_not_change_results() {
     cfg.agent.map.size = 400;
     cfg.max_steps = 80;
     let set = generate(4, 77);
-    let one = run_set(&Builtin, &cfg, None, &prompts, &set, 1, Default::default(), &|_, _| Ok(())).unwrap();
-    let two = run_set(&Builtin, &cfg, None, &prompts, &set, 2, Default::default(), &|_, _| Ok(())).unwrap();
-    let three = run_set(&Builtin, &cfg, None, &prompts, &set, 3, Default::default(), &|_, _| Ok(())).unwrap();
+    let ctx = histnav::run::RunContext::new(&cfg, &prompts);
+    let one = run_set(&Builtin, ctx, &set, 1, Default::default(), &|_, _| Ok(())).unwrap();
+    let two = run_set(&Builtin, ctx, &set, 2, Default::default(), &|_, _| Ok(())).unwrap();
+    let three = run_set(&Builtin, ctx, &set, 3, Default::default(), &|_, _| Ok(())).unwrap();
     let j = |r: &histnav::eval::results::RunResults| serde_json::to_string(r).unwrap();
     assert_eq!(j(&one), j(&two));
     assert_eq!(j(&one), j(&three));

@@ -3,7 +3,7 @@
 //! recorded against it that replays offline with the server stopped.
 
 use crate::common;
-use histnav::oracle::env::Frame;
+use histnav::oracle::frame::Frame;
 use histnav::oracle::vlm::http::{HttpVlm, HttpVlmConfig, InFlight};
 use histnav::oracle::vlm::{SamplingParams, Vlm, VlmRequest};
 
@@ -75,7 +75,7 @@ fn a_verification_sends_every_image_in_order_and_its_key_covers_them() {
     use histnav::core::verify_view::{images, VerifyImage};
     let s = Server::start(|_, _| (200, ok("Yes."), 0));
     let mut req = request();
-    let mut frame = histnav::oracle::env::Frame::blank(60, 40);
+    let mut frame = histnav::oracle::frame::Frame::blank(60, 40);
     frame.rgb.iter_mut().enumerate().for_each(|(i, p)| *p = (i * 7) as u8);
     req.images = images(&frame, [20.0, 10.0, 30.0, 20.0], VerifyImage::Both);
     client(&s.url, 5000, 0).query(&req).unwrap();

@@ -552,7 +552,7 @@ const RUN_ORDER: &[&str] = &[
     "run::prompts",
     "run::builtin_world",
     "run::drive",
-    "run::oracles",
+    "run::oracle_set",
     "run::answers",
     "run::record",
     "run::set",

@@ -11,7 +11,7 @@
 use crate::common;
 
 use histnav::oracle::detector::Detector;
-use histnav::oracle::env::Frame;
+use histnav::oracle::frame::Frame;
 use histnav::oracle::onnx::segmenter::{PIXEL_MEAN, PIXEL_STD};
 use histnav::oracle::onnx::{OnnxDetector, OnnxPointNav, OnnxSegmenter};
 use histnav::oracle::pointnav::{PointNavPolicy, PointNavRequest};

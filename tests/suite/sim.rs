@@ -2,7 +2,8 @@
 //! collision and sliding, geodesic distance.
 
 use histnav::math::Pose2;
-use histnav::oracle::env::{CameraSpec, Env, Frame};
+use histnav::oracle::env::{CameraSpec, Env};
+use histnav::oracle::frame::Frame;
 use histnav::sim::category::{Category, ObjectClass, RoomType, Semantic};
 use histnav::sim::house::{House, Material, Object, Prism, Rect, Room, CEILING_HEIGHT};
 use histnav::sim::render::Renderer;

@@ -82,7 +82,7 @@ fn request(a: RunArgs, m: &ArgMatches) -> Result<RunRequest, CliError> {
     })
 }
 
-pub fn run(a: RunArgs, m: &ArgMatches) -> CliResult {
+pub fn main(a: RunArgs, m: &ArgMatches) -> CliResult {
     let req = request(a, m)?;
     let bad = |e: RequestError| if e.is_bad_request() { CliError::usage(e) } else { CliError::failure(e) };
     let (prepared, notices) = req.prepare().map_err(bad)?;

@@ -7,7 +7,7 @@ use crate::core::frontier;
 use crate::core::history;
 use crate::core::navigator::NavOutcome;
 use crate::math::{cos, sin, PI};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
 use crate::oracle::vlm::parse::{parse_scores, parse_similarity, ParseStatus, Scores};
 use crate::oracle::vlm::{Vlm, VlmRequest};

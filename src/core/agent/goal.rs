@@ -8,7 +8,7 @@ use crate::core::approach;
 use crate::core::navigator::NavOutcome;
 use crate::core::verify_view;
 use crate::oracle::detector::Detection;
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
 use crate::oracle::vlm::parse::parse_verify;
 use crate::oracle::vlm::VlmRequest;

@@ -6,7 +6,7 @@ use super::state::LearnedNavState;
 use super::{dist2, Agent};
 use crate::core::navigator::NavOutcome;
 use crate::math::{atan2, wrap_angle};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::{PointNavPolicy, PointNavRequest};
 use crate::oracle::OracleError;
 use crate::task::Action;

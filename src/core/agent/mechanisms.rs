@@ -13,7 +13,7 @@ use crate::eval::episodes::generate;
 use crate::oracle::vlm::parse::parse_verify;
 use crate::oracle::vlm::Vlm;
 use crate::run::builtin_world::builtin_env;
-use crate::run::oracles::OracleSet;
+use crate::run::oracle_set::OracleSet;
 use crate::sim::oracles::{SimVlmConfig, SimulatedVlm};
 
 /// The simulated VLM, except that every verification gets `verify_reply`.

@@ -14,8 +14,8 @@
 //! Each mechanism is also a switch of its own ([`Mechanisms`]): the history in the prompt,
 //! the paper's fallback, and the flip-flop commitment (ours, off in every preset).
 //!
-//! Files by the paper's stages: `config` (policies and parameters), `record` (the
-//! step record and the hash link), `explore` (direction scores → value map, frontier
+//! Files by the paper's stages: `config` (policies and parameters), `step_record` (the
+//! step record and the hash link), `state` (what the stages keep between steps), `explore` (direction scores → value map, frontier
 //! choice, the history fallback and the flip-flop commitment), `goal` (detection,
 //! verification, segmentation, the approach), `learned` (navigation by the geometric
 //! navigator or the learned PointNav oracle). [`Agent::step`] calls them in order.
@@ -26,11 +26,11 @@ mod goal;
 mod learned;
 #[cfg(test)]
 mod mechanisms;
-mod record;
 mod state;
+mod step_record;
 
 pub use config::{AgentConfig, Mechanisms, OnVlmError, Policy};
-pub use record::{FallbackEvent, Phase, StepRecord, VlmExchange};
+pub use step_record::{FallbackEvent, Phase, StepRecord, VlmExchange};
 
 use crate::core::frontier::Frontiers;
 use crate::core::grid::ChangeLog;
@@ -42,13 +42,14 @@ use crate::core::prompt::Prompts;
 use crate::core::value_map::ValueMap;
 use crate::math::{cos, sin, Pose2};
 use crate::oracle::detector::Detection;
-use crate::oracle::env::{CameraSpec, Frame, Observation};
+use crate::oracle::env::{CameraSpec, Observation};
+use crate::oracle::frame::Frame;
 use crate::oracle::vlm::{VlmError, VlmReply};
 use crate::oracle::{OracleError, Oracles};
 use crate::task::{Action, Category};
-use record::{HashLink, StepDigest};
 use state::{ApproachState, LearnedNavState};
 use std::sync::Arc;
+use step_record::{HashLink, StepDigest};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentError {
@@ -360,7 +361,7 @@ mod tests {
     use crate::eval::episodes::generate;
     use crate::oracle::env::Env;
     use crate::run::builtin_world::builtin_env;
-    use crate::run::oracles::OracleSet;
+    use crate::run::oracle_set::OracleSet;
 
     /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
     /// the reference order's [`frontier::rank`] over every reachable frontier with its

@@ -3,7 +3,7 @@
 //! to frame coordinates, COCO classes mapped onto the six target categories.
 
 use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::onnx::{failure, input_shape, load};
 use crate::oracle::OracleError;
 use crate::task::Category;

@@ -11,7 +11,7 @@
 //! Depth preprocessing: nearest-neighbour resampling to H×W at pixel centres (depth must
 //! not be blended across an edge), clipping, normalisation; a hole (0) stays 0.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::onnx::{failure, input_shape, load};
 use crate::oracle::pointnav::{argmax_action, PointNavAnswer, PointNavPolicy, PointNavRequest, HABITAT_ACTIONS};
 use crate::oracle::OracleError;

@@ -5,7 +5,7 @@
 
 use super::{options, OnnxDetector, OnnxPointNav, OnnxSegmenter};
 use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::OracleError;

@@ -17,7 +17,7 @@
 //! are; one that returns low-resolution masks over the padded S×S input is sampled back at
 //! each frame pixel's centre (nearest), so both kinds of export work.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::onnx::{failure, input_shape, load};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::OracleError;

@@ -7,7 +7,7 @@
 pub mod http;
 pub mod parse;
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 

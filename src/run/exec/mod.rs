@@ -14,7 +14,8 @@
 use crate::eval::config::RunConfig;
 use crate::eval::episodes::{EpisodeSet, EpisodeSpec};
 use crate::math::Pose2;
-use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation, MAX_POSE_M};
+use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Observation, MAX_POSE_M};
+use crate::oracle::frame::Frame;
 use crate::protocol::framing::{read_frame, write_message, FrameError, MAX_MESSAGE_BYTES};
 use crate::protocol::messages::{EpisodeInfo, Hello, Numbered, ObservationRef, Reply, Request, SeqOf, PROTOCOL_VERSION};
 use crate::protocol::shared::{file_bytes, FrameReader};

@@ -4,7 +4,8 @@
 //! pass done) so reading overlaps the agent's work.
 
 use crate::math::Pose2;
-use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Frame, Observation};
+use crate::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Observation};
+use crate::oracle::frame::Frame;
 use crate::oracle::key::KEY_SCHEMA;
 use crate::oracle::{Divergence, DivergenceKind, EpisodeDivergence};
 use crate::run::{Meta, Trace};

@@ -7,8 +7,9 @@ use super::verify::ReplayOutcome;
 use crate::eval::config::VlmSpec;
 use crate::run::answers::Misses;
 use crate::run::builtin_world::builtin_env;
-use crate::run::oracles::OracleSet;
+use crate::run::oracle_set::OracleSet;
 use crate::run::record::record_episode;
+use crate::run::RunContext;
 use crate::run::{RunError, Trace};
 use std::path::Path;
 
@@ -42,7 +43,8 @@ pub fn fill_trace(
     let spec = &t.header.episode;
     let mut o = OracleSet::new(&cfg, &spec.id)?;
     let (env, _) = builtin_env(&cfg, spec);
-    let rec = record_episode(&cfg, options.as_ref(), &prompts, spec, env, o.borrow(&cfg), dest, Some(t))?;
+    let ctx = RunContext { cfg: &cfg, options: options.as_ref(), prompts: &prompts };
+    let rec = record_episode(ctx, spec, env, o.borrow(&cfg), dest, Some(t))?;
     let outcome = ReplayOutcome {
         path: dest.display().to_string(),
         id: spec.id.clone(),

@@ -10,7 +10,7 @@ use crate::oracle::layer::LayeredOracles;
 use crate::run::answers::{Answers, ReplayLayer};
 use crate::run::builtin_world::builtin_env;
 use crate::run::drive::drive;
-use crate::run::oracles::OracleSet;
+use crate::run::oracle_set::OracleSet;
 use crate::run::{RunError, Trace};
 use crate::trace::TraceError;
 use serde::{Deserialize, Serialize};

@@ -4,7 +4,7 @@
 
 use crate::eval::config::RunConfig;
 use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::{PointNavAnswer, PointNavPolicy, PointNavRequest};
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};

@@ -7,7 +7,7 @@
 
 use crate::math::normal;
 use crate::oracle::detector::{Detection, Detector};
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::OracleError;
 use crate::sim::category::{ObjectClass, Semantic};
 use crate::task::Category;

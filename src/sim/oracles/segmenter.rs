@@ -2,7 +2,7 @@
 //! from the semantic image, and flips pixels on its boundary with a seeded probability
 //! (boundary noise), as a real mask's edges are never exact.
 
-use crate::oracle::env::Frame;
+use crate::oracle::frame::Frame;
 use crate::oracle::segmenter::{Mask, Segmenter};
 use crate::oracle::OracleError;
 use crate::sim::category::Semantic;

@@ -32,7 +32,7 @@
 //! images' pixel hashes and the prompt), so the same request always gets the same reply.
 
 use crate::math::normal;
-use crate::oracle::env::SEMANTIC_MARK;
+use crate::oracle::frame::SEMANTIC_MARK;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, WireRequest};
 use crate::sim::category::{ObjectClass, RoomType, Semantic};
 use crate::task::{Action, Category};
@@ -462,7 +462,7 @@ fn verify_text(answer: bool, target: Category, rng: &mut ChaCha8Rng, malformed_r
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::oracle::env::Frame;
+    use crate::oracle::frame::Frame;
     use crate::oracle::vlm::parse::{parse_scores, ParseStatus};
     use crate::oracle::vlm::SamplingParams;
     use std::sync::Arc;

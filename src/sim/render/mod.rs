@@ -26,7 +26,8 @@
 //! to the camera's range as Habitat reports it, and the semantic image.
 
 use crate::math::{cos, sin, Pose2};
-use crate::oracle::env::{CameraSpec, Frame};
+use crate::oracle::env::CameraSpec;
+use crate::oracle::frame::Frame;
 use crate::sim::category::{FloorPattern, RoomType, Semantic};
 use crate::sim::house::{Material, CEILING_HEIGHT};
 use crate::sim::scene::Scene;

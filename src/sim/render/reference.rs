@@ -4,7 +4,8 @@
 
 use super::{Columns, Surface};
 use crate::math::Pose2;
-use crate::oracle::env::{CameraSpec, Frame};
+use crate::oracle::env::CameraSpec;
+use crate::oracle::frame::Frame;
 use crate::sim::category::{RoomType, Semantic};
 use crate::sim::house::Material;
 use crate::sim::house::CEILING_HEIGHT;

@@ -66,7 +66,7 @@ pub(super) fn check_blob(b: &BlobView<'_>, ctx: &Decoding) -> Result<Checked, Re
         return Err(ReadError::BlobHash { id: b.sha256.to_string() });
     }
     let image = match ctx.camera {
-        Some((w, h)) if ctx.verify_frames && b.kind == "rgb_u8" => Some(hex::encode(crate::oracle::env::image_sha256(w, h, b.bytes))),
+        Some((w, h)) if ctx.verify_frames && b.kind == "rgb_u8" => Some(hex::encode(crate::oracle::frame::image_sha256(w, h, b.bytes))),
         _ => None,
     };
     let keep = !frame || (ctx.keeping && b.kind != SEMANTIC_KIND);
