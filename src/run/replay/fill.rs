@@ -59,3 +59,42 @@ pub fn fill_trace(
     };
     Ok((outcome, rec.misses))
 }
+
+/// Why a trace was not filled.
+#[derive(Debug, thiserror::Error)]
+pub enum FillError {
+    #[error("{path}: not filled, the trace is partial ({why}); pass --fill-partial to fill it anyway")]
+    Partial { path: String, why: String },
+    #[error("{path}: fill mode needs the live oracles this trace was recorded with ({sim})")]
+    NotBuiltin { path: String, sim: String },
+    #[error("{path}: --out would overwrite the trace being filled; give another directory")]
+    WouldOverwrite { path: String },
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+/// [`fill_trace`] of the trace read from `file` into the directory `out` (same file name),
+/// refused for a partial trace (unless `partial`), for one recorded outside the builtin
+/// world, and where the new trace would replace the old one.
+pub fn fill_into(
+    t: &Trace,
+    basis: &Basis,
+    vlm: Option<&VlmSpec>,
+    prompts_dir: Option<String>,
+    file: &Path,
+    out: &Path,
+    partial: bool,
+) -> Result<(ReplayOutcome, Misses, std::path::PathBuf), FillError> {
+    if let (Some(why), false) = (t.incompleteness(), partial) {
+        return Err(FillError::Partial { path: t.path.clone(), why });
+    }
+    if !t.header.config.is_builtin() {
+        return Err(FillError::NotBuiltin { path: t.path.clone(), sim: t.header.config.sim.clone() });
+    }
+    let dest = out.join(file.file_name().unwrap_or_default());
+    if dest.exists() && std::fs::canonicalize(&dest).ok() == std::fs::canonicalize(file).ok() {
+        return Err(FillError::WouldOverwrite { path: t.path.clone() });
+    }
+    let (outcome, misses) = fill_trace(t, basis, vlm, prompts_dir, &dest)?;
+    Ok((outcome, misses, dest))
+}

@@ -25,8 +25,8 @@ pub mod verify;
 
 pub use crate::run::answers::{Answers, Misses, ReplayLayer};
 pub use env::ReplayEnv;
-pub use fill::fill_trace;
-pub use review::{continue_episode, in_words, review_trace, Review};
+pub use fill::{fill_into, fill_trace, FillError};
+pub use review::{continue_episode, in_words, review_trace, Review, Reviewed};
 pub use today::{Basis, Replaying};
 pub use verify::{replay_trace, replay_trace_observed, results_by_policy, ReplayOutcome};
 

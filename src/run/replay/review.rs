@@ -130,3 +130,69 @@ impl Review {
         format!("{who}: diverged at step {} ({what}); {was} → {now}", d.step)
     }
 }
+
+/// What the reviews of a folder of traces add up to: today's outcomes (the reproduced
+/// ones, and the diverged episodes as continued), the divergences, and one line each.
+pub struct Reviewed<'r> {
+    pub reviews: &'r [Review],
+    /// Each trace's outcome, the result of a diverged one replaced by its continuation.
+    pub today: Vec<ReplayOutcome>,
+    pub divergences: Vec<crate::oracle::Divergence>,
+    /// Diverged episodes continued with today's code.
+    pub continued: usize,
+    /// Diverged episodes not continued: no result today.
+    pub left_out: usize,
+    /// The ObjectNav summary of today's results.
+    pub summary: crate::eval::metrics::Summary,
+    pub lines: Vec<String>,
+}
+
+impl<'r> Reviewed<'r> {
+    pub fn of(reviews: &'r [Review]) -> Self {
+        use crate::eval::results::metrics_of;
+        let mut today: Vec<ReplayOutcome> = reviews.iter().map(|r| r.outcome.clone()).collect();
+        let divergences = today.iter().filter_map(|o| o.divergence.clone()).collect();
+        for (o, r) in today.iter_mut().zip(reviews) {
+            if o.result.is_none() {
+                o.result = r.continued.clone();
+            }
+        }
+        let items: Vec<_> = today.iter().filter_map(|o| o.result.as_ref()).map(|r| (r.target, metrics_of(r))).collect();
+        Reviewed {
+            reviews,
+            divergences,
+            continued: reviews.iter().filter(|r| r.continued.is_some()).count(),
+            left_out: reviews.iter().filter(|r| r.outcome.result.is_none() && r.continued.is_none()).count(),
+            summary: crate::eval::metrics::summarize(&items),
+            lines: reviews.iter().map(Review::line).collect(),
+            today,
+        }
+    }
+
+    /// `replay --json`: every episode's outcome, the summary, the divergences, the lines.
+    pub fn to_json(&self) -> serde_json::Value {
+        let brief = |r: &EpisodeResult| serde_json::json!({"success": r.success, "steps": r.steps, "spl": r.spl});
+        let episodes: Vec<serde_json::Value> = self
+            .reviews
+            .iter()
+            .map(|rv| {
+                let o = &rv.outcome;
+                let r = o.result.as_ref();
+                serde_json::json!({
+                    "id": o.id, "policy": o.policy, "path": o.path, "steps": o.steps, "final_hash": o.final_hash,
+                    "recorded_hash": o.recorded_hash, "reproduced": o.reproduced,
+                    "success": r.map(|r| r.success), "spl": r.map(|r| r.spl), "soft_spl": r.map(|r| r.soft_spl),
+                    "distance_to_goal": r.map(|r| r.distance_to_goal), "path_length": r.map(|r| r.path_length),
+                    "target": r.map(|r| r.target),
+                    "diverged_at": o.divergence.as_ref().map(|d| d.step),
+                    "divergence_kind": o.divergence.as_ref().map(|d| d.kind),
+                    "recorded": rv.recorded.as_ref().map(brief),
+                    "continued": rv.continued.as_ref().map(brief),
+                    "not_continued": rv.not_continued,
+                    "basis": rv.basis,
+                })
+            })
+            .collect();
+        serde_json::json!({"episodes": episodes, "summary": self.summary, "divergences": self.divergences, "review": self.lines})
+    }
+}
