@@ -1,0 +1,171 @@
+//! Whole builtin episodes on one core: steps per second per policy, where a step's time
+//! goes (the env: physics and the renderer; each oracle; the agent, which is the rest),
+//! and whether a step costs more late in an episode than early (per 100-step band).
+//!
+//! Run: `cargo bench --bench episodes` (figures printed, never asserted;
+//! docs/performance.md). `EPISODES_N=40` and `EPISODES_BIG_N=4` change the set sizes.
+//!
+//! The timing wraps what the run itself uses — the builtin env and the configured oracle
+//! set behind the same drive — in an env that times its calls and a layer that times each
+//! oracle's answers, so the steps are the steps `histnav run` takes.
+
+use histnav::core::agent::Policy;
+use histnav::core::prompt::Prompts;
+use histnav::eval::config::RunOptions;
+use histnav::eval::episodes::generate;
+use histnav::math::Pose2;
+use histnav::oracle::env::{CameraSpec, Env, EnvError, EpisodeMeasures, Observation, TopDown};
+use histnav::oracle::layer::{Exchange, Layer, LayeredOracles, Request};
+use histnav::oracle::OracleKind;
+use histnav::run::builtin_world::builtin_env;
+use histnav::run::drive::drive_observed;
+use histnav::run::oracle_set::OracleSet;
+use histnav::task::Action;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// An env that adds up the time its calls take.
+struct Timed<E> {
+    inner: E,
+    nanos: u64,
+}
+
+impl<E: Env> Env for Timed<E> {
+    fn camera(&self) -> CameraSpec {
+        self.inner.camera()
+    }
+    fn reset(&mut self) -> Result<Observation, EnvError> {
+        let t = Instant::now();
+        let r = self.inner.reset();
+        self.nanos += t.elapsed().as_nanos() as u64;
+        r
+    }
+    fn step(&mut self, action: Action) -> Result<Observation, EnvError> {
+        let t = Instant::now();
+        let r = self.inner.step(action);
+        self.nanos += t.elapsed().as_nanos() as u64;
+        r
+    }
+    fn measures(&self) -> EpisodeMeasures {
+        self.inner.measures()
+    }
+    fn true_pose(&self) -> Pose2 {
+        self.inner.true_pose()
+    }
+    fn top_down(&self) -> Option<Arc<TopDown>> {
+        self.inner.top_down()
+    }
+    fn done(&self) -> bool {
+        self.inner.done()
+    }
+}
+
+/// A layer that adds up each oracle's time (the memo inside the drive answers repeats
+/// before they reach it, as in a run).
+#[derive(Default)]
+struct Clock {
+    nanos: [AtomicU64; 4],
+}
+
+impl Layer for Clock {
+    fn around<X: Exchange>(&self, _: &Request, call: impl FnOnce() -> Result<X::Answer, X::Error>) -> Result<X::Answer, X::Error> {
+        let t = Instant::now();
+        let r = call();
+        self.nanos[X::KIND.index()].fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        r
+    }
+}
+
+/// One policy's figures over a set.
+#[derive(Default)]
+struct Figures {
+    steps: u64,
+    wall: f64,
+    env: f64,
+    oracles: [f64; 4],
+    /// Per 100-step band of the episodes: (steps, seconds).
+    bands: Vec<(u64, f64)>,
+}
+
+fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> Figures {
+    let prompts = Arc::new(Prompts::default());
+    let options = RunOptions { resolution: Some([w, h]), max_steps, ..Default::default() };
+    let cfg = options.config(policy, &prompts);
+    let set = generate(n, 2024);
+    let mut f = Figures::default();
+    for spec in &set.episodes {
+        let mut o = OracleSet::new(&cfg, &spec.id).expect("the simulated oracles");
+        let (env, _) = builtin_env(&cfg, spec);
+        let mut env = Timed { inner: env, nanos: 0 };
+        let clock = Clock::default();
+        let mut layered = LayeredOracles::new(&clock, o.borrow(&cfg));
+        let t0 = Instant::now();
+        let mut last = t0;
+        let mut step = 0usize;
+        let bands = &mut f.bands;
+        drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, _| {
+            let now = Instant::now();
+            let band = step / 100;
+            if bands.len() <= band {
+                bands.resize(band + 1, (0, 0.0));
+            }
+            bands[band].0 += 1;
+            bands[band].1 += (now - last).as_secs_f64();
+            last = now;
+            step += 1;
+            Ok(())
+        })
+        .expect("the episode runs");
+        f.wall += t0.elapsed().as_secs_f64();
+        f.steps += step as u64;
+        f.env += env.nanos as f64 * 1e-9;
+        for k in OracleKind::ALL {
+            f.oracles[k.index()] += clock.nanos[k.index()].load(Ordering::Relaxed) as f64 * 1e-9;
+        }
+    }
+    f
+}
+
+fn report(label: &str, f: &Figures) {
+    let share = |s: f64| 100.0 * s / f.wall;
+    let oracles: f64 = f.oracles.iter().sum();
+    let agent = f.wall - f.env - oracles;
+    println!(
+        "{label:<26} {:>6} steps {:>7.0} steps/s   env {:>4.1} %   agent {:>4.1} %   oracles {:>4.1} % (vlm {:.1}, detector {:.1}, segmenter {:.1}, pointnav {:.1})",
+        f.steps,
+        f.steps as f64 / f.wall,
+        share(f.env),
+        share(agent),
+        share(oracles),
+        share(f.oracles[0]),
+        share(f.oracles[1]),
+        share(f.oracles[2]),
+        share(f.oracles[3]),
+    );
+}
+
+fn bands(label: &str, f: &Figures) {
+    let per: Vec<String> = f
+        .bands
+        .iter()
+        .enumerate()
+        .filter(|(_, (n, _))| *n > 0)
+        .map(|(i, (n, s))| format!("{}–{}: {:.2} ms ({n})", i * 100, i * 100 + 99, 1e3 * s / *n as f64))
+        .collect();
+    println!("{label:<26} ms per step by band (steps): {}", per.join(", "));
+}
+
+fn main() {
+    let n: usize = std::env::var("EPISODES_N").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
+    let big: usize = std::env::var("EPISODES_BIG_N").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
+    println!("one core, builtin:{n}@2024 at 160×120 (each policy), builtin:{big}@2024 at 640×480 (full)");
+    for policy in [Policy::Full, Policy::NoHistory, Policy::Fbe, Policy::Vlfm] {
+        report(&format!("{policy} 160×120"), &measure(policy, 160, 120, n, None));
+    }
+    let f = measure(Policy::Full, 640, 480, big, None);
+    report("full 640×480", &f);
+    // Per-step cost over the episode: the full policy, 500-step limit (the default).
+    let f = measure(Policy::Full, 160, 120, n, None);
+    bands("full 160×120", &f);
+}
