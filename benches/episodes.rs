@@ -9,6 +9,8 @@
 //! set behind the same drive — in an env that times its calls and a layer that times each
 //! oracle's answers, so the steps are the steps `histnav run` takes.
 
+#![allow(clippy::disallowed_methods, reason = "a bench measures time")]
+
 use histnav::core::agent::Policy;
 use histnav::core::prompt::Prompts;
 use histnav::eval::config::RunOptions;
