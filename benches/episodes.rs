@@ -88,6 +88,10 @@ struct Figures {
     oracles: [f64; 4],
     /// Per 100-step band of the episodes: (steps, seconds).
     bands: Vec<(u64, f64)>,
+    /// The renderer alone, drawing the same poses again one after another (the same
+    /// frames: the renderer is a pure function of the pose), seconds.
+    render_alone: f64,
+    frames: u64,
 }
 
 fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> Figures {
@@ -106,7 +110,9 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
         let mut last = t0;
         let mut step = 0usize;
         let bands = &mut f.bands;
-        drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, _| {
+        let mut poses = Vec::new();
+        drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
+            poses.push(view.true_pose);
             let now = Instant::now();
             let band = step / 100;
             if bands.len() <= band {
@@ -125,6 +131,17 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
         for k in OracleKind::ALL {
             f.oracles[k.index()] += clock.nanos[k.index()].load(Ordering::Relaxed) as f64 * 1e-9;
         }
+        // The env renders each pose the agent saw; drawing them again, nothing else
+        // running, says what the frames cost in themselves.
+        let scene = spec.scene();
+        let mut renderer = histnav::sim::render::Renderer::new();
+        let mut frame = histnav::oracle::frame::Frame::blank(w, h);
+        let t = Instant::now();
+        for p in &poses {
+            renderer.render(&scene, &cfg.camera, p, &mut frame);
+        }
+        f.render_alone += t.elapsed().as_secs_f64();
+        f.frames += poses.len() as u64;
     }
     f
 }
@@ -144,6 +161,14 @@ fn report(label: &str, f: &Figures) {
         share(f.oracles[1]),
         share(f.oracles[2]),
         share(f.oracles[3]),
+    );
+}
+
+fn frames(label: &str, f: &Figures) {
+    println!(
+        "{label:<26} the env {:.3} ms per step; the renderer alone on the same poses {:.3} ms per frame",
+        1e3 * f.env / f.steps as f64,
+        1e3 * f.render_alone / f.frames.max(1) as f64
     );
 }
 
@@ -167,7 +192,9 @@ fn main() {
     }
     let f = measure(Policy::Full, 640, 480, big, None);
     report("full 640×480", &f);
+    frames("full 640×480", &f);
     // Per-step cost over the episode: the full policy, 500-step limit (the default).
     let f = measure(Policy::Full, 160, 120, n, None);
     bands("full 160×120", &f);
+    frames("full 160×120", &f);
 }
