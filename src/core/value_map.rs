@@ -90,6 +90,15 @@ pub fn vlfm_confidence(theta: f32, fov: f32) -> f32 {
     0.25 + 0.75 * a * a
 }
 
+/// VLFM's `_decision_threshold` (vlfm/mapping/value_map.py, `ValueMap`): a new confidence
+/// under it does not lower a more confident cell.
+pub const VLFM_DECISION_THRESHOLD: f32 = 0.35;
+
+/// The radius VLFM reads the value map in around each frontier
+/// (`ITMPolicyV2._sort_frontiers_by_value` in vlfm/policy/itm_policy.py:
+/// `self._value_map.sort_waypoints(frontiers, 0.5)`).
+pub const VLFM_WAYPOINT_RADIUS_M: f64 = 0.5;
+
 /// Eq. (2)–(3): confidence-weighted fusion of a new observation into a cell.
 /// Returns the previous state unchanged (bit for bit) when the new confidence is zero.
 #[inline]
@@ -154,21 +163,60 @@ impl ValueMap {
     }
 
     /// The `vlfm` baseline: one target-similarity score onto the view cone's cells, with
-    /// VLFM's confidence ([`vlfm_confidence`]) and the same fusion.
+    /// VLFM's confidence ([`vlfm_confidence`]) and its fusion: a new confidence below
+    /// [`VLFM_DECISION_THRESHOLD`] that is also below the cell's confidence so far is
+    /// dropped (VLFM's `ValueMap._fuse_new_data`, vlfm/mapping/value_map.py: such pixels
+    /// are "silenced into 0s"), the rest fused as Eq. (2)–(3).
     pub fn project_cone_vlfm(&mut self, cone: &[ConeCell], hfov_rad: f32, score: f32, log: &mut ChangeLog) {
         for cell in cone {
+            let idx = cell.idx as usize;
             let c = vlfm_confidence(cell.angle, hfov_rad);
+            if c < VLFM_DECISION_THRESHOLD && c < self.conf[idx] {
+                continue;
+            }
+            self.fuse_cell(idx, score, c, log);
+        }
+    }
+
+    /// The cone projection with another confidence rule, of the cell's angle and its
+    /// confidence so far (for tests that compare or plant rules; the `vlfm` policy calls
+    /// [`Self::project_cone_vlfm`]).
+    pub fn project_cone_with(&mut self, cone: &[ConeCell], score: f32, confidence: impl Fn(f32, f32) -> f32, log: &mut ChangeLog) {
+        for cell in cone {
+            let c = confidence(cell.angle, self.conf[cell.idx as usize]);
             self.fuse_cell(cell.idx as usize, score, c, log);
         }
     }
 
-    /// VLFM's frontier value: the value at the frontier's midpoint — its cell's, or, when
-    /// that cell was never in view (midpoints lie on the edge of what was seen), the mean
-    /// of the observed cells within 0.15 m of it.
-    pub fn value_at(&self, x: f64, y: f64) -> f32 {
-        match self.geo.cell(x, y) {
-            Some(i) if self.conf[i] > 0.0 => self.value[i],
-            _ => self.mean_observed_within(x, y, 0.15),
+    /// A frontier's value as VLFM ranks frontiers (`ValueMap.sort_waypoints(frontiers, 0.5)`
+    /// in vlfm/mapping/value_map.py, reading `pixel_value_within_radius` of
+    /// vlfm/utils/img_utils.py with its default reduction): the median of the non-zero
+    /// values within `r` of (x, y), −1 when there is none. The median of an even count is
+    /// the mean of the two middle values, as numpy's.
+    pub fn vlfm_waypoint_value(&self, x: f64, y: f64, r: f64) -> f32 {
+        let rect = self.geo.rect_around(x, y, r);
+        let mut seen = Vec::new();
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                let (cx, cy) = self.geo.center_ij(i, j);
+                if (cx - x) * (cx - x) + (cy - y) * (cy - y) > r * r {
+                    continue;
+                }
+                let v = self.value[j * self.geo.size + i];
+                if v > 0.0 {
+                    seen.push(v);
+                }
+            }
+        }
+        if seen.is_empty() {
+            return -1.0;
+        }
+        seen.sort_by(f32::total_cmp);
+        let n = seen.len();
+        if n % 2 == 1 {
+            seen[n / 2]
+        } else {
+            (seen[n / 2 - 1] + seen[n / 2]) / 2.0
         }
     }
 

@@ -28,3 +28,4 @@ mod seeing;
 mod setup;
 mod sim;
 mod trace;
+mod vlfm_reference;

@@ -6,6 +6,7 @@ use super::{dist2, Agent, AgentError, FallbackEvent, Phase, Policy, VlmExchange}
 use crate::core::frontier;
 use crate::core::history;
 use crate::core::navigator::NavOutcome;
+use crate::core::value_map::VLFM_WAYPOINT_RADIUS_M;
 use crate::math::{cos, sin, PI};
 use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
@@ -163,7 +164,13 @@ impl Agent {
         let mut group = std::mem::take(&mut self.targets);
         ranked.clear();
         ranked.extend(self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).map(|f| {
-            let value = uses_vlm.then(|| if vlfm { self.values.value_at(f.x, f.y) } else { self.values.value_around(f.x, f.y) });
+            let value = uses_vlm.then(|| {
+                if vlfm {
+                    self.values.vlfm_waypoint_value(f.x, f.y, VLFM_WAYPOINT_RADIUS_M)
+                } else {
+                    self.values.value_around(f.x, f.y)
+                }
+            });
             (std::cmp::Reverse(frontier::value_key(value, tie)), f.cell)
         }));
         ranked.sort_unstable();
