@@ -7,6 +7,13 @@ use crate::core::frontier;
 use crate::core::history;
 use crate::core::navigator::NavOutcome;
 use crate::core::value_map::VLFM_WAYPOINT_RADIUS_M;
+
+/// VLFM keeps the last frontier while its value is above the value it had less this
+/// (`curr_value + 0.01 > self._last_value`, `ITMPolicyV2._get_best_frontier`).
+const VLFM_STICK_MARGIN: f32 = 0.01;
+/// How near a frontier must be to the last one pursued to count as it
+/// (`closest_point_within_threshold(…, threshold=0.5)`), metres.
+const VLFM_STICK_RADIUS_M: f64 = 0.5;
 use crate::math::{cos, sin, PI};
 use crate::oracle::frame::Frame;
 use crate::oracle::pointnav::PointNavPolicy;
@@ -185,6 +192,41 @@ impl Agent {
         }
         self.candidates = ranked;
         self.targets = group;
+        if vlfm {
+            choice = self.vlfm_stick(choice);
+        }
+        choice
+    }
+
+    /// VLFM's stickiness (`ITMPolicyV2._get_best_frontier`, vlfm/policy/itm_policy.py):
+    /// the frontier pursued last — or the frontier nearest it within 0.5 m
+    /// (`closest_point_within_threshold`) — is kept while its value now is above its value
+    /// then less 0.01; the frontier chosen and its value are remembered for the next call.
+    /// (VLFM's `AcyclicEnforcer` is not reimplemented: its `StateAction` defines `__hash__`
+    /// but no `__eq__`, so a new state-action is never found in its set and it suppresses
+    /// nothing.)
+    fn vlfm_stick(&mut self, choice: Option<(u32, (f64, f64))>) -> Option<(u32, (f64, f64))> {
+        let value = |a: &Self, (x, y): (f64, f64)| a.values.vlfm_waypoint_value(x, y, VLFM_WAYPOINT_RADIUS_M);
+        let mut choice = choice;
+        if let Some((last, last_value)) = self.vlfm_last {
+            let cell_m = self.map.geo.cell_m;
+            let near = self
+                .frontiers
+                .list
+                .iter()
+                .filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+                .map(|f| (dist2((f.x, f.y), last), f))
+                .filter(|(d, _)| *d <= VLFM_STICK_RADIUS_M * VLFM_STICK_RADIUS_M)
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cell.cmp(&b.1.cell)))
+                .map(|(_, f)| (f.cell, (f.x, f.y)));
+            if let Some((cell, xy)) = near {
+                let reachable = self.planner.cost_m(cell as usize, cell_m).is_some();
+                if reachable && value(self, xy) + VLFM_STICK_MARGIN > last_value {
+                    choice = Some((cell, xy));
+                }
+            }
+        }
+        self.vlfm_last = choice.map(|(_, xy)| (xy, value(self, xy)));
         choice
     }
 

@@ -73,6 +73,9 @@ pub struct Agent {
     flip: FlipFlop,
     commit_until: u32,
     current: Option<u32>,
+    /// `vlfm`: the frontier point pursued last and its value then (VLFM's `_last_frontier`,
+    /// `_last_value`), for VLFM's rule of sticking to it.
+    vlfm_last: Option<((f64, f64), f32)>,
     phase: Phase,
     init_left: u32,
     explore_from: usize,
@@ -122,6 +125,7 @@ impl Agent {
             flip: FlipFlop::default(),
             commit_until: 0,
             current: None,
+            vlfm_last: None,
             phase: Phase::Initialization,
             explore_from: 0,
             pose: Pose2::default(),
@@ -366,6 +370,47 @@ mod tests {
     /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
     /// the reference order's [`frontier::rank`] over every reachable frontier with its
     /// finished-search cost, step after step of real episodes.
+    #[test]
+    fn vlfm_keeps_its_last_frontier_while_its_value_holds_as_vlfms_code_does() {
+        // Each choice is the ranking's, except where VLFM's rule keeps the last frontier:
+        // one within 0.5 m of it whose value now is above its value then less 0.01.
+        let prompts = Arc::new(Prompts::default());
+        let mut cfg = RunConfig::new(Policy::Vlfm, CameraSpec::with_resolution(96, 72), &prompts, 0);
+        cfg.agent.map.size = 400;
+        let (mut kept, mut compared) = (0, 0);
+        for spec in generate(4, 7).episodes {
+            let (mut env, _) = builtin_env(&cfg, &spec);
+            let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
+            let mut oracles = o.borrow(&cfg);
+            let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+            let mut obs = env.reset().unwrap();
+            for _ in 0..150 {
+                let rec = agent.step(&obs, &mut oracles).unwrap();
+                if agent.phase == Phase::Exploration && agent.planner.region.is_some() {
+                    let last = agent.vlfm_last;
+                    agent.vlfm_last = None;
+                    let ranked = agent.choose_frontier();
+                    agent.vlfm_last = last;
+                    let chosen = agent.choose_frontier();
+                    compared += 1;
+                    if chosen != ranked {
+                        let ((lx, ly), then) = last.expect("only the last frontier overrides the ranking");
+                        let (_, (x, y)) = chosen.expect("a kept frontier");
+                        assert!(dist2((x, y), (lx, ly)) <= 0.25, "{} step {}: kept a frontier away from the last", spec.id, rec.step);
+                        let now = agent.values.vlfm_waypoint_value(x, y, crate::core::value_map::VLFM_WAYPOINT_RADIUS_M);
+                        assert!(now + 0.01 > then, "{} step {}: kept a frontier whose value fell", spec.id, rec.step);
+                        kept += 1;
+                    }
+                }
+                if rec.action == Action::Stop {
+                    break;
+                }
+                obs = env.step(rec.action).unwrap();
+            }
+        }
+        assert!(compared > 50 && kept > 0, "{kept} kept of {compared} compared");
+    }
+
     #[test]
     fn the_lazy_choice_is_the_reference_ranking() {
         let prompts = Arc::new(Prompts::default());
