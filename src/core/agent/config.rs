@@ -156,7 +156,8 @@ pub struct AgentConfig {
     pub init_turns: u32,
     /// Steps the agent keeps its target after a frontier flip-flop.
     pub flip_flop_commit_steps: u32,
-    /// Frontier values within this of each other tie (→ the geodesic-nearer one).
+    /// Frontier values within this of each other tie (→ the geodesic-nearer one); not for
+    /// `vlfm`, which takes the highest value as VLFM does.
     pub value_tie: f32,
     pub sampling: SamplingParams,
     /// What a failed VLM call does: stop the episode (default) or skip that query.

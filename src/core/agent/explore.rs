@@ -165,7 +165,9 @@ impl Agent {
     pub(super) fn choose_frontier(&mut self) -> Option<(u32, (f64, f64))> {
         let uses_vlm = self.cfg.policy.uses_vlm();
         let vlfm = self.cfg.policy == Policy::Vlfm;
-        let tie = self.cfg.value_tie;
+        // VLFM takes the highest-valued frontier (`sorted_pts[0]` of
+        // `ITMPolicyV2._get_best_frontier`): no tie band, equal values only.
+        let tie = if vlfm { 0.0 } else { self.cfg.value_tie };
         // Scratch buffers kept between steps: ranking allocates nothing.
         let mut ranked = std::mem::take(&mut self.candidates);
         let mut group = std::mem::take(&mut self.targets);

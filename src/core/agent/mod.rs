@@ -393,6 +393,24 @@ mod tests {
                     agent.vlfm_last = last;
                     let chosen = agent.choose_frontier();
                     compared += 1;
+                    // The ranking's choice is the highest-valued reachable frontier (VLFM's
+                    // `sorted_pts[0]`: no tie band).
+                    let cell_m = agent.map.geo.cell_m;
+                    let value = |f: &crate::core::frontier::Frontier| {
+                        agent.values.vlfm_waypoint_value(f.x, f.y, crate::core::value_map::VLFM_WAYPOINT_RADIUS_M)
+                    };
+                    let best = agent
+                        .frontiers
+                        .list
+                        .iter()
+                        .filter(|f| !agent.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+                        .filter(|f| agent.planner.cost_m(f.cell as usize, cell_m).is_some())
+                        .map(value)
+                        .fold(f32::NEG_INFINITY, f32::max);
+                    if let Some((cell, _)) = ranked {
+                        let f = agent.frontiers.list.iter().find(|f| f.cell == cell).unwrap();
+                        assert!(value(f) >= best - 1e-6, "{} step {}: {} chosen, {best} there", spec.id, rec.step, value(f));
+                    }
                     if chosen != ranked {
                         let ((lx, ly), then) = last.expect("only the last frontier overrides the ranking");
                         let (_, (x, y)) = chosen.expect("a kept frontier");
