@@ -211,12 +211,14 @@ impl ValueMap {
         if seen.is_empty() {
             return -1.0;
         }
-        seen.sort_by(f32::total_cmp);
+        // The middle one (or two) selected, not the whole list sorted.
         let n = seen.len();
+        let (below, &mut upper, _) = seen.select_nth_unstable_by(n / 2, f32::total_cmp);
         if n % 2 == 1 {
-            seen[n / 2]
+            upper
         } else {
-            (seen[n / 2 - 1] + seen[n / 2]) / 2.0
+            let lower = below.iter().copied().max_by(f32::total_cmp).expect("n is even and positive");
+            (lower + upper) / 2.0
         }
     }
 

@@ -157,6 +157,12 @@ impl Agent {
         })
     }
 
+    /// The frontiers not given up on (one the agent stood on without it going away is
+    /// exhausted, and so is every frontier within 0.4 m of it).
+    pub(super) fn open_frontiers(&self) -> impl Iterator<Item = &crate::core::frontier::Frontier> {
+        self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+    }
+
     /// The best reachable frontier for the policy ([`frontier::rank`]'s order); None when
     /// exploration is over. Values come first: the frontiers are grouped by value bucket,
     /// best first, and the planner is asked for the nearest reachable frontier of a group
@@ -172,7 +178,7 @@ impl Agent {
         let mut ranked = std::mem::take(&mut self.candidates);
         let mut group = std::mem::take(&mut self.targets);
         ranked.clear();
-        ranked.extend(self.frontiers.list.iter().filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4)).map(|f| {
+        ranked.extend(self.open_frontiers().map(|f| {
             let value = uses_vlm.then(|| {
                 if vlfm {
                     self.values.vlfm_waypoint_value(f.x, f.y, VLFM_WAYPOINT_RADIUS_M)
@@ -213,10 +219,7 @@ impl Agent {
         if let Some((last, last_value)) = self.vlfm_last {
             let cell_m = self.map.geo.cell_m;
             let near = self
-                .frontiers
-                .list
-                .iter()
-                .filter(|f| !self.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
+                .open_frontiers()
                 .map(|f| (dist2((f.x, f.y), last), f))
                 .filter(|(d, _)| *d <= VLFM_STICK_RADIUS_M * VLFM_STICK_RADIUS_M)
                 .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cell.cmp(&b.1.cell)))

@@ -399,11 +399,9 @@ mod tests {
                     let value = |f: &crate::core::frontier::Frontier| {
                         agent.values.vlfm_waypoint_value(f.x, f.y, crate::core::value_map::VLFM_WAYPOINT_RADIUS_M)
                     };
-                    let best = agent
-                        .frontiers
-                        .list
+                    let open: Vec<_> = agent.open_frontiers().cloned().collect();
+                    let best = open
                         .iter()
-                        .filter(|f| !agent.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
                         .filter(|f| agent.planner.cost_m(f.cell as usize, cell_m).is_some())
                         .map(value)
                         .fold(f32::NEG_INFINITY, f32::max);
@@ -447,13 +445,8 @@ mod tests {
                     if agent.phase == Phase::Exploration && agent.planner.region.is_some() {
                         let lazy = agent.choose_frontier().map(|c| c.0);
                         let uses_vlm = agent.cfg.policy.uses_vlm();
-                        let frontiers: Vec<_> = agent
-                            .frontiers
-                            .list
-                            .iter()
-                            .filter(|f| !agent.exhausted.iter().any(|e| dist2(*e, (f.x, f.y)) < 0.4 * 0.4))
-                            .map(|f| (f.cell, uses_vlm.then(|| agent.values.value_around(f.x, f.y))))
-                            .collect();
+                        let frontiers: Vec<_> =
+                            agent.open_frontiers().map(|f| (f.cell, uses_vlm.then(|| agent.values.value_around(f.x, f.y)))).collect();
                         let cell_m = agent.map.geo.cell_m;
                         let candidates: Vec<_> = frontiers
                             .into_iter()
