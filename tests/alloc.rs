@@ -14,7 +14,7 @@ use histnav::core::planner::Planner;
 use histnav::core::prompt::Prompts;
 use histnav::core::value_map::ValueMap;
 use histnav::eval::config::RunConfig;
-use histnav::eval::episodes::generate_with;
+use histnav::eval::episodes::{generate_with, EpisodeSpec};
 use histnav::math::Pose2;
 use histnav::oracle::env::{CameraSpec, Env, Observation};
 use histnav::run::builtin_world::builtin_env;
@@ -84,17 +84,21 @@ impl<E: Env> Env for Keep<E> {
     }
 }
 
-/// The observations of one `full` episode (the agent's own path through a builtin house).
-fn episode_frames(cfg: &RunConfig) -> Vec<Observation> {
+/// The observations of one `full` episode (the agent's own path through a builtin house):
+/// the first of builtin houses without out-of-place objects that lasts over 100 steps (a
+/// short one would leave too few steps past the warm-up to mean anything).
+fn episode_frames(cfg: &RunConfig) -> (EpisodeSpec, Vec<Observation>) {
     let prompts = Arc::new(Prompts::default());
-    // The house without out-of-place objects: the episode the allocation bounds were
-    // measured on (a longer exploration grows the scratch buffers more times).
-    let spec = generate_with(1, 2024, Some(0.0)).episodes[0].clone();
-    let (env, _) = builtin_env(cfg, &spec);
-    let mut env = Keep { inner: env, seen: Vec::new() };
-    let mut o = OracleSet::new(cfg, &spec.id).unwrap();
-    drive(cfg, &prompts, &spec, &mut env, o.borrow(cfg), |_, _| Ok(())).unwrap();
-    env.seen
+    for spec in generate_with(8, 2024, Some(0.0)).episodes {
+        let (env, _) = builtin_env(cfg, &spec);
+        let mut env = Keep { inner: env, seen: Vec::new() };
+        let mut o = OracleSet::new(cfg, &spec.id).unwrap();
+        drive(cfg, &prompts, &spec, &mut env, o.borrow(cfg), |_, _| Ok(())).unwrap();
+        if env.seen.len() > 100 {
+            return (spec, env.seen);
+        }
+    }
+    panic!("none of 8 episodes lasted over 100 steps");
 }
 
 #[test]
@@ -103,8 +107,7 @@ fn mapping_stages_and_planning_allocate_nothing_per_step() {
     let mut cfg = RunConfig::new(Policy::Full, CameraSpec::with_resolution(160, 120), &prompts, 0);
     cfg.agent.map.size = 500;
     cfg.max_steps = 200;
-    let frames = episode_frames(&cfg);
-    assert!(frames.len() > 100, "{} frames", frames.len());
+    let (_, frames) = episode_frames(&cfg);
     let a = &cfg.agent;
     let cam = cfg.camera;
     let mut map = ObstacleMap::new(a.map, a.obstacle);
@@ -162,8 +165,7 @@ fn whole_agent_step_allocations_are_counted() {
     let mut cfg = RunConfig::new(Policy::Full, CameraSpec::with_resolution(160, 120), &prompts, 0);
     cfg.agent.map.size = 500;
     cfg.max_steps = 200;
-    let frames = episode_frames(&cfg);
-    let spec = generate_with(1, 2024, Some(0.0)).episodes[0].clone();
+    let (spec, frames) = episode_frames(&cfg);
     let mut o = OracleSet::new(&cfg, &spec.id).unwrap();
     let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
     let mut oracles = o.borrow(&cfg);

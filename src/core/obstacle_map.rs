@@ -247,6 +247,13 @@ impl ObstacleMap {
             y1 = y1.max(y);
         }
         let m = geo.cell_m;
+        // The cone holds the cells whose centres lie in the triangle, at most its area
+        // plus its perimeter in cells: reserved for the camera's whole range at once, so a
+        // wider view late in an episode never grows the buffer (capacity only; no result
+        // depends on it).
+        let r = cam.max_depth.max(r_max);
+        let bound = (r * r * t / (m * m) + 2.0 * r * ((1.0 + t * t).sqrt() + t) / m) as usize + 4;
+        self.cone.reserve(bound.saturating_sub(self.cone.capacity()));
         let rect = geo.rect_around((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0);
         let rect = crate::core::grid::CellRect {
             i0: geo.rect_around(x0 - m, y0 - m, 0.0).i0,

@@ -94,7 +94,10 @@ impl Planner {
             cls: Vec::with_capacity(most),
             dist: Vec::with_capacity(most),
             stride: 0,
-            buckets: vec![Vec::new(); BUCKETS],
+            // A bucket holds the cells of one tentative distance (a level set of the
+            // wavefront), a ring no longer than the region's perimeter on open ground:
+            // reserved so a growing explored area does not grow them step after step.
+            buckets: (0..BUCKETS).map(|_| Vec::with_capacity(4 * (map_size + 2))).collect(),
             region: None,
             start: None,
             path: Vec::new(),
