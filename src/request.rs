@@ -151,6 +151,10 @@ pub enum RequestError {
     SwitchesWithoutMechanisms { policies: String },
     #[error("--vlm-skill degrades the simulated VLM; it means nothing with a live --vlm server")]
     SkillOfLiveVlm,
+    #[error(
+        "--perception-correlation ties the simulated detector's mistakes to the simulated VLM's; it means nothing with a live --vlm or --detector"
+    )]
+    CorrelationOfLiveOracle,
     #[error("--episodes {episodes} takes the episodes of an env: it needs --sim exec:\"CMD\"")]
     EnvEpisodesWithoutEnv { episodes: String },
     #[error("--episodes {episodes}: give sim or sim:N with N ≥ 1")]
@@ -266,6 +270,9 @@ impl RunRequest {
         o.check()?;
         if o.vlm.is_some() && o.vlm_skill.is_some() {
             return Err(RequestError::SkillOfLiveVlm);
+        }
+        if (o.vlm.is_some() || o.detector_model.is_some()) && o.perception_correlation.is_some() {
+            return Err(RequestError::CorrelationOfLiveOracle);
         }
         let switches = o.prompt_history.is_some() || o.paper_fallback.is_some() || o.flip_flop.is_some();
         if switches && !self.policies.iter().any(|p| p.has_switches()) {
@@ -670,7 +677,14 @@ mod tests {
         share.warn_unparseable_percent = 101.0;
         let mut lambda = base();
         lambda.options.lambda = Some(f32::NAN);
+        let mut correlated = base();
+        correlated.options.detector_model = Some("yolo.onnx".into());
+        correlated.options.perception_correlation = Some(0.5);
+        let mut correlation = base();
+        correlation.options.perception_correlation = Some(1.5);
         let cases = [
+            (correlated, "--perception-correlation ties"),
+            (correlation, "--perception-correlation must be within [0, 1]"),
             (skill, "--vlm-skill degrades"),
             (switch, "--policy fbe has none"),
             (resume, "give the same --out"),

@@ -44,6 +44,11 @@ pub struct RunConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pointnav_model: Option<String>,
     pub odometry_noise: OdometryNoise,
+    /// How far the simulated detector's and the simulated verifier's mistakes fall on the
+    /// same instances (`--perception-correlation`, [`crate::sim::appearance`]). Absent in
+    /// traces recorded before it existed, whose oracles erred independently: 0.
+    #[serde(default)]
+    pub perception_correlation: f64,
     pub max_steps: u32,
     pub seed: u64,
     /// sha256 of each prompt template in use.
@@ -67,6 +72,7 @@ impl RunConfig {
             segmenter_model: None,
             pointnav_model: None,
             odometry_noise: OdometryNoise::default(),
+            perception_correlation: crate::sim::appearance::DEFAULT_PERCEPTION_CORRELATION,
             max_steps: crate::task::MAX_STEPS,
             seed,
             prompt_sha256: sha,
@@ -118,6 +124,8 @@ pub struct RunOptions {
     pub vlm_skill: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verify_image: Option<VerifyImage>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perception_correlation: Option<f64>,
     /// The ablation switches (`--prompt-history`, `--paper-fallback`, `--flip-flop`), over
     /// the policy's preset; ignored by policies without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -176,6 +184,12 @@ impl RunOptions {
             |v| (0.0..=1.0).contains(v),
             "vlm-skill",
             "within [0, 1] (1: the simulated VLM's full skill, 0: uninformative scores)",
+        )?;
+        within(
+            self.perception_correlation,
+            |v| (0.0..=1.0).contains(v),
+            "perception-correlation",
+            "within [0, 1] (0: the simulated detector's and verifier's mistakes independent, 1: on the same instances)",
         )?;
         within(self.map_size, |v| (100..=4000).contains(v), "map-size", "100–4000 cells")?;
         within(self.max_steps, |v| (1..=100_000).contains(v), "max-steps", "1–100000")?;
@@ -239,6 +253,9 @@ impl RunOptions {
         a.learned_pointnav = self.pointnav_model.is_some();
         if let Some(v) = self.max_steps {
             cfg.max_steps = v;
+        }
+        if let Some(v) = self.perception_correlation {
+            cfg.perception_correlation = v;
         }
         if let Some(v) = self.odometry_noise {
             cfg.odometry_noise = OdometryNoise { xy_m: v, yaw_rad: v / 10.0 };

@@ -10,6 +10,7 @@ use crate::oracle::vlm::http::{HttpVlm, InFlight};
 use crate::oracle::vlm::Vlm;
 use crate::oracle::{OracleError, OracleKind, Oracles};
 use crate::run::RunError;
+use crate::sim::appearance::Appearance;
 use crate::sim::oracles::{SimDetectorConfig, SimVlmConfig, SimulatedDetector, SimulatedSegmenter, SimulatedVlm};
 use std::path::Path;
 use std::sync::Arc;
@@ -39,15 +40,21 @@ pub struct OracleSet {
 impl OracleSet {
     pub fn new(cfg: &RunConfig, episode_id: &str) -> Result<Self, RunError> {
         let seed = |label: &str| component_seed(cfg, episode_id, label);
+        // One appearance per episode's world, read by both simulated oracles.
+        let appearance = Appearance { correlation: cfg.perception_correlation, seed: seed("appearance") };
         let fail = |e: OracleError| RunError::Agent { id: episode_id.into(), source: AgentError::Oracle { step: 0, source: e } };
         let vlm: Box<dyn Vlm> = match &cfg.vlm {
-            VlmSpec::Simulated(vcfg) => Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed(OracleKind::Vlm.as_str()), ..*vcfg })),
+            VlmSpec::Simulated(vcfg) => {
+                Box::new(SimulatedVlm::new(SimVlmConfig { seed: seed(OracleKind::Vlm.as_str()), appearance, ..*vcfg }))
+            }
             VlmSpec::Http(h) => Box::new(
                 HttpVlm::new(h.clone(), crate::oracle::vlm::http::api_key(), seed("vlm-retry"), in_flight()).map_err(|e| fail(e.into()))?,
             ),
         };
         let detector: Box<dyn Detector> = match &cfg.detector_model {
-            None => Box::new(SimulatedDetector { cfg: SimDetectorConfig { seed: seed(OracleKind::Detector.as_str()), ..cfg.detector } }),
+            None => Box::new(SimulatedDetector {
+                cfg: SimDetectorConfig { seed: seed(OracleKind::Detector.as_str()), appearance, ..cfg.detector },
+            }),
             Some(path) => Box::new(crate::oracle::onnx::pool::detector(Path::new(path)).map_err(fail)?),
         };
         let segmenter: Box<dyn Segmenter> = match &cfg.segmenter_model {

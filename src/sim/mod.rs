@@ -3,6 +3,7 @@
 //! every part of the agent runs for real on a machine without Habitat or a GPU; it is never
 //! presented as HM3D.
 
+pub mod appearance;
 pub mod category;
 pub mod env;
 pub mod house;

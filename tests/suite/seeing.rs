@@ -190,15 +190,15 @@ fn a_foxglove_export_holds_well_known_schemas_and_every_message_validates_agains
         last_time = m.log_time;
         *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
     }
-    // 90 steps: an image, a pose and a transform each; maps every 10th step and the last.
+    // 86 steps: an image, a pose and a transform each; maps every 10th step and the last.
     for (topic, n) in
-        [("/camera/rgb", 90), ("/camera/depth", 90), ("/agent/pose", 90), ("/tf", 91), ("/map/value", 10), ("/map/frontiers", 10)]
+        [("/camera/rgb", 86), ("/camera/depth", 86), ("/agent/pose", 86), ("/tf", 87), ("/map/value", 10), ("/map/frontiers", 10)]
     {
         assert_eq!(per_topic.get(topic).copied(), Some(n), "{topic}: {per_topic:?}");
     }
-    assert!(per_topic["/vlm"] > 0 && per_topic["/camera/detections"] == 90, "{per_topic:?}");
-    assert_eq!((per_topic["/vlm/log"], per_topic["/camera/calibration"]), (per_topic["/vlm"], 90), "{per_topic:?}");
-    assert_eq!(last_time - first_time, 89 * 500_000_000, "the last step's time");
+    assert!(per_topic["/vlm"] > 0 && per_topic["/camera/detections"] == 86, "{per_topic:?}");
+    assert_eq!((per_topic["/vlm/log"], per_topic["/camera/calibration"]), (per_topic["/vlm"], 86), "{per_topic:?}");
+    assert_eq!(last_time - first_time, 85 * 500_000_000, "the last step's time");
     assert!(first_time >= 1_600_000_000 * 1_000_000_000, "the clock starts at the recording's time, not the epoch");
     // The episode as MCAP metadata.
     let summary = mcap::Summary::read(&buf).unwrap().unwrap();

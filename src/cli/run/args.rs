@@ -64,6 +64,11 @@ pub struct RunArgs {
     /// uninformative scores (every action 0.5 before noise), in between the blend.
     #[arg(long, default_value_t = SimVlmConfig::default().skill)]
     pub vlm_skill: f64,
+    /// How far the simulated detector's and the simulated VLM's verification mistakes fall
+    /// on the same object instances, 0–1: 0 independent, 1 both err on the instances that
+    /// look most like the other category (each keeps its own error rate).
+    #[arg(long, default_value_t = histnav::sim::appearance::DEFAULT_PERCEPTION_CORRELATION)]
+    pub perception_correlation: f64,
     /// What a verification request shows the VLM: the frame with the detection's box drawn
     /// in red (boxed), the box and a margin cut out (crop), or both images (both).
     #[arg(long, value_enum, default_value_t = VerifyImageArg::Boxed)]
@@ -273,6 +278,7 @@ fn options_where(a: &RunArgs, pick: impl Fn(&str) -> bool, http: Option<HttpVlmC
         vlm_malformed_rate: pick("vlm_malformed_rate").then_some(a.vlm_malformed_rate),
         vlm_skill: pick("vlm_skill").then_some(a.vlm_skill),
         verify_image: pick("verify_image").then_some(a.verify_image.into()),
+        perception_correlation: pick("perception_correlation").then_some(a.perception_correlation),
         on_vlm_error: pick("on_vlm_error").then_some(a.on_vlm_error.into()),
         prompt_history: a.prompt_history.map(Switch::on),
         paper_fallback: a.paper_fallback.map(Switch::on),

@@ -1,17 +1,24 @@
-//! The **simulated** detector: it reads the frame's semantic image only: every visible instance
-//! of a target category (and of a look-alike distractor) yields a candidate whose
-//! confidence grows with the visible area and falls with distance beyond 3 m, plus seeded
-//! noise; with a small probability the label is confused with a look-alike (chair ↔ sofa,
-//! sofa ↔ bed, a sink or bathtub taken for a toilet, a cabinet for a tv). Noise is seeded
-//! from the run seed and the frame's pixel hash, so the same frame gets the same answer.
+//! The **simulated** detector: it reads the frame's semantic image only — the perception
+//! stand-in for the RGB pixels a live detector is sent, never depth (information parity,
+//! docs/ARCHITECTURE.md). Every visible instance of a target category (and of a look-alike
+//! distractor) yields a candidate whose confidence grows with the visible area and falls
+//! with its apparent size, as a real detector's recall falls for small objects: below a
+//! fifth of the image's height ([`FULL_EXTENT`], a 0.75 m object about 3 m away with the
+//! default camera) it falls with the square of the extent. Plus seeded noise. With a
+//! small probability the label is confused with a look-alike (chair ↔ sofa, sofa ↔ bed, a
+//! sink or bathtub taken for a toilet, a cabinet for a tv); which instances are confused
+//! follows their appearance ([`crate::sim::appearance`]), which the simulated verifier
+//! reads too. Noise is seeded from the run seed and the frame's pixel hash, so the same
+//! frame gets the same answer.
 
 use crate::math::normal;
 use crate::oracle::detector::{Detection, Detector};
 use crate::oracle::frame::Frame;
 use crate::oracle::OracleError;
+use crate::sim::appearance::Appearance;
 use crate::sim::category::{ObjectClass, Semantic};
 use crate::task::Category;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -25,12 +32,26 @@ pub struct SimDetectorConfig {
     /// Candidates below this confidence are not reported.
     pub min_confidence: f32,
     pub seed: u64,
+    /// Set per episode from the run configuration's `perception_correlation`, not
+    /// recorded here.
+    #[serde(skip)]
+    pub appearance: Appearance,
 }
 
 impl Default for SimDetectorConfig {
     fn default() -> Self {
-        SimDetectorConfig { noise: 0.04, confusion_rate: 0.05, min_confidence: 0.25, seed: 0 }
+        SimDetectorConfig { noise: 0.04, confusion_rate: 0.05, min_confidence: 0.25, seed: 0, appearance: Appearance::default() }
     }
+}
+
+/// The apparent extent (the box's larger side over the image's height) at and above which
+/// size no longer lowers a detection's confidence.
+pub const FULL_EXTENT: f64 = 0.2;
+
+/// How apparent size scales a confidence: 1 from [`FULL_EXTENT`] up, its square below.
+pub fn size_factor(extent: f64) -> f64 {
+    let x = (extent / FULL_EXTENT).min(1.0);
+    x * x
 }
 
 pub struct SimulatedDetector {
@@ -51,11 +72,11 @@ pub fn look_alike(class: ObjectClass) -> Option<Category> {
 
 #[derive(Clone, Copy)]
 struct Blob {
+    code: u32,
     instance: u16,
     class: ObjectClass,
     n: u32,
     bbox: [u32; 4],
-    depth_sum: f64,
 }
 
 /// Per-instance pixel statistics of a semantic image, sorted by instance id.
@@ -68,14 +89,13 @@ fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
             let k = match out.binary_search_by_key(&instance, |b| b.instance) {
                 Ok(k) => k,
                 Err(k) => {
-                    out.insert(k, Blob { instance, class, n: 0, bbox: [u, v, u, v], depth_sum: 0.0 });
+                    out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
                     k
                 }
             };
             let b = &mut out[k];
             b.n += 1;
             b.bbox = [b.bbox[0].min(u), b.bbox[1].min(v), b.bbox[2].max(u), b.bbox[3].max(v)];
-            b.depth_sum += frame.depth[i] as f64;
         }
     }
     out
@@ -102,33 +122,79 @@ impl Detector for SimulatedDetector {
         let mut rng = ChaCha8Rng::from_seed(seed);
         let total = frame.width as f64 * frame.height as f64;
         let mut out = Vec::new();
+        let app = self.cfg.appearance;
         for b in blobs(frame, sem) {
+            // A look-alike's label when the instance's draw falls below the rate: a
+            // distractor is taken for a target twice as often as a target is mislabelled.
+            let mistaken =
+                |rng: &mut ChaCha8Rng, rate: f64| look_alike(b.class).filter(|&o| app.draw(b.code, o, rng) < rate).map(|o| (o, 0.9));
             let (category, scale) = match b.class.target() {
-                Some(c) => {
-                    if rng.random::<f64>() < self.cfg.confusion_rate {
-                        match look_alike(b.class) {
-                            Some(o) => (o, 0.9),
-                            None => (c, 1.0),
-                        }
-                    } else {
-                        (c, 1.0)
-                    }
-                }
-                None => match look_alike(b.class) {
-                    Some(o) if rng.random::<f64>() < self.cfg.confusion_rate * 2.0 => (o, 0.9),
-                    _ => continue,
+                Some(c) => mistaken(&mut rng, self.cfg.confusion_rate).unwrap_or((c, 1.0)),
+                None => match mistaken(&mut rng, self.cfg.confusion_rate * 2.0) {
+                    Some(m) => m,
+                    None => continue,
                 },
             };
             let frac = b.n as f64 / total;
-            let depth = b.depth_sum / b.n as f64;
             let sat = 1.0 - crate::math::exp(-frac / 0.004);
-            let dist = if depth <= 3.0 { 1.0 } else { crate::math::exp(-(depth - 3.0) / 2.0) };
-            let conf = (0.97 * sat * dist * scale + self.cfg.noise * normal(&mut rng)).clamp(0.0, 0.99) as f32;
+            let [u0, v0, u1, v1] = b.bbox;
+            let extent = (u1 - u0 + 1).max(v1 - v0 + 1) as f64 / frame.height as f64;
+            let conf = (0.97 * sat * size_factor(extent) * scale + self.cfg.noise * normal(&mut rng)).clamp(0.0, 0.99) as f32;
             if conf >= self.cfg.min_confidence {
                 let bb = b.bbox;
                 out.push(Detection { category, confidence: conf, bbox: [bb[0] as f32, bb[1] as f32, bb[2] as f32, bb[3] as f32] });
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A 40×30 frame of wall with one `class` instance filling the box `[u0, v0, u1, v1]`,
+    /// every depth `depth`.
+    pub(crate) fn frame(class: ObjectClass, instance: u16, bbox: [usize; 4], depth: f32) -> Arc<Frame> {
+        let (w, h) = (40usize, 30usize);
+        let mut f = Frame::blank(w as u32, h as u32);
+        let wall = Semantic::Wall { room: crate::sim::category::RoomType::LivingRoom }.encode();
+        let object = Semantic::Object { class, instance }.encode();
+        let sem = f.semantic.as_mut().unwrap();
+        for v in 0..h {
+            for u in 0..w {
+                let inside = (bbox[0]..=bbox[2]).contains(&u) && (bbox[1]..=bbox[3]).contains(&v);
+                sem[v * w + u] = if inside { object } else { wall };
+                // The pixels a live detector sees: the object in a colour of its own.
+                f.rgb[(v * w + u) * 3] = if inside { 200 } else { 90 };
+            }
+        }
+        // Instances differ in their pixels too (the noise is seeded from them).
+        f.rgb[1..3].copy_from_slice(&instance.to_le_bytes());
+        f.depth.iter_mut().for_each(|d| *d = depth);
+        Arc::new(f)
+    }
+
+    fn quiet() -> SimulatedDetector {
+        SimulatedDetector { cfg: SimDetectorConfig { noise: 0.0, confusion_rate: 0.0, ..Default::default() } }
+    }
+
+    #[test]
+    fn depth_which_a_live_detector_is_not_sent_cannot_change_a_detection() {
+        for depth in [0.6f32, 2.0, 4.9] {
+            let near = SimulatedDetector { cfg: SimDetectorConfig::default() }.detect(&frame(ObjectClass::Chair, 3, [5, 5, 20, 25], 1.0));
+            let other =
+                SimulatedDetector { cfg: SimDetectorConfig::default() }.detect(&frame(ObjectClass::Chair, 3, [5, 5, 20, 25], depth));
+            assert_eq!(near.unwrap(), other.unwrap(), "depth {depth}");
+        }
+    }
+
+    #[test]
+    fn confidence_falls_with_apparent_size_below_a_fifth_of_the_image() {
+        let conf = |bbox| quiet().detect(&frame(ObjectClass::Chair, 3, bbox, 3.0)).unwrap().first().map_or(0.0, |d| d.confidence);
+        // A box 11 pixels across in a 30-row image is above a fifth of it; 4 and 3 below.
+        let (big, fifth, small, smaller) = (conf([0, 0, 10, 10]), conf([0, 0, 10, 5]), conf([0, 0, 3, 3]), conf([0, 0, 2, 2]));
+        assert!(big >= fifth && fifth > small && small > smaller, "{big} {fifth} {small} {smaller}");
+        assert!((size_factor(0.1) - 0.25).abs() < 1e-12 && size_factor(0.5) == 1.0);
     }
 }

@@ -85,3 +85,19 @@ impl Segmenter for SimulatedSegmenter {
         Ok(Mask { width: w as u32, height: h as u32, bits })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::category::ObjectClass;
+    use crate::sim::oracles::detector::tests::frame;
+
+    #[test]
+    fn depth_which_a_live_segmenter_is_not_sent_cannot_change_a_mask() {
+        let bbox = [4.0, 4.0, 22.0, 26.0];
+        let a = SimulatedSegmenter::default().segment(&frame(ObjectClass::Sofa, 2, [5, 5, 20, 25], 1.0), bbox).unwrap();
+        let b = SimulatedSegmenter::default().segment(&frame(ObjectClass::Sofa, 2, [5, 5, 20, 25], 4.5), bbox).unwrap();
+        assert_eq!(a.bits, b.bits);
+        assert!(a.bits.iter().filter(|&&b| b == 1).count() > 200, "the mask covers the sofa");
+    }
+}

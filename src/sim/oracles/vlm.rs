@@ -9,8 +9,15 @@
 //! state or geodesic distances.
 //!
 //! Its common sense is the table [`PRIORS`]: where people expect the six targets, written
-//! from everyday experience and independent of the house generator's rules (which also
-//! put a share of objects out of their usual room, `sim::house`). `skill` (`--vlm-skill`)
+//! from everyday experience — and the house generator (`sim::house`) furnishes rooms from
+//! the same expectations. Said plainly: the generator puts sofas and TVs only in living
+//! rooms, beds only in bedrooms and toilets only in bathrooms, which is where this table's
+//! strongest room prior for each points, so for those four targets the prior is wrong
+//! only for the generator's out-of-place share (`builtin:N@SEED,misplaced=F`, 15 % by
+//! default); chairs and plants are spread over several rooms by both. Results that lean
+//! on the priors are measured with that share from 0 to 0.5 in docs/results.md. Its
+//! verification mistakes fall on the instances the simulated detector confuses as far as
+//! `--perception-correlation` says ([`crate::sim::appearance`]). `skill` (`--vlm-skill`)
 //! blends its scores towards uninformative ones (0 = every action 0.5 before noise), so
 //! the value map's contribution can be measured as a curve. It answers in text, in the
 //! paper's template, with seeded noise and a configurable rate of realistic malformed
@@ -34,7 +41,9 @@
 use crate::math::normal;
 use crate::oracle::frame::SEMANTIC_MARK;
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest, WireRequest};
+use crate::sim::appearance::Appearance;
 use crate::sim::category::{ObjectClass, RoomType, Semantic};
+use crate::sim::oracles::detector::look_alike;
 use crate::task::{Action, Category};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -55,6 +64,11 @@ pub struct SimVlmConfig {
     /// action 0.5 (before noise), in between the blend.
     #[serde(default = "full_skill", skip_serializing_if = "is_full_skill")]
     pub skill: f64,
+    /// Set per episode from the run configuration's `perception_correlation`, not
+    /// recorded here: the verifier errs on the instances that look like what it is asked
+    /// about as often as the correlation says ([`crate::sim::appearance`]).
+    #[serde(skip)]
+    pub appearance: Appearance,
 }
 
 fn full_skill() -> f64 {
@@ -67,7 +81,7 @@ fn is_full_skill(v: &f64) -> bool {
 
 impl Default for SimVlmConfig {
     fn default() -> Self {
-        SimVlmConfig { malformed_rate: 0.15, noise: 0.07, verify_error: 0.05, seed: 0, skill: 1.0 }
+        SimVlmConfig { malformed_rate: 0.15, noise: 0.07, verify_error: 0.05, seed: 0, skill: 1.0, appearance: Appearance::default() }
     }
 }
 
@@ -80,10 +94,10 @@ pub enum Thing {
 
 /// The simulated VLM's common sense: (target, thing seen, prior in [0, 1]) — how strongly
 /// seeing the thing suggests the target is near. Written as a person would rate the
-/// pairs, not read off the house generator: beds are expected in bedrooms but chairs,
-/// plants and TVs in several rooms, a TV near a bed or a plant in a bathroom are
-/// plausible, and the generator both breaks these expectations (its out-of-place share)
-/// and furnishes rooms with things this table ignores (bookshelves, cabinets).
+/// pairs; not read off the house generator, but agreeing with it for sofa, TV, bed and
+/// toilet (see the module doc): it rates TVs plausible in bedrooms and offices, where the
+/// generator puts one only out of place, and ignores what the generator furnishes rooms
+/// with besides (bookshelves, cabinets).
 pub const PRIORS: &[(Category, Thing, f64)] = {
     use Category as C;
     use ObjectClass as O;
@@ -236,8 +250,19 @@ impl SimulatedVlm {
         let mut rng = self.rng_for(req);
         let text = match (reading.asks, reading.target) {
             (Asks::YesNo, Some(target)) => {
-                let truth = marked_region_shows(sem, w, h, ObjectClass::of(target));
-                let answer = if rng.random::<f64>() < self.cfg.verify_error { !truth } else { truth };
+                let marked = marked_region(sem, w, h);
+                let truth = marked.shows(ObjectClass::of(target));
+                // A wrong "yes" follows how much the object looks like the target; a wrong
+                // "no" how much the target looks like its own look-alike.
+                let wrong = match marked.dominant.map(|code| (code, Semantic::decode(code))) {
+                    Some((code, Semantic::Object { .. })) if !truth => self.cfg.appearance.draw(code, target, &mut rng),
+                    Some((code, Semantic::Object { class, .. })) => match look_alike(class) {
+                        Some(o) => self.cfg.appearance.draw(code, o, &mut rng),
+                        None => self.cfg.appearance.draw(0, target, &mut rng),
+                    },
+                    _ => self.cfg.appearance.draw(0, target, &mut rng),
+                };
+                let answer = if wrong < self.cfg.verify_error { !truth } else { truth };
                 verify_text(answer, target, &mut rng, self.cfg.malformed_rate)
             }
             (Asks::ActionScores, Some(target)) => {
@@ -339,10 +364,31 @@ fn openness(sem: &[u32], w: usize, h: usize) -> f64 {
     (open as f64 / total.max(1) as f64 / 0.4).min(1.0)
 }
 
-/// Whether the region the image marks — inside the drawn box, or the whole image when
-/// nothing is drawn — shows the class: at least 4 of its pixels and 30 % of the object
-/// pixels there.
-fn marked_region_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass) -> bool {
+/// The object pixels of the region an image marks — inside the drawn box, or the whole
+/// image when nothing is drawn —, counted per instance (marks excluded).
+struct Marked {
+    /// (instance code, pixels), sorted by code.
+    counts: Vec<(u32, usize)>,
+    /// The instance with the most pixels there (ties → the lower code).
+    dominant: Option<u32>,
+}
+
+impl Marked {
+    /// Whether the region shows the class: at least 4 of its pixels and 30 % of the object
+    /// pixels there.
+    fn shows(&self, class: ObjectClass) -> bool {
+        let objects: usize = self.counts.iter().map(|c| c.1).sum();
+        let hit: usize = self
+            .counts
+            .iter()
+            .filter(|(code, _)| matches!(Semantic::decode(*code), Semantic::Object { class: c, .. } if c == class))
+            .map(|c| c.1)
+            .sum();
+        hit >= 4 && hit * 10 >= objects * 3
+    }
+}
+
+fn marked_region(sem: &[u32], w: usize, h: usize) -> Marked {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
     for v in 0..h {
         for u in 0..w {
@@ -351,25 +397,21 @@ fn marked_region_shows(sem: &[u32], w: usize, h: usize, class: ObjectClass) -> b
             }
         }
     }
-    let (hit, objects) =
-        if x0 == usize::MAX { count_class(sem, w, 0..h, 0..w, class) } else { count_class(sem, w, y0..y1 + 1, x0..x1 + 1, class) };
-    hit >= 4 && hit * 10 >= objects * 3
-}
-
-/// (pixels of `class`, object pixels) in a region, marks excluded.
-fn count_class(sem: &[u32], w: usize, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>, class: ObjectClass) -> (usize, usize) {
-    let (mut hit, mut objects) = (0usize, 0usize);
+    let (rows, cols) = if x0 == usize::MAX { (0..h, 0..w) } else { (y0..y1 + 1, x0..x1 + 1) };
+    let mut counts: Vec<(u32, usize)> = Vec::new();
     for v in rows {
         for u in cols.clone() {
-            if let Semantic::Object { class: c, .. } = Semantic::decode(sem[v * w + u]) {
-                objects += 1;
-                if c == class {
-                    hit += 1;
+            let code = sem[v * w + u];
+            if matches!(Semantic::decode(code), Semantic::Object { .. }) {
+                match counts.binary_search_by_key(&code, |c| c.0) {
+                    Ok(i) => counts[i].1 += 1,
+                    Err(i) => counts.insert(i, (code, 1)),
                 }
             }
         }
     }
-    (hit, objects)
+    let dominant = counts.iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|c| c.0);
+    Marked { counts, dominant }
 }
 
 fn alternating_turns(h: &[Action]) -> bool {
