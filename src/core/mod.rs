@@ -10,6 +10,7 @@ pub mod frontier;
 pub mod grid;
 pub mod history;
 pub mod navigator;
+pub mod object_cloud;
 pub mod obstacle_map;
 pub mod planner;
 pub mod prompt;

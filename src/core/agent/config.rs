@@ -21,7 +21,8 @@ pub enum Policy {
     Fbe,
     /// VLFM's policy (Yokoyama et al., ICRA 2024) in our world: one target-similarity
     /// score per frame on the forward cone with VLFM's confidence, its fusion and frontier
-    /// value, detections approached without verification.
+    /// value; detections, unverified, kept in VLFM's object point cloud and approached at
+    /// its nearest point (`core::object_cloud`).
     Vlfm,
 }
 

@@ -3,9 +3,10 @@
 //! rejected, or could not judge, are remembered.
 
 use super::state::ApproachState;
-use super::{centroid, dist2, Agent, AgentError, Phase, VlmExchange};
+use super::{centroid, dist2, Agent, AgentError, Phase, Policy, VlmExchange};
 use crate::core::approach;
 use crate::core::navigator::NavOutcome;
+use crate::core::object_cloud;
 use crate::core::verify_view;
 use crate::oracle::detector::Detection;
 use crate::oracle::frame::Frame;
@@ -36,6 +37,9 @@ impl Agent {
     ) -> Result<Option<Detection>, AgentError> {
         let oerr = |source: OracleError| AgentError::Oracle { step, source };
         let policy = self.cfg.policy;
+        if policy == Policy::Vlfm {
+            return self.vlfm_object_map(frame, oracles).map_err(oerr);
+        }
         let mut detection = None;
         if self.phase != Phase::GoalNavigation {
             let dets = oracles.detector.detect(frame).map_err(oerr)?;
@@ -122,6 +126,82 @@ impl Agent {
         Ok(detection)
     }
 
+    /// `vlfm`'s stage 4, as VLFM's `_update_object_map` runs it on every frame, in every
+    /// phase: each target detection above the threshold is segmented and added to the
+    /// object point cloud ([`crate::core::object_cloud`]; no verification), the cloud
+    /// forgets far groups now seen up close, and a goal, when the cloud has one, starts
+    /// (or keeps) the approach — after the initial turn, which VLFM finishes first.
+    fn vlfm_object_map(&mut self, frame: &Arc<Frame>, oracles: &mut Oracles<'_>) -> Result<Option<Detection>, OracleError> {
+        let dets = oracles.detector.detect(frame)?;
+        let mut best: Option<Detection> = None;
+        let before = self.cloud.len();
+        for det in dets.iter().filter(|d| d.category == self.target && d.confidence > self.cfg.approach.detection_threshold) {
+            let mask = oracles.segmenter.segment(frame, det.bbox)?;
+            self.cloud.add(frame, &self.cam, &self.pose, &mask);
+            if best.is_none_or(|b| det.confidence > b.confidence) {
+                best = Some(*det);
+            }
+        }
+        self.cloud.update_explored(&self.cam, &self.pose);
+        if self.cloud.len() != before {
+            self.object_points = self.cloud.xy();
+        }
+        self.vlfm_goal = self.cloud.goal(self.pose.x, self.pose.y);
+        self.vlfm_near.clear();
+        if let Some(g) = self.vlfm_goal {
+            // The navigable cells near the goal point, nearest first: the approach drives
+            // to the first the plan reaches (the point itself is on the object).
+            let geo = self.map.geo;
+            let r = self.cfg.approach.near_m;
+            let rect = geo.rect_around(g.0, g.1, r);
+            for j in rect.j0..=rect.j1 {
+                for i in rect.i0..=rect.i1 {
+                    let idx = j * geo.size + i;
+                    let (x, y) = geo.center_ij(i, j);
+                    let d2 = dist2((x, y), g);
+                    if d2 <= r * r && self.map.is_navigable(idx) {
+                        self.vlfm_near.push(((d2 * 1e6) as u64, idx as u32));
+                    }
+                }
+            }
+            self.vlfm_near.sort_unstable();
+            let init_turning = self.phase == Phase::Initialization && self.init_left > 0;
+            if !init_turning {
+                self.phase = Phase::GoalNavigation;
+            }
+        } else if self.phase == Phase::GoalNavigation {
+            self.enter_exploration();
+        }
+        Ok(best)
+    }
+
+    /// `vlfm`'s approach (VLFM's `_pointnav(goal, stop=True)`): stop within
+    /// [`object_cloud::STOP_RADIUS_M`] of the goal point, else one step towards the nearest
+    /// navigable cell near it that the plan reaches; at that cell, stop (VLFM's learned
+    /// PointNav would go on pushing at the object). None — explore this step — when no
+    /// cell near the goal is reachable yet.
+    fn vlfm_approach_action(
+        &mut self,
+        frame: &Arc<Frame>,
+        pn: &mut Option<&mut dyn PointNavPolicy>,
+        goal: &mut Option<[f64; 2]>,
+    ) -> Result<Option<Action>, OracleError> {
+        let Some(g) = self.vlfm_goal else { return Ok(None) };
+        *goal = Some([g.0, g.1]);
+        if dist2((self.pose.x, self.pose.y), g).sqrt() < object_cloud::STOP_RADIUS_M {
+            return Ok(Some(Action::Stop));
+        }
+        let cell_m = self.map.geo.cell_m;
+        let Some(&(_, cell)) = self.vlfm_near.iter().find(|&&(_, c)| self.planner.cost_m(c as usize, cell_m).is_some()) else {
+            return Ok(None);
+        };
+        let target = self.map.geo.center(cell as usize);
+        Ok(Some(match self.navigate(frame, pn, target)? {
+            NavOutcome::Act { action } => action,
+            NavOutcome::Reached | NavOutcome::Unreachable => Action::Stop,
+        }))
+    }
+
     /// The approach action, or None to give up on this object.
     pub(super) fn approach_action(
         &mut self,
@@ -129,6 +209,9 @@ impl Agent {
         pn: &mut Option<&mut dyn PointNavPolicy>,
         goal: &mut Option<[f64; 2]>,
     ) -> Result<Option<Action>, OracleError> {
+        if self.cfg.policy == Policy::Vlfm {
+            return self.vlfm_approach_action(frame, pn, goal);
+        }
         let step = self.step;
         let cfg = self.cfg.approach;
         let (x, y) = (self.pose.x, self.pose.y);

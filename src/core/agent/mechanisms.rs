@@ -224,3 +224,40 @@ fn an_unsure_answer_is_asked_again_only_when_due() {
     });
     assert!(asked >= 2 && again >= 1, "{asked} verifications, {again} asked again when due: the test checks nothing");
 }
+
+#[test]
+fn vlfm_keeps_its_object_cloud_every_step_and_stops_within_vlfms_radius_of_its_nearest_point() {
+    let (mut approaching, mut seen_while_approaching, mut stops, mut within) = (0, 0, 0, 0);
+    let mut was_approaching = false;
+    episodes(Policy::Vlfm, 8, 2024, None, |agent, obs, rec| {
+        // A stop ends the episode (its record's phase is Done) with the goal still held.
+        let approach_stop = rec.action == Action::Stop && agent.vlfm_goal.is_some();
+        let before = std::mem::replace(&mut was_approaching, rec.phase == Phase::GoalNavigation && !approach_stop);
+        if rec.phase != Phase::GoalNavigation && !approach_stop {
+            return;
+        }
+        approaching += 1;
+        // VLFM detects on every frame, the approach included: a step that began approaching.
+        seen_while_approaching += (before && rec.detection.is_some()) as usize;
+        let g = rec.goal.expect("an approach step names its goal point");
+        // The goal is the cloud's nearest point, held while it moves less than 0.5 m.
+        let near = agent.cloud.xy().iter().map(|&(x, y)| ((x - g[0]).powi(2) + (y - g[1]).powi(2)).sqrt()).fold(f64::INFINITY, f64::min);
+        assert!(near <= 0.5, "step {}: the goal is {near} m from the cloud", rec.step);
+        if rec.action == Action::Stop {
+            stops += 1;
+            let p = obs.odometry;
+            let d = ((p.x - g[0]).powi(2) + (p.y - g[1]).powi(2)).sqrt();
+            // Within VLFM's stop radius, or at the reachable cell nearest the point.
+            assert!(
+                d <= agent.cfg.approach.near_m + agent.cfg.navigator.goal_tolerance_m,
+                "step {}: stopped {d} m from the goal",
+                rec.step
+            );
+            within += (d < crate::core::object_cloud::STOP_RADIUS_M) as usize;
+        }
+    });
+    assert!(
+        approaching > 20 && seen_while_approaching > 0 && stops > 2 && within > 0,
+        "{approaching} {seen_while_approaching} {stops} {within}"
+    );
+}

@@ -76,6 +76,11 @@ pub struct Agent {
     /// `vlfm`: the frontier point pursued last and its value then (VLFM's `_last_frontier`,
     /// `_last_value`), for VLFM's rule of sticking to it.
     vlfm_last: Option<((f64, f64), f32)>,
+    /// `vlfm`: VLFM's object point cloud, its goal point this step, and the navigable
+    /// cells near that point (squared distance in µm², cell), nearest first.
+    cloud: crate::core::object_cloud::ObjectCloud,
+    vlfm_goal: Option<(f64, f64)>,
+    vlfm_near: Vec<(u64, u32)>,
     phase: Phase,
     init_left: u32,
     explore_from: usize,
@@ -126,6 +131,9 @@ impl Agent {
             commit_until: 0,
             current: None,
             vlfm_last: None,
+            cloud: Default::default(),
+            vlfm_goal: None,
+            vlfm_near: Vec::new(),
             phase: Phase::Initialization,
             explore_from: 0,
             pose: Pose2::default(),
@@ -223,6 +231,7 @@ impl Agent {
             if let Some(st) = &self.approach {
                 targets.extend(st.waypoints.iter().filter_map(|&(x, y)| self.map.geo.cell(x, y)).map(|c| c as u32));
             }
+            targets.extend(self.vlfm_near.iter().map(|&(_, c)| c));
             self.planner.plan(&self.map, s, self.cfg.navigator.margin_cells, &targets);
             self.targets = targets;
         }
