@@ -198,7 +198,8 @@ impl ObjectCloud {
     /// Adds one detection's mask seen from `pose` (VLFM's `update_map`).
     pub fn add(&mut self, frame: &Frame, cam: &CameraSpec, pose: &Pose2, mask: &Mask) {
         let (w, h) = (frame.width as usize, frame.height as usize);
-        if mask.bits.len() != w * h || w == 0 || h == 0 {
+        // A mask or depth image of another size than the frame adds nothing (never a panic).
+        if mask.bits.len() != w * h || frame.depth.len() != w * h || w == 0 || h == 0 {
             return;
         }
         let erosion = (EROSION_AT_640 * w as f64 / 640.0).round() as usize;
