@@ -252,16 +252,15 @@ impl SimulatedVlm {
             (Asks::YesNo, Some(target)) => {
                 let marked = marked_region(sem, w, h);
                 let truth = marked.shows(ObjectClass::of(target));
-                // A wrong "yes" follows how much the object looks like the target; a wrong
-                // "no" how much the target looks like its own look-alike.
-                let wrong = match marked.dominant.map(|code| (code, Semantic::decode(code))) {
-                    Some((code, Semantic::Object { .. })) if !truth => self.cfg.appearance.draw(code, target, &mut rng),
-                    Some((code, Semantic::Object { class, .. })) => match look_alike(class) {
-                        Some(o) => self.cfg.appearance.draw(code, o, &mut rng),
-                        None => self.cfg.appearance.draw(0, target, &mut rng),
-                    },
-                    _ => self.cfg.appearance.draw(0, target, &mut rng),
-                };
+                // A wrong "yes" follows how much the object looks like the target, a wrong
+                // "no" how much the target looks like its own look-alike; with neither,
+                // the draw is fresh noise (code 0 is no instance).
+                let looks = marked.dominant.and_then(|code| match Semantic::decode(code) {
+                    Semantic::Object { class, .. } => if truth { look_alike(class) } else { Some(target) }.map(|c| (code, c)),
+                    _ => None,
+                });
+                let (code, asked) = looks.unwrap_or((0, target));
+                let wrong = self.cfg.appearance.draw(code, asked, &mut rng);
                 let answer = if wrong < self.cfg.verify_error { !truth } else { truth };
                 verify_text(answer, target, &mut rng, self.cfg.malformed_rate)
             }
