@@ -9,9 +9,6 @@
 use crate::sim::category::{ObjectClass, RoomType};
 use crate::sim::house::{House, Rect};
 use crate::task::Category;
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 pub const AGENT_RADIUS: f64 = 0.18;
 pub const AGENT_HEIGHT: f64 = 0.88;
 pub const NAV_CELL: f64 = 0.05;
@@ -151,45 +148,70 @@ impl NavGrid {
     }
 
     /// Multi-source Dijkstra over free cells, 8-connected, no corner cutting.
+    ///
+    /// The queue is a ring of buckets of width W = half the shortest step: bucket b holds
+    /// the cells whose tentative distance lies in [b·W, (b+1)·W). A step adds at least
+    /// 2·W, so when the queue reaches bucket b nothing can still lower a distance in it
+    /// (every cell that could is in bucket b or later, and adds a step), and the order in
+    /// which a bucket is emptied cannot change a distance: each cell's distance is the
+    /// least, over its neighbours, of the neighbour's distance plus the step — the fixed
+    /// point a binary heap reaches too, bit for bit (test
+    /// `bucketed_distances_are_the_binary_heaps`), with no O(log n) pop.
     pub fn distance_field(&self, sources: &[usize]) -> DistanceField {
+        const RING: usize = 8;
         let mut dist = vec![f64::INFINITY; self.free.len()];
-        let mut heap = BinaryHeap::new();
+        let scale = 2.0 / NAV_CELL;
+        let bucket = |d: f64| (d * scale) as usize;
+        let mut ring: [Vec<u32>; RING] = Default::default();
+        let mut pending = 0usize;
         for &s in sources {
             dist[s] = 0.0;
-            heap.push(Reverse((Ord64(0.0), s)));
+            ring[0].push(s as u32);
+            pending += 1;
         }
         let diag = NAV_CELL * std::f64::consts::SQRT_2;
-        while let Some(Reverse((Ord64(d), c))) = heap.pop() {
-            if d > dist[c] {
-                continue;
-            }
-            let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
-            for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
-                let (ni, nj) = (ci + di, cj + dj);
-                if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
+        let mut b = 0usize;
+        while pending > 0 {
+            while let Some(c) = ring[b % RING].pop() {
+                pending -= 1;
+                let c = c as usize;
+                let d = dist[c];
+                // An entry left from before the cell's distance fell to an earlier bucket.
+                if bucket(d) != b {
                     continue;
                 }
-                let n = nj as usize * self.w + ni as usize;
-                if !self.free[n] {
-                    continue;
-                }
-                let step = if di != 0 && dj != 0 {
-                    // No cutting corners past a blocked cell.
-                    let a = cj as usize * self.w + ni as usize;
-                    let b = nj as usize * self.w + ci as usize;
-                    if !self.free[a] || !self.free[b] {
+                let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
+                for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                    let (ni, nj) = (ci + di, cj + dj);
+                    if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
                         continue;
                     }
-                    diag
-                } else {
-                    NAV_CELL
-                };
-                let nd = d + step;
-                if nd < dist[n] {
-                    dist[n] = nd;
-                    heap.push(Reverse((Ord64(nd), n)));
+                    let n = nj as usize * self.w + ni as usize;
+                    if !self.free[n] {
+                        continue;
+                    }
+                    let step = if di != 0 && dj != 0 {
+                        // No cutting corners past a blocked cell.
+                        let a = cj as usize * self.w + ni as usize;
+                        let b = nj as usize * self.w + ci as usize;
+                        if !self.free[a] || !self.free[b] {
+                            continue;
+                        }
+                        diag
+                    } else {
+                        NAV_CELL
+                    };
+                    let nd = d + step;
+                    if nd < dist[n] {
+                        dist[n] = nd;
+                        // At most ⌈diag/W⌉ = 3 buckets ahead: the ring never wraps onto
+                        // a bucket still in use.
+                        ring[bucket(nd) % RING].push(n as u32);
+                        pending += 1;
+                    }
                 }
             }
+            b += 1;
         }
         DistanceField { dist }
     }
@@ -228,24 +250,125 @@ impl DistanceField {
     }
 }
 
-/// A distance ordered by `total_cmp` in every comparison: the heap's `<=` (`PartialOrd`)
-/// and its `cmp` (`Ord`) must agree, which a derived `PartialOrd` on an `f64` would not
-/// for −0 and +0 (equal there, ordered by `total_cmp`).
-#[derive(Clone, Copy)]
-struct Ord64(f64);
-impl PartialEq for Ord64 {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o).is_eq()
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+
+    /// A distance ordered by `total_cmp` in every comparison: the heap's `<=` (`PartialOrd`)
+    /// and its `cmp` (`Ord`) must agree, which a derived `PartialOrd` on an `f64` would not
+    /// for −0 and +0 (equal there, ordered by `total_cmp`).
+    #[derive(Clone, Copy)]
+    struct Ord64(f64);
+    impl PartialEq for Ord64 {
+        fn eq(&self, o: &Self) -> bool {
+            self.cmp(o).is_eq()
+        }
     }
-}
-impl Eq for Ord64 {}
-impl PartialOrd for Ord64 {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
+    impl Eq for Ord64 {}
+    impl PartialOrd for Ord64 {
+        fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+            Some(self.cmp(o))
+        }
     }
-}
-impl Ord for Ord64 {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&o.0)
+    impl Ord for Ord64 {
+        fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+            self.0.total_cmp(&o.0)
+        }
+    }
+
+    /// The field as it was computed before the bucket ring: Dijkstra over a binary heap
+    /// (the reference the ring is pinned to).
+    fn distance_field_by_heap(nav: &NavGrid, sources: &[usize]) -> Vec<f64> {
+        let mut dist = vec![f64::INFINITY; nav.free.len()];
+        let mut heap = BinaryHeap::new();
+        for &s in sources {
+            dist[s] = 0.0;
+            heap.push(Reverse((Ord64(0.0), s)));
+        }
+        let diag = NAV_CELL * std::f64::consts::SQRT_2;
+        while let Some(Reverse((Ord64(d), c))) = heap.pop() {
+            if d > dist[c] {
+                continue;
+            }
+            let (ci, cj) = ((c % nav.w) as isize, (c / nav.w) as isize);
+            for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                let (ni, nj) = (ci + di, cj + dj);
+                if ni < 0 || nj < 0 || ni as usize >= nav.w || nj as usize >= nav.h {
+                    continue;
+                }
+                let n = nj as usize * nav.w + ni as usize;
+                if !nav.free[n] {
+                    continue;
+                }
+                let step = if di != 0 && dj != 0 {
+                    let a = cj as usize * nav.w + ni as usize;
+                    let b = nj as usize * nav.w + ci as usize;
+                    if !nav.free[a] || !nav.free[b] {
+                        continue;
+                    }
+                    diag
+                } else {
+                    NAV_CELL
+                };
+                let nd = d + step;
+                if nd < dist[n] {
+                    dist[n] = nd;
+                    heap.push(Reverse((Ord64(nd), n)));
+                }
+            }
+        }
+        dist
+    }
+
+    proptest! {
+        // Random grids (open, cluttered, walled into parts) and source sets: every cell's
+        // distance, unreachable ones included, is the heap's to the bit.
+        #[test]
+        fn bucketed_distances_are_the_binary_heaps(
+            w in 2usize..60,
+            h in 2usize..60,
+            blocked in 0u32..70,
+            seed in any::<u64>(),
+            sources in proptest::collection::vec(any::<usize>(), 1..6),
+        ) {
+            let mut state = seed | 1;
+            let mut free = vec![false; w * h];
+            for f in free.iter_mut() {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                *f = (state % 100) as u32 >= blocked;
+            }
+            let nav = NavGrid { x0: 0.0, y0: 0.0, w, h, free };
+            let sources: Vec<usize> = sources.iter().map(|s| s % (w * h)).filter(|&s| nav.free[s]).collect();
+            let want = distance_field_by_heap(&nav, &sources);
+            let got = nav.distance_field(&sources).dist;
+            prop_assert!(want.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    #[test]
+    fn every_builtin_goal_field_is_the_binary_heaps() {
+        for seed in [0u64, 3, 2024] {
+            let scene = Scene::generate(seed);
+            for target in Category::ALL {
+                let rects = scene.goal_rects(target);
+                let sources: Vec<usize> = (0..scene.nav.free.len())
+                    .filter(|&i| {
+                        scene.nav.free[i]
+                            && rects.iter().any(|r| {
+                                let (x, y) = scene.nav.center(i);
+                                r.distance(x, y) <= SUCCESS_RADIUS
+                            })
+                    })
+                    .collect();
+                let want = distance_field_by_heap(&scene.nav, &sources);
+                let got = scene.goal_field(target).dist;
+                assert!(want.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()), "house {seed}, {target:?}");
+            }
+        }
     }
 }
