@@ -317,19 +317,7 @@ fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
 /// Evidence of the columns `u0..u1` for a target.
 fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Category) -> f64 {
     let mut slot = 0.0f64;
-    // Pixel counts per distinct semantic value (small sorted vec, no hashing).
-    let mut counts: Vec<(u32, u32)> = Vec::new();
-    for v in 0..h {
-        for u in u0..u1 {
-            let code = sem[v * w + u];
-            // Instances of one class count together.
-            let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
-            match counts.binary_search_by_key(&key, |c| c.0) {
-                Ok(i) => counts[i].1 += 1,
-                Err(i) => counts.insert(i, (key, 1)),
-            }
-        }
-    }
+    let counts = semantic_counts(sem, w, h, u0, u1);
     let total = ((u1 - u0) * h).max(1) as f64;
     for (code, n) in counts {
         let s = Semantic::decode(code);
@@ -344,6 +332,38 @@ fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Ca
         slot = f64::max(slot, p * salience);
     }
     slot
+}
+
+/// Pixel counts per distinct semantic value of columns `u0..u1` (instances of one class
+/// counted together), sorted by value: a small sorted vec, no hashing. A row is mostly
+/// runs of one surface, so a pixel like the one before adds to the same entry without a
+/// search (the counts are the same integers either way: test
+/// `run_counts_are_the_searched_counts`).
+fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec<(u32, u32)> {
+    let mut counts: Vec<(u32, u32)> = Vec::new();
+    if u1 <= u0 {
+        return counts;
+    }
+    // The entry the previous pixel went to, by its key.
+    let mut last: Option<(u32, usize)> = None;
+    for v in 0..h {
+        for &code in &sem[v * w + u0..v * w + u1] {
+            let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
+            let i = match last {
+                Some((k, i)) if k == key => i,
+                _ => match counts.binary_search_by_key(&key, |c| c.0) {
+                    Ok(i) => i,
+                    Err(i) => {
+                        counts.insert(i, (key, 0));
+                        i
+                    }
+                },
+            };
+            counts[i].1 += 1;
+            last = Some((key, i));
+        }
+    }
+    counts
 }
 
 /// How open the view ahead looks: the share of the centre third that is floor or door
@@ -502,6 +522,49 @@ fn verify_text(answer: bool, target: Category, rng: &mut ChaCha8Rng, malformed_r
 
 #[cfg(test)]
 mod tests {
+    use proptest::prelude::*;
+
+    /// The counts as they were taken before the run shortcut: a search per pixel.
+    fn searched_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec<(u32, u32)> {
+        let mut counts: Vec<(u32, u32)> = Vec::new();
+        for v in 0..h {
+            for u in u0..u1 {
+                let code = sem[v * w + u];
+                let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
+                match counts.binary_search_by_key(&key, |c| c.0) {
+                    Ok(i) => counts[i].1 += 1,
+                    Err(i) => counts.insert(i, (key, 1)),
+                }
+            }
+        }
+        counts
+    }
+
+    proptest! {
+        // Images of a few codes in runs (objects of one class with several instances
+        // included), any column window: the same counts as a search per pixel.
+        #[test]
+        fn run_counts_are_the_searched_counts(
+            w in 1usize..24,
+            h in 1usize..12,
+            a in 0usize..24,
+            b in 0usize..24,
+            runs in proptest::collection::vec((0u32..6, 1usize..9), 1..40),
+        ) {
+            let palette = [0u32, 0x0100_0001, 0x0100_0002, 0x0103_0001, 0x0200_0000, 0x0300_0007];
+            let mut sem = Vec::with_capacity(w * h);
+            for (code, len) in runs.iter().cycle() {
+                if sem.len() >= w * h {
+                    break;
+                }
+                sem.extend(std::iter::repeat_n(palette[*code as usize], *len));
+            }
+            sem.truncate(w * h);
+            let (u0, u1) = (a.min(w), b.min(w));
+            prop_assert_eq!(super::semantic_counts(&sem, w, h, u0, u1), searched_counts(&sem, w, h, u0, u1));
+        }
+    }
+
     use super::*;
     use crate::oracle::frame::Frame;
     use crate::oracle::vlm::parse::{parse_scores, ParseStatus};
