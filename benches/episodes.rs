@@ -3,7 +3,8 @@
 //! and whether a step costs more late in an episode than early (per 100-step band).
 //!
 //! Run: `cargo bench --bench episodes` (figures printed, never asserted;
-//! docs/performance.md). `EPISODES_N=40` and `EPISODES_BIG_N=4` change the set sizes.
+//! docs/performance.md). `EPISODES_N=40`, `EPISODES_BIG_N=4` and `EPISODES_LONG_N=100`
+//! change the set sizes (the last: the set whose 500-step episodes the bands compare).
 //!
 //! The timing wraps what the run itself uses — the builtin env and the configured oracle
 //! set behind the same drive — in an env that times its calls and a layer that times each
@@ -88,6 +89,13 @@ struct Figures {
     oracles: [f64; 4],
     /// Per 100-step band of the episodes: (steps, seconds).
     bands: Vec<(u64, f64)>,
+    /// The same, over only the episodes that ran 500 steps or more, so that every band
+    /// holds the same episodes and a later band can be compared with an earlier one.
+    long_bands: Vec<(u64, f64)>,
+    long_episodes: usize,
+    episodes: usize,
+    /// Building the episode's world, oracles and env before its first step, seconds.
+    setup: f64,
     /// The renderer alone, drawing the same poses again one after another (the same
     /// frames: the renderer is a pure function of the pose), seconds.
     render_alone: f64,
@@ -101,15 +109,17 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
     let set = generate(n, 2024);
     let mut f = Figures::default();
     for spec in &set.episodes {
+        let t_setup = Instant::now();
         let mut o = OracleSet::new(&cfg, &spec.id).expect("the simulated oracles");
         let (env, _) = builtin_env(&cfg, spec);
+        f.setup += t_setup.elapsed().as_secs_f64();
         let mut env = Timed { inner: env, nanos: 0 };
         let clock = Clock::default();
         let mut layered = LayeredOracles::new(&clock, o.borrow(&cfg));
         let t0 = Instant::now();
         let mut last = t0;
         let mut step = 0usize;
-        let bands = &mut f.bands;
+        let mut bands: Vec<(u64, f64)> = Vec::new();
         let mut poses = Vec::new();
         drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
             poses.push(view.true_pose);
@@ -118,15 +128,32 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
             if bands.len() <= band {
                 bands.resize(band + 1, (0, 0.0));
             }
-            bands[band].0 += 1;
-            bands[band].1 += (now - last).as_secs_f64();
+            // The first call's time holds the reset and the agent's construction (the
+            // setup, not a step's cost): the bands start at the second.
+            if step > 0 {
+                bands[band].0 += 1;
+                bands[band].1 += (now - last).as_secs_f64();
+            }
             last = now;
             step += 1;
             Ok(())
         })
         .expect("the episode runs");
         f.wall += t0.elapsed().as_secs_f64();
+        let add = |into: &mut Vec<(u64, f64)>| {
+            into.resize(into.len().max(bands.len()), (0, 0.0));
+            for (i, (n, s)) in bands.iter().enumerate() {
+                into[i].0 += n;
+                into[i].1 += s;
+            }
+        };
+        add(&mut f.bands);
+        if step >= 500 {
+            add(&mut f.long_bands);
+            f.long_episodes += 1;
+        }
         f.steps += step as u64;
+        f.episodes += 1;
         f.env += env.nanos as f64 * 1e-9;
         for k in OracleKind::ALL {
             f.oracles[k.index()] += clock.nanos[k.index()].load(Ordering::Relaxed) as f64 * 1e-9;
@@ -173,28 +200,49 @@ fn frames(label: &str, f: &Figures) {
 }
 
 fn bands(label: &str, f: &Figures) {
-    let per: Vec<String> = f
-        .bands
+    println!("{label:<26} ms per step by band, every episode (steps): {}", band_list(&f.bands));
+    println!(
+        "{label:<26} ms per step by band, the {} episodes of 500 steps or more (steps): {}",
+        f.long_episodes,
+        band_list(&f.long_bands)
+    );
+    if let (Some((n0, s0)), Some((n4, s4))) = (f.long_bands.first(), f.long_bands.get(4)) {
+        println!("{label:<26} those episodes' steps 400–499 over steps 0–99: {:.2}×", (s4 / *n4 as f64) / (s0 / *n0 as f64));
+    }
+    println!("{label:<26} setup (world, oracles, env) {:.2} ms per episode", 1e3 * f.setup / f.episodes.max(1) as f64);
+}
+
+fn band_list(bands: &[(u64, f64)]) -> String {
+    let per: Vec<String> = bands
         .iter()
         .enumerate()
         .filter(|(_, (n, _))| *n > 0)
         .map(|(i, (n, s))| format!("{}–{}: {:.2} ms ({n})", i * 100, i * 100 + 99, 1e3 * s / *n as f64))
         .collect();
-    println!("{label:<26} ms per step by band (steps): {}", per.join(", "));
+    per.join(", ")
 }
 
 fn main() {
     let n: usize = std::env::var("EPISODES_N").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     let big: usize = std::env::var("EPISODES_BIG_N").ok().and_then(|v| v.parse().ok()).unwrap_or(3);
+    let long: usize = std::env::var("EPISODES_LONG_N").ok().and_then(|v| v.parse().ok()).unwrap_or(60);
     println!("one core, builtin:{n}@2024 at 160×120 (each policy), builtin:{big}@2024 at 640×480 (full)");
+    let mut full = None;
     for policy in [Policy::Full, Policy::NoHistory, Policy::Fbe, Policy::Vlfm] {
-        report(&format!("{policy} 160×120"), &measure(policy, 160, 120, n, None));
+        let f = measure(policy, 160, 120, n, None);
+        report(&format!("{policy} 160×120"), &f);
+        if policy == Policy::Full {
+            full = Some(f);
+        }
     }
     let f = measure(Policy::Full, 640, 480, big, None);
     report("full 640×480", &f);
     frames("full 640×480", &f);
-    // Per-step cost over the episode: the full policy, 500-step limit (the default).
-    let f = measure(Policy::Full, 160, 120, n, None);
-    bands("full 160×120", &f);
+    let f = full.expect("the full policy ran");
     frames("full 160×120", &f);
+    // Per-step cost over the episode and the setup: the full policy with the 500-step
+    // limit (the default) on a set large enough to hold episodes that run to the limit
+    // (most succeed in under 200 steps).
+    let f = measure(Policy::Full, 160, 120, long, None);
+    bands(&format!("full 160×120, {long} eps"), &f);
 }
