@@ -184,6 +184,10 @@ impl Planner {
     fn advance(&mut self, until: Until) {
         let Planner { cls, dist, buckets, stride, search, .. } = self;
         let stride = *stride;
+        // One length for both grids, so that a cell's class being in bounds proves its
+        // distance is too (one bounds check per neighbour, not two).
+        let cls = &mut cls[..];
+        let dist = &mut dist[..cls.len()];
         let Search { mut d, mut pending, mut remaining, remaining_outside, mut finished } = *search;
         // Relaxes the move from the cell being expanded (at distance `d`) to `k` at step
         // cost `w`: obstacles (and the border) are impassable, the inflated margin costs
