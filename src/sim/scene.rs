@@ -81,17 +81,22 @@ impl Scene {
     /// Geodesic distance field to the success region of `target` (every free cell within
     /// 1.0 m of an instance's footprint).
     pub fn goal_field(&self, target: Category) -> DistanceField {
+        self.nav.distance_field(&self.goal_cells(target))
+    }
+
+    /// The success region of `target`: the free cells within 1.0 m of an instance's
+    /// footprint (the sources of [`Scene::goal_field`]).
+    fn goal_cells(&self, target: Category) -> Vec<usize> {
         let rects = self.goal_rects(target);
         let nav = &self.nav;
-        let sources: Vec<usize> = (0..nav.free.len())
+        (0..nav.free.len())
             .filter(|&i| {
                 nav.free[i] && {
                     let (x, y) = nav.center(i);
                     rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
                 }
             })
-            .collect();
-        nav.distance_field(&sources)
+            .collect()
     }
 }
 
@@ -169,7 +174,6 @@ impl NavGrid {
             ring[0].push(s as u32);
             pending += 1;
         }
-        let diag = NAV_CELL * std::f64::consts::SQRT_2;
         let mut b = 0usize;
         while pending > 0 {
             while let Some(c) = ring[b % RING].pop() {
@@ -180,27 +184,7 @@ impl NavGrid {
                 if bucket(d) != b {
                     continue;
                 }
-                let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
-                for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
-                    let (ni, nj) = (ci + di, cj + dj);
-                    if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
-                        continue;
-                    }
-                    let n = nj as usize * self.w + ni as usize;
-                    if !self.free[n] {
-                        continue;
-                    }
-                    let step = if di != 0 && dj != 0 {
-                        // No cutting corners past a blocked cell.
-                        let a = cj as usize * self.w + ni as usize;
-                        let b = nj as usize * self.w + ci as usize;
-                        if !self.free[a] || !self.free[b] {
-                            continue;
-                        }
-                        diag
-                    } else {
-                        NAV_CELL
-                    };
+                self.for_each_step(c, |n, step| {
                     let nd = d + step;
                     if nd < dist[n] {
                         dist[n] = nd;
@@ -209,11 +193,39 @@ impl NavGrid {
                         ring[bucket(nd) % RING].push(n as u32);
                         pending += 1;
                     }
-                }
+                });
             }
             b += 1;
         }
         DistanceField { dist }
+    }
+
+    /// The moves out of free cell `c`: to each free 8-neighbour, with its length (one cell
+    /// straight, √2 cells diagonal), no diagonal cutting the corner of a blocked cell.
+    #[inline]
+    fn for_each_step(&self, c: usize, mut step: impl FnMut(usize, f64)) {
+        let diag = NAV_CELL * std::f64::consts::SQRT_2;
+        let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
+        for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            let (ni, nj) = (ci + di, cj + dj);
+            if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
+                continue;
+            }
+            let n = nj as usize * self.w + ni as usize;
+            if !self.free[n] {
+                continue;
+            }
+            if di != 0 && dj != 0 {
+                let a = cj as usize * self.w + ni as usize;
+                let b = nj as usize * self.w + ci as usize;
+                if !self.free[a] || !self.free[b] {
+                    continue;
+                }
+                step(n, diag);
+            } else {
+                step(n, NAV_CELL);
+            }
+        }
     }
 }
 
@@ -288,37 +300,18 @@ mod tests {
             dist[s] = 0.0;
             heap.push(Reverse((Ord64(0.0), s)));
         }
-        let diag = NAV_CELL * std::f64::consts::SQRT_2;
         while let Some(Reverse((Ord64(d), c))) = heap.pop() {
             if d > dist[c] {
                 continue;
             }
-            let (ci, cj) = ((c % nav.w) as isize, (c / nav.w) as isize);
-            for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
-                let (ni, nj) = (ci + di, cj + dj);
-                if ni < 0 || nj < 0 || ni as usize >= nav.w || nj as usize >= nav.h {
-                    continue;
-                }
-                let n = nj as usize * nav.w + ni as usize;
-                if !nav.free[n] {
-                    continue;
-                }
-                let step = if di != 0 && dj != 0 {
-                    let a = cj as usize * nav.w + ni as usize;
-                    let b = nj as usize * nav.w + ci as usize;
-                    if !nav.free[a] || !nav.free[b] {
-                        continue;
-                    }
-                    diag
-                } else {
-                    NAV_CELL
-                };
+            // The moves are the field's own; what the test pins is the queue.
+            nav.for_each_step(c, |n, step| {
                 let nd = d + step;
                 if nd < dist[n] {
                     dist[n] = nd;
                     heap.push(Reverse((Ord64(nd), n)));
                 }
-            }
+            });
         }
         dist
     }
@@ -355,17 +348,7 @@ mod tests {
         for seed in [0u64, 3, 2024] {
             let scene = Scene::generate(seed);
             for target in Category::ALL {
-                let rects = scene.goal_rects(target);
-                let sources: Vec<usize> = (0..scene.nav.free.len())
-                    .filter(|&i| {
-                        scene.nav.free[i]
-                            && rects.iter().any(|r| {
-                                let (x, y) = scene.nav.center(i);
-                                r.distance(x, y) <= SUCCESS_RADIUS
-                            })
-                    })
-                    .collect();
-                let want = distance_field_by_heap(&scene.nav, &sources);
+                let want = distance_field_by_heap(&scene.nav, &scene.goal_cells(target));
                 let got = scene.goal_field(target).dist;
                 assert!(want.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()), "house {seed}, {target:?}");
             }
