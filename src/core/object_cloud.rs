@@ -210,8 +210,8 @@ impl ObjectCloud {
         let f = cam.focal();
         let (cx, cy) = (cam.cx(), cam.cy());
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
-        // (world point, z-depth) of every stride-th kept pixel; a hole reads as far.
-        let mut local: Vec<([f64; 3], f64)> = Vec::new();
+        // World point and z-depth of every stride-th kept pixel; a hole reads as far.
+        let (mut xyz, mut depth): (Vec<[f64; 3]>, Vec<f64>) = (Vec::new(), Vec::new());
         for (k, i) in (0..w * h).filter(|&i| kept[i]).enumerate() {
             if k % stride != 0 {
                 continue;
@@ -223,9 +223,9 @@ impl ObjectCloud {
             };
             let lat = (cx - u) / f * d;
             let up = cam.height_m + (cy - v) / f * d;
-            local.push(([pose.x + c * d - s * lat, pose.y + s * d + c * lat, up], d));
+            xyz.push([pose.x + c * d - s * lat, pose.y + s * d + c * lat, up]);
+            depth.push(d);
         }
-        let xyz: Vec<[f64; 3]> = local.iter().map(|l| l.0).collect();
         let cluster = dbscan_largest(&xyz, DBSCAN_EPS_M, min_points);
         if cluster.is_empty() {
             return;
@@ -239,7 +239,7 @@ impl ObjectCloud {
         let own = self.groups;
         let offset = too_offset(mask);
         for &i in &cluster {
-            let in_range = !offset && local[i].1 <= cam.max_depth * IN_RANGE_SHARE;
+            let in_range = !offset && depth[i] <= cam.max_depth * IN_RANGE_SHARE;
             self.points.push(CloudPoint { p: xyz[i], group: if in_range { IN_RANGE } else { own } });
         }
     }
