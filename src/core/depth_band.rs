@@ -99,7 +99,10 @@ impl BandPixels {
                 continue;
             };
             let (dlo, dhi) = (dlo.max(0.0) as f32, dhi.min(far as f64) as f32);
-            if dlo > dhi {
+            // No depth can pass `d >= dlo && d <= dhi && d > 0` when the interval is
+            // empty or ends at 0: the rows above the horizon when the band's top is the
+            // camera's height (the default band, and VLFM's), half the frame.
+            if dlo > dhi || dhi <= 0.0 {
                 continue;
             }
             let row = &depth[v * w..(v + 1) * w];
@@ -108,10 +111,12 @@ impl BandPixels {
             // in-band pixels are visited, in column order. A hole (0) is "far": it never
             // makes an obstacle.
             for (chunk_i, chunk) in row.chunks(32).enumerate() {
-                let mut mask = 0u32;
-                for (b, &d) in chunk.iter().enumerate() {
-                    mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
-                }
+                let mut mask = match <&[f32; 32]>::try_from(chunk) {
+                    // A whole chunk: a loop of known length, which the compiler turns
+                    // into vector compares and mask moves.
+                    Ok(chunk) => band_mask(chunk.as_slice(), dlo, dhi),
+                    Err(_) => band_mask(chunk, dlo, dhi),
+                };
                 while mask != 0 {
                     let u = chunk_i * 32 + mask.trailing_zeros() as usize;
                     mask &= mask - 1;
@@ -128,9 +133,75 @@ impl BandPixels {
     }
 }
 
+/// Bit b set when `chunk[b]` (at most 32 pixels) lies in `[dlo, dhi]` and is not a hole
+/// (NaN never does). Inlined, so a whole chunk's loop has a known length.
+#[inline(always)]
+fn band_mask(chunk: &[f32], dlo: f32, dhi: f32) -> u32 {
+    let mut mask = 0u32;
+    for (b, &d) in chunk.iter().enumerate() {
+        mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
+    }
+    mask
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The pass as first written: every row, every pixel tested on its own.
+    fn reference(depth: &[f32], spec: BandSpec) -> (Vec<(u32, f32)>, Vec<f32>) {
+        let (w, h) = (spec.width, spec.height);
+        let mut pixels = Vec::new();
+        let mut col_range = vec![spec.max_depth; w];
+        let mut col_last = vec![-1.0f32; w];
+        let far = spec.max_depth - 1e-3;
+        for v in 0..h.min(depth.len() / w.max(1)) {
+            let a = (spec.cy - (v as f64 + 0.5)) / spec.focal;
+            let ch = spec.camera_height;
+            let (dlo, dhi) = if a > 1e-12 {
+                ((spec.min_height - ch) / a, (spec.max_height - ch) / a)
+            } else if a < -1e-12 {
+                ((spec.max_height - ch) / a, (spec.min_height - ch) / a)
+            } else if ch >= spec.min_height && ch <= spec.max_height {
+                (0.0, f64::INFINITY)
+            } else {
+                continue;
+            };
+            let (dlo, dhi) = (dlo.max(0.0) as f32, dhi.min(far as f64) as f32);
+            for u in 0..w {
+                let d = depth[v * w + u];
+                if d >= dlo && d <= dhi && d > 0.0 && d != col_last[u] {
+                    col_last[u] = d;
+                    col_range[u] = col_range[u].min(d);
+                    pixels.push((u as u32, d));
+                }
+            }
+        }
+        (pixels, col_range)
+    }
+
+    proptest! {
+        // Skipping the rows whose band ends at 0 and testing whole chunks of 32 at once
+        // list the same pixels and ranges, bit for bit, as testing every pixel.
+        #[test]
+        fn the_pass_is_the_per_pixel_test(
+            w in 1usize..100, h in 1usize..24,
+            depth in proptest::collection::vec(prop_oneof![Just(0.0f32), Just(5.0f32), Just(5.0f32 - 1e-3), Just(f32::NAN), 0.1f32..5.0, Just(1.5f32)], 100 * 24),
+            band in prop_oneof![Just((0.15, 0.88, 0.88)), Just((0.61, 0.88, 0.88)), (0.0f64..1.5, 0.0f64..1.5, 0.0f64..1.5)],
+            focal in 2.0f64..200.0, cy_frac in 0.0f64..1.0,
+        ) {
+            let (min_height, max_height, camera_height) = band;
+            let spec = BandSpec { width: w, height: h, focal, cy: cy_frac * h as f64, camera_height, max_depth: 5.0, min_height, max_height };
+            let depth = &depth[..w * h];
+            let mut b = BandPixels::default();
+            b.compute(depth, spec);
+            let (pixels, col_range) = reference(depth, spec);
+            let bits = |p: &[(u32, f32)]| p.iter().map(|&(u, d)| (u, d.to_bits())).collect::<Vec<_>>();
+            prop_assert_eq!(bits(b.pixels()), bits(&pixels));
+            prop_assert_eq!(b.col_range().iter().map(|d| d.to_bits()).collect::<Vec<_>>(), col_range.iter().map(|d| d.to_bits()).collect::<Vec<_>>());
+        }
+    }
 
     fn spec() -> BandSpec {
         BandSpec { width: 4, height: 2, focal: 2.0, cy: 1.0, camera_height: 0.88, max_depth: 5.0, min_height: 0.15, max_height: 0.88 }

@@ -49,16 +49,21 @@ impl MapGeometry {
     /// non-finite input, the division decides.
     #[inline]
     pub fn cell_mul(&self, inv: f64, x: f64, y: f64) -> Option<usize> {
+        self.cell_ij_mul(inv, x, y).map(|(i, j)| j * self.size + i)
+    }
+    /// [`Self::cell_ij`], bit for bit, the way [`Self::cell_mul`] computes it.
+    #[inline]
+    pub fn cell_ij_mul(&self, inv: f64, x: f64, y: f64) -> Option<(usize, usize)> {
         const EPS: f64 = 1e-9;
         let fi = x * inv + self.half();
         let fj = y * inv + self.half();
         let (ti, tj) = (fi as i64, fj as i64);
         let (ri, rj) = (fi - ti as f64, fj - tj as f64);
         if !(ri > EPS && ri < 1.0 - EPS && rj > EPS && rj < 1.0 - EPS) {
-            return self.cell(x, y);
+            return self.cell_ij(x, y);
         }
         let n = self.size as i64;
-        (ti >= 0 && tj >= 0 && ti < n && tj < n && fi > 0.0 && fj > 0.0).then(|| tj as usize * self.size + ti as usize)
+        (ti >= 0 && tj >= 0 && ti < n && tj < n && fi > 0.0 && fj > 0.0).then_some((ti as usize, tj as usize))
     }
     #[inline]
     pub fn center_ij(&self, i: usize, j: usize) -> (f64, f64) {

@@ -321,6 +321,8 @@ impl ObstacleMap {
             let uc = (u0 + u1) as f64 / 2.0;
             let l = (cx - uc) / f;
             let (dx, dy) = (c - s * l, s + c * l);
+            // Where the ray leaves a block is found with these (see `block_exit`).
+            let inv_d = (1.0 / dx, 1.0 / dy);
             // March in forward-depth units from just beyond the agent's own disc. Where a
             // sample lies in a block without obstacles, the samples up to where the ray
             // leaves the block cannot cut, so they are stepped over (the same sums, so
@@ -330,12 +332,12 @@ impl ObstacleMap {
             let mut cut = f64::INFINITY;
             while fw <= reach {
                 let (x, y) = (pose.x + dx * fw, pose.y + dy * fw);
-                if let Some(idx) = geo.cell_mul(inv, x, y) {
-                    if self.class[idx] == OBSTACLE {
+                if let Some((i, j)) = geo.cell_ij_mul(inv, x, y) {
+                    if self.class[j * geo.size + i] == OBSTACLE {
                         cut = fw;
                         break;
                     }
-                    if let Some(until) = self.block_exit(idx, (x, y), (pose.x, pose.y), (dx, dy)).filter(|_| skip_blocks) {
+                    if let Some(until) = self.block_exit((i, j), (x, y), (pose.x, pose.y), (dx, dy), inv_d).filter(|_| skip_blocks) {
                         fw += inc;
                         while fw < until && fw <= reach {
                             fw += inc;
@@ -354,18 +356,19 @@ impl ObstacleMap {
         }
     }
 
-    /// For a march sample at `p` in cell `idx` along the ray `o + t·d`: when the cell's
-    /// block holds no obstacle and `p` lies inside the block shrunk by [`BLOCK_EPS_M`], the
+    /// For a march sample at `p` in cell `(i, j)` along the ray `o + t·d`: when the cell's
+    /// block holds no obstacle and `p` lies inside the block shrunk by [`BLOCK_EPS_M`], a
     /// ray parameter below which every point of the ray beyond `p` stays inside that
     /// shrunk box. Such points are farther than the margin from every block edge (a convex
     /// box), far beyond the rounding of a cell lookup, so each falls in a cell of this
-    /// obstacle-free block.
+    /// obstacle-free block. `inv_d` is `1/d` per axis: a product instead of a quotient
+    /// moves the exit by a few ulps, far inside the 1e-9 it is pulled back by.
     #[inline]
-    fn block_exit(&self, idx: usize, p: (f64, f64), o: (f64, f64), d: (f64, f64)) -> Option<f64> {
+    fn block_exit(&self, (i, j): (usize, usize), p: (f64, f64), o: (f64, f64), d: (f64, f64), inv_d: (f64, f64)) -> Option<f64> {
         let geo = self.geo;
         let n = geo.size;
         let nb = n.div_ceil(BLOCK);
-        let (bi, bj) = ((idx % n) / BLOCK, (idx / n) / BLOCK);
+        let (bi, bj) = (i / BLOCK, j / BLOCK);
         if self.blocks[bj * nb + bi] != 0 {
             return None;
         }
@@ -375,16 +378,16 @@ impl ObstacleMap {
         if !(p.0 > x0 && p.0 < x1 && p.1 > y0 && p.1 < y1) {
             return None;
         }
-        let exit = |o: f64, d: f64, lo: f64, hi: f64| {
+        let exit = |o: f64, d: f64, inv: f64, lo: f64, hi: f64| {
             if d > 0.0 {
-                (hi - o) / d
+                (hi - o) * inv
             } else if d < 0.0 {
-                (lo - o) / d
+                (lo - o) * inv
             } else {
                 f64::INFINITY
             }
         };
-        Some(exit(o.0, d.0, x0, x1).min(exit(o.1, d.1, y0, y1)) - 1e-9)
+        Some(exit(o.0, d.0, inv_d.0, x0, x1).min(exit(o.1, d.1, inv_d.1, y0, y1)) - 1e-9)
     }
 
     #[inline]
