@@ -126,10 +126,13 @@ pub struct HttpVlm {
 }
 
 /// Deterministic PNG of a frame's RGB pixels. PNG is lossless, so the server decodes the
-/// very pixels the request key hashes, whatever the compression; the fast mode (fdeflate,
-/// with the default adaptive filter) is chosen because zlib's deflate was most of the
-/// client's CPU per request: ≈ 10 ms of ≈ 11 at 640×480 (`cargo bench --bench live`,
-/// docs/performance.md), for a PNG of 48 KiB instead of 33.
+/// very pixels the request key hashes, whatever the compression or filter; the fast mode
+/// (fdeflate) is chosen because zlib's deflate was most of the client's CPU per request:
+/// ≈ 10 ms of ≈ 11 at 640×480 (`cargo bench --bench live`, docs/performance.md), for a
+/// PNG of 48 KiB instead of 33. One fixed filter, Paeth, instead of the default adaptive
+/// choice per row: the adaptive filter tries every filter on every row, and on rendered
+/// frames Paeth alone compresses as well — at 640×480 in ≈ 0.72× the time, for the same
+/// 48 KiB (Up is faster still, but 74 KiB; docs/performance.md, the live client).
 pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, png::EncodingError> {
     let mut out = Vec::new();
     {
@@ -137,6 +140,7 @@ pub fn png_data_url(width: u32, height: u32, rgb: &[u8]) -> Result<String, png::
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         enc.set_compression(png::Compression::Fast);
+        enc.set_filter(png::Filter::Paeth);
         let mut w = enc.write_header()?;
         w.write_image_data(rgb)?;
     }
