@@ -11,7 +11,7 @@
 //! midpoint VLFM uses on an open boundary.
 
 use crate::core::grid::{CellRect, MapGeometry};
-use crate::core::obstacle_map::ObstacleMap;
+use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -43,6 +43,8 @@ pub struct Frontiers {
     stamp: u32,
     queue: Vec<u32>,
     members: Vec<u32>,
+    /// One row segment's frontier test ([`Frontiers::update`]); its capacity is kept.
+    row: Vec<u8>,
     pub list: Vec<Frontier>,
 }
 
@@ -56,6 +58,7 @@ impl Frontiers {
             stamp: 0,
             queue: Vec::new(),
             members: Vec::new(),
+            row: Vec::new(),
             list: Vec::new(),
         }
     }
@@ -69,39 +72,70 @@ impl Frontiers {
         self.cells.iter().copied()
     }
 
-    fn classify(map: &ObstacleMap, i: usize, j: usize) -> bool {
-        let n = map.geo.size;
-        let idx = j * n + i;
-        if !map.is_explored(idx) || !map.is_navigable(idx) || i == 0 || j == 0 || i + 1 >= n || j + 1 >= n {
-            return false;
-        }
-        [idx - 1, idx + 1, idx - n, idx + n].iter().any(|&k| !map.is_explored(k) && !map.is_obstacle(k))
-    }
-
     /// Re-examines the cells in `rect` (the step's dirty area grown by one cell) and
     /// recomputes the frontier list.
+    ///
+    /// A row at a time: the test of every cell of a row segment is computed at once
+    /// ([`frontier_row`], branch-free over bytes, which the compiler vectorises) and
+    /// compared with the flags; only the cells whose answer changed touch the set. The
+    /// flags and set it leaves are those of testing each cell on its own
+    /// (`a_row_at_a_time_is_the_cell_by_cell_update`).
     pub fn update(&mut self, map: &ObstacleMap, rect: CellRect) {
         let rect = rect.grow(1, map.geo.size);
         let n = map.geo.size;
+        let (explored, class) = (map.explored_layer(), map.classes());
         for j in rect.j0..=rect.j1 {
-            for i in rect.i0..=rect.i1 {
-                let idx = j * n + i;
-                let f = Self::classify(map, i, j);
-                if f != (self.flag[idx] != 0) {
-                    self.flag[idx] = f as u8;
-                    // The flag says whether the cell is in the set, so the search below
-                    // finds (remove) or misses (insert) it as expected.
-                    match (f, self.cells.binary_search(&(idx as u32))) {
-                        (true, Err(at)) => self.cells.insert(at, idx as u32),
-                        (false, Ok(at)) => {
-                            self.cells.remove(at);
-                        }
-                        _ => {}
-                    }
+            let row = j * n;
+            // Cells on the map's border are never frontiers (they lack a neighbour).
+            if j == 0 || j + 1 >= n {
+                for i in rect.i0..=rect.i1 {
+                    self.set_flag(row + i, false);
+                }
+                continue;
+            }
+            for i in [rect.i0, rect.i1] {
+                if i == 0 || i + 1 >= n {
+                    self.set_flag(row + i, false);
                 }
             }
+            let (i0, i1) = (rect.i0.max(1), rect.i1.min(n - 2));
+            if i0 > i1 {
+                continue;
+            }
+            let mut seg = std::mem::take(&mut self.row);
+            seg.clear();
+            seg.resize(i1 - i0 + 1, 0);
+            frontier_row(explored, class, n, row + i0, &mut seg);
+            for (k, &f) in seg.iter().enumerate() {
+                let idx = row + i0 + k;
+                if f != self.flag[idx] {
+                    self.flag[idx] = f;
+                    self.set_changed(idx, f != 0);
+                }
+            }
+            self.row = seg;
         }
         self.group(map.geo);
+    }
+
+    /// Sets a cell's flag, updating the set when it changes.
+    fn set_flag(&mut self, idx: usize, f: bool) {
+        if f != (self.flag[idx] != 0) {
+            self.flag[idx] = f as u8;
+            self.set_changed(idx, f);
+        }
+    }
+
+    /// The set after cell `idx`'s flag changed to `f`: the flag says whether the cell is in
+    /// the set, so the search finds (remove) or misses (insert) it as expected.
+    fn set_changed(&mut self, idx: usize, f: bool) {
+        match (f, self.cells.binary_search(&(idx as u32))) {
+            (true, Err(at)) => self.cells.insert(at, idx as u32),
+            (false, Ok(at)) => {
+                self.cells.remove(at);
+            }
+            _ => {}
+        }
     }
 
     fn group(&mut self, geo: MapGeometry) {
@@ -113,7 +147,7 @@ impl Frontiers {
         }
         let n = geo.size as i64;
         // Split borrows: walk the sorted set while filling the scratch buffers, no copy.
-        let Frontiers { cfg, flag, cells, seen, stamp, queue, members, list } = self;
+        let Frontiers { cfg, flag, cells, seen, stamp, queue, members, list, .. } = self;
         let stamp = *stamp;
         for &start in cells.iter() {
             if seen[start as usize] == stamp {
@@ -165,6 +199,27 @@ impl Frontiers {
     }
 }
 
+/// The frontier test for the `out.len()` cells from `start` on (one row, none on the
+/// map's border): explored, free for the agent's disc, and a 4-neighbour neither explored
+/// nor an obstacle — as 0 or 1 per cell. Written over whole slices with `&` and `|`, not
+/// `&&`, so there is no branch per cell and the compiler vectorises the loop (the update
+/// went from 682 M to 445 M instructions on a 1,079-step run: docs/performance.md).
+#[inline]
+fn frontier_row(explored: &[u8], class: &[u8], n: usize, start: usize, out: &mut [u8]) {
+    let w = out.len();
+    let (e, c) = (&explored[start..start + w], &class[start..start + w]);
+    let (el, cl) = (&explored[start - 1..start - 1 + w], &class[start - 1..start - 1 + w]);
+    let (er, cr) = (&explored[start + 1..start + 1 + w], &class[start + 1..start + 1 + w]);
+    let (eu, cu) = (&explored[start - n..start - n + w], &class[start - n..start - n + w]);
+    let (ed, cd) = (&explored[start + n..start + n + w], &class[start + n..start + n + w]);
+    let open = |e: u8, c: u8| (e == 0) & (c != OBSTACLE);
+    for k in 0..w {
+        let inside = (e[k] != 0) & (c[k] == FREE);
+        let edge = open(el[k], cl[k]) | open(er[k], cr[k]) | open(eu[k], cu[k]) | open(ed[k], cd[k]);
+        out[k] = (inside & edge) as u8;
+    }
+}
+
 /// A reachable frontier as the ranking sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
@@ -213,6 +268,67 @@ mod tests {
     use super::*;
     use crate::core::grid::ChangeLog;
     use crate::core::obstacle_map::ObstacleConfig;
+
+    /// The frontier test for one cell as first written: the reference [`frontier_row`] is
+    /// pinned to.
+    fn classify(map: &ObstacleMap, i: usize, j: usize) -> bool {
+        let n = map.geo.size;
+        let idx = j * n + i;
+        if !map.is_explored(idx) || !map.is_navigable(idx) || i == 0 || j == 0 || i + 1 >= n || j + 1 >= n {
+            return false;
+        }
+        [idx - 1, idx + 1, idx - n, idx + n].iter().any(|&k| !map.is_explored(k) && !map.is_obstacle(k))
+    }
+
+    /// The update as first written: every cell of the rectangle tested on its own.
+    fn update_cell_by_cell(f: &mut Frontiers, map: &ObstacleMap, rect: CellRect) {
+        let rect = rect.grow(1, map.geo.size);
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                f.set_flag(j * map.geo.size + i, classify(map, i, j));
+            }
+        }
+        f.group(map.geo);
+    }
+
+    proptest::proptest! {
+        // Random maps (explored discs and short walls, reaching the map's border), each
+        // change followed by an update over a random rectangle or the whole map: the row
+        // pass leaves the flags, the set and the frontier list the per-cell pass leaves.
+        #[test]
+        fn a_row_at_a_time_is_the_cell_by_cell_update(
+            ops in proptest::collection::vec((0u8..4, -1.6f64..1.6, -1.6f64..1.6, 0.05f64..0.7), 1..14),
+            rects in proptest::collection::vec((0usize..40, 0usize..40, 0usize..40, 0usize..40, proptest::bool::ANY), 14),
+        ) {
+            let geo = MapGeometry { size: 40, cell_m: 0.08 };
+            let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+            let mut log = ChangeLog::default();
+            let (mut rows, mut cells) = (Frontiers::new(geo, FrontierConfig::default()), Frontiers::new(geo, FrontierConfig::default()));
+            for (&(kind, x, y, r), &(a, b, c, d, whole)) in ops.iter().zip(&rects) {
+                if kind < 3 {
+                    m.mark_free_disc(x, y, r, &mut log);
+                } else {
+                    // A short wall, horizontal or vertical by the radius drawn.
+                    for k in 0..6 {
+                        let (wx, wy) = if r < 0.35 { (x + k as f64 * 0.08, y) } else { (x, y + k as f64 * 0.08) };
+                        if let Some(idx) = geo.cell(wx, wy) {
+                            m.add_obstacle(idx, &mut log);
+                        }
+                    }
+                }
+                let rect = if whole {
+                    CellRect { i0: 0, j0: 0, i1: 39, j1: 39 }
+                } else {
+                    CellRect { i0: a.min(b), j0: c.min(d), i1: a.max(b), j1: c.max(d) }
+                };
+                rows.update(&m, rect);
+                update_cell_by_cell(&mut cells, &m, rect);
+                proptest::prop_assert_eq!(&rows.flag, &cells.flag);
+                proptest::prop_assert_eq!(&rows.cells, &cells.cells);
+                proptest::prop_assert_eq!(&rows.list, &cells.list);
+            }
+        }
+    }
 
     #[test]
     fn an_explored_disc_has_one_ring_frontier() {

@@ -144,6 +144,11 @@ impl ObstacleMap {
     pub fn classes(&self) -> &[u8] {
         &self.class
     }
+    /// The explored layer (0: not yet seen, else seen), row-major.
+    #[inline]
+    pub fn explored_layer(&self) -> &[u8] {
+        &self.explored
+    }
     #[inline]
     pub fn is_explored(&self, idx: usize) -> bool {
         self.explored[idx] != 0
