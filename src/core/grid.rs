@@ -125,17 +125,19 @@ impl ChangeLog {
     pub const OBSTACLE: u8 = 1;
     pub const EXPLORED: u8 = 2;
     pub const VALUE: u8 = 3;
+    /// A cell's change: its tag and index (little-endian u32), 5 bytes.
     #[inline]
     pub fn cell(&mut self, tag: u8, idx: usize) {
-        self.bytes.push(tag);
-        self.bytes.extend_from_slice(&(idx as u32).to_le_bytes());
+        let i = (idx as u32).to_le_bytes();
+        self.bytes.extend_from_slice(&[tag, i[0], i[1], i[2], i[3]]);
     }
+    /// A value-map cell's fusion: [`Self::VALUE`], the index, the value's and the
+    /// confidence's bits (little-endian), 13 bytes — written as one slice, so a projection
+    /// fusing thousands of cells pays one capacity check per cell, not four.
     #[inline]
     pub fn value(&mut self, idx: usize, v: f32, c: f32) {
-        self.bytes.push(Self::VALUE);
-        self.bytes.extend_from_slice(&(idx as u32).to_le_bytes());
-        self.bytes.extend_from_slice(&v.to_bits().to_le_bytes());
-        self.bytes.extend_from_slice(&c.to_bits().to_le_bytes());
+        let (i, v, c) = ((idx as u32).to_le_bytes(), v.to_bits().to_le_bytes(), c.to_bits().to_le_bytes());
+        self.bytes.extend_from_slice(&[Self::VALUE, i[0], i[1], i[2], i[3], v[0], v[1], v[2], v[3], c[0], c[1], c[2], c[3]]);
     }
     pub fn clear(&mut self) {
         self.bytes.clear();
@@ -163,6 +165,15 @@ mod tests {
                 prop_assert_eq!(g.cell_mul(inv, x, b), g.cell(x, b));
             }
         }
+    }
+
+    #[test]
+    fn a_change_is_its_tag_then_little_endian_index_value_and_confidence() {
+        let mut log = ChangeLog::default();
+        log.cell(ChangeLog::OBSTACLE, 0x0403_0201);
+        log.value(0x0807_0605, f32::from_bits(0x0c0b_0a09), f32::from_bits(0x100f_0e0d));
+        let want: Vec<u8> = [vec![ChangeLog::OBSTACLE, 1, 2, 3, 4], vec![ChangeLog::VALUE], (5..=16).collect()].concat();
+        assert_eq!(log.bytes, want);
     }
 
     #[test]
