@@ -43,7 +43,8 @@ pub struct Frontiers {
     stamp: u32,
     queue: Vec<u32>,
     members: Vec<u32>,
-    /// One row segment's frontier test ([`Frontiers::update`]); its capacity is kept.
+    /// One row segment's frontier test ([`Frontiers::update`]): room for a whole row from
+    /// the start, so an update never allocates.
     row: Vec<u8>,
     pub list: Vec<Frontier>,
 }
@@ -58,7 +59,7 @@ impl Frontiers {
             stamp: 0,
             queue: Vec::new(),
             members: Vec::new(),
-            row: Vec::new(),
+            row: Vec::with_capacity(geo.size),
             list: Vec::new(),
         }
     }
