@@ -85,51 +85,31 @@ impl Frontiers {
         let rect = rect.grow(1, map.geo.size);
         let n = map.geo.size;
         let (explored, class) = (map.explored_layer(), map.classes());
-        for j in rect.j0..=rect.j1 {
+        // Cells on the map's border are never frontiers (they lack a neighbour): their
+        // flags stay 0, so only the inside of the rectangle is tested.
+        let (i0, i1) = (rect.i0.max(1), rect.i1.min(n.saturating_sub(2)));
+        let rows = rect.j0.max(1)..=rect.j1.min(n.saturating_sub(2));
+        for j in rows.filter(|_| i0 <= i1) {
             let row = j * n;
-            // Cells on the map's border are never frontiers (they lack a neighbour).
-            if j == 0 || j + 1 >= n {
-                for i in rect.i0..=rect.i1 {
-                    self.set_flag(row + i, false);
-                }
-                continue;
-            }
-            for i in [rect.i0, rect.i1] {
-                if i == 0 || i + 1 >= n {
-                    self.set_flag(row + i, false);
-                }
-            }
-            let (i0, i1) = (rect.i0.max(1), rect.i1.min(n - 2));
-            if i0 > i1 {
-                continue;
-            }
             let mut seg = std::mem::take(&mut self.row);
             seg.clear();
             seg.resize(i1 - i0 + 1, 0);
             frontier_row(explored, class, n, row + i0, &mut seg);
             for (k, &f) in seg.iter().enumerate() {
-                let idx = row + i0 + k;
-                if f != self.flag[idx] {
-                    self.flag[idx] = f;
-                    self.set_changed(idx, f != 0);
-                }
+                self.set_flag(row + i0 + k, f != 0);
             }
             self.row = seg;
         }
         self.group(map.geo);
     }
 
-    /// Sets a cell's flag, updating the set when it changes.
+    /// Sets a cell's flag and, when it changes, the set: the flag says whether the cell is
+    /// in the set, so the search finds (remove) or misses (insert) it as expected.
     fn set_flag(&mut self, idx: usize, f: bool) {
-        if f != (self.flag[idx] != 0) {
-            self.flag[idx] = f as u8;
-            self.set_changed(idx, f);
+        if f == (self.flag[idx] != 0) {
+            return;
         }
-    }
-
-    /// The set after cell `idx`'s flag changed to `f`: the flag says whether the cell is in
-    /// the set, so the search finds (remove) or misses (insert) it as expected.
-    fn set_changed(&mut self, idx: usize, f: bool) {
+        self.flag[idx] = f as u8;
         match (f, self.cells.binary_search(&(idx as u32))) {
             (true, Err(at)) => self.cells.insert(at, idx as u32),
             (false, Ok(at)) => {
