@@ -80,16 +80,43 @@ struct Blob {
 }
 
 /// Per-instance pixel statistics of a semantic image, sorted by instance id.
+///
+/// A row of the image is mostly runs of one surface, so the scan goes row by row (no
+/// division for a pixel's column and row), looks at a pixel's kind before decoding it,
+/// and adds a pixel with the code of the object pixel before it to that pixel's blob
+/// without searching: a code decodes to one instance, and the blob a code went to stays
+/// where it is until a blob is inserted, which only a new code does. The statistics are
+/// the per-pixel scan's (`the_run_scan_is_the_per_pixel_scan`).
 fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
     let w = frame.width as usize;
     let mut out: Vec<Blob> = Vec::new();
-    for (i, &code) in sem.iter().enumerate() {
-        if let Semantic::Object { class, instance } = Semantic::decode(code) {
-            let (u, v) = ((i % w) as u32, (i / w) as u32);
-            let k = match out.binary_search_by_key(&instance, |b| b.instance) {
-                Ok(k) => k,
-                Err(k) => {
-                    out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
+    if w == 0 {
+        return out;
+    }
+    // The last object pixel's code and its blob's index.
+    let mut last: Option<(u32, usize)> = None;
+    for (v, row) in sem.chunks(w).enumerate() {
+        let v = v as u32;
+        for (u, &code) in row.iter().enumerate() {
+            // Only kind 1 decodes to an object.
+            if code >> 24 != 1 {
+                continue;
+            }
+            let u = u as u32;
+            let k = match last {
+                Some((c, k)) if c == code => k,
+                _ => {
+                    let Semantic::Object { class, instance } = Semantic::decode(code) else {
+                        continue;
+                    };
+                    let k = match out.binary_search_by_key(&instance, |b| b.instance) {
+                        Ok(k) => k,
+                        Err(k) => {
+                            out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
+                            k
+                        }
+                    };
+                    last = Some((code, k));
                     k
                 }
             };
@@ -173,6 +200,77 @@ pub(crate) mod tests {
         f.rgb[1..3].copy_from_slice(&instance.to_le_bytes());
         f.depth.iter_mut().for_each(|d| *d = depth);
         Arc::new(f)
+    }
+
+    /// The scan as it was: every pixel decoded, its column and row by division, its blob
+    /// searched — the reference `blobs` is pinned to.
+    fn blobs_per_pixel(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
+        let w = frame.width as usize;
+        let mut out: Vec<Blob> = Vec::new();
+        for (i, &code) in sem.iter().enumerate() {
+            if let Semantic::Object { class, instance } = Semantic::decode(code) {
+                let (u, v) = ((i % w) as u32, (i / w) as u32);
+                let k = match out.binary_search_by_key(&instance, |b| b.instance) {
+                    Ok(k) => k,
+                    Err(k) => {
+                        out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
+                        k
+                    }
+                };
+                let b = &mut out[k];
+                b.n += 1;
+                b.bbox = [b.bbox[0].min(u), b.bbox[1].min(v), b.bbox[2].max(u), b.bbox[3].max(v)];
+            }
+        }
+        out
+    }
+
+    proptest::proptest! {
+        // Random semantic images made of horizontal runs: objects of a few instances (one
+        // instance under two classes too), walls, floors, and codes of kind 1 whose class
+        // is unknown (they decode to nothing).
+        #[test]
+        fn the_run_scan_is_the_per_pixel_scan(
+            w in 1usize..40,
+            h in 1usize..30,
+            runs in proptest::collection::vec((0usize..12, 1usize..30), 1..80),
+        ) {
+            let codes = [
+                Semantic::Object { class: ObjectClass::Chair, instance: 3 }.encode(),
+                Semantic::Object { class: ObjectClass::Sofa, instance: 3 }.encode(),
+                Semantic::Object { class: ObjectClass::Bed, instance: 9 }.encode(),
+                Semantic::Object { class: ObjectClass::Toilet, instance: 1 }.encode(),
+                Semantic::Object { class: ObjectClass::Cabinet, instance: 40 }.encode(),
+                Semantic::Object { class: ObjectClass::Sink, instance: 7 }.encode(),
+                (1 << 24) | (0xfe << 16) | 5,
+                Semantic::Wall { room: crate::sim::category::RoomType::Kitchen }.encode(),
+                Semantic::Floor { room: crate::sim::category::RoomType::Bedroom }.encode(),
+                Semantic::Ceiling.encode(),
+                Semantic::Void.encode(),
+                Semantic::Object { class: ObjectClass::Chair, instance: 2 }.encode(),
+            ];
+            let mut f = Frame::blank(w as u32, h as u32);
+            let sem = f.semantic.as_mut().unwrap();
+            let mut at = 0;
+            for (c, len) in runs.iter().cycle().take(w * h) {
+                for _ in 0..*len {
+                    if at < w * h {
+                        sem[at] = codes[*c];
+                        at += 1;
+                    }
+                }
+                if at >= w * h {
+                    break;
+                }
+            }
+            let sem = f.semantic.clone().unwrap();
+            let key = |b: &Blob| (b.code, b.instance, b.class, b.n, b.bbox);
+            let fast: Vec<_> = blobs(&f, &sem).iter().map(key).collect();
+            let slow: Vec<_> = blobs_per_pixel(&f, &sem).iter().map(key).collect();
+            let any_object = sem.iter().any(|&c| matches!(Semantic::decode(c), Semantic::Object { .. }));
+            proptest::prop_assert_eq!(slow.is_empty(), !any_object);
+            proptest::prop_assert_eq!(fast, slow);
+        }
     }
 
     fn quiet() -> SimulatedDetector {
