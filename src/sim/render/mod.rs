@@ -512,6 +512,29 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_drawn_over_another_is_the_frame_drawn_afresh() {
+        // The builtin env renders into buffers it reuses: every pixel of the RGB, depth
+        // and semantic images must be written, whatever the buffer held.
+        let scene = Scene::generate(5);
+        let mut r = Renderer::new();
+        for (w, h) in [(160, 120), (33, 17)] {
+            let cam = CameraSpec::with_resolution(w, h);
+            let mut reused = Frame::blank(w, h);
+            reused.rgb.fill(0xa5);
+            reused.depth.fill(f32::NAN);
+            reused.semantic.as_mut().unwrap().fill(0xdead_beef);
+            for pose in poses(&scene, 12) {
+                let mut fresh = Frame::blank(w, h);
+                r.render(&scene, &cam, &pose, &mut fresh);
+                r.render(&scene, &cam, &pose, &mut reused);
+                assert!(fresh.rgb == reused.rgb, "RGB differs: {w}×{h}, {pose:?}");
+                assert!(fresh.depth.iter().map(|d| d.to_bits()).eq(reused.depth.iter().map(|d| d.to_bits())), "depth differs: {w}×{h}, {pose:?}");
+                assert!(fresh.semantic == reused.semantic, "semantics differ: {w}×{h}, {pose:?}");
+            }
+        }
+    }
+
+    #[test]
     fn a_channel_is_the_saturating_truncation_it_replaces() {
         let old = |c: u8, k: f32| (((c as f32) * k) as i32).clamp(0, 255) as u8;
         let ks = [f32::NAN, -1.0, -0.0, 0.0, 1e-9, 0.3, 0.999_999, 1.0, 1.004, 1.3, 7.0, f32::INFINITY, f32::NEG_INFINITY];
