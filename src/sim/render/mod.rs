@@ -181,13 +181,17 @@ impl Renderer {
         cursors.extend(run_starts.iter().map(|&next| Cursor { next, ..Cursor::default() }));
         let (lo, hi) = (cam.min_depth as f32, cam.max_depth as f32);
         // Pass 2, row-major (the order the buffers are laid out in).
+        // Every per-column slice cut to the width once, so that indexing by a column
+        // needs no bounds check (an iterator chain zipping six sequences cost more than
+        // the pixel's own work).
+        let (cursors, dirs, inv_ns) = (&mut cursors[..w], &cols.dirs[..w], &cols.inv_n[..w]);
         for v in 0..h {
             let (wv, inv_wv) = (rows.wv[v], rows.inv_wv[v]);
             let row = v * w;
-            let pixels =
-                out.rgb[3 * row..3 * (row + w)].chunks_exact_mut(3).zip(&mut out.depth[row..row + w]).zip(&mut semantic[row..row + w]);
-            for (u, ((c, ((rgb, depth), sem)), &(dx, dy, n))) in cursors.iter_mut().zip(pixels).zip(&cols.dirs).enumerate() {
-                let inv_n = cols.inv_n[u];
+            let (rgb_row, depth_row, sem_row) = (&mut out.rgb[3 * row..3 * (row + w)], &mut out.depth[row..row + w], &mut semantic[row..row + w]);
+            for u in 0..w {
+                let (c, (dx, dy, n), inv_n) = (&mut cursors[u], dirs[u], inv_ns[u]);
+                let (rgb, depth, sem) = (&mut rgb_row[3 * u..3 * u + 3], &mut depth_row[u], &mut sem_row[u]);
                 if v >= c.end {
                     // The next run of this column.
                     let run = runs[c.next];
