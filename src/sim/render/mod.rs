@@ -188,7 +188,8 @@ impl Renderer {
         for v in 0..h {
             let (wv, inv_wv) = (rows.wv[v], rows.inv_wv[v]);
             let row = v * w;
-            let (rgb_row, depth_row, sem_row) = (&mut out.rgb[3 * row..3 * (row + w)], &mut out.depth[row..row + w], &mut semantic[row..row + w]);
+            let (rgb_row, depth_row, sem_row) =
+                (&mut out.rgb[3 * row..3 * (row + w)], &mut out.depth[row..row + w], &mut semantic[row..row + w]);
             for u in 0..w {
                 let (c, (dx, dy, n), inv_n) = (&mut cursors[u], dirs[u], inv_ns[u]);
                 let (rgb, depth, sem) = (&mut rgb_row[3 * u..3 * u + 3], &mut depth_row[u], &mut sem_row[u]);
@@ -532,7 +533,10 @@ mod tests {
                 r.render(&scene, &cam, &pose, &mut fresh);
                 r.render(&scene, &cam, &pose, &mut reused);
                 assert!(fresh.rgb == reused.rgb, "RGB differs: {w}×{h}, {pose:?}");
-                assert!(fresh.depth.iter().map(|d| d.to_bits()).eq(reused.depth.iter().map(|d| d.to_bits())), "depth differs: {w}×{h}, {pose:?}");
+                assert!(
+                    fresh.depth.iter().map(|d| d.to_bits()).eq(reused.depth.iter().map(|d| d.to_bits())),
+                    "depth differs: {w}×{h}, {pose:?}"
+                );
                 assert!(fresh.semantic == reused.semantic, "semantics differ: {w}×{h}, {pose:?}");
             }
         }
