@@ -118,6 +118,10 @@ pub fn drive_observed(
         stopped_exploring =
             rec.action == Action::Stop && rec.detection.is_none() && matches!(phase_before, Phase::Initialization | Phase::Exploration);
         phase_before = rec.phase;
+        // This observation is spent: let its frame go before asking for the next, so an
+        // env that draws into a frame nobody holds (the builtin one) can reuse it instead
+        // of allocating one per step.
+        drop(obs);
         obs = env.step(rec.action).map_err(|source| RunError::Env { id: id.clone(), source })?;
         if rec.action == Action::Stop || obs.step >= cfg.max_steps || env.done() {
             break;

@@ -36,10 +36,6 @@ pub struct BuiltinEnv {
     rng: ChaCha8Rng,
     renderer: Renderer,
     frame: Arc<Frame>,
-    /// The frame before `frame`: whoever received it as an observation usually holds it
-    /// only until the next one arrives, so two buffers taken in turn are enough to render
-    /// into one nobody holds (no new, zeroed frame per step).
-    spare: Arc<Frame>,
     steps: u32,
     path_length: f64,
     called_stop: bool,
@@ -63,7 +59,6 @@ impl BuiltinEnv {
         let geodesic_start = field.at(&scene.nav, start.x, start.y);
         BuiltinEnv {
             frame: Arc::new(Frame::blank(cam.width, cam.height)),
-            spare: Arc::new(Frame::blank(cam.width, cam.height)),
             scene,
             field,
             cam,
@@ -88,15 +83,12 @@ impl BuiltinEnv {
     }
 
     fn observe(&mut self) -> Observation {
-        // Render into a buffer nobody holds: the last frame when it was let go, else the
-        // one before it, else a new one. The renderer writes every pixel of all three
-        // images (`a_frame_drawn_over_another_is_the_frame_drawn_afresh`), so what a
-        // buffer held before never shows.
+        // Reuse the frame buffer when the agent no longer holds the previous one (the
+        // drive lets it go before asking for the next). The renderer writes every pixel of
+        // all three images (`a_frame_drawn_over_another_is_the_frame_drawn_afresh`), so
+        // what the buffer held before never shows.
         if Arc::get_mut(&mut self.frame).is_none() {
-            std::mem::swap(&mut self.frame, &mut self.spare);
-            if Arc::get_mut(&mut self.frame).is_none() {
-                self.frame = Arc::new(Frame::blank(self.cam.width, self.cam.height));
-            }
+            self.frame = Arc::new(Frame::blank(self.cam.width, self.cam.height));
         }
         let frame = Arc::get_mut(&mut self.frame).expect("unique after the check above");
         self.renderer.render(&self.scene, &self.cam, &self.pose, frame);
