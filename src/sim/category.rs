@@ -217,6 +217,13 @@ impl Semantic {
             Semantic::Mark => crate::oracle::frame::SEMANTIC_MARK,
         }
     }
+    /// Whether `v` is of the object kind (what [`Self::decode`] makes an `Object` of, when
+    /// its class is known): the top byte alone, for scans that skip every other pixel
+    /// without decoding it.
+    #[inline]
+    pub fn is_object_code(v: u32) -> bool {
+        v >> 24 == 1
+    }
     pub fn decode(v: u32) -> Semantic {
         let kind = v >> 24;
         let class = ((v >> 16) & 0xff) as u8;

@@ -98,8 +98,7 @@ fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
     for (v, row) in sem.chunks(w).enumerate() {
         let v = v as u32;
         for (u, &code) in row.iter().enumerate() {
-            // Only kind 1 decodes to an object.
-            if code >> 24 != 1 {
+            if !Semantic::is_object_code(code) {
                 continue;
             }
             let u = u as u32;
@@ -250,19 +249,9 @@ pub(crate) mod tests {
                 Semantic::Object { class: ObjectClass::Chair, instance: 2 }.encode(),
             ];
             let mut f = Frame::blank(w as u32, h as u32);
-            let sem = f.semantic.as_mut().unwrap();
-            let mut at = 0;
-            for (c, len) in runs.iter().cycle().take(w * h) {
-                for _ in 0..*len {
-                    if at < w * h {
-                        sem[at] = codes[*c];
-                        at += 1;
-                    }
-                }
-                if at >= w * h {
-                    break;
-                }
-            }
+            // The runs in turn, over and over, until the image is full.
+            let pixels = runs.iter().cycle().flat_map(|&(c, len)| std::iter::repeat_n(codes[c], len));
+            f.semantic.as_mut().unwrap().iter_mut().zip(pixels).for_each(|(p, code)| *p = code);
             let sem = f.semantic.clone().unwrap();
             let key = |b: &Blob| (b.code, b.instance, b.class, b.n, b.bbox);
             let fast: Vec<_> = blobs(&f, &sem).iter().map(key).collect();

@@ -348,7 +348,7 @@ fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec
     let mut last: Option<(u32, usize)> = None;
     for v in 0..h {
         for &code in &sem[v * w + u0..v * w + u1] {
-            let key = if code >> 24 == 1 { code & 0xffff_0000 } else { code };
+            let key = if Semantic::is_object_code(code) { code & 0xffff_0000 } else { code };
             let i = match last {
                 Some((k, i)) if k == key => i,
                 _ => match counts.binary_search_by_key(&key, |c| c.0) {
