@@ -121,7 +121,7 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
         let mut step = 0usize;
         let mut bands: Vec<(u64, f64)> = Vec::new();
         let mut poses = Vec::new();
-        drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
+        let (_, agent) = drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
             poses.push(view.true_pose);
             let now = Instant::now();
             let band = step / 100;
@@ -139,6 +139,9 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
             Ok(())
         })
         .expect("the episode runs");
+        // As `run_set` does: the maps, cleared, go to the next episode's agent (the
+        // clearing is counted here, the drive's taking them in its first step).
+        histnav::run::map_pool::give_back(agent);
         f.wall += t0.elapsed().as_secs_f64();
         let add = |into: &mut Vec<(u64, f64)>| {
             into.resize(into.len().max(bands.len()), (0, 0.0));

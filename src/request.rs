@@ -532,11 +532,11 @@ impl PreparedRun {
             }
         };
         progress.policy_started(policy, total, start);
-        let on_done = |res: &EpisodeResult, art: Artifacts| {
+        let on_done = |res: &EpisodeResult, art: &Artifacts| {
             if let Some(dir) = &r.render {
                 let spec = self.set.episodes.iter().find(|s| s.id == res.id).expect("the result belongs to the set");
                 let png = dir.join(format!("{}.{}.png", res.id, res.policy));
-                crate::viz::draw_episode(spec, res, &art)
+                crate::viz::draw_episode(spec, res, art)
                     .and_then(|c| c.save_png(&png))
                     .map_err(|e| RunError::Render { id: res.id.clone(), message: e.to_string() })?;
             }

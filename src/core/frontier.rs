@@ -47,6 +47,10 @@ pub struct Frontiers {
     /// the start, so an update never allocates.
     row: Vec<u8>,
     pub list: Vec<Frontier>,
+    /// Every rectangle an update tested, joined: where a flag or a visit stamp may have
+    /// been written (a stamp goes only on flagged cells), so what [`Frontiers::clear`]
+    /// clears.
+    touched: Option<CellRect>,
 }
 
 impl Frontiers {
@@ -61,7 +65,40 @@ impl Frontiers {
             members: Vec::new(),
             row: Vec::with_capacity(geo.size),
             list: Vec::new(),
+            touched: None,
         }
+    }
+
+    /// Back to the frontiers [`Frontiers::new`] makes, the layers kept: the flags and
+    /// visit stamps are zeroed where updates wrote them (test `a_cleared_map_is_a_new_one`
+    /// in the agent).
+    pub fn clear(&mut self, geo: MapGeometry) {
+        if let Some(t) = self.touched.take() {
+            t.fill(&mut self.flag, geo.size, 0);
+            t.fill(&mut self.seen, geo.size, 0);
+        }
+        self.cells.clear();
+        self.stamp = 0;
+        self.queue.clear();
+        self.members.clear();
+        self.row.clear();
+        self.list.clear();
+    }
+
+    /// Which state differs from `o`'s, if any (tests: cleared frontiers against new ones).
+    #[cfg(test)]
+    pub(crate) fn differs_from(&self, o: &Frontiers) -> Option<&'static str> {
+        [
+            ("flag", self.flag == o.flag),
+            ("seen", self.seen == o.seen),
+            ("cells", self.cells == o.cells),
+            ("stamp", self.stamp == o.stamp),
+            ("list", self.list == o.list),
+            ("touched", self.touched == o.touched),
+        ]
+        .into_iter()
+        .find(|(_, same)| !same)
+        .map(|(what, _)| what)
     }
 
     #[inline]
@@ -83,6 +120,7 @@ impl Frontiers {
     /// (`a_row_at_a_time_is_the_cell_by_cell_update`).
     pub fn update(&mut self, map: &ObstacleMap, rect: CellRect) {
         let rect = rect.grow(1, map.geo.size);
+        self.touched = Some(self.touched.map_or(rect, |t| t.union(&rect)));
         let n = map.geo.size;
         let (explored, class) = (map.explored_layer(), map.classes());
         // Cells on the map's border are never frontiers (they lack a neighbour): their

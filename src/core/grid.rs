@@ -96,6 +96,13 @@ pub struct CellRect {
 }
 
 impl CellRect {
+    /// Sets every cell of the rectangle in a row-major layer `size` cells wide to `v`: a
+    /// map cleared where it was written, not over its whole 10⁶ cells.
+    pub fn fill<T: Copy>(&self, layer: &mut [T], size: usize, v: T) {
+        for j in self.j0..=self.j1 {
+            layer[j * size + self.i0..=j * size + self.i1].fill(v);
+        }
+    }
     pub fn union(&self, o: &CellRect) -> CellRect {
         CellRect { i0: self.i0.min(o.i0), j0: self.j0.min(o.j0), i1: self.i1.max(o.i1), j1: self.j1.max(o.j1) }
     }

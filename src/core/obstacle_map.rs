@@ -130,6 +130,56 @@ impl ObstacleMap {
         }
     }
 
+    /// Back to the map [`ObstacleMap::new`] makes, its layers kept: every cell written
+    /// lies in the known box (explored and obstacle cells) grown by the inflation disc's
+    /// radius (the inflated margin), so only that box is cleared — a few hundred kB, not
+    /// the 2 MB of a fresh map's zeroed layers (test
+    /// `a_cleared_map_is_a_new_one`).
+    pub fn clear(&mut self) {
+        let n = self.geo.size;
+        if let Some(k) = self.known.take() {
+            let r = self.disc.iter().map(|&(di, dj)| di.unsigned_abs().max(dj.unsigned_abs()) as usize).max().unwrap_or(0);
+            let inflated = k.grow(r, n);
+            inflated.fill(&mut self.class, n, FREE);
+            k.fill(&mut self.explored, n, 0);
+            let nb = n.div_ceil(BLOCK);
+            CellRect { i0: inflated.i0 / BLOCK, j0: inflated.j0 / BLOCK, i1: inflated.i1 / BLOCK, j1: inflated.j1 / BLOCK }.fill(
+                &mut self.blocks,
+                nb,
+                0,
+            );
+        }
+        self.cone.clear();
+        self.dirty = None;
+        self.col_range.clear();
+        // Per-column caches of the camera: a later episode's may differ.
+        self.col_lat.clear();
+        self.col_angle.clear();
+        self.obstacle_cells = 0;
+        self.explored_cells = 0;
+    }
+
+    /// Which state differs from `o`'s, if any (tests: a cleared map against a new one).
+    #[cfg(test)]
+    pub(crate) fn differs_from(&self, o: &ObstacleMap) -> Option<&'static str> {
+        let cone = |m: &ObstacleMap| m.cone.iter().map(|c| (c.idx, c.dist.to_bits(), c.angle.to_bits())).collect::<Vec<_>>();
+        [
+            ("class", self.class == o.class),
+            ("blocks", self.blocks == o.blocks),
+            ("explored", self.explored == o.explored),
+            ("disc", self.disc == o.disc),
+            ("known", self.known == o.known),
+            ("cone", cone(self) == cone(o)),
+            ("dirty", self.dirty == o.dirty),
+            ("col_range", self.col_range.is_empty() == o.col_range.is_empty()),
+            ("col_lat", self.col_lat.is_empty() == o.col_lat.is_empty() && self.col_angle.is_empty() == o.col_angle.is_empty()),
+            ("counts", (self.obstacle_cells, self.explored_cells) == (o.obstacle_cells, o.explored_cells)),
+        ]
+        .into_iter()
+        .find(|(_, same)| !same)
+        .map(|(what, _)| what)
+    }
+
     #[inline]
     pub fn is_obstacle(&self, idx: usize) -> bool {
         self.class[idx] == OBSTACLE

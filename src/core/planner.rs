@@ -105,6 +105,41 @@ impl Planner {
         }
     }
 
+    /// Back to the planner [`Planner::new`] makes, its buffers' capacity kept: no plan,
+    /// no start, no path (a plan rewrites its grids before it reads them).
+    pub fn clear(&mut self) {
+        self.cls.clear();
+        self.dist.clear();
+        self.stride = 0;
+        for b in &mut self.buckets {
+            b.clear();
+        }
+        self.region = None;
+        self.start = None;
+        self.path.clear();
+        self.search = Search { finished: true, ..Search::default() };
+    }
+
+    /// Which state differs from `o`'s, if any (tests: a cleared planner against a new one).
+    #[cfg(test)]
+    pub(crate) fn differs_from(&self, o: &Planner) -> Option<&'static str> {
+        let (a, b) = (&self.search, &o.search);
+        [
+            ("grids", self.cls == o.cls && self.dist == o.dist && self.stride == o.stride),
+            ("buckets", self.buckets == o.buckets),
+            ("region", self.region == o.region && self.start == o.start),
+            ("path", self.path == o.path),
+            (
+                "search",
+                (a.d, a.pending, a.remaining, a.remaining_outside, a.finished)
+                    == (b.d, b.pending, b.remaining, b.remaining_outside, b.finished),
+            ),
+        ]
+        .into_iter()
+        .find(|(_, same)| !same)
+        .map(|(what, _)| what)
+    }
+
     /// The local index of a map cell, when it lies in the plan's region.
     #[inline]
     fn local(&self, idx: usize) -> Option<usize> {

@@ -126,11 +126,39 @@ pub struct ValueMap {
     pub cfg: ValueMapConfig,
     value: Vec<f32>,
     conf: Vec<f32>,
+    /// The least and greatest index fused so far (`(usize::MAX, 0)` before the first):
+    /// every cell written lies between them (what [`ValueMap::clear`] clears).
+    written: (usize, usize),
 }
 
 impl ValueMap {
     pub fn new(geo: MapGeometry, cfg: ValueMapConfig) -> Self {
-        ValueMap { geo, cfg, value: vec![0.0; geo.cells()], conf: vec![0.0; geo.cells()] }
+        ValueMap { geo, cfg, value: vec![0.0; geo.cells()], conf: vec![0.0; geo.cells()], written: (usize::MAX, 0) }
+    }
+
+    /// Back to the map [`ValueMap::new`] makes, its layers kept: zeroed between the least
+    /// and greatest index ever fused — the rows the episode's views swept, not the 8 MB of
+    /// a fresh map's zeroed layers (test `a_cleared_map_is_a_new_one` in the agent).
+    pub fn clear(&mut self) {
+        let (lo, hi) = std::mem::replace(&mut self.written, (usize::MAX, 0));
+        if lo <= hi {
+            self.value[lo..=hi].fill(0.0);
+            self.conf[lo..=hi].fill(0.0);
+        }
+    }
+
+    /// Which state differs from `o`'s, if any (tests: a cleared map against a new one).
+    #[cfg(test)]
+    pub(crate) fn differs_from(&self, o: &ValueMap) -> Option<&'static str> {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        [
+            ("value", bits(&self.value) == bits(&o.value)),
+            ("conf", bits(&self.conf) == bits(&o.conf)),
+            ("written", self.written == o.written),
+        ]
+        .into_iter()
+        .find(|(_, same)| !same)
+        .map(|(what, _)| what)
     }
 
     #[inline]
@@ -148,6 +176,7 @@ impl ValueMap {
             return;
         }
         let (nv, nc) = fuse(self.value[idx], self.conf[idx], v, c);
+        self.written = (self.written.0.min(idx), self.written.1.max(idx));
         self.value[idx] = nv;
         self.conf[idx] = nc;
         log.value(idx, nv, nc);

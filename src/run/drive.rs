@@ -73,7 +73,7 @@ pub fn drive_observed(
     // A request answered once in the episode is answered again from the memo, live or not.
     let memo = Memo::default();
     let mut memo_oracles = LayeredOracles::new(&memo, oracles);
-    let mut agent = Agent::new(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
+    let mut agent = crate::run::map_pool::agent(cfg.agent.clone(), spec.target, env.camera(), prompts.clone());
     let mut obs = env.reset().map_err(|source| RunError::Env { id: id.clone(), source })?;
     let (mut queries, mut parse, mut rejected, mut fallbacks, mut collisions) = (0u32, ParseCounts::default(), 0u32, 0u32, 0u32);
     let (mut vlm_errors, mut oscillating) = (0u32, 0u32);

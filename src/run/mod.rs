@@ -20,6 +20,8 @@
 //! - [`replay::review_trace`] checks a trace against today's configuration
 //!   ([`replay::today`]) and continues a diverged episode.
 //!
+//! - [`map_pool`] keeps finished agents' maps, cleared, for the next episode's agent.
+//!
 //! Results are collected in episode (or file) order, so nothing here depends on the
 //! thread count. Per-episode seeds come from the run seed and the episode id
 //! ([`oracle_set::component_seed`]), never from execution order.
@@ -32,6 +34,7 @@ pub mod env_check;
 pub mod error;
 pub mod exec;
 pub mod journal;
+pub mod map_pool;
 pub mod oracle_set;
 pub mod prompts;
 pub mod queue;

@@ -99,7 +99,7 @@ pub fn run_set<W: World>(
     set: &EpisodeSet,
     threads: usize,
     out: Outputs<'_>,
-    on_done: &(dyn Fn(&EpisodeResult, Artifacts) -> Result<(), RunError> + Sync),
+    on_done: &(dyn Fn(&EpisodeResult, &Artifacts) -> Result<(), RunError> + Sync),
 ) -> Result<RunResults, RunError> {
     let RunContext { cfg, prompts, .. } = ctx;
     let slots = crate::run::sched::CpuSlots::new(threads);
@@ -139,7 +139,8 @@ pub fn run_set<W: World>(
             }
             Err(e) => return Err(e),
         };
-        on_done(&r, art)?;
+        on_done(&r, &art)?;
+        crate::run::map_pool::give_back(art.agent);
         if let Some(j) = out.journal {
             j.append(i, &r)?;
         }

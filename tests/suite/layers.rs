@@ -551,6 +551,7 @@ const RUN_ORDER: &[&str] = &[
     "run::error",
     "run::prompts",
     "run::builtin_world",
+    "run::map_pool",
     "run::drive",
     "run::oracle_set",
     "run::answers",

@@ -103,6 +103,25 @@ pub struct Agent {
     pub object_points: Vec<(f64, f64)>,
 }
 
+/// An agent's four maps, cleared: what [`Agent::with_maps`] starts a later agent from.
+pub struct SpareMaps {
+    map: ObstacleMap,
+    frontiers: Frontiers,
+    values: ValueMap,
+    planner: Planner,
+}
+
+impl SpareMaps {
+    fn new(geo: crate::core::grid::MapGeometry, cfg: &AgentConfig) -> SpareMaps {
+        SpareMaps {
+            map: ObstacleMap::new(geo, cfg.obstacle),
+            frontiers: Frontiers::new(geo, cfg.frontier),
+            values: ValueMap::new(geo, cfg.value_map),
+            planner: Planner::new(geo.cells()),
+        }
+    }
+}
+
 /// What stage 6 decided: the action, and what the record says about why.
 struct Decision {
     action: Action,
@@ -113,13 +132,28 @@ struct Decision {
 
 impl Agent {
     pub fn new(cfg: AgentConfig, target: Category, cam: CameraSpec, prompts: Arc<Prompts>) -> Agent {
+        Agent::with_maps(cfg, target, cam, prompts, None)
+    }
+
+    /// [`Agent::new`], on the maps a finished agent left ([`Agent::into_maps`]) when they
+    /// have this configuration's geometry and obstacle rules: the same agent, bit for
+    /// bit (every layer is as a new map's), without allocating and zeroing 15 MB of map
+    /// layers, which costs more than a short episode's steps (docs/performance.md).
+    pub fn with_maps(cfg: AgentConfig, target: Category, cam: CameraSpec, prompts: Arc<Prompts>, spare: Option<SpareMaps>) -> Agent {
         let geo = cfg.map;
         let link = HashLink::start(&(&cfg, target, cam));
+        let SpareMaps { map, mut frontiers, mut values, planner } = match spare {
+            Some(s) if s.map.geo == geo && s.map.cfg == cfg.obstacle => s,
+            _ => SpareMaps::new(geo, &cfg),
+        };
+        // Configurations the layers do not depend on.
+        frontiers.cfg = cfg.frontier;
+        values.cfg = cfg.value_map;
         Agent {
-            map: ObstacleMap::new(geo, cfg.obstacle),
-            frontiers: Frontiers::new(geo, cfg.frontier),
-            values: ValueMap::new(geo, cfg.value_map),
-            planner: Planner::new(geo.cells()),
+            map,
+            frontiers,
+            values,
+            planner,
             navigator: GeometricNavigator { cfg: cfg.navigator },
             init_left: cfg.init_turns,
             cfg,
@@ -150,6 +184,17 @@ impl Agent {
             step: 0,
             object_points: Vec::new(),
         }
+    }
+
+    /// The agent's maps, cleared back to new ones (only where the episode wrote), for
+    /// [`Agent::with_maps`].
+    pub fn into_maps(self) -> SpareMaps {
+        let Agent { mut map, mut frontiers, mut values, mut planner, .. } = self;
+        frontiers.clear(map.geo);
+        map.clear();
+        values.clear();
+        planner.clear();
+        SpareMaps { map, frontiers, values, planner }
     }
 
     pub fn phase(&self) -> Phase {
@@ -375,6 +420,77 @@ mod tests {
     use crate::oracle::env::Env;
     use crate::run::builtin_world::builtin_env;
     use crate::run::oracle_set::OracleSet;
+
+    /// Runs `spec` on `agent` (at most `steps` steps) and returns every step's hash.
+    fn hashes(cfg: &RunConfig, spec: &crate::eval::episodes::EpisodeSpec, agent: &mut Agent, steps: usize) -> Vec<String> {
+        let (mut env, _) = builtin_env(cfg, spec);
+        let mut o = OracleSet::new(cfg, &spec.id).unwrap();
+        let mut oracles = o.borrow(cfg);
+        let mut obs = env.reset().unwrap();
+        let mut out = Vec::new();
+        for _ in 0..steps {
+            let rec = agent.step(&obs, &mut oracles).unwrap();
+            out.push(rec.hash.clone());
+            if rec.action == Action::Stop {
+                break;
+            }
+            obs = env.step(rec.action).unwrap();
+        }
+        out
+    }
+
+    #[test]
+    fn a_cleared_map_is_a_new_one() {
+        // After real episodes of every policy, each of the four maps, cleared where the
+        // episode wrote, equals a new map in every cell and field; and the next episode run
+        // on them makes every decision a new agent makes (the same hash, step after step).
+        let prompts = Arc::new(Prompts::default());
+        for policy in [Policy::Full, Policy::NoHistory, Policy::Fbe, Policy::Vlfm] {
+            let mut cfg = RunConfig::new(policy, CameraSpec::with_resolution(64, 48), &prompts, 0);
+            cfg.agent.map.size = 300;
+            let specs = generate(3, 11).episodes;
+            let mut spare = None;
+            for spec in &specs {
+                let mut agent = Agent::with_maps(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone(), spare.take());
+                let reused = hashes(&cfg, spec, &mut agent, 120);
+                let mut fresh = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                assert_eq!(reused, hashes(&cfg, spec, &mut fresh, 120), "{policy} {}: the hashes differ", spec.id);
+                assert!(
+                    agent.map.obstacle_cells > 0 && agent.frontiers.frontier_cells().next().is_some(),
+                    "{policy} {}: a map to clear",
+                    spec.id
+                );
+                let maps = agent.into_maps();
+                let new = SpareMaps::new(cfg.agent.map, &cfg.agent);
+                let differs = [
+                    maps.map.differs_from(&new.map),
+                    maps.frontiers.differs_from(&new.frontiers),
+                    maps.values.differs_from(&new.values),
+                    maps.planner.differs_from(&new.planner),
+                ];
+                assert_eq!(differs, [None; 4], "{policy} {}: cleared maps differ from new ones", spec.id);
+                spare = Some(maps);
+            }
+        }
+    }
+
+    #[test]
+    fn maps_of_another_geometry_or_obstacle_rule_are_not_reused() {
+        let prompts = Arc::new(Prompts::default());
+        let mut cfg = RunConfig::new(Policy::Full, CameraSpec::with_resolution(64, 48), &prompts, 0);
+        cfg.agent.map.size = 300;
+        let spec = &generate(1, 11).episodes[0];
+        let spare = || Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone()).into_maps();
+        let mut other = cfg.agent.clone();
+        other.map.size = 200;
+        let agent = Agent::with_maps(other.clone(), spec.target, cfg.camera, prompts.clone(), Some(spare()));
+        assert_eq!(agent.map.geo.size, 200);
+        let mut other = cfg.agent.clone();
+        other.obstacle.agent_radius = 0.3;
+        let agent = Agent::with_maps(other.clone(), spec.target, cfg.camera, prompts.clone(), Some(spare()));
+        assert_eq!(agent.map.cfg.agent_radius, 0.3);
+        assert_eq!(agent.map.differs_from(&ObstacleMap::new(other.map, other.obstacle)), None);
+    }
 
     /// The lazy frontier choice (a value bucket at a time, [`Planner::nearest`] in it) is
     /// the reference order's [`frontier::rank`] over every reachable frontier with its
