@@ -89,14 +89,30 @@ impl Scene {
     fn goal_cells(&self, target: Category) -> Vec<usize> {
         let rects = self.goal_rects(target);
         let nav = &self.nav;
-        (0..nav.free.len())
-            .filter(|&i| {
-                nav.free[i] && {
-                    let (x, y) = nav.center(i);
-                    rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
-                }
-            })
-            .collect()
+        let within = |i: usize| {
+            nav.free[i] && {
+                let (x, y) = nav.center(i);
+                rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
+            }
+        };
+        // A cell whose centre lies within the radius of a footprint lies in that
+        // footprint's box grown by the radius and one more cell, so only those boxes are
+        // tested (with the same test), not the whole house: the cells the scan of every
+        // cell finds (test `the_success_region_is_the_scan_of_every_cell`), ascending.
+        let mut cells = Vec::new();
+        for r in &rects {
+            let b = r.expand(SUCCESS_RADIUS + NAV_CELL);
+            let lo = |v: f64, o: f64, n: usize| (((v - o) / NAV_CELL).floor().max(0.0) as usize).min(n);
+            let hi = |v: f64, o: f64, n: usize| (((v - o) / NAV_CELL).ceil().max(0.0) as usize).min(n);
+            let (i0, i1) = (lo(b.x0, nav.x0, nav.w), hi(b.x1, nav.x0, nav.w));
+            let (j0, j1) = (lo(b.y0, nav.y0, nav.h), hi(b.y1, nav.y0, nav.h));
+            for j in j0..j1 {
+                cells.extend((j * nav.w + i0..j * nav.w + i1).filter(|&c| within(c)));
+            }
+        }
+        cells.sort_unstable();
+        cells.dedup();
+        cells
     }
 }
 
@@ -205,7 +221,40 @@ impl NavGrid {
     #[inline]
     fn for_each_step(&self, c: usize, mut step: impl FnMut(usize, f64)) {
         let diag = NAV_CELL * std::f64::consts::SQRT_2;
-        let (ci, cj) = ((c % self.w) as isize, (c / self.w) as isize);
+        let w = self.w;
+        // A house's grid has far fewer than 2³² cells: a 32-bit division, several times
+        // quicker than a 64-bit one on the machines of docs/performance.md.
+        let (ci, cj) = match (u32::try_from(c), u32::try_from(w)) {
+            (Ok(c32), Ok(w32)) => ((c32 % w32) as usize, (c32 / w32) as usize),
+            _ => (c % w, c / w),
+        };
+        if ci >= 1 && cj >= 1 && ci + 1 < w && cj + 1 < self.h {
+            // Inside the border every neighbour exists: the moves of the loop below, in
+            // its order, without its bounds tests.
+            let free = &self.free;
+            let (e, west, s, n) = (c + 1, c - 1, c + w, c - w);
+            for k in [e, west, s, n] {
+                if free[k] {
+                    step(k, NAV_CELL);
+                }
+            }
+            // (1, 1), (1, −1), (−1, 1), (−1, −1): the target, then the two cells at its corner.
+            for (k, a, b) in [(s + 1, e, s), (n + 1, e, n), (s - 1, west, s), (n - 1, west, n)] {
+                if free[k] && free[a] && free[b] {
+                    step(k, diag);
+                }
+            }
+            return;
+        }
+        self.bounded_steps(ci, cj, step);
+    }
+
+    /// [`NavGrid::for_each_step`] for the cell in column `ci`, row `cj`, every neighbour
+    /// tested against the grid's bounds (the border's cells; and, in tests, the reference
+    /// for every cell).
+    fn bounded_steps(&self, ci: usize, cj: usize, mut step: impl FnMut(usize, f64)) {
+        let diag = NAV_CELL * std::f64::consts::SQRT_2;
+        let (ci, cj) = (ci as isize, cj as isize);
         for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
             let (ni, nj) = (ci + di, cj + dj);
             if ni < 0 || nj < 0 || ni as usize >= self.w || nj as usize >= self.h {
@@ -316,7 +365,33 @@ mod tests {
         dist
     }
 
+    /// A `w`×`h` grid with about `blocked` % of its cells blocked, from `seed`.
+    fn random_grid(w: usize, h: usize, blocked: u32, seed: u64) -> NavGrid {
+        let mut state = seed | 1;
+        let mut free = vec![false; w * h];
+        for f in free.iter_mut() {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            *f = (state % 100) as u32 >= blocked;
+        }
+        NavGrid { x0: 0.0, y0: 0.0, w, h, free }
+    }
+
     proptest! {
+        // Every free cell of random grids (its border's free cells too): the moves the
+        // unchecked inside path makes are the bounds-tested loop's, in its order.
+        #[test]
+        fn the_inside_moves_are_the_bounds_tested_moves(w in 1usize..40, h in 1usize..40, blocked in 0u32..70, seed in any::<u64>()) {
+            let nav = random_grid(w, h, blocked, seed);
+            for c in (0..w * h).filter(|&c| nav.free[c]) {
+                let (mut fast, mut slow) = (Vec::new(), Vec::new());
+                nav.for_each_step(c, |n, d| fast.push((n, d.to_bits())));
+                nav.bounded_steps(c % w, c / w, |n, d| slow.push((n, d.to_bits())));
+                prop_assert_eq!(fast, slow, "cell {} of {}×{}", c, w, h);
+            }
+        }
+
         // Random grids (open, cluttered, walled into parts) and source sets: every cell's
         // distance, unreachable ones included, is the heap's to the bit.
         #[test]
@@ -327,19 +402,32 @@ mod tests {
             seed in any::<u64>(),
             sources in proptest::collection::vec(any::<usize>(), 1..6),
         ) {
-            let mut state = seed | 1;
-            let mut free = vec![false; w * h];
-            for f in free.iter_mut() {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                *f = (state % 100) as u32 >= blocked;
-            }
-            let nav = NavGrid { x0: 0.0, y0: 0.0, w, h, free };
+            let nav = random_grid(w, h, blocked, seed);
             let sources: Vec<usize> = sources.iter().map(|s| s % (w * h)).filter(|&s| nav.free[s]).collect();
             let want = distance_field_by_heap(&nav, &sources);
             let got = nav.distance_field(&sources).dist;
             prop_assert!(want.iter().zip(&got).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    #[test]
+    fn the_success_region_is_the_scan_of_every_cell() {
+        // Houses as generated, and with every object out of its usual room.
+        let misplaced = crate::eval::episodes::generate_with(4, 5, Some(1.0)).episodes.into_iter().map(|e| (e.scene_seed, e.scene()));
+        for (seed, scene) in [0u64, 3, 7, 2024, 99].into_iter().map(|s| (s, Scene::generate(s))).chain(misplaced) {
+            {
+                for target in Category::ALL {
+                    let rects = scene.goal_rects(target);
+                    let nav = &scene.nav;
+                    let want: Vec<usize> = (0..nav.free.len())
+                        .filter(|&i| {
+                            let (x, y) = nav.center(i);
+                            nav.free[i] && rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
+                        })
+                        .collect();
+                    assert_eq!(scene.goal_cells(target), want, "house {seed}, {target:?}");
+                }
+            }
         }
     }
 
