@@ -60,12 +60,22 @@ struct Columns {
     /// Per column: the 2-D direction (dx, dy) and n = |(1, l)|.
     dirs: Vec<(f64, f64, f64)>,
     inv_n: Vec<f64>,
+    /// Per prism, the lateral factors its footprint spans in this view ([`lateral_span`]).
+    spans: Vec<(f64, f64)>,
 }
 
 impl Columns {
     /// Pass 1, per column: intersect its 2-D ray with every prism, sort the hits, drop
     /// those behind the first floor-to-ceiling prism.
     fn cast(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2) {
+        let (s, c) = (sin(pose.yaw), cos(pose.yaw));
+        self.spans.clear();
+        self.spans.extend(scene.house.prisms.iter().map(|p| lateral_span(&p.rect, pose.x, pose.y, s, c)));
+        self.cast_spans(scene, cam, pose);
+    }
+
+    /// Pass 1 with the prisms' lateral spans already in `spans`.
+    fn cast_spans(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2) {
         let f = cam.focal();
         let cx = cam.cx();
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
@@ -82,7 +92,12 @@ impl Columns {
             self.inv_n.push(1.0 / n);
             let start = self.hits.len();
             self.starts.push(start);
-            for (i, p) in scene.house.prisms.iter().enumerate() {
+            for (i, (p, &(lo, hi))) in scene.house.prisms.iter().zip(&self.spans).enumerate() {
+                // A prism whose footprint lies wholly to one side of this column's ray is
+                // not hit: skip its slab test (which would say so).
+                if l < lo || l > hi {
+                    continue;
+                }
                 if let Some((t_in, t_out, face)) = slab(pose.x, pose.y, dx, dy, &p.rect) {
                     self.hits.push(Hit { t_in, t_out, z0: p.z0, z1: p.z1, material: p.material, prism: i as u32, face });
                 }
@@ -273,6 +288,37 @@ fn channel(c: u8, k: f32) -> u8 {
     // SAFETY: `v` is a number in [0, 255] (`max` returns 0 for NaN), so its truncation
     // fits in a u8.
     unsafe { v.to_int_unchecked::<u8>() }
+}
+
+/// The interval of lateral factors `l` (a column's: its ray runs along forward + l·left,
+/// so l = left / forward at every point of it) at which a ray from (ox, oy), heading
+/// (cos, sin) = (c, s), can meet the rectangle `r`: the corners' factors, widened by a
+/// relative 1e-9, when every corner lies ahead of the camera by more than a millimetre (a
+/// convex footprint ahead spans the angles between its corners); nothing when every corner
+/// lies that far behind (a ray only goes forward); every factor otherwise (the camera
+/// beside or inside the footprint). Outside the interval, [`slab`] finds no hit (test
+/// `a_ray_beside_a_lateral_span_misses_the_rectangle`), so the test is skipped there.
+#[inline]
+fn lateral_span(r: &crate::sim::house::Rect, ox: f64, oy: f64, s: f64, c: f64) -> (f64, f64) {
+    const AHEAD: f64 = 1e-3;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut ahead, mut behind) = (0, 0);
+    for (x, y) in [(r.x0, r.y0), (r.x1, r.y0), (r.x0, r.y1), (r.x1, r.y1)] {
+        let (px, py) = (x - ox, y - oy);
+        let forward = px * c + py * s;
+        if forward > AHEAD {
+            let l = (py * c - px * s) / forward;
+            (lo, hi) = (lo.min(l), hi.max(l));
+            ahead += 1;
+        } else if forward < -AHEAD {
+            behind += 1;
+        }
+    }
+    match (ahead, behind) {
+        (4, _) => (lo - 1e-9 * (1.0 + lo.abs()), hi + 1e-9 * (1.0 + hi.abs())),
+        (_, 4) => (f64::INFINITY, f64::NEG_INFINITY),
+        _ => (f64::NEG_INFINITY, f64::INFINITY),
+    }
 }
 
 /// 2-D ray/rectangle slab test: entry and exit distance along the ray, and the entry face.
@@ -538,6 +584,69 @@ mod tests {
                     "depth differs: {w}×{h}, {pose:?}"
                 );
                 assert!(fresh.semantic == reused.semantic, "semantics differ: {w}×{h}, {pose:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn skipping_the_prisms_beside_a_column_keeps_every_hit() {
+        // Pass 1's hits, column by column, with the lateral spans and with every prism
+        // tested (spans over all factors), in houses at poses everywhere.
+        for seed in [0u64, 3, 7, 2024] {
+            let scene = Scene::generate(seed);
+            for (w, h) in [(640, 480), (160, 120), (33, 17)] {
+                let cam = CameraSpec::with_resolution(w, h);
+                for pose in poses(&scene, 60) {
+                    let (mut culled, mut every) = (Columns::default(), Columns::default());
+                    culled.cast(&scene, &cam, &pose);
+                    every.spans = vec![(f64::NEG_INFINITY, f64::INFINITY); scene.house.prisms.len()];
+                    every.cast_spans(&scene, &cam, &pose);
+                    let key =
+                        |c: &Columns| c.hits.iter().map(|x| (x.prism, x.t_in.to_bits(), x.t_out.to_bits(), x.face)).collect::<Vec<_>>();
+                    assert!(culled.starts == every.starts && key(&culled) == key(&every), "house {seed}, {w}×{h}, {pose:?}");
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        // Random footprints, camera poses and columns (near, far, beside, inside, behind):
+        // where a column's lateral factor lies outside the footprint's span, the slab test
+        // finds no hit.
+        #[test]
+        fn a_ray_beside_a_lateral_span_misses_the_rectangle(
+            x0 in -5.0f64..5.0, y0 in -5.0f64..5.0, w in 0.01f64..4.0, h in 0.01f64..4.0,
+            ox in -6.0f64..6.0, oy in -6.0f64..6.0, yaw in -7.0f64..7.0, l in -3.0f64..3.0,
+        ) {
+            let r = crate::sim::house::Rect { x0, y0, x1: x0 + w, y1: y0 + h };
+            let (s, c) = (sin(yaw), cos(yaw));
+            let (lo, hi) = lateral_span(&r, ox, oy, s, c);
+            let n = (1.0 + l * l).sqrt();
+            let (dx, dy) = ((c - s * l) / n, (s + c * l) / n);
+            if l < lo || l > hi {
+                proptest::prop_assert!(slab(ox, oy, dx, dy, &r).is_none(), "span ({}, {}), l {}", lo, hi, l);
+            }
+        }
+
+        // Rays aimed at a corner of the footprint, then a hair beside it: the span holds
+        // every ray that hits.
+        #[test]
+        fn a_ray_that_hits_lies_in_the_span(
+            x0 in -5.0f64..5.0, y0 in -5.0f64..5.0, w in 0.01f64..4.0, h in 0.01f64..4.0,
+            ox in -6.0f64..6.0, oy in -6.0f64..6.0, yaw in -7.0f64..7.0, corner in 0usize..4, nudge in -1e-7f64..1e-7,
+        ) {
+            let r = crate::sim::house::Rect { x0, y0, x1: x0 + w, y1: y0 + h };
+            let (s, c) = (sin(yaw), cos(yaw));
+            let (lo, hi) = lateral_span(&r, ox, oy, s, c);
+            let (x, y) = [(r.x0, r.y0), (r.x1, r.y0), (r.x0, r.y1), (r.x1, r.y1)][corner];
+            let (px, py) = (x - ox, y - oy);
+            let forward = px * c + py * s;
+            proptest::prop_assume!(forward > 1e-6);
+            let l = (py * c - px * s) / forward + nudge;
+            let n = (1.0 + l * l).sqrt();
+            let (dx, dy) = ((c - s * l) / n, (s + c * l) / n);
+            if slab(ox, oy, dx, dy, &r).is_some() {
+                proptest::prop_assert!(l >= lo && l <= hi, "span ({}, {}), l {}", lo, hi, l);
             }
         }
     }

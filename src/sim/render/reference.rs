@@ -29,7 +29,7 @@ impl Reference {
         let ch = cam.height_m;
         let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
         self.cols.cast(scene, cam, pose);
-        let Columns { hits, starts, dirs, inv_n } = &self.cols;
+        let Columns { hits, starts, dirs, inv_n, .. } = &self.cols;
         // Pass 2, row-major (the order the buffers are laid out in): walk each pixel's
         // column hits with the row's vertical slope.
         for v in 0..h {
