@@ -88,17 +88,14 @@ impl Frontiers {
     /// Which state differs from `o`'s, if any (tests: cleared frontiers against new ones).
     #[cfg(test)]
     pub(crate) fn differs_from(&self, o: &Frontiers) -> Option<&'static str> {
-        [
+        crate::core::grid::first_failed([
             ("flag", self.flag == o.flag),
             ("seen", self.seen == o.seen),
             ("cells", self.cells == o.cells),
             ("stamp", self.stamp == o.stamp),
             ("list", self.list == o.list),
             ("touched", self.touched == o.touched),
-        ]
-        .into_iter()
-        .find(|(_, same)| !same)
-        .map(|(what, _)| what)
+        ])
     }
 
     #[inline]

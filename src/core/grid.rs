@@ -86,6 +86,13 @@ impl MapGeometry {
     }
 }
 
+/// The name of the first check that fails (tests: which part of a map's state differs
+/// from another's).
+#[cfg(test)]
+pub(crate) fn first_failed<const N: usize>(checks: [(&'static str, bool); N]) -> Option<&'static str> {
+    checks.into_iter().find(|(_, same)| !same).map(|(what, _)| what)
+}
+
 /// An inclusive rectangle of cells.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CellRect {

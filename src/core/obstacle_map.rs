@@ -163,7 +163,7 @@ impl ObstacleMap {
     #[cfg(test)]
     pub(crate) fn differs_from(&self, o: &ObstacleMap) -> Option<&'static str> {
         let cone = |m: &ObstacleMap| m.cone.iter().map(|c| (c.idx, c.dist.to_bits(), c.angle.to_bits())).collect::<Vec<_>>();
-        [
+        crate::core::grid::first_failed([
             ("class", self.class == o.class),
             ("blocks", self.blocks == o.blocks),
             ("explored", self.explored == o.explored),
@@ -174,10 +174,7 @@ impl ObstacleMap {
             ("col_range", self.col_range.is_empty() == o.col_range.is_empty()),
             ("col_lat", self.col_lat.is_empty() == o.col_lat.is_empty() && self.col_angle.is_empty() == o.col_angle.is_empty()),
             ("counts", (self.obstacle_cells, self.explored_cells) == (o.obstacle_cells, o.explored_cells)),
-        ]
-        .into_iter()
-        .find(|(_, same)| !same)
-        .map(|(what, _)| what)
+        ])
     }
 
     #[inline]

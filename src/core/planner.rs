@@ -124,7 +124,7 @@ impl Planner {
     #[cfg(test)]
     pub(crate) fn differs_from(&self, o: &Planner) -> Option<&'static str> {
         let (a, b) = (&self.search, &o.search);
-        [
+        crate::core::grid::first_failed([
             ("grids", self.cls == o.cls && self.dist == o.dist && self.stride == o.stride),
             ("buckets", self.buckets == o.buckets),
             ("region", self.region == o.region && self.start == o.start),
@@ -134,10 +134,7 @@ impl Planner {
                 (a.d, a.pending, a.remaining, a.remaining_outside, a.finished)
                     == (b.d, b.pending, b.remaining, b.remaining_outside, b.finished),
             ),
-        ]
-        .into_iter()
-        .find(|(_, same)| !same)
-        .map(|(what, _)| what)
+        ])
     }
 
     /// The local index of a map cell, when it lies in the plan's region.

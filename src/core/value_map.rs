@@ -151,14 +151,11 @@ impl ValueMap {
     #[cfg(test)]
     pub(crate) fn differs_from(&self, o: &ValueMap) -> Option<&'static str> {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        [
+        crate::core::grid::first_failed([
             ("value", bits(&self.value) == bits(&o.value)),
             ("conf", bits(&self.conf) == bits(&o.conf)),
             ("written", self.written == o.written),
-        ]
-        .into_iter()
-        .find(|(_, same)| !same)
-        .map(|(what, _)| what)
+        ])
     }
 
     #[inline]

@@ -2,8 +2,8 @@
 //! on the maps a finished episode left ([`Agent::with_maps`]) instead of allocating and
 //! zeroing 15 MB of map layers — ≈ 5 ms of CPU per episode at the default 1000×1000 map
 //! (page faults and the allocator's zeroing), more than a short episode's steps cost and
-//! the bulk of an episode's setup (docs/performance.md, "Agent maps kept between
-//! episodes").
+//! the bulk of an episode's setup (docs/performance.md, the episodes section's "Session
+//! 19").
 //!
 //! Exact: [`Agent::into_maps`] clears each layer where the episode wrote, and a cleared
 //! map equals a new one in every cell (test `a_cleared_map_is_a_new_one` in

@@ -102,18 +102,21 @@ impl Scene {
         let mut cells = Vec::new();
         for r in &rects {
             let b = r.expand(SUCCESS_RADIUS + NAV_CELL);
-            let lo = |v: f64, o: f64, n: usize| (((v - o) / NAV_CELL).floor().max(0.0) as usize).min(n);
-            let hi = |v: f64, o: f64, n: usize| (((v - o) / NAV_CELL).ceil().max(0.0) as usize).min(n);
-            let (i0, i1) = (lo(b.x0, nav.x0, nav.w), hi(b.x1, nav.x0, nav.w));
-            let (j0, j1) = (lo(b.y0, nav.y0, nav.h), hi(b.y1, nav.y0, nav.h));
-            for j in j0..j1 {
-                cells.extend((j * nav.w + i0..j * nav.w + i1).filter(|&c| within(c)));
+            let row = cells_across(b.x0, b.x1, nav.x0, nav.w);
+            for j in cells_across(b.y0, b.y1, nav.y0, nav.h) {
+                cells.extend((j * nav.w + row.start..j * nav.w + row.end).filter(|&c| within(c)));
             }
         }
         cells.sort_unstable();
         cells.dedup();
         cells
     }
+}
+
+/// The cells of one axis of the nav grid (`n` cells from `origin`) that the interval
+/// [a, b] overlaps, clipped to the grid (empty when it lies outside).
+fn cells_across(a: f64, b: f64, origin: f64, n: usize) -> std::ops::Range<usize> {
+    (((a - origin) / NAV_CELL).floor().max(0.0) as usize)..((((b - origin) / NAV_CELL).ceil()) as usize).min(n)
 }
 
 /// Free cells for the agent's disc, on a 5 cm grid over the house.
@@ -139,12 +142,9 @@ impl NavGrid {
         }
         for p in house.blocking(AGENT_HEIGHT) {
             let r = p.rect.expand(AGENT_RADIUS);
-            let i0 = (((r.x0 - x0) / NAV_CELL).floor().max(0.0)) as usize;
-            let j0 = (((r.y0 - y0) / NAV_CELL).floor().max(0.0)) as usize;
-            let i1 = ((((r.x1 - x0) / NAV_CELL).ceil()) as usize).min(w);
-            let j1 = ((((r.y1 - y0) / NAV_CELL).ceil()) as usize).min(h);
-            for j in j0..j1 {
-                for i in i0..i1 {
+            let cols = cells_across(r.x0, r.x1, x0, w);
+            for j in cells_across(r.y0, r.y1, y0, h) {
+                for i in cols.clone() {
                     let (x, y) = (x0 + (i as f64 + 0.5) * NAV_CELL, y0 + (j as f64 + 0.5) * NAV_CELL);
                     if p.rect.distance(x, y) < AGENT_RADIUS {
                         free[j * w + i] = false;
@@ -415,18 +415,16 @@ mod tests {
         // Houses as generated, and with every object out of its usual room.
         let misplaced = crate::eval::episodes::generate_with(4, 5, Some(1.0)).episodes.into_iter().map(|e| (e.scene_seed, e.scene()));
         for (seed, scene) in [0u64, 3, 7, 2024, 99].into_iter().map(|s| (s, Scene::generate(s))).chain(misplaced) {
-            {
-                for target in Category::ALL {
-                    let rects = scene.goal_rects(target);
-                    let nav = &scene.nav;
-                    let want: Vec<usize> = (0..nav.free.len())
-                        .filter(|&i| {
-                            let (x, y) = nav.center(i);
-                            nav.free[i] && rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
-                        })
-                        .collect();
-                    assert_eq!(scene.goal_cells(target), want, "house {seed}, {target:?}");
-                }
+            for target in Category::ALL {
+                let rects = scene.goal_rects(target);
+                let nav = &scene.nav;
+                let want: Vec<usize> = (0..nav.free.len())
+                    .filter(|&i| {
+                        let (x, y) = nav.center(i);
+                        nav.free[i] && rects.iter().any(|r| r.distance(x, y) <= SUCCESS_RADIUS)
+                    })
+                    .collect();
+                assert_eq!(scene.goal_cells(target), want, "house {seed}, {target:?}");
             }
         }
     }

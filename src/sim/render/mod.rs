@@ -71,14 +71,14 @@ impl Columns {
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         self.spans.clear();
         self.spans.extend(scene.house.prisms.iter().map(|p| lateral_span(&p.rect, pose.x, pose.y, s, c)));
-        self.cast_spans(scene, cam, pose);
+        self.cast_spans(scene, cam, pose, (s, c));
     }
 
-    /// Pass 1 with the prisms' lateral spans already in `spans`.
-    fn cast_spans(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2) {
+    /// Pass 1 with the prisms' lateral spans already in `spans`; `(s, c)` is the heading's
+    /// sine and cosine.
+    fn cast_spans(&mut self, scene: &Scene, cam: &CameraSpec, pose: &Pose2, (s, c): (f64, f64)) {
         let f = cam.focal();
         let cx = cam.cx();
-        let (s, c) = (sin(pose.yaw), cos(pose.yaw));
         self.hits.clear();
         self.starts.clear();
         self.dirs.clear();
@@ -600,7 +600,7 @@ mod tests {
                     let (mut culled, mut every) = (Columns::default(), Columns::default());
                     culled.cast(&scene, &cam, &pose);
                     every.spans = vec![(f64::NEG_INFINITY, f64::INFINITY); scene.house.prisms.len()];
-                    every.cast_spans(&scene, &cam, &pose);
+                    every.cast_spans(&scene, &cam, &pose, (sin(pose.yaw), cos(pose.yaw)));
                     let key =
                         |c: &Columns| c.hits.iter().map(|x| (x.prism, x.t_in.to_bits(), x.t_out.to_bits(), x.face)).collect::<Vec<_>>();
                     assert!(culled.starts == every.starts && key(&culled) == key(&every), "house {seed}, {w}×{h}, {pose:?}");
