@@ -1,12 +1,15 @@
 //! The live VLM client against a loopback server with a fixed latency and no batch limit:
 //! requests per second with K requests in flight, and the client's CPU time per request
-//! (image encoding, request building, reply parsing).
+//! (image encoding, request building, HTTP, reply parsing) two ways: the calling threads'
+//! own clocks, and the process's CPU less the server threads' (which also counts the
+//! threads `reqwest::blocking` does its I/O on — the figure the targets are read against).
 //!
 //! Two tables. The client alone: K client threads, one `HttpVlm` each sharing one
 //! `--vlm-concurrency K` limit, `rounds` requests each. Whole runs: builtin episodes run
 //! by `run_set` exactly as `histnav run --threads 2 --vlm-concurrency K` runs them (the
 //! episode scheduler, `histnav::run::sched`), the agent, the simulated world and its
-//! renderer included: requests/s and the process's CPU time per request.
+//! renderer included: requests/s and the process's CPU time per request, less the
+//! server's.
 //!
 //! Run: `cargo bench --bench live` (prints Markdown tables; `LIVE_LATENCY_MS`,
 //! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
@@ -20,8 +23,19 @@ use std::time::{Duration, Instant};
 
 const REPLY: &str = r#"{"id":"x","object":"chat.completion","choices":[{"index":0,"message":{"role":"assistant","content":"- Go forward: 0.7\n- Go backward: 0.1\n- Turn right: 0.2\n- Turn left: 0.3"},"finish_reason":"stop"}]}"#;
 
+/// The server threads' own CPU time so far, nanoseconds: the process's CPU time less this
+/// is the client's whole CPU time, the HTTP client's runtime thread included (a
+/// `reqwest::blocking` client writes the request and reads the reply on a thread of its
+/// own, which the calling thread's clock does not see).
+static SERVER_CPU_NS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+fn server_cpu() -> Duration {
+    Duration::from_nanos(SERVER_CPU_NS.load(std::sync::atomic::Ordering::Relaxed))
+}
+
 /// A loopback HTTP/1.1 server: a thread per connection (so no batch limit), each request
-/// read whole, answered after `latency`, the connection kept alive.
+/// read whole, answered after `latency`, the connection kept alive. Each request's CPU
+/// time on its thread (waiting and sleeping take none) is added to [`SERVER_CPU_NS`].
 fn serve(latency: Duration) -> String {
     use std::io::{BufRead, BufReader, Read, Write};
     let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("a loopback port");
@@ -32,6 +46,7 @@ fn serve(latency: Duration) -> String {
                 let _ = conn.set_nodelay(true);
                 let mut w = conn.try_clone().expect("a second handle");
                 let mut r = BufReader::new(conn);
+                let mut c0 = thread_cpu();
                 loop {
                     let (mut line, mut len) = (String::new(), 0usize);
                     // The request line and headers, up to the blank line.
@@ -54,6 +69,12 @@ fn serve(latency: Duration) -> String {
                     }
                     std::thread::sleep(latency);
                     let head = format!("HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n", REPLY.len());
+                    // Counted before the reply goes out, so a client that has its reply
+                    // finds this request's server time already added; the write's own
+                    // few microseconds go into the next request's count.
+                    let now = thread_cpu();
+                    SERVER_CPU_NS.fetch_add((now - c0).as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
+                    c0 = now;
                     if w.write_all(head.as_bytes()).and_then(|_| w.write_all(REPLY.as_bytes())).is_err() {
                         return;
                     }
@@ -89,16 +110,21 @@ fn thread_cpu() -> Duration {
     cpu_time(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
-/// K client threads, `rounds` requests each: (requests/s, client CPU ms per request).
-fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64) {
+/// K client threads, `rounds` requests each: (requests/s, the calling threads' CPU ms per
+/// request, the process's CPU ms per request less the server's — the client's whole CPU,
+/// its HTTP runtime threads included).
+fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64, f64) {
     let limit = Arc::new(InFlight::default());
-    // The clock starts once every client is built (building one loads the TLS roots).
-    let ready = std::sync::Barrier::new(k + 1);
-    let mut start = Instant::now();
+    // The clocks start once every client is built (building one loads the TLS roots) and
+    // has its connection open (one request first, not counted: a run's client connects
+    // once and sends hundreds), and stop when every client has its last reply, before the
+    // clients and their frames are dropped.
+    let (ready, done) = (std::sync::Barrier::new(k + 1), std::sync::Barrier::new(k + 1));
+    let (mut wall, mut whole) = (0.0, Duration::ZERO);
     let cpu: Vec<Duration> = std::thread::scope(|s| {
         let hs: Vec<_> = (0..k)
             .map(|t| {
-                let (limit, ready) = (limit.clone(), &ready);
+                let (limit, ready, done) = (limit.clone(), &ready, &done);
                 s.spawn(move || {
                     let mut cfg = HttpVlmConfig::new(url, "bench-llava");
                     cfg.concurrency = k;
@@ -114,22 +140,29 @@ fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64)
                             params: SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 64, seed: 1 },
                         })
                         .collect();
+                    vlm.query(&reqs[0]).expect("the loopback server answers");
                     ready.wait();
                     let c0 = thread_cpu();
                     for req in &reqs {
                         vlm.query(req).expect("the loopback server answers");
                     }
-                    thread_cpu() - c0
+                    let spent = thread_cpu() - c0;
+                    done.wait();
+                    spent
                 })
             })
             .collect();
         ready.wait();
-        start = Instant::now();
+        let (start, p0, s0) = (Instant::now(), process_cpu(), server_cpu());
+        done.wait();
+        wall = start.elapsed().as_secs_f64();
+        // Every reply's server time was added before the reply was sent (only the writes'
+        // microseconds lag a request behind), so nothing of the server's is left in this.
+        whole = (process_cpu() - p0).saturating_sub(server_cpu() - s0);
         hs.into_iter().map(|h| h.join().expect("a client thread")).collect()
     });
-    let wall = start.elapsed().as_secs_f64();
     let n = (k * rounds) as f64;
-    (n / wall, cpu.iter().map(Duration::as_secs_f64).sum::<f64>() * 1e3 / n)
+    (n / wall, cpu.iter().map(Duration::as_secs_f64).sum::<f64>() * 1e3 / n, whole.as_secs_f64() * 1e3 / n)
 }
 
 /// The mean size of the images sent at `w`×`h` (the data URL's PNG, KiB).
@@ -148,8 +181,8 @@ fn process_cpu() -> Duration {
 }
 
 /// `histnav run` of `episodes` builtin episodes (the paper's agent, `max_steps` each) on
-/// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, process CPU ms
-/// per request).
+/// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, the process's
+/// CPU ms per request less the server's).
 fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u32, (w, h): (u32, u32)) -> (u32, f64, f64) {
     use histnav::eval::config::{RunConfig, VlmSpec};
     let prompts = Arc::new(histnav::core::prompt::Prompts::default());
@@ -161,11 +194,11 @@ fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u3
     cfg.vlm = VlmSpec::Http(http);
     cfg.max_steps = max_steps;
     let set = histnav::eval::episodes::generate(episodes, 101);
-    let (t0, c0) = (Instant::now(), process_cpu());
+    let (t0, c0, s0) = (Instant::now(), process_cpu(), server_cpu());
     let ctx = histnav::run::RunContext::new(&cfg, &prompts);
     let r = histnav::run::set::run_set(&histnav::run::builtin::Builtin, ctx, &set, threads, Default::default(), &|_, _| Ok(()))
         .expect("the run finishes");
-    let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).as_secs_f64());
+    let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).saturating_sub(server_cpu() - s0).as_secs_f64());
     let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
     (n, n as f64 / wall, cpu * 1e3 / n.max(1) as f64)
 }
@@ -181,8 +214,8 @@ fn main() {
     // `cargo bench` passes `--bench`; nothing else is read from the command line.
     let url = serve(Duration::from_millis(latency_ms));
     println!("loopback server, latency {latency_ms} ms, no batch limit; {rounds} requests per client thread");
-    println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request |");
-    println!("|---|---|---|---|---|---|");
+    println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request, calling thread | client CPU ms/request, all its threads |");
+    println!("|---|---|---|---|---|---|---|");
     for res in [(160, 120), (640, 480)] {
         println!(
             "<!-- {}x{}: PNG {:.0} KiB per image (raw RGB {:.0} KiB) -->",
@@ -192,14 +225,16 @@ fn main() {
             (res.0 * res.1 * 3) as f64 / 1024.0
         );
         for k in [1usize, 8, 32, 64] {
-            let (rps, cpu) = measure(&url, k, rounds, res);
+            let (rps, cpu, whole) = measure(&url, k, rounds, res);
             let limit = k as f64 * 1000.0 / latency_ms as f64;
-            println!("| {}x{} | {k} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} |", res.0, res.1, 100.0 * rps / limit);
+            println!("| {}x{} | {k} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} | {whole:.2} |", res.0, res.1, 100.0 * rps / limit);
         }
     }
     println!();
     println!("whole runs: builtin episodes of the paper's agent (2 per K, at most 30 steps), --threads 2, 160x120");
-    println!("| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | process CPU ms/request |");
+    println!(
+        "| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | process CPU ms/request, less the server's |"
+    );
     println!("|---|---|---|---|---|---|---|");
     for k in [1usize, 8, 32, 64] {
         let episodes = 2 * k;
