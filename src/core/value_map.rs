@@ -14,7 +14,7 @@
 
 use crate::core::grid::{CellRect, ChangeLog, MapGeometry};
 use crate::core::obstacle_map::ConeCell;
-use crate::math::{atan2, cos, sin, wrap_angle, PI};
+use crate::math::{atan2_ahead, cos, sin, wrap_angle, PI};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -255,7 +255,10 @@ impl ValueMap {
         self.project_sector_over(rect, x, y, yaw + offset, score, log);
     }
 
-    /// The sector projection over the cells of `rect` (which must hold the sector).
+    /// The sector projection over the cells of `rect` (which must hold the sector). The
+    /// angle is `atan2`'s taken the short way ([`atan2_ahead`]: every cell kept lies ahead
+    /// of the apex along the axis); pinned, log byte for byte, to the loop over the disc's
+    /// box with `atan2` by `the_sector_projection_fuses_what_the_reference_loop_fuses`.
     fn project_sector_over(&mut self, rect: CellRect, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
         let r = self.cfg.sector_radius_m;
         let width = crate::math::deg(self.cfg.sector_width_deg);
@@ -278,7 +281,39 @@ impl ValueMap {
                     continue;
                 }
                 let across = -dx * ay + dy * ax;
-                let theta = atan2(across, along);
+                let theta = atan2_ahead(across, along);
+                let c = confidence(d as f32, theta as f32, width as f32, lambda);
+                self.fuse_cell(j * self.geo.size + i, score, c, log);
+            }
+        }
+    }
+
+    /// The sector projection as it was written first: one loop over every cell of the
+    /// disc's box, the angle by `atan2` (what [`Self::project_sector`] is pinned to).
+    #[cfg(test)]
+    fn project_sector_reference(&mut self, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
+        let r = self.cfg.sector_radius_m;
+        let width = crate::math::deg(self.cfg.sector_width_deg);
+        let half = width / 2.0;
+        let cos_half = cos(half);
+        let (ax, ay) = (cos(axis), sin(axis));
+        let lambda = self.cfg.lambda;
+        let rect = self.geo.rect_around(x, y, r);
+        for j in rect.j0..=rect.j1 {
+            for i in rect.i0..=rect.i1 {
+                let (cx, cy) = self.geo.center_ij(i, j);
+                let (dx, dy) = (cx - x, cy - y);
+                let d2 = dx * dx + dy * dy;
+                if d2 > r * r || d2 < 1e-12 {
+                    continue;
+                }
+                let d = d2.sqrt();
+                let along = dx * ax + dy * ay;
+                if along < d * cos_half {
+                    continue;
+                }
+                let across = -dx * ay + dy * ax;
+                let theta = crate::math::atan2(across, along);
                 let c = confidence(d as f32, theta as f32, width as f32, lambda);
                 self.fuse_cell(j * self.geo.size + i, score, c, log);
             }
@@ -321,18 +356,54 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        // Visiting only the sector's bounding box fuses exactly the cells, values and order
-        // that visiting the whole disc's box does.
+        // The projection fuses the cells, values and order of the reference loop over the
+        // disc's box, bit for bit: several sectors in a row from one apex, then from apexes
+        // moved a little or far (so cells fuse over earlier values), widths past 180°
+        // (where the angle takes atan2's long way).
         #[test]
-        fn sector_box_changes_nothing(x in -3.0f64..3.0, y in -3.0f64..3.0, axis in -7.0f64..7.0, width in 10.0f64..180.0, r in 0.3f64..3.0) {
-            let geo = MapGeometry { size: 200, cell_m: 0.05 };
+        fn the_sector_projection_fuses_what_the_reference_loop_fuses(
+            start in (-3.0f64..3.0, -3.0f64..3.0, 0u8..3),
+            moves in proptest::collection::vec((0u8..5, -1.0f64..1.0), 1..4),
+            axes in proptest::collection::vec(-7.0f64..7.0, 1..4),
+            width in 5.0f64..300.0,
+            r in 0.1f64..3.0,
+            cell_m in prop_oneof![Just(0.05f64), Just(0.1), 0.02f64..0.2],
+            score in 0.0f32..1.0,
+        ) {
+            let geo = MapGeometry { size: 400, cell_m };
             let cfg = ValueMapConfig { sector_radius_m: r, sector_width_deg: width, ..Default::default() };
             let (mut a, mut b) = (ValueMap::new(geo, cfg), ValueMap::new(geo, cfg));
             let (mut la, mut lb) = (ChangeLog::default(), ChangeLog::default());
-            a.project_sector(x, y, axis, 0.0, 0.7, &mut la);
-            b.project_sector_over(geo.rect_around(x, y, r), x, y, axis, 0.7, &mut lb);
-            prop_assert!(!la.bytes.is_empty());
-            prop_assert_eq!(la.bytes, lb.bytes);
+            // The first apex anywhere, on a cell's centre or on its corner; each next one
+            // the same, moved along x only or y only (by up to a cell, or by a hair), or
+            // anywhere; then the first again.
+            let on = |v: f64| (v / cell_m).floor() * cell_m;
+            let (x0, y0) = match start.2 {
+                0 => (start.0, start.1),
+                1 => (on(start.0) + cell_m / 2.0, on(start.1) + cell_m / 2.0),
+                _ => (on(start.0), on(start.1)),
+            };
+            let mut apexes = vec![(x0, y0)];
+            for &(kind, t) in &moves {
+                let (x, y) = *apexes.last().unwrap();
+                apexes.push(match kind {
+                    0 => (x, y),
+                    1 => (x + t * cell_m, y),
+                    2 => (x, y + t * 1e-9),
+                    3 => (x + t * 1e-9, y),
+                    _ => (t * 3.0, -t * 2.0),
+                });
+            }
+            apexes.push((x0, y0));
+            for &(x, y) in &apexes {
+                for (k, &axis) in axes.iter().enumerate() {
+                    let score = (score + 0.1 * k as f32).min(1.0);
+                    a.project_sector(x, y, axis, 0.0, score, &mut la);
+                    b.project_sector_reference(x, y, axis, score, &mut lb);
+                }
+            }
+            prop_assert!(la.bytes == lb.bytes, "logs differ ({} against {} bytes)", la.bytes.len(), lb.bytes.len());
+            prop_assert_eq!(a.differs_from(&b), None);
         }
     }
 
