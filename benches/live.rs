@@ -11,8 +11,14 @@
 //! renderer included: requests/s and the process's CPU time per request, less the
 //! server's.
 //!
+//! The whole-run table also gives the rate between the arrivals of the 10 % and the 90 %
+//! quantile of the run's requests: the run without its start, when K episodes set up at
+//! once, and its tail, when the last episodes run on with fewer than K in flight — what a
+//! run of many episodes per K approaches.
+//!
 //! Run: `cargo bench --bench live` (prints Markdown tables; `LIVE_LATENCY_MS`,
-//! `LIVE_ROUNDS` override 100 ms and 8 requests per client thread).
+//! `LIVE_ROUNDS` and `LIVE_EPISODES_PER_K` override 100 ms, 8 requests per client thread
+//! and 2 episodes per K in the whole runs).
 #![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
 use histnav::oracle::frame::Frame;
@@ -28,6 +34,22 @@ const REPLY: &str = r#"{"id":"x","object":"chat.completion","choices":[{"index":
 /// `reqwest::blocking` client writes the request and reads the reply on a thread of its
 /// own, which the calling thread's clock does not see).
 static SERVER_CPU_NS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// When each request had arrived whole at the server (the whole-run table's middle rate).
+static ARRIVALS: std::sync::Mutex<Vec<Instant>> = std::sync::Mutex::new(Vec::new());
+
+/// The request rate between the arrivals of the 10 % and the 90 % quantile of `arrivals`:
+/// the run without its start (K episodes setting up at once) and its tail (the last
+/// episodes, fewer than K, running on). `None` for fewer than 20 requests.
+fn middle_rate(mut arrivals: Vec<Instant>) -> Option<f64> {
+    arrivals.sort();
+    let n = arrivals.len();
+    if n < 20 {
+        return None;
+    }
+    let (a, b) = (n / 10, n - 1 - n / 10);
+    Some((b - a) as f64 / (arrivals[b] - arrivals[a]).as_secs_f64())
+}
 
 fn server_cpu() -> Duration {
     Duration::from_nanos(SERVER_CPU_NS.load(std::sync::atomic::Ordering::Relaxed))
@@ -67,6 +89,7 @@ fn serve(latency: Duration) -> String {
                     if r.read_exact(&mut body).is_err() {
                         return;
                     }
+                    ARRIVALS.lock().expect("no thread panicked holding it").push(Instant::now());
                     std::thread::sleep(latency);
                     let head = format!("HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n", REPLY.len());
                     // Counted before the reply goes out, so a client that has its reply
@@ -181,9 +204,9 @@ fn process_cpu() -> Duration {
 }
 
 /// `histnav run` of `episodes` builtin episodes (the paper's agent, `max_steps` each) on
-/// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, the process's
-/// CPU ms per request less the server's).
-fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u32, (w, h): (u32, u32)) -> (u32, f64, f64) {
+/// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, requests/s
+/// between the 10 % and 90 % arrivals, the process's CPU ms per request less the server's).
+fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u32, (w, h): (u32, u32)) -> (u32, f64, Option<f64>, f64) {
     use histnav::eval::config::{RunConfig, VlmSpec};
     let prompts = Arc::new(histnav::core::prompt::Prompts::default());
     let camera = histnav::oracle::env::CameraSpec::with_resolution(w, h);
@@ -194,13 +217,15 @@ fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u3
     cfg.vlm = VlmSpec::Http(http);
     cfg.max_steps = max_steps;
     let set = histnav::eval::episodes::generate(episodes, 101);
+    ARRIVALS.lock().expect("no thread panicked holding it").clear();
     let (t0, c0, s0) = (Instant::now(), process_cpu(), server_cpu());
     let ctx = histnav::run::RunContext::new(&cfg, &prompts);
     let r = histnav::run::set::run_set(&histnav::run::builtin::Builtin, ctx, &set, threads, Default::default(), &|_, _| Ok(()))
         .expect("the run finishes");
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).saturating_sub(server_cpu() - s0).as_secs_f64());
     let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
-    (n, n as f64 / wall, cpu * 1e3 / n.max(1) as f64)
+    let middle = middle_rate(std::mem::take(&mut *ARRIVALS.lock().expect("no thread panicked holding it")));
+    (n, n as f64 / wall, middle, cpu * 1e3 / n.max(1) as f64)
 }
 
 /// 30° between the bench's headings, written as 0.5236 rad since the first figures in
@@ -211,6 +236,7 @@ const HEADING_STEP: f64 = 0.5236;
 fn main() {
     let latency_ms: u64 = std::env::var("LIVE_LATENCY_MS").ok().and_then(|v| v.parse().ok()).unwrap_or(100);
     let rounds: usize = std::env::var("LIVE_ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(8);
+    let per_k: usize = std::env::var("LIVE_EPISODES_PER_K").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
     // `cargo bench` passes `--bench`; nothing else is read from the command line.
     let url = serve(Duration::from_millis(latency_ms));
     println!("loopback server, latency {latency_ms} ms, no batch limit; {rounds} requests per client thread");
@@ -231,15 +257,14 @@ fn main() {
         }
     }
     println!();
-    println!("whole runs: builtin episodes of the paper's agent (2 per K, at most 30 steps), --threads 2, 160x120");
-    println!(
-        "| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | process CPU ms/request, less the server's |"
-    );
-    println!("|---|---|---|---|---|---|---|");
+    println!("whole runs: builtin episodes of the paper's agent ({per_k} per K, at most 30 steps), --threads 2, 160x120");
+    println!("| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | share of K/L, requests 10–90 % | process CPU ms/request, less the server's |");
+    println!("|---|---|---|---|---|---|---|---|");
     for k in [1usize, 8, 32, 64] {
-        let episodes = 2 * k;
-        let (n, rps, cpu) = whole_run(&url, 2, k, episodes, 30, (160, 120));
+        let episodes = per_k * k;
+        let (n, rps, middle, cpu) = whole_run(&url, 2, k, episodes, 30, (160, 120));
         let limit = k as f64 * 1000.0 / latency_ms as f64;
-        println!("| {k} | {episodes} | {n} | {rps:.1} | {limit:.0} | {:.0} % | {cpu:.2} |", 100.0 * rps / limit);
+        let middle = middle.map_or("—".to_string(), |m| format!("{:.0} %", 100.0 * m / limit));
+        println!("| {k} | {episodes} | {n} | {rps:.1} | {limit:.0} | {:.0} % | {middle} | {cpu:.2} |", 100.0 * rps / limit);
     }
 }
