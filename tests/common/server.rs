@@ -16,6 +16,8 @@ pub struct Server {
     pub peak: Arc<AtomicUsize>,
     /// Each request's body and Authorization header, in arrival order.
     pub bodies: Arc<Mutex<Vec<Received>>>,
+    /// Each request's peer address (the client's end of its connection), in arrival order.
+    pub peers: Arc<Mutex<Vec<Option<std::net::SocketAddr>>>>,
     server: Arc<tiny_http::Server>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
@@ -58,10 +60,12 @@ impl Server {
         let hits = Arc::new(AtomicUsize::new(0));
         let (now, peak) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
         let bodies = Arc::new(Mutex::new(Vec::new()));
+        let peers = Arc::new(Mutex::new(Vec::new()));
         let reply = Arc::new(reply);
         let threads = (0..handlers.max(1))
             .map(|_| {
                 let (s, h, b, reply, now, peak) = (server.clone(), hits.clone(), bodies.clone(), reply.clone(), now.clone(), peak.clone());
+                let p = peers.clone();
                 std::thread::spawn(move || {
                     // Bounded: the test server stops by itself after 2000 requests or when
                     // unblocked.
@@ -74,6 +78,7 @@ impl Server {
                         let _ = req.as_reader().read_to_string(&mut body);
                         let auth = req.headers().iter().find(|x| x.field.equiv("Authorization")).map(|x| x.value.to_string());
                         b.lock().unwrap().push((body.clone(), auth.clone()));
+                        p.lock().unwrap().push(req.remote_addr().copied());
                         let (status, text, delay, headers) = reply(n, &body, auth.as_deref());
                         if delay > 0 {
                             std::thread::sleep(Duration::from_millis(delay));
@@ -90,7 +95,7 @@ impl Server {
                 })
             })
             .collect();
-        Server { url: format!("http://127.0.0.1:{port}/v1"), hits, peak, bodies, server, threads }
+        Server { url: format!("http://127.0.0.1:{port}/v1"), hits, peak, bodies, peers, server, threads }
     }
 }
 

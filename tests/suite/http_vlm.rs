@@ -95,6 +95,25 @@ fn a_verification_sends_every_image_in_order_and_its_key_covers_them() {
 }
 
 #[test]
+fn the_next_episodes_client_is_the_last_ones_and_its_connection_too() {
+    // Timeouts no other test uses, so no other test's client can take this one's spare.
+    let s = Server::start(llava_like);
+    let episode = || {
+        let mut cfg = HttpVlmConfig::new(&s.url, "test-llava");
+        (cfg.connect_timeout_ms, cfg.timeout_ms) = (1237, 4327);
+        let mut vlm = HttpVlm::new(cfg, Some(KEY.into()), 1, Arc::new(InFlight::default())).unwrap();
+        vlm.query(&request()).unwrap().text
+    };
+    let (first, second) = (episode(), episode());
+    assert_eq!(first, second, "a reused client changes no reply");
+    let peers = s.peers.lock().unwrap().clone();
+    assert_eq!(peers.len(), 2);
+    assert!(peers[0].is_some() && peers[0] == peers[1], "two connections, so a new client: {peers:?}");
+    let bodies = s.bodies.lock().unwrap().clone();
+    assert_eq!(bodies[0], bodies[1], "a reused client changes no request");
+}
+
+#[test]
 fn malformed_reply_text_is_passed_through_for_the_parser() {
     let s = Server::start(|_, _| (200, ok("I think going forward: 80% is best, turn left: [Score]"), 0));
     let r = client(&s.url, 5000, 0).query(&request()).unwrap();

@@ -11,7 +11,8 @@
 //! with exponential backoff and jitter from a seeded generator (so retry timing is
 //! reproducible, though it never affects results); other 4xx, invalid JSON and empty
 //! `choices` fail at once with a clear error. A bounded number of requests is in flight
-//! across all episodes of a run (`--vlm-concurrency`).
+//! across all episodes of a run (`--vlm-concurrency`). A finished episode's HTTP client
+//! (its root certificates loaded, its connection open) serves the next episode's.
 
 use crate::oracle::vlm::{Vlm, VlmError, VlmReply, VlmRequest};
 use base64::Engine;
@@ -248,6 +249,52 @@ fn install_tls_provider() {
     });
 }
 
+/// The timeouts a client was built with (connect, total; ms): what a spare must match.
+type ClientTimeouts = (u64, u64);
+
+/// Built HTTP clients not in use, by their timeouts. A finished episode's [`HttpVlm`]
+/// gives its client back and the next episode's takes it, instead of building another:
+/// building one loads and parses the system's root certificates and starts the client's
+/// runtime thread, ≈ 7 ms of CPU (docs/performance.md, the live client), once per
+/// episode. A client holds no key (the key goes into each request's header) and nothing
+/// a request's bytes depend on, so taking an earlier episode's changes no request, reply,
+/// trace or result; its idle keep-alive connections come with it. Each `HttpVlm` has its
+/// client to itself while it lives, as before, and at most [`SPARE_CLIENTS_KEPT`] wait.
+static SPARE_CLIENTS: Mutex<Vec<(ClientTimeouts, reqwest::blocking::Client)>> = Mutex::new(Vec::new());
+const SPARE_CLIENTS_KEPT: usize = 256;
+
+fn spare_clients() -> std::sync::MutexGuard<'static, Vec<(ClientTimeouts, reqwest::blocking::Client)>> {
+    // A panic elsewhere while holding the list leaves it whole (a push or a remove).
+    SPARE_CLIENTS.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// A spare client built with `cfg`'s timeouts, or a new one.
+fn take_client(cfg: &HttpVlmConfig) -> Result<reqwest::blocking::Client, VlmError> {
+    let timeouts = (cfg.connect_timeout_ms, cfg.timeout_ms);
+    let spare = {
+        let mut spares = spare_clients();
+        spares.iter().rposition(|(t, _)| *t == timeouts).map(|i| spares.swap_remove(i).1)
+    };
+    if let Some(client) = spare {
+        return Ok(client);
+    }
+    install_tls_provider();
+    reqwest::blocking::Client::builder()
+        .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
+        .timeout(Duration::from_millis(cfg.timeout_ms))
+        .build()
+        .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })
+}
+
+impl Drop for HttpVlm {
+    fn drop(&mut self) {
+        let mut spares = spare_clients();
+        if spares.len() < SPARE_CLIENTS_KEPT {
+            spares.push(((self.cfg.connect_timeout_ms, self.cfg.timeout_ms), self.client.clone()));
+        }
+    }
+}
+
 impl HttpVlm {
     pub fn new(cfg: HttpVlmConfig, key: Option<String>, seed: u64, in_flight: Arc<InFlight>) -> Result<Self, VlmError> {
         if has_credentials(&cfg.base_url) {
@@ -256,12 +303,7 @@ impl HttpVlm {
                 message: format!("the URL carries credentials: remove them and put the key in {API_KEY_ENV}"),
             });
         }
-        install_tls_provider();
-        let client = reqwest::blocking::Client::builder()
-            .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
-            .timeout(Duration::from_millis(cfg.timeout_ms))
-            .build()
-            .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })?;
+        let client = take_client(&cfg)?;
         Ok(HttpVlm { cfg, key, client, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6874_7470), in_flight, retry_after: Default::default() })
     }
 
