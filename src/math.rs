@@ -31,13 +31,13 @@ pub fn atan(x: f64) -> f64 {
 }
 
 /// `atan2(y, x)`, bit for bit, taking the short way where it can: for a point ahead
-/// (`x > 0`) and not more than 10¹⁸ times as far aside as ahead, libm's `atan2` returns
+/// (finite `x > 0`) and not more than 10¹⁸ times as far aside as ahead, libm's `atan2` returns
 /// `±atan(|y / x|)` with the sign of `y` (±0 for ±0), which is `atan(y / x)` since libm's
 /// `atan` is odd — so its special-case tests are skipped. Elsewhere it is `atan2`.
 /// Pinned to `atan2` by the property test `atan2_ahead_is_atan2`.
 #[inline]
 pub fn atan2_ahead(y: f64, x: f64) -> f64 {
-    if x > 0.0 && y.abs() <= x * 1e18 {
+    if x > 0.0 && x < f64::INFINITY && y.abs() <= x * 1e18 {
         libm::atan(y / x)
     } else {
         libm::atan2(y, x)
@@ -174,9 +174,9 @@ mod tests {
     proptest::proptest! {
         // The short way is atan2 to the bit: on points at every angle (behind, beside and
         // ahead), at scales far apart, and on the edges atan2 tests for — a zero of either
-        // sign, x = 1, the ratio bound.
+        // sign, x = 1, the ratio bound, infinities and NaN.
         #[test]
-        fn atan2_ahead_is_atan2(a in -3.2f64..3.2, r in 1e-300f64..1e300, m in 0usize..8, e in -80i32..80) {
+        fn atan2_ahead_is_atan2(a in -3.2f64..3.2, r in 1e-300f64..1e300, m in 0usize..11, e in -80i32..80) {
             let (mut y, mut x) = (r * a.sin(), r * a.cos());
             match m {
                 0 => y = 0.0,
@@ -185,6 +185,9 @@ mod tests {
                 3 => y = x * 1e18,
                 4 => y = -x * 1e18 * (1.0 + f64::EPSILON),
                 5 => y = x * 2f64.powi(e),
+                6 => x = f64::INFINITY,
+                7 => (x, y) = (f64::INFINITY, y.signum() * f64::INFINITY),
+                8 => y = f64::NAN,
                 _ => {}
             }
             proptest::prop_assert_eq!(atan2_ahead(y, x).to_bits(), atan2(y, x).to_bits(), "y {} x {}", y, x);
