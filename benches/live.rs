@@ -163,7 +163,9 @@ fn measure(url: &str, k: usize, rounds: usize, (w, h): (u32, u32)) -> (f64, f64,
                             params: SamplingParams { temperature: 0.0, top_p: 1.0, max_tokens: 64, seed: 1 },
                         })
                         .collect();
-                    vlm.query(&reqs[0]).expect("the loopback server answers");
+                    if let Some(first) = reqs.first() {
+                        vlm.query(first).expect("the loopback server answers");
+                    }
                     ready.wait();
                     let c0 = thread_cpu();
                     for req in &reqs {

@@ -248,18 +248,31 @@ impl ValueMap {
         }
     }
 
-    /// Projects a score onto the sector centred at `yaw + offset` around (x, y).
+    /// Projects a score onto the sector centred at `yaw + offset` around (x, y). The cells
+    /// visited are the sector's box ([`sector_rect`]), not the disc's, and the angle is
+    /// `atan2`'s taken the short way ([`atan2_ahead`]: every cell kept lies ahead of the apex
+    /// along the axis); both pinned, log byte for byte, to the disc's box with `atan2` by
+    /// `the_sector_projection_fuses_what_the_reference_loop_fuses`.
     pub fn project_sector(&mut self, x: f64, y: f64, yaw: f64, offset: f64, score: f32, log: &mut ChangeLog) {
         let half = crate::math::deg(self.cfg.sector_width_deg) / 2.0;
         let rect = sector_rect(self.geo, x, y, self.cfg.sector_radius_m, yaw + offset, half);
-        self.project_sector_over(rect, x, y, yaw + offset, score, log);
+        self.project_sector_over(rect, x, y, yaw + offset, score, atan2_ahead, log);
     }
 
-    /// The sector projection over the cells of `rect` (which must hold the sector). The
-    /// angle is `atan2`'s taken the short way ([`atan2_ahead`]: every cell kept lies ahead
-    /// of the apex along the axis); pinned, log byte for byte, to the loop over the disc's
-    /// box with `atan2` by `the_sector_projection_fuses_what_the_reference_loop_fuses`.
-    fn project_sector_over(&mut self, rect: CellRect, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
+    /// The sector projection over the cells of `rect` (which must hold the sector), a
+    /// cell's angle from the axis by `angle(across, along)`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn project_sector_over(
+        &mut self,
+        rect: CellRect,
+        x: f64,
+        y: f64,
+        axis: f64,
+        score: f32,
+        angle: impl Fn(f64, f64) -> f64,
+        log: &mut ChangeLog,
+    ) {
         let r = self.cfg.sector_radius_m;
         let width = crate::math::deg(self.cfg.sector_width_deg);
         let half = width / 2.0;
@@ -281,43 +294,19 @@ impl ValueMap {
                     continue;
                 }
                 let across = -dx * ay + dy * ax;
-                let theta = atan2_ahead(across, along);
+                let theta = angle(across, along);
                 let c = confidence(d as f32, theta as f32, width as f32, lambda);
                 self.fuse_cell(j * self.geo.size + i, score, c, log);
             }
         }
     }
 
-    /// The sector projection as it was written first: one loop over every cell of the
-    /// disc's box, the angle by `atan2` (what [`Self::project_sector`] is pinned to).
+    /// The sector projection as it was written first: every cell of the disc's box, the
+    /// angle by `atan2` (what [`Self::project_sector`] is pinned to).
     #[cfg(test)]
     fn project_sector_reference(&mut self, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
-        let r = self.cfg.sector_radius_m;
-        let width = crate::math::deg(self.cfg.sector_width_deg);
-        let half = width / 2.0;
-        let cos_half = cos(half);
-        let (ax, ay) = (cos(axis), sin(axis));
-        let lambda = self.cfg.lambda;
-        let rect = self.geo.rect_around(x, y, r);
-        for j in rect.j0..=rect.j1 {
-            for i in rect.i0..=rect.i1 {
-                let (cx, cy) = self.geo.center_ij(i, j);
-                let (dx, dy) = (cx - x, cy - y);
-                let d2 = dx * dx + dy * dy;
-                if d2 > r * r || d2 < 1e-12 {
-                    continue;
-                }
-                let d = d2.sqrt();
-                let along = dx * ax + dy * ay;
-                if along < d * cos_half {
-                    continue;
-                }
-                let across = -dx * ay + dy * ax;
-                let theta = crate::math::atan2(across, along);
-                let c = confidence(d as f32, theta as f32, width as f32, lambda);
-                self.fuse_cell(j * self.geo.size + i, score, c, log);
-            }
-        }
+        let rect = self.geo.rect_around(x, y, self.cfg.sector_radius_m);
+        self.project_sector_over(rect, x, y, axis, score, crate::math::atan2, log);
     }
 
     /// Mean value of observed cells (confidence > 0) within the frontier radius of (x, y);
