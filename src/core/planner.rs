@@ -25,6 +25,23 @@ const STRAIGHT: u32 = 5;
 const DIAGONAL: u32 = 7;
 const INFLATED_PENALTY: u32 = 30;
 const BUCKETS: usize = 64;
+/// A move lands `STRAIGHT`, `DIAGONAL`, or either plus the penalty beyond the bucket being
+/// emptied: within the ring of buckets (Dial's queue needs no move to reach past it), and
+/// in four buckets distinct from each other and from it, as `advance` takes them.
+const MOVE_OFFSETS_FIT: () = {
+    let w = [STRAIGHT, DIAGONAL, STRAIGHT + INFLATED_PENALTY, DIAGONAL + INFLATED_PENALTY];
+    let mut a = 0;
+    while a < w.len() {
+        assert!((w[a] as usize) < BUCKETS, "a move reaches past the ring of buckets");
+        assert!(!(w[a] as usize).is_multiple_of(BUCKETS), "a move stays in its bucket");
+        let mut b = a + 1;
+        while b < w.len() {
+            assert!(w[a] as usize % BUCKETS != w[b] as usize % BUCKETS, "two moves share a bucket");
+            b += 1;
+        }
+        a += 1;
+    }
+};
 
 pub struct Planner {
     map_size: usize,
@@ -214,6 +231,9 @@ impl Planner {
     /// end. Pausing happens only between pops, so the pops are the same in the same order
     /// however often the search pauses.
     fn advance(&mut self, until: Until) {
+        // Evaluated at compile time: the buckets taken below are distinct.
+        #[allow(clippy::let_unit_value)]
+        let () = MOVE_OFFSETS_FIT;
         let Planner { cls, dist, buckets, stride, search, .. } = self;
         let stride = *stride;
         // One length for both grids, so that a cell's class being in bounds proves its
@@ -223,7 +243,94 @@ impl Planner {
         let Search { mut d, mut pending, mut remaining, remaining_outside, mut finished } = *search;
         // Relaxes the move from the cell being expanded (at distance `d`) to `k` at step
         // cost `w`: obstacles (and the border) are impassable, the inflated margin costs
-        // extra.
+        // extra. `free` and `inflated` are the buckets of distance d + w and
+        // d + w + INFLATED_PENALTY.
+        macro_rules! relax {
+            ($k:expr, $w:expr, $free:expr, $inflated:expr) => {{
+                let k: usize = $k;
+                let c = cls[k] & CLASS;
+                if c != OBSTACLE {
+                    let (nd, bucket) = if c != FREE { (d + $w + INFLATED_PENALTY, &mut *$inflated) } else { (d + $w, &mut *$free) };
+                    if nd < dist[k] {
+                        dist[k] = nd;
+                        bucket.push(k as u32);
+                        pending += 1;
+                    }
+                }
+            }};
+        }
+        'search: while !finished && pending > 0 {
+            if let Until::Past(bound) = until {
+                if d > bound {
+                    break;
+                }
+            }
+            // The bucket being emptied and the four a move from it can fill (distance d
+            // plus a straight or diagonal step, with or without the penalty), taken once
+            // per distance instead of indexed per move: the same pushes into the same
+            // buckets in the same order.
+            let at = |w: u32| (d + w) as usize % BUCKETS;
+            let [current, straight, diagonal, straight_inflated, diagonal_inflated] = buckets
+                .get_disjoint_mut([
+                    d as usize % BUCKETS,
+                    at(STRAIGHT),
+                    at(DIAGONAL),
+                    at(STRAIGHT + INFLATED_PENALTY),
+                    at(DIAGONAL + INFLATED_PENALTY),
+                ])
+                .expect("the five buckets are distinct (MOVE_OFFSETS_FIT)");
+            while let Some(c) = current.pop() {
+                pending -= 1;
+                let c = c as usize;
+                if dist[c] != d {
+                    continue;
+                }
+                cls[c] |= SETTLED_BIT;
+                let flags = cls[c];
+                if remaining > remaining_outside && flags & TARGET_BIT != 0 {
+                    remaining -= 1;
+                    if remaining == 0 {
+                        finished = true;
+                        break 'search;
+                    }
+                }
+                // The moves in a fixed order (it decides which of equal-distance cells is
+                // expanded first); a diagonal move may not cut an obstacle's corner.
+                let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
+                let blocked = |k: usize| cls[k] & CLASS == OBSTACLE;
+                let (be, bw, bs, bn) = (blocked(e), blocked(w), blocked(s), blocked(no));
+                relax!(e, STRAIGHT, straight, straight_inflated);
+                relax!(w, STRAIGHT, straight, straight_inflated);
+                relax!(s, STRAIGHT, straight, straight_inflated);
+                relax!(no, STRAIGHT, straight, straight_inflated);
+                if !(be || bs) {
+                    relax!(s + 1, DIAGONAL, diagonal, diagonal_inflated);
+                }
+                if !(be || bn) {
+                    relax!(no + 1, DIAGONAL, diagonal, diagonal_inflated);
+                }
+                if !(bw || bs) {
+                    relax!(s - 1, DIAGONAL, diagonal, diagonal_inflated);
+                }
+                if !(bw || bn) {
+                    relax!(no - 1, DIAGONAL, diagonal, diagonal_inflated);
+                }
+                if flags & QUERY_BIT != 0 && matches!(until, Until::Query) {
+                    break 'search;
+                }
+            }
+            d += 1;
+        }
+        *search = Search { d, pending, remaining, remaining_outside, finished };
+    }
+
+    /// [`Self::advance`] as first written, each move's bucket indexed where it is pushed
+    /// (tests: what the per-distance buckets are pinned to).
+    #[cfg(test)]
+    fn advance_reference(&mut self, until: Until) {
+        let Planner { cls, dist, buckets, stride, search, .. } = self;
+        let stride = *stride;
+        let Search { mut d, mut pending, mut remaining, remaining_outside, mut finished } = *search;
         macro_rules! relax {
             ($k:expr, $w:expr) => {{
                 let k: usize = $k;
@@ -260,8 +367,6 @@ impl Planner {
                         break 'search;
                     }
                 }
-                // The moves in a fixed order (it decides which of equal-distance cells is
-                // expanded first); a diagonal move may not cut an obstacle's corner.
                 let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
                 let blocked = |k: usize| cls[k] & CLASS == OBSTACLE;
                 let (be, bw, bs, bn) = (blocked(e), blocked(w), blocked(s), blocked(no));
@@ -456,6 +561,45 @@ mod tests {
             let mut fresh = Planner::new(m.geo.cells());
             fresh.plan(&m, start, 3, &targets);
             prop_assert_eq!(fresh.nearest(&mixed), want);
+        }
+    }
+
+    proptest! {
+        // The search takes each distance's buckets once and pushes into them as the
+        // reference indexes them per move: after every pause (at a distance, at a queried
+        // cell, at its end) both hold the same grids, the same queue entries in the same
+        // order and the same search state, over maps with obstacles and their inflated
+        // margins (the penalised moves) and targets settled or not.
+        #[test]
+        fn the_search_pauses_where_the_reference_search_pauses_in_the_same_state(
+            obstacles in proptest::collection::vec((8usize..40, 8usize..40), 0..160),
+            targets in proptest::collection::vec((2usize..46, 2usize..46), 0..10),
+            pauses in proptest::collection::vec((0u8..3, 0u32..400, 2usize..46, 2usize..46), 1..6),
+            margin in 0usize..6,
+        ) {
+            let m = map(&obstacles);
+            let n = m.geo.size;
+            let start = m.geo.cell(0.0, 0.0).unwrap();
+            let targets: Vec<u32> = targets.iter().map(|&(i, j)| (j * n + i) as u32).collect();
+            let (mut a, mut b) = (Planner::new(m.geo.cells()), Planner::new(m.geo.cells()));
+            a.plan(&m, start, margin, &targets);
+            b.plan(&m, start, margin, &targets);
+            for &(kind, bound, i, j) in &pauses {
+                let until = match kind {
+                    0 => Until::Past(bound),
+                    1 => Until::Query,
+                    _ => Until::Over,
+                };
+                // A queried cell: a target or any cell of the region.
+                let q = if targets.is_empty() || bound % 2 == 0 { (j * n + i) as u32 } else { targets[bound as usize % targets.len()] };
+                a.mark(&[q], true);
+                b.mark(&[q], true);
+                a.advance(until);
+                b.advance_reference(until);
+                a.mark(&[q], false);
+                b.mark(&[q], false);
+                prop_assert_eq!(a.differs_from(&b), None, "after {:?}", until);
+            }
         }
     }
 
