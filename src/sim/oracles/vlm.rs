@@ -265,8 +265,11 @@ impl SimulatedVlm {
                 verify_text(answer, target, &mut rng, self.cfg.malformed_rate)
             }
             (Asks::ActionScores, Some(target)) => {
-                let [l, c, r] = evidence(sem, w, h, target);
-                let openness = openness(sem, w, h);
+                // Each third's pixel counts, once: the evidence of each and the openness
+                // of the centre one are read from them.
+                let thirds = [0, 1, 2].map(|t| Third::count(sem, w, h, t * w / 3, (t + 1) * w / 3));
+                let [l, c, r] = thirds.each_ref().map(|third| third.evidence(target));
+                let openness = thirds[1].openness();
                 let mut fwd = 0.15 + 0.8 * c.max(0.7 * l.max(r)) + 0.1 * openness;
                 let mut left = 0.1 + 0.8 * l;
                 let mut right = 0.1 + 0.8 * r;
@@ -309,45 +312,76 @@ impl SimulatedVlm {
     }
 }
 
-/// Evidence of the left, centre and right thirds for a target.
-fn evidence(sem: &[u32], w: usize, h: usize, target: Category) -> [f64; 3] {
-    [0, 1, 2].map(|t| evidence_of(sem, w, h, t * w / 3, (t + 1) * w / 3, target))
+/// A window of columns `u0..u1`, as the simulated VLM reads it: its pixel counts per
+/// semantic value ([`semantic_counts`]) and its number of pixels.
+struct Third {
+    counts: Vec<(u32, u32)>,
+    pixels: usize,
+}
+
+impl Third {
+    fn count(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Third {
+        Third { counts: semantic_counts(sem, w, h, u0, u1), pixels: u1.saturating_sub(u0) * h }
+    }
+
+    /// Evidence of the window for a target.
+    fn evidence(&self, target: Category) -> f64 {
+        let mut slot = 0.0f64;
+        let total = self.pixels.max(1) as f64;
+        for &(code, n) in &self.counts {
+            let s = Semantic::decode(code);
+            let p = prior(target, s);
+            if p <= 0.0 {
+                continue;
+            }
+            let frac = n as f64 / total;
+            // The target itself is salient when small; context needs more of the view.
+            let full = if p >= 1.0 { 0.01 } else { 0.06 };
+            let salience = (frac / full).min(1.0).sqrt();
+            slot = f64::max(slot, p * salience);
+        }
+        slot
+    }
+
+    /// How open the view ahead looks, read on the centre third: the share of it that is
+    /// floor or door frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the
+    /// camera at 0.88 m sees no floor at all). A floor's or door frame's code is its own
+    /// key in the counts (only object codes are merged by class), so the share is the
+    /// per-pixel one (test `openness_of_the_counts_is_the_per_pixel_openness`).
+    fn openness(&self) -> f64 {
+        let open: u32 = self
+            .counts
+            .iter()
+            .filter(|&&(code, _)| matches!(Semantic::decode(code), Semantic::Floor { .. } | Semantic::DoorFrame))
+            .map(|c| c.1)
+            .sum();
+        (open as f64 / self.pixels.max(1) as f64 / 0.4).min(1.0)
+    }
 }
 
 /// Evidence of the columns `u0..u1` for a target.
 fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Category) -> f64 {
-    let mut slot = 0.0f64;
-    let counts = semantic_counts(sem, w, h, u0, u1);
-    let total = ((u1 - u0) * h).max(1) as f64;
-    for (code, n) in counts {
-        let s = Semantic::decode(code);
-        let p = prior(target, s);
-        if p <= 0.0 {
-            continue;
-        }
-        let frac = n as f64 / total;
-        // The target itself is salient when small; context needs more of the view.
-        let full = if p >= 1.0 { 0.01 } else { 0.06 };
-        let salience = (frac / full).min(1.0).sqrt();
-        slot = f64::max(slot, p * salience);
-    }
-    slot
+    Third::count(sem, w, h, u0, u1).evidence(target)
 }
 
 /// Pixel counts per distinct semantic value of columns `u0..u1` (instances of one class
 /// counted together), sorted by value: a small sorted vec, no hashing. A row is mostly
-/// runs of one surface, so a pixel like the one before adds to the same entry without a
-/// search (the counts are the same integers either way: test
-/// `run_counts_are_the_searched_counts`).
+/// runs of one surface, so the row is taken a run of equal codes at a time — the run's
+/// length found by comparing codes only — and a run whose key is the previous run's adds
+/// to the same entry without a search (the counts are the same integers as a search per
+/// pixel: test `run_counts_are_the_searched_counts`).
 fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec<(u32, u32)> {
     let mut counts: Vec<(u32, u32)> = Vec::new();
     if u1 <= u0 {
         return counts;
     }
-    // The entry the previous pixel went to, by its key.
+    // The entry the previous run went to, by its key.
     let mut last: Option<(u32, usize)> = None;
     for v in 0..h {
-        for &code in &sem[v * w + u0..v * w + u1] {
+        let mut row = &sem[v * w + u0..v * w + u1];
+        while let Some(&code) = row.first() {
+            let run = row.iter().position(|&c| c != code).unwrap_or(row.len());
+            row = &row[run..];
             let key = if Semantic::is_object_code(code) { code & 0xffff_0000 } else { code };
             let i = match last {
                 Some((k, i)) if k == key => i,
@@ -359,28 +393,11 @@ fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec
                     }
                 },
             };
-            counts[i].1 += 1;
+            counts[i].1 += run as u32;
             last = Some((key, i));
         }
     }
     counts
-}
-
-/// How open the view ahead looks: the share of the centre third that is floor or door
-/// frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the camera at 0.88 m
-/// sees no floor at all).
-fn openness(sem: &[u32], w: usize, h: usize) -> f64 {
-    let (u0, u1) = (w / 3, 2 * w / 3);
-    let (mut open, mut total) = (0usize, 0usize);
-    for v in 0..h {
-        for u in u0..u1 {
-            total += 1;
-            if matches!(Semantic::decode(sem[v * w + u]), Semantic::Floor { .. } | Semantic::DoorFrame) {
-                open += 1;
-            }
-        }
-    }
-    (open as f64 / total.max(1) as f64 / 0.4).min(1.0)
 }
 
 /// The object pixels of the region an image marks — inside the drawn box, or the whole
@@ -524,6 +541,36 @@ fn verify_text(answer: bool, target: Category, rng: &mut ChaCha8Rng, malformed_r
 mod tests {
     use proptest::prelude::*;
 
+    /// The openness as first written, pixel by pixel over the centre third: what
+    /// [`Third::openness`] is pinned to.
+    fn openness_per_pixel(sem: &[u32], w: usize, h: usize) -> f64 {
+        let (u0, u1) = (w / 3, 2 * w / 3);
+        let (mut open, mut total) = (0usize, 0usize);
+        for v in 0..h {
+            for u in u0..u1 {
+                total += 1;
+                if matches!(Semantic::decode(sem[v * w + u]), Semantic::Floor { .. } | Semantic::DoorFrame) {
+                    open += 1;
+                }
+            }
+        }
+        (open as f64 / total.max(1) as f64 / 0.4).min(1.0)
+    }
+
+    /// A w×h semantic image of runs (a palette index and a length each), the runs repeated
+    /// until it is full.
+    fn image_of_runs(w: usize, h: usize, palette: &[u32], runs: impl Iterator<Item = (usize, usize)> + Clone) -> Vec<u32> {
+        let mut sem = Vec::with_capacity(w * h);
+        for (code, len) in runs.cycle() {
+            if sem.len() >= w * h {
+                break;
+            }
+            sem.extend(std::iter::repeat_n(palette[code], len));
+        }
+        sem.truncate(w * h);
+        sem
+    }
+
     /// The counts as they were taken before the run shortcut: a search per pixel.
     fn searched_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec<(u32, u32)> {
         let mut counts: Vec<(u32, u32)> = Vec::new();
@@ -552,16 +599,33 @@ mod tests {
             runs in proptest::collection::vec((0u32..6, 1usize..9), 1..40),
         ) {
             let palette = [0u32, 0x0100_0001, 0x0100_0002, 0x0103_0001, 0x0200_0000, 0x0300_0007];
-            let mut sem = Vec::with_capacity(w * h);
-            for (code, len) in runs.iter().cycle() {
-                if sem.len() >= w * h {
-                    break;
-                }
-                sem.extend(std::iter::repeat_n(palette[*code as usize], *len));
-            }
-            sem.truncate(w * h);
+            let sem = image_of_runs(w, h, &palette, runs.iter().map(|&(code, len)| (code as usize, len)));
             let (u0, u1) = (a.min(w), b.min(w));
             prop_assert_eq!(super::semantic_counts(&sem, w, h, u0, u1), searched_counts(&sem, w, h, u0, u1));
+        }
+
+        // Images of floors of two rooms, door frames, walls and objects in runs: the
+        // openness read on the centre third's counts is the per-pixel openness, bit for
+        // bit.
+        #[test]
+        fn openness_of_the_counts_is_the_per_pixel_openness(
+            w in 1usize..30,
+            h in 1usize..12,
+            runs in proptest::collection::vec((0usize..7, 1usize..12), 1..40),
+        ) {
+            use crate::sim::category::{ObjectClass, RoomType};
+            let palette = [
+                Semantic::Floor { room: RoomType::Kitchen }.encode(),
+                Semantic::Floor { room: RoomType::Hallway }.encode(),
+                Semantic::DoorFrame.encode(),
+                Semantic::Wall { room: RoomType::Kitchen }.encode(),
+                Semantic::Ceiling.encode(),
+                Semantic::Object { class: ObjectClass::Bed, instance: 3 }.encode(),
+                Semantic::Object { class: ObjectClass::Bed, instance: 4 }.encode(),
+            ];
+            let sem = image_of_runs(w, h, &palette, runs.iter().copied());
+            let centre = Third::count(&sem, w, h, w / 3, 2 * w / 3);
+            prop_assert_eq!(centre.openness().to_bits(), openness_per_pixel(&sem, w, h).to_bits());
         }
     }
 
