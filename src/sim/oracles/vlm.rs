@@ -267,7 +267,7 @@ impl SimulatedVlm {
             (Asks::ActionScores, Some(target)) => {
                 // Each third's pixel counts, once: the evidence of each and the openness
                 // of the centre one are read from them.
-                let thirds = [0, 1, 2].map(|t| Third::count(sem, w, h, t * w / 3, (t + 1) * w / 3));
+                let thirds = [0, 1, 2].map(|t| ColumnWindow::count(sem, w, h, t * w / 3, (t + 1) * w / 3));
                 let [l, c, r] = thirds.each_ref().map(|third| third.evidence(target));
                 let openness = thirds[1].openness();
                 let mut fwd = 0.15 + 0.8 * c.max(0.7 * l.max(r)) + 0.1 * openness;
@@ -314,14 +314,14 @@ impl SimulatedVlm {
 
 /// A window of columns `u0..u1`, as the simulated VLM reads it: its pixel counts per
 /// semantic value ([`semantic_counts`]) and its number of pixels.
-struct Third {
+struct ColumnWindow {
     counts: Vec<(u32, u32)>,
     pixels: usize,
 }
 
-impl Third {
-    fn count(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Third {
-        Third { counts: semantic_counts(sem, w, h, u0, u1), pixels: u1.saturating_sub(u0) * h }
+impl ColumnWindow {
+    fn count(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> ColumnWindow {
+        ColumnWindow { counts: semantic_counts(sem, w, h, u0, u1), pixels: u1.saturating_sub(u0) * h }
     }
 
     /// Evidence of the window for a target.
@@ -343,17 +343,17 @@ impl Third {
         slot
     }
 
-    /// How open the view ahead looks, read on the centre third: the share of it that is
-    /// floor or door frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the
+    /// How open the view ahead looks (the answer reads it on the centre third): the share
+    /// of the window that is floor or door frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the
     /// camera at 0.88 m sees no floor at all). A floor's or door frame's code is its own
     /// key in the counts (only object codes are merged by class), so the share is the
     /// per-pixel one (test `openness_of_the_counts_is_the_per_pixel_openness`).
     fn openness(&self) -> f64 {
-        let open: u32 = self
+        let open: u64 = self
             .counts
             .iter()
             .filter(|&&(code, _)| matches!(Semantic::decode(code), Semantic::Floor { .. } | Semantic::DoorFrame))
-            .map(|c| c.1)
+            .map(|c| u64::from(c.1))
             .sum();
         (open as f64 / self.pixels.max(1) as f64 / 0.4).min(1.0)
     }
@@ -361,7 +361,7 @@ impl Third {
 
 /// Evidence of the columns `u0..u1` for a target.
 fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Category) -> f64 {
-    Third::count(sem, w, h, u0, u1).evidence(target)
+    ColumnWindow::count(sem, w, h, u0, u1).evidence(target)
 }
 
 /// Pixel counts per distinct semantic value of columns `u0..u1` (instances of one class
@@ -542,7 +542,7 @@ mod tests {
     use proptest::prelude::*;
 
     /// The openness as first written, pixel by pixel over the centre third: what
-    /// [`Third::openness`] is pinned to.
+    /// [`ColumnWindow::openness`] is pinned to.
     fn openness_per_pixel(sem: &[u32], w: usize, h: usize) -> f64 {
         let (u0, u1) = (w / 3, 2 * w / 3);
         let (mut open, mut total) = (0usize, 0usize);
@@ -624,7 +624,7 @@ mod tests {
                 Semantic::Object { class: ObjectClass::Bed, instance: 4 }.encode(),
             ];
             let sem = image_of_runs(w, h, &palette, runs.iter().copied());
-            let centre = Third::count(&sem, w, h, w / 3, 2 * w / 3);
+            let centre = ColumnWindow::count(&sem, w, h, w / 3, 2 * w / 3);
             prop_assert_eq!(centre.openness().to_bits(), openness_per_pixel(&sem, w, h).to_bits());
         }
     }
