@@ -14,6 +14,10 @@ use crate::core::grid::{CellRect, MapGeometry};
 use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
 use serde::{Deserialize, Serialize};
 
+/// Cells of a row compared with their flags at once before any is set (a slice comparison
+/// of 32 bytes instead of 32 tests and branches).
+const FLAG_CHUNK: usize = 32;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FrontierConfig {
     pub min_cells: usize,
@@ -130,8 +134,16 @@ impl Frontiers {
             seg.clear();
             seg.resize(i1 - i0 + 1, 0);
             frontier_row(explored, class, n, row + i0, &mut seg);
-            for (k, &f) in seg.iter().enumerate() {
-                self.set_flag(row + i0 + k, f != 0);
+            // Most of a row keeps its flags: a chunk equal to the flags it would set (both
+            // are 0 or 1 per cell) changes nothing, so only the cells of chunks that
+            // differ go through `set_flag` (in the same order as cell by cell).
+            for (c, new) in seg.chunks(FLAG_CHUNK).enumerate() {
+                let at = row + i0 + c * FLAG_CHUNK;
+                if new != &self.flag[at..at + new.len()] {
+                    for (k, &f) in new.iter().enumerate() {
+                        self.set_flag(at + k, f != 0);
+                    }
+                }
             }
             self.row = seg;
         }
@@ -310,7 +322,9 @@ mod tests {
     proptest::proptest! {
         // Random maps (explored discs and short walls, reaching the map's border), each
         // change followed by an update over a random rectangle or the whole map: the row
-        // pass leaves the flags, the set and the frontier list the per-cell pass leaves.
+        // pass (which sets only the cells of chunks that differ from their flags, rows of
+        // one chunk and of two) leaves the flags, the set and the frontier list the
+        // per-cell pass leaves.
         #[test]
         fn a_row_at_a_time_is_the_cell_by_cell_update(
             ops in proptest::collection::vec((0u8..4, -1.6f64..1.6, -1.6f64..1.6, 0.05f64..0.7), 1..14),
