@@ -27,8 +27,9 @@ const INFLATED_PENALTY: u32 = 30;
 const BUCKETS: usize = 64;
 /// A move lands `STRAIGHT`, `DIAGONAL`, or either plus the penalty beyond the bucket being
 /// emptied: within the ring of buckets (Dial's queue needs no move to reach past it), and
-/// in four buckets distinct from each other and from it, as `advance` takes them.
-const MOVE_OFFSETS_FIT: () = {
+/// in four buckets distinct from each other and from it, as `advance` takes them. An
+/// unnamed constant: the compiler evaluates it, so a cost that breaks this fails the build.
+const _: () = {
     let w = [STRAIGHT, DIAGONAL, STRAIGHT + INFLATED_PENALTY, DIAGONAL + INFLATED_PENALTY];
     let mut a = 0;
     while a < w.len() {
@@ -231,9 +232,6 @@ impl Planner {
     /// end. Pausing happens only between pops, so the pops are the same in the same order
     /// however often the search pauses.
     fn advance(&mut self, until: Until) {
-        // Evaluated at compile time: the buckets taken below are distinct.
-        #[allow(clippy::let_unit_value)]
-        let () = MOVE_OFFSETS_FIT;
         let Planner { cls, dist, buckets, stride, search, .. } = self;
         let stride = *stride;
         // One length for both grids, so that a cell's class being in bounds proves its
@@ -278,7 +276,7 @@ impl Planner {
                     at(STRAIGHT + INFLATED_PENALTY),
                     at(DIAGONAL + INFLATED_PENALTY),
                 ])
-                .expect("the five buckets are distinct (MOVE_OFFSETS_FIT)");
+                .expect("the five buckets are distinct (checked at compile time, beside BUCKETS)");
             while let Some(c) = current.pop() {
                 pending -= 1;
                 let c = c as usize;

@@ -344,10 +344,11 @@ impl ColumnWindow {
     }
 
     /// How open the view ahead looks (the answer reads it on the centre third): the share
-    /// of the window that is floor or door frame, saturating at 40 % (facing a wall closer than ≈ 1.5 m, the
-    /// camera at 0.88 m sees no floor at all). A floor's or door frame's code is its own
-    /// key in the counts (only object codes are merged by class), so the share is the
-    /// per-pixel one (test `openness_of_the_counts_is_the_per_pixel_openness`).
+    /// of the window that is floor or door frame, saturating at 40 % (facing a wall
+    /// closer than ≈ 1.5 m, the camera at 0.88 m sees no floor at all). A floor's or door
+    /// frame's code is its own key in the counts (only object codes are merged by class),
+    /// so the share is the per-pixel one (test
+    /// `openness_of_the_counts_is_the_per_pixel_openness`).
     fn openness(&self) -> f64 {
         let open: u64 = self
             .counts
