@@ -9,12 +9,13 @@
 //!
 //! Most of a frame indoors is walls, and down a column the walk's outcome changes at a
 //! few rows only: pass 1½ (`runs`) finds, per column, the runs of rows that meet one
-//! side face, exactly (by bisection over the walk's own comparisons). Pass 2 fills the
-//! frame row by row; a pixel in a side run is not walked — its face and distance are the
-//! run's — and its colour depends on its height only through the texture's z cell
-//! (`Face`), so it repeats the column's last side-face pixel while the cell repeats and
-//! shades only the texture of a new cell. Pixels elsewhere (floor, ceiling, prism tops)
-//! are walked and shaded one by one. The cost is O(columns × (prisms + hits · log rows))
+//! side face, and those that meet the floor or ceiling with no prism before it, exactly
+//! (by bisection over the walk's own comparisons). Pass 2 fills the frame row by row; a
+//! pixel in a side run is not walked — its face and distance are the run's — and its
+//! colour depends on its height only through the texture's z cell (`Face`), so it repeats
+//! the column's last side-face pixel while the cell repeats and shades only the texture of
+//! a new cell. A pixel in a plane run is not walked either (its distance is the plane's)
+//! but shaded; pixels elsewhere (prism tops and bottoms) are walked and shaded one by one. The cost is O(columns × (prisms + hits · log rows))
 //! plus one copy per wall pixel and a shading per z cell, floor and ceiling pixel. Figures
 //! in docs/performance.md.
 //!
@@ -37,7 +38,7 @@ mod column;
 pub(crate) mod reference;
 mod runs;
 
-use column::{walk, z_at, Hit, Rows, Surface};
+use column::{plane, walk, z_at, Hit, Rows, Surface};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 #[derive(Default)]
@@ -128,8 +129,10 @@ struct Cursor {
     /// The next run's index in `runs`, and the row the current run ends at.
     next: usize,
     end: usize,
-    /// The current run's side hit, as 1 + its index in `hits`; 0: a walked run.
+    /// The current run's side hit, as 1 + its index in `hits`; 0: a plane or walked run.
     side: usize,
+    /// The current run meets the floor or the ceiling ([`runs::Meets::Plane`]).
+    plane: bool,
     face: Face,
     t_in: f64,
     /// The face's light times the range attenuation, the pixels' depth and semantics.
@@ -154,6 +157,7 @@ impl Default for Cursor {
             next: 0,
             end: 0,
             side: 0,
+            plane: false,
             face,
             t_in: 0.0,
             lit: 0.0,
@@ -214,7 +218,8 @@ impl Renderer {
                     c.next += 1;
                     c.end = run.end as usize;
                     c.side = 0;
-                    if let Some(at) = run.side {
+                    c.plane = run.meets == runs::Meets::Plane;
+                    if let runs::Meets::Side(at) = run.meets {
                         let index = cols.starts[u] + at as usize;
                         let p = &cols.hits[index];
                         let (x, y) = (pose.x + dx * p.t_in, pose.y + dy * p.t_in);
@@ -248,8 +253,14 @@ impl Renderer {
                     rgb.copy_from_slice(&c.rgb);
                     continue;
                 }
-                // A walked run: floor, ceiling, the top or bottom of a prism.
-                let (r, surf, _) = walk(&cols.hits[cols.starts[u]..cols.starts[u + 1]], ch, k, n, inv_wv);
+                // A plane run: the floor or the ceiling, where the walk would end (no
+                // prism before the plane). Else walked: a prism's top or bottom, or any.
+                let (r, surf) = if c.plane {
+                    (plane(ch, k, n, inv_wv), if k < 0.0 { Surface::Floor } else { Surface::Ceiling })
+                } else {
+                    let (r, surf, _) = walk(&cols.hits[cols.starts[u]..cols.starts[u + 1]], ch, k, n, inv_wv);
+                    (r, surf)
+                };
                 let r = if r.is_finite() { r } else { 1e3 };
                 let pz = ch + k * r;
                 let (s, colour) = shade(scene, surf, pose.x + dx * r, pose.y + dy * r, pz, dx, dy, r);
@@ -549,7 +560,11 @@ mod tests {
             for (w, h) in [(640, 480), (160, 120), (33, 17)] {
                 let cam = CameraSpec::with_resolution(w, h);
                 let n = if w == 640 { 6 } else { 40 };
-                for pose in poses(&scene, n) {
+                // And from outside the house, looking away from it and along it: columns
+                // with no prism at all, so an odd height's level row meets no surface (at the
+                // small sizes: the reference is slow).
+                let outside = [Pose2::new(-3.0, -3.0, -2.4), Pose2::new(-1.0, scene.house.height / 2.0, 3.0), Pose2::new(-0.5, -0.5, 0.8)];
+                for pose in poses(&scene, n).into_iter().chain(outside.into_iter().filter(|_| w != 640)) {
                     let (mut a, mut b) = (Frame::blank(w, h), Frame::blank(w, h));
                     fast.render(&scene, &cam, &pose, &mut a);
                     slow.render(&scene, &cam, &pose, &mut b);

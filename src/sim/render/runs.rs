@@ -1,10 +1,12 @@
 //! Pass 1½: where, down each column, the walk meets a side face — as runs of rows, found
 //! exactly, without walking every pixel.
 //!
-//! The promise: for every row of a run with `side = Some(at)`, [`walk`] at that row
-//! returns the side face of the column's hit `at`; a run with `side = None` promises
-//! nothing (pass 2 walks its rows one by one). A side face lies at its entry distance
-//! whatever the row, so a side run needs no walk at all, only the height of its rows.
+//! The promise: for every row of a run that meets `Side(at)`, [`walk`] at that row
+//! returns the side face of the column's hit `at`; of a run that meets `Plane`, the floor
+//! or the ceiling (as the row looks down or not) at the distance [`plane`] gives; a run
+//! that meets `Walk` promises nothing (pass 2 walks its rows one by one). A side face lies
+//! at its entry distance whatever the row, so a side run needs no walk at all, only the
+//! height of its rows; a plane run needs the plane's distance only.
 //!
 //! Why it is exact. Down a column the row's slope `k` only decreases, and every quantity
 //! the walk compares is a monotone function of the row within each sign of `k` — the
@@ -30,8 +32,18 @@ use super::column::{plane, reach, walk, z_at, Hit, Rows, Surface};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Run {
     pub end: u32,
-    /// `Some(at)`: every row meets the side face of the column's hit `at`.
-    pub side: Option<u32>,
+    pub meets: Meets,
+}
+
+/// What every row of a run meets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Meets {
+    /// The side face of the column's hit `at`.
+    Side(u32),
+    /// The floor looking down, the ceiling otherwise: no prism before the plane.
+    Plane,
+    /// Anything: a prism's top or bottom, or rows whose walks differ.
+    Walk,
 }
 
 /// The first row in `a + 1..b` where `pred` differs from `pred(a)`, or `b` when none:
@@ -125,11 +137,15 @@ fn column_by<const FULL: bool>(hits: &[Hit], ch: f64, n: f64, inv_n: f64, rows: 
             continue;
         }
         let (_, surf, at) = walk(hits, ch, k(v), n, inv_wv[v]);
-        let side = matches!(surf, Surface::Side(..)).then_some(at as u32);
+        let meets = match surf {
+            Surface::Side(..) => Meets::Side(at as u32),
+            Surface::Floor | Surface::Ceiling => Meets::Plane,
+            Surface::Top(_) | Surface::Bottom(_) => Meets::Walk,
+        };
         match out.last_mut() {
             // Runs of one column are contiguous in `out`; merge only within the column.
-            Some(last) if last.side == side && v != 0 => last.end = end as u32,
-            _ => out.push(Run { end: end as u32, side }),
+            Some(last) if last.meets == meets && v != 0 => last.end = end as u32,
+            _ => out.push(Run { end: end as u32, meets }),
         }
     }
 }
@@ -186,8 +202,8 @@ mod tests {
     }
 
     #[test]
-    fn every_row_of_a_side_run_walks_to_that_side_and_the_runs_cover_the_column() {
-        let mut checked = 0usize;
+    fn every_row_of_a_side_or_plane_run_walks_to_it_and_the_runs_cover_the_column() {
+        let (mut checked_sides, mut checked_planes) = (0usize, 0usize);
         each_column(&[1, 5, 11], &[(64, 48), (31, 17), (8, 101)], |c, at| {
             let Rows { wv, inv_wv } = c.rows;
             let (mut events, mut runs) = (Vec::new(), Vec::new());
@@ -197,19 +213,32 @@ mod tests {
             for run in &runs {
                 assert!(run.end as usize > v, "runs are non-empty and increasing: {runs:?}");
                 for row in v..run.end as usize {
-                    let (_, surf, hit) = walk(c.hits, c.ch, wv[row] * c.inv_n, c.n, inv_wv[row]);
-                    if let Some(side) = run.side {
-                        assert!(
-                            matches!(surf, Surface::Side(..)) && hit == side as usize,
-                            "{at:?}, row {row}: the run says side {side}, the walk says otherwise"
-                        );
-                        checked += 1;
+                    let k = wv[row] * c.inv_n;
+                    let (r, surf, hit) = walk(c.hits, c.ch, k, c.n, inv_wv[row]);
+                    match run.meets {
+                        Meets::Side(side) => {
+                            assert!(
+                                matches!(surf, Surface::Side(..)) && hit == side as usize,
+                                "{at:?}, row {row}: the run says side {side}, the walk says otherwise"
+                            );
+                            checked_sides += 1;
+                        }
+                        Meets::Plane => {
+                            let level = if k < 0.0 { matches!(surf, Surface::Floor) } else { matches!(surf, Surface::Ceiling) };
+                            assert!(
+                                level && r.to_bits() == plane(c.ch, k, c.n, inv_wv[row]).to_bits(),
+                                "{at:?}, row {row}: the run says the plane, the walk says otherwise"
+                            );
+                            checked_planes += 1;
+                        }
+                        Meets::Walk => {}
                     }
                 }
                 v = run.end as usize;
             }
         });
-        assert!(checked > 10_000, "side runs were checked ({checked} rows)");
+        assert!(checked_sides > 10_000, "side runs were checked ({checked_sides} rows)");
+        assert!(checked_planes > 1_000, "plane runs were checked ({checked_planes} rows)");
     }
 
     #[test]
