@@ -9,15 +9,16 @@
 //!
 //! Most of a frame indoors is walls, and down a column the walk's outcome changes at a
 //! few rows only: pass 1½ (`runs`) finds, per column, the runs of rows that meet one
-//! side face, and those that meet the floor or ceiling with no prism before it, exactly
-//! (by bisection over the walk's own comparisons). Pass 2 fills the frame row by row; a
-//! pixel in a side run is not walked — its face and distance are the run's — and its
-//! colour depends on its height only through the texture's z cell (`Face`), so it repeats
-//! the column's last side-face pixel while the cell repeats and shades only the texture of
-//! a new cell. A pixel in a plane run is not walked either (its distance is the plane's)
-//! but shaded; pixels elsewhere (prism tops and bottoms) are walked and shaded one by one. The cost is O(columns × (prisms + hits · log rows))
-//! plus one copy per wall pixel and a shading per z cell, floor and ceiling pixel. Figures
-//! in docs/performance.md.
+//! side face, and those that meet the floor or ceiling without meeting a prism first,
+//! exactly (by bisection over the walk's own comparisons). Pass 2 fills the frame row by
+//! row; a pixel in a side run is not walked — its face and distance are the run's — and
+//! its colour depends on its height only through the texture's z cell (`Face`), so it
+//! repeats the column's last side-face pixel while the cell repeats and shades only the
+//! texture of a new cell. A pixel in a plane run is not walked either (its distance is
+//! the plane's) but shaded; pixels elsewhere (prism tops and bottoms) are walked and
+//! shaded one by one. The cost is O(columns × (prisms + hits · log rows)) plus one copy
+//! per wall pixel and a shading per z cell, floor and ceiling pixel. Figures in
+//! docs/performance.md.
 //!
 //! [`reference::Reference`] (tests only) is the renderer as it was before any of this —
 //! one walk and one shading per pixel, with the shading model in one function — and the
@@ -253,8 +254,8 @@ impl Renderer {
                     rgb.copy_from_slice(&c.rgb);
                     continue;
                 }
-                // A plane run: the floor or the ceiling, where the walk would end (no
-                // prism before the plane). Else walked: a prism's top or bottom, or any.
+                // A plane run: the floor or the ceiling, where the walk would end (it
+                // meets no prism first). Else walked: a prism's top or bottom, or any.
                 let (r, surf) = if c.plane {
                     (plane(ch, k, n, inv_wv), if k < 0.0 { Surface::Floor } else { Surface::Ceiling })
                 } else {

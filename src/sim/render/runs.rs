@@ -40,7 +40,7 @@ pub(super) struct Run {
 pub(super) enum Meets {
     /// The side face of the column's hit `at`.
     Side(u32),
-    /// The floor looking down, the ceiling otherwise: no prism before the plane.
+    /// The floor looking down, the ceiling otherwise: the walk meets no prism first.
     Plane,
     /// Anything: a prism's top or bottom, or rows whose walks differ.
     Walk,
