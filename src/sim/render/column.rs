@@ -88,7 +88,18 @@ pub(super) fn walk(hits: &[Hit], ch: f64, k: f64, n: f64, inv_wv: f64) -> (f64, 
             }
         }
     }
-    (r_plane, if k < 0.0 { Surface::Floor } else { Surface::Ceiling }, hits.len())
+    (r_plane, plane_surface(k), hits.len())
+}
+
+/// The plane a row's ray meets when it meets no prism first: the floor looking down, the
+/// ceiling otherwise (the level row's included, at an infinite distance).
+#[inline]
+pub(super) fn plane_surface(k: f64) -> Surface {
+    if k < 0.0 {
+        Surface::Floor
+    } else {
+        Surface::Ceiling
+    }
 }
 
 #[derive(Clone, Copy)]

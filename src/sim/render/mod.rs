@@ -39,7 +39,7 @@ mod column;
 pub(crate) mod reference;
 mod runs;
 
-use column::{plane, walk, z_at, Hit, Rows, Surface};
+use column::{plane, plane_surface, walk, z_at, Hit, Rows, Surface};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 #[derive(Default)]
@@ -254,10 +254,11 @@ impl Renderer {
                     rgb.copy_from_slice(&c.rgb);
                     continue;
                 }
-                // A plane run: the floor or the ceiling, where the walk would end (it
-                // meets no prism first). Else walked: a prism's top or bottom, or any.
+                // A plane run: the floor or the ceiling at the plane's distance, as the
+                // walk ends when it meets no prism first. Else walked: a prism's top or
+                // bottom, or any.
                 let (r, surf) = if c.plane {
-                    (plane(ch, k, n, inv_wv), if k < 0.0 { Surface::Floor } else { Surface::Ceiling })
+                    (plane(ch, k, n, inv_wv), plane_surface(k))
                 } else {
                     let (r, surf, _) = walk(&cols.hits[cols.starts[u]..cols.starts[u + 1]], ch, k, n, inv_wv);
                     (r, surf)
