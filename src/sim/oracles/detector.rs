@@ -201,6 +201,20 @@ pub(crate) mod tests {
         Arc::new(f)
     }
 
+    /// A w×h semantic image of runs (a palette index and a length each), the runs repeated
+    /// until it is full (the scans' tests here and the simulated VLM's).
+    pub(crate) fn image_of_runs(w: usize, h: usize, palette: &[u32], runs: impl Iterator<Item = (usize, usize)> + Clone) -> Vec<u32> {
+        let mut sem = Vec::with_capacity(w * h);
+        for (code, len) in runs.cycle() {
+            if sem.len() >= w * h {
+                break;
+            }
+            sem.extend(std::iter::repeat_n(palette[code], len));
+        }
+        sem.truncate(w * h);
+        sem
+    }
+
     /// The scan as it was: every pixel decoded, its column and row by division, its blob
     /// searched — the reference `blobs` is pinned to.
     fn blobs_per_pixel(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
@@ -249,10 +263,8 @@ pub(crate) mod tests {
                 Semantic::Object { class: ObjectClass::Chair, instance: 2 }.encode(),
             ];
             let mut f = Frame::blank(w as u32, h as u32);
-            // The runs in turn, over and over, until the image is full.
-            let pixels = runs.iter().cycle().flat_map(|&(c, len)| std::iter::repeat_n(codes[c], len));
-            f.semantic.as_mut().unwrap().iter_mut().zip(pixels).for_each(|(p, code)| *p = code);
-            let sem = f.semantic.clone().unwrap();
+            let sem = image_of_runs(w, h, &codes, runs.iter().copied());
+            f.semantic = Some(sem.clone());
             let key = |b: &Blob| (b.code, b.instance, b.class, b.n, b.bbox);
             let fast: Vec<_> = blobs(&f, &sem).iter().map(key).collect();
             let slow: Vec<_> = blobs_per_pixel(&f, &sem).iter().map(key).collect();

@@ -558,19 +558,7 @@ mod tests {
         (open as f64 / total.max(1) as f64 / 0.4).min(1.0)
     }
 
-    /// A w×h semantic image of runs (a palette index and a length each), the runs repeated
-    /// until it is full.
-    fn image_of_runs(w: usize, h: usize, palette: &[u32], runs: impl Iterator<Item = (usize, usize)> + Clone) -> Vec<u32> {
-        let mut sem = Vec::with_capacity(w * h);
-        for (code, len) in runs.cycle() {
-            if sem.len() >= w * h {
-                break;
-            }
-            sem.extend(std::iter::repeat_n(palette[code], len));
-        }
-        sem.truncate(w * h);
-        sem
-    }
+    use crate::sim::oracles::detector::tests::image_of_runs;
 
     /// The counts as they were taken before the run shortcut: a search per pixel.
     fn searched_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec<(u32, u32)> {
