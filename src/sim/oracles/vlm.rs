@@ -300,7 +300,7 @@ impl SimulatedVlm {
             }
             (Asks::Similarity, Some(target)) => {
                 // The whole image at once, as an image-text matcher sees it.
-                let e = evidence_of(sem, w, h, 0, w, target);
+                let e = ColumnWindow::count(sem, w, h, 0, w).evidence(target);
                 let skill = self.cfg.skill.clamp(0.0, 1.0);
                 let v = skill * (0.05 + 0.9 * e) + (1.0 - skill) * 0.5;
                 let v = ((v + self.cfg.noise * normal(&mut rng)).clamp(0.0, 1.0) * 100.0).round() / 100.0;
@@ -358,11 +358,6 @@ impl ColumnWindow {
             .sum();
         (open as f64 / self.pixels.max(1) as f64 / 0.4).min(1.0)
     }
-}
-
-/// Evidence of the columns `u0..u1` for a target.
-fn evidence_of(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize, target: Category) -> f64 {
-    ColumnWindow::count(sem, w, h, u0, u1).evidence(target)
 }
 
 /// Pixel counts per distinct semantic value of columns `u0..u1` (instances of one class
