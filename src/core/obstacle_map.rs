@@ -35,14 +35,31 @@ impl Default for ObstacleConfig {
     }
 }
 
-/// A cell seen in the current frame: distance from the camera and angle from the optical
-/// axis (radians, left positive) — the angle of the image column it is seen through, within
-/// half a pixel of the cell centre's own — for Eq. (1).
+/// A cell seen in the current frame: its distance from the camera and the image column it
+/// is seen through (its angle is that column's, [`Cone::angle`]).
 #[derive(Debug, Clone, Copy)]
 pub struct ConeCell {
     pub idx: u32,
     pub dist: f32,
-    pub angle: f32,
+    pub col: u32,
+}
+
+/// The last frame's view cone: the cells seen and, per image column, the angle from the
+/// optical axis through the column's centre (radians, left positive). A cell's angle for
+/// Eq. (1) is its column's, within half a pixel of the cell centre's own; kept per column,
+/// so what depends on the angle alone is computed once per column, not once per cell.
+#[derive(Debug, Clone, Default)]
+pub struct Cone {
+    pub cells: Vec<ConeCell>,
+    pub col_angle: Vec<f32>,
+}
+
+impl Cone {
+    /// The angle from the optical axis that `cell` is seen at.
+    #[inline]
+    pub fn angle(&self, cell: &ConeCell) -> f32 {
+        self.col_angle[cell.col as usize]
+    }
 }
 
 pub const FREE: u8 = 0;
@@ -68,18 +85,16 @@ pub struct ObstacleMap {
     disc: Vec<(i32, i32)>,
     /// Tight bounding box of every explored or obstacle cell (None before the first frame).
     pub known: Option<CellRect>,
-    /// Cells of the last frame's view cone.
-    pub cone: Vec<ConeCell>,
+    /// The last frame's view cone.
+    pub cone: Cone,
     /// The last frame's cone bounding box grown by the inflation radius: where anything
     /// changed this step.
     pub dirty: Option<CellRect>,
     col_range: Vec<f32>,
     /// The band pass's buffers, for frames that arrive without it computed.
     band: BandPixels,
-    /// Per image column: the lateral factor (cx − u − ½)/f and the angle from the optical
-    /// axis (rad) through the column's centre.
+    /// Per image column: the lateral factor (cx − u − ½)/f (its angle is the cone's).
     col_lat: Vec<f64>,
-    col_angle: Vec<f32>,
     pub obstacle_cells: usize,
     pub explored_cells: usize,
 }
@@ -119,12 +134,11 @@ impl ObstacleMap {
             explored: vec![0; n],
             disc,
             known: None,
-            cone: Vec::new(),
+            cone: Cone::default(),
             dirty: None,
             col_range: Vec::new(),
             band: BandPixels::default(),
             col_lat: Vec::new(),
-            col_angle: Vec::new(),
             obstacle_cells: 0,
             explored_cells: 0,
         }
@@ -149,12 +163,12 @@ impl ObstacleMap {
                 0,
             );
         }
-        self.cone.clear();
+        self.cone.cells.clear();
         self.dirty = None;
         self.col_range.clear();
         // Per-column caches of the camera: a later episode's may differ.
         self.col_lat.clear();
-        self.col_angle.clear();
+        self.cone.col_angle.clear();
         self.obstacle_cells = 0;
         self.explored_cells = 0;
     }
@@ -162,7 +176,7 @@ impl ObstacleMap {
     /// Which state differs from `o`'s, if any (tests: a cleared map against a new one).
     #[cfg(test)]
     pub(crate) fn differs_from(&self, o: &ObstacleMap) -> Option<&'static str> {
-        let cone = |m: &ObstacleMap| m.cone.iter().map(|c| (c.idx, c.dist.to_bits(), c.angle.to_bits())).collect::<Vec<_>>();
+        let cone = |m: &ObstacleMap| m.cone.cells.iter().map(|c| (c.idx, c.dist.to_bits(), m.cone.angle(c).to_bits())).collect::<Vec<_>>();
         crate::core::grid::first_failed([
             ("class", self.class == o.class),
             ("blocks", self.blocks == o.blocks),
@@ -172,7 +186,7 @@ impl ObstacleMap {
             ("cone", cone(self) == cone(o)),
             ("dirty", self.dirty == o.dirty),
             ("col_range", self.col_range.is_empty() == o.col_range.is_empty()),
-            ("col_lat", self.col_lat.is_empty() == o.col_lat.is_empty() && self.col_angle.is_empty() == o.col_angle.is_empty()),
+            ("col_lat", self.col_lat.is_empty() == o.col_lat.is_empty() && self.cone.col_angle.is_empty() == o.cone.col_angle.is_empty()),
             ("counts", (self.obstacle_cells, self.explored_cells) == (o.obstacle_cells, o.explored_cells)),
         ])
     }
@@ -244,9 +258,9 @@ impl ObstacleMap {
         let f = cam.focal();
         let cx = cam.cx();
         let (s, c) = (sin(pose.yaw), cos(pose.yaw));
-        if self.col_lat.len() != w || self.col_angle.len() != w {
+        if self.col_lat.len() != w || self.cone.col_angle.len() != w {
             self.col_lat = (0..w).map(|u| (cx - (u as f64 + 0.5)) / f).collect();
-            self.col_angle = self.col_lat.iter().map(|&l| atanf(l as f32)).collect();
+            self.cone.col_angle = self.col_lat.iter().map(|&l| atanf(l as f32)).collect();
         }
         let spec = band_spec(frame.width, frame.height, cam, &self.cfg);
         let mut own = std::mem::take(&mut self.band);
@@ -278,7 +292,7 @@ impl ObstacleMap {
 
     /// The view cone cut by each column's nearest obstacle → explored cells + `cone`.
     fn rasterize_cone(&mut self, cam: &CameraSpec, pose: &Pose2, log: &mut ChangeLog) {
-        self.cone.clear();
+        self.cone.cells.clear();
         let geo = self.geo;
         let f = cam.focal();
         let cx = cam.cx();
@@ -305,7 +319,7 @@ impl ObstacleMap {
         // depends on it).
         let r = cam.max_depth.max(r_max);
         let bound = (r * r * t / (m * m) + 2.0 * r * ((1.0 + t * t).sqrt() + t) / m) as usize + 4;
-        self.cone.reserve(bound.saturating_sub(self.cone.capacity()));
+        self.cone.cells.reserve(bound.saturating_sub(self.cone.cells.capacity()));
         let rect = geo.rect_around((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0);
         let rect = crate::core::grid::CellRect {
             i0: geo.rect_around(x0 - m, y0 - m, 0.0).i0,
@@ -339,8 +353,8 @@ impl ObstacleMap {
                 }
                 self.mark_explored(idx, log);
                 let dist = (cfw * cfw + clat * clat).sqrt();
-                // θ of Eq. (1): the angle of the image column the cell is seen through.
-                self.cone.push(ConeCell { idx: idx as u32, dist: dist as f32, angle: self.col_angle[u as usize] });
+                // θ of Eq. (1) is the angle of the image column the cell is seen through.
+                self.cone.cells.push(ConeCell { idx: idx as u32, dist: dist as f32, col: u as u32 });
             }
         }
         let r = (self.cfg.agent_radius / geo.cell_m).ceil() as usize + 1;
@@ -529,7 +543,7 @@ mod tests {
                 let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
                 let mut log = ChangeLog::default();
                 m.update(f, &cam, &pose, &mut log);
-                logs.push((log.bytes, m.classes().to_vec(), m.cone.len()));
+                logs.push((log.bytes, m.classes().to_vec(), m.cone.cells.len()));
             }
             prop_assert_eq!(&logs[0], &logs[1]);
             prop_assert_eq!(&logs[0], &logs[2]);
@@ -558,7 +572,7 @@ mod tests {
         assert!(!m.is_explored(m.geo.cell(3.0, 0.0).unwrap()));
         // Behind the agent nothing is explored.
         assert!(!m.is_explored(m.geo.cell(-1.0, 0.0).unwrap()));
-        assert!(m.cone.iter().all(|c| c.angle.abs() <= (79f32.to_radians() / 2.0) + 0.01));
+        assert!(m.cone.cells.iter().all(|c| m.cone.angle(c).abs() <= (79f32.to_radians() / 2.0) + 0.01));
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //! across machines.
 
 use crate::core::grid::{CellRect, ChangeLog, MapGeometry};
-use crate::core::obstacle_map::ConeCell;
+use crate::core::obstacle_map::Cone;
 use crate::math::{atan2_ahead, cos, sin, wrap_angle, PI};
 use serde::{Deserialize, Serialize};
 
@@ -69,11 +69,26 @@ fn sector_rect(geo: MapGeometry, x: f64, y: f64, r: f64, axis: f64, half: f64) -
 /// axis of a view of full width `fov` (rad). Zero outside the view.
 #[inline]
 pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
+    match angular(theta, fov) {
+        Some(a) => distance_weighted(d, a, lambda),
+        None => 0.0,
+    }
+}
+
+/// The angle's factor in Eq. (1), cos(θ / (θ_fov/2) · π/2), before it is squared; None
+/// outside the view (|θ| > θ_fov/2).
+#[inline]
+fn angular(theta: f32, fov: f32) -> Option<f32> {
     let half = fov * 0.5;
     if theta.abs() > half {
-        return 0.0;
+        return None;
     }
-    let a = crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2);
+    Some(crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2))
+}
+
+/// Eq. (1) inside the view, from the angle's factor `a` ([`angular`]).
+#[inline]
+fn distance_weighted(d: f32, a: f32, lambda: f32) -> f32 {
     crate::math::expf(-lambda * d) * a * a
 }
 
@@ -82,12 +97,10 @@ pub fn confidence(d: f32, theta: f32, fov: f32, lambda: f32) -> f32 {
 /// `0.25 + 0.75 · cos²(θ / (θ_fov/2) · π/2)`, with no distance term. Zero outside the view.
 #[inline]
 pub fn vlfm_confidence(theta: f32, fov: f32) -> f32 {
-    let half = fov * 0.5;
-    if theta.abs() > half {
-        return 0.0;
+    match angular(theta, fov) {
+        Some(a) => 0.25 + 0.75 * a * a,
+        None => 0.0,
     }
-    let a = crate::math::cosf(theta / half * std::f32::consts::FRAC_PI_2);
-    0.25 + 0.75 * a * a
 }
 
 /// VLFM's `_decision_threshold` (vlfm/mapping/value_map.py, `ValueMap`): a new confidence
@@ -129,11 +142,23 @@ pub struct ValueMap {
     /// The least and greatest index fused so far (`(usize::MAX, 0)` before the first):
     /// every cell written lies between them (what [`ValueMap::clear`] clears).
     written: (usize, usize),
+    /// Per image column of the cone being projected, what its angle alone decides
+    /// (scratch, kept so a step allocates nothing).
+    col_angular: Vec<Option<f32>>,
+    col_vlfm: Vec<f32>,
 }
 
 impl ValueMap {
     pub fn new(geo: MapGeometry, cfg: ValueMapConfig) -> Self {
-        ValueMap { geo, cfg, value: vec![0.0; geo.cells()], conf: vec![0.0; geo.cells()], written: (usize::MAX, 0) }
+        ValueMap {
+            geo,
+            cfg,
+            value: vec![0.0; geo.cells()],
+            conf: vec![0.0; geo.cells()],
+            written: (usize::MAX, 0),
+            col_angular: Vec::new(),
+            col_vlfm: Vec::new(),
+        }
     }
 
     /// Back to the map [`ValueMap::new`] makes, its layers kept: zeroed between the least
@@ -179,13 +204,22 @@ impl ValueMap {
         log.value(idx, nv, nc);
     }
 
-    /// Projects the forward score onto the view cone's cells.
-    pub fn project_cone(&mut self, cone: &[ConeCell], hfov_rad: f32, score: f32, log: &mut ChangeLog) {
+    /// Projects the forward score onto the view cone's cells with Eq. (1)'s confidence: its
+    /// angular factor once per image column (a cell's angle is its column's), the distance
+    /// term per cell — the same operations as [`confidence`], so the same bits (pinned by
+    /// `the_cone_projections_fuse_what_the_per_cell_confidence_fuses`).
+    pub fn project_cone(&mut self, cone: &Cone, hfov_rad: f32, score: f32, log: &mut ChangeLog) {
         let lambda = self.cfg.lambda;
-        for cell in cone {
-            let c = confidence(cell.dist, cell.angle, hfov_rad, lambda);
-            self.fuse_cell(cell.idx as usize, score, c, log);
+        let mut by_col = std::mem::take(&mut self.col_angular);
+        by_col.clear();
+        by_col.extend(cone.col_angle.iter().map(|&theta| angular(theta, hfov_rad)));
+        for cell in &cone.cells {
+            // Outside the view the confidence is 0, which fuses nothing.
+            if let Some(a) = by_col[cell.col as usize] {
+                self.fuse_cell(cell.idx as usize, score, distance_weighted(cell.dist, a, lambda), log);
+            }
         }
+        self.col_angular = by_col;
     }
 
     /// The `vlfm` baseline: one target-similarity score onto the view cone's cells, with
@@ -193,23 +227,29 @@ impl ValueMap {
     /// [`VLFM_DECISION_THRESHOLD`] that is also below the cell's confidence so far is
     /// dropped (VLFM's `ValueMap._fuse_new_data`, vlfm/mapping/value_map.py: such pixels
     /// are "silenced into 0s"), the rest fused as Eq. (2)–(3).
-    pub fn project_cone_vlfm(&mut self, cone: &[ConeCell], hfov_rad: f32, score: f32, log: &mut ChangeLog) {
-        for cell in cone {
+    ///
+    /// VLFM's confidence depends on the angle alone, so it is computed once per image column.
+    pub fn project_cone_vlfm(&mut self, cone: &Cone, hfov_rad: f32, score: f32, log: &mut ChangeLog) {
+        let mut by_col = std::mem::take(&mut self.col_vlfm);
+        by_col.clear();
+        by_col.extend(cone.col_angle.iter().map(|&theta| vlfm_confidence(theta, hfov_rad)));
+        for cell in &cone.cells {
             let idx = cell.idx as usize;
-            let c = vlfm_confidence(cell.angle, hfov_rad);
+            let c = by_col[cell.col as usize];
             if c < VLFM_DECISION_THRESHOLD && c < self.conf[idx] {
                 continue;
             }
             self.fuse_cell(idx, score, c, log);
         }
+        self.col_vlfm = by_col;
     }
 
     /// The cone projection with another confidence rule, of the cell's angle and its
     /// confidence so far (for tests that compare or plant rules; the `vlfm` policy calls
     /// [`Self::project_cone_vlfm`]).
-    pub fn project_cone_with(&mut self, cone: &[ConeCell], score: f32, confidence: impl Fn(f32, f32) -> f32, log: &mut ChangeLog) {
-        for cell in cone {
-            let c = confidence(cell.angle, self.conf[cell.idx as usize]);
+    pub fn project_cone_with(&mut self, cone: &Cone, score: f32, confidence: impl Fn(f32, f32) -> f32, log: &mut ChangeLog) {
+        for cell in &cone.cells {
+            let c = confidence(cone.angle(cell), self.conf[cell.idx as usize]);
             self.fuse_cell(cell.idx as usize, score, c, log);
         }
     }
@@ -342,6 +382,7 @@ impl ValueMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::obstacle_map::ConeCell;
     use proptest::prelude::*;
 
     proptest! {
@@ -390,6 +431,65 @@ mod tests {
                     a.project_sector(x, y, axis, 0.0, score, &mut la);
                     b.project_sector_reference(x, y, axis, score, &mut lb);
                 }
+            }
+            prop_assert!(la.bytes == lb.bytes, "logs differ ({} against {} bytes)", la.bytes.len(), lb.bytes.len());
+            prop_assert_eq!(a.differs_from(&b), None);
+        }
+    }
+
+    /// The cone projections as first written: each cell's confidence from its own angle.
+    fn project_cone_reference(vm: &mut ValueMap, cone: &Cone, fov: f32, score: f32, vlfm: bool, log: &mut ChangeLog) {
+        for cell in &cone.cells {
+            let idx = cell.idx as usize;
+            if vlfm {
+                let c = vlfm_confidence(cone.angle(cell), fov);
+                if c < VLFM_DECISION_THRESHOLD && c < vm.conf[idx] {
+                    continue;
+                }
+                vm.fuse_cell(idx, score, c, log);
+            } else {
+                let c = confidence(cell.dist, cone.angle(cell), fov, vm.cfg.lambda);
+                vm.fuse_cell(idx, score, c, log);
+            }
+        }
+    }
+
+    proptest! {
+        // Eq. (1)'s angular factor taken once per image column, and VLFM's whole confidence
+        // likewise, fuse what each cell's own confidence fuses, bit for bit: columns inside
+        // and outside the view and exactly on its edge, cells seen twice in one cone, and
+        // several cones in a row (so cells fuse over earlier values, and VLFM's rule
+        // compares with them).
+        #[test]
+        fn the_cone_projections_fuse_what_the_per_cell_confidence_fuses(
+            fov in 0.1f32..3.0,
+            angles in proptest::collection::vec((0u8..4, -1.6f32..1.6), 1..40),
+            cones in proptest::collection::vec(proptest::collection::vec((0u32..60, 0.0f32..6.0, 0usize..40), 0..80), 1..4),
+            score in 0.0f32..1.0,
+            vlfm in any::<bool>(),
+        ) {
+            let geo = MapGeometry { size: 8, cell_m: 0.05 };
+            let (mut a, mut b) = (ValueMap::new(geo, ValueMapConfig::default()), ValueMap::new(geo, ValueMapConfig::default()));
+            let (mut la, mut lb) = (ChangeLog::default(), ChangeLog::default());
+            let half = fov * 0.5;
+            let col_angle: Vec<f32> = angles
+                .iter()
+                .map(|&(kind, t)| match kind {
+                    0 => t.signum() * half,
+                    1 => t.signum() * f32::from_bits(half.to_bits() + 1),
+                    _ => t,
+                })
+                .collect();
+            for (k, cells) in cones.iter().enumerate() {
+                let cells = cells.iter().map(|&(idx, dist, col)| ConeCell { idx, dist, col: (col % col_angle.len()) as u32 }).collect();
+                let cone = Cone { cells, col_angle: col_angle.clone() };
+                let score = (score + 0.3 * k as f32).min(1.0);
+                if vlfm {
+                    a.project_cone_vlfm(&cone, fov, score, &mut la);
+                } else {
+                    a.project_cone(&cone, fov, score, &mut la);
+                }
+                project_cone_reference(&mut b, &cone, fov, score, vlfm, &mut lb);
             }
             prop_assert!(la.bytes == lb.bytes, "logs differ ({} against {} bytes)", la.bytes.len(), lb.bytes.len());
             prop_assert_eq!(a.differs_from(&b), None);
