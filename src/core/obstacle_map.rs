@@ -113,6 +113,68 @@ pub fn band_spec(width: u32, height: u32, cam: &CameraSpec, cfg: &ObstacleConfig
     }
 }
 
+/// The view cone's region in the map, for the cells worth testing: ahead of the camera at
+/// (x, y) looking along (c, s) = (cos yaw, sin yaw), at most `reach` ahead, and between the
+/// image's edge columns (a point at `fw` ahead and `lat` to the left is in the image when
+/// `right · fw < lat ≤ left · fw`).
+struct ConeView {
+    x: f64,
+    y: f64,
+    c: f64,
+    s: f64,
+    left: f64,
+    right: f64,
+    reach: f64,
+    cell_m: f64,
+}
+
+impl ConeView {
+    /// The cells `lo..=hi` of the map row whose cell centres lie at `y` (clipped to `rect`'s
+    /// columns) outside which no cell can pass the cone's test: each of the region's four
+    /// half-planes bounds the row's x on one side, widened by two cells, far beyond the
+    /// test's rounding; a half-plane nearly parallel to the row bounds nothing, and rows
+    /// within reach of the agent's own cell keep it. Empty (lo > hi) when no cell can pass.
+    fn row_span(&self, geo: MapGeometry, rect: CellRect, y: f64) -> (usize, usize) {
+        let m = self.cell_m;
+        let dy = y - self.y;
+        let (mut xlo, mut xhi) = (f64::NEG_INFINITY, f64::INFINITY);
+        // a·dx + b ≤ 0 for the cell centres that pass, dx = x − self.x.
+        let mut keep = |a: f64, b: f64| {
+            if a > 1e-9 {
+                xhi = xhi.min(-b / a);
+            } else if a < -1e-9 {
+                xlo = xlo.max(-b / a);
+            }
+        };
+        let (c, s) = (self.c, self.s);
+        // Ahead (fw = c·dx + s·dy > 0), within reach (fw ≤ reach), left of the right edge
+        // (right·fw − lat < 0) and right of the left edge (lat − left·fw ≤ 0), where
+        // lat = −s·dx + c·dy.
+        keep(-c, -s * dy);
+        keep(c, s * dy - self.reach);
+        keep(self.right * c + s, (self.right * s - c) * dy);
+        keep(-s - self.left * c, (c - self.left * s) * dy);
+        if dy.abs() < 2.0 * m {
+            // The agent's own cell (within a cell of it) is seen whatever the view.
+            xlo = xlo.min(-m);
+            xhi = xhi.max(m);
+        }
+        // Cell i's centre lies at dx = (i − N/2 + ½)·m − self.x.
+        let at = |dx: f64| (dx + self.x) / m + geo.half() - 0.5;
+        let (lo, hi) = (at(xlo) - 2.0, at(xhi) + 2.0);
+        if lo.is_nan() || hi.is_nan() {
+            // Only from a pose that is not finite: nothing is known, test every cell.
+            return (rect.i0, rect.i1);
+        }
+        if lo > hi || hi < rect.i0 as f64 || lo > rect.i1 as f64 {
+            return (rect.i0 + 1, rect.i0);
+        }
+        let lo = if lo > rect.i0 as f64 { lo as usize } else { rect.i0 };
+        let hi = if hi < rect.i1 as f64 { hi as usize + 1 } else { rect.i1 };
+        (lo, hi.min(rect.i1))
+    }
+}
+
 impl ObstacleMap {
     pub fn new(geo: MapGeometry, cfg: ObstacleConfig) -> Self {
         let r = (cfg.agent_radius / geo.cell_m).ceil() as i32;
@@ -292,6 +354,12 @@ impl ObstacleMap {
 
     /// The view cone cut by each column's nearest obstacle → explored cells + `cone`.
     fn rasterize_cone(&mut self, cam: &CameraSpec, pose: &Pose2, log: &mut ChangeLog) {
+        self.rasterize_cone_with(cam, pose, log, true);
+    }
+
+    /// [`Self::rasterize_cone`]; without `spans` every cell of the bounding box is tested
+    /// (the reference the row spans are tested against).
+    fn rasterize_cone_with(&mut self, cam: &CameraSpec, pose: &Pose2, log: &mut ChangeLog, spans: bool) {
         self.cone.cells.clear();
         let geo = self.geo;
         let f = cam.focal();
@@ -328,6 +396,7 @@ impl ObstacleMap {
             j1: geo.rect_around(x1 + m, y1 + m, 0.0).j1,
         }
         .union(&rect);
+        let view = ConeView { x: pose.x, y: pose.y, c, s, left: cx / f, right: (cx - w) / f, reach: r_max, cell_m: m };
         for j in rect.j0..=rect.j1 {
             // Camera-frame coordinates of the row's first cell, then constant steps.
             let (x, y) = geo.center_ij(rect.i0, j);
@@ -335,7 +404,14 @@ impl ObstacleMap {
             let mut fw = c * dx + s * dy;
             let mut lat = -s * dx + c * dy;
             let (dfw, dlat) = (c * m, -s * m);
-            for i in rect.i0..=rect.i1 {
+            let (lo, hi) = if spans { view.row_span(geo, rect, y) } else { (rect.i0, rect.i1) };
+            // The cells before the span are not tested, but their steps are still taken:
+            // every cell's coordinates are the same sums as the reference's.
+            for _ in rect.i0..lo {
+                fw += dfw;
+                lat += dlat;
+            }
+            for i in lo..=hi {
                 let (cfw, clat) = (fw, lat);
                 fw += dfw;
                 lat += dlat;
@@ -520,6 +596,52 @@ mod tests {
             std::mem::swap(&mut b, &mut m.col_range);
             let bits = |v: &[f32]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&a), bits(&b));
+        }
+
+        // Testing only each row's span of the view cone marks, logs and keeps the cells,
+        // distances and columns that testing the whole bounding box does, in its order:
+        // any heading (some along the axes), reaches cut by walls, narrow and odd-width
+        // images, the agent on a cell's centre or corner.
+        #[test]
+        fn the_cone_row_spans_change_nothing(
+            x in -2.0f64..2.0, y in -2.0f64..2.0, yaw in -7.0f64..7.0,
+            walls in proptest::collection::vec((-4.0f64..4.0, -4.0f64..4.0, 0usize..40, 0usize..4), 0..12),
+            reach in proptest::collection::vec(prop_oneof![0.01f32..5.0, Just(5.0f32)], 80),
+            width in prop_oneof![Just(64u32), 1u32..80],
+            place in 0u8..4,
+        ) {
+            let geo = MapGeometry { size: 240, cell_m: 0.05 };
+            let (mut a, mut b) = (ObstacleMap::new(geo, ObstacleConfig::default()), ObstacleMap::new(geo, ObstacleConfig::default()));
+            let (mut la, mut lb) = (ChangeLog::default(), ChangeLog::default());
+            for &(wx, wy, len, dir) in &walls {
+                let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
+                for k in 0..len {
+                    if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
+                        a.add_obstacle(c, &mut la);
+                        b.add_obstacle(c, &mut lb);
+                    }
+                }
+            }
+            let on = |v: f64| (v / 0.05).floor() * 0.05;
+            let (x, y, yaw) = match place {
+                0 => (x, y, yaw),
+                1 => (x, y, (yaw / std::f64::consts::FRAC_PI_2).round() * std::f64::consts::FRAC_PI_2),
+                2 => (on(x) + 0.025, on(y) + 0.025, yaw),
+                _ => (on(x), on(y), yaw),
+            };
+            let pose = Pose2::new(x, y, yaw);
+            let cam = CameraSpec::with_resolution(width, 48);
+            for m in [&mut a, &mut b] {
+                m.col_range = reach[..width as usize].to_vec();
+                m.cone.col_angle = (0..width).map(|u| u as f32).collect();
+            }
+            a.rasterize_cone_with(&cam, &pose, &mut la, true);
+            b.rasterize_cone_with(&cam, &pose, &mut lb, false);
+            let cells = |m: &ObstacleMap| m.cone.cells.iter().map(|c| (c.idx, c.dist.to_bits(), c.col)).collect::<Vec<_>>();
+            prop_assert!(!cells(&b).is_empty());
+            prop_assert_eq!(cells(&a), cells(&b));
+            prop_assert!(la.bytes == lb.bytes, "logs differ ({} against {} bytes)", la.bytes.len(), lb.bytes.len());
+            prop_assert_eq!(a.differs_from(&b), None);
         }
 
         // A frame whose band pass was computed ahead (a replay's read-ahead) updates the
