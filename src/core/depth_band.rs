@@ -105,25 +105,29 @@ impl BandPixels {
             if dlo > dhi || dhi <= 0.0 {
                 continue;
             }
+            // `d >= dlo && d > 0` in one comparison: with dlo > 0 the first implies the
+            // second, and with dlo = 0 both say d ≥ the least positive f32.
+            let lo = if dlo > 0.0 { dlo } else { f32::from_bits(1) };
             let row = &depth[v * w..(v + 1) * w];
-            // The band test, branch-free, 32 pixels at a time into a bit mask (whether a
-            // pixel is in the band is unpredictable near obstacle edges); then only the
-            // in-band pixels are visited, in column order. A hole (0) is "far": it never
-            // makes an obstacle.
-            for (chunk_i, chunk) in row.chunks(32).enumerate() {
-                let mut mask = match <&[f32; 32]>::try_from(chunk) {
+            // The band test and the repeat test, branch-free, 32 pixels at a time into a
+            // bit mask (whether a pixel is in the band is unpredictable near obstacle
+            // edges, and most in-band pixels repeat their column's depth); then only the
+            // pixels left are visited, in column order. A row holds each column once, so
+            // comparing with the columns' depths before the row is what testing one pixel
+            // after another does. A hole (0) is "far": it never makes an obstacle.
+            for chunk_i in 0..w.div_ceil(32) {
+                let cols = chunk_i * 32..(chunk_i * 32 + 32).min(w);
+                let (chunk, last) = (&row[cols.clone()], &self.col_last[cols]);
+                let mut mask = match (<&[f32; 32]>::try_from(chunk), <&[f32; 32]>::try_from(last)) {
                     // A whole chunk: a loop of known length, which the compiler turns
                     // into vector compares and mask moves.
-                    Ok(chunk) => band_mask(chunk.as_slice(), dlo, dhi),
-                    Err(_) => band_mask(chunk, dlo, dhi),
+                    (Ok(chunk), Ok(last)) => band_mask(chunk.as_slice(), last.as_slice(), lo, dhi),
+                    _ => band_mask(chunk, last, lo, dhi),
                 };
                 while mask != 0 {
                     let u = chunk_i * 32 + mask.trailing_zeros() as usize;
                     mask &= mask - 1;
                     let d = row[u];
-                    if d == self.col_last[u] {
-                        continue;
-                    }
                     self.col_last[u] = d;
                     self.col_range[u] = self.col_range[u].min(d);
                     self.pixels.push((u as u32, d));
@@ -133,13 +137,14 @@ impl BandPixels {
     }
 }
 
-/// Bit b set when `chunk[b]` (at most 32 pixels) lies in `[dlo, dhi]` and is not a hole
-/// (NaN never does). Inlined, so a whole chunk's loop has a known length.
+/// Bit b set when `chunk[b]` (at most 32 pixels) lies in `[lo, dhi]` (NaN never does) and
+/// differs from `last[b]`, its column's last in-band depth. Inlined, so a whole chunk's loop
+/// has a known length.
 #[inline(always)]
-fn band_mask(chunk: &[f32], dlo: f32, dhi: f32) -> u32 {
+fn band_mask(chunk: &[f32], last: &[f32], lo: f32, dhi: f32) -> u32 {
     let mut mask = 0u32;
-    for (b, &d) in chunk.iter().enumerate() {
-        mask |= (((d >= dlo) & (d <= dhi) & (d > 0.0)) as u32) << b;
+    for (b, (&d, &l)) in chunk.iter().zip(last).enumerate() {
+        mask |= (((d >= lo) & (d <= dhi) & (d != l)) as u32) << b;
     }
     mask
 }
@@ -187,7 +192,7 @@ mod tests {
         #[test]
         fn the_pass_is_the_per_pixel_test(
             w in 1usize..100, h in 1usize..24,
-            depth in proptest::collection::vec(prop_oneof![Just(0.0f32), Just(5.0f32), Just(5.0f32 - 1e-3), Just(f32::NAN), 0.1f32..5.0, Just(1.5f32)], 100 * 24),
+            depth in proptest::collection::vec(prop_oneof![Just(0.0f32), Just(-0.0f32), Just(f32::from_bits(1)), Just(5.0f32), Just(5.0f32 - 1e-3), Just(f32::NAN), 0.1f32..5.0, Just(1.5f32)], 100 * 24),
             band in prop_oneof![Just((0.15, 0.88, 0.88)), Just((0.61, 0.88, 0.88)), (0.0f64..1.5, 0.0f64..1.5, 0.0f64..1.5)],
             focal in 2.0f64..200.0, cy_frac in 0.0f64..1.0,
         ) {
