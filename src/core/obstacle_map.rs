@@ -81,6 +81,9 @@ pub struct ObstacleMap {
     /// Per block of [`BLOCK`]×[`BLOCK`] cells: 1 when it holds an obstacle cell, so the
     /// map-clipping march can pass obstacle-free blocks without a cell lookup per sample.
     blocks: Vec<u8>,
+    /// Per block column (or row, the map being square): its cells' least and greatest x
+    /// (or y), moved inwards by [`BLOCK_EPS_M`] — the box the march steps over.
+    block_edges: Vec<(f64, f64)>,
     explored: Vec<u8>,
     disc: Vec<(i32, i32)>,
     /// Tight bounding box of every explored or obstacle cell (None before the first frame).
@@ -193,6 +196,12 @@ impl ObstacleMap {
             cfg,
             class: vec![FREE; n],
             blocks: vec![0; geo.size.div_ceil(BLOCK) * geo.size.div_ceil(BLOCK)],
+            block_edges: (0..geo.size.div_ceil(BLOCK))
+                .map(|b| {
+                    let edge = |c: usize| (c as f64 - geo.half()) * geo.cell_m;
+                    (edge(b * BLOCK) + BLOCK_EPS_M, edge(((b + 1) * BLOCK).min(geo.size)) - BLOCK_EPS_M)
+                })
+                .collect(),
             explored: vec![0; n],
             disc,
             known: None,
@@ -507,16 +516,12 @@ impl ObstacleMap {
     /// moves the exit by a few ulps, far inside the 1e-9 it is pulled back by.
     #[inline]
     fn block_exit(&self, (i, j): (usize, usize), p: (f64, f64), o: (f64, f64), d: (f64, f64), inv_d: (f64, f64)) -> Option<f64> {
-        let geo = self.geo;
-        let n = geo.size;
-        let nb = n.div_ceil(BLOCK);
+        let nb = self.block_edges.len();
         let (bi, bj) = (i / BLOCK, j / BLOCK);
         if self.blocks[bj * nb + bi] != 0 {
             return None;
         }
-        let edge = |c: usize| (c as f64 - geo.half()) * geo.cell_m;
-        let (x0, x1) = (edge(bi * BLOCK) + BLOCK_EPS_M, edge(((bi + 1) * BLOCK).min(n)) - BLOCK_EPS_M);
-        let (y0, y1) = (edge(bj * BLOCK) + BLOCK_EPS_M, edge(((bj + 1) * BLOCK).min(n)) - BLOCK_EPS_M);
+        let ((x0, x1), (y0, y1)) = (self.block_edges[bi], self.block_edges[bj]);
         if !(p.0 > x0 && p.0 < x1 && p.1 > y0 && p.1 < y1) {
             return None;
         }
