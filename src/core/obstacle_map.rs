@@ -128,7 +128,6 @@ struct ConeView {
     left: f64,
     right: f64,
     reach: f64,
-    cell_m: f64,
 }
 
 impl ConeView {
@@ -138,7 +137,7 @@ impl ConeView {
     /// test's rounding; a half-plane nearly parallel to the row bounds nothing, and rows
     /// within reach of the agent's own cell keep it. Empty (lo > hi) when no cell can pass.
     fn row_span(&self, geo: MapGeometry, rect: CellRect, y: f64) -> (usize, usize) {
-        let m = self.cell_m;
+        let m = geo.cell_m;
         let dy = y - self.y;
         let (mut xlo, mut xhi) = (f64::NEG_INFINITY, f64::INFINITY);
         // a·dx + b ≤ 0 for the cell centres that pass, dx = x − self.x.
@@ -405,7 +404,7 @@ impl ObstacleMap {
             j1: geo.rect_around(x1 + m, y1 + m, 0.0).j1,
         }
         .union(&rect);
-        let view = ConeView { x: pose.x, y: pose.y, c, s, left: cx / f, right: (cx - w) / f, reach: r_max, cell_m: m };
+        let view = ConeView { x: pose.x, y: pose.y, c, s, left: cx / f, right: (cx - w) / f, reach: r_max };
         for j in rect.j0..=rect.j1 {
             // Camera-frame coordinates of the row's first cell, then constant steps.
             let (x, y) = geo.center_ij(rect.i0, j);
@@ -577,18 +576,7 @@ mod tests {
             reach in proptest::collection::vec(0.3f32..5.0, 64),
             axis_aligned in any::<bool>(),
         ) {
-            let geo = MapGeometry { size: 240, cell_m: 0.05 };
-            let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
-            let mut log = ChangeLog::default();
-            // Short wall segments (some along the axes, where rays can run along block edges).
-            for &(wx, wy, len, dir) in &walls {
-                let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
-                for k in 0..len {
-                    if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
-                        m.add_obstacle(c, &mut log);
-                    }
-                }
-            }
+            let (mut m, _) = walled_map(&walls);
             let yaw = if axis_aligned { (yaw / std::f64::consts::FRAC_PI_2).round() * std::f64::consts::FRAC_PI_2 } else { yaw };
             let pose = Pose2::new(x, y, yaw);
             let cam = CameraSpec::with_resolution(64, 48);
@@ -615,18 +603,7 @@ mod tests {
             width in prop_oneof![Just(64u32), 1u32..80],
             place in 0u8..4,
         ) {
-            let geo = MapGeometry { size: 240, cell_m: 0.05 };
-            let (mut a, mut b) = (ObstacleMap::new(geo, ObstacleConfig::default()), ObstacleMap::new(geo, ObstacleConfig::default()));
-            let (mut la, mut lb) = (ChangeLog::default(), ChangeLog::default());
-            for &(wx, wy, len, dir) in &walls {
-                let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
-                for k in 0..len {
-                    if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
-                        a.add_obstacle(c, &mut la);
-                        b.add_obstacle(c, &mut lb);
-                    }
-                }
-            }
+            let ((mut a, mut la), (mut b, mut lb)) = (walled_map(&walls), walled_map(&walls));
             let on = |v: f64| (v / 0.05).floor() * 0.05;
             let (x, y, yaw) = match place {
                 0 => (x, y, yaw),
@@ -675,6 +652,24 @@ mod tests {
             prop_assert_eq!(&logs[0], &logs[1]);
             prop_assert_eq!(&logs[0], &logs[2]);
         }
+    }
+
+    /// A 240×240 map at 5 cm holding short wall segments `(x, y, length in cells,
+    /// direction)` (some along the axes, where rays can run along block edges), and the
+    /// log of their cells.
+    fn walled_map(walls: &[(f64, f64, usize, usize)]) -> (ObstacleMap, ChangeLog) {
+        let geo = MapGeometry { size: 240, cell_m: 0.05 };
+        let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
+        let mut log = ChangeLog::default();
+        for &(wx, wy, len, dir) in walls {
+            let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
+            for k in 0..len {
+                if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
+                    m.add_obstacle(c, &mut log);
+                }
+            }
+        }
+        (m, log)
     }
 
     /// A synthetic frame: a wall at z-depth 2 m across the whole image.

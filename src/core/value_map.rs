@@ -97,7 +97,13 @@ fn distance_weighted(d: f32, a: f32, lambda: f32) -> f32 {
 /// `0.25 + 0.75 · cos²(θ / (θ_fov/2) · π/2)`, with no distance term. Zero outside the view.
 #[inline]
 pub fn vlfm_confidence(theta: f32, fov: f32) -> f32 {
-    match angular(theta, fov) {
+    vlfm_of(angular(theta, fov))
+}
+
+/// VLFM's confidence from Eq. (1)'s angular factor ([`angular`]; None outside the view).
+#[inline]
+fn vlfm_of(a: Option<f32>) -> f32 {
+    match a {
         Some(a) => 0.25 + 0.75 * a * a,
         None => 0.0,
     }
@@ -142,10 +148,9 @@ pub struct ValueMap {
     /// The least and greatest index fused so far (`(usize::MAX, 0)` before the first):
     /// every cell written lies between them (what [`ValueMap::clear`] clears).
     written: (usize, usize),
-    /// Per image column of the cone being projected, what its angle alone decides
-    /// (scratch, kept so a step allocates nothing).
+    /// Per image column of the cone being projected, Eq. (1)'s angular factor
+    /// ([`ValueMap::angular_by_column`]; scratch, kept so a step allocates nothing).
     col_angular: Vec<Option<f32>>,
-    col_vlfm: Vec<f32>,
 }
 
 impl ValueMap {
@@ -157,7 +162,6 @@ impl ValueMap {
             conf: vec![0.0; geo.cells()],
             written: (usize::MAX, 0),
             col_angular: Vec::new(),
-            col_vlfm: Vec::new(),
         }
     }
 
@@ -210,9 +214,7 @@ impl ValueMap {
     /// `the_cone_projections_fuse_what_the_per_cell_confidence_fuses`).
     pub fn project_cone(&mut self, cone: &Cone, hfov_rad: f32, score: f32, log: &mut ChangeLog) {
         let lambda = self.cfg.lambda;
-        let mut by_col = std::mem::take(&mut self.col_angular);
-        by_col.clear();
-        by_col.extend(cone.col_angle.iter().map(|&theta| angular(theta, hfov_rad)));
+        let by_col = self.angular_by_column(cone, hfov_rad);
         for cell in &cone.cells {
             // Outside the view the confidence is 0, which fuses nothing.
             if let Some(a) = by_col[cell.col as usize] {
@@ -228,20 +230,28 @@ impl ValueMap {
     /// dropped (VLFM's `ValueMap._fuse_new_data`, vlfm/mapping/value_map.py: such pixels
     /// are "silenced into 0s"), the rest fused as Eq. (2)–(3).
     ///
-    /// VLFM's confidence depends on the angle alone, so it is computed once per image column.
+    /// VLFM's confidence depends on the angle alone: its cosine is taken once per image
+    /// column, as in [`Self::project_cone`].
     pub fn project_cone_vlfm(&mut self, cone: &Cone, hfov_rad: f32, score: f32, log: &mut ChangeLog) {
-        let mut by_col = std::mem::take(&mut self.col_vlfm);
-        by_col.clear();
-        by_col.extend(cone.col_angle.iter().map(|&theta| vlfm_confidence(theta, hfov_rad)));
+        let by_col = self.angular_by_column(cone, hfov_rad);
         for cell in &cone.cells {
             let idx = cell.idx as usize;
-            let c = by_col[cell.col as usize];
+            let c = vlfm_of(by_col[cell.col as usize]);
             if c < VLFM_DECISION_THRESHOLD && c < self.conf[idx] {
                 continue;
             }
             self.fuse_cell(idx, score, c, log);
         }
-        self.col_vlfm = by_col;
+        self.col_angular = by_col;
+    }
+
+    /// Eq. (1)'s angular factor of each of the cone's image columns, in the kept scratch
+    /// (taken out; the caller puts it back).
+    fn angular_by_column(&mut self, cone: &Cone, hfov_rad: f32) -> Vec<Option<f32>> {
+        let mut by_col = std::mem::take(&mut self.col_angular);
+        by_col.clear();
+        by_col.extend(cone.col_angle.iter().map(|&theta| angular(theta, hfov_rad)));
+        by_col
     }
 
     /// The cone projection with another confidence rule, of the cell's angle and its
