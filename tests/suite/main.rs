@@ -27,5 +27,6 @@ mod resume;
 mod seeing;
 mod setup;
 mod sim;
+mod speed_compare;
 mod trace;
 mod vlfm_reference;

@@ -1,0 +1,199 @@
+#!/usr/bin/env bash
+# Two builds of histnav side by side on this machine: whether they behave the same (the
+# results JSON of fixed builtin runs, byte for byte) and how fast each one runs (steps per
+# second on one core, in rounds that alternate old and new so that a busy minute of a
+# shared machine slows both; and, where valgrind is installed, instructions per step,
+# which another tenant's load does not move). What docs/performance.md's side-by-side
+# figures are made with; nothing here is asserted, it is measured.
+#
+#   scripts/speed-compare.sh OLD [NEW]
+#
+# OLD and NEW are git revisions, or paths to histnav binaries already built; NEW defaults
+# to the working tree as it is. A revision is built --release in a worktree under
+# target/speed-compare/ (one target directory for both, so the dependencies compile once);
+# everything the script writes is under target/speed-compare/ (SPEED_WORK names another
+# directory).
+#
+# Settings (environment):
+#   SPEED_EPISODES        the timed set (builtin:20@2024)
+#   SPEED_POLICY          the timed policy (full)
+#   SPEED_RESOLUTION      (160x120)
+#   SPEED_ROUNDS          timed rounds per build (5)
+#   SPEED_SAME_EPISODES   the set whose results must match (builtin:20@2024)
+#   SPEED_SAME_POLICIES   the policies it is run with (full,no-history,fbe,vlfm)
+#   SPEED_COUNT_EPISODES  the set counted under cachegrind (builtin:4@2024; none: skip)
+# Exit status: 0 when the two builds behave the same; 1 when they do not (the figures are
+# still printed) or a run fails (its log's tail is shown); 2 for bad input.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root="$(pwd)"
+
+usage() { sed -n '9,26p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+[ $# -ge 1 ] && [ $# -le 2 ] || usage
+case "$1" in -h|--help) usage ;; esac
+
+episodes="${SPEED_EPISODES:-builtin:20@2024}"
+policy="${SPEED_POLICY:-full}"
+resolution="${SPEED_RESOLUTION:-160x120}"
+rounds="${SPEED_ROUNDS:-5}"
+same_episodes="${SPEED_SAME_EPISODES:-builtin:20@2024}"
+same_policies="${SPEED_SAME_POLICIES:-full,no-history,fbe,vlfm}"
+count_episodes="${SPEED_COUNT_EPISODES:-builtin:4@2024}"
+case "$rounds" in ''|*[!0-9]*|0) echo "speed-compare: SPEED_ROUNDS must be a positive whole number, not '$rounds'" >&2; exit 2 ;; esac
+
+work="${SPEED_WORK:-$root/target/speed-compare}"
+mkdir -p "$work/out"
+worktrees=()
+cleanup() {
+  for w in "${worktrees[@]+"${worktrees[@]}"}"; do git worktree remove --force "$w" > /dev/null 2>&1 || true; done
+}
+trap cleanup EXIT
+
+# The binary of one side: a path to an executable is used as it is; a revision is
+# checked out into a worktree and built there; "" is the working tree.
+binary_of() {
+  local side="$1" spec="$2" dest="$work/histnav-$1"
+  if [ -z "$spec" ]; then
+    echo "== $side: the working tree" >&2
+    cargo build --release --locked --bin histnav >&2
+    cp "${CARGO_TARGET_DIR:-target}/release/histnav" "$dest"
+  elif [ -f "$spec" ] && [ -x "$spec" ]; then
+    echo "== $side: the binary $spec" >&2
+    cp "$spec" "$dest"
+  else
+    local sha
+    sha="$(git rev-parse --verify --quiet "$spec^{commit}")" \
+      || { echo "speed-compare: '$spec' is neither a git revision nor an executable file" >&2; exit 2; }
+    local wt="$work/src-$side"
+    git worktree remove --force "$wt" > /dev/null 2>&1 || rm -rf "$wt"
+    git worktree add --detach "$wt" "$sha" > /dev/null
+    worktrees+=("$wt")
+    echo "== $side: $(git log -1 --format='%h %s' "$sha" | cut -c1-80)" >&2
+    (cd "$wt" && CARGO_TARGET_DIR="$work/target" cargo build --release --locked --bin histnav >&2)
+    cp "$work/target/release/histnav" "$dest"
+  fi
+  echo "$dest"
+}
+
+old_bin="$(binary_of old "$1")"
+new_bin="$(binary_of new "${2:-}")"
+
+# Runs a command with its output kept in a log, shown only when it fails.
+quiet() {
+  "$@" > "$work/out/last.log" 2>&1 || {
+    local rc=$?
+    echo "speed-compare: this failed (exit $rc): $*" >&2
+    tail -20 "$work/out/last.log" >&2
+    exit 1
+  }
+}
+
+# Steps in a results file (every episode's).
+steps_of() { python3 -c 'import json,sys; print(sum(e["steps"] for e in json.load(open(sys.argv[1]))["episodes"]))' "$1"; }
+
+# Behaviour: the same runs, the same bytes.
+same=1
+verdict=()
+for p in ${same_policies//,/ }; do
+  for side in old new; do
+    bin="$work/histnav-$side"
+    quiet "$bin" run --episodes "$same_episodes" --policy "$p" --resolution "$resolution" --threads 2 \
+      --out "$work/out/same-$p-$side.json"
+  done
+  if cmp -s "$work/out/same-$p-old.json" "$work/out/same-$p-new.json"; then
+    verdict+=("$p identical")
+  else
+    verdict+=("$p DIFFERENT")
+    same=0
+  fi
+done
+
+# One core: the last one, so the first stays for the machine's own work.
+pin=()
+if command -v taskset > /dev/null && [ "$(nproc)" -gt 1 ]; then pin=(taskset -c "$(($(nproc) - 1))"); fi
+times_old=() times_new=()
+for r in $(seq 1 "$rounds"); do
+  # Who goes first alternates too, so a machine slowing down or warming up over a round
+  # does not favour one side.
+  order="old new"
+  [ $((r % 2)) = 0 ] && order="new old"
+  for side in $order; do
+    bin="$work/histnav-$side"
+    t0="$(date +%s.%N)"
+    quiet "${pin[@]+"${pin[@]}"}" "$bin" run --episodes "$episodes" --policy "$policy" --resolution "$resolution" \
+      --threads 1 --out "$work/out/timed-$side.json"
+    t1="$(date +%s.%N)"
+    secs="$(python3 -c "print(f'{$t1 - $t0:.3f}')")"
+    if [ "$side" = old ]; then times_old+=("$secs"); else times_new+=("$secs"); fi
+  done
+  echo "round $r of $rounds: old ${times_old[-1]} s, new ${times_new[-1]} s" >&2
+done
+steps_old="$(steps_of "$work/out/timed-old.json")"
+steps_new="$(steps_of "$work/out/timed-new.json")"
+
+# Instructions per step under cachegrind (sha256 apart: valgrind hides the CPU's SHA
+# instructions, so the sha2 crate runs its portable code there, far slower than natively).
+count() {
+  local side="$1" bin="$work/histnav-$1" cg="$work/out/cachegrind-$1"
+  valgrind --tool=cachegrind --cache-sim=no --cachegrind-out-file="$cg" "$bin" run --episodes "$count_episodes" \
+    --policy "$policy" --resolution "$resolution" --threads 1 --out "$work/out/count-$side.json" > /dev/null 2>&1
+  cg_annotate "$cg" 2> /dev/null | python3 -c '
+import re, sys
+total = sha = 0
+for line in sys.stdin:
+    m = re.match(r"\s*([\d,]+) \([^)]*\)\s+(.*)", line)
+    if not m:
+        continue
+    n = int(m.group(1).replace(",", ""))
+    if "PROGRAM TOTALS" in m.group(2):
+        total = n
+    elif "sha2::" in m.group(2):
+        sha += n
+print(total, sha)'
+}
+counts=""
+if [ "$count_episodes" != none ] && command -v valgrind > /dev/null && command -v cg_annotate > /dev/null; then
+  echo "== counting instructions (cachegrind, $count_episodes)" >&2
+  read -r ir_old sha_old < <(count old)
+  read -r ir_new sha_new < <(count new)
+  if [ "$ir_old" -gt 0 ] && [ "$ir_new" -gt 0 ] && [ -s "$work/out/count-old.json" ] && [ -s "$work/out/count-new.json" ]; then
+    counts="$ir_old $sha_old $(steps_of "$work/out/count-old.json") $ir_new $sha_new $(steps_of "$work/out/count-new.json")"
+  else
+    echo "== the cachegrind runs failed: instructions not counted" >&2
+  fi
+elif [ "$count_episodes" != none ]; then
+  echo "== no valgrind here: instructions not counted" >&2
+fi
+
+cpu="$(lscpu 2> /dev/null | sed -n 's/^Model name: *//p' | head -1)"
+python3 - "$steps_old" "$steps_new" "${times_old[*]}" "${times_new[*]}" "$counts" <<EOF
+import statistics, sys
+steps_old, steps_new = int(sys.argv[1]), int(sys.argv[2])
+old = [float(t) for t in sys.argv[3].split()]
+new = [float(t) for t in sys.argv[4].split()]
+print("# speed-compare, $(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores")
+print()
+print("old: $1")
+print("new: ${2:-the working tree}")
+print("behaviour, $same_episodes at $resolution, results JSON byte for byte: ${verdict[*]}")
+print()
+print("timed: \`histnav run --episodes $episodes --policy $policy --resolution $resolution --threads 1\`, one core, rounds alternating")
+print()
+print("| round | old steps/s | new steps/s |")
+print("|---|---:|---:|")
+for i, (a, b) in enumerate(zip(old, new)):
+    print(f"| {i + 1} | {steps_old / a:.0f} | {steps_new / b:.0f} |")
+mo, mn = steps_old / statistics.median(old), steps_new / statistics.median(new)
+bo, bn = steps_old / min(old), steps_new / min(new)
+print(f"| median | {mo:.0f} | {mn:.0f} |")
+print(f"| best | {bo:.0f} | {bn:.0f} |")
+print()
+print(f"new / old: {mn / mo:.2f}x (median), {bn / bo:.2f}x (best)")
+c = sys.argv[5].split()
+if c:
+    ir_o, sha_o, st_o, ir_n, sha_n, st_n = (int(v) for v in c)
+    po, pn = (ir_o - sha_o) / st_o, (ir_n - sha_n) / st_n
+    print()
+    print(f"instructions per step under cachegrind ($count_episodes, sha256 apart): old {po / 1e6:.3f} M, new {pn / 1e6:.3f} M, new / old {pn / po:.3f}x; sha256 (portable under valgrind) old {sha_o / st_o / 1e6:.3f} M, new {sha_n / st_n / 1e6:.3f} M")
+EOF
+[ "$same" = 1 ] || { echo "speed-compare: the two builds behave differently (results in $work/out/same-*.json)" >&2; exit 1; }
