@@ -49,8 +49,9 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# The binary of one side: a path to an executable is used as it is; a revision is
-# checked out into a worktree and built there; "" is the working tree.
+# Puts one side's binary at $work/histnav-SIDE: a path to an executable is copied as it
+# is; a revision is checked out into a worktree and built there; "" is the working tree.
+# (Called in this shell, not in a subshell, so the worktree is known to the cleanup.)
 binary_of() {
   local side="$1" spec="$2" dest="$work/histnav-$1"
   if [ -z "$spec" ]; then
@@ -72,11 +73,10 @@ binary_of() {
     (cd "$wt" && CARGO_TARGET_DIR="$work/target" cargo build --release --locked --bin histnav >&2)
     cp "$work/target/release/histnav" "$dest"
   fi
-  echo "$dest"
 }
 
-old_bin="$(binary_of old "$1")"
-new_bin="$(binary_of new "${2:-}")"
+binary_of old "$1"
+binary_of new "${2:-}"
 
 # Runs a command with its output kept in a log, shown only when it fails.
 quiet() {
