@@ -166,18 +166,23 @@ elif [ "$count_episodes" != none ]; then
 fi
 
 cpu="$(lscpu 2> /dev/null | sed -n 's/^Model name: *//p' | head -1)"
-python3 - "$steps_old" "$steps_new" "${times_old[*]}" "${times_new[*]}" "$counts" <<EOF
-import statistics, sys
+# Everything reaches the report as data (the environment and arguments), never as code.
+SC_HEAD="$(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores" SC_OLD="$1" SC_NEW="${2:-the working tree}" \
+  SC_SAME="behaviour, $same_episodes at $resolution, results JSON byte for byte: ${verdict[*]}" \
+  SC_TIMED="histnav run --episodes $episodes --policy $policy --resolution $resolution --threads 1" SC_COUNTED="$count_episodes" \
+  python3 - "$steps_old" "$steps_new" "${times_old[*]}" "${times_new[*]}" "$counts" << 'EOF'
+import os, statistics, sys
+env = os.environ
 steps_old, steps_new = int(sys.argv[1]), int(sys.argv[2])
 old = [float(t) for t in sys.argv[3].split()]
 new = [float(t) for t in sys.argv[4].split()]
-print("# speed-compare, $(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores")
+print(f"# speed-compare, {env['SC_HEAD']}")
 print()
-print("old: $1")
-print("new: ${2:-the working tree}")
-print("behaviour, $same_episodes at $resolution, results JSON byte for byte: ${verdict[*]}")
+print(f"old: {env['SC_OLD']}")
+print(f"new: {env['SC_NEW']}")
+print(env["SC_SAME"])
 print()
-print("timed: \`histnav run --episodes $episodes --policy $policy --resolution $resolution --threads 1\`, one core, rounds alternating")
+print(f"timed: `{env['SC_TIMED']}`, one core, rounds alternating")
 print()
 print("| round | old steps/s | new steps/s |")
 print("|---|---:|---:|")
@@ -194,6 +199,8 @@ if c:
     ir_o, sha_o, st_o, ir_n, sha_n, st_n = (int(v) for v in c)
     po, pn = (ir_o - sha_o) / st_o, (ir_n - sha_n) / st_n
     print()
-    print(f"instructions per step under cachegrind ($count_episodes, sha256 apart): old {po / 1e6:.3f} M, new {pn / 1e6:.3f} M, new / old {pn / po:.3f}x; sha256 (portable under valgrind) old {sha_o / st_o / 1e6:.3f} M, new {sha_n / st_n / 1e6:.3f} M")
+    print(f"instructions per step under cachegrind ({env['SC_COUNTED']}, sha256 apart): old {po / 1e6:.3f} M, "
+          f"new {pn / 1e6:.3f} M, new / old {pn / po:.3f}x; sha256 (portable under valgrind) "
+          f"old {sha_o / st_o / 1e6:.3f} M, new {sha_n / st_n / 1e6:.3f} M")
 EOF
 [ "$same" = 1 ] || { echo "speed-compare: the two builds behave differently (results in $work/out/same-*.json)" >&2; exit 1; }
