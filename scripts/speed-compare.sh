@@ -89,7 +89,8 @@ quiet() {
 }
 
 # Steps in a results file (every episode's).
-steps_of() { python3 -c 'import json,sys; print(sum(e["steps"] for e in json.load(open(sys.argv[1]))["episodes"]))' "$1"; }
+# (histnav writes one `"steps": N` per episode; the summary's keys are named otherwise.)
+steps_of() { grep -o '"steps": *[0-9]*' "$1" | awk -F: '{ n += $2 } END { print n + 0 }'; }
 
 # Behaviour: the same runs, the same bytes.
 same=1
@@ -123,7 +124,7 @@ for r in $(seq 1 "$rounds"); do
     quiet "${pin[@]+"${pin[@]}"}" "$bin" run --episodes "$episodes" --policy "$policy" --resolution "$resolution" \
       --threads 1 --out "$work/out/timed-$side.json"
     t1="$(date +%s.%N)"
-    secs="$(python3 -c "print(f'{$t1 - $t0:.3f}')")"
+    secs="$(awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.3f", b - a }')"
     if [ "$side" = old ]; then times_old+=("$secs"); else times_new+=("$secs"); fi
   done
   echo "round $r of $rounds: old ${times_old[-1]} s, new ${times_new[-1]} s" >&2
@@ -137,19 +138,11 @@ count() {
   local side="$1" bin="$work/histnav-$1" cg="$work/out/cachegrind-$1"
   valgrind --tool=cachegrind --cache-sim=no --cachegrind-out-file="$cg" "$bin" run --episodes "$count_episodes" \
     --policy "$policy" --resolution "$resolution" --threads 1 --out "$work/out/count-$side.json" > /dev/null 2>&1
-  cg_annotate "$cg" 2> /dev/null | python3 -c '
-import re, sys
-total = sha = 0
-for line in sys.stdin:
-    m = re.match(r"\s*([\d,]+) \([^)]*\)\s+(.*)", line)
-    if not m:
-        continue
-    n = int(m.group(1).replace(",", ""))
-    if "PROGRAM TOTALS" in m.group(2):
-        total = n
-    elif "sha2::" in m.group(2):
-        sha += n
-print(total, sha)'
+  # "N (P%)  file:function" lines: the program's total, and every sha2 function's.
+  cg_annotate "$cg" 2> /dev/null | awk '
+    $2 ~ /^\(/ { n = $1; gsub(/,/, "", n)
+                 if ($0 ~ /PROGRAM TOTALS/) total = n; else if ($0 ~ /sha2::/) sha += n }
+    END { printf "%.0f %.0f\n", total, sha }'
 }
 counts=""
 if [ "$count_episodes" != none ] && command -v valgrind > /dev/null && command -v cg_annotate > /dev/null; then
@@ -166,41 +159,41 @@ elif [ "$count_episodes" != none ]; then
 fi
 
 cpu="$(lscpu 2> /dev/null | sed -n 's/^Model name: *//p' | head -1)"
-# Everything reaches the report as data (the environment and arguments), never as code.
-SC_HEAD="$(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores" SC_OLD="$1" SC_NEW="${2:-the working tree}" \
-  SC_SAME="behaviour, $same_episodes at $resolution, results JSON byte for byte: ${verdict[*]}" \
-  SC_TIMED="histnav run --episodes $episodes --policy $policy --resolution $resolution --threads 1" SC_COUNTED="$count_episodes" \
-  python3 - "$steps_old" "$steps_new" "${times_old[*]}" "${times_new[*]}" "$counts" << 'EOF'
-import os, statistics, sys
-env = os.environ
-steps_old, steps_new = int(sys.argv[1]), int(sys.argv[2])
-old = [float(t) for t in sys.argv[3].split()]
-new = [float(t) for t in sys.argv[4].split()]
-print(f"# speed-compare, {env['SC_HEAD']}")
-print()
-print(f"old: {env['SC_OLD']}")
-print(f"new: {env['SC_NEW']}")
-print(env["SC_SAME"])
-print()
-print(f"timed: `{env['SC_TIMED']}`, one core, rounds alternating")
-print()
-print("| round | old steps/s | new steps/s |")
-print("|---|---:|---:|")
-for i, (a, b) in enumerate(zip(old, new)):
-    print(f"| {i + 1} | {steps_old / a:.0f} | {steps_new / b:.0f} |")
-mo, mn = steps_old / statistics.median(old), steps_new / statistics.median(new)
-bo, bn = steps_old / min(old), steps_new / min(new)
-print(f"| median | {mo:.0f} | {mn:.0f} |")
-print(f"| best | {bo:.0f} | {bn:.0f} |")
-print()
-print(f"new / old: {mn / mo:.2f}x (median), {bn / bo:.2f}x (best)")
-c = sys.argv[5].split()
-if c:
-    ir_o, sha_o, st_o, ir_n, sha_n, st_n = (int(v) for v in c)
-    po, pn = (ir_o - sha_o) / st_o, (ir_n - sha_n) / st_n
-    print()
-    print(f"instructions per step under cachegrind ({env['SC_COUNTED']}, sha256 apart): old {po / 1e6:.3f} M, "
-          f"new {pn / 1e6:.3f} M, new / old {pn / po:.3f}x; sha256 (portable under valgrind) "
-          f"old {sha_o / st_o / 1e6:.3f} M, new {sha_n / st_n / 1e6:.3f} M")
-EOF
+echo "# speed-compare, $(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores"
+echo
+echo "old: $1"
+echo "new: ${2:-the working tree}"
+echo "behaviour, $same_episodes at $resolution, results JSON byte for byte: ${verdict[*]}"
+echo
+echo "timed: \`histnav run --episodes $episodes --policy $policy --resolution $resolution --threads 1\`, one core, rounds alternating"
+echo
+# The table, from the rounds' seconds and each side's steps (awk reads them as data).
+awk -v so="$steps_old" -v sn="$steps_new" -v to="${times_old[*]}" -v tn="${times_new[*]}" '
+  # The median of the n numbers in the string s (sorted on a copy).
+  function median(s,   a, n, i, j, t) {
+    n = split(s, a, " ")
+    for (i = 2; i <= n; i++) { t = a[i]; for (j = i - 1; j >= 1 && a[j] > t; j--) a[j + 1] = a[j]; a[j + 1] = t }
+    return n % 2 ? a[(n + 1) / 2] : (a[n / 2] + a[n / 2 + 1]) / 2
+  }
+  function least(s,   a, n, i, m) {
+    n = split(s, a, " "); m = a[1]
+    for (i = 2; i <= n; i++) if (a[i] < m) m = a[i]
+    return m
+  }
+  BEGIN {
+    n = split(to, o, " "); split(tn, w, " ")
+    print "| round | old steps/s | new steps/s |"; print "|---|---:|---:|"
+    for (i = 1; i <= n; i++) printf "| %d | %.0f | %.0f |\n", i, so / o[i], sn / w[i]
+    mo = so / median(to); mn = sn / median(tn); bo = so / least(to); bn = sn / least(tn)
+    printf "| median | %.0f | %.0f |\n| best | %.0f | %.0f |\n\n", mo, mn, bo, bn
+    printf "new / old: %.2fx (median), %.2fx (best)\n", mn / mo, bn / bo
+  }'
+if [ -n "$counts" ]; then
+  read -r ir_o sha_o st_o ir_n sha_n st_n <<< "$counts"
+  awk -v io="$ir_o" -v ho="$sha_o" -v so="$st_o" -v in_="$ir_n" -v hn="$sha_n" -v sn="$st_n" -v set="$count_episodes" 'BEGIN {
+    po = (io - ho) / so; pn = (in_ - hn) / sn
+    printf "\ninstructions per step under cachegrind (%s, sha256 apart): old %.3f M, new %.3f M, new / old %.3fx; ", set, po / 1e6, pn / 1e6, pn / po
+    printf "sha256 (portable under valgrind) old %.3f M, new %.3f M\n", ho / so / 1e6, hn / sn / 1e6
+  }'
+fi
 [ "$same" = 1 ] || { echo "speed-compare: the two builds behave differently (results in $work/out/same-*.json)" >&2; exit 1; }
