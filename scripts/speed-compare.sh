@@ -4,15 +4,15 @@
 # second on one core, in rounds that alternate old and new so that a busy minute of a
 # shared machine slows both; and, where valgrind is installed, instructions per step,
 # which another tenant's load does not move). What docs/performance.md's side-by-side
-# figures are made with; nothing here is asserted, it is measured.
+# figures are made with: the speed figures are printed, never judged.
 #
 #   scripts/speed-compare.sh OLD [NEW]
 #
 # OLD and NEW are git revisions, or paths to histnav binaries already built; NEW defaults
 # to the working tree as it is. A revision is built --release in a worktree under
 # target/speed-compare/ (one target directory for both, so the dependencies compile once);
-# everything the script writes is under target/speed-compare/ (SPEED_WORK names another
-# directory).
+# the working tree is built as `cargo build --release` builds it. Everything else the
+# script writes is under target/speed-compare/ (SPEED_WORK names another directory).
 #
 # Settings (environment):
 #   SPEED_EPISODES        the timed set (builtin:20@2024)
