@@ -28,7 +28,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
 
-usage() { sed -n '9,26p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+# The header from its usage line to its end, so the help cannot drift from the comment.
+usage() { awk '!/^#/ && NR > 1 { exit } /^# +scripts\/speed-compare.sh OLD/ { on = 1 } on { sub(/^# ?/, ""); print }' "$0" >&2; exit 2; }
 [ $# -ge 1 ] && [ $# -le 2 ] || usage
 case "$1" in -h|--help) usage ;; esac
 
