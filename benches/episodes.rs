@@ -1,6 +1,7 @@
 //! Whole builtin episodes on one core: steps per second per policy, where a step's time
-//! goes (the env: physics and the renderer; each oracle; the agent, which is the rest),
-//! and whether a step costs more late in an episode than early (per 100-step band).
+//! goes (the env: physics and the renderer; each oracle; the agent, which is the rest, and
+//! within it each of `Agent::step`'s seven stages, the oracles' time apart), and whether a
+//! step costs more late in an episode than early (per 100-step band).
 //!
 //! Run: `cargo bench --bench episodes` (figures printed, never asserted;
 //! docs/performance.md). `EPISODES_N=40`, `EPISODES_BIG_N=4` and `EPISODES_LONG_N=100`
@@ -8,11 +9,13 @@
 //!
 //! The timing wraps what the run itself uses — the builtin env and the configured oracle
 //! set behind the same drive — in an env that times its calls and a layer that times each
-//! oracle's answers, so the steps are the steps `histnav run` takes.
+//! oracle's answers, so the steps are the steps `histnav run` takes. The agent's stages
+//! are timed by a stage probe (`histnav::core::agent::stages`: the agent announces each
+//! stage, the probe reads the clock; nothing reaches the step).
 
 #![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
-use histnav::core::agent::Policy;
+use histnav::core::agent::{observe_stages, Policy, Stage};
 use histnav::core::prompt::Prompts;
 use histnav::eval::config::RunOptions;
 use histnav::eval::episodes::generate;
@@ -80,6 +83,19 @@ impl Layer for Clock {
     }
 }
 
+impl Clock {
+    fn total(&self) -> u64 {
+        self.nanos.iter().map(|n| n.load(Ordering::Relaxed)).sum()
+    }
+}
+
+/// The stage probe's clock: each stage's time, less the oracles' time within it.
+#[derive(Default)]
+struct StageClock {
+    seconds: [f64; Stage::ALL.len()],
+    current: Option<(Stage, Instant, u64)>,
+}
+
 /// One policy's figures over a set.
 #[derive(Default)]
 struct Figures {
@@ -87,6 +103,8 @@ struct Figures {
     wall: f64,
     env: f64,
     oracles: [f64; 4],
+    /// Per stage of `Agent::step`, seconds, the oracles' time apart.
+    stages: [f64; Stage::ALL.len()],
     /// Per 100-step band of the episodes: (steps, seconds).
     bands: Vec<(u64, f64)>,
     /// The same, over only the episodes that ran 500 steps or more, so that every band
@@ -114,31 +132,49 @@ fn measure(policy: Policy, w: u32, h: u32, n: usize, max_steps: Option<u32>) -> 
         let (env, _) = builtin_env(&cfg, spec);
         f.setup += t_setup.elapsed().as_secs_f64();
         let mut env = Timed { inner: env, nanos: 0 };
-        let clock = Clock::default();
-        let mut layered = LayeredOracles::new(&clock, o.borrow(&cfg));
+        let clock = Arc::new(Clock::default());
+        let stages = std::rc::Rc::new(std::cell::RefCell::new(StageClock::default()));
+        let probe = {
+            let (clock, stages) = (clock.clone(), stages.clone());
+            Box::new(move |next: Option<Stage>| {
+                let (now, oracles) = (Instant::now(), clock.total());
+                let mut st = stages.borrow_mut();
+                if let Some((stage, since, oracles_then)) = st.current {
+                    let spent = (now - since).as_secs_f64() - (oracles - oracles_then) as f64 * 1e-9;
+                    st.seconds[stage.index()] += spent;
+                }
+                st.current = next.map(|s| (s, now, oracles));
+            })
+        };
+        let mut layered = LayeredOracles::new(&*clock, o.borrow(&cfg));
         let t0 = Instant::now();
         let mut last = t0;
         let mut step = 0usize;
         let mut bands: Vec<(u64, f64)> = Vec::new();
         let mut poses = Vec::new();
-        let (_, agent) = drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
-            poses.push(view.true_pose);
-            let now = Instant::now();
-            let band = step / 100;
-            if bands.len() <= band {
-                bands.resize(band + 1, (0, 0.0));
-            }
-            // The first call's time holds the reset and the agent's construction (the
-            // setup, not a step's cost): the bands start at the second.
-            if step > 0 {
-                bands[band].0 += 1;
-                bands[band].1 += (now - last).as_secs_f64();
-            }
-            last = now;
-            step += 1;
-            Ok(())
+        let (_, agent) = observe_stages(probe, || {
+            drive_observed(&cfg, &prompts, spec, &mut env, layered.oracles(), |_, view| {
+                poses.push(view.true_pose);
+                let now = Instant::now();
+                let band = step / 100;
+                if bands.len() <= band {
+                    bands.resize(band + 1, (0, 0.0));
+                }
+                // The first call's time holds the reset and the agent's construction (the
+                // setup, not a step's cost): the bands start at the second.
+                if step > 0 {
+                    bands[band].0 += 1;
+                    bands[band].1 += (now - last).as_secs_f64();
+                }
+                last = now;
+                step += 1;
+                Ok(())
+            })
         })
         .expect("the episode runs");
+        for (into, s) in f.stages.iter_mut().zip(stages.borrow().seconds) {
+            *into += s;
+        }
         // As `run_set` does: the maps, cleared, go to the next episode's agent (the
         // clearing is counted here, the drive's taking them in its first step).
         histnav::run::map_pool::give_back(agent);
@@ -194,6 +230,20 @@ fn report(label: &str, f: &Figures) {
     );
 }
 
+/// The agent's time by stage, ms per step (the oracles' time apart), and what is left of
+/// the agent's share outside the stages (the drive between steps: the memo, the step
+/// record's bookkeeping, the callback).
+fn stages(label: &str, f: &Figures) {
+    let per = |s: f64| 1e3 * s / f.steps.max(1) as f64;
+    let agent = f.wall - f.env - f.oracles.iter().sum::<f64>();
+    let listed: Vec<String> = Stage::ALL.iter().map(|s| format!("{} {:.3}", s.name(), per(f.stages[s.index()]))).collect();
+    println!(
+        "{label:<26} agent ms per step by stage (oracles apart): {}; outside the stages {:.3}",
+        listed.join(", "),
+        per(agent - f.stages.iter().sum::<f64>())
+    );
+}
+
 fn frames(label: &str, f: &Figures) {
     println!(
         "{label:<26} the env {:.3} ms per step; the renderer alone on the same poses {:.3} ms per frame",
@@ -234,12 +284,14 @@ fn main() {
     for policy in [Policy::Full, Policy::NoHistory, Policy::Fbe, Policy::Vlfm] {
         let f = measure(policy, 160, 120, n, None);
         report(&format!("{policy} 160×120"), &f);
+        stages(&format!("{policy} 160×120"), &f);
         if policy == Policy::Full {
             full = Some(f);
         }
     }
     let f = measure(Policy::Full, 640, 480, big, None);
     report("full 640×480", &f);
+    stages("full 640×480", &f);
     frames("full 640×480", &f);
     let f = full.expect("the full policy ran");
     frames("full 160×120", &f);

@@ -18,7 +18,9 @@
 //! step record and the hash link), `state` (what the stages keep between steps), `explore` (direction scores → value map, frontier
 //! choice, the history fallback and the flip-flop commitment), `goal` (detection,
 //! verification, segmentation, the approach), `learned` (navigation by the geometric
-//! navigator or the learned PointNav oracle). [`Agent::step`] calls them in order.
+//! navigator or the learned PointNav oracle). [`Agent::step`] calls them in order, and
+//! announces each to a stage probe a bench may install (`stages`: where a step's time
+//! goes, with nothing reaching the step).
 
 mod config;
 mod explore;
@@ -26,10 +28,12 @@ mod goal;
 mod learned;
 #[cfg(test)]
 mod mechanisms;
+pub mod stages;
 mod state;
 mod step_record;
 
 pub use config::{AgentConfig, Mechanisms, OnVlmError, Policy};
+pub use stages::{observe_stages, Stage};
 pub use step_record::{FallbackEvent, Phase, StepRecord, VlmExchange};
 
 use crate::core::frontier::Frontiers;
@@ -217,20 +221,30 @@ impl Agent {
         let oerr = |source: OracleError| AgentError::Oracle { step, source };
         self.pose = obs.odometry;
         let frame = &obs.frame;
+        // Each stage announced to a stage probe, if a bench installed one (`stages`:
+        // nothing it does reaches the step).
+        let _end = stages::StepEnd;
         // 1. What the last action did.
+        stages::enter(Some(Stage::LastAction));
         let collided = self.observe_last_action();
         // 2. Maps (§II-A): obstacles, frontiers.
+        stages::enter(Some(Stage::Maps));
         self.update_maps(frame);
         // 3. VLM direction scores → value map (§II-B, Eq. 1–3).
+        stages::enter(Some(Stage::Directions));
         let mut vlm_log = Vec::new();
         self.score_directions(frame, oracles, step, &mut vlm_log)?;
         // 4. Detection → verification → segmentation → waypoints (§II-D).
+        stages::enter(Some(Stage::Detections));
         let detection = self.check_detections(frame, oracles, step, &mut vlm_log)?;
         // 5. One plan from here for everything below.
+        stages::enter(Some(Stage::Plan));
         self.plan();
         // 6. Act by phase: explore (with the history fallback, §II-C) or approach.
+        stages::enter(Some(Stage::Act));
         let decision = self.act(step, frame, &mut oracles.pointnav).map_err(oerr)?;
         // 7. Record and hash.
+        stages::enter(Some(Stage::Record));
         Ok(self.finish_step(step, collided, detection, vlm_log, decision))
     }
 
@@ -472,6 +486,42 @@ mod tests {
                 spare = Some(maps);
             }
         }
+    }
+
+    #[test]
+    fn a_probe_sees_every_stage_in_order_and_changes_nothing() {
+        // Episodes of every policy with a stage probe installed: each step announces the
+        // seven stages in order and then its return, and makes the decisions it makes
+        // without a probe (the same hash, step after step).
+        let prompts = Arc::new(Prompts::default());
+        for policy in [Policy::Full, Policy::Fbe, Policy::Vlfm] {
+            let mut cfg = RunConfig::new(policy, CameraSpec::with_resolution(64, 48), &prompts, 0);
+            cfg.agent.map.size = 300;
+            let spec = &generate(1, 11).episodes[0];
+            let seen = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+            let into = seen.clone();
+            let probed = observe_stages(Box::new(move |s| into.borrow_mut().push(s)), || {
+                let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+                hashes(&cfg, spec, &mut agent, 60)
+            });
+            let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+            assert_eq!(probed, hashes(&cfg, spec, &mut agent, 60), "{policy}: the probe changed a decision");
+            let step: Vec<Option<Stage>> = Stage::ALL.iter().copied().map(Some).chain([None]).collect();
+            let seen = seen.borrow();
+            assert_eq!(seen.len(), step.len() * probed.len(), "{policy}: eight calls per step");
+            for (k, calls) in seen.chunks(step.len()).enumerate() {
+                assert_eq!(calls, &step[..], "{policy}, step {k}");
+            }
+        }
+        // Outside `observe_stages` no probe is left behind.
+        let left = std::rc::Rc::new(std::cell::Cell::new(0));
+        let count = left.clone();
+        observe_stages(Box::new(move |_| count.set(count.get() + 1)), || ());
+        let cfg = RunConfig::new(Policy::Fbe, CameraSpec::with_resolution(64, 48), &prompts, 0);
+        let spec = &generate(1, 11).episodes[0];
+        let mut agent = Agent::new(cfg.agent.clone(), spec.target, cfg.camera, prompts.clone());
+        hashes(&cfg, spec, &mut agent, 3);
+        assert_eq!(left.get(), 0, "a probe outlived observe_stages");
     }
 
     #[test]
