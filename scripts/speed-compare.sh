@@ -139,8 +139,11 @@ count() {
   local side="$1" bin="$work/histnav-$1" cg="$work/out/cachegrind-$1"
   valgrind --tool=cachegrind --cache-sim=no --cachegrind-out-file="$cg" "$bin" run --episodes "$count_episodes" \
     --policy "$policy" --resolution "$resolution" --threads 1 --out "$work/out/count-$side.json" > /dev/null 2>&1
-  # "N (P%)  file:function" lines: the program's total, and every sha2 function's.
-  cg_annotate "$cg" 2> /dev/null | awk '
+  # "N (P%)  file:function" lines: the program's total, and every sha2 function's — every
+  # one, however small (--threshold=0): by default cg_annotate leaves out functions under
+  # 0.1 % of the total, and a build that runs fewer instructions brings small sha2
+  # functions over that line, so the same sha256 work read as more.
+  cg_annotate --threshold=0 "$cg" 2> /dev/null | awk '
     $2 ~ /^\(/ { n = $1; gsub(/,/, "", n)
                  if ($0 ~ /PROGRAM TOTALS/) total = n; else if ($0 ~ /sha2::/) sha += n }
     END { printf "%.0f %.0f\n", total, sha }'
