@@ -129,8 +129,8 @@ pub fn dbscan_largest(points: &[[f64; 3]], eps: f64, min_points: usize) -> Vec<u
                 }
             }
         }
-        // The naive search's order, so border points join the same cluster.
-        out.sort_unstable();
+        // In the grid's order, not sorted: which points a cluster takes does not depend on
+        // the order its expansion meets them in (see `clusters_largest`).
     };
     clusters_largest(points.len(), min_points, neighbours)
 }
@@ -140,7 +140,14 @@ fn dist2(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 }
 
 /// DBSCAN's labelling in index order with a breadth-first expansion, given each point's
-/// neighbours in ascending order; the largest cluster's members.
+/// neighbours (in any order); the largest cluster's members.
+///
+/// The order of a neighbour list changes nothing: a cluster is seeded by the first
+/// unlabelled core point in index order, and its expansion takes every point it can reach
+/// through core points that no earlier cluster holds — a set, whatever order the queue
+/// visits it in, since no other cluster grows meanwhile (test
+/// `a_clusters_members_do_not_depend_on_the_order_its_neighbours_come_in`). So the grid
+/// search need not sort what it finds (sorting was ≈ 19 % of a `vlfm` step).
 fn clusters_largest(n: usize, min_points: usize, mut neighbours: impl FnMut(usize, &mut Vec<usize>)) -> Vec<usize> {
     const UNSEEN: u32 = u32::MAX;
     const NOISE: u32 = u32::MAX - 1;
@@ -328,6 +335,44 @@ mod tests {
                 .collect();
             let min_points = rng.random_range(1..12);
             assert_eq!(dbscan_largest(&points, 0.2, min_points), naive_largest(&points, 0.2, min_points), "trial {trial}");
+        }
+    }
+
+    #[test]
+    fn a_clusters_members_do_not_depend_on_the_order_its_neighbours_come_in() {
+        // The all-pairs neighbours in ascending order, descending, and shuffled afresh at
+        // every call: the same largest cluster, point for point, over blobs whose border
+        // points lie within reach of two clusters.
+        use rand::seq::SliceRandom;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..300 {
+            let n = rng.random_range(0..200);
+            let points: Vec<[f64; 3]> = (0..n)
+                .map(|_| {
+                    let c = [rng.random_range(0..3) as f64 * 0.5, 0.0, 0.0];
+                    [c[0] + rng.random_range(-0.35..0.35), c[1] + rng.random_range(-0.3..0.3), rng.random_range(0.0..0.2)]
+                })
+                .collect();
+            let min_points = rng.random_range(1..10);
+            let pts = &points;
+            let all = move |i: usize| (0..pts.len()).filter(move |&j| dist2(&pts[i], &pts[j]) <= 0.04);
+            let ascending = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
+                out.clear();
+                out.extend(all(i));
+            });
+            let descending = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
+                out.clear();
+                out.extend(all(i));
+                out.reverse();
+            });
+            let mut order = rand_chacha::ChaCha8Rng::seed_from_u64(trial);
+            let shuffled = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
+                out.clear();
+                out.extend(all(i));
+                out.shuffle(&mut order);
+            });
+            assert_eq!(descending, ascending, "trial {trial}");
+            assert_eq!(shuffled, ascending, "trial {trial}");
         }
     }
 
