@@ -305,13 +305,15 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// Every point within `eps` of point `i`, by testing all pairs, in ascending order.
+    fn all_pairs(points: &[[f64; 3]], eps: f64, i: usize, out: &mut Vec<usize>) {
+        out.clear();
+        out.extend((0..points.len()).filter(|&j| dist2(&points[i], &points[j]) <= eps * eps));
+    }
+
     /// The textbook DBSCAN: all pairs, the same labelling order.
     fn naive_largest(points: &[[f64; 3]], eps: f64, min_points: usize) -> Vec<usize> {
-        let neighbours = |i: usize, out: &mut Vec<usize>| {
-            out.clear();
-            out.extend((0..points.len()).filter(|&j| dist2(&points[i], &points[j]) <= eps * eps));
-        };
-        clusters_largest(points.len(), min_points, neighbours)
+        clusters_largest(points.len(), min_points, |i, out: &mut Vec<usize>| all_pairs(points, eps, i, out))
     }
 
     #[test]
@@ -354,21 +356,14 @@ mod tests {
                 })
                 .collect();
             let min_points = rng.random_range(1..10);
-            let pts = &points;
-            let all = move |i: usize| (0..pts.len()).filter(move |&j| dist2(&pts[i], &pts[j]) <= 0.04);
-            let ascending = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
-                out.clear();
-                out.extend(all(i));
-            });
+            let ascending = naive_largest(&points, DBSCAN_EPS_M, min_points);
             let descending = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
-                out.clear();
-                out.extend(all(i));
+                all_pairs(&points, DBSCAN_EPS_M, i, out);
                 out.reverse();
             });
             let mut order = rand_chacha::ChaCha8Rng::seed_from_u64(trial);
             let shuffled = clusters_largest(n, min_points, |i, out: &mut Vec<usize>| {
-                out.clear();
-                out.extend(all(i));
+                all_pairs(&points, DBSCAN_EPS_M, i, out);
                 out.shuffle(&mut order);
             });
             assert_eq!(descending, ascending, "trial {trial}");
