@@ -67,7 +67,14 @@ impl MapGeometry {
     }
     #[inline]
     pub fn center_ij(&self, i: usize, j: usize) -> (f64, f64) {
-        ((i as f64 - self.half() + 0.5) * self.cell_m, (j as f64 - self.half() + 0.5) * self.cell_m)
+        (self.center_coord(i), self.center_coord(j))
+    }
+    /// The centre of column `i` in x, or of row `i` in y (the map is square and centred):
+    /// [`Self::center_ij`]'s coordinates one at a time, so a loop over a rectangle can take
+    /// each column's once.
+    #[inline]
+    pub fn center_coord(&self, i: usize) -> f64 {
+        (i as f64 - self.half() + 0.5) * self.cell_m
     }
     #[inline]
     pub fn center(&self, idx: usize) -> (f64, f64) {

@@ -151,6 +151,76 @@ pub struct ValueMap {
     /// Per image column of the cone being projected, Eq. (1)'s angular factor
     /// ([`ValueMap::angular_by_column`]; scratch, kept so a step allocates nothing).
     col_angular: Vec<Option<f32>>,
+    /// Per column of the sector being projected, the products of its offset from the apex
+    /// ([`ValueMap::project_sector_over`]; scratch).
+    sector_cols: Vec<[f64; 3]>,
+    /// The distance terms of the last apex's cells ([`DistanceMemo`]).
+    memo: DistanceMemo,
+}
+
+/// Eq. (1)'s distance term `exp(−λ d)` of the cells around one apex, kept while the apex
+/// stays: the agent turns in place on many steps, and a turn moves its sectors but not
+/// their cells' distances, so their `expf` is taken once. A cell's term is a pure function
+/// of the apex's coordinates, the cell, the map's geometry, the radius and λ (the memo's
+/// key): memoising it changes no bit.
+#[derive(Debug)]
+struct DistanceMemo {
+    /// The apex's x and y, the map's size and cell, the radius and λ, as bits (`None`
+    /// before the first apex).
+    key: Option<[u64; 6]>,
+    /// The disc's box around the apex: the cells the memo holds, row-major.
+    rect: CellRect,
+    /// Per cell: the stamp of the apex it was taken for, and the term.
+    cells: Vec<(u32, f32)>,
+    /// The current apex's stamp; a cell holds a term for this apex when its stamp is this.
+    stamp: u32,
+}
+
+impl Default for DistanceMemo {
+    fn default() -> Self {
+        DistanceMemo { key: None, rect: CellRect { i0: 0, j0: 0, i1: 0, j1: 0 }, cells: Vec::new(), stamp: 0 }
+    }
+}
+
+impl DistanceMemo {
+    /// Makes the memo the one for the apex `(x, y)`, radius `r` and λ `lambda`: kept when
+    /// that is the memo's key, else every cell forgotten (by a new stamp, not a clearing).
+    fn aim(&mut self, geo: MapGeometry, x: f64, y: f64, r: f64, lambda: f32) {
+        let key = [x.to_bits(), y.to_bits(), geo.size as u64, geo.cell_m.to_bits(), r.to_bits(), lambda.to_bits() as u64];
+        if self.key == Some(key) {
+            return;
+        }
+        self.key = Some(key);
+        self.rect = geo.rect_around(x, y, r);
+        let n = (self.rect.i1 - self.rect.i0 + 1) * (self.rect.j1 - self.rect.j0 + 1);
+        if self.cells.len() < n {
+            self.cells.resize(n, (0, 0.0));
+        }
+        if self.stamp == u32::MAX {
+            // Every stamp used: forget them all (once in four billion apexes).
+            self.cells.fill((0, 0.0));
+            self.stamp = 0;
+        }
+        self.stamp += 1;
+    }
+
+    /// Whether the memo holds every cell of `rect`.
+    fn holds(&self, rect: CellRect) -> bool {
+        let r = self.rect;
+        self.key.is_some() && rect.i0 >= r.i0 && rect.i1 <= r.i1 && rect.j0 >= r.j0 && rect.j1 <= r.j1
+    }
+
+    /// Cell (i, j)'s term, `term()` taken when the memo does not hold it yet; (i, j) is a
+    /// cell the memo holds ([`Self::holds`]).
+    #[inline]
+    fn weight(&mut self, i: usize, j: usize, term: impl FnOnce() -> f32) -> f32 {
+        let r = self.rect;
+        let slot = &mut self.cells[(j - r.j0) * (r.i1 - r.i0 + 1) + (i - r.i0)];
+        if slot.0 != self.stamp {
+            *slot = (self.stamp, term());
+        }
+        slot.1
+    }
 }
 
 impl ValueMap {
@@ -162,6 +232,8 @@ impl ValueMap {
             conf: vec![0.0; geo.cells()],
             written: (usize::MAX, 0),
             col_angular: Vec::new(),
+            sector_cols: Vec::new(),
+            memo: DistanceMemo::default(),
         }
     }
 
@@ -198,14 +270,29 @@ impl ValueMap {
 
     #[inline]
     fn fuse_cell(&mut self, idx: usize, v: f32, c: f32, log: &mut ChangeLog) {
+        if self.fuse_unrecorded(idx, v, c, log) {
+            self.mark_written(idx, idx);
+        }
+    }
+
+    /// [`Self::fuse_cell`] but for the written range, which the caller marks: whether the
+    /// cell was fused (a zero confidence fuses nothing).
+    #[inline]
+    fn fuse_unrecorded(&mut self, idx: usize, v: f32, c: f32, log: &mut ChangeLog) -> bool {
         if c <= 0.0 {
-            return;
+            return false;
         }
         let (nv, nc) = fuse(self.value[idx], self.conf[idx], v, c);
-        self.written = (self.written.0.min(idx), self.written.1.max(idx));
         self.value[idx] = nv;
         self.conf[idx] = nc;
         log.value(idx, nv, nc);
+        true
+    }
+
+    /// Widens the written range to hold `lo..=hi`.
+    #[inline]
+    fn mark_written(&mut self, lo: usize, hi: usize) {
+        self.written = (self.written.0.min(lo), self.written.1.max(hi));
     }
 
     /// Projects the forward score onto the view cone's cells with Eq. (1)'s confidence: its
@@ -310,7 +397,11 @@ impl ValueMap {
     }
 
     /// The sector projection over the cells of `rect` (which must hold the sector), a
-    /// cell's angle from the axis by `angle(across, along)`.
+    /// cell's angle from the axis by `angle(across, along)`: the loop of
+    /// [`Self::project_sector_reference`], with what depends on a cell's column alone (or
+    /// its row alone) taken once per column (row), and the distance term of Eq. (1) taken
+    /// from the apex's memo ([`DistanceMemo`]) — the same operations on the same operands,
+    /// so the same bits (`the_sector_projection_fuses_what_the_reference_loop_fuses`).
     #[allow(clippy::too_many_arguments)]
     #[inline]
     fn project_sector_over(
@@ -329,6 +420,75 @@ impl ValueMap {
         let cos_half = cos(half);
         let (ax, ay) = (cos(axis), sin(axis));
         let lambda = self.cfg.lambda;
+        let geo = self.geo;
+        let mut memo = std::mem::take(&mut self.memo);
+        memo.aim(geo, x, y, r, lambda);
+        // The sector's box lies in the disc's, which the memo holds (`sector_rect`); a box
+        // that did not would take every term afresh.
+        let memoised = memo.holds(rect);
+        // The cells are visited in increasing index order, so the first and the last fused
+        // are the least and the greatest: the written range is widened once.
+        let mut fused: Option<(usize, usize)> = None;
+        // Per column: dx, dx², dx·ax and (−dx)·ay, the products the reference takes per
+        // cell (`dx * dx`, `dx * ax`, `-dx * ay`), each the same rounding.
+        let mut cols = std::mem::take(&mut self.sector_cols);
+        cols.clear();
+        cols.extend((rect.i0..=rect.i1).map(|i| {
+            let dx = geo.center_coord(i) - x;
+            [dx * dx, dx * ax, -dx * ay]
+        }));
+        for j in rect.j0..=rect.j1 {
+            let dy = geo.center_coord(j) - y;
+            let (dyy, dya, dyx) = (dy * dy, dy * ay, dy * ax);
+            let row = j * geo.size;
+            for (k, &[dxx, dxa, ndxy]) in cols.iter().enumerate() {
+                let i = rect.i0 + k;
+                let d2 = dxx + dyy;
+                if d2 > r * r || d2 < 1e-12 {
+                    continue;
+                }
+                let d = d2.sqrt();
+                let along = dxa + dya;
+                // Cheap inside test first; the angle only for cells inside.
+                if along < d * cos_half {
+                    continue;
+                }
+                let across = ndxy + dyx;
+                let theta = angle(across, along);
+                // Eq. (1) as `confidence` takes it: zero outside the view, else the
+                // distance term (memoised per cell for this apex) times the angle's factor
+                // squared, in that order.
+                let c = match angular(theta as f32, width as f32) {
+                    Some(a) => {
+                        let term = || crate::math::expf(-lambda * d as f32);
+                        (if memoised { memo.weight(i, j, term) } else { term() }) * a * a
+                    }
+                    None => 0.0,
+                };
+                if self.fuse_unrecorded(row + i, score, c, log) {
+                    fused = Some((fused.map_or(row + i, |f| f.0), row + i));
+                }
+            }
+        }
+        if let Some((lo, hi)) = fused {
+            self.mark_written(lo, hi);
+        }
+        self.sector_cols = cols;
+        self.memo = memo;
+    }
+
+    /// The sector projection as it was written first: every cell of the disc's box, each
+    /// cell's centre and products taken in the cell, the angle by `atan2`, the confidence
+    /// by [`confidence`] (what [`Self::project_sector`] is pinned to).
+    #[cfg(test)]
+    fn project_sector_reference(&mut self, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
+        let rect = self.geo.rect_around(x, y, self.cfg.sector_radius_m);
+        let r = self.cfg.sector_radius_m;
+        let width = crate::math::deg(self.cfg.sector_width_deg);
+        let half = width / 2.0;
+        let cos_half = cos(half);
+        let (ax, ay) = (cos(axis), sin(axis));
+        let lambda = self.cfg.lambda;
         for j in rect.j0..=rect.j1 {
             for i in rect.i0..=rect.i1 {
                 let (cx, cy) = self.geo.center_ij(i, j);
@@ -339,24 +499,15 @@ impl ValueMap {
                 }
                 let d = d2.sqrt();
                 let along = dx * ax + dy * ay;
-                // Cheap inside test first; the angle only for cells inside.
                 if along < d * cos_half {
                     continue;
                 }
                 let across = -dx * ay + dy * ax;
-                let theta = angle(across, along);
+                let theta = crate::math::atan2(across, along);
                 let c = confidence(d as f32, theta as f32, width as f32, lambda);
                 self.fuse_cell(j * self.geo.size + i, score, c, log);
             }
         }
-    }
-
-    /// The sector projection as it was written first: every cell of the disc's box, the
-    /// angle by `atan2` (what [`Self::project_sector`] is pinned to).
-    #[cfg(test)]
-    fn project_sector_reference(&mut self, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
-        let rect = self.geo.rect_around(x, y, self.cfg.sector_radius_m);
-        self.project_sector_over(rect, x, y, axis, score, crate::math::atan2, log);
     }
 
     /// Mean value of observed cells (confidence > 0) within the frontier radius of (x, y);
@@ -365,7 +516,47 @@ impl ValueMap {
         self.mean_observed_within(x, y, self.cfg.frontier_radius_m)
     }
 
+    ///
+    /// Each column's squared offset `(cx − x)²` is taken once, not once per row: the same
+    /// products, so the same sum (pinned to [`Self::mean_observed_within_reference`] by
+    /// `the_mean_around_a_point_is_the_per_cell_loops`).
     fn mean_observed_within(&self, x: f64, y: f64, r: f64) -> f32 {
+        let rect = self.geo.rect_around(x, y, r);
+        let (mut sum, mut n) = (0.0f64, 0u32);
+        let mut across = [0.0f64; 64];
+        let cols = rect.i1 - rect.i0 + 1;
+        if cols > across.len() {
+            return self.mean_observed_within_reference(x, y, r);
+        }
+        for (k, a) in across[..cols].iter_mut().enumerate() {
+            let dx = self.geo.center_coord(rect.i0 + k) - x;
+            *a = dx * dx;
+        }
+        for j in rect.j0..=rect.j1 {
+            let dy = self.geo.center_coord(j) - y;
+            let dyy = dy * dy;
+            let row = j * self.geo.size + rect.i0;
+            for (k, &dxx) in across[..cols].iter().enumerate() {
+                if dxx + dyy > r * r {
+                    continue;
+                }
+                let idx = row + k;
+                if self.conf[idx] > 0.0 {
+                    sum += self.value[idx] as f64;
+                    n += 1;
+                }
+            }
+        }
+        if n == 0 {
+            0.0
+        } else {
+            (sum / n as f64) as f32
+        }
+    }
+
+    /// [`Self::mean_observed_within`] as first written, each cell's centre and offsets
+    /// taken in the cell (for radii wider than its column table, and what it is pinned to).
+    fn mean_observed_within_reference(&self, x: f64, y: f64, r: f64) -> f32 {
         let rect = self.geo.rect_around(x, y, r);
         let (mut sum, mut n) = (0.0f64, 0u32);
         for j in rect.j0..=rect.j1 {
@@ -444,6 +635,36 @@ mod tests {
             }
             prop_assert!(la.bytes == lb.bytes, "logs differ ({} against {} bytes)", la.bytes.len(), lb.bytes.len());
             prop_assert_eq!(a.differs_from(&b), None);
+        }
+    }
+
+    proptest! {
+        // The frontier value's mean over the disc, with each column's offset taken once,
+        // is the per-cell loop's bit for bit: on maps fused from random sectors, at random
+        // points (on cell centres and corners too), radii from under a cell to past the
+        // column table (which falls back to the per-cell loop), and near the map's edge.
+        #[test]
+        fn the_mean_around_a_point_is_the_per_cell_loops(
+            sectors in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -7.0f64..7.0, 0.0f32..1.0), 1..4),
+            points in proptest::collection::vec((-2.6f64..2.6, -2.6f64..2.6, 0u8..3), 1..8),
+            r in prop_oneof![0.01f64..0.2, 0.2f64..1.0, 1.5f64..2.0],
+        ) {
+            let geo = MapGeometry { size: 100, cell_m: 0.05 };
+            let mut vm = ValueMap::new(geo, ValueMapConfig { sector_radius_m: 1.0, ..Default::default() });
+            let mut log = ChangeLog::default();
+            for &(x, y, axis, score) in &sectors {
+                vm.project_sector(x, y, axis, 0.0, score, &mut log);
+            }
+            for &(x, y, kind) in &points {
+                let on = |v: f64| (v / geo.cell_m).floor() * geo.cell_m;
+                let (x, y) = match kind {
+                    0 => (x, y),
+                    1 => (on(x) + geo.cell_m / 2.0, on(y) + geo.cell_m / 2.0),
+                    _ => (on(x), on(y)),
+                };
+                let (a, b) = (vm.mean_observed_within(x, y, r), vm.mean_observed_within_reference(x, y, r));
+                prop_assert_eq!(a.to_bits(), b.to_bits(), "at ({}, {}) r {}", x, y, r);
+            }
         }
     }
 
