@@ -243,10 +243,16 @@ impl Planner {
         // cost `w`: obstacles (and the border) are impassable, the inflated margin costs
         // extra. `free` and `inflated` are the buckets of distance d + w and
         // d + w + INFLATED_PENALTY.
+        // `$c` is `k`'s class, when the caller has it already (a cell's class never
+        // changes during a search: only its flags do).
         macro_rules! relax {
             ($k:expr, $w:expr, $free:expr, $inflated:expr) => {{
                 let k: usize = $k;
-                let c = cls[k] & CLASS;
+                relax!(k, cls[k] & CLASS, $w, $free, $inflated)
+            }};
+            ($k:expr, $c:expr, $w:expr, $free:expr, $inflated:expr) => {{
+                let k: usize = $k;
+                let c: u8 = $c;
                 if c != OBSTACLE {
                     let (nd, bucket) = if c != FREE { (d + $w + INFLATED_PENALTY, &mut *$inflated) } else { (d + $w, &mut *$free) };
                     if nd < dist[k] {
@@ -295,12 +301,15 @@ impl Planner {
                 // The moves in a fixed order (it decides which of equal-distance cells is
                 // expanded first); a diagonal move may not cut an obstacle's corner.
                 let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
-                let blocked = |k: usize| cls[k] & CLASS == OBSTACLE;
-                let (be, bw, bs, bn) = (blocked(e), blocked(w), blocked(s), blocked(no));
-                relax!(e, STRAIGHT, straight, straight_inflated);
-                relax!(w, STRAIGHT, straight, straight_inflated);
-                relax!(s, STRAIGHT, straight, straight_inflated);
-                relax!(no, STRAIGHT, straight, straight_inflated);
+                // The four straight neighbours' classes read once, for both the corner
+                // test and their moves (a push between could, for all the compiler
+                // knows, have written them).
+                let (ce, cw, cs, cn) = (cls[e] & CLASS, cls[w] & CLASS, cls[s] & CLASS, cls[no] & CLASS);
+                let (be, bw, bs, bn) = (ce == OBSTACLE, cw == OBSTACLE, cs == OBSTACLE, cn == OBSTACLE);
+                relax!(e, ce, STRAIGHT, straight, straight_inflated);
+                relax!(w, cw, STRAIGHT, straight, straight_inflated);
+                relax!(s, cs, STRAIGHT, straight, straight_inflated);
+                relax!(no, cn, STRAIGHT, straight, straight_inflated);
                 if !(be || bs) {
                     relax!(s + 1, DIAGONAL, diagonal, diagonal_inflated);
                 }
