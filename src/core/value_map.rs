@@ -393,27 +393,17 @@ impl ValueMap {
     pub fn project_sector(&mut self, x: f64, y: f64, yaw: f64, offset: f64, score: f32, log: &mut ChangeLog) {
         let half = crate::math::deg(self.cfg.sector_width_deg) / 2.0;
         let rect = sector_rect(self.geo, x, y, self.cfg.sector_radius_m, yaw + offset, half);
-        self.project_sector_over(rect, x, y, yaw + offset, score, atan2_ahead, log);
+        self.project_sector_over(rect, x, y, yaw + offset, score, log);
     }
 
-    /// The sector projection over the cells of `rect` (which must hold the sector), a
-    /// cell's angle from the axis by `angle(across, along)`: the loop of
-    /// [`Self::project_sector_reference`], with what depends on a cell's column alone (or
-    /// its row alone) taken once per column (row), and the distance term of Eq. (1) taken
-    /// from the apex's memo ([`DistanceMemo`]) — the same operations on the same operands,
-    /// so the same bits (`the_sector_projection_fuses_what_the_reference_loop_fuses`).
-    #[allow(clippy::too_many_arguments)]
+    /// The sector projection over the cells of `rect` (which must hold the sector): the
+    /// loop of [`Self::project_sector_reference`], with what depends on a cell's column
+    /// alone (or its row alone) taken once per column (row), the angle by [`atan2_ahead`],
+    /// and the distance term of Eq. (1) taken from the apex's memo ([`DistanceMemo`]) — the
+    /// same operations on the same operands, so the same bits
+    /// (`the_sector_projection_fuses_what_the_reference_loop_fuses`).
     #[inline]
-    fn project_sector_over(
-        &mut self,
-        rect: CellRect,
-        x: f64,
-        y: f64,
-        axis: f64,
-        score: f32,
-        angle: impl Fn(f64, f64) -> f64,
-        log: &mut ChangeLog,
-    ) {
+    fn project_sector_over(&mut self, rect: CellRect, x: f64, y: f64, axis: f64, score: f32, log: &mut ChangeLog) {
         let r = self.cfg.sector_radius_m;
         let width = crate::math::deg(self.cfg.sector_width_deg);
         let half = width / 2.0;
@@ -429,8 +419,8 @@ impl ValueMap {
         // The cells are visited in increasing index order, so the first and the last fused
         // are the least and the greatest: the written range is widened once.
         let mut fused: Option<(usize, usize)> = None;
-        // Per column: dx, dx², dx·ax and (−dx)·ay, the products the reference takes per
-        // cell (`dx * dx`, `dx * ax`, `-dx * ay`), each the same rounding.
+        // Per column: dx², dx·ax and (−dx)·ay, the products the reference takes per cell
+        // (`dx * dx`, `dx * ax`, `-dx * ay`), each the same rounding.
         let mut cols = std::mem::take(&mut self.sector_cols);
         cols.clear();
         cols.extend((rect.i0..=rect.i1).map(|i| {
@@ -454,7 +444,7 @@ impl ValueMap {
                     continue;
                 }
                 let across = ndxy + dyx;
-                let theta = angle(across, along);
+                let theta = atan2_ahead(across, along);
                 // Eq. (1) as `confidence` takes it: zero outside the view, else the
                 // distance term (memoised per cell for this apex) times the angle's factor
                 // squared, in that order.
@@ -516,9 +506,9 @@ impl ValueMap {
         self.mean_observed_within(x, y, self.cfg.frontier_radius_m)
     }
 
-    ///
-    /// Each column's squared offset `(cx − x)²` is taken once, not once per row: the same
-    /// products, so the same sum (pinned to [`Self::mean_observed_within_reference`] by
+    /// The mean [`Self::value_around`] reads, within `r` of (x, y). Each column's squared
+    /// offset `(cx − x)²` is taken once, not once per row: the same products, so the same
+    /// sum (pinned to [`Self::mean_observed_within_reference`] by
     /// `the_mean_around_a_point_is_the_per_cell_loops`).
     fn mean_observed_within(&self, x: f64, y: f64, r: f64) -> f32 {
         let rect = self.geo.rect_around(x, y, r);
