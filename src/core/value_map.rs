@@ -417,8 +417,9 @@ impl ValueMap {
         // that did not would take every term afresh.
         let memoised = memo.holds(rect);
         // The cells are visited in increasing index order, so the first and the last fused
-        // are the least and the greatest: the written range is widened once.
-        let mut fused: Option<(usize, usize)> = None;
+        // are the least and the greatest: the written range is widened once (`lo > hi`:
+        // none fused).
+        let (mut lo, mut hi) = (usize::MAX, 0);
         // Per column: dx², dx·ax and (−dx)·ay, the products the reference takes per cell
         // (`dx * dx`, `dx * ax`, `-dx * ay`), each the same rounding.
         let mut cols = std::mem::take(&mut self.sector_cols);
@@ -456,11 +457,11 @@ impl ValueMap {
                     None => 0.0,
                 };
                 if self.fuse_unrecorded(row + i, score, c, log) {
-                    fused = Some((fused.map_or(row + i, |f| f.0), row + i));
+                    (lo, hi) = (lo.min(row + i), row + i);
                 }
             }
         }
-        if let Some((lo, hi)) = fused {
+        if lo <= hi {
             self.mark_written(lo, hi);
         }
         self.sector_cols = cols;
