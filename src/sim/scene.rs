@@ -48,15 +48,36 @@ impl Scene {
     /// Room type at a floor point (O(1), 10 cm lookup grid).
     #[inline]
     pub fn room_type_at(&self, x: f64, y: f64) -> Option<RoomType> {
+        RoomType::from_code(self.room_grid[self.room_cell(x, y)?])
+    }
+
+    /// The lookup grid's cell (its index in `room_grid`) holding a floor point, None off
+    /// the grid.
+    #[inline]
+    fn room_cell(&self, x: f64, y: f64) -> Option<usize> {
         if x < 0.0 || y < 0.0 {
             return None;
         }
-        // A multiply, not a division: this runs for every rendered pixel.
+        // A multiply, not a division: this runs for every rendered pixel. The products are
+        // ≥ 0 or NaN here, where `as i64` is `as usize` (both truncate, both take NaN to 0,
+        // and a product past i64::MAX is past the grid either way) in fewer instructions:
+        // x86-64 converts to a signed integer in one, to an unsigned one in several.
+        let (i, j) = ((x * (1.0 / ROOM_CELL)) as i64 as usize, (y * (1.0 / ROOM_CELL)) as i64 as usize);
+        (i < self.room_w && j < self.room_h).then_some(j * self.room_w + i)
+    }
+
+    /// [`Self::room_cell`] as first written, converting straight to `usize` (tests: what
+    /// it is pinned to).
+    #[cfg(test)]
+    fn room_cell_reference(&self, x: f64, y: f64) -> Option<usize> {
+        if x < 0.0 || y < 0.0 {
+            return None;
+        }
         let (i, j) = ((x * (1.0 / ROOM_CELL)) as usize, (y * (1.0 / ROOM_CELL)) as usize);
         if i >= self.room_w || j >= self.room_h {
             return None;
         }
-        RoomType::from_code(self.room_grid[j * self.room_w + i])
+        Some(j * self.room_w + i)
     }
 
     /// True when a disc of the agent's radius at (x, y) touches nothing.
@@ -317,6 +338,37 @@ mod tests {
     use proptest::prelude::*;
     use std::cmp::Reverse;
     use std::collections::BinaryHeap;
+
+    proptest! {
+        // The room cell found through `i64` is the one found straight through `usize` at
+        // every point:
+        // inside and outside the house, on the lookup grid's lines, past it, at ±0, NaN,
+        // infinities and values past i64::MAX and u64::MAX.
+        #[test]
+        fn the_room_cell_is_the_reference_cell_everywhere(
+            seed in 0u64..6,
+            points in proptest::collection::vec((-2.0f64..25.0, -2.0f64..25.0), 1..64),
+            k in 0usize..300,
+        ) {
+            let scene = Scene::generate(seed);
+            let special = [0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e19, 2e19, 1e300, f64::MAX, f64::MIN_POSITIVE, -1e-300];
+            let on_line = (k as f64) * ROOM_CELL;
+            let mut all: Vec<(f64, f64)> = points.clone();
+            all.extend(special.iter().flat_map(|&s| [(s, 1.0), (1.0, s), (s, s)]));
+            // A grid line, the floats either side of it, and a point a hair below it (whose
+            // product falls just short of the line's integer).
+            let below = f64::from_bits(on_line.to_bits().saturating_sub(1));
+            let above = f64::from_bits(on_line.to_bits() + 1);
+            let hair = (k as f64 - 1e-9) * ROOM_CELL;
+            for v in [on_line, below, above, hair] {
+                all.extend([(v, v), (v, 3.0), (3.0, v)]);
+            }
+            all.push((scene.house.width, scene.house.height));
+            for (x, y) in all {
+                prop_assert_eq!(scene.room_cell(x, y), scene.room_cell_reference(x, y), "at ({}, {})", x, y);
+            }
+        }
+    }
 
     /// A distance ordered by `total_cmp` in every comparison: the heap's `<=` (`PartialOrd`)
     /// and its `cmp` (`Ord`) must agree, which a derived `PartialOrd` on an `f64` would not
