@@ -63,7 +63,8 @@ impl Scene {
         // and a product past i64::MAX is past the grid either way) in fewer instructions:
         // x86-64 converts to a signed integer in one, to an unsigned one in several.
         let (i, j) = ((x * (1.0 / ROOM_CELL)) as i64 as usize, (y * (1.0 / ROOM_CELL)) as i64 as usize);
-        (i < self.room_w && j < self.room_h).then_some(j * self.room_w + i)
+        // The index only on the grid: off it, `j * room_w` may overflow.
+        (i < self.room_w && j < self.room_h).then(|| j * self.room_w + i)
     }
 
     /// [`Self::room_cell`] as first written, converting straight to `usize` (tests: what
