@@ -16,7 +16,10 @@
 //! these frontiers" stops once the nearest is settled. Pausing happens between pops, so
 //! the pops are the same, in the same order, as in a search run to its end, and every
 //! answer is that search's answer (property-tested); what changes is only how much of the
-//! region is searched when the best frontier is near.
+//! region is searched when the best frontier is near. And a plan from the very inputs of
+//! the search under way — the agent turned in place, and nothing in the region's classes
+//! or the set of targets changed — goes on with that search instead of starting it again
+//! (a new one would make the same pops in the same order).
 
 use crate::core::grid::CellRect;
 use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
@@ -60,6 +63,8 @@ pub struct Planner {
     pub start: Option<usize>,
     path: Vec<u32>,
     search: Search,
+    /// How many distinct targets the plan flagged inside its region.
+    targets_inside: usize,
 }
 
 /// Where a paused search stands; resuming continues the exact sequence of pops an
@@ -120,6 +125,7 @@ impl Planner {
             start: None,
             path: Vec::new(),
             search: Search { finished: true, ..Search::default() },
+            targets_inside: 0,
         }
     }
 
@@ -136,6 +142,7 @@ impl Planner {
         self.start = None;
         self.path.clear();
         self.search = Search { finished: true, ..Search::default() };
+        self.targets_inside = 0;
     }
 
     /// Which state differs from `o`'s, if any (tests: a cleared planner against a new one).
@@ -145,7 +152,7 @@ impl Planner {
         crate::core::grid::first_failed([
             ("grids", self.cls == o.cls && self.dist == o.dist && self.stride == o.stride),
             ("buckets", self.buckets == o.buckets),
-            ("region", self.region == o.region && self.start == o.start),
+            ("region", self.region == o.region && self.start == o.start && self.targets_inside == o.targets_inside),
             ("path", self.path == o.path),
             (
                 "search",
@@ -178,10 +185,15 @@ impl Planner {
     /// whole region. [`Planner::finish`] runs it to that end at once.
     pub fn plan(&mut self, map: &ObstacleMap, start: usize, margin: usize, targets: &[u32]) {
         let n = map.geo.size;
-        self.map_size = n;
         let (si, sj) = (start % n, start / n);
         let base = map.known.unwrap_or(CellRect { i0: si, j0: sj, i1: si, j1: sj });
         let region = base.union(&CellRect { i0: si, j0: sj, i1: si, j1: sj }).grow(margin, n);
+        if self.map_size == n && self.same_inputs(map, region, start, targets) {
+            // The search from these inputs is the one under way: it goes on from where
+            // it stands (every answer is the finished search's either way).
+            return;
+        }
+        self.map_size = n;
         self.region = Some(region);
         self.start = Some(start);
         let (rw, rh) = (region.i1 - region.i0 + 1, region.j1 - region.j0 + 1);
@@ -214,6 +226,7 @@ impl Planner {
             }
         }
         let remaining_outside = outside as usize;
+        self.targets_inside = remaining;
         for b in &mut self.buckets {
             b.clear();
         }
@@ -221,6 +234,47 @@ impl Planner {
         self.dist[s0] = 0;
         self.buckets[0].push(s0 as u32);
         self.search = Search { d: 0, pending: 1, remaining: remaining + remaining_outside, remaining_outside, finished: false };
+    }
+
+    /// Whether a plan from these inputs is the search under way: the same region and start,
+    /// the region's classes as they were copied, and the same targets (as a set: the search
+    /// reads a target's flag, not the list's order or repeats). A plan that does not take
+    /// it makes exactly the grids and the queue it holds, so the agent turning in place on
+    /// a map that did not change goes on with its search instead of starting it again.
+    fn same_inputs(&mut self, map: &ObstacleMap, region: CellRect, start: usize, targets: &[u32]) -> bool {
+        if self.region != Some(region) || self.start != Some(start) {
+            return false;
+        }
+        let (n, stride) = (map.geo.size, self.stride);
+        let (rw, rh) = (region.i1 - region.i0 + 1, region.j1 - region.j0 + 1);
+        let class = map.classes();
+        // The class bits of the local grid are the copy (a search writes only flags). A
+        // row's differences or-ed together, not a test per cell: the loop vectorises.
+        let same_classes = (0..rh).all(|j| {
+            let src = (region.j0 + j) * n + region.i0;
+            let dst = (j + 1) * stride + 1;
+            self.cls[dst..dst + rw].iter().zip(&class[src..src + rw]).fold(0u8, |d, (&l, &m)| d | ((l & CLASS) ^ m)) == 0
+        });
+        if !same_classes {
+            return false;
+        }
+        // Every target flagged, and as many distinct ones inside as the plan flagged (each
+        // counted once through the query flag, which no search leaves set), and one outside
+        // exactly when the plan had one.
+        let (mut inside, mut outside, mut flagged) = (0usize, false, true);
+        for &t in targets {
+            match self.local(t as usize) {
+                Some(l) if self.cls[l] & TARGET_BIT == 0 => flagged = false,
+                Some(l) if self.cls[l] & QUERY_BIT == 0 => {
+                    self.cls[l] |= QUERY_BIT;
+                    inside += 1;
+                }
+                Some(_) => {}
+                None => outside = true,
+            }
+        }
+        self.mark(targets, false);
+        flagged && inside == self.targets_inside && outside as usize == self.search.remaining_outside
     }
 
     /// Runs the search to its end (see [`Planner::plan`]).
@@ -606,6 +660,106 @@ mod tests {
                 a.mark(&[q], false);
                 b.mark(&[q], false);
                 prop_assert_eq!(a.differs_from(&b), None, "after {:?}", until);
+            }
+        }
+    }
+
+    /// The answers a planner gives to a round of questions: the nearest of each group,
+    /// every target's cost, and a probe cell's cost and path.
+    fn answers(p: &mut Planner, targets: &[u32], groups: &[Vec<usize>], probe: usize) -> Vec<String> {
+        let mut out = Vec::new();
+        for g in groups.iter().filter(|_| !targets.is_empty()) {
+            let cells: Vec<u32> = g.iter().map(|&k| targets[k % targets.len()]).collect();
+            let near = p.nearest(&cells);
+            out.push(format!("nearest {near:?}"));
+            if let Some(c) = near {
+                out.push(format!("path {:?}", p.path_to(c as usize)));
+            }
+        }
+        for &t in targets {
+            out.push(format!("cost {t} {:?}", p.cost_m(t as usize, 0.05)));
+        }
+        out.push(format!("probe {:?} {:?}", p.cost_m(probe, 0.05), p.path_to(probe)));
+        out
+    }
+
+    /// The inputs a search depends on, as the tests see them: the region, the start, the
+    /// region's classes and the set of targets inside it, and whether one lies outside.
+    type Inputs = (Option<CellRect>, Option<usize>, Vec<u8>, std::collections::BTreeSet<usize>, bool);
+
+    fn inputs(fresh: &Planner, m: &ObstacleMap, targets: &[u32]) -> Inputs {
+        let r = fresh.region.unwrap();
+        let n = m.geo.size;
+        let classes = (r.j0..=r.j1).flat_map(|j| m.classes()[j * n + r.i0..=j * n + r.i1].to_vec()).collect();
+        let inside = targets.iter().filter_map(|&t| fresh.local(t as usize)).collect();
+        let outside = targets.iter().any(|&t| fresh.local(t as usize).is_none());
+        (fresh.region, fresh.start, classes, inside, outside)
+    }
+
+    proptest! {
+        // One planner through a sequence of plans holds, after each round of questions,
+        // the state of a new planner asked the same questions since its search began, and
+        // gives the same answers: a plan from the inputs of the search under way (an
+        // unchanged map and start, the targets the same set in any order or with repeats)
+        // goes on with it, and any change — an obstacle, the start, a target more or fewer,
+        // one outside — starts a new search.
+        #[test]
+        fn a_plan_from_the_same_inputs_goes_on_with_the_search_under_way(
+            obstacles in proptest::collection::vec((8usize..40, 8usize..40), 0..80),
+            targets in proptest::collection::vec((2usize..46, 2usize..46), 1..8),
+            plans in proptest::collection::vec((0u8..6, 6usize..42, 6usize..42), 1..7),
+            groups in proptest::collection::vec(proptest::collection::vec(0usize..8, 1..4), 0..3),
+            questions in 0usize..3,
+        ) {
+            let mut m = map(&obstacles);
+            let n = m.geo.size;
+            let mut log = ChangeLog::default();
+            let mut start = m.geo.cell(0.0, 0.0).unwrap();
+            let mut targets: Vec<u32> = targets.iter().map(|&(i, j)| (j * n + i) as u32).collect();
+            let mut kept = Planner::new(m.geo.cells());
+            // The inputs of the search under way, and the probes asked of it so far.
+            let mut under_way: Option<Inputs> = None;
+            let mut asked: Vec<(Vec<u32>, usize)> = Vec::new();
+            for (round, &(change, i, j)) in plans.iter().enumerate() {
+                match change {
+                    0 | 1 => {}
+                    2 => m.add_obstacle(j * n + i, &mut log),
+                    3 => start = m.geo.cell(0.05 * (i as f64 - 24.0) / 8.0, 0.05 * (j as f64 - 24.0) / 8.0).unwrap(),
+                    4 => {
+                        targets.reverse();
+                        targets.push(targets[0]);
+                    }
+                    _ => {
+                        if i % 2 == 0 && targets.len() > 1 {
+                            targets.pop();
+                        } else {
+                            targets.push((j * n + i) as u32);
+                        }
+                    }
+                }
+                kept.plan(&m, start, 3, &targets);
+                let mut fresh = Planner::new(m.geo.cells());
+                fresh.plan(&m, start, 3, &targets);
+                let now = inputs(&fresh, &m, &targets);
+                if under_way.as_ref() != Some(&now) {
+                    (under_way, asked) = (Some(now), Vec::new());
+                }
+                // Some rounds ask nothing, so the next plan may meet a search not begun.
+                let probe = j * n + i;
+                if (round + questions) % 3 != 0 {
+                    asked.push((targets.clone(), probe));
+                    prop_assert_eq!(answers(&mut kept, &targets, &groups, probe), answers(&mut fresh, &targets, &groups, probe), "round {}", round);
+                }
+                // The new planner asked what the search under way was asked, round by round
+                // (each round's questions are about its own list of targets).
+                let mut replay = Planner::new(m.geo.cells());
+                replay.plan(&m, start, 3, &targets);
+                for (t, p) in &asked {
+                    answers(&mut replay, t, &groups, *p);
+                }
+                // (The last path is an answer's buffer, not the search: not compared.)
+                (kept.path, replay.path) = (Vec::new(), Vec::new());
+                prop_assert_eq!(kept.differs_from(&replay), None, "round {}", round);
             }
         }
     }
