@@ -360,7 +360,8 @@ fn band_rounds(label: &str, long: &[EpisodeSpec], rounds: usize) {
     );
     for (name, r) in ["whole step", "agent's part"].iter().zip(&mut ratios) {
         let listed: Vec<String> = r.iter().map(|x| format!("{x:.2}")).collect();
-        let m = median(&mut r.clone());
+        // Listed in round order first: the median may sort them.
+        let m = median(r);
         println!("{label:<26} steps 400–499 over steps 0–99, {name}, per round: {}; median {m:.2}×", listed.join(", "));
     }
     // Which stages grow: each stage's median ms per step in the first band and the fifth.

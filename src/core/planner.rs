@@ -238,9 +238,9 @@ impl Planner {
 
     /// Whether a plan from these inputs is the search under way: the same region and start,
     /// the region's classes as they were copied, and the same targets (as a set: the search
-    /// reads a target's flag, not the list's order or repeats). A plan that does not take
-    /// it makes exactly the grids and the queue it holds, so the agent turning in place on
-    /// a map that did not change goes on with its search instead of starting it again.
+    /// reads a target's flag, not the list's order or repeats). A new plan from such inputs
+    /// would build exactly the grids and the queue this search began with, so the agent
+    /// turning in place on a map that did not change goes on with its search instead.
     fn same_inputs(&mut self, map: &ObstacleMap, region: CellRect, start: usize, targets: &[u32]) -> bool {
         if self.region != Some(region) || self.start != Some(start) {
             return false;
