@@ -1,25 +1,33 @@
 //! The planner: shortest paths over the obstacle map from the agent's cell, for the
 //! navigator (which path to follow) and for exploration (which frontier is nearest, which
-//! goal is reachable). Dijkstra from the agent's cell over the obstacle map, restricted to
-//! the known area grown by a margin, with integer costs (5 straight, 7 diagonal — √2 to
-//! 1 %), a penalty for cells in the inflated margin (the agent may start inside it, and
-//! narrow doorways pass through it) and obstacles impassable. Unexplored cells are
-//! passable (optimistic planning; what is hidden is seen before it is reached).
+//! goal is reachable). Shortest paths from the agent's cell over the obstacle map,
+//! restricted to the known area grown by a margin, with integer costs (5 straight, 7
+//! diagonal — √2 to 1 %), a penalty for cells in the inflated margin (the agent may start
+//! inside it, and narrow doorways pass through it) and obstacles impassable. Unexplored
+//! cells are passable (optimistic planning; what is hidden is seen before it is reached).
 //!
 //! Dial's bucket queue keeps planning O(cells in the region) with no floating point and no
 //! heap. The region is copied into a local grid with a one-cell obstacle border, so the
 //! search needs no bounds tests; its buffers keep the largest region's size, so a plan
 //! allocates nothing.
 //!
-//! The search is lazy: a plan names its targets (every frontier, the approach waypoints)
-//! and then advances only as far as the questions asked of it need — "the nearest of
-//! these frontiers" stops once the nearest is settled. Pausing happens between pops, so
-//! the pops are the same, in the same order, as in a search run to its end, and every
-//! answer is that search's answer (property-tested); what changes is only how much of the
-//! region is searched when the best frontier is near. And a plan from the very inputs of
-//! the search under way — the agent turned in place, and nothing in the region's classes
-//! or the set of targets changed — goes on with that search instead of starting it again
-//! (a new one would make the same pops in the same order).
+//! The answers are those of the reference search: Dijkstra from the agent's cell, run
+//! until every target the plan names (every frontier, the approach waypoints) is settled.
+//! How much of the region is searched for them is the planner's own business:
+//! - The search is lazy: it advances only as far as the questions asked of it need ("the
+//!   nearest of these frontiers" stops once no other of them can cost less).
+//! - It is aimed: the first question's targets key the search by cost + the octile
+//!   distance to them (A*, a consistent lower bound), so a frontier across the known area
+//!   is reached by searching toward it, not the whole disc of its distance around the
+//!   agent. Costs of targets and the paths descending them are exact in any such order;
+//!   a question about a cell that is not a target (whose answer is the reference's
+//!   tentative cost where it stopped) turns the plan into the reference search, from the
+//!   start again.
+//! - A plan from the very inputs of the search under way — the agent turned in place, and
+//!   nothing in the region's classes or the set of targets changed — goes on with that
+//!   search instead of starting it again.
+//!
+//! Each is property-tested against the reference search run to its end.
 
 use crate::core::grid::CellRect;
 use crate::core::obstacle_map::{ObstacleMap, FREE, OBSTACLE};
@@ -45,6 +53,9 @@ const _: () = {
         }
         a += 1;
     }
+    // An aimed search's key (distance + lower bound) grows by a move's cost plus at most
+    // its base cost: still within the ring.
+    assert!(((DIAGONAL + INFLATED_PENALTY + DIAGONAL) as usize) < BUCKETS, "an aimed move reaches past the ring");
 };
 
 pub struct Planner {
@@ -65,6 +76,49 @@ pub struct Planner {
     search: Search,
     /// How many distinct targets the plan flagged inside its region.
     targets_inside: usize,
+    /// How the search orders its pops: aimed at the first question's targets, or by
+    /// distance alone (the reference search).
+    order: Order,
+}
+
+/// The order of a plan's pops. Every answer about a target is its exact planned cost (or
+/// the path descending those exact costs), whatever the order: a search keyed by any
+/// consistent lower bound settles each cell at its exact cost, as Dijkstra's does. The
+/// answers about other cells are the reference search's tentative costs where it stopped
+/// (the last target settled), which only that search's own order gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Order {
+    /// Nothing asked yet: the queue holds the start at distance 0, as the reference's does.
+    Unaimed,
+    /// A*: keyed by distance + [`Aim::lower_bound`] to the targets of the first question
+    /// (a frontier far across the known area is reached by searching toward it, not the
+    /// whole disc of its distance around the agent).
+    Aimed(Aim),
+    /// Dijkstra by distance alone, from the start again: what a question about a cell
+    /// that is not a target needs.
+    Reference,
+}
+
+/// The box (local cells, inclusive) around the cells a search is aimed at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Aim {
+    i0: i32,
+    j0: i32,
+    i1: i32,
+    j1: i32,
+}
+
+impl Aim {
+    /// A lower bound on the planned cost from local cell (i, j) to any cell of the box: the
+    /// octile distance to it in cost units (5 per straight, 7 per diagonal cell — a move
+    /// costs at least that, and obstacles only add). It changes by at most a move's base
+    /// cost from one cell to its neighbour, so it is consistent, and it is 0 on the box.
+    #[inline]
+    fn lower_bound(&self, i: i32, j: i32) -> u32 {
+        let dx = (self.i0 - i).max(i - self.i1).max(0) as u32;
+        let dy = (self.j0 - j).max(j - self.j1).max(0) as u32;
+        STRAIGHT * dx.max(dy) + (DIAGONAL - STRAIGHT) * dx.min(dy)
+    }
 }
 
 /// Where a paused search stands; resuming continues the exact sequence of pops an
@@ -126,6 +180,7 @@ impl Planner {
             path: Vec::new(),
             search: Search { finished: true, ..Search::default() },
             targets_inside: 0,
+            order: Order::Unaimed,
         }
     }
 
@@ -143,6 +198,7 @@ impl Planner {
         self.path.clear();
         self.search = Search { finished: true, ..Search::default() };
         self.targets_inside = 0;
+        self.order = Order::Unaimed;
     }
 
     /// Which state differs from `o`'s, if any (tests: a cleared planner against a new one).
@@ -153,6 +209,7 @@ impl Planner {
             ("grids", self.cls == o.cls && self.dist == o.dist && self.stride == o.stride),
             ("buckets", self.buckets == o.buckets),
             ("region", self.region == o.region && self.start == o.start && self.targets_inside == o.targets_inside),
+            ("order", self.order == o.order),
             ("path", self.path == o.path),
             (
                 "search",
@@ -234,6 +291,7 @@ impl Planner {
         self.dist[s0] = 0;
         self.buckets[0].push(s0 as u32);
         self.search = Search { d: 0, pending: 1, remaining: remaining + remaining_outside, remaining_outside, finished: false };
+        self.order = Order::Unaimed;
     }
 
     /// Whether a plan from these inputs is the search under way: the same region and start,
@@ -277,9 +335,176 @@ impl Planner {
         flagged && inside == self.targets_inside && outside as usize == self.search.remaining_outside
     }
 
-    /// Runs the search to its end (see [`Planner::plan`]).
+    /// Runs the search to its end (see [`Planner::plan`]): the reference search's, since
+    /// its end is what the costs of cells other than targets are read from.
     pub fn finish(&mut self) {
+        self.restart_as_reference();
         self.advance(Until::Over);
+    }
+
+    /// The local cell's grid coordinates.
+    #[inline]
+    fn coords(&self, l: usize) -> (i32, i32) {
+        ((l % self.stride) as i32, (l / self.stride) as i32)
+    }
+
+    /// Aims a search not yet begun at the box around `cells` (map indices in the region):
+    /// the start moves to the bucket of its key. An aimed or reference search stays as it
+    /// is (its answers are exact either way; only how far it searches differs).
+    fn aim_at(&mut self, cells: &[u32]) {
+        if self.order != Order::Unaimed {
+            return;
+        }
+        let mut aim: Option<Aim> = None;
+        for l in cells.iter().filter_map(|&c| self.local(c as usize)) {
+            let (i, j) = self.coords(l);
+            aim = Some(match aim {
+                None => Aim { i0: i, j0: j, i1: i, j1: j },
+                Some(a) => Aim { i0: a.i0.min(i), j0: a.j0.min(j), i1: a.i1.max(i), j1: a.j1.max(j) },
+            });
+        }
+        let Some(aim) = aim else { return };
+        let s0 = self.buckets[0].pop().expect("an unaimed search holds the start alone");
+        let (i, j) = self.coords(s0 as usize);
+        let key = aim.lower_bound(i, j);
+        self.buckets[key as usize % BUCKETS].push(s0);
+        self.search.d = key;
+        self.order = Order::Aimed(aim);
+    }
+
+    /// Turns the plan's search into the reference search, from the start again unless it
+    /// is one already: the grids back to what the plan built, the start alone in the queue.
+    fn restart_as_reference(&mut self) {
+        match self.order {
+            Order::Reference => {}
+            Order::Unaimed => self.order = Order::Reference,
+            Order::Aimed(_) => {
+                for c in &mut self.cls {
+                    *c &= CLASS | TARGET_BIT;
+                }
+                self.dist.fill(UNREACHED);
+                for b in &mut self.buckets {
+                    b.clear();
+                }
+                let s0 = self.local(self.start.expect("a plan exists")).expect("the start lies in its region");
+                self.dist[s0] = 0;
+                self.buckets[0].push(s0 as u32);
+                let Search { remaining_outside, .. } = self.search;
+                let remaining = self.targets_inside + remaining_outside;
+                self.search = Search { d: 0, pending: 1, remaining, remaining_outside, finished: false };
+                self.order = Order::Reference;
+            }
+        }
+    }
+
+    /// Whether the search can settle nothing more that a question may ask of it: the
+    /// reference search ends once every target is settled, an aimed one when its queue is
+    /// empty (past the last target it still settles the cells a path's descent compares).
+    fn exhausted(&self) -> bool {
+        match self.order {
+            Order::Reference => self.search.over(),
+            _ => self.search.pending == 0,
+        }
+    }
+
+    /// Advances the search, in its order, until `until` (an unaimed search aims at nothing
+    /// first: it is then the reference search).
+    fn advance_in_order(&mut self, until: Until) {
+        match self.order {
+            Order::Aimed(aim) => self.advance_aimed(aim, until),
+            Order::Unaimed | Order::Reference => {
+                self.order = Order::Reference;
+                self.advance(until);
+            }
+        }
+    }
+
+    /// A* over Dial's buckets keyed by distance + the aim's lower bound, from where the
+    /// search stands until `until` or its queue is empty. With a consistent bound every
+    /// cell is settled at its exact cost, and once the bucket of key `d` is reached every
+    /// cell whose cost + bound is below `d` is settled: what the questions' answers rest
+    /// on. The same moves, costs and corner rule as [`Self::advance`].
+    fn advance_aimed(&mut self, aim: Aim, until: Until) {
+        let Planner { cls, dist, buckets, stride, search, .. } = self;
+        let stride = *stride;
+        let cls = &mut cls[..];
+        let dist = &mut dist[..cls.len()];
+        let Search { mut d, mut pending, .. } = *search;
+        macro_rules! relax {
+            ($k:expr, $c:expr, $i:expr, $j:expr, $g:expr) => {{
+                let k: usize = $k;
+                let c: u8 = $c;
+                if c != OBSTACLE {
+                    let nd = $g + if c != FREE { INFLATED_PENALTY } else { 0 };
+                    if nd < dist[k] {
+                        dist[k] = nd;
+                        buckets[(nd + aim.lower_bound($i, $j)) as usize % BUCKETS].push(k as u32);
+                        pending += 1;
+                    }
+                }
+            }};
+        }
+        'search: while pending > 0 {
+            if let Until::Past(bound) = until {
+                if d > bound {
+                    break;
+                }
+            }
+            let slot = d as usize % BUCKETS;
+            while let Some(c) = buckets[slot].pop() {
+                pending -= 1;
+                let c = c as usize;
+                let (i, j) = ((c % stride) as i32, (c / stride) as i32);
+                // A cell's cost only falls, and its key with it: the entry of its least
+                // cost is popped first, and the others find it settled.
+                if cls[c] & SETTLED_BIT != 0 {
+                    continue;
+                }
+                cls[c] |= SETTLED_BIT;
+                let (g, flags) = (dist[c], cls[c]);
+                let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
+                let (ce, cw, cs, cn) = (cls[e] & CLASS, cls[w] & CLASS, cls[s] & CLASS, cls[no] & CLASS);
+                let (be, bw, bs, bn) = (ce == OBSTACLE, cw == OBSTACLE, cs == OBSTACLE, cn == OBSTACLE);
+                relax!(e, ce, i + 1, j, g + STRAIGHT);
+                relax!(w, cw, i - 1, j, g + STRAIGHT);
+                relax!(s, cs, i, j + 1, g + STRAIGHT);
+                relax!(no, cn, i, j - 1, g + STRAIGHT);
+                if !(be || bs) {
+                    relax!(s + 1, cls[s + 1] & CLASS, i + 1, j + 1, g + DIAGONAL);
+                }
+                if !(be || bn) {
+                    relax!(no + 1, cls[no + 1] & CLASS, i + 1, j - 1, g + DIAGONAL);
+                }
+                if !(bw || bs) {
+                    relax!(s - 1, cls[s - 1] & CLASS, i - 1, j + 1, g + DIAGONAL);
+                }
+                if !(bw || bn) {
+                    relax!(no - 1, cls[no - 1] & CLASS, i - 1, j - 1, g + DIAGONAL);
+                }
+                if flags & QUERY_BIT != 0 && matches!(until, Until::Query) {
+                    break 'search;
+                }
+            }
+            d += 1;
+        }
+        search.d = d;
+        search.pending = pending;
+    }
+
+    /// A lower bound on local cell `l`'s exact cost, from where the search stands: its
+    /// cost when settled; otherwise what the search's key says of every cell not settled
+    /// yet (cost + bound ≥ the key being emptied), or nothing below unreachable when the
+    /// queue is empty; obstacles are never reached.
+    fn least_cost(&self, l: usize) -> u32 {
+        if self.cls[l] & SETTLED_BIT != 0 {
+            return self.dist[l];
+        }
+        if self.cls[l] & CLASS == OBSTACLE || self.search.pending == 0 {
+            return UNREACHED;
+        }
+        let Order::Aimed(aim) = self.order else { return self.search.d };
+        let (i, j) = self.coords(l);
+        self.search.d.saturating_sub(aim.lower_bound(i, j))
     }
 
     /// Dijkstra over Dial's buckets, from where the search stands until `until` or its
@@ -456,15 +681,24 @@ impl Planner {
         *search = Search { d, pending, remaining, remaining_outside, finished };
     }
 
-    /// Advances the search until local cell `l` has the cost the finished search gives it:
-    /// a target until it is settled, any other cell until the search is over.
+    /// Advances the search until local cell `l` has the cost the finished reference
+    /// search gives it: a target until it is settled (its exact cost, in any order), any
+    /// other cell until the reference search is over.
     fn resolve(&mut self, l: usize) {
-        if self.cls[l] & SETTLED_BIT != 0 || self.search.over() {
+        // (An aimed search may have settled a cell the reference leaves tentative.)
+        if self.cls[l] & TARGET_BIT == 0 {
+            self.restart_as_reference();
+        }
+        if self.cls[l] & SETTLED_BIT != 0 {
+            return;
+        }
+        self.aim_at(&[self.global(l) as u32]);
+        if self.exhausted() {
             return;
         }
         if self.cls[l] & TARGET_BIT != 0 {
             self.cls[l] |= QUERY_BIT;
-            self.advance(Until::Query);
+            self.advance_in_order(Until::Query);
             self.cls[l] &= !QUERY_BIT;
         } else {
             self.advance(Until::Over);
@@ -480,8 +714,8 @@ impl Planner {
 
     /// The reachable cell of `cells` with the least planned cost (ties → lower map index),
     /// or None when none is reachable: what ranking every cell by [`Planner::cost_m`]
-    /// gives, found by searching only until the nearest of them is settled (and every
-    /// cell at its distance, for the tie).
+    /// gives, found by searching only until the nearest of them is settled and no other
+    /// can cost as little.
     pub fn nearest(&mut self, cells: &[u32]) -> Option<u32> {
         if cells.is_empty() {
             return None;
@@ -499,25 +733,41 @@ impl Planner {
             let key = |p: &Planner, c: u32| p.local(c as usize).map(|l| p.dist[l]).filter(|&d| d != UNREACHED);
             return cells.iter().copied().filter_map(|c| key(self, c).map(|d| (d, c))).min().map(|(_, c)| c);
         }
-        let least_settled = |p: &Planner| {
-            cells.iter().filter_map(|&c| p.local(c as usize)).filter(|&l| p.cls[l] & SETTLED_BIT != 0).map(|l| p.dist[l]).min()
-        };
-        let mut bound = least_settled(self);
-        if bound.is_none() {
-            self.mark(cells, true);
-            self.advance(Until::Query);
-            self.mark(cells, false);
-            bound = least_settled(self);
+        fn locals<'a>(p: &'a Planner, cells: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
+            cells.iter().filter_map(|&c| p.local(c as usize))
         }
-        // Unsettled cells cost at least the distance the search stands at, so every cell
-        // at the least settled cost is settled once the search is past it.
-        let bound = bound?;
-        self.advance(Until::Past(bound));
+        self.aim_at(cells);
+        let least_settled = |p: &Planner| locals(p, cells).filter(|&l| p.cls[l] & SETTLED_BIT != 0).map(|l| p.dist[l]).min();
+        if least_settled(self).is_none() && !self.exhausted() {
+            self.mark(cells, true);
+            self.advance_in_order(Until::Query);
+            self.mark(cells, false);
+        }
+        let bound = least_settled(self)?;
+        // Every cell of the group not settled must cost more than the least settled one:
+        // the search goes on until its key says so (in the reference order, past the
+        // bound; aimed, past the bound plus the cell's lower bound).
+        let past = locals(self, cells).filter(|&l| self.least_cost(l) <= bound).map(|l| bound + self.aim_bound(l)).max();
+        if let Some(past) = past {
+            self.advance_in_order(Until::Past(past));
+        }
+        let least = least_settled(self)?;
         cells
             .iter()
             .copied()
-            .filter(|&c| self.local(c as usize).is_some_and(|l| self.cls[l] & SETTLED_BIT != 0 && self.dist[l] == bound))
+            .filter(|&c| self.local(c as usize).is_some_and(|l| self.cls[l] & SETTLED_BIT != 0 && self.dist[l] == least))
             .min()
+    }
+
+    /// The aim's lower bound at local cell `l` (0 in the reference order).
+    fn aim_bound(&self, l: usize) -> u32 {
+        match self.order {
+            Order::Aimed(aim) => {
+                let (i, j) = self.coords(l);
+                aim.lower_bound(i, j)
+            }
+            _ => 0,
+        }
     }
 
     fn mark(&mut self, cells: &[u32], on: bool) {
@@ -533,7 +783,10 @@ impl Planner {
     }
 
     /// The path from the start to `goal` (start first), by steepest descent of the
-    /// distance field; empty when unreachable.
+    /// distance field; empty when unreachable. Each step goes to the neighbour of least
+    /// cost (ties → lower map index): in the reference search, every cost below the
+    /// goal's is exact where it stops; an aimed one goes on until each step's neighbours
+    /// not settled are known to cost more than the one taken.
     pub fn path_to(&mut self, goal: usize) -> &[u32] {
         self.path.clear();
         let Some(mut c) = self.local(goal) else {
@@ -548,10 +801,38 @@ impl Planner {
         while self.dist[c] > 0 {
             // Neighbours in row-major order, so ties go to the lower map index, as the
             // local grid keeps the map's order.
+            let around = [c - stride - 1, c - stride, c - stride + 1, c - 1, c + 1, c + stride - 1, c + stride, c + stride + 1];
             let mut best = c;
-            for k in [c - stride - 1, c - stride, c - stride + 1, c - 1, c + 1, c + stride - 1, c + stride, c + stride + 1] {
-                if (self.dist[k], k) < (self.dist[best], best) {
-                    best = k;
+            if let Order::Aimed(_) = self.order {
+                loop {
+                    best = c;
+                    for k in around {
+                        if self.cls[k] & SETTLED_BIT != 0 && (self.dist[k], k) < (self.dist[best], best) {
+                            best = k;
+                        }
+                    }
+                    // A neighbour not settled could still cost less (or as much, at a lower
+                    // index): search on until its cost + bound is known to be above.
+                    let (v, b) = (self.dist[best], best);
+                    let past = around
+                        .iter()
+                        .filter(|&&k| self.cls[k] & SETTLED_BIT == 0)
+                        .filter(|&&k| {
+                            let least = self.least_cost(k);
+                            least < v || (least == v && k < b)
+                        })
+                        .map(|&k| v + self.aim_bound(k))
+                        .max();
+                    match past {
+                        Some(past) => self.advance_in_order(Until::Past(past)),
+                        None => break,
+                    }
+                }
+            } else {
+                for k in around {
+                    if (self.dist[k], k) < (self.dist[best], best) {
+                        best = k;
+                    }
                 }
             }
             if best == c {
@@ -764,8 +1045,85 @@ mod tests {
         }
     }
 
+    /// A map with walls: runs of obstacle cells across the known disc, so that paths bend
+    /// round them and an aimed search meets dead ends on its way (with the inflated margin
+    /// along each wall, the moves that cost extra).
+    fn walled(walls: &[(usize, usize, usize, bool)]) -> ObstacleMap {
+        let mut m = map(&[]);
+        let n = m.geo.size;
+        let mut log = ChangeLog::default();
+        for &(i, j, len, across) in walls {
+            for k in 0..len {
+                let (i, j) = if across { (i + k, j) } else { (i, j + k) };
+                if i < n && j < n {
+                    m.add_obstacle(j * n + i, &mut log);
+                }
+            }
+        }
+        m
+    }
+
+    proptest! {
+        // A search aimed at the first question's targets gives every answer the reference
+        // search gives, whatever is asked after, in any order: the nearest of a group, a
+        // target's cost and path (exact costs, searched only toward them), and a cell that
+        // is not a target (the reference search, from the start again) — over walled maps,
+        // from any start, targets inside the region or out.
+        #[test]
+        fn an_aimed_search_answers_every_question_as_the_reference_search(
+            walls in proptest::collection::vec((6usize..42, 6usize..42, 1usize..30, any::<bool>()), 0..7),
+            start in (14usize..34, 14usize..34),
+            targets in proptest::collection::vec((2usize..46, 2usize..46), 1..10),
+            questions in proptest::collection::vec((0u8..5, proptest::collection::vec(0usize..10, 1..4), (0usize..48, 0usize..48)), 1..8),
+            margin in 0usize..5,
+        ) {
+            let m = walled(&walls);
+            let n = m.geo.size;
+            let start = start.1 * n + start.0;
+            let targets: Vec<u32> = targets.iter().map(|&(i, j)| (j * n + i) as u32).collect();
+            let mut reference = Planner::new(m.geo.cells());
+            reference.plan(&m, start, margin, &targets);
+            reference.finish();
+            let mut aimed = Planner::new(m.geo.cells());
+            aimed.plan(&m, start, margin, &targets);
+            for (q, (kind, group, (i, j))) in questions.iter().enumerate() {
+                let cells: Vec<u32> = group.iter().map(|&k| targets[k % targets.len()]).collect();
+                let (t, cell) = (cells[0] as usize, j * n + i);
+                match kind {
+                    0 => prop_assert_eq!(aimed.nearest(&cells), reference.nearest(&cells), "question {}", q),
+                    1 => prop_assert_eq!(aimed.cost_m(t, 0.05), reference.cost_m(t, 0.05), "question {}", q),
+                    2 => prop_assert_eq!(aimed.path_to(t).to_vec(), reference.path_to(t).to_vec(), "question {}", q),
+                    3 => prop_assert_eq!(aimed.cost_m(cell, 0.05), reference.cost_m(cell, 0.05), "question {}", q),
+                    _ => prop_assert_eq!(aimed.path_to(cell).to_vec(), reference.path_to(cell).to_vec(), "question {}", q),
+                }
+            }
+            // And every target's path at the end, whatever the questions left behind.
+            for &t in &targets {
+                prop_assert_eq!(aimed.path_to(t as usize).to_vec(), reference.path_to(t as usize).to_vec());
+            }
+        }
+    }
+
     #[test]
-    fn a_question_about_one_target_stops_the_search_early() {
+    fn an_aimed_path_breaks_a_tie_with_a_neighbour_not_yet_settled_as_the_reference_does() {
+        // Found by the property test above: on the descent from the target, a neighbour
+        // the aimed search has not settled costs exactly as much as the settled one taken,
+        // at a lower index. Its key says only "no less", so the search must go on until it
+        // is settled, and the descent then takes it, as the reference's does.
+        let m = walled(&[(19, 19, 1, false)]);
+        let n = m.geo.size;
+        let (start, target) = (22 * n + 27, 16 * n + 11);
+        let mut reference = Planner::new(m.geo.cells());
+        reference.plan(&m, start, 0, &[target as u32]);
+        reference.finish();
+        let mut aimed = Planner::new(m.geo.cells());
+        aimed.plan(&m, start, 0, &[target as u32]);
+        assert_eq!(aimed.cost_m(target, 0.05), reference.cost_m(target, 0.05));
+        assert_eq!(aimed.path_to(target), reference.path_to(target));
+    }
+
+    #[test]
+    fn a_question_about_one_target_searches_only_toward_it() {
         let m = map(&[]);
         let n = m.geo.size;
         let start = m.geo.cell(0.0, 0.0).unwrap();
@@ -774,11 +1132,18 @@ mod tests {
         let mut p = Planner::new(m.geo.cells());
         p.plan(&m, start, 3, &[near as u32, far as u32]);
         assert_eq!(p.nearest(&[]), None);
-        assert_eq!(p.search.d, 0, "an empty question searches nothing");
+        assert_eq!((p.search.d, p.order), (0, Order::Unaimed), "an empty question searches nothing");
         assert_eq!(p.nearest(&[near as u32]), Some(near as u32));
-        assert!(!p.search.over(), "the far target is not settled yet");
-        assert_eq!(p.cls[p.local(far).unwrap()] & SETTLED_BIT, 0);
-        assert!(p.cost_m(far, 0.05).is_some());
-        assert!(p.search.over(), "the last target ends the search");
+        assert!(matches!(p.order, Order::Aimed(_)), "the first question aims the search");
+        // On open ground the cells whose cost + lower bound is the near target's cost are
+        // the three on the straight line to it (Dijkstra's would be every cell within 2).
+        let settled = p.cls.iter().filter(|&&c| c & SETTLED_BIT != 0).count();
+        assert_eq!(settled, 3, "only the straight line to the near target is settled");
+        assert_eq!(p.cls[p.local(far).unwrap()] & SETTLED_BIT, 0, "the far target is not settled yet");
+        assert_eq!(p.cost_m(far, 0.05), Some(14.0 * 0.05));
+        assert!(matches!(p.order, Order::Aimed(_)), "a question about another target goes on with the aimed search");
+        // A cell that is not a target is answered by the reference search, from the start.
+        assert!(p.cost_m(start + 3 * n, 0.05).is_some());
+        assert_eq!(p.order, Order::Reference);
     }
 }
