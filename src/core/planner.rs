@@ -747,7 +747,10 @@ impl Planner {
         // Every cell of the group not settled must cost more than the least settled one:
         // the search goes on until its key says so (in the reference order, past the
         // bound; aimed, past the bound plus the cell's lower bound).
-        let past = locals(self, cells).filter(|&l| self.least_cost(l) <= bound).map(|l| bound + self.aim_bound(l)).max();
+        let past = locals(self, cells)
+            .filter(|&l| self.cls[l] & SETTLED_BIT == 0 && self.least_cost(l) <= bound)
+            .map(|l| bound + self.aim_bound(l))
+            .max();
         if let Some(past) = past {
             self.advance_in_order(Until::Past(past));
         }
