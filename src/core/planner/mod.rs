@@ -290,15 +290,21 @@ impl Planner {
                 None => outside = true,
             }
         }
-        let remaining_outside = outside as usize;
         self.targets_inside = remaining;
+        self.begin_search((sj - region.j0 + 1) * stride + (si - region.i0 + 1), outside as usize);
+    }
+
+    /// The queue holding the start alone at distance 0, nothing asked yet: what a plan
+    /// begins its search with, once its grids hold the region with its targets flagged
+    /// and no cell reached.
+    fn begin_search(&mut self, s0: usize, remaining_outside: usize) {
         for b in &mut self.buckets {
             b.clear();
         }
-        let s0 = (sj - region.j0 + 1) * stride + (si - region.i0 + 1);
         self.dist[s0] = 0;
         self.buckets[0].push(s0 as u32);
-        self.search = Search { d: 0, pending: 1, remaining: remaining + remaining_outside, remaining_outside, finished: false };
+        let remaining = self.targets_inside + remaining_outside;
+        self.search = Search { d: 0, pending: 1, remaining, remaining_outside, finished: false };
         self.order = Order::Unaimed;
     }
 

@@ -51,15 +51,8 @@ impl Planner {
                     *c &= CLASS | TARGET_BIT;
                 }
                 self.dist.fill(UNREACHED);
-                for b in &mut self.buckets {
-                    b.clear();
-                }
                 let s0 = self.local(self.start.expect("a plan exists")).expect("the start lies in its region");
-                self.dist[s0] = 0;
-                self.buckets[0].push(s0 as u32);
-                let Search { remaining_outside, .. } = self.search;
-                let remaining = self.targets_inside + remaining_outside;
-                self.search = Search { d: 0, pending: 1, remaining, remaining_outside, finished: false };
+                self.begin_search(s0, self.search.remaining_outside);
                 self.order = Order::Reference;
             }
         }
@@ -122,12 +115,12 @@ impl Planner {
             while let Some(c) = buckets[slot].pop() {
                 pending -= 1;
                 let c = c as usize;
-                let (i, j) = ((c % stride) as i32, (c / stride) as i32);
                 // A cell's cost only falls, and its key with it: the entry of its least
                 // cost is popped first, and the others find it settled.
                 if cls[c] & SETTLED_BIT != 0 {
                     continue;
                 }
+                let (i, j) = ((c % stride) as i32, (c / stride) as i32);
                 cls[c] |= SETTLED_BIT;
                 let (g, flags) = (dist[c], cls[c]);
                 let (e, w, s, no) = (c + 1, c - 1, c + stride, c - stride);
@@ -170,9 +163,7 @@ impl Planner {
         if self.cls[l] & CLASS == OBSTACLE || self.search.pending == 0 {
             return UNREACHED;
         }
-        let Order::Aimed(aim) = self.order else { return self.search.d };
-        let (i, j) = self.coords(l);
-        self.search.d.saturating_sub(aim.lower_bound(i, j))
+        self.search.d.saturating_sub(self.aim_bound(l))
     }
 
     /// Dijkstra over Dial's buckets, from where the search stands until `until` or its
