@@ -5,6 +5,15 @@
 //! 0.5–5.0 m, a 1000×1000 map at 5 cm, obstacles 0.61–0.88 m (VLFM's HM3D band), agent
 //! radius 0.18 m, the frame's scalar `values[i]` as the forward score. One thread.
 //!
+//! Both clocks start at the depth each pipeline is given. VLFM's driver divides the PNG
+//! codes by 65535 (Habitat's normalised depth, VLFM's input) before its clock starts; here
+//! the codes become f32 metres with 0 for a hole (what the env protocol delivers to the
+//! agent, `docs/env-protocol.md`) in a conversion that is timed on its own row and left
+//! out of the total. VLFM's first stage fills the holes; histnav has none to run (a hole,
+//! 0, lies outside every height band, and a column without a band pixel is free to the
+//! camera's range, which is what filling a hole as "far" gives): the final maps' digest is
+//! the same with the holes filled as far (checked when this was written: b34308a2…).
+//!
 //! Run: `cargo bench --bench mapping` (set HISTNAV_VLFM_FRAMES to read frames elsewhere).
 #![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
@@ -18,6 +27,9 @@ use histnav::oracle::env::CameraSpec;
 use histnav::oracle::frame::Frame;
 use std::path::PathBuf;
 use std::time::Instant;
+
+/// A hole in the env protocol's depth (no reading).
+const HOLE: f32 = 0.0;
 
 fn frames_dir() -> PathBuf {
     std::env::var_os("HISTNAV_VLFM_FRAMES")
@@ -53,8 +65,14 @@ fn main() {
     let geo = MapGeometry { size: 1000, cell_m: 0.05 };
     let ocfg = ObstacleConfig { min_obstacle_height: 0.61, max_obstacle_height: 0.88, agent_radius: 0.18 };
     let fov = 79f32.to_radians();
-    let stages =
-        ["depth decode + hole filling", "obstacle map + explored cone", "frontier update", "value map (cone, Eq. 1-3)", "frontier scoring"];
+    // The input conversion first (timed, not in the total), then the pipeline's stages.
+    let stages = [
+        "input: PNG codes to f32 metres, holes 0 (not in the total)",
+        "obstacle map + explored cone",
+        "frontier update",
+        "value map (cone, Eq. 1-3)",
+        "frontier scoring",
+    ];
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); stages.len() + 1];
     let passes = 5;
     let mut last = None;
@@ -68,12 +86,11 @@ fn main() {
         for (i, q) in raw.iter().enumerate() {
             let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
             let t0 = Instant::now();
-            // Habitat-normalised depth; q = 0 is a hole, filled as "far" (VLFM does too).
-            // Both values computed and one selected: no branch, so the loop vectorises.
-            let far = cam.max_depth as f32;
+            // Habitat-normalised depth to metres; q = 0 is a hole. Both values computed
+            // and one selected: no branch, so the loop vectorises.
             for (d, &q) in frame.depth.iter_mut().zip(q) {
                 let v = 0.5 + 4.5 * q as f32 / 65535.0;
-                *d = if q == 0 { far } else { v };
+                *d = if q == 0 { HOLE } else { v };
             }
             let t1 = Instant::now();
             map.update(&frame, &cam, &pose, &mut log);
@@ -90,29 +107,38 @@ fn main() {
             for k in 0..stages.len() {
                 times[k].push((ts[k + 1] - ts[k]).as_secs_f64() * 1e3);
             }
-            times[stages.len()].push((t5 - t0).as_secs_f64() * 1e3);
+            times[stages.len()].push((t5 - t1).as_secs_f64() * 1e3);
         }
         last = Some((map, fr, vm, pose_of(&xy)));
     }
-    let vlfm = [18.0, 28.6, f64::NAN, 24.0, 0.37];
+    // VLFM's medians from ../shared/bench/vlfm_mapping.md (measured on the Zen 3 machine
+    // kind; docs/performance.md has VLFM timed beside this bench on other machines).
+    let vlfm_fill = 18.0;
+    let vlfm = [f64::NAN, 28.6, f64::NAN, 24.0, 0.37];
     println!("# mapping per frame, {} frames × {passes} passes, 640×480, 1000×1000 map, one thread", raw.len());
     println!("| stage | histnav ms (median) | VLFM ms (median, shared/bench) | ratio |");
     println!("|---|---|---|---|");
     for (k, s) in stages.iter().enumerate() {
         let m = median(&mut times[k]);
-        let v = vlfm[k];
-        let ratio = if v.is_nan() { "(in VLFM's obstacle stage)".to_string() } else { format!("{:.0}×", v / m) };
-        let vs = if v.is_nan() { "–".into() } else { format!("{v}") };
+        let (vs, ratio) = match (k, vlfm[k]) {
+            (0, _) => ("– (before VLFM's clock too)".to_string(), "–".to_string()),
+            (_, v) if v.is_nan() => ("–".to_string(), "(in VLFM's obstacle stage)".to_string()),
+            (_, v) => (format!("{v}"), format!("{:.0}×", v / m)),
+        };
         println!("| {s} | {m:.3} | {vs} | {ratio} |");
+        if k == 0 {
+            println!("| depth hole filling | none (a hole is outside every band) | {vlfm_fill} | – |");
+        }
     }
     let total = median(&mut times[stages.len()]);
     println!("| **total** | **{total:.3}** | **≈ 70 (70–74)** | **{:.0}×** |", 70.0 / total);
-    let (map, fr, _vm, pose) = last.unwrap();
+    let (map, fr, vm, pose) = last.unwrap();
     println!();
     println!("final state: {} obstacle cells, {} explored cells, {} frontiers", map.obstacle_cells, map.explored_cells, fr.list.len());
     for f in &fr.list {
         println!("  frontier midpoint ({:.2}, {:.2}) m, {} cells", f.x, f.y, f.size);
     }
+    println!("final maps' sha256 (obstacle classes, explored, value, confidence): {}", digest(&map, &vm, geo.cells()));
     // Planning on the final map from the last pose, to every frontier.
     let mut planner = Planner::new(geo.cells());
     let start = geo.cell(pose.x, pose.y).unwrap();
@@ -162,7 +188,7 @@ fn scaling_run(raw: &[Vec<u16>], xy: &[[f64; 3]], values: &[f64], size: usize, s
         for v in 0..cam.height as usize {
             for u in 0..cam.width as usize {
                 let qq = q[(v * step) * 640 + u * step];
-                frame.depth[v * cam.width as usize + u] = if qq == 0 { 5.0 } else { 0.5 + 4.5 * qq as f32 / 65535.0 };
+                frame.depth[v * cam.width as usize + u] = if qq == 0 { HOLE } else { 0.5 + 4.5 * qq as f32 / 65535.0 };
             }
         }
         let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
@@ -187,4 +213,18 @@ fn scaling_run(raw: &[Vec<u16>], xy: &[[f64; 3]], values: &[f64], size: usize, s
 fn pose_of(xy: &[[f64; 3]]) -> Pose2 {
     let l = xy.last().unwrap();
     Pose2::new(l[0], l[1], l[2])
+}
+
+/// The final maps, cell by cell, in one digest: a change to the bench's input or to the
+/// pipeline that moves any cell shows here, not only in the counts above.
+fn digest(map: &ObstacleMap, vm: &ValueMap, cells: usize) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    h.update(map.classes());
+    h.update(map.explored_layer());
+    for i in 0..cells {
+        h.update(vm.value(i).to_bits().to_le_bytes());
+        h.update(vm.conf(i).to_bits().to_le_bytes());
+    }
+    h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect()
 }
