@@ -71,6 +71,10 @@ const BLOCK: usize = 8;
 /// How far inside its block's edges a march sample must lie for the block to be stepped
 /// over (metres; cell lookups round at the 1e-13-cell level).
 const BLOCK_EPS_M: f64 = 1e-7;
+/// The most a block's free reach ([`ObstacleMap::free_reach`]) counts: a march sample in
+/// open space steps over a square of up to 2·4 − 1 = 7 blocks a side at once, and a new
+/// obstacle block lowers the reach of the 7×7 blocks around it.
+const MAX_FREE_REACH: u8 = 4;
 
 pub struct ObstacleMap {
     pub geo: MapGeometry,
@@ -78,9 +82,11 @@ pub struct ObstacleMap {
     /// Per cell: [`FREE`], [`INFLATED`] (within the agent radius of an obstacle) or
     /// [`OBSTACLE`] (which is inflated too). One layer, so the planner reads one byte.
     class: Vec<u8>,
-    /// Per block of [`BLOCK`]×[`BLOCK`] cells: 1 when it holds an obstacle cell, so the
-    /// map-clipping march can pass obstacle-free blocks without a cell lookup per sample.
-    blocks: Vec<u8>,
+    /// Per block of [`BLOCK`]×[`BLOCK`] cells, its free reach: 0 when it holds an obstacle
+    /// cell; otherwise `r` (at most [`MAX_FREE_REACH`]) such that every block within `r − 1`
+    /// blocks of it (the square of side 2r − 1 around it) holds none. The map-clipping march
+    /// passes such a square without a cell lookup per sample.
+    free_reach: Vec<u8>,
     /// Per block column (or row, the map being square): its cells' least and greatest x
     /// (or y), moved inwards by [`BLOCK_EPS_M`] — the box the march steps over.
     block_edges: Vec<(f64, f64)>,
@@ -194,7 +200,7 @@ impl ObstacleMap {
             geo,
             cfg,
             class: vec![FREE; n],
-            blocks: vec![0; geo.size.div_ceil(BLOCK) * geo.size.div_ceil(BLOCK)],
+            free_reach: vec![MAX_FREE_REACH; geo.size.div_ceil(BLOCK) * geo.size.div_ceil(BLOCK)],
             block_edges: (0..geo.size.div_ceil(BLOCK))
                 .map(|b| {
                     let edge = |c: usize| (c as f64 - geo.half()) * geo.cell_m;
@@ -226,12 +232,12 @@ impl ObstacleMap {
             let inflated = k.grow(r, n);
             inflated.fill(&mut self.class, n, FREE);
             k.fill(&mut self.explored, n, 0);
+            // Every obstacle block lies in the known box, and lowered the reach of the blocks
+            // up to MAX_FREE_REACH − 1 blocks from it.
             let nb = n.div_ceil(BLOCK);
-            CellRect { i0: inflated.i0 / BLOCK, j0: inflated.j0 / BLOCK, i1: inflated.i1 / BLOCK, j1: inflated.j1 / BLOCK }.fill(
-                &mut self.blocks,
-                nb,
-                0,
-            );
+            CellRect { i0: inflated.i0 / BLOCK, j0: inflated.j0 / BLOCK, i1: inflated.i1 / BLOCK, j1: inflated.j1 / BLOCK }
+                .grow(MAX_FREE_REACH as usize - 1, nb)
+                .fill(&mut self.free_reach, nb, MAX_FREE_REACH);
         }
         self.cone.cells.clear();
         self.dirty = None;
@@ -249,7 +255,7 @@ impl ObstacleMap {
         let cone = |m: &ObstacleMap| m.cone.cells.iter().map(|c| (c.idx, c.dist.to_bits(), m.cone.angle(c).to_bits())).collect::<Vec<_>>();
         crate::core::grid::first_failed([
             ("class", self.class == o.class),
-            ("blocks", self.blocks == o.blocks),
+            ("free_reach", self.free_reach == o.free_reach),
             ("explored", self.explored == o.explored),
             ("disc", self.disc == o.disc),
             ("known", self.known == o.known),
@@ -316,7 +322,7 @@ impl ObstacleMap {
             }
         }
         self.class[idx] = OBSTACLE;
-        self.blocks[(j as usize / BLOCK) * self.geo.size.div_ceil(BLOCK) + i as usize / BLOCK] = 1;
+        self.take_block(i as usize / BLOCK, j as usize / BLOCK);
         self.grow_known_cell(idx);
     }
 
@@ -475,8 +481,8 @@ impl ObstacleMap {
             let inv_d = (1.0 / dx, 1.0 / dy);
             // March in forward-depth units from just beyond the agent's own disc. Where a
             // sample lies in a block without obstacles, the samples up to where the ray
-            // leaves the block cannot cut, so they are stepped over (the same sums, so
-            // the same samples; see `block_exit`).
+            // leaves the obstacle-free square of blocks around it cannot cut, so they are
+            // stepped over (the same sums, so the same samples; see `block_exit`).
             let mut fw = self.cfg.agent_radius.max(step);
             let inc = step / (1.0 + l * l).sqrt();
             let mut cut = f64::INFINITY;
@@ -506,21 +512,42 @@ impl ObstacleMap {
         }
     }
 
+    /// Block `(bi, bj)` now holds an obstacle: its free reach and that of the blocks
+    /// around it drop to their distance from it (Chebyshev, in blocks), where that is less.
+    fn take_block(&mut self, bi: usize, bj: usize) {
+        let nb = self.block_edges.len();
+        if self.free_reach[bj * nb + bi] == 0 {
+            return;
+        }
+        let k = MAX_FREE_REACH as usize - 1;
+        for cj in bj.saturating_sub(k)..=(bj + k).min(nb - 1) {
+            for ci in bi.saturating_sub(k)..=(bi + k).min(nb - 1) {
+                let dist = ci.abs_diff(bi).max(cj.abs_diff(bj)) as u8;
+                let r = &mut self.free_reach[cj * nb + ci];
+                *r = (*r).min(dist);
+            }
+        }
+    }
+
     /// For a march sample at `p` in cell `(i, j)` along the ray `o + t·d`: when the cell's
-    /// block holds no obstacle and `p` lies inside the block shrunk by [`BLOCK_EPS_M`], a
-    /// ray parameter below which every point of the ray beyond `p` stays inside that
-    /// shrunk box. Such points are farther than the margin from every block edge (a convex
-    /// box), far beyond the rounding of a cell lookup, so each falls in a cell of this
-    /// obstacle-free block. `inv_d` is `1/d` per axis: a product instead of a quotient
-    /// moves the exit by a few ulps, far inside the 1e-9 it is pulled back by.
+    /// block has a free reach `r` > 0 and `p` lies inside the square of blocks within
+    /// `r − 1` of it (clipped to the map) shrunk by [`BLOCK_EPS_M`], a ray parameter below
+    /// which every point of the ray beyond `p` stays inside that shrunk square. Such points
+    /// are farther than the margin from the square's edges (a convex box), far beyond the
+    /// rounding of a cell lookup, so each falls in a cell of one of its obstacle-free
+    /// blocks. `inv_d` is `1/d` per axis: a product instead of a quotient moves the exit
+    /// by a few ulps, far inside the 1e-9 it is pulled back by.
     #[inline]
     fn block_exit(&self, (i, j): (usize, usize), p: (f64, f64), o: (f64, f64), d: (f64, f64), inv_d: (f64, f64)) -> Option<f64> {
         let nb = self.block_edges.len();
         let (bi, bj) = (i / BLOCK, j / BLOCK);
-        if self.blocks[bj * nb + bi] != 0 {
+        let r = self.free_reach[bj * nb + bi] as usize;
+        if r == 0 {
             return None;
         }
-        let ((x0, x1), (y0, y1)) = (self.block_edges[bi], self.block_edges[bj]);
+        let k = r - 1;
+        let (x0, x1) = (self.block_edges[bi.saturating_sub(k)].0, self.block_edges[(bi + k).min(nb - 1)].1);
+        let (y0, y1) = (self.block_edges[bj.saturating_sub(k)].0, self.block_edges[(bj + k).min(nb - 1)].1);
         if !(p.0 > x0 && p.0 < x1 && p.1 > y0 && p.1 < y1) {
             return None;
         }
@@ -567,8 +594,9 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        // Stepping over obstacle-free blocks cuts every column exactly where looking up
-        // every sample does.
+        // Stepping over obstacle-free squares of blocks cuts every column exactly where
+        // looking up every sample does (rays from near the middle of a 12 m map reach its
+        // edges, where the squares are clipped).
         #[test]
         fn block_skipping_changes_no_cut(
             x in -2.0f64..2.0, y in -2.0f64..2.0, yaw in -7.0f64..7.0,
