@@ -71,7 +71,34 @@ impl BandPixels {
     }
 
     /// Recomputes for `depth` (row-major, `spec.width × spec.height`), reusing the buffers.
+    ///
+    /// On a CPU with AVX2 the same code is compiled a second time for it, and that copy
+    /// runs: the band test compares 8 depths per instruction instead of 4 (the mapping
+    /// bench's obstacle stage 0.121 → 0.110 ms per 640×480 frame). The result cannot differ:
+    /// the pass only compares, takes minima and copies, and Rust gives each of those one
+    /// meaning whatever instructions carry it (no fused or reordered float arithmetic is
+    /// ever introduced). Pinned: `the_pass_is_the_per_pixel_test` runs both copies, and CI
+    /// replays the traces on an emulated CPU without AVX.
     pub fn compute(&mut self, depth: &[f32], spec: BandSpec) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (detected just above), all `compute_avx2` needs.
+            return unsafe { self.compute_avx2(depth, spec) };
+        }
+        self.compute_portable(depth, spec)
+    }
+
+    /// [`Self::compute`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn compute_avx2(&mut self, depth: &[f32], spec: BandSpec) {
+        self.compute_portable(depth, spec)
+    }
+
+    /// [`Self::compute`] for any CPU; inlined into each caller, so each copy is compiled
+    /// for its caller's instruction set.
+    #[inline(always)]
+    fn compute_portable(&mut self, depth: &[f32], spec: BandSpec) {
         let (w, h) = (spec.width, spec.height);
         let (f, cy, ch, max_d) = (spec.focal, spec.cy, spec.camera_height, spec.max_depth);
         self.spec = Some(spec);
@@ -199,12 +226,17 @@ mod tests {
             let (min_height, max_height, camera_height) = band;
             let spec = BandSpec { width: w, height: h, focal, cy: cy_frac * h as f64, camera_height, max_depth: 5.0, min_height, max_height };
             let depth = &depth[..w * h];
-            let mut b = BandPixels::default();
-            b.compute(depth, spec);
             let (pixels, col_range) = reference(depth, spec);
             let bits = |p: &[(u32, f32)]| p.iter().map(|&(u, d)| (u, d.to_bits())).collect::<Vec<_>>();
-            prop_assert_eq!(bits(b.pixels()), bits(&pixels));
-            prop_assert_eq!(b.col_range().iter().map(|d| d.to_bits()).collect::<Vec<_>>(), col_range.iter().map(|d| d.to_bits()).collect::<Vec<_>>());
+            // The copy this CPU runs, and the portable one (what a CPU without AVX2 runs).
+            let mut b = BandPixels::default();
+            b.compute(depth, spec);
+            let mut p = BandPixels::default();
+            p.compute_portable(depth, spec);
+            for b in [&b, &p] {
+                prop_assert_eq!(bits(b.pixels()), bits(&pixels));
+                prop_assert_eq!(b.col_range().iter().map(|d| d.to_bits()).collect::<Vec<_>>(), col_range.iter().map(|d| d.to_bits()).collect::<Vec<_>>());
+            }
         }
     }
 
