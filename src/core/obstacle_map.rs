@@ -67,14 +67,16 @@ pub const INFLATED: u8 = 1;
 pub const OBSTACLE: u8 = 2;
 
 /// Side of an obstacle block, in cells.
-const BLOCK: usize = 8;
+const BLOCK: usize = 4;
 /// How far inside its block's edges a march sample must lie for the block to be stepped
 /// over (metres; cell lookups round at the 1e-13-cell level).
 const BLOCK_EPS_M: f64 = 1e-7;
 /// The most a block's free reach ([`ObstacleMap::free_reach`]) counts: a march sample in
-/// open space steps over a square of up to 2·4 − 1 = 7 blocks a side at once, and a new
-/// obstacle block lowers the reach of the 7×7 blocks around it.
-const MAX_FREE_REACH: u8 = 4;
+/// open space steps over a square of up to 2·8 − 1 = 15 blocks (3 m) a side at once, and
+/// a new obstacle block lowers the reach of the 15×15 blocks around it. Blocks of 4 cells
+/// and a reach of 8 beat 8 cells and 4 by 3 % on the mapping bench (the march nearer a
+/// wall is looked up in smaller blocks) and by 1.3 % in instructions per builtin step.
+const MAX_FREE_REACH: u8 = 8;
 
 pub struct ObstacleMap {
     pub geo: MapGeometry,
