@@ -597,16 +597,28 @@ mod tests {
 
     proptest! {
         // Stepping over obstacle-free squares of blocks cuts every column exactly where
-        // looking up every sample does (rays from near the middle of a 12 m map reach its
-        // edges, where the squares are clipped).
+        // looking up every sample does: rays from near the middle of a 10–12 m map reach
+        // its edges, where the squares are clipped (some sizes end in a partial block),
+        // and some maps are cleared ones that held other walls before.
         #[test]
         fn block_skipping_changes_no_cut(
             x in -2.0f64..2.0, y in -2.0f64..2.0, yaw in -7.0f64..7.0,
             walls in proptest::collection::vec((-4.0f64..4.0, -4.0f64..4.0, 0usize..40, 0usize..4), 0..12),
+            before in proptest::collection::vec((-4.0f64..4.0, -4.0f64..4.0, 0usize..40, 0usize..4), 0..12),
             reach in proptest::collection::vec(0.3f32..5.0, 64),
             axis_aligned in any::<bool>(),
+            size in prop_oneof![Just(240usize), 200usize..250],
         ) {
-            let (mut m, _) = walled_map(&walls);
+            let (mut m, _) = if before.is_empty() {
+                walled_map_sized(size, &walls)
+            } else {
+                let (mut m, mut log) = walled_map_sized(size, &before);
+                m.clear();
+                for c in wall_cells(m.geo, &walls) {
+                    m.add_obstacle(c, &mut log);
+                }
+                (m, log)
+            };
             let yaw = if axis_aligned { (yaw / std::f64::consts::FRAC_PI_2).round() * std::f64::consts::FRAC_PI_2 } else { yaw };
             let pose = Pose2::new(x, y, yaw);
             let cam = CameraSpec::with_resolution(64, 48);
@@ -688,18 +700,28 @@ mod tests {
     /// direction)` (some along the axes, where rays can run along block edges), and the
     /// log of their cells.
     fn walled_map(walls: &[(f64, f64, usize, usize)]) -> (ObstacleMap, ChangeLog) {
-        let geo = MapGeometry { size: 240, cell_m: 0.05 };
+        walled_map_sized(240, walls)
+    }
+
+    /// [`walled_map`] on a map `size` cells a side.
+    fn walled_map_sized(size: usize, walls: &[(f64, f64, usize, usize)]) -> (ObstacleMap, ChangeLog) {
+        let geo = MapGeometry { size, cell_m: 0.05 };
         let mut m = ObstacleMap::new(geo, ObstacleConfig::default());
         let mut log = ChangeLog::default();
-        for &(wx, wy, len, dir) in walls {
-            let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
-            for k in 0..len {
-                if let Some(c) = geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05) {
-                    m.add_obstacle(c, &mut log);
-                }
-            }
+        for c in wall_cells(geo, walls) {
+            m.add_obstacle(c, &mut log);
         }
         (m, log)
+    }
+
+    /// The cells of [`walled_map`]'s wall segments on a map of `geo`.
+    fn wall_cells(geo: MapGeometry, walls: &[(f64, f64, usize, usize)]) -> Vec<usize> {
+        let mut cells = Vec::new();
+        for &(wx, wy, len, dir) in walls {
+            let (sx, sy) = [(1.0, 0.0), (0.0, 1.0), (0.7, 0.7), (0.7, -0.7)][dir];
+            cells.extend((0..len).filter_map(|k| geo.cell(wx + sx * k as f64 * 0.05, wy + sy * k as f64 * 0.05)));
+        }
+        cells
     }
 
     /// A synthetic frame: a wall at z-depth 2 m across the whole image.
