@@ -608,8 +608,9 @@ mod tests {
             reach in proptest::collection::vec(0.3f32..5.0, 64),
             axis_aligned in any::<bool>(),
             size in prop_oneof![Just(240usize), 200usize..250],
+            cleared in any::<bool>(),
         ) {
-            let (mut m, _) = if before.is_empty() {
+            let (mut m, _) = if !cleared {
                 walled_map_sized(size, &walls)
             } else {
                 let (mut m, mut log) = walled_map_sized(size, &before);
