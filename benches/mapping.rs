@@ -31,6 +31,19 @@ use std::time::Instant;
 /// A hole in the env protocol's depth (no reading).
 const HOLE: f32 = 0.0;
 
+/// A frame's PNG code as the env protocol's depth: Habitat-normalised depth to metres,
+/// code 0 a [`HOLE`]. Both values computed and one selected: no branch, so a loop over a
+/// frame vectorises.
+#[inline]
+fn metres(q: u16) -> f32 {
+    let v = 0.5 + 4.5 * q as f32 / 65535.0;
+    if q == 0 {
+        HOLE
+    } else {
+        v
+    }
+}
+
 fn frames_dir() -> PathBuf {
     std::env::var_os("HISTNAV_VLFM_FRAMES")
         .map(PathBuf::from)
@@ -86,11 +99,8 @@ fn main() {
         for (i, q) in raw.iter().enumerate() {
             let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
             let t0 = Instant::now();
-            // Habitat-normalised depth to metres; q = 0 is a hole. Both values computed
-            // and one selected: no branch, so the loop vectorises.
             for (d, &q) in frame.depth.iter_mut().zip(q) {
-                let v = 0.5 + 4.5 * q as f32 / 65535.0;
-                *d = if q == 0 { HOLE } else { v };
+                *d = metres(q);
             }
             let t1 = Instant::now();
             map.update(&frame, &cam, &pose, &mut log);
@@ -113,21 +123,18 @@ fn main() {
     }
     // VLFM's medians from ../shared/bench/vlfm_mapping.md (measured on the Zen 3 machine
     // kind; docs/performance.md has VLFM timed beside this bench on other machines).
-    let vlfm_fill = 18.0;
-    let vlfm = [f64::NAN, 28.6, f64::NAN, 24.0, 0.37];
+    // VLFM's stage beside each of the pipeline's (None: inside VLFM's obstacle stage).
+    let vlfm = [Some(28.6), None, Some(24.0), Some(0.37)];
     println!("# mapping per frame, {} frames × {passes} passes, 640×480, 1000×1000 map, one thread", raw.len());
     println!("| stage | histnav ms (median) | VLFM ms (median, shared/bench) | ratio |");
     println!("|---|---|---|---|");
-    for (k, s) in stages.iter().enumerate() {
+    println!("| {} | {:.3} | – (before VLFM's clock too) | – |", stages[0], median(&mut times[0]));
+    println!("| depth hole filling | none (a hole is outside every band) | 18 | – |");
+    for (k, v) in (1..).zip(vlfm) {
         let m = median(&mut times[k]);
-        let (vs, ratio) = match (k, vlfm[k]) {
-            (0, _) => ("– (before VLFM's clock too)".to_string(), "–".to_string()),
-            (_, v) if v.is_nan() => ("–".to_string(), "(in VLFM's obstacle stage)".to_string()),
-            (_, v) => (format!("{v}"), format!("{:.0}×", v / m)),
-        };
-        println!("| {s} | {m:.3} | {vs} | {ratio} |");
-        if k == 0 {
-            println!("| depth hole filling | none (a hole is outside every band) | {vlfm_fill} | – |");
+        match v {
+            Some(v) => println!("| {} | {m:.3} | {v} | {:.0}× |", stages[k], v / m),
+            None => println!("| {} | {m:.3} | – | (in VLFM's obstacle stage) |", stages[k]),
         }
     }
     let total = median(&mut times[stages.len()]);
@@ -187,8 +194,7 @@ fn scaling_run(raw: &[Vec<u16>], xy: &[[f64; 3]], values: &[f64], size: usize, s
     for (i, q) in raw.iter().enumerate() {
         for v in 0..cam.height as usize {
             for u in 0..cam.width as usize {
-                let qq = q[(v * step) * 640 + u * step];
-                frame.depth[v * cam.width as usize + u] = if qq == 0 { HOLE } else { 0.5 + 4.5 * qq as f32 / 65535.0 };
+                frame.depth[v * cam.width as usize + u] = metres(q[(v * step) * 640 + u * step]);
             }
         }
         let pose = Pose2::new(xy[i][0], xy[i][1], xy[i][2]);
