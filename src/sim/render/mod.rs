@@ -10,15 +10,19 @@
 //! Most of a frame indoors is walls, and down a column the walk's outcome changes at a
 //! few rows only: pass 1½ (`runs`) finds, per column, the runs of rows that meet one
 //! side face, and those that meet the floor or ceiling without meeting a prism first,
-//! exactly (by bisection over the walk's own comparisons). Pass 2 fills the frame row by
-//! row; a pixel in a side run is not walked — its face and distance are the run's — and
-//! its colour depends on its height only through the texture's z cell (`Face`), so it
-//! repeats the column's last side-face pixel while the cell repeats and shades only the
-//! texture of a new cell. A pixel in a plane run is not walked either (its distance is
-//! the plane's) but shaded; pixels elsewhere (prism tops and bottoms) are walked and
-//! shaded one by one. The cost is O(columns × (prisms + hits · log rows)) plus one copy
-//! per wall pixel and a shading per z cell, floor and ceiling pixel. Figures in
-//! docs/performance.md.
+//! exactly (by bisection over the walk's own comparisons). A pixel in a side run is not
+//! walked — its face and distance are the run's — and its colour depends on its height
+//! only through the texture's z cell (`Face`), so pass 2 cuts each side run into pieces,
+//! stretches of rows with one z cell (and skirting), found by galloping and bisecting
+//! down the rows' heights, and shades one pixel per piece (`Pieces`); a far face, whose
+//! cells span fewer rows than a search costs, is drawn row by row instead, repeating
+//! its last pixel while the cell repeats. Pass 2 fills the frame row by row: the row is
+//! first a copy of every column's current piece pixel (three slice copies), then the
+//! columns drawn row by row are drawn over it — a far face's, a plane run's (not walked:
+//! the distance is the plane's), and those elsewhere (prism tops and bottoms) walked and
+//! shaded one by one. The cost is O(columns × (prisms + hits · log rows)), a search and a
+//! shading per piece, three slice copies per row, a test per far-face pixel and a shading
+//! per z cell, floor and ceiling pixel. Figures in docs/performance.md.
 //!
 //! [`reference::Reference`] (tests only) is the renderer as it was before any of this —
 //! one walk and one shading per pixel, with the shading model in one function — and the
@@ -42,8 +46,10 @@ mod runs;
 use column::{plane, plane_surface, walk, z_at, Hit, Rows, Surface};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
-#[derive(Default)]
 pub struct Renderer {
+    /// [`PIECE_ROWS`] (the tests set it to 0 and ∞: every side run in pieces, every one
+    /// row by row).
+    piece_rows: f64,
     cols: Columns,
     rows: Rows,
     /// Pass 1½'s output: every column's runs, flattened; `run_starts[u]..` is column u.
@@ -51,6 +57,22 @@ pub struct Renderer {
     run_starts: Vec<usize>,
     events: Vec<usize>,
     cursors: Vec<Cursor>,
+    pieces: Pieces,
+}
+
+impl Default for Renderer {
+    fn default() -> Self {
+        Renderer {
+            piece_rows: PIECE_ROWS,
+            cols: Columns::default(),
+            rows: Rows::default(),
+            runs: Vec::new(),
+            run_starts: Vec::new(),
+            events: Vec::new(),
+            cursors: Vec::new(),
+            pieces: Pieces::default(),
+        }
+    }
 }
 
 /// Pass 1's output: every column's 2-D ray and its sorted prism hits.
@@ -115,56 +137,61 @@ impl Columns {
     }
 }
 
-/// Pass 2's state for one column: where it is in the column's runs and, in a side run,
-/// the face with everything about it that does not depend on the row, and the column's
-/// last side-face pixel (the memo).
+/// Pass 2's state for one column that only a new piece reads: where the column is in its
+/// runs and, in a side run, the face with everything about it that does not depend on
+/// the row.
 ///
 /// A pixel on a prism's side face is at the face's entry distance `t_in` whatever its
 /// row, so its hit point's x and y, the range attenuation, the face's material, light and
 /// room, and the depth are the same for every row of the column that meets that face
 /// ([`Face`]); only the height z changes, and the texture reads z only through its
 /// lattice cell and the skirting. So the pixel is a function of (hit, z cell, skirting),
-/// and a row that repeats the key repeats the pixel.
+/// and the rows that keep the key keep the pixel: they are one piece ([`Pieces`]).
 #[derive(Clone, Copy)]
 struct Cursor {
     /// The next run's index in `runs`, and the row the current run ends at.
     next: usize,
-    end: usize,
-    /// The current run's side hit, as 1 + its index in `hits`; 0: a plane or walked run.
-    side: usize,
-    /// The current run meets the floor or the ceiling ([`runs::Meets::Plane`]).
+    run_end: usize,
+    /// The current run is a plane run; a side run drawn row by row (its z cells are
+    /// shorter than [`PIECE_ROWS`] rows). In a side run, the face's state follows (stale
+    /// in other runs).
     plane: bool,
+    row_by_row: bool,
     face: Face,
     t_in: f64,
     /// The face's light times the range attenuation, the pixels' depth and semantics.
     lit: f64,
     depth: f32,
     sem: u32,
-    /// The memo: the hit it is for (1 + index), its z cell as the interval
-    /// `lo ≤ z·z_scale < hi` (`lo` = the cell index, `hi` = `lo + 1`: testing the interval
-    /// is testing the cell without computing it; empty when invalid), the skirting, and
-    /// the colour drawn.
-    memo_hit: usize,
+    /// A side run drawn row by row: the last pixel drawn (the memo), its z cell as the
+    /// interval `lo ≤ z·z_scale < hi` (`lo` the cell index, `hi` = `lo + 1`: testing the
+    /// interval is testing the cell without computing it; empty when invalid), and its
+    /// skirting.
     lo: f64,
     hi: f64,
     skirting: bool,
     rgb: [u8; 3],
 }
 
+/// Below this many rows per z cell (estimated from the face's distance), a side run is
+/// drawn row by row with a memo of the last cell instead of in pieces: a piece of one or
+/// two rows costs more to find than its rows cost to test. Either way every pixel is the
+/// one its row computes, so this only moves time.
+const PIECE_ROWS: f64 = 3.0;
+
 impl Default for Cursor {
     fn default() -> Self {
         let face = Face { sem: Semantic::Void, base: [0; 3], light: 0.0, amplitude: 0.0, along: 0, salt: 0, z_scale: 0.0, wall: false };
         Cursor {
             next: 0,
-            end: 0,
-            side: 0,
+            run_end: 0,
             plane: false,
+            row_by_row: false,
             face,
             t_in: 0.0,
             lit: 0.0,
             depth: 0.0,
             sem: 0,
-            memo_hit: 0,
             lo: f64::INFINITY,
             hi: f64::NEG_INFINITY,
             skirting: false,
@@ -173,9 +200,200 @@ impl Default for Cursor {
     }
 }
 
+/// Pass 2's pieces: down each column, the rows are cut into pieces — a stretch of a side
+/// run with one (z cell, skirting) key, every pixel of which is the same (painted), or a
+/// whole run drawn row by row: a plane or walked run, shaded pixel by pixel, or a side
+/// run whose z cells span fewer than [`PIECE_ROWS`] rows, drawn with a memo of its last
+/// cell. A row is drawn by copying the painted pixels of every column at once (a column
+/// drawn row by row is drawn over the copy), so a wall pixel costs a share of three row
+/// copies.
+///
+/// The per-column pixels are kept as rows (`rgb`, `depth`, `sem`) so that the copy is a
+/// slice copy; a column whose piece ends at row v is on row v's due list (intrusive:
+/// `head[v]` its first column, `link[u]` the column after u), so a row visits only the
+/// columns that start a piece there; `shaded` lists the columns drawn row by row.
+#[derive(Default)]
+struct Pieces {
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
+    sem: Vec<u32>,
+    head: Vec<u32>,
+    link: Vec<u32>,
+    /// The columns drawn row by row, and each column's index in it (`NONE`: painted).
+    shaded: Vec<u32>,
+    at: Vec<u32>,
+}
+
+/// No column (the end of a list), no index.
+const NONE: u32 = u32::MAX;
+
+impl Pieces {
+    /// Every column due at row 0, none shaded, for a `w × h` frame.
+    fn reset(&mut self, w: usize, h: usize) {
+        self.rgb.clear();
+        self.rgb.resize(3 * w, 0);
+        self.depth.clear();
+        self.depth.resize(w, 0.0);
+        self.sem.clear();
+        self.sem.resize(w, 0);
+        self.head.clear();
+        self.head.resize(h + 1, NONE);
+        self.link.clear();
+        self.link.extend((1..=w as u32).map(|u| if u as usize == w { NONE } else { u }));
+        if w > 0 {
+            self.head[0] = 0;
+        }
+        self.shaded.clear();
+        self.at.clear();
+        self.at.resize(w, NONE);
+    }
+
+    /// Column `u` is due again at row `end` (not at all past the frame's last row).
+    #[inline]
+    fn due(&mut self, u: usize, end: usize) {
+        if end < self.head.len() - 1 {
+            self.link[u] = self.head[end];
+            self.head[end] = u as u32;
+        }
+    }
+
+    /// Column `u` paints (`false`) or is drawn row by row (`true`) from this row on.
+    #[inline]
+    fn set_shaded(&mut self, u: usize, shaded: bool) {
+        match (self.at[u] != NONE, shaded) {
+            (false, true) => {
+                self.at[u] = self.shaded.len() as u32;
+                self.shaded.push(u as u32);
+            }
+            (true, false) => {
+                let i = self.at[u] as usize;
+                self.shaded.swap_remove(i);
+                if let Some(&moved) = self.shaded.get(i) {
+                    self.at[moved as usize] = i as u32;
+                }
+                self.at[u] = NONE;
+            }
+            _ => {}
+        }
+    }
+}
+
+/// What pass 2 reads to start a column's next piece: the frame's passes 1 and 1½, and
+/// the view.
+struct Sheet<'a> {
+    scene: &'a Scene,
+    pose: &'a Pose2,
+    cols: &'a Columns,
+    rows: &'a Rows,
+    runs: &'a [runs::Run],
+    ch: f64,
+    focal: f64,
+    piece_rows: f64,
+    /// The depth range the camera reports.
+    lo: f32,
+    hi: f32,
+}
+
+impl Sheet<'_> {
+    /// Column `u`'s piece from row `v` on (its last one ended there): a new run when the
+    /// run ended too, and in a side run, the stretch of rows from `v` whose height keeps
+    /// row `v`'s z cell and skirting, its pixel shaded once. Returns the row the piece ends
+    /// at and whether it is shaded row by row.
+    ///
+    /// The stretch is found by testing rows' heights as their own pixels would compute
+    /// them (the very expressions), so every pixel of it is the one its row would draw.
+    /// Down a side run the height only falls (the monotone rounding `runs` rests on; the
+    /// face's entry distance is ≥ 0 and its z scale > 0), so the rows that keep the key
+    /// are a prefix of the run's rest, found by galloping then bisecting.
+    #[inline]
+    fn next_piece(&self, u: usize, v: usize, c: &mut Cursor, pieces: &mut Pieces) -> (usize, bool) {
+        let inv_n = self.cols.inv_n[u];
+        if v >= c.run_end {
+            let run = self.runs[c.next];
+            c.next += 1;
+            c.run_end = run.end as usize;
+            c.plane = run.meets == runs::Meets::Plane;
+            c.row_by_row = false;
+            match run.meets {
+                runs::Meets::Side(at) => {
+                    let (dx, dy, _) = self.cols.dirs[u];
+                    let p = &self.cols.hits[self.cols.starts[u] + at as usize];
+                    let (x, y) = (self.pose.x + dx * p.t_in, self.pose.y + dy * p.t_in);
+                    c.face = Face::new(self.scene, Surface::Side(p.material, p.face), x, y, dx, dy);
+                    c.t_in = p.t_in;
+                    // As `shade` computes it: light · attenuation · texture, in that order.
+                    c.lit = c.face.light * attenuation(p.t_in);
+                    c.depth = ((p.t_in * inv_n) as f32).clamp(self.lo, self.hi);
+                    c.sem = c.face.sem.encode();
+                    // One z cell spans 1/z_scale m of height, and a row t_in·(1/n)/f.
+                    if self.focal < self.piece_rows * c.face.z_scale * p.t_in * inv_n {
+                        (c.row_by_row, c.lo, c.hi) = (true, f64::INFINITY, f64::NEG_INFINITY);
+                        return (c.run_end, true);
+                    }
+                }
+                runs::Meets::Plane | runs::Meets::Walk => return (c.run_end, true),
+            }
+        }
+        // A side run: the row's height picks the texture's z cell.
+        let (face, t_in, ch, wv) = (&c.face, c.t_in, self.ch, &self.rows.wv[..c.run_end]);
+        let height = |v: usize| z_at(ch, wv[v] * inv_n, t_in);
+        let pz = height(v);
+        let skirting = face.wall && pz < 0.1;
+        let cell = floor_int(pz * face.z_scale);
+        let b = (c.lit * face.tex(cell, pz)) as f32;
+        // Testing the interval `lo ≤ q < hi` is testing the cell without computing it.
+        let (lo, hi) = (cell as f64, cell as f64 + 1.0);
+        let keeps = |v: usize| {
+            let pz = height(v);
+            let q = pz * face.z_scale;
+            q >= lo && q < hi && (face.wall && pz < 0.1) == skirting
+        };
+        let end = prefix_end(v, c.run_end, keeps);
+        pieces.rgb[3 * u..3 * u + 3].copy_from_slice(&[channel(face.base[0], b), channel(face.base[1], b), channel(face.base[2], b)]);
+        pieces.depth[u] = c.depth;
+        pieces.sem[u] = c.sem;
+        (end, false)
+    }
+}
+
+/// The end of the prefix of `a..b` on which `keeps` holds, given that it holds at `a` and
+/// holds on a prefix: gallop (a + 1, a + 2, a + 4, …) to the first row that fails or
+/// `b`, then bisect between it and the last row that held.
+#[inline]
+fn prefix_end(a: usize, b: usize, keeps: impl Fn(usize) -> bool) -> usize {
+    let (mut held, mut step) = (a, 1);
+    let mut fails = b;
+    while held + step < b {
+        if keeps(held + step) {
+            held += step;
+            step *= 2;
+        } else {
+            fails = held + step;
+            break;
+        }
+    }
+    let mut lo = held + 1;
+    while lo < fails {
+        let mid = lo + (fails - lo) / 2;
+        if keeps(mid) {
+            lo = mid + 1;
+        } else {
+            fails = mid;
+        }
+    }
+    lo
+}
+
 impl Renderer {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The renderer with side runs cut into pieces at `piece_rows` rows per z cell and
+    /// more (tests: every frame is the same whatever the threshold).
+    #[cfg(test)]
+    fn with_piece_rows(piece_rows: f64) -> Self {
+        Renderer { piece_rows, ..Self::default() }
     }
 
     /// Renders the view from `pose` (world frame; camera at `cam.height_m`) into `out`.
@@ -185,7 +403,7 @@ impl Renderer {
         out.invalidate();
         let ch = cam.height_m;
         let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
-        let Renderer { cols, rows, runs, run_starts, events, cursors } = self;
+        let Renderer { piece_rows, cols, rows, runs, run_starts, events, cursors, pieces } = self;
         // Pass 1, per column: the ray's hits.
         cols.cast(scene, cam, pose);
         rows.fill(h, cam.focal(), cam.cy());
@@ -199,47 +417,49 @@ impl Renderer {
         }
         cursors.clear();
         cursors.extend(run_starts.iter().map(|&next| Cursor { next, ..Cursor::default() }));
-        let (lo, hi) = (cam.min_depth as f32, cam.max_depth as f32);
+        pieces.reset(w, h);
+        let sheet = Sheet {
+            scene,
+            pose,
+            cols,
+            rows,
+            runs,
+            ch,
+            focal: cam.focal(),
+            piece_rows: *piece_rows,
+            lo: cam.min_depth as f32,
+            hi: cam.max_depth as f32,
+        };
+        let (lo, hi) = (sheet.lo, sheet.hi);
         // Pass 2, row-major (the order the buffers are laid out in).
-        // Every per-column slice cut to the width once, so that indexing by a column
-        // needs no bounds check (an iterator chain zipping six sequences cost more than
-        // the pixel's own work).
-        let (cursors, dirs, inv_ns) = (&mut cursors[..w], &cols.dirs[..w], &cols.inv_n[..w]);
         for v in 0..h {
+            // The columns whose piece ends here start their next one.
+            let mut u = std::mem::replace(&mut pieces.head[v], NONE);
+            while u != NONE {
+                let at = u as usize;
+                u = pieces.link[at];
+                let (end, shaded) = sheet.next_piece(at, v, &mut cursors[at], pieces);
+                pieces.set_shaded(at, shaded);
+                pieces.due(at, end);
+            }
             let (wv, inv_wv) = (rows.wv[v], rows.inv_wv[v]);
             let row = v * w;
             let (rgb_row, depth_row, sem_row) =
                 (&mut out.rgb[3 * row..3 * (row + w)], &mut out.depth[row..row + w], &mut semantic[row..row + w]);
-            for u in 0..w {
-                let (c, (dx, dy, n), inv_n) = (&mut cursors[u], dirs[u], inv_ns[u]);
-                let (rgb, depth, sem) = (&mut rgb_row[3 * u..3 * u + 3], &mut depth_row[u], &mut sem_row[u]);
-                if v >= c.end {
-                    // The next run of this column.
-                    let run = runs[c.next];
-                    c.next += 1;
-                    c.end = run.end as usize;
-                    c.side = 0;
-                    c.plane = run.meets == runs::Meets::Plane;
-                    if let runs::Meets::Side(at) = run.meets {
-                        let index = cols.starts[u] + at as usize;
-                        let p = &cols.hits[index];
-                        let (x, y) = (pose.x + dx * p.t_in, pose.y + dy * p.t_in);
-                        c.side = index + 1;
-                        c.face = Face::new(scene, Surface::Side(p.material, p.face), x, y, dx, dy);
-                        c.t_in = p.t_in;
-                        // As `shade` computes it: light · attenuation · texture, in that order.
-                        c.lit = c.face.light * attenuation(p.t_in);
-                        c.depth = ((p.t_in * inv_n) as f32).clamp(lo, hi);
-                        c.sem = c.face.sem.encode();
-                        if c.memo_hit != c.side {
-                            (c.memo_hit, c.lo, c.hi) = (c.side, f64::INFINITY, f64::NEG_INFINITY);
-                        }
-                    }
-                }
+            rgb_row.copy_from_slice(&pieces.rgb);
+            depth_row.copy_from_slice(&pieces.depth);
+            sem_row.copy_from_slice(&pieces.sem);
+            // The columns shaded pixel by pixel, over what the copy put there. A plane run:
+            // the floor or the ceiling at the plane's distance, as the walk ends when it
+            // meets no prism first. Else walked: a prism's top or bottom, or any.
+            for &u in &pieces.shaded {
+                let u = u as usize;
+                let ((dx, dy, n), inv_n) = (cols.dirs[u], cols.inv_n[u]);
                 let k = wv * inv_n;
-                if c.side != 0 {
-                    // A side run: no walk (the face is known), and the height picks the
-                    // memo or the texture of a new cell.
+                let c = &mut cursors[u];
+                if c.row_by_row {
+                    // A side run row by row: the height picks the memo or the texture of a
+                    // new cell.
                     let pz = z_at(ch, k, c.t_in);
                     let q = pz * c.face.z_scale;
                     let skirting = c.face.wall && pz < 0.1;
@@ -249,14 +469,11 @@ impl Renderer {
                         c.rgb = [channel(c.face.base[0], b), channel(c.face.base[1], b), channel(c.face.base[2], b)];
                         (c.lo, c.hi, c.skirting) = (cell as f64, cell as f64 + 1.0, skirting);
                     }
-                    *depth = c.depth;
-                    *sem = c.sem;
-                    rgb.copy_from_slice(&c.rgb);
+                    depth_row[u] = c.depth;
+                    sem_row[u] = c.sem;
+                    rgb_row[3 * u..3 * u + 3].copy_from_slice(&c.rgb);
                     continue;
                 }
-                // A plane run: the floor or the ceiling at the plane's distance, as the
-                // walk ends when it meets no prism first. Else walked: a prism's top or
-                // bottom, or any.
                 let (r, surf) = if c.plane {
                     (plane(ch, k, n, inv_wv), plane_surface(k))
                 } else {
@@ -266,9 +483,9 @@ impl Renderer {
                 let r = if r.is_finite() { r } else { 1e3 };
                 let pz = ch + k * r;
                 let (s, colour) = shade(scene, surf, pose.x + dx * r, pose.y + dy * r, pz, dx, dy, r);
-                *depth = ((r * inv_n) as f32).clamp(lo, hi);
-                *sem = s.encode();
-                rgb.copy_from_slice(&colour);
+                depth_row[u] = ((r * inv_n) as f32).clamp(lo, hi);
+                sem_row[u] = s.encode();
+                rgb_row[3 * u..3 * u + 3].copy_from_slice(&colour);
             }
         }
     }
@@ -580,6 +797,31 @@ mod tests {
     }
 
     #[test]
+    fn side_runs_in_pieces_or_row_by_row_draw_the_same_frames() {
+        // The threshold only moves time: every side run in pieces (0), every one row by
+        // row (∞), and the default, each against the reference.
+        let mut slow = reference::Reference::default();
+        for piece_rows in [0.0, f64::INFINITY, PIECE_ROWS] {
+            let mut fast = Renderer::with_piece_rows(piece_rows);
+            for seed in [3u64, 2024] {
+                let scene = Scene::generate(seed);
+                for (w, h) in [(640, 480), (160, 120), (33, 17)] {
+                    let cam = CameraSpec::with_resolution(w, h);
+                    for pose in poses(&scene, if w == 640 { 2 } else { 12 }) {
+                        let (mut a, mut b) = (Frame::blank(w, h), Frame::blank(w, h));
+                        fast.render(&scene, &cam, &pose, &mut a);
+                        slow.render(&scene, &cam, &pose, &mut b);
+                        let at = format!("piece rows {piece_rows}, house {seed}, {w}×{h}, pose {pose:?}");
+                        assert!(a.rgb == b.rgb, "RGB differs: {at}");
+                        assert!(a.depth.iter().map(|d| d.to_bits()).eq(b.depth.iter().map(|d| d.to_bits())), "depth differs: {at}");
+                        assert!(a.semantic == b.semantic, "semantics differ: {at}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_frame_drawn_over_another_is_the_frame_drawn_afresh() {
         // The builtin env renders into buffers it reuses: every pixel of the RGB, depth
         // and semantic images must be written, whatever the buffer held.
@@ -665,6 +907,28 @@ mod tests {
             if slab(ox, oy, dx, dy, &r).is_some() {
                 proptest::prop_assert!(l >= lo && l <= hi, "span ({}, {}), l {}", lo, hi, l);
             }
+        }
+    }
+
+    proptest::proptest! {
+        // A predicate that holds on a prefix of a..b (every length, from 1 to the whole):
+        // the gallop and bisection find the prefix's end a row-by-row scan finds, and
+        // never ask about a row outside a..b.
+        #[test]
+        fn the_piece_search_ends_where_a_scan_of_the_rows_ends(a in 0usize..600, len in 1usize..600, held in 0usize..600) {
+            let b = a + len;
+            let end = a + 1 + held % len;
+            let outside = std::cell::Cell::new(None);
+            let keeps = |v: usize| {
+                if !(a..b).contains(&v) {
+                    outside.set(Some(v));
+                }
+                v < end
+            };
+            let scan = (a + 1..b).find(|&v| !keeps(v)).unwrap_or(b);
+            proptest::prop_assert_eq!(scan, end);
+            proptest::prop_assert_eq!(prefix_end(a, b, keeps), scan);
+            proptest::prop_assert!(outside.get().is_none(), "asked about row {:?} outside {}..{}", outside.get(), a, b);
         }
     }
 
