@@ -349,7 +349,7 @@ impl Sheet<'_> {
             q >= lo && q < hi && (face.wall && pz < 0.1) == skirting
         };
         let end = prefix_end(v, c.run_end, keeps);
-        pieces.rgb[3 * u..3 * u + 3].copy_from_slice(&[channel(face.base[0], b), channel(face.base[1], b), channel(face.base[2], b)]);
+        pieces.rgb[3 * u..3 * u + 3].copy_from_slice(&colour(face.base, b));
         pieces.depth[u] = c.depth;
         pieces.sem[u] = c.sem;
         (end, false)
@@ -466,7 +466,7 @@ impl Renderer {
                     if !(q >= c.lo && q < c.hi && c.skirting == skirting) {
                         let cell = floor_int(q);
                         let b = (c.lit * c.face.tex(cell, pz)) as f32;
-                        c.rgb = [channel(c.face.base[0], b), channel(c.face.base[1], b), channel(c.face.base[2], b)];
+                        c.rgb = colour(c.face.base, b);
                         (c.lo, c.hi, c.skirting) = (cell as f64, cell as f64 + 1.0, skirting);
                     }
                     depth_row[u] = c.depth;
@@ -498,7 +498,13 @@ impl Renderer {
 fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
     let (sem, base, light, tex) = material(scene, surf, x, y, z, dx, dy);
     let k = (light * attenuation(r) * tex) as f32;
-    (sem, [channel(base[0], k), channel(base[1], k), channel(base[2], k)])
+    (sem, colour(base, k))
+}
+
+/// A base colour scaled by the brightness factor `k`, channel by channel.
+#[inline]
+fn colour(base: [u8; 3], k: f32) -> [u8; 3] {
+    [channel(base[0], k), channel(base[1], k), channel(base[2], k)]
 }
 
 /// The light's fall-off with the range `r`.
