@@ -39,11 +39,13 @@ use crate::sim::house::{Material, CEILING_HEIGHT};
 use crate::sim::scene::Scene;
 
 mod column;
+mod pieces;
 #[cfg(test)]
 pub(crate) mod reference;
 mod runs;
 
 use column::{plane, plane_surface, walk, z_at, Hit, Rows, Surface};
+use pieces::{prefix_end, Pieces, NONE};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 pub struct Renderer {
@@ -200,84 +202,6 @@ impl Default for Cursor {
     }
 }
 
-/// Pass 2's pieces: down each column, the rows are cut into pieces — a stretch of a side
-/// run with one (z cell, skirting) key, every pixel of which is the same (painted), or a
-/// whole run drawn row by row: a plane or walked run, shaded pixel by pixel, or a side
-/// run whose z cells span fewer than [`PIECE_ROWS`] rows, drawn with a memo of its last
-/// cell. A row is drawn by copying the painted pixels of every column at once (a column
-/// drawn row by row is drawn over the copy), so a wall pixel costs a share of three row
-/// copies.
-///
-/// The per-column pixels are kept as rows (`rgb`, `depth`, `sem`) so that the copy is a
-/// slice copy; a column whose piece ends at row v is on row v's due list (intrusive:
-/// `head[v]` its first column, `link[u]` the column after u), so a row visits only the
-/// columns that start a piece there; `shaded` lists the columns drawn row by row.
-#[derive(Default)]
-struct Pieces {
-    rgb: Vec<u8>,
-    depth: Vec<f32>,
-    sem: Vec<u32>,
-    head: Vec<u32>,
-    link: Vec<u32>,
-    /// The columns drawn row by row, and each column's index in it (`NONE`: painted).
-    shaded: Vec<u32>,
-    at: Vec<u32>,
-}
-
-/// No column (the end of a list), no index.
-const NONE: u32 = u32::MAX;
-
-impl Pieces {
-    /// Every column due at row 0, none shaded, for a `w × h` frame.
-    fn reset(&mut self, w: usize, h: usize) {
-        self.rgb.clear();
-        self.rgb.resize(3 * w, 0);
-        self.depth.clear();
-        self.depth.resize(w, 0.0);
-        self.sem.clear();
-        self.sem.resize(w, 0);
-        self.head.clear();
-        self.head.resize(h + 1, NONE);
-        self.link.clear();
-        self.link.extend((1..=w as u32).map(|u| if u as usize == w { NONE } else { u }));
-        if w > 0 {
-            self.head[0] = 0;
-        }
-        self.shaded.clear();
-        self.at.clear();
-        self.at.resize(w, NONE);
-    }
-
-    /// Column `u` is due again at row `end` (not at all past the frame's last row).
-    #[inline]
-    fn due(&mut self, u: usize, end: usize) {
-        if end < self.head.len() - 1 {
-            self.link[u] = self.head[end];
-            self.head[end] = u as u32;
-        }
-    }
-
-    /// Column `u` paints (`false`) or is drawn row by row (`true`) from this row on.
-    #[inline]
-    fn set_shaded(&mut self, u: usize, shaded: bool) {
-        match (self.at[u] != NONE, shaded) {
-            (false, true) => {
-                self.at[u] = self.shaded.len() as u32;
-                self.shaded.push(u as u32);
-            }
-            (true, false) => {
-                let i = self.at[u] as usize;
-                self.shaded.swap_remove(i);
-                if let Some(&moved) = self.shaded.get(i) {
-                    self.at[moved as usize] = i as u32;
-                }
-                self.at[u] = NONE;
-            }
-            _ => {}
-        }
-    }
-}
-
 /// What pass 2 reads to start a column's next piece: the frame's passes 1 and 1½, and
 /// the view.
 struct Sheet<'a> {
@@ -354,34 +278,6 @@ impl Sheet<'_> {
         pieces.sem[u] = c.sem;
         (end, false)
     }
-}
-
-/// The end of the prefix of `a..b` on which `keeps` holds, given that it holds at `a` and
-/// holds on a prefix: gallop (a + 1, a + 2, a + 4, …) to the first row that fails or
-/// `b`, then bisect between it and the last row that held.
-#[inline]
-fn prefix_end(a: usize, b: usize, keeps: impl Fn(usize) -> bool) -> usize {
-    let (mut held, mut step) = (a, 1);
-    let mut fails = b;
-    while held + step < b {
-        if keeps(held + step) {
-            held += step;
-            step *= 2;
-        } else {
-            fails = held + step;
-            break;
-        }
-    }
-    let mut lo = held + 1;
-    while lo < fails {
-        let mid = lo + (fails - lo) / 2;
-        if keeps(mid) {
-            lo = mid + 1;
-        } else {
-            fails = mid;
-        }
-    }
-    lo
 }
 
 impl Renderer {
@@ -913,28 +809,6 @@ mod tests {
             if slab(ox, oy, dx, dy, &r).is_some() {
                 proptest::prop_assert!(l >= lo && l <= hi, "span ({}, {}), l {}", lo, hi, l);
             }
-        }
-    }
-
-    proptest::proptest! {
-        // A predicate that holds on a prefix of a..b (every length, from 1 to the whole):
-        // the gallop and bisection find the prefix's end a row-by-row scan finds, and
-        // never ask about a row outside a..b.
-        #[test]
-        fn the_piece_search_ends_where_a_scan_of_the_rows_ends(a in 0usize..600, len in 1usize..600, held in 0usize..600) {
-            let b = a + len;
-            let end = a + 1 + held % len;
-            let outside = std::cell::Cell::new(None);
-            let keeps = |v: usize| {
-                if !(a..b).contains(&v) {
-                    outside.set(Some(v));
-                }
-                v < end
-            };
-            let scan = (a + 1..b).find(|&v| !keeps(v)).unwrap_or(b);
-            proptest::prop_assert_eq!(scan, end);
-            proptest::prop_assert_eq!(prefix_end(a, b, keeps), scan);
-            proptest::prop_assert!(outside.get().is_none(), "asked about row {:?} outside {}..{}", outside.get(), a, b);
         }
     }
 
