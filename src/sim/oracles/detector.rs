@@ -82,7 +82,8 @@ struct Blob {
 /// Per-instance pixel statistics of a semantic image, sorted by instance id.
 ///
 /// A row of the image is mostly runs of one surface, so the scan goes row by row (no
-/// division for a pixel's column and row), looks at a pixel's kind before decoding it,
+/// division for a pixel's column and row), passes a span of [`SPAN`] pixels with no
+/// object pixel after one test of their kinds, looks at a pixel's kind before decoding it,
 /// and adds a pixel with the code of the object pixel before it to that pixel's blob
 /// without searching: a code decodes to one instance, and the blob a code went to stays
 /// where it is until a blob is inserted, which only a new code does. The statistics are
@@ -97,35 +98,45 @@ fn blobs(frame: &Frame, sem: &[u32]) -> Vec<Blob> {
     let mut last: Option<(u32, usize)> = None;
     for (v, row) in sem.chunks(w).enumerate() {
         let v = v as u32;
-        for (u, &code) in row.iter().enumerate() {
-            if !Semantic::is_object_code(code) {
+        for (s, span) in row.chunks(SPAN).enumerate() {
+            // Most spans hold no object pixel: one test of the whole span (a fold the
+            // compiler vectorises) passes them; a span that holds one is scanned in order.
+            if !span.iter().fold(false, |any, &code| any | Semantic::is_object_code(code)) {
                 continue;
             }
-            let u = u as u32;
-            let k = match last {
-                Some((c, k)) if c == code => k,
-                _ => {
-                    let Semantic::Object { class, instance } = Semantic::decode(code) else {
-                        continue;
-                    };
-                    let k = match out.binary_search_by_key(&instance, |b| b.instance) {
-                        Ok(k) => k,
-                        Err(k) => {
-                            out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
-                            k
-                        }
-                    };
-                    last = Some((code, k));
-                    k
+            for (i, &code) in span.iter().enumerate() {
+                if !Semantic::is_object_code(code) {
+                    continue;
                 }
-            };
-            let b = &mut out[k];
-            b.n += 1;
-            b.bbox = [b.bbox[0].min(u), b.bbox[1].min(v), b.bbox[2].max(u), b.bbox[3].max(v)];
+                let u = (s * SPAN + i) as u32;
+                let k = match last {
+                    Some((c, k)) if c == code => k,
+                    _ => {
+                        let Semantic::Object { class, instance } = Semantic::decode(code) else {
+                            continue;
+                        };
+                        let k = match out.binary_search_by_key(&instance, |b| b.instance) {
+                            Ok(k) => k,
+                            Err(k) => {
+                                out.insert(k, Blob { code, instance, class, n: 0, bbox: [u, v, u, v] });
+                                k
+                            }
+                        };
+                        last = Some((code, k));
+                        k
+                    }
+                };
+                let b = &mut out[k];
+                b.n += 1;
+                b.bbox = [b.bbox[0].min(u), b.bbox[1].min(v), b.bbox[2].max(u), b.bbox[3].max(v)];
+            }
         }
     }
     out
 }
+
+/// The pixels [`blobs`] tests at once for an object.
+const SPAN: usize = 16;
 
 impl Detector for SimulatedDetector {
     fn id(&self) -> &str {
