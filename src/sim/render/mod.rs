@@ -345,9 +345,10 @@ impl Renderer {
             rgb_row.copy_from_slice(&pieces.rgb);
             depth_row.copy_from_slice(&pieces.depth);
             sem_row.copy_from_slice(&pieces.sem);
-            // The columns shaded pixel by pixel, over what the copy put there. A plane run:
-            // the floor or the ceiling at the plane's distance, as the walk ends when it
-            // meets no prism first. Else walked: a prism's top or bottom, or any.
+            // The columns drawn row by row, over what the copy put there: a far face with
+            // its memo; a plane run, the floor or the ceiling at the plane's distance, as
+            // the walk ends when it meets no prism first; else walked, a prism's top or
+            // bottom, or any.
             for &u in &pieces.shaded {
                 let u = u as usize;
                 let ((dx, dy, n), inv_n) = (cols.dirs[u], cols.inv_n[u]);
@@ -378,10 +379,10 @@ impl Renderer {
                 };
                 let r = if r.is_finite() { r } else { 1e3 };
                 let pz = ch + k * r;
-                let (s, colour) = shade(scene, surf, pose.x + dx * r, pose.y + dy * r, pz, dx, dy, r);
+                let (s, shaded) = shade(scene, surf, pose.x + dx * r, pose.y + dy * r, pz, dx, dy, r);
                 depth_row[u] = ((r * inv_n) as f32).clamp(lo, hi);
                 sem_row[u] = s.encode();
-                rgb_row[3 * u..3 * u + 3].copy_from_slice(&colour);
+                rgb_row[3 * u..3 * u + 3].copy_from_slice(&shaded);
             }
         }
     }
