@@ -674,6 +674,25 @@ mod tests {
         (0..n).map(|_| Pose2::new(next() * scene.house.width, next() * scene.house.height, (next() - 0.5) * 7.0)).collect()
     }
 
+    /// Draws the view from `pose` with both renderers and asserts the frames are the same
+    /// byte for byte (RGB, depth bits, semantics); `at` names the case.
+    fn draws_the_reference_frame(
+        fast: &mut Renderer,
+        slow: &mut reference::Reference,
+        scene: &Scene,
+        cam: &CameraSpec,
+        pose: &Pose2,
+        at: &str,
+    ) {
+        let (w, h) = (cam.width, cam.height);
+        let (mut a, mut b) = (Frame::blank(w, h), Frame::blank(w, h));
+        fast.render(scene, cam, pose, &mut a);
+        slow.render(scene, cam, pose, &mut b);
+        assert!(a.rgb == b.rgb, "RGB differs: {at}");
+        assert!(a.depth.iter().map(|d| d.to_bits()).eq(b.depth.iter().map(|d| d.to_bits())), "depth differs: {at}");
+        assert!(a.semantic == b.semantic, "semantics differ: {at}");
+    }
+
     #[test]
     fn the_memoised_renderer_draws_the_reference_frames_byte_for_byte() {
         let (mut fast, mut slow) = (Renderer::new(), reference::Reference::default());
@@ -687,13 +706,7 @@ mod tests {
                 // small sizes: the reference is slow).
                 let outside = [Pose2::new(-3.0, -3.0, -2.4), Pose2::new(-1.0, scene.house.height / 2.0, 3.0), Pose2::new(-0.5, -0.5, 0.8)];
                 for pose in poses(&scene, n).into_iter().chain(outside.into_iter().filter(|_| w != 640)) {
-                    let (mut a, mut b) = (Frame::blank(w, h), Frame::blank(w, h));
-                    fast.render(&scene, &cam, &pose, &mut a);
-                    slow.render(&scene, &cam, &pose, &mut b);
-                    let at = format!("house {seed}, {w}×{h}, pose {pose:?}");
-                    assert!(a.rgb == b.rgb, "RGB differs: {at}");
-                    assert!(a.depth.iter().map(|d| d.to_bits()).eq(b.depth.iter().map(|d| d.to_bits())), "depth differs: {at}");
-                    assert!(a.semantic == b.semantic, "semantics differ: {at}");
+                    draws_the_reference_frame(&mut fast, &mut slow, &scene, &cam, &pose, &format!("house {seed}, {w}×{h}, pose {pose:?}"));
                 }
             }
         }
@@ -711,13 +724,8 @@ mod tests {
                 for (w, h) in [(640, 480), (160, 120), (33, 17)] {
                     let cam = CameraSpec::with_resolution(w, h);
                     for pose in poses(&scene, if w == 640 { 2 } else { 12 }) {
-                        let (mut a, mut b) = (Frame::blank(w, h), Frame::blank(w, h));
-                        fast.render(&scene, &cam, &pose, &mut a);
-                        slow.render(&scene, &cam, &pose, &mut b);
                         let at = format!("piece rows {piece_rows}, house {seed}, {w}×{h}, pose {pose:?}");
-                        assert!(a.rgb == b.rgb, "RGB differs: {at}");
-                        assert!(a.depth.iter().map(|d| d.to_bits()).eq(b.depth.iter().map(|d| d.to_bits())), "depth differs: {at}");
-                        assert!(a.semantic == b.semantic, "semantics differ: {at}");
+                        draws_the_reference_frame(&mut fast, &mut slow, &scene, &cam, &pose, &at);
                     }
                 }
             }
