@@ -16,9 +16,18 @@
 //! once, and its tail, when the last episodes run on with fewer than K in flight — what a
 //! run of many episodes per K approaches.
 //!
+//! Beside it, what the run's lanes allow: an episode asks one question at a time, so with
+//! K episodes in progress (the scheduler's rule) a run is K lanes of chains of rounds,
+//! and it cannot end before its longest lane. The bench gives the share of K/L the lanes
+//! allow if every request took exactly L and nothing else took time, for the scheduler's
+//! own order and for the best order with hindsight ([`lanes_allow`]): the part of what a
+//! whole run misses that no speed-up of the client, the agent or the scheduler's pace can
+//! win back, only more episodes per lane or more episodes in progress.
+//!
 //! Run: `cargo bench --bench live` (prints Markdown tables; `LIVE_LATENCY_MS`,
 //! `LIVE_ROUNDS` and `LIVE_EPISODES_PER_K` override 100 ms, 8 requests per client thread
-//! and 2 episodes per K in the whole runs).
+//! and 2 episodes per K in the whole runs; `LIVE_TABLES=whole` prints the whole runs only,
+//! so that they start as a `histnav run` does, with no client built before them).
 #![allow(clippy::disallowed_methods, reason = "a bench measures time")]
 
 use histnav::oracle::frame::Frame;
@@ -49,6 +58,33 @@ fn middle_rate(mut arrivals: Vec<Instant>) -> Option<f64> {
     }
     let (a, b) = (n / 10, n - 1 - n / 10);
     Some((b - a) as f64 / (arrivals[b] - arrivals[a]).as_secs_f64())
+}
+
+/// What the run's lanes allow: the share of K/L a run of episodes with these request
+/// counts could reach on `lanes` in-flight slots if every request took exactly L and
+/// nothing else took any time — `total / (lanes · makespan)`, the makespan in rounds of
+/// L. An episode asks one question at a time, so its requests are a chain of rounds on
+/// one lane. `in_order`: the scheduler's own assignment (`run::sched::run_jobs`: each of
+/// `lanes` workers takes the next episode in the set's order when its last one ends);
+/// otherwise longest first with hindsight (every episode's count known beforehand), with
+/// whether that is the best any assignment can do: longest-first is optimal when an
+/// optimal schedule has at most two episodes per lane (Graham, 1969), which holds when
+/// three of the shortest episode exceed its makespan.
+fn lanes_allow(queries: &[u32], lanes: usize, in_order: bool) -> (f64, bool) {
+    let mut q = queries.to_vec();
+    if !in_order {
+        q.sort_unstable_by(|a, b| b.cmp(a));
+    }
+    let mut load = vec![0u64; lanes.max(1)];
+    for &n in &q {
+        // The lane that is free first (ties: the first such lane; the makespan is the same).
+        let free = (0..load.len()).min_by_key(|&i| load[i]).expect("at least one lane");
+        load[free] += n as u64;
+    }
+    let makespan = load.iter().copied().max().unwrap_or(0).max(1);
+    let total: u64 = q.iter().map(|&n| n as u64).sum();
+    let shortest = q.iter().copied().min().unwrap_or(0) as u64;
+    (total as f64 / (load.len() as u64 * makespan) as f64, !in_order && 3 * shortest > makespan)
 }
 
 fn server_cpu() -> Duration {
@@ -207,8 +243,16 @@ fn process_cpu() -> Duration {
 
 /// `histnav run` of `episodes` builtin episodes (the paper's agent, `max_steps` each) on
 /// `threads` CPU threads with `--vlm-concurrency k`: (requests, requests/s, requests/s
-/// between the 10 % and 90 % arrivals, the process's CPU ms per request less the server's).
-fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u32, (w, h): (u32, u32)) -> (u32, f64, Option<f64>, f64) {
+/// between the 10 % and 90 % arrivals, the process's CPU ms per request less the server's,
+/// each episode's requests in the set's order).
+fn whole_run(
+    url: &str,
+    threads: usize,
+    k: usize,
+    episodes: usize,
+    max_steps: u32,
+    (w, h): (u32, u32),
+) -> (u32, f64, Option<f64>, f64, Vec<u32>) {
     use histnav::eval::config::{RunConfig, VlmSpec};
     let prompts = Arc::new(histnav::core::prompt::Prompts::default());
     let camera = histnav::oracle::env::CameraSpec::with_resolution(w, h);
@@ -227,7 +271,8 @@ fn whole_run(url: &str, threads: usize, k: usize, episodes: usize, max_steps: u3
     let (wall, cpu) = (t0.elapsed().as_secs_f64(), (process_cpu() - c0).saturating_sub(server_cpu() - s0).as_secs_f64());
     let n: u32 = r.episodes.iter().map(|e| e.vlm_queries).sum();
     let middle = middle_rate(std::mem::take(&mut *ARRIVALS.lock().expect("no thread panicked holding it")));
-    (n, n as f64 / wall, middle, cpu * 1e3 / n.max(1) as f64)
+    let queries = r.episodes.iter().map(|e| e.vlm_queries).collect();
+    (n, n as f64 / wall, middle, cpu * 1e3 / n.max(1) as f64, queries)
 }
 
 /// 30° between the bench's headings, written as 0.5236 rad since the first figures in
@@ -241,10 +286,13 @@ fn main() {
     let per_k: usize = std::env::var("LIVE_EPISODES_PER_K").ok().and_then(|v| v.parse().ok()).unwrap_or(2).max(1);
     // `cargo bench` passes `--bench`; nothing else is read from the command line.
     let url = serve(Duration::from_millis(latency_ms));
+    let only_whole = std::env::var("LIVE_TABLES").is_ok_and(|v| v == "whole");
     println!("loopback server, latency {latency_ms} ms, no batch limit; {rounds} requests per client thread");
-    println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request, calling thread | client CPU ms/request, all its threads |");
-    println!("|---|---|---|---|---|---|---|");
-    for res in [(160, 120), (640, 480)] {
+    if !only_whole {
+        println!("| resolution | K in flight | requests/s | K/L limit | share of K/L | client CPU ms/request, calling thread | client CPU ms/request, all its threads |");
+        println!("|---|---|---|---|---|---|---|");
+    }
+    for res in [(160, 120), (640, 480)].into_iter().filter(|_| !only_whole) {
         println!(
             "<!-- {}x{}: PNG {:.0} KiB per image (raw RGB {:.0} KiB) -->",
             res.0,
@@ -260,13 +308,21 @@ fn main() {
     }
     println!();
     println!("whole runs: builtin episodes of the paper's agent ({per_k} per K, at most 30 steps), --threads 2, 160x120");
-    println!("| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | share of K/L, requests 10–90 % | process CPU ms/request, less the server's |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| --vlm-concurrency K | episodes | requests | requests/s | K/L limit | share of K/L | share of K/L, requests 10–90 % | the lanes allow: in order; any order | process CPU ms/request, less the server's |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for k in [1usize, 8, 32, 64] {
         let episodes = per_k * k;
-        let (n, rps, middle, cpu) = whole_run(&url, 2, k, episodes, 30, (160, 120));
+        let (n, rps, middle, cpu, queries) = whole_run(&url, 2, k, episodes, 30, (160, 120));
         let limit = k as f64 * 1000.0 / latency_ms as f64;
         let middle = middle.map_or("—".to_string(), |m| format!("{:.0} %", 100.0 * m / limit));
-        println!("| {k} | {episodes} | {n} | {rps:.1} | {limit:.0} | {:.0} % | {middle} | {cpu:.2} |", 100.0 * rps / limit);
+        // With fewer slots in flight than CPU threads, more episodes are in progress than
+        // lanes, and the lane model does not apply.
+        let lanes = if k >= 2 {
+            let ((order, _), (any, optimal)) = (lanes_allow(&queries, k, true), lanes_allow(&queries, k, false));
+            format!("{:.1} %; {}{:.1} %", 100.0 * order, if optimal { "" } else { "≥ " }, 100.0 * any)
+        } else {
+            "—".to_string()
+        };
+        println!("| {k} | {episodes} | {n} | {rps:.1} | {limit:.0} | {:.0} % | {middle} | {lanes} | {cpu:.2} |", 100.0 * rps / limit);
     }
 }
