@@ -95,22 +95,28 @@ fn a_verification_sends_every_image_in_order_and_its_key_covers_them() {
 }
 
 #[test]
-fn the_next_episodes_client_is_the_last_ones_and_its_connection_too() {
-    // Timeouts no other test uses, so no other test's client can take this one's spare.
+fn episodes_alive_at_once_send_through_one_client_and_its_connections() {
+    // Timeouts no other test uses, so no other test's requests share this client's pool.
     let s = Server::start(llava_like);
-    let episode = || {
+    let vlm = || {
         let mut cfg = HttpVlmConfig::new(&s.url, "test-llava");
         (cfg.connect_timeout_ms, cfg.timeout_ms) = (1237, 4327);
-        let mut vlm = HttpVlm::new(cfg, Some(KEY.into()), 1, Arc::new(InFlight::default())).unwrap();
-        vlm.query(&request()).unwrap().text
+        HttpVlm::new(cfg, Some(KEY.into()), 1, Arc::new(InFlight::default())).unwrap()
     };
-    let (first, second) = (episode(), episode());
-    assert_eq!(first, second, "a reused client changes no reply");
+    // Two episodes in progress together, asking one after the other: the second's request
+    // goes over the connection the first's left idle, which only one pool can give it.
+    let (mut a, mut b) = (vlm(), vlm());
+    let (first, second) = (a.query(&request()).unwrap().text, b.query(&request()).unwrap().text);
+    drop(a);
+    // A later episode, after both: the same connection again.
+    let third = vlm().query(&request()).unwrap().text;
+    assert_eq!((&first, &first), (&second, &third), "a shared client changes no reply");
     let peers = s.peers.lock().unwrap().clone();
-    assert_eq!(peers.len(), 2);
-    assert!(peers[0].is_some() && peers[0] == peers[1], "two connections, so a new client: {peers:?}");
+    assert_eq!(peers.len(), 3);
+    assert!(peers[0].is_some() && peers.iter().all(|p| *p == peers[0]), "more than one connection, so more than one client: {peers:?}");
     let bodies = s.bodies.lock().unwrap().clone();
-    assert_eq!(bodies[0], bodies[1], "a reused client changes no request");
+    assert!(bodies.iter().all(|b| *b == bodies[0]), "a shared client changes no request");
+    drop(b);
 }
 
 #[test]

@@ -249,50 +249,45 @@ fn install_tls_provider() {
     });
 }
 
-/// The timeouts a client was built with (connect, total; ms): what a spare must match.
+/// The timeouts a client was built with (connect, total; ms): what a request's must match.
 type ClientTimeouts = (u64, u64);
 
-/// Built HTTP clients not in use, by their timeouts. A finished episode's [`HttpVlm`]
-/// gives its client back and the next episode's takes it, instead of building another:
-/// building one loads and parses the system's root certificates and starts the client's
-/// runtime thread, ≈ 7 ms of CPU (docs/performance.md, the live client), once per
-/// episode. A client holds no key (the key goes into each request's header) and nothing
-/// a request's bytes depend on, so taking an earlier episode's changes no request, reply,
-/// trace or result; its idle keep-alive connections come with it. Each `HttpVlm` has its
-/// client to itself while it lives, as before, and at most [`SPARE_CLIENTS_KEPT`] wait.
-static SPARE_CLIENTS: Mutex<Vec<(ClientTimeouts, reqwest::blocking::Client)>> = Mutex::new(Vec::new());
-const SPARE_CLIENTS_KEPT: usize = 256;
+/// The process's HTTP clients, one per pair of timeouts: every [`HttpVlm`] with the same
+/// timeouts sends through the same `reqwest` client — its one runtime thread and its pool
+/// of keep-alive connections — as `reqwest` advises (a client is a handle to both;
+/// cloning it shares them). Building one loads and parses the system's root certificates
+/// and starts its runtime thread, ≈ 7 ms of CPU (docs/performance.md, the live client):
+/// built per episode, the first K episodes of a run with K requests in flight built K of
+/// them at once, on the two CPU slots, before their first requests could go out. A client
+/// holds no key (the key goes into each request's header) and nothing a request's bytes
+/// depend on, so sharing it changes no request, reply, trace or result. A request waits
+/// on its own reply only; the runtime thread does every request's socket I/O, well under
+/// a millisecond of it each.
+static CLIENTS: Mutex<Vec<(ClientTimeouts, reqwest::blocking::Client)>> = Mutex::new(Vec::new());
 
-fn spare_clients() -> std::sync::MutexGuard<'static, Vec<(ClientTimeouts, reqwest::blocking::Client)>> {
-    // A panic elsewhere while holding the list leaves it whole (a push or a remove).
-    SPARE_CLIENTS.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-}
+/// At most this many pairs of timeouts keep a client (a run has one; a process that
+/// makes more gets a client of its own for each further pair, dropped with its `HttpVlm`).
+const SHARED_CLIENTS_KEPT: usize = 64;
 
-/// A spare client built with `cfg`'s timeouts, or a new one.
-fn take_client(cfg: &HttpVlmConfig) -> Result<reqwest::blocking::Client, VlmError> {
+/// The process's client built with `cfg`'s timeouts, built on first use.
+fn shared_client(cfg: &HttpVlmConfig) -> Result<reqwest::blocking::Client, VlmError> {
     let timeouts = (cfg.connect_timeout_ms, cfg.timeout_ms);
-    let spare = {
-        let mut spares = spare_clients();
-        spares.iter().rposition(|(t, _)| *t == timeouts).map(|i| spares.swap_remove(i).1)
-    };
-    if let Some(client) = spare {
-        return Ok(client);
+    // A panic elsewhere while holding the list leaves it whole (a push at most). Held
+    // while a client is built, so two episodes starting together build one.
+    let mut clients = CLIENTS.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some((_, client)) = clients.iter().find(|(t, _)| *t == timeouts) {
+        return Ok(client.clone());
     }
     install_tls_provider();
-    reqwest::blocking::Client::builder()
+    let client = reqwest::blocking::Client::builder()
         .connect_timeout(Duration::from_millis(cfg.connect_timeout_ms))
         .timeout(Duration::from_millis(cfg.timeout_ms))
         .build()
-        .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })
-}
-
-impl Drop for HttpVlm {
-    fn drop(&mut self) {
-        let mut spares = spare_clients();
-        if spares.len() < SPARE_CLIENTS_KEPT {
-            spares.push(((self.cfg.connect_timeout_ms, self.cfg.timeout_ms), self.client.clone()));
-        }
+        .map_err(|e| VlmError::Failed { endpoint: cfg.base_url.clone(), message: format!("cannot build the HTTP client: {e}") })?;
+    if clients.len() < SHARED_CLIENTS_KEPT {
+        clients.push((timeouts, client.clone()));
     }
+    Ok(client)
 }
 
 impl HttpVlm {
@@ -303,7 +298,7 @@ impl HttpVlm {
                 message: format!("the URL carries credentials: remove them and put the key in {API_KEY_ENV}"),
             });
         }
-        let client = take_client(&cfg)?;
+        let client = shared_client(&cfg)?;
         Ok(HttpVlm { cfg, key, client, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6874_7470), in_flight, retry_after: Default::default() })
     }
 
