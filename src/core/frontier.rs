@@ -115,7 +115,7 @@ impl Frontiers {
     /// recomputes the frontier list.
     ///
     /// A row at a time: the test of every cell of a row segment is computed at once
-    /// ([`frontier_row`], branch-free over bytes, which the compiler vectorises) and
+    /// (`frontier_row`, branch-free over bytes, which the compiler vectorises) and
     /// compared with the flags; only the cells whose answer changed touch the set. The
     /// flags and set it leaves are those of testing each cell on its own
     /// (`a_row_at_a_time_is_the_cell_by_cell_update`).

@@ -386,7 +386,7 @@ impl ValueMap {
     }
 
     /// Projects a score onto the sector centred at `yaw + offset` around (x, y). The cells
-    /// visited are the sector's box ([`sector_rect`]), not the disc's, and the angle is
+    /// visited are the sector's box (`sector_rect`), not the disc's, and the angle is
     /// `atan2`'s taken the short way ([`atan2_ahead`]: every cell kept lies ahead of the apex
     /// along the axis); both pinned, log byte for byte, to the disc's box with `atan2` by
     /// `the_sector_projection_fuses_what_the_reference_loop_fuses`.
@@ -397,7 +397,7 @@ impl ValueMap {
     }
 
     /// The sector projection over the cells of `rect` (which must hold the sector): the
-    /// loop of [`Self::project_sector_reference`], with what depends on a cell's column
+    /// loop of `Self::project_sector_reference` (tests only), with what depends on a cell's column
     /// alone (or its row alone) taken once per column (row), the angle by [`atan2_ahead`],
     /// and the distance term of Eq. (1) taken from the apex's memo ([`DistanceMemo`]) — the
     /// same operations on the same operands, so the same bits

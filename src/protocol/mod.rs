@@ -3,7 +3,7 @@
 //! its stderr passes through as the environment's log.
 //!
 //! Roles: the **client** ([`crate::run::exec::ExecEnv`], `--sim exec:CMD`) sends
-//! [`Request`]s and reads [`Reply`]s; the **server** ([`serve`], `histnav sim-server`, or
+//! [`Request`]s and reads [`Reply`]s; the **server** ([`serve()`], `histnav sim-server`, or
 //! any program in any language — `python/histnav_env`) answers them from an
 //! [`crate::oracle::env::Env`] per episode. This module is I/O-free apart from
 //! [`framing`], which reads and writes whole messages on any `Read`/`Write`.

@@ -4,7 +4,7 @@
 //!
 //! Each policy has one colour wherever it is drawn ([`policy_color`]), so a chart of
 //! `fbe` and `full` reads the same whichever file came first. A chart is a
-//! [`Chart`](crate::viz::chart::Chart), written as SVG (crisp at any size) and PNG; it is
+//! [`Chart`], written as SVG (crisp at any size) and PNG; it is
 //! sized to its text, and no label leaves it or overlaps a bar, a point or another label
 //! (tested on the marks, with every rate at 0 and at 1).
 

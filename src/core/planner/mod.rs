@@ -69,9 +69,10 @@ const _: () = {
 pub struct Planner {
     map_size: usize,
     /// The plan's region copied into a local grid with a one-cell border of obstacles, so
-    /// the search needs no bounds test: per cell its class ([`FREE`], [`INFLATED`],
-    /// [`OBSTACLE`]) in the low bits, and the flags [`TARGET_BIT`], [`SETTLED_BIT`] and
-    /// [`QUERY_BIT`].
+    /// the search needs no bounds test: per cell its class
+    /// ([`FREE`](crate::core::obstacle_map::FREE),
+    /// [`INFLATED`](crate::core::obstacle_map::INFLATED), [`OBSTACLE`]) in the low bits,
+    /// and the flags [`TARGET_BIT`], [`SETTLED_BIT`] and [`QUERY_BIT`].
     cls: Vec<u8>,
     /// Distance in cost units per local cell; `u32::MAX` where the search did not reach.
     dist: Vec<u32>,

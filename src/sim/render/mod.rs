@@ -24,7 +24,7 @@
 //! shading per piece, three slice copies per row, a test per far-face pixel and a shading
 //! per z cell, floor and ceiling pixel. Figures in docs/performance.md.
 //!
-//! [`reference::Reference`] (tests only) is the renderer as it was before any of this —
+//! `reference::Reference` (tests only) is the renderer as it was before any of this —
 //! one walk and one shading per pixel, with the shading model in one function — and the
 //! tests pin this one to it, byte for byte.
 //!

@@ -95,7 +95,7 @@ pub(super) fn column(hits: &[Hit], ch: f64, n: f64, inv_n: f64, rows: &Rows, eve
     column_by::<false>(hits, ch, n, inv_n, rows, events, out);
 }
 
-/// [`column`], or with `FULL` as first written (the tests' reference): every comparison's
+/// [`column()`], or with `FULL` as first written (the tests' reference): every comparison's
 /// change row found by a full bisection, those the walk never makes in a sign's rows
 /// included. Such a row only splits rows whose walks agree, which the merge joins again,
 /// so the runs are the same.
