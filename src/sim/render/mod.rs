@@ -45,7 +45,7 @@ pub(crate) mod reference;
 mod runs;
 
 use column::{plane, plane_surface, walk, z_at, Hit, Rows, Surface};
-use pieces::{prefix_end, Pieces, NONE};
+use pieces::{prefix_end_near, Pieces, NONE};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 pub struct Renderer {
@@ -161,6 +161,9 @@ struct Cursor {
     row_by_row: bool,
     face: Face,
     t_in: f64,
+    /// Rows per z cell of a side run, f / (z_scale · t_in · (1/n)): a row's height step is
+    /// t_in · (1/n) / f. Only a guess at where a piece ends (the search checks it).
+    rows_per_cell: f64,
     /// The face's light times the range attenuation, the pixels' depth and semantics.
     lit: f64,
     depth: f32,
@@ -191,6 +194,7 @@ impl Default for Cursor {
             row_by_row: false,
             face,
             t_in: 0.0,
+            rows_per_cell: 0.0,
             lit: 0.0,
             depth: 0.0,
             sem: 0,
@@ -250,10 +254,12 @@ impl Sheet<'_> {
                     c.depth = ((p.t_in * inv_n) as f32).clamp(self.lo, self.hi);
                     c.sem = c.face.sem.encode();
                     // One z cell spans 1/z_scale m of height, and a row t_in·(1/n)/f.
-                    if self.focal < self.piece_rows * c.face.z_scale * p.t_in * inv_n {
+                    let cell_span = c.face.z_scale * p.t_in * inv_n;
+                    if self.focal < self.piece_rows * cell_span {
                         (c.row_by_row, c.lo, c.hi) = (true, f64::INFINITY, f64::NEG_INFINITY);
                         return (c.run_end, true);
                     }
+                    c.rows_per_cell = self.focal / cell_span;
                 }
                 runs::Meets::Plane | runs::Meets::Walk => return (c.run_end, true),
             }
@@ -272,7 +278,11 @@ impl Sheet<'_> {
             let q = pz * face.z_scale;
             q >= lo && q < hi && (face.wall && pz < 0.1) == skirting
         };
-        let end = prefix_end(v, c.run_end, keeps);
+        // The height falls by 1/rows_per_cell cells a row, so it leaves the cell after
+        // (q − lo) · rows_per_cell rows: the guess (the skirting's edge, or rounding, may
+        // end the piece elsewhere; the search then finds where).
+        let guess = v.saturating_add(((pz * face.z_scale - lo) * c.rows_per_cell) as usize).saturating_add(1);
+        let end = prefix_end_near(v, c.run_end, guess, keeps);
         pieces.rgb[3 * u..3 * u + 3].copy_from_slice(&colour(face.base, b));
         pieces.depth[u] = c.depth;
         pieces.sem[u] = c.sem;

@@ -3,8 +3,9 @@
 //! piece ends. Data and the search only; what a piece is and how its pixel is shaded is
 //! the renderer's (`mod.rs`).
 //!
-//! The promise: [`prefix_end`] returns the end of the prefix of its rows on which its
-//! predicate holds, asking only about rows in its range, whenever the predicate holds on
+//! The promise: [`prefix_end`] (and [`prefix_end_near`], whatever its guess) returns the
+//! end of the prefix of its rows on which its predicate holds, asking only about rows in
+//! its range, whenever the predicate holds on
 //! a prefix (a piece's key is kept on a prefix of its run's rows: the heights only fall);
 //! [`Pieces`] hands each column back at the row it asked for, once.
 
@@ -102,6 +103,29 @@ pub(super) fn prefix_end(a: usize, b: usize, keeps: impl Fn(usize) -> bool) -> u
             break;
         }
     }
+    first_failing(held, fails, keeps)
+}
+
+/// [`prefix_end`] with a guess at the end: where the guess is right, two rows asked
+/// (the row before it holds, the row at it fails); where it is not, the search goes on
+/// from what the two rows said — bisecting before the guess, galloping after it. The
+/// same end whatever the guess.
+#[inline]
+pub(super) fn prefix_end_near(a: usize, b: usize, guess: usize, keeps: impl Fn(usize) -> bool) -> usize {
+    let g = guess.clamp(a + 1, b);
+    if g - 1 > a && !keeps(g - 1) {
+        return first_failing(a, g - 1, keeps);
+    }
+    if g == b || !keeps(g) {
+        return g;
+    }
+    prefix_end(g, b, keeps)
+}
+
+/// The first row in `held + 1..=fails` where `keeps` fails, given that it holds at `held`
+/// and fails at `fails` (or `fails` is the range's end), on a prefix: bisection.
+#[inline]
+fn first_failing(held: usize, mut fails: usize, keeps: impl Fn(usize) -> bool) -> usize {
     let mut lo = held + 1;
     while lo < fails {
         let mid = lo + (fails - lo) / 2;
@@ -117,26 +141,47 @@ pub(super) fn prefix_end(a: usize, b: usize, keeps: impl Fn(usize) -> bool) -> u
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::test_runner::TestCaseError;
+
+    /// A predicate that holds on the prefix `a..end` of `a..b`: `search(a, b, keeps)` finds
+    /// the end a row-by-row scan finds, and never asks about a row outside `a..b`.
+    fn finds_the_scans_end(a: usize, b: usize, end: usize, search: impl Fn(&dyn Fn(usize) -> bool) -> usize) -> Result<(), TestCaseError> {
+        let outside = std::cell::Cell::new(None);
+        let keeps = |v: usize| {
+            if !(a..b).contains(&v) {
+                outside.set(Some(v));
+            }
+            v < end
+        };
+        let scan = (a + 1..b).find(|&v| !keeps(v)).unwrap_or(b);
+        proptest::prop_assert_eq!(scan, end);
+        proptest::prop_assert_eq!(search(&keeps), scan);
+        proptest::prop_assert!(outside.get().is_none(), "asked about row {:?} outside {}..{}", outside.get(), a, b);
+        Ok(())
+    }
 
     proptest::proptest! {
-        // A predicate that holds on a prefix of a..b (every length, from 1 to the whole):
-        // the gallop and bisection find the prefix's end a row-by-row scan finds, and
-        // never ask about a row outside a..b.
+        // Every prefix length, from 1 to the whole: the gallop and bisection.
         #[test]
         fn the_piece_search_ends_where_a_scan_of_the_rows_ends(a in 0usize..600, len in 1usize..600, held in 0usize..600) {
-            let b = a + len;
-            let end = a + 1 + held % len;
-            let outside = std::cell::Cell::new(None);
-            let keeps = |v: usize| {
-                if !(a..b).contains(&v) {
-                    outside.set(Some(v));
-                }
-                v < end
-            };
-            let scan = (a + 1..b).find(|&v| !keeps(v)).unwrap_or(b);
-            proptest::prop_assert_eq!(scan, end);
-            proptest::prop_assert_eq!(prefix_end(a, b, keeps), scan);
-            proptest::prop_assert!(outside.get().is_none(), "asked about row {:?} outside {}..{}", outside.get(), a, b);
+            let (b, end) = (a + len, a + 1 + held % len);
+            finds_the_scans_end(a, b, end, |keeps| prefix_end(a, b, keeps))?;
+        }
+
+        // The same with a guess at the end: right, a row or more off either way (as the
+        // renderer's may be), anywhere else, outside the range, or saturated.
+        #[test]
+        fn a_guessed_piece_search_ends_where_a_scan_of_the_rows_ends(
+            a in 0usize..600,
+            len in 1usize..600,
+            held in 0usize..600,
+            guess in proptest::prop_oneof![0usize..1300, proptest::strategy::Just(usize::MAX)],
+            off in -3isize..4,
+        ) {
+            let (b, end) = (a + len, a + 1 + held % len);
+            for g in [end.saturating_add_signed(off), guess] {
+                finds_the_scans_end(a, b, end, |keeps| prefix_end_near(a, b, g, keeps))?;
+            }
         }
     }
 }
