@@ -13,8 +13,9 @@
 //! exactly (by bisection over the walk's own comparisons). A pixel in a side run is not
 //! walked — its face and distance are the run's — and its colour depends on its height
 //! only through the texture's z cell (`Face`), so pass 2 cuts each side run into pieces,
-//! stretches of rows with one z cell (and skirting), found by galloping and bisecting
-//! down the rows' heights, and shades one pixel per piece (`Pieces`); a far face, whose
+//! stretches of rows with one z cell (and skirting), found by testing the rows' heights
+//! at a guess from the face's rows per cell (galloping or bisecting on where the guess is
+//! wrong), and shades one pixel per piece (`Pieces`); a far face, whose
 //! cells span fewer rows than a search costs, is drawn row by row instead, repeating
 //! its last pixel while the cell repeats. Pass 2 fills the frame row by row: the row is
 //! first a copy of every column's current piece pixel (three slice copies), then the
@@ -232,7 +233,8 @@ impl Sheet<'_> {
     /// them (the very expressions), so every pixel of it is the one its row would draw.
     /// Down a side run the height only falls (the monotone rounding `runs` rests on; the
     /// face's entry distance is ≥ 0 and its z scale > 0), so the rows that keep the key
-    /// are a prefix of the run's rest, found by galloping then bisecting.
+    /// are a prefix of the run's rest, found from a guess at its end (two rows tested
+    /// where the guess is right; galloping or bisecting on where it is not).
     #[inline]
     fn next_piece(&self, u: usize, v: usize, c: &mut Cursor, pieces: &mut Pieces) -> (usize, bool) {
         let inv_n = self.cols.inv_n[u];
