@@ -271,7 +271,8 @@ impl Sheet<'_> {
         let height = |v: usize| z_at(ch, wv[v] * inv_n, t_in);
         let pz = height(v);
         let skirting = face.wall && pz < 0.1;
-        let cell = floor_int(pz * face.z_scale);
+        let q = pz * face.z_scale;
+        let cell = floor_int(q);
         let b = (c.lit * face.tex(cell, pz)) as f32;
         // Testing the interval `lo ≤ q < hi` is testing the cell without computing it.
         let (lo, hi) = (cell as f64, cell as f64 + 1.0);
@@ -283,7 +284,7 @@ impl Sheet<'_> {
         // The height falls by 1/rows_per_cell cells a row, so it leaves the cell after
         // (q − lo) · rows_per_cell rows: the guess (the skirting's edge, or rounding, may
         // end the piece elsewhere; the search then finds where).
-        let guess = v.saturating_add(((pz * face.z_scale - lo) * c.rows_per_cell) as usize).saturating_add(1);
+        let guess = v.saturating_add(((q - lo) * c.rows_per_cell) as usize).saturating_add(1);
         let end = prefix_end_near(v, c.run_end, guess, keeps);
         pieces.rgb[3 * u..3 * u + 3].copy_from_slice(&colour(face.base, b));
         pieces.depth[u] = c.depth;

@@ -5,8 +5,8 @@
 //!
 //! The promise: [`prefix_end`] (and [`prefix_end_near`], whatever its guess) returns the
 //! end of the prefix of its rows on which its predicate holds, asking only about rows in
-//! its range, whenever the predicate holds on
-//! a prefix (a piece's key is kept on a prefix of its run's rows: the heights only fall);
+//! its range, whenever the predicate holds on a prefix (a piece's key is kept on a prefix
+//! of its run's rows: the heights only fall);
 //! [`Pieces`] hands each column back at the row it asked for, once.
 
 /// Pass 2's pieces: down each column, the rows are cut into pieces — a stretch of a side
