@@ -55,6 +55,27 @@ pub fn ln(x: f64) -> f64 {
 pub fn floor(x: f64) -> f64 {
     libm::floor(x)
 }
+/// `q as i64` — truncation toward zero, saturating at the ends, NaN to 0 — written
+/// without a saturating conversion, so that a loop of them compiles to vector
+/// instructions: LLVM lowers a vector of saturating conversions lane by lane, this to a
+/// conversion and two selects (test `a_branch_free_truncation_is_the_as_conversion`).
+/// The scalar `as` is shorter on its own; use this where lanes run side by side.
+#[inline(always)]
+pub fn trunc_i64_lanes(q: f64) -> i64 {
+    const LIMIT: f64 = (1u64 << 63) as f64;
+    let (big, small) = (q >= LIMIT, q < -LIMIT);
+    let inside = if q.is_nan() | big | small { 0.0 } else { q };
+    // SAFETY: `inside` is a number in [−2^63, 2^63), whose truncation fits an i64.
+    let t = unsafe { inside.to_int_unchecked::<i64>() };
+    if big {
+        i64::MAX
+    } else if small {
+        i64::MIN
+    } else {
+        t
+    }
+}
+
 #[inline]
 pub fn expf(x: f32) -> f32 {
     libm::expf(x)
@@ -191,6 +212,29 @@ mod tests {
                 _ => {}
             }
             proptest::prop_assert_eq!(atan2_ahead(y, x).to_bits(), atan2(y, x).to_bits(), "y {} x {}", y, x);
+        }
+    }
+
+    const TWO_63: f64 = (1u64 << 63) as f64;
+
+    proptest::proptest! {
+        // Every bit pattern (numbers of every size and sign, subnormals, infinities, NaNs),
+        // and the edges: ±2^63 and their neighbours, halves, zeros of either sign.
+        #[test]
+        fn a_branch_free_truncation_is_the_as_conversion(bits in proptest::num::u64::ANY, m in 0usize..12) {
+            let q = match m {
+                0 => TWO_63,
+                1 => -TWO_63,
+                2 => f64::from_bits(TWO_63.to_bits() - 1),
+                3 => f64::from_bits((-TWO_63).to_bits() + 1),
+                4 => -f64::from_bits(TWO_63.to_bits() - 1),
+                5 => f64::INFINITY,
+                6 => f64::NEG_INFINITY,
+                7 => -0.0,
+                8 => (bits % 2001) as f64 * 0.5 - 500.0,
+                _ => f64::from_bits(bits),
+            };
+            proptest::prop_assert_eq!(trunc_i64_lanes(q), q as i64, "q {}", q);
         }
     }
 

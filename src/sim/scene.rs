@@ -24,6 +24,21 @@ pub struct Scene {
 
 const ROOM_CELL: f64 = 0.1;
 
+/// Not a cell of the room lookup grid ([`Scene::room_cell_lanes`] off the grid).
+pub(crate) const NO_CELL: usize = usize::MAX;
+
+/// A grid code's room type, Hallway where the code names none (`RoomType::from_code`'s
+/// None), as a code: what [`Scene::room_code_at`] reads.
+const ROOM_OR_HALLWAY: [u8; 256] = {
+    let mut t = [RoomType::Hallway as u8; 256];
+    let mut c = 0;
+    while c < RoomType::ALL.len() {
+        t[c] = RoomType::ALL[c] as u8;
+        c += 1;
+    }
+    t
+};
+
 impl Scene {
     pub fn generate(seed: u64) -> Scene {
         Scene::new(House::generate(seed))
@@ -49,6 +64,33 @@ impl Scene {
     #[inline]
     pub fn room_type_at(&self, x: f64, y: f64) -> Option<RoomType> {
         RoomType::from_code(self.room_grid[self.room_cell(x, y)?])
+    }
+
+    /// [`Self::room_cell`], `NO_CELL` where it is None: the same cell, computed without a
+    /// branch, a load or a saturating conversion, so that a loop over many points (the
+    /// renderer's floor rows) compiles to vector instructions; [`Self::room_code_at`]
+    /// reads the room there (test `the_branch_free_room_lookup_is_room_type_at`).
+    #[inline(always)]
+    pub(crate) fn room_cell_lanes(&self, x: f64, y: f64) -> usize {
+        use crate::math::trunc_i64_lanes;
+        // As `room_cell`: off the grid below zero, else the cell the truncations name.
+        let (i, j) = (trunc_i64_lanes(x * (1.0 / ROOM_CELL)) as usize, trunc_i64_lanes(y * (1.0 / ROOM_CELL)) as usize);
+        let on = !(x < 0.0 || y < 0.0) & (i < self.room_w) & (j < self.room_h);
+        if on {
+            j.wrapping_mul(self.room_w).wrapping_add(i)
+        } else {
+            NO_CELL
+        }
+    }
+
+    /// The room type's code at a cell [`Self::room_cell_lanes`] gave, Hallway off the
+    /// grid and where the grid names no room: `room_type_at(..).unwrap_or(Hallway)`.
+    #[inline]
+    pub(crate) fn room_code_at(&self, cell: usize) -> u8 {
+        match self.room_grid.get(cell) {
+            Some(&code) => ROOM_OR_HALLWAY[code as usize],
+            None => RoomType::Hallway.code(),
+        }
     }
 
     /// The lookup grid's cell (its index in `room_grid`) holding a floor point, None off
@@ -352,23 +394,45 @@ mod tests {
             k in 0usize..300,
         ) {
             let scene = Scene::generate(seed);
-            let special = [0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e19, 2e19, 1e300, f64::MAX, f64::MIN_POSITIVE, -1e-300];
-            let on_line = (k as f64) * ROOM_CELL;
-            let mut all: Vec<(f64, f64)> = points.clone();
-            all.extend(special.iter().flat_map(|&s| [(s, 1.0), (1.0, s), (s, s)]));
-            // A grid line, the floats either side of it, and a point a hair below it (whose
-            // product falls just short of the line's integer).
-            let below = f64::from_bits(on_line.to_bits().saturating_sub(1));
-            let above = f64::from_bits(on_line.to_bits() + 1);
-            let hair = (k as f64 - 1e-9) * ROOM_CELL;
-            for v in [on_line, below, above, hair] {
-                all.extend([(v, v), (v, 3.0), (3.0, v)]);
-            }
-            all.push((scene.house.width, scene.house.height));
-            for (x, y) in all {
+            for (x, y) in points_and_edges(&scene, points, k) {
                 prop_assert_eq!(scene.room_cell(x, y), scene.room_cell_reference(x, y), "at ({}, {})", x, y);
             }
         }
+
+        // The same points: the renderer's floor rows read the room without a branch.
+        #[test]
+        fn the_branch_free_room_lookup_is_room_type_at(
+            seed in 0u64..6,
+            points in proptest::collection::vec((-2.0f64..25.0, -2.0f64..25.0), 1..64),
+            k in 0usize..300,
+        ) {
+            let scene = Scene::generate(seed);
+            for (x, y) in points_and_edges(&scene, points, k) {
+                let room = scene.room_type_at(x, y).unwrap_or(RoomType::Hallway);
+                let cell = scene.room_cell_lanes(x, y);
+                prop_assert_eq!(cell, scene.room_cell(x, y).unwrap_or(NO_CELL), "at ({}, {})", x, y);
+                prop_assert_eq!(scene.room_code_at(cell), room.code(), "at ({}, {})", x, y);
+            }
+        }
+    }
+
+    /// `points`, and every edge a room lookup has: the special values (±0, NaN,
+    /// infinities, values past i64::MAX and u64::MAX) on either axis, the grid line `k`,
+    /// the floats either side of it and a hair below it (whose product falls just short of
+    /// the line's integer), and the house's far corner.
+    fn points_and_edges(scene: &Scene, points: Vec<(f64, f64)>, k: usize) -> Vec<(f64, f64)> {
+        let special = [0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e19, 2e19, 1e300, f64::MAX, f64::MIN_POSITIVE, -1e-300];
+        let on_line = (k as f64) * ROOM_CELL;
+        let mut all = points;
+        all.extend(special.iter().flat_map(|&s| [(s, 1.0), (1.0, s), (s, s)]));
+        let below = f64::from_bits(on_line.to_bits().saturating_sub(1));
+        let above = f64::from_bits(on_line.to_bits() + 1);
+        let hair = (k as f64 - 1e-9) * ROOM_CELL;
+        for v in [on_line, below, above, hair] {
+            all.extend([(v, v), (v, 3.0), (3.0, v)]);
+        }
+        all.push((scene.house.width, scene.house.height));
+        all
     }
 
     /// A distance ordered by `total_cmp` in every comparison: the heap's `<=` (`PartialOrd`)

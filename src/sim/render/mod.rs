@@ -21,7 +21,10 @@
 //! first a copy of every column's current piece pixel (three slice copies), then the
 //! columns drawn row by row are drawn over it — a far face's, a plane run's (not walked:
 //! the distance is the plane's), and those elsewhere (prism tops and bottoms) walked and
-//! shaded one by one. The cost is O(columns × (prisms + hits · log rows)), a search and a
+//! shaded one by one. Where the CPU has AVX-512, a row's plane pixels are instead drawn
+//! after the rest, each stretch of neighbouring plane columns at once in vector loops
+//! (`plane_rows`; the same bytes). The shading model itself — material, texture, light —
+//! is `shading`'s. The cost is O(columns × (prisms + hits · log rows)), a search and a
 //! shading per piece, three slice copies per row, a test per far-face pixel and a shading
 //! per z cell, floor and ceiling pixel. Figures in docs/performance.md.
 //!
@@ -35,18 +38,22 @@
 use crate::math::{cos, sin, Pose2};
 use crate::oracle::env::CameraSpec;
 use crate::oracle::frame::Frame;
-use crate::sim::category::{FloorPattern, RoomType, Semantic};
-use crate::sim::house::{Material, CEILING_HEIGHT};
+use crate::sim::category::Semantic;
+use crate::sim::house::CEILING_HEIGHT;
 use crate::sim::scene::Scene;
 
 mod column;
 mod pieces;
+mod plane_rows;
 #[cfg(test)]
 pub(crate) mod reference;
 mod runs;
+mod shading;
 
 use column::{plane, plane_surface, walk, z_at, Hit, Rows, Surface};
 use pieces::{prefix_end_near, Pieces, NONE};
+use plane_rows::{PlaneRows, RowView};
+use shading::{attenuation, colour, floor_int, shade, Face};
 
 /// Reusable scratch buffers, so rendering allocates nothing per frame.
 pub struct Renderer {
@@ -61,6 +68,7 @@ pub struct Renderer {
     events: Vec<usize>,
     cursors: Vec<Cursor>,
     pieces: Pieces,
+    planes: PlaneRows,
 }
 
 impl Default for Renderer {
@@ -74,6 +82,7 @@ impl Default for Renderer {
             events: Vec::new(),
             cursors: Vec::new(),
             pieces: Pieces::default(),
+            planes: PlaneRows::default(),
         }
     }
 }
@@ -235,7 +244,7 @@ impl Sheet<'_> {
     /// face's entry distance is ≥ 0 and its z scale > 0), so the rows that keep the key
     /// are a prefix of the run's rest, found from a guess at its end (two rows tested
     /// where the guess is right; galloping or bisecting on where it is not).
-    #[inline]
+    #[inline(always)]
     fn next_piece(&self, u: usize, v: usize, c: &mut Cursor, pieces: &mut Pieces) -> (usize, bool) {
         let inv_n = self.cols.inv_n[u];
         if v >= c.run_end {
@@ -312,7 +321,7 @@ impl Renderer {
         out.invalidate();
         let ch = cam.height_m;
         let semantic = out.semantic.get_or_insert_with(|| vec![0; w * h]);
-        let Renderer { piece_rows, cols, rows, runs, run_starts, events, cursors, pieces } = self;
+        let Renderer { piece_rows, cols, rows, runs, run_starts, events, cursors, pieces, planes } = self;
         // Pass 1, per column: the ray's hits.
         cols.cast(scene, cam, pose);
         rows.fill(h, cam.focal(), cam.cy());
@@ -340,6 +349,10 @@ impl Renderer {
             hi: cam.max_depth as f32,
         };
         let (lo, hi) = (sheet.lo, sheet.hi);
+        let in_stretches = planes.in_stretches();
+        if in_stretches {
+            planes.start_frame(&cols.dirs, &cols.inv_n);
+        }
         // Pass 2, row-major (the order the buffers are laid out in).
         for v in 0..h {
             // The columns whose piece ends here start their next one.
@@ -349,6 +362,9 @@ impl Renderer {
                 u = pieces.link[at];
                 let (end, shaded) = sheet.next_piece(at, v, &mut cursors[at], pieces);
                 pieces.set_shaded(at, shaded);
+                if in_stretches {
+                    planes.set(at, shaded && cursors[at].plane);
+                }
                 pieces.due(at, end);
             }
             let (wv, inv_wv) = (rows.wv[v], rows.inv_wv[v]);
@@ -360,8 +376,9 @@ impl Renderer {
             sem_row.copy_from_slice(&pieces.sem);
             // The columns drawn row by row, over what the copy put there: a far face with
             // its memo; a plane run, the floor or the ceiling at the plane's distance, as
-            // the walk ends when it meets no prism first; else walked, a prism's top or
-            // bottom, or any.
+            // the walk ends when it meets no prism first (or, where the CPU has the
+            // vector instructions, drawn after them with the row's other plane columns in
+            // stretches, `plane_rows`); else walked, a prism's top or bottom, or any.
             for &u in &pieces.shaded {
                 let u = u as usize;
                 let ((dx, dy, n), inv_n) = (cols.dirs[u], cols.inv_n[u]);
@@ -385,6 +402,9 @@ impl Renderer {
                     continue;
                 }
                 let (r, surf) = if c.plane {
+                    if in_stretches {
+                        continue;
+                    }
                     (plane(ch, k, n, inv_wv), plane_surface(k))
                 } else {
                     let (r, surf, _) = walk(&cols.hits[cols.starts[u]..cols.starts[u + 1]], ch, k, n, inv_wv);
@@ -397,43 +417,12 @@ impl Renderer {
                 sem_row[u] = s.encode();
                 rgb_row[3 * u..3 * u + 3].copy_from_slice(&shaded);
             }
+            if in_stretches {
+                let view = RowView { scene, px: pose.x, py: pose.y, ch, wv, inv_wv, lo, hi };
+                planes.draw(&view, rgb_row, depth_row, sem_row);
+            }
         }
     }
-}
-
-/// The shading model at a hit point: [`material`], attenuated with the range, as colour.
-// The hit point, the ray and the range, as the model reads them.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64, r: f64) -> (Semantic, [u8; 3]) {
-    let (sem, base, light, tex) = material(scene, surf, x, y, z, dx, dy);
-    let k = (light * attenuation(r) * tex) as f32;
-    (sem, colour(base, k))
-}
-
-/// A base colour scaled by the brightness factor `k`, channel by channel.
-#[inline]
-fn colour(base: [u8; 3], k: f32) -> [u8; 3] {
-    [channel(base[0], k), channel(base[1], k), channel(base[2], k)]
-}
-
-/// The light's fall-off with the range `r`.
-#[inline]
-fn attenuation(r: f64) -> f64 {
-    1.0 / (1.0 + 0.05 * r)
-}
-
-/// A colour channel scaled by the brightness factor: `trunc(c·k)` saturated to 0–255,
-/// exactly `((c as f32 * k) as i32).clamp(0, 255)` (NaN gives 0 both ways) in three
-/// instructions instead of a saturating conversion and a clamp.
-#[inline]
-// Not `clamp`: it keeps a NaN, which `max` turns into 0 (and the conversion needs a number).
-#[allow(clippy::manual_clamp)]
-fn channel(c: u8, k: f32) -> u8 {
-    let v = (c as f32 * k).max(0.0).min(255.0);
-    // SAFETY: `v` is a number in [0, 255] (`max` returns 0 for NaN), so its truncation
-    // fits in a u8.
-    unsafe { v.to_int_unchecked::<u8>() }
 }
 
 /// The interval of lateral factors `l` (a column's: its ray runs along forward + l·left,
@@ -494,180 +483,6 @@ fn slab(ox: f64, oy: f64, dx: f64, dy: f64, r: &crate::sim::house::Rect) -> Opti
         return None;
     }
     Some((t0.max(0.0), t1, face))
-}
-
-/// Deterministic value noise in [−1, 1] from integer lattice coordinates (one
-/// multiply-xorshift round: texture, not cryptography).
-#[inline]
-fn noise(a: i64, b: i64, salt: u64) -> f64 {
-    let mut h = (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ salt.wrapping_mul(0x1656_67B1_9E37_79F9);
-    h ^= h >> 29;
-    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    h ^= h >> 32;
-    // 23 bits through an i32: a one-instruction conversion (u64 → f64 is not).
-    ((h >> 41) as i32) as f64 * (2.0 / (1u64 << 23) as f64) - 1.0
-}
-
-/// floor(v / cell) as an integer: exact (truncation corrected for negatives), no libm call.
-#[inline]
-fn qi(v: f64, cell: f64) -> i64 {
-    // `cell` is a literal at every call site, so this is one multiply by a constant.
-    floor_scaled(v, 1.0 / cell)
-}
-
-/// floor(v · scale) as an integer (see [`qi`]).
-#[inline]
-fn floor_scaled(v: f64, scale: f64) -> i64 {
-    floor_int(v * scale)
-}
-
-/// floor(q) as an integer.
-#[inline]
-fn floor_int(q: f64) -> i64 {
-    let t = q as i64;
-    if (t as f64) > q {
-        t - 1
-    } else {
-        t
-    }
-}
-
-/// What the surface at a hit point is and how it looks there: its semantic label, base
-/// colour, light factor and texture factor (the shading model; [`shade`] attenuates it with
-/// range and turns it into a colour).
-#[inline]
-fn material(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64) -> (Semantic, [u8; 3], f64, f64) {
-    match surf {
-        Surface::Floor => {
-            let room = scene.room_type_at(x, y).unwrap_or(RoomType::Hallway);
-            (Semantic::Floor { room }, room.floor_color(), 0.95, floor_texture(room.floor_pattern(), x, y))
-        }
-        Surface::Ceiling => (Semantic::Ceiling, [235, 235, 230], 0.8, 1.0 + 0.02 * noise(qi(x, 0.1), qi(y, 0.1), 7)),
-        _ => {
-            let face = Face::new(scene, surf, x, y, dx, dy);
-            (face.sem, face.base, face.light, face.tex(floor_scaled(z, face.z_scale), z))
-        }
-    }
-}
-
-/// A prism's surface at one hit point in x and y, everything of the shading model there
-/// but the height: the texture reads the height only through its lattice cell of size
-/// `1/z_scale` (and, on a wall, whether it is below the skirting at 0.1 m). So a side
-/// face — whose hit point is the same for every row of a column — is this once per
-/// column and face, and its texture once per z cell ([`Renderer::render`]).
-#[derive(Clone, Copy)]
-struct Face {
-    sem: Semantic,
-    base: [u8; 3],
-    light: f64,
-    /// The texture: `1 + amplitude · noise(along, z cell, salt)`, less 0.25 below the
-    /// skirting on walls.
-    amplitude: f64,
-    along: i64,
-    salt: u64,
-    z_scale: f64,
-    wall: bool,
-}
-
-impl Face {
-    /// The surface `surf` (a side, top or bottom of a prism) at (x, y), seen along (dx, dy).
-    #[inline]
-    fn new(scene: &Scene, surf: Surface, x: f64, y: f64, dx: f64, dy: f64) -> Face {
-        let m = match surf {
-            Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) => m,
-            Surface::Floor | Surface::Ceiling => unreachable!("a face is on a prism"),
-        };
-        // A face of constant x runs along y.
-        let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
-        match m {
-            Material::Wall => {
-                // The wall's colour is the room it faces: look a few cm back toward the camera.
-                let room = scene.room_type_at(x - dx * 0.08, y - dy * 0.08).unwrap_or(RoomType::Hallway);
-                let light = match surf {
-                    Surface::Side(_, 0) => 0.9,
-                    Surface::Side(_, _) => 0.75,
-                    _ => 0.95,
-                };
-                Face {
-                    sem: Semantic::Wall { room },
-                    base: room.wall_color(),
-                    light,
-                    amplitude: 0.04,
-                    along: qi(along, 0.04),
-                    salt: 11,
-                    z_scale: 1.0 / 0.04,
-                    wall: true,
-                }
-            }
-            _ => {
-                let light = match surf {
-                    Surface::Top(_) => 1.0,
-                    Surface::Bottom(_) => 0.45,
-                    Surface::Side(_, 0) => 0.85,
-                    _ => 0.68,
-                };
-                match m {
-                    Material::DoorFrame => Face {
-                        sem: Semantic::DoorFrame,
-                        base: [245, 245, 240],
-                        light,
-                        amplitude: 0.03,
-                        along: qi(x + y, 0.03),
-                        salt: 13,
-                        z_scale: 1.0 / 0.03,
-                        wall: false,
-                    },
-                    Material::Object(id) => {
-                        let o = scene.house.object(id).expect("prism refers to a placed object");
-                        let sem = Semantic::Object { class: o.class, instance: id };
-                        Face {
-                            sem,
-                            base: o.class.color(),
-                            light,
-                            amplitude: 0.07,
-                            along: qi(along, 0.05),
-                            salt: 17 + id as u64,
-                            z_scale: 1.0 / 0.05,
-                            wall: false,
-                        }
-                    }
-                    Material::Wall => unreachable!("walls are handled above"),
-                }
-            }
-        }
-    }
-
-    /// The texture factor at height `z`, whose cell is `cell` (`floor(z · z_scale)`).
-    #[inline]
-    fn tex(&self, cell: i64, z: f64) -> f64 {
-        let t = 1.0 + self.amplitude * noise(self.along, cell, self.salt);
-        if self.wall {
-            t + if z < 0.1 { -0.25 } else { 0.0 }
-        } else {
-            t
-        }
-    }
-}
-
-fn floor_texture(p: FloorPattern, x: f64, y: f64) -> f64 {
-    match p {
-        FloorPattern::Planks => {
-            let plank = qi(y, 0.2);
-            let seam = (y * 5.0 - plank as f64) < 0.06;
-            let board = qi(x + plank as f64 * 0.37, 1.2);
-            1.0 + 0.10 * noise(plank, board, 3) + 0.03 * noise(qi(x, 0.02), plank, 5) - if seam { 0.25 } else { 0.0 }
-        }
-        FloorPattern::Tiles => {
-            let fx = x * (1.0 / 0.3) - qi(x, 0.3) as f64;
-            let fy = y * (1.0 / 0.3) - qi(y, 0.3) as f64;
-            let grout = fx < 0.05 || fy < 0.05;
-            1.0 + 0.05 * noise(qi(x, 0.3), qi(y, 0.3), 19) - if grout { 0.35 } else { 0.0 }
-        }
-        FloorPattern::Carpet => 1.0 + 0.08 * noise(qi(x, 0.02), qi(y, 0.02), 23),
-        FloorPattern::Stone => 1.0 + 0.12 * noise(qi(x, 0.5), qi(y, 0.5), 29) + 0.04 * noise(qi(x, 0.05), qi(y, 0.05), 31),
-    }
 }
 
 #[cfg(test)]
@@ -743,6 +558,56 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_plane_drawn_in_stretches_or_one_by_one_draws_the_reference_frames() {
+        // Every way this CPU draws the plane's pixels: one by one, and in stretches by the
+        // loops as compiled for the baseline CPU and (where it has it) for AVX-512.
+        let mut slow = reference::Reference::default();
+        for isa in plane_rows::Isa::available() {
+            let mut fast = Renderer { planes: PlaneRows::with_isa(isa), ..Renderer::default() };
+            for seed in [0u64, 2024] {
+                let scene = Scene::generate(seed);
+                for (w, h) in [(640, 480), (160, 120), (33, 17)] {
+                    let cam = CameraSpec::with_resolution(w, h);
+                    let outside = [Pose2::new(-3.0, -3.0, -2.4), Pose2::new(-1.0, scene.house.height / 2.0, 3.0)];
+                    for pose in poses(&scene, if w == 640 { 2 } else { 12 }).into_iter().chain(outside.into_iter().filter(|_| w != 640)) {
+                        let at = format!("{isa:?}, house {seed}, {w}×{h}, pose {pose:?}");
+                        draws_the_reference_frame(&mut fast, &mut slow, &scene, &cam, &pose, &at);
+                    }
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        // Frames of any size from anywhere (inside the house, outside it, looking along a
+        // wall), drawn with the plane in stretches, are the frames drawn one pixel at a
+        // time, byte for byte.
+        #[test]
+        fn frames_with_the_plane_in_stretches_are_the_frames_drawn_one_pixel_at_a_time(
+            seed in 0u64..40,
+            (w, h) in (1u32..96, 1u32..72),
+            (fx, fy, yaw) in (-0.3f64..1.3, -0.3f64..1.3, -7.0f64..7.0),
+        ) {
+            let scene = Scene::generate(seed);
+            let cam = CameraSpec::with_resolution(w, h);
+            let pose = Pose2::new(fx * scene.house.width, fy * scene.house.height, yaw);
+            let mut one = Renderer { planes: PlaneRows::with_isa(plane_rows::Isa::OneByOne), ..Renderer::default() };
+            let mut expected = Frame::blank(w, h);
+            one.render(&scene, &cam, &pose, &mut expected);
+            for isa in plane_rows::Isa::available() {
+                let mut r = Renderer { planes: PlaneRows::with_isa(isa), ..Renderer::default() };
+                let mut got = Frame::blank(w, h);
+                r.render(&scene, &cam, &pose, &mut got);
+                proptest::prop_assert!(got.rgb == expected.rgb, "RGB differs: {:?}", isa);
+                proptest::prop_assert!(got.depth.iter().map(|d| d.to_bits()).eq(expected.depth.iter().map(|d| d.to_bits())), "depth differs: {:?}", isa);
+                proptest::prop_assert!(got.semantic == expected.semantic, "semantics differ: {:?}", isa);
+            }
+        }
+
     }
 
     #[test]
@@ -830,17 +695,6 @@ mod tests {
             let (dx, dy) = ((c - s * l) / n, (s + c * l) / n);
             if slab(ox, oy, dx, dy, &r).is_some() {
                 proptest::prop_assert!(l >= lo && l <= hi, "span ({}, {}), l {}", lo, hi, l);
-            }
-        }
-    }
-
-    #[test]
-    fn a_channel_is_the_saturating_truncation_it_replaces() {
-        let old = |c: u8, k: f32| (((c as f32) * k) as i32).clamp(0, 255) as u8;
-        let ks = [f32::NAN, -1.0, -0.0, 0.0, 1e-9, 0.3, 0.999_999, 1.0, 1.004, 1.3, 7.0, f32::INFINITY, f32::NEG_INFINITY];
-        for c in 0..=255u8 {
-            for k in ks.into_iter().chain((0..400).map(|i| i as f32 * 0.003_7)) {
-                assert_eq!(channel(c, k), old(c, k), "c = {c}, k = {k}");
             }
         }
     }

@@ -2,7 +2,7 @@
 //! reference the optimised [`super::Renderer`] is pinned to: the same frame, byte for
 //! byte, for every pose, camera and house the tests draw.
 
-use super::{Columns, Surface};
+use super::{shading, Columns, Surface};
 use crate::math::Pose2;
 use crate::oracle::env::CameraSpec;
 use crate::oracle::frame::Frame;
@@ -100,15 +100,17 @@ fn shade(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64,
 }
 
 /// The shading model as it was, in one function (the renderer's is split into a face's
-/// part and a height's part, [`super::Face`]): a surface's semantic label, base colour,
+/// part and a height's part, [`super::shading::Face`]): a surface's semantic label, base colour,
 /// light factor and texture factor at a hit point.
 fn material(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f64) -> (Semantic, [u8; 3], f64, f64) {
     match surf {
         Surface::Floor => {
             let room = scene.room_type_at(x, y).unwrap_or(RoomType::Hallway);
-            (Semantic::Floor { room }, room.floor_color(), 0.95, super::floor_texture(room.floor_pattern(), x, y))
+            (Semantic::Floor { room }, room.floor_color(), 0.95, shading::floor_texture(room.floor_pattern(), x, y))
         }
-        Surface::Ceiling => (Semantic::Ceiling, [235, 235, 230], 0.8, 1.0 + 0.02 * super::noise(super::qi(x, 0.1), super::qi(y, 0.1), 7)),
+        Surface::Ceiling => {
+            (Semantic::Ceiling, [235, 235, 230], 0.8, 1.0 + 0.02 * shading::noise(shading::qi(x, 0.1), shading::qi(y, 0.1), 7))
+        }
         Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) if matches!(m, Material::Wall) => {
             // The wall's colour is the room it faces: look a few cm back toward the camera.
             let room = scene.room_type_at(x - dx * 0.08, y - dy * 0.08).unwrap_or(RoomType::Hallway);
@@ -118,7 +120,7 @@ fn material(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f
                 _ => 0.95,
             };
             let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
-            let tex = 1.0 + 0.04 * super::noise(super::qi(along, 0.04), super::qi(z, 0.04), 11) + if z < 0.1 { -0.25 } else { 0.0 };
+            let tex = 1.0 + 0.04 * shading::noise(shading::qi(along, 0.04), shading::qi(z, 0.04), 11) + if z < 0.1 { -0.25 } else { 0.0 };
             (Semantic::Wall { room }, room.wall_color(), light, tex)
         }
         Surface::Side(m, _) | Surface::Top(m) | Surface::Bottom(m) => {
@@ -129,13 +131,16 @@ fn material(scene: &Scene, surf: Surface, x: f64, y: f64, z: f64, dx: f64, dy: f
                 _ => 0.68,
             };
             match m {
-                Material::DoorFrame => {
-                    (Semantic::DoorFrame, [245, 245, 240], light, 1.0 + 0.03 * super::noise(super::qi(x + y, 0.03), super::qi(z, 0.03), 13))
-                }
+                Material::DoorFrame => (
+                    Semantic::DoorFrame,
+                    [245, 245, 240],
+                    light,
+                    1.0 + 0.03 * shading::noise(shading::qi(x + y, 0.03), shading::qi(z, 0.03), 13),
+                ),
                 Material::Object(id) => {
                     let o = scene.house.object(id).expect("prism refers to a placed object");
                     let along = if matches!(surf, Surface::Side(_, 0)) { y } else { x };
-                    let tex = 1.0 + 0.07 * super::noise(super::qi(along, 0.05), super::qi(z, 0.05), 17 + id as u64);
+                    let tex = 1.0 + 0.07 * shading::noise(shading::qi(along, 0.05), shading::qi(z, 0.05), 17 + id as u64);
                     (Semantic::Object { class: o.class, instance: id }, o.class.color(), light, tex)
                 }
                 Material::Wall => unreachable!("walls are handled above"),
