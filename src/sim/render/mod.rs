@@ -68,6 +68,7 @@ pub struct Renderer {
     events: Vec<usize>,
     cursors: Vec<Cursor>,
     pieces: Pieces,
+    /// Pass 2's plane columns, drawn in stretches where the CPU has AVX-512.
     planes: PlaneRows,
 }
 
