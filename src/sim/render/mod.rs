@@ -352,7 +352,7 @@ impl Renderer {
         let (lo, hi) = (sheet.lo, sheet.hi);
         let in_stretches = planes.in_stretches();
         if in_stretches {
-            planes.start_frame(&cols.dirs, &cols.inv_n);
+            planes.start_frame(&cols.dirs);
         }
         // Pass 2, row-major (the order the buffers are laid out in).
         for v in 0..h {
@@ -419,7 +419,7 @@ impl Renderer {
                 rgb_row[3 * u..3 * u + 3].copy_from_slice(&shaded);
             }
             if in_stretches {
-                let view = RowView { scene, px: pose.x, py: pose.y, ch, wv, inv_wv, lo, hi };
+                let view = RowView { scene, px: pose.x, py: pose.y, ch, wv, inv_wv, lo, hi, inv_n: &cols.inv_n };
                 planes.draw(&view, rgb_row, depth_row, sem_row);
             }
         }

@@ -56,7 +56,8 @@ impl Scratch {
 }
 
 /// The view of the row being drawn, as the one-by-one path reads it: the camera's
-/// position and height, the row's w and 1/w, the depth range the camera reports.
+/// position and height, the row's w and 1/w, the depth range the camera reports, and
+/// every column's 1/n (pass 1's, read in place).
 #[derive(Clone, Copy)]
 pub(super) struct RowView<'a> {
     pub scene: &'a Scene,
@@ -67,15 +68,16 @@ pub(super) struct RowView<'a> {
     pub inv_wv: f64,
     pub lo: f32,
     pub hi: f32,
+    pub inv_n: &'a [f64],
 }
 
-/// The columns (their rays, structure of arrays, per frame) and which of them draw the
+/// The columns' rays (structure of arrays, per frame: pass 1 keeps them as tuples; their
+/// 1/n is pass 1's own, [`RowView::inv_n`]) and which of them draw the
 /// plane in the row (a bit each), the scratch, and whether the loops run on this CPU.
 pub(super) struct PlaneRows {
     dx: Vec<f64>,
     dy: Vec<f64>,
     n: Vec<f64>,
-    inv_n: Vec<f64>,
     bits: Vec<u64>,
     scratch: Scratch,
     tables: Box<Tables>,
@@ -88,7 +90,6 @@ impl Default for PlaneRows {
             dx: Vec::new(),
             dy: Vec::new(),
             n: Vec::new(),
-            inv_n: Vec::new(),
             bits: Vec::new(),
             scratch: Scratch::default(),
             tables: Tables::new(),
@@ -147,15 +148,13 @@ impl PlaneRows {
     }
 
     /// A new frame: its columns' rays, no column on the plane.
-    pub(super) fn start_frame(&mut self, dirs: &[(f64, f64, f64)], inv_n: &[f64]) {
+    pub(super) fn start_frame(&mut self, dirs: &[(f64, f64, f64)]) {
         self.dx.clear();
         self.dy.clear();
         self.n.clear();
         self.dx.extend(dirs.iter().map(|d| d.0));
         self.dy.extend(dirs.iter().map(|d| d.1));
         self.n.extend(dirs.iter().map(|d| d.2));
-        self.inv_n.clear();
-        self.inv_n.extend_from_slice(inv_n);
         self.bits.clear();
         self.bits.resize(dirs.len().div_ceil(64), 0);
     }
@@ -179,11 +178,11 @@ impl PlaneRows {
     #[inline(never)]
     pub(super) fn draw(&mut self, view: &RowView, rgb_row: &mut [u8], depth_row: &mut [f32], sem_row: &mut [u32]) {
         assert!(view.lo <= view.hi, "the camera's depth range is empty");
-        let PlaneRows { dx, dy, n, inv_n, bits, scratch, tables, isa } = self;
+        let PlaneRows { dx, dy, n, bits, scratch, tables, isa } = self;
         let mut u = 0;
         while let Some((a, b)) = next_stretch(bits, u) {
             u = b;
-            let rays = Rays { dx: &dx[a..b], dy: &dy[a..b], n: &n[a..b], inv_n: &inv_n[a..b] };
+            let rays = Rays { dx: &dx[a..b], dy: &dy[a..b], n: &n[a..b], inv_n: &view.inv_n[a..b] };
             let looks = rays.inv_n.iter().fold(0u8, |m, &i| m | 1 << (view.wv * i < 0.0) as u8);
             let out = Out { rgb: &mut rgb_row[3 * a..3 * b], depth: &mut depth_row[a..b], sem: &mut sem_row[a..b] };
             match looks {
@@ -454,13 +453,14 @@ mod tests {
                     inv_wv: 1.0 / wv,
                     lo: 0.5,
                     hi: 5.0,
+                    inv_n: &inv_n,
                 };
                 let rays = Rays { dx: &dirs.iter().map(|d| d.0).collect::<Vec<_>>(), dy: &dirs.iter().map(|d| d.1).collect::<Vec<_>>(), n: &dirs.iter().map(|d| d.2).collect::<Vec<_>>(), inv_n: &inv_n };
                 let (mut rgb, mut depth, mut sem) = (vec![0u8; 3 * w], vec![0f32; w], vec![0u32; w]);
                 one_by_one(&view, rays, Out { rgb: &mut rgb, depth: &mut depth, sem: &mut sem });
                 for isa in Isa::available().into_iter().filter(|&i| i != Isa::OneByOne) {
                     let mut planes = PlaneRows::with_isa(isa);
-                    planes.start_frame(&dirs, &inv_n);
+                    planes.start_frame(&dirs);
                     for u in 0..w {
                         planes.set(u, true);
                     }
@@ -481,7 +481,7 @@ mod tests {
         fn the_stretches_are_the_runs_of_plane_columns(on in proptest::collection::vec(proptest::bool::ANY, 1..300)) {
             let w = on.len();
             let mut planes = PlaneRows::with_isa(Isa::OneByOne);
-            planes.start_frame(&vec![(1.0, 0.0, 1.0); w], &vec![1.0; w]);
+            planes.start_frame(&vec![(1.0, 0.0, 1.0); w]);
             for (u, &b) in on.iter().enumerate() {
                 planes.set(u, b);
             }
