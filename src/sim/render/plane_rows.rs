@@ -358,24 +358,26 @@ fn body(which: Loop, v: &RowView, rays: Rays, out: Out, s: &mut Scratch) {
             let [br, bg, bb] = &s.base;
             let (br, bg, bb) = (&br[..m], &bg[..m], &bb[..m]);
             let (rgb, depth) = (&mut out.rgb[..3 * m], &mut out.depth[..m]);
-            for i in 0..m {
+            // A pixel's three bytes as a chunk: indexed as rgb[3i], rgb[3i + 1] and
+            // rgb[3i + 2], the bounds checks stay (LLVM does not prove 3i + 2 < 3m), and a
+            // loop with them runs scalar — this loop and the ceiling's did until session 33.
+            for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
                 let b = (FLOOR_LIGHT * attenuation(r[i]) * tex[i]) as f32;
-                let [cr, cg, cb] = colour([br[i], bg[i], bb[i]], b);
-                (rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]) = (cr, cg, cb);
+                px.copy_from_slice(&colour([br[i], bg[i], bb[i]], b));
                 depth[i] = clamp((r[i] * inv_n[i]) as f32, v.lo, v.hi);
             }
         }
         Loop::Ceiling => {
             let (rgb, depth, sem) = (&mut out.rgb[..3 * m], &mut out.depth[..m], &mut out.sem[..m]);
             let code = Semantic::Ceiling.encode();
-            for i in 0..m {
+            // The pixel's bytes as a chunk, as in `FloorShade`.
+            for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
                 let d = plane(v.ch, v.wv * inv_n[i], n[i], v.inv_wv);
                 let d = if d.is_finite() { d } else { 1e3 };
                 let (x, y) = (v.px + dx[i] * d, v.py + dy[i] * d);
                 let tex = ceiling_texture(floor_int_lanes, x, y);
                 let b = (CEILING_LIGHT * attenuation(d) * tex) as f32;
-                let [cr, cg, cb] = colour(CEILING_COLOUR, b);
-                (rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]) = (cr, cg, cb);
+                px.copy_from_slice(&colour(CEILING_COLOUR, b));
                 depth[i] = clamp((d * inv_n[i]) as f32, v.lo, v.hi);
                 sem[i] = code;
             }
