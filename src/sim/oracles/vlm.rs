@@ -376,7 +376,9 @@ fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec
     for v in 0..h {
         let mut row = &sem[v * w + u0..v * w + u1];
         while let Some(&code) = row.first() {
-            let run = row.iter().position(|&c| c != code).unwrap_or(row.len());
+            // The first code is the run's, so the run goes on at least one code (and
+            // the loop ends whatever `run_length` says).
+            let run = 1 + run_length(&row[1..], code);
             row = &row[run..];
             let key = if Semantic::is_object_code(code) { code & 0xffff_0000 } else { code };
             let i = match last {
@@ -394,6 +396,27 @@ fn semantic_counts(sem: &[u32], w: usize, h: usize, u0: usize, u1: usize) -> Vec
         }
     }
     counts
+}
+
+/// The length of the run of `code` that `row` starts with —
+/// `row.iter().position(|&c| c != code).unwrap_or(row.len())` — sixteen codes at a time:
+/// whether a chunk holds another code is an OR of its comparisons, which LLVM compiles to
+/// vector compares, and only the chunk that does is searched code by code (a search one
+/// code at a time does not vectorise: its exit is early). Test
+/// `a_run_length_is_the_position_of_the_first_other_code`.
+#[inline]
+fn run_length(row: &[u32], code: u32) -> usize {
+    const CHUNK: usize = 16;
+    let mut chunks = row.chunks_exact(CHUNK);
+    let mut n = 0;
+    for chunk in &mut chunks {
+        if chunk.iter().fold(false, |other, &c| other | (c != code)) {
+            return n + chunk.iter().position(|&c| c != code).unwrap_or(CHUNK);
+        }
+        n += CHUNK;
+    }
+    let rest = chunks.remainder();
+    n + rest.iter().position(|&c| c != code).unwrap_or(rest.len())
 }
 
 /// The object pixels of the region an image marks — inside the drawn box, or the whole
@@ -573,19 +596,34 @@ mod tests {
 
     proptest! {
         // Images of a few codes in runs (objects of one class with several instances
-        // included), any column window: the same counts as a search per pixel.
+        // included), any column window (wider than the run search's chunks): the same
+        // counts as a search per pixel.
         #[test]
         fn run_counts_are_the_searched_counts(
-            w in 1usize..24,
+            w in 1usize..48,
             h in 1usize..12,
-            a in 0usize..24,
-            b in 0usize..24,
-            runs in proptest::collection::vec((0u32..6, 1usize..9), 1..40),
+            a in 0usize..48,
+            b in 0usize..48,
+            runs in proptest::collection::vec((0u32..6, 1usize..20), 1..40),
         ) {
             let palette = [0u32, 0x0100_0001, 0x0100_0002, 0x0103_0001, 0x0200_0000, 0x0300_0007];
             let sem = image_of_runs(w, h, &palette, runs.iter().map(|&(code, len)| (code as usize, len)));
             let (u0, u1) = (a.min(w), b.min(w));
             prop_assert_eq!(super::semantic_counts(&sem, w, h, u0, u1), searched_counts(&sem, w, h, u0, u1));
+        }
+
+        // Rows of runs of a few codes, long and short, across the chunks' edges: a run's
+        // length, from any start, is where the first other code is.
+        #[test]
+        fn a_run_length_is_the_position_of_the_first_other_code(
+            runs in proptest::collection::vec((0u32..3, 1usize..40), 0..12),
+            start in 0usize..200,
+        ) {
+            let row: Vec<u32> = runs.iter().flat_map(|&(code, len)| std::iter::repeat_n(code, len)).collect();
+            let row = &row[start.min(row.len())..];
+            for code in 0..3 {
+                prop_assert_eq!(super::run_length(row, code), row.iter().position(|&c| c != code).unwrap_or(row.len()));
+            }
         }
 
         // Images of floors of two rooms, door frames, walls and objects in runs: the
