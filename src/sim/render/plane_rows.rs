@@ -35,11 +35,9 @@ struct Scratch {
     x: Vec<f64>,
     y: Vec<f64>,
     cell: Vec<usize>,
-    /// The room's floor pattern (its index in [`PATTERNS`]), the texture factor and the
-    /// base colour, channel by channel.
-    pattern: Vec<u8>,
+    /// The room's floor as one word ([`Tables::floor`]) and the texture factor.
+    floor: Vec<u64>,
     tex: Vec<f64>,
-    base: [Vec<u8>; 3],
 }
 
 impl Scratch {
@@ -48,10 +46,7 @@ impl Scratch {
             v.resize(m, 0.0);
         }
         self.cell.resize(m, 0);
-        self.pattern.resize(m, 0);
-        for b in &mut self.base {
-            b.resize(m, 0);
-        }
+        self.floor.resize(m, 0);
     }
 }
 
@@ -202,16 +197,11 @@ fn floor(isa: Isa, t: &Tables, s: &mut Scratch, view: &RowView, rays: Rays, out:
     let none = || Out { rgb: &mut [], depth: &mut [], sem: &mut [] };
     run(isa, Loop::FloorPoints, view, rays, none(), s);
     // The room at each point, by loads (a loop of them does not vectorise), and what the
-    // room gives the pixel: its pattern, colour and semantic code.
+    // room gives the pixel — its pattern, colour and semantic code — as one word.
     let mut seen = 0u8;
-    for (i, sem) in out.sem.iter_mut().enumerate() {
-        let code = view.scene.room_code_at(s.cell[i]) as usize;
-        s.pattern[i] = t.pattern[code];
-        seen |= 1 << t.pattern[code];
-        for c in 0..3 {
-            s.base[c][i] = t.colour[code][c];
-        }
-        *sem = t.sem[code];
+    for (floor, &cell) in s.floor.iter_mut().zip(&s.cell) {
+        *floor = t.floor[view.scene.room_code_at(cell) as usize];
+        seen |= 1 << pattern_of(*floor);
     }
     for (p, pattern) in PATTERNS.into_iter().enumerate().filter(|&(p, _)| seen & 1 << p != 0) {
         run(isa, Loop::FloorTexture(pattern, p as u8), view, rays, none(), s);
@@ -270,26 +260,40 @@ fn one_by_one(v: &RowView, rays: Rays, out: Out) {
     }
 }
 
-/// A room code's floor colour, semantic code and pattern, by table (the code is one
-/// [`Scene::room_code_at`] gives; the tables cover every u8).
+/// A room code's floor by table (the code is one [`Scene::room_code_at`] gives; the table
+/// covers every u8): one load a pixel for all the room gives it.
 struct Tables {
-    colour: [[u8; 3]; 256],
-    sem: [u32; 256],
-    /// The index in [`PATTERNS`].
-    pattern: [u8; 256],
+    /// The floor's pattern (its index in [`PATTERNS`], bits 0–7), base colour (red, green
+    /// and blue in bits 8–15, 16–23, 24–31) and semantic code (bits 32–63): read back by
+    /// [`pattern_of`], [`base_of`] and [`sem_of`].
+    floor: [u64; 256],
 }
 
 impl Tables {
     fn new() -> Box<Tables> {
-        let mut t = Box::new(Tables { colour: [[0; 3]; 256], sem: [0; 256], pattern: [0; 256] });
+        let mut t = Box::new(Tables { floor: [0; 256] });
         for code in 0..256 {
             let room = RoomType::from_code(code as u8).unwrap_or(RoomType::Hallway);
-            t.colour[code] = room.floor_color();
-            t.sem[code] = Semantic::Floor { room }.encode();
-            t.pattern[code] = PATTERNS.iter().position(|&p| p == room.floor_pattern()).expect("every pattern is listed") as u8;
+            let pattern = PATTERNS.iter().position(|&p| p == room.floor_pattern()).expect("every pattern is listed") as u64;
+            let [r, g, b] = room.floor_color().map(u64::from);
+            t.floor[code] = pattern | r << 8 | g << 16 | b << 24 | u64::from(Semantic::Floor { room }.encode()) << 32;
         }
         t
     }
+}
+
+/// A floor word's pattern index, base colour and semantic code ([`Tables::floor`]).
+#[inline(always)]
+fn pattern_of(floor: u64) -> u8 {
+    floor as u8
+}
+#[inline(always)]
+fn base_of(floor: u64) -> [u8; 3] {
+    [(floor >> 8) as u8, (floor >> 16) as u8, (floor >> 24) as u8]
+}
+#[inline(always)]
+fn sem_of(floor: u64) -> u32 {
+    (floor >> 32) as u32
 }
 
 /// Every floor pattern.
@@ -303,7 +307,7 @@ enum Loop {
     /// Floor, points and patterns known: the texture factor of one pattern (and its index
     /// in [`PATTERNS`]) into the lanes of that pattern.
     FloorTexture(FloorPattern, u8),
-    /// Floor, textures known: colour and depth.
+    /// Floor, textures known: colour, depth and semantic code.
     FloorShade,
     /// Ceiling: the whole pixel.
     Ceiling,
@@ -354,17 +358,16 @@ fn body(which: Loop, v: &RowView, rays: Rays, out: Out, s: &mut Scratch) {
         Loop::FloorTexture(FloorPattern::Carpet, p) => floor_texture_lanes(s, m, FloorPattern::Carpet, p),
         Loop::FloorTexture(FloorPattern::Stone, p) => floor_texture_lanes(s, m, FloorPattern::Stone, p),
         Loop::FloorShade => {
-            let (r, tex) = (&s.r[..m], &s.tex[..m]);
-            let [br, bg, bb] = &s.base;
-            let (br, bg, bb) = (&br[..m], &bg[..m], &bb[..m]);
-            let (rgb, depth) = (&mut out.rgb[..3 * m], &mut out.depth[..m]);
+            let (r, tex, floor) = (&s.r[..m], &s.tex[..m], &s.floor[..m]);
+            let (rgb, depth, sem) = (&mut out.rgb[..3 * m], &mut out.depth[..m], &mut out.sem[..m]);
             // A pixel's three bytes as a chunk: indexed as rgb[3i], rgb[3i + 1] and
             // rgb[3i + 2], the bounds checks stay (LLVM does not prove 3i + 2 < 3m), and a
             // loop with them runs scalar — this loop and the ceiling's did until session 33.
             for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
                 let b = (FLOOR_LIGHT * attenuation(r[i]) * tex[i]) as f32;
-                px.copy_from_slice(&colour([br[i], bg[i], bb[i]], b));
+                px.copy_from_slice(&colour(base_of(floor[i]), b));
                 depth[i] = clamp((r[i] * inv_n[i]) as f32, v.lo, v.hi);
+                sem[i] = sem_of(floor[i]);
             }
         }
         Loop::Ceiling => {
@@ -390,10 +393,10 @@ fn body(which: Loop, v: &RowView, rays: Rays, out: Out, s: &mut Scratch) {
 /// under a branch would keep the loop from vectorising).
 #[inline(always)]
 fn floor_texture_lanes(s: &mut Scratch, m: usize, pattern: FloorPattern, p: u8) {
-    let (x, y, patterns, tex) = (&s.x[..m], &s.y[..m], &s.pattern[..m], &mut s.tex[..m]);
+    let (x, y, floor, tex) = (&s.x[..m], &s.y[..m], &s.floor[..m], &mut s.tex[..m]);
     for i in 0..m {
         let t = floor_texture_by(floor_int_lanes, pattern, x[i], y[i]);
-        tex[i] = if patterns[i] == p { t } else { tex[i] };
+        tex[i] = if pattern_of(floor[i]) == p { t } else { tex[i] };
     }
 }
 
