@@ -362,7 +362,7 @@ fn body(which: Loop, v: &RowView, rays: Rays, out: Out, s: &mut Scratch) {
             let (rgb, depth, sem) = (&mut out.rgb[..3 * m], &mut out.depth[..m], &mut out.sem[..m]);
             // A pixel's three bytes as a chunk: indexed as rgb[3i], rgb[3i + 1] and
             // rgb[3i + 2], the bounds checks stay (LLVM does not prove 3i + 2 < 3m), and a
-            // loop with them runs scalar — this loop and the ceiling's did until session 33.
+            // loop with them is not vectorised.
             for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
                 let b = (FLOOR_LIGHT * attenuation(r[i]) * tex[i]) as f32;
                 px.copy_from_slice(&colour(base_of(floor[i]), b));
