@@ -10,9 +10,10 @@
 //! plane's distance) gives its row and column — the same expressions, in the same order,
 //! only laid out as lanes (test `plane_stretches_shade_every_pixel_as_one_pixel_at_a_time`
 //! over a million pixels, and whole frames in the renderer's tests, run the loops as
-//! compiled for the baseline CPU and, where it has it, for AVX-512). A vector lane rounds as a scalar instruction does (IEEE,
-//! one operation at a time; Rust contracts no multiply-add), so the frames are the same
-//! bytes on every CPU, whichever path draws them.
+//! compiled for the baseline CPU and, where it has it, for AVX-512). A vector lane rounds
+//! as a scalar instruction does (IEEE, one operation at a time; Rust contracts no
+//! multiply-add), so the frames are the same bytes on every CPU, whichever path draws
+//! them.
 //!
 //! Why it pays: at 640×480 the plane's pixels are about a tenth of a frame's but, shaded
 //! one by one (≈ 230 instructions each: the room lookup, two to four lattice cells, one
@@ -67,8 +68,8 @@ pub(super) struct RowView<'a> {
 }
 
 /// The columns' rays (structure of arrays, per frame: pass 1 keeps them as tuples; their
-/// 1/n is pass 1's own, [`RowView::inv_n`]) and which of them draw the
-/// plane in the row (a bit each), the scratch, and whether the loops run on this CPU.
+/// 1/n is pass 1's own, [`RowView::inv_n`]) and which of them draw the plane in the row
+/// (a bit each), the scratch, and whether the loops run on this CPU.
 pub(super) struct PlaneRows {
     dx: Vec<f64>,
     dy: Vec<f64>,
